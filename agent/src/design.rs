@@ -1,0 +1,418 @@
+//! Design and analysis of the consensus tracking law: the cooperative-leader matrix H (eq.
+//! 18-19), Lemma 2's spanning-tree condition, the stability certificate of Proposition 1
+//! (eq. 24-27) and gains by pole placement (eq. 28). The Li et al. 2013 benchmark's feedback
+//! gain comes from a Riccati equation here too.
+//!
+//! This lives in the agent library, beside the law it designs, because an agent process must
+//! be able to turn a scenario's desired poles into the gains it flies with; `coordinator
+//! design` reports the same computation.
+
+use nalgebra::{Complex, DMatrix, DVector, RowDVector};
+
+use crate::topology::{Topology, LEADER};
+
+/// One single-input single-output linear channel x' = A x + B v, y = C x (eq. 16).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelModel {
+    pub a: DMatrix<f64>,
+    pub b: DVector<f64>,
+    pub c: RowDVector<f64>,
+}
+
+impl ChannelModel {
+    /// The quadrotor's channels after feedback linearization (eq. 29-32).
+    pub fn double_integrator() -> Self {
+        Self {
+            a: DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]),
+            b: DVector::from_column_slice(&[0.0, 1.0]),
+            c: RowDVector::from_row_slice(&[1.0, 0.0]),
+        }
+    }
+
+    pub fn order(&self) -> usize {
+        self.a.nrows()
+    }
+}
+
+/// Why a design was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    #[error(
+        "the reference cannot reach agent(s) {}: the graph has no spanning tree rooted at the \
+         reference (Lemma 2)",
+        agent_list(.unreachable)
+    )]
+    NoSpanningTree { unreachable: Vec<usize> },
+    #[error(
+        "unstable design (Proposition 1): for eigenvalue {} of H the closed-loop pole {} has \
+         Re >= 0",
+        complex_text(.eigenvalue),
+        complex_text(.pole)
+    )]
+    Unstable {
+        eigenvalue: Complex<f64>,
+        pole: Complex<f64>,
+    },
+    #[error("pole placement needs {expected} poles for this channel, got {given}")]
+    WrongPoleCount { expected: usize, given: usize },
+    #[error("the desired poles must come in complex-conjugate pairs")]
+    PolesNotConjugate,
+    #[error("min Re(lambda(H)) = {0} is not positive: the gains cannot be placed")]
+    NonPositiveEigenvalue(f64),
+    #[error("the augmented channel is not controllable: its poles cannot be placed")]
+    NotControllable,
+}
+
+/// Agent numbers as written in files: indices plus one.
+pub fn agent_list(indices: &[usize]) -> String {
+    let numbers: Vec<String> = indices.iter().map(|i| (i + 1).to_string()).collect();
+    numbers.join(", ")
+}
+
+pub fn complex_text(z: &Complex<f64>) -> String {
+    if z.im.abs() < 1e-12 {
+        format!("{:.4}", z.re)
+    } else {
+        format!(
+            "{:.4} {} {:.4}i",
+            z.re,
+            if z.im < 0.0 { '-' } else { '+' },
+            z.im.abs()
+        )
+    }
+}
+
+/// Eq. 18-19: H = L + Q, L the Laplacian (row i counts the agents i hears, -1 for each of
+/// them), Q = diag(1, 0, ..., 0) connecting the reference to the leader.
+pub fn cooperative_leader_matrix(topology: &Topology) -> DMatrix<f64> {
+    let n = topology.agent_count();
+    let mut h = DMatrix::zeros(n, n);
+    for i in 0..n {
+        for &j in topology.hears(i) {
+            h[(i, j)] -= 1.0;
+            h[(i, i)] += 1.0;
+        }
+    }
+    if n > 0 {
+        h[(LEADER, LEADER)] += 1.0;
+    }
+    h
+}
+
+/// Eigenvalues of a real matrix, complex in general (the graph may be directed), sorted by
+/// real then imaginary part.
+pub fn eigenvalues(matrix: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    let mut values: Vec<Complex<f64>> = matrix.complex_eigenvalues().iter().copied().collect();
+    sort_complex(&mut values);
+    values
+}
+
+fn sort_complex(values: &mut [Complex<f64>]) {
+    values.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+}
+
+/// Eq. 27: the closed-loop matrix of one mode, [A - lambda B K, F B; -lambda C, 0].
+pub fn mode_matrix(
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+    lambda: Complex<f64>,
+) -> DMatrix<Complex<f64>> {
+    let n = model.order();
+    let to_c = |x: f64| Complex::new(x, 0.0);
+    let bk = &model.b * k;
+    let mut m = DMatrix::from_element(n + 1, n + 1, Complex::new(0.0, 0.0));
+    for r in 0..n {
+        for c in 0..n {
+            m[(r, c)] = to_c(model.a[(r, c)]) - lambda * bk[(r, c)];
+        }
+        m[(r, n)] = to_c(f * model.b[r]);
+        m[(n, r)] = -lambda * model.c[r];
+    }
+    m
+}
+
+/// Eigenvalues of a complex square matrix.
+fn complex_matrix_eigenvalues(m: &DMatrix<Complex<f64>>) -> Vec<Complex<f64>> {
+    // The complex Schur form is triangular, so this succeeds; the real embedding
+    // [Re -Im; Im Re] (whose spectrum is the eigenvalues and their conjugates) is the fallback.
+    if let Some(values) = m.clone().schur().eigenvalues() {
+        let mut values: Vec<_> = values.iter().copied().collect();
+        sort_complex(&mut values);
+        return values;
+    }
+    let n = m.nrows();
+    let mut real = DMatrix::zeros(2 * n, 2 * n);
+    for r in 0..n {
+        for c in 0..n {
+            real[(r, c)] = m[(r, c)].re;
+            real[(r, c + n)] = -m[(r, c)].im;
+            real[(r + n, c)] = m[(r, c)].im;
+            real[(r + n, c + n)] = m[(r, c)].re;
+        }
+    }
+    eigenvalues(&real)
+}
+
+/// The closed-loop poles belonging to one eigenvalue of H.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModePoles {
+    pub eigenvalue: Complex<f64>,
+    pub poles: Vec<Complex<f64>>,
+}
+
+/// Everything `coordinator design` reports about one set of gains on one graph.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesignReport {
+    pub h: DMatrix<f64>,
+    pub eigenvalues: Vec<Complex<f64>>,
+    pub min_re_eigenvalue: f64,
+    pub k: RowDVector<f64>,
+    pub f: f64,
+    pub modes: Vec<ModePoles>,
+}
+
+/// Lemma 2: refuse a graph whose agents the reference cannot all reach.
+pub fn check_spanning_tree(topology: &Topology) -> Result<(), DesignError> {
+    let unreachable = topology.unreachable_from_reference();
+    if unreachable.is_empty() {
+        Ok(())
+    } else {
+        Err(DesignError::NoSpanningTree { unreachable })
+    }
+}
+
+/// Proposition 1 (eq. 24-27): the closed-loop poles of every mode, refusing a design with a
+/// pole that is not in the open left half-plane.
+pub fn analyse(
+    topology: &Topology,
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+) -> Result<DesignReport, DesignError> {
+    check_spanning_tree(topology)?;
+    let h = cooperative_leader_matrix(topology);
+    let eigenvalues = eigenvalues(&h);
+    let min_re_eigenvalue = min_real_part(&eigenvalues);
+    let mut modes = Vec::with_capacity(eigenvalues.len());
+    for &eigenvalue in &eigenvalues {
+        let poles = complex_matrix_eigenvalues(&mode_matrix(model, k, f, eigenvalue));
+        if let Some(&pole) = poles.iter().find(|p| p.re >= 0.0) {
+            return Err(DesignError::Unstable { eigenvalue, pole });
+        }
+        modes.push(ModePoles { eigenvalue, poles });
+    }
+    Ok(DesignReport {
+        h,
+        eigenvalues,
+        min_re_eigenvalue,
+        k: k.clone(),
+        f,
+        modes,
+    })
+}
+
+pub fn min_real_part(values: &[Complex<f64>]) -> f64 {
+    values.iter().map(|z| z.re).fold(f64::INFINITY, f64::min)
+}
+
+/// Eq. 28 (with the sign of the lower-left block corrected to -min Re(lambda) C): the gains K
+/// and F that give the mode at lambda = `min_re_eigenvalue` the desired `poles`.
+///
+/// The mode matrix is [A, 0; -lambda C, 0] - [B; 0] [lambda K, -F], so Ackermann's formula on
+/// that augmented pair gives [lambda K, -F] directly.
+pub fn place_poles(
+    model: &ChannelModel,
+    min_re_eigenvalue: f64,
+    poles: &[Complex<f64>],
+) -> Result<(RowDVector<f64>, f64), DesignError> {
+    let n = model.order();
+    if poles.len() != n + 1 {
+        return Err(DesignError::WrongPoleCount {
+            expected: n + 1,
+            given: poles.len(),
+        });
+    }
+    if min_re_eigenvalue <= 0.0 {
+        return Err(DesignError::NonPositiveEigenvalue(min_re_eigenvalue));
+    }
+    let lambda = min_re_eigenvalue;
+    let mut augmented_a = DMatrix::zeros(n + 1, n + 1);
+    augmented_a.view_mut((0, 0), (n, n)).copy_from(&model.a);
+    for c in 0..n {
+        augmented_a[(n, c)] = -lambda * model.c[c];
+    }
+    let mut augmented_b = DVector::zeros(n + 1);
+    augmented_b.rows_mut(0, n).copy_from(&model.b);
+
+    let coefficients = real_polynomial(poles)?;
+    // phi(A) = A^{n+1} + c_n A^n + ... + c_0 I, coefficients highest power first.
+    let mut phi = DMatrix::zeros(n + 1, n + 1);
+    for &c in &coefficients {
+        phi = &phi * &augmented_a + DMatrix::identity(n + 1, n + 1) * c;
+    }
+    let mut controllability = DMatrix::zeros(n + 1, n + 1);
+    let mut column = augmented_b.clone();
+    for i in 0..=n {
+        controllability.set_column(i, &column);
+        column = &augmented_a * column;
+    }
+    let inverse = controllability
+        .try_inverse()
+        .ok_or(DesignError::NotControllable)?;
+    let last_row = inverse.row(n).into_owned();
+    let gain = last_row * phi;
+    let k = RowDVector::from_iterator(n, (0..n).map(|i| gain[i] / lambda));
+    Ok((k, -gain[n]))
+}
+
+/// Coefficients (highest power first, leading 1) of prod (s - pole), refusing poles that do
+/// not come in conjugate pairs.
+fn real_polynomial(poles: &[Complex<f64>]) -> Result<Vec<f64>, DesignError> {
+    let mut coefficients = vec![Complex::new(1.0, 0.0)];
+    for &pole in poles {
+        let mut next = vec![Complex::new(0.0, 0.0); coefficients.len() + 1];
+        for (i, &c) in coefficients.iter().enumerate() {
+            next[i] += c;
+            next[i + 1] -= c * pole;
+        }
+        coefficients = next;
+    }
+    let scale = coefficients.iter().map(|c| c.norm()).fold(1.0, f64::max);
+    if coefficients.iter().any(|c| c.im.abs() > 1e-9 * scale) {
+        return Err(DesignError::PolesNotConjugate);
+    }
+    Ok(coefficients.iter().map(|c| c.re).collect())
+}
+
+/// The Li et al. 2013 feedback gain K = -B^T X, X the stabilising solution of
+/// A^T X + X A - X B B^T X + I = 0 (then X A + A^T X - 2 X B B^T X < 0, the condition Li et
+/// al. place on P^-1). Solved by integrating the Riccati differential equation from X = 0 to
+/// its fixed point, which is exact at convergence and needs no eigenvectors.
+pub fn li2013_feedback(model: &ChannelModel) -> RowDVector<f64> {
+    let n = model.order();
+    let a_t = model.a.transpose();
+    let bb_t = &model.b * model.b.transpose();
+    let identity = DMatrix::<f64>::identity(n, n);
+    let mut x = DMatrix::<f64>::zeros(n, n);
+    let step_s = 0.01;
+    for _ in 0..1_000_000 {
+        let residual = &a_t * &x + &x * &model.a - &x * &bb_t * &x + &identity;
+        x += &residual * step_s;
+        if residual.amax() < 1e-13 {
+            break;
+        }
+    }
+    -(model.b.transpose() * x)
+}
+
+/// min Re(lambda) of the followers' block of H (agents 2..N): Li et al.'s coupling gain must
+/// be at least its inverse.
+pub fn follower_block_min_re(topology: &Topology) -> Option<f64> {
+    let h = cooperative_leader_matrix(topology);
+    let n = h.nrows();
+    if n < 2 {
+        return None;
+    }
+    let block = h.view((1, 1), (n - 1, n - 1)).into_owned();
+    Some(min_real_part(&eigenvalues(&block)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topology::Preset;
+
+    fn paper_poles() -> Vec<Complex<f64>> {
+        vec![
+            Complex::new(-0.0785, 0.3938),
+            Complex::new(-0.0785, -0.3938),
+            Complex::new(-0.0050, 0.0),
+        ]
+    }
+
+    #[test]
+    fn paper_h_b_min_eigenvalue_and_poles() {
+        let topology = Topology::from_preset(Preset::Path, 5, true);
+        let h = cooperative_leader_matrix(&topology);
+        assert_eq!(
+            h.row(0).iter().copied().collect::<Vec<_>>(),
+            vec![2.0, -1.0, 0.0, 0.0, 0.0]
+        );
+        let k = RowDVector::from_row_slice(&[2.0, 2.0]);
+        let report = analyse(&topology, &ChannelModel::double_integrator(), &k, 0.01)
+            .expect("the paper's design is stable");
+        assert!(
+            (report.min_re_eigenvalue - 0.0810).abs() < 5e-5,
+            "{}",
+            report.min_re_eigenvalue
+        );
+        let slowest = &report.modes[0];
+        for want in paper_poles() {
+            let nearest = slowest
+                .poles
+                .iter()
+                .map(|p| (p - want).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                nearest < 5e-4,
+                "pole {want} missing from {:?}",
+                slowest.poles
+            );
+        }
+    }
+
+    #[test]
+    fn placing_the_paper_poles_gives_back_the_paper_gains() {
+        let (k, f) = place_poles(&ChannelModel::double_integrator(), 0.0810, &paper_poles())
+            .expect("placeable");
+        assert!((k[0] - 2.0).abs() < 0.01, "K1 = {}", k[0]);
+        assert!((k[1] - 2.0).abs() < 0.01, "K2 = {}", k[1]);
+        assert!((f - 0.01).abs() < 2e-4, "F = {f}");
+    }
+
+    #[test]
+    fn unstable_gains_name_the_offending_pole() {
+        let topology = Topology::from_preset(Preset::Path, 5, true);
+        let k = RowDVector::from_row_slice(&[2.0, -1.0]);
+        let err = analyse(&topology, &ChannelModel::double_integrator(), &k, 0.01)
+            .expect_err("negative damping is unstable");
+        assert!(matches!(err, DesignError::Unstable { pole, .. } if pole.re >= 0.0));
+    }
+
+    #[test]
+    fn directed_ring_has_complex_eigenvalues_and_is_analysed() {
+        // 1 -> 2 -> 3 -> 4 -> 1: a directed cycle, H has complex eigenvalues.
+        let topology = Topology::from_edges(4, &[(1, 0), (2, 1), (3, 2), (0, 3)]);
+        let h = cooperative_leader_matrix(&topology);
+        assert!(eigenvalues(&h).iter().any(|z| z.im.abs() > 1e-6));
+        let k = RowDVector::from_row_slice(&[2.0, 2.0]);
+        let report =
+            analyse(&topology, &ChannelModel::double_integrator(), &k, 0.01).expect("stable");
+        // Each complex mode's poles satisfy its characteristic polynomial
+        // s^3 + lambda K2 s^2 + lambda K1 s + lambda F = 0.
+        for mode in &report.modes {
+            let l = mode.eigenvalue;
+            for &s in &mode.poles {
+                let residual = s * s * s + l * 2.0 * s * s + l * 2.0 * s + l * 0.01;
+                assert!(residual.norm() < 1e-9, "{residual}");
+            }
+        }
+    }
+
+    #[test]
+    fn li2013_gain_for_double_integrator() {
+        let k = li2013_feedback(&ChannelModel::double_integrator());
+        assert!(
+            (k[0] + 1.0).abs() < 1e-9 && (k[1] + 3f64.sqrt()).abs() < 1e-9,
+            "{k}"
+        );
+    }
+
+    #[test]
+    fn no_spanning_tree_is_refused() {
+        let topology = Topology::from_edges(3, &[(1, 0), (2, 2)]);
+        let err = check_spanning_tree(&topology).expect_err("agent 3 hears nobody");
+        assert!(err.to_string().contains("agent(s) 3"), "{err}");
+    }
+}

@@ -1,0 +1,823 @@
+//! Scenario files: the one source of a run's settings. A TOML file is parsed strictly (unknown
+//! keys are errors), checked, and resolved into a [`Scenario`] with designed gains.
+//!
+//! Every error names the file, and where it can the line and the key.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Complex, RowDVector, RowVector2};
+use serde::Deserialize;
+
+use crate::channel::{ConsensusGains, ConsensusLaw, Li2013Gains};
+use crate::design::{self, ChannelModel, DesignReport};
+use crate::plant::{PlantState, VehicleParams};
+use crate::reference::{References, Signal};
+use crate::topology::{Preset, Topology, LEADER};
+use crate::vehicle::{AgentConfig, AgentLaw, CHANNELS};
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{}: cannot read the scenario: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Syntax { path: PathBuf, message: String },
+    #[error("{}{}: `{key}`: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Invalid {
+        path: PathBuf,
+        line: Option<usize>,
+        key: String,
+        message: String,
+    },
+}
+
+/// Which distributed law the fleet flies with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// The paper's law (eq. 20-21).
+    #[default]
+    Consensus,
+    /// The followers use Li et al. 2013; the leader keeps the paper's law to track r.
+    Li2013,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    #[serde(default)]
+    description: String,
+    duration_s: f64,
+    #[serde(default = "default_loop_rate_hz")]
+    loop_rate_hz: f64,
+    #[serde(default = "default_record_rate_hz")]
+    record_rate_hz: f64,
+    comm_range_m: Option<f64>,
+    #[serde(default)]
+    controller: ControllerKind,
+    #[serde(default)]
+    vehicle: RawVehicle,
+    topology: RawTopology,
+    gains: RawGains,
+    #[serde(default)]
+    li2013: RawLi2013,
+    #[serde(default)]
+    reference: RawReferences,
+    agents: Vec<RawAgent>,
+    #[serde(default)]
+    events: Vec<RawEvent>,
+}
+
+fn default_loop_rate_hz() -> f64 {
+    1000.0
+}
+fn default_record_rate_hz() -> f64 {
+    10.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawVehicle {
+    #[serde(default = "paper_mass")]
+    mass_kg: f64,
+    #[serde(default = "paper_inertia")]
+    inertia_kg_m2: [f64; 3],
+    #[serde(default = "paper_gravity")]
+    gravity_m_s2: f64,
+    #[serde(default = "paper_min_tilt_cos")]
+    min_tilt_cos: f64,
+}
+
+fn paper_mass() -> f64 {
+    VehicleParams::default().mass_kg
+}
+fn paper_inertia() -> [f64; 3] {
+    VehicleParams::default().inertia_kg_m2
+}
+fn paper_gravity() -> f64 {
+    VehicleParams::default().gravity_m_s2
+}
+fn paper_min_tilt_cos() -> f64 {
+    VehicleParams::default().min_tilt_cos
+}
+
+impl Default for RawVehicle {
+    fn default() -> Self {
+        Self {
+            mass_kg: paper_mass(),
+            inertia_kg_m2: paper_inertia(),
+            gravity_m_s2: paper_gravity(),
+            min_tilt_cos: paper_min_tilt_cos(),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTopology {
+    preset: Option<Preset>,
+    /// (i, j) pairs: agent i hears agent j.
+    edges: Option<Vec<[i64; 2]>>,
+    cooperative_leader: Option<bool>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGains {
+    k: Option<[f64; 2]>,
+    f: Option<f64>,
+    g: Option<f64>,
+    /// Desired closed-loop poles at min Re(lambda(H)) as [re, im] pairs (eq. 28).
+    poles: Option<Vec<[f64; 2]>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLi2013 {
+    k: Option<[f64; 2]>,
+    coupling: Option<f64>,
+    rho: Option<f64>,
+    kappa: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReferences {
+    #[serde(default)]
+    z: Vec<Signal>,
+    #[serde(default)]
+    phi: Vec<Signal>,
+    #[serde(default)]
+    theta: Vec<Signal>,
+    #[serde(default)]
+    psi: Vec<Signal>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAgent {
+    id: i64,
+    #[serde(default)]
+    position_m: [f64; 3],
+    #[serde(default)]
+    velocity_m_s: [f64; 3],
+    #[serde(default)]
+    attitude_rad: [f64; 3],
+    #[serde(default)]
+    attitude_rate_rad_s: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+enum RawEvent {
+    /// The paper's virtual obstacle: the agent's rates and accelerations are held at zero.
+    Block {
+        agent: i64,
+        start_s: f64,
+        end_s: f64,
+    },
+}
+
+/// An agent held by a virtual obstacle over [start_s, end_s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockEvent {
+    /// Agent index (0-based).
+    pub agent: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+/// Gains of the Li et al. 2013 benchmark, with where they came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Li2013Design {
+    pub gains: Li2013Gains<2>,
+    /// 1 / min Re(lambda) of the followers' block of H: the least coupling Li et al. allow.
+    pub min_coupling: f64,
+}
+
+/// A checked scenario, ready to run.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub source: PathBuf,
+    pub name: String,
+    pub description: String,
+    pub duration_s: f64,
+    pub loop_rate_hz: f64,
+    pub record_rate_hz: f64,
+    /// Links between agents further apart than this are lost; `None`: unlimited range.
+    pub comm_range_m: Option<f64>,
+    pub controller: ControllerKind,
+    pub vehicle: VehicleParams,
+    pub topology: Topology,
+    pub gains: ConsensusGains<2>,
+    pub li2013: Option<Li2013Design>,
+    pub references: References,
+    pub initial_states: Vec<PlantState>,
+    pub blocks: Vec<BlockEvent>,
+    /// Proposition 1 for the consensus gains on this graph.
+    pub design: DesignReport,
+    /// The desired poles the gains were placed from, if any.
+    pub design_poles: Option<Vec<Complex<f64>>>,
+}
+
+impl Scenario {
+    /// Read, parse, check and resolve a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(path, &text)
+    }
+
+    /// Parse scenario text; `path` is used in messages and for the default name.
+    pub fn from_toml(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let checker = Checker { path, text };
+        checker.resolve(raw)
+    }
+
+    pub fn agent_count(&self) -> usize {
+        self.initial_states.len()
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.loop_rate_hz
+    }
+
+    /// Number of control ticks in the run.
+    pub fn tick_count(&self) -> u64 {
+        (self.duration_s * self.loop_rate_hz).round() as u64
+    }
+
+    /// Ticks between two records.
+    pub fn record_every_ticks(&self) -> u64 {
+        (self.loop_rate_hz / self.record_rate_hz).round() as u64
+    }
+
+    /// Time of tick `tick`, computed from the tick count so that it never drifts.
+    pub fn tick_time_s(&self, tick: u64) -> f64 {
+        tick as f64 / self.loop_rate_hz
+    }
+
+    /// Whether agent `agent` is held by an obstacle at time `t_s`.
+    pub fn is_blocked(&self, agent: usize, t_s: f64) -> bool {
+        self.blocks
+            .iter()
+            .any(|b| b.agent == agent && t_s >= b.start_s && t_s < b.end_s)
+    }
+
+    /// The fixed configuration of agent `agent` (0-based).
+    pub fn agent_config(&self, agent: usize) -> AgentConfig {
+        let is_leader = agent == LEADER;
+        let consensus = ConsensusLaw {
+            gains: self.gains,
+            c: RowVector2::new(1.0, 0.0),
+        };
+        let law = match (&self.li2013, is_leader) {
+            (Some(li), false) => AgentLaw::Li2013([li.gains; CHANNELS]),
+            _ => AgentLaw::Consensus([consensus; CHANNELS]),
+        };
+        AgentConfig {
+            vehicle: self.vehicle,
+            law,
+            is_leader,
+            dt_s: self.dt_s(),
+        }
+    }
+}
+
+/// One step of a key path into the TOML document.
+enum Seg<'a> {
+    Key(&'a str),
+    Index(usize),
+}
+
+struct Checker<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Checker<'_> {
+    fn error(&self, key: &[Seg], message: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            path: self.path.to_path_buf(),
+            line: self.line_of(key),
+            key: key_text(key),
+            message: message.into(),
+        }
+    }
+
+    /// Line of the deepest part of `key` present in the file (1-based).
+    fn line_of(&self, key: &[Seg]) -> Option<usize> {
+        let document = toml::de::DeTable::parse(self.text).ok()?;
+        let mut offset = None;
+        let mut table = Some(document.get_ref());
+        let mut array: Option<&toml::de::DeArray> = None;
+        for seg in key {
+            let value = match seg {
+                Seg::Key(name) => table?
+                    .iter()
+                    .find(|(k, _)| k.get_ref().as_ref() == *name)
+                    .map(|(k, v)| {
+                        offset = Some(k.span().start);
+                        v
+                    }),
+                Seg::Index(i) => array?.get(*i).inspect(|v| offset = Some(v.span().start)),
+            };
+            let Some(value) = value else { break };
+            table = None;
+            array = None;
+            match value.get_ref() {
+                toml::de::DeValue::Table(t) => table = Some(t),
+                toml::de::DeValue::Array(a) => array = Some(a),
+                _ => {}
+            }
+        }
+        offset.map(|o| self.text[..o.min(self.text.len())].matches('\n').count() + 1)
+    }
+
+    fn positive(&self, key: &[Seg], value: f64) -> Result<f64, ScenarioError> {
+        if value.is_finite() && value > 0.0 {
+            Ok(value)
+        } else {
+            Err(self.error(key, format!("must be a positive number, got {value}")))
+        }
+    }
+
+    fn finite<const N: usize>(
+        &self,
+        key: &[Seg],
+        values: [f64; N],
+    ) -> Result<[f64; N], ScenarioError> {
+        match values.iter().find(|v| !v.is_finite()) {
+            Some(bad) => Err(self.error(key, format!("must be finite, got {bad}"))),
+            None => Ok(values),
+        }
+    }
+
+    fn resolve(&self, raw: RawScenario) -> Result<Scenario, ScenarioError> {
+        use Seg::{Index, Key};
+        let duration_s = self.positive(&[Key("duration_s")], raw.duration_s)?;
+        let loop_rate_hz = self.positive(&[Key("loop_rate_hz")], raw.loop_rate_hz)?;
+        let record_rate_hz = self.positive(&[Key("record_rate_hz")], raw.record_rate_hz)?;
+        let ratio = loop_rate_hz / record_rate_hz;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
+            return Err(self.error(
+                &[Key("record_rate_hz")],
+                format!("must divide loop_rate_hz ({loop_rate_hz} Hz) a whole number of times"),
+            ));
+        }
+        let comm_range_m = raw
+            .comm_range_m
+            .map(|r| self.positive(&[Key("comm_range_m")], r))
+            .transpose()?;
+
+        let vehicle = VehicleParams {
+            mass_kg: self.positive(&[Key("vehicle"), Key("mass_kg")], raw.vehicle.mass_kg)?,
+            inertia_kg_m2: {
+                let key = [Key("vehicle"), Key("inertia_kg_m2")];
+                for v in raw.vehicle.inertia_kg_m2 {
+                    self.positive(&key, v)?;
+                }
+                raw.vehicle.inertia_kg_m2
+            },
+            gravity_m_s2: {
+                let g = raw.vehicle.gravity_m_s2;
+                if !(g.is_finite() && g >= 0.0) {
+                    return Err(self.error(
+                        &[Key("vehicle"), Key("gravity_m_s2")],
+                        format!("must be zero or positive, got {g}"),
+                    ));
+                }
+                g
+            },
+            min_tilt_cos: {
+                let c = raw.vehicle.min_tilt_cos;
+                if !(c > 0.0 && c < 1.0) {
+                    return Err(self.error(
+                        &[Key("vehicle"), Key("min_tilt_cos")],
+                        format!("must lie strictly between 0 and 1, got {c}"),
+                    ));
+                }
+                c
+            },
+        };
+
+        // Agents: ids 1..N, each once.
+        let agent_count = raw.agents.len();
+        if agent_count == 0 {
+            return Err(self.error(
+                &[Key("agents")],
+                "the scenario needs at least one [[agents]] entry",
+            ));
+        }
+        if agent_count > ipc_types::MAX_AGENTS {
+            return Err(self.error(
+                &[Key("agents")],
+                format!(
+                    "{agent_count} agents, but the transport is sized for at most {}",
+                    ipc_types::MAX_AGENTS
+                ),
+            ));
+        }
+        let mut initial_states = vec![PlantState::default(); agent_count];
+        let mut seen = vec![false; agent_count];
+        for (i, agent) in raw.agents.iter().enumerate() {
+            let id_key = [Key("agents"), Index(i), Key("id")];
+            if agent.id < 1 || agent.id as usize > agent_count {
+                return Err(self.error(
+                    &id_key,
+                    format!(
+                        "agent ids must run from 1 to {agent_count}, got {}",
+                        agent.id
+                    ),
+                ));
+            }
+            let index = agent.id as usize - 1;
+            if seen[index] {
+                return Err(self.error(&id_key, format!("agent {} is listed twice", agent.id)));
+            }
+            seen[index] = true;
+            let key = |name| [Key("agents"), Index(i), Key(name)];
+            initial_states[index] = PlantState::new(
+                self.finite(&key("position_m"), agent.position_m)?,
+                self.finite(&key("velocity_m_s"), agent.velocity_m_s)?,
+                self.finite(&key("attitude_rad"), agent.attitude_rad)?,
+                self.finite(&key("attitude_rate_rad_s"), agent.attitude_rate_rad_s)?,
+            );
+        }
+
+        let topology = self.topology(&raw.topology, agent_count)?;
+        if let Err(e) = design::check_spanning_tree(&topology) {
+            return Err(self.error(&[Key("topology")], e.to_string()));
+        }
+
+        let model = ChannelModel::double_integrator();
+        let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(&topology));
+        let min_re = design::min_real_part(&h_eigenvalues);
+        let (k, f, design_poles) = self.gains(&raw.gains, &model, min_re)?;
+        let g = match raw.gains.g {
+            Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
+            // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
+            None => k[0],
+        };
+        let k_row = RowDVector::from_row_slice(&k);
+        let design = design::analyse(&topology, &model, &k_row, f)
+            .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
+
+        let li2013 = match raw.controller {
+            ControllerKind::Consensus => None,
+            ControllerKind::Li2013 => Some(self.li2013(&raw.li2013, &model, &topology)?),
+        };
+
+        let references = References {
+            channels: [
+                self.signals("z", raw.reference.z)?,
+                self.signals("phi", raw.reference.phi)?,
+                self.signals("theta", raw.reference.theta)?,
+                self.signals("psi", raw.reference.psi)?,
+            ],
+        };
+
+        let mut blocks = Vec::with_capacity(raw.events.len());
+        for (i, event) in raw.events.iter().enumerate() {
+            let RawEvent::Block {
+                agent,
+                start_s,
+                end_s,
+            } = *event;
+            let key = |name| [Key("events"), Index(i), Key(name)];
+            if agent < 1 || agent as usize > agent_count {
+                return Err(self.error(
+                    &key("agent"),
+                    format!("agent {agent} is not in the fleet (agents 1 to {agent_count})"),
+                ));
+            }
+            if !(start_s.is_finite() && start_s >= 0.0) {
+                return Err(self.error(&key("start_s"), format!("must be >= 0, got {start_s}")));
+            }
+            if !(end_s.is_finite() && end_s > start_s) {
+                return Err(self.error(
+                    &key("end_s"),
+                    format!("must be after start_s ({start_s}), got {end_s}"),
+                ));
+            }
+            blocks.push(BlockEvent {
+                agent: agent as usize - 1,
+                start_s,
+                end_s,
+            });
+        }
+
+        let name = raw.name.unwrap_or_else(|| {
+            self.path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".to_string())
+        });
+        Ok(Scenario {
+            source: self.path.to_path_buf(),
+            name,
+            description: raw.description,
+            duration_s,
+            loop_rate_hz,
+            record_rate_hz,
+            comm_range_m,
+            controller: raw.controller,
+            vehicle,
+            topology,
+            gains: ConsensusGains {
+                k: RowVector2::new(k[0], k[1]),
+                f,
+                g,
+            },
+            li2013,
+            references,
+            initial_states,
+            blocks,
+            design,
+            design_poles,
+        })
+    }
+
+    fn topology(&self, raw: &RawTopology, agent_count: usize) -> Result<Topology, ScenarioError> {
+        use Seg::{Index, Key};
+        match (&raw.preset, &raw.edges) {
+            (Some(_), Some(_)) => Err(self.error(
+                &[Key("topology"), Key("edges")],
+                "give either `preset` or `edges`, not both",
+            )),
+            (None, None) => Err(self.error(
+                &[Key("topology")],
+                "needs `preset` (path, ring, star, complete) or `edges`",
+            )),
+            (Some(preset), None) => Ok(Topology::from_preset(
+                *preset,
+                agent_count,
+                raw.cooperative_leader.unwrap_or(false),
+            )),
+            (None, Some(edges)) => {
+                let mut pairs = Vec::with_capacity(edges.len());
+                for (e, [i, j]) in edges.iter().copied().enumerate() {
+                    let key = [Key("topology"), Key("edges"), Index(e)];
+                    for id in [i, j] {
+                        if id < 1 || id as usize > agent_count {
+                            return Err(self.error(
+                                &key,
+                                format!(
+                                    "agent {id} is not in the fleet (agents 1 to {agent_count})"
+                                ),
+                            ));
+                        }
+                    }
+                    if i == j {
+                        return Err(self.error(&key, format!("agent {i} cannot hear itself")));
+                    }
+                    pairs.push((i as usize - 1, j as usize - 1));
+                }
+                let topology = Topology::from_edges(agent_count, &pairs);
+                if let Some(cooperative) = raw.cooperative_leader {
+                    if cooperative != topology.leader_is_cooperative() {
+                        return Err(self.error(
+                            &[Key("topology"), Key("cooperative_leader")],
+                            format!(
+                                "is {cooperative}, but the edges give the leader {} incoming \
+                                 edges; with `edges` the list alone decides",
+                                if cooperative { "no" } else { "some" }
+                            ),
+                        ));
+                    }
+                }
+                Ok(topology)
+            }
+        }
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn gains(
+        &self,
+        raw: &RawGains,
+        model: &ChannelModel,
+        min_re: f64,
+    ) -> Result<([f64; 2], f64, Option<Vec<Complex<f64>>>), ScenarioError> {
+        use Seg::Key;
+        match (&raw.poles, raw.k, raw.f) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => Err(self.error(
+                &[Key("gains"), Key("poles")],
+                "give either `poles` or `k` and `f`, not both",
+            )),
+            (Some(poles), None, None) => {
+                let poles: Vec<Complex<f64>> = poles
+                    .iter()
+                    .map(|[re, im]| Complex::new(*re, *im))
+                    .collect();
+                let (k, f) = design::place_poles(model, min_re, &poles)
+                    .map_err(|e| self.error(&[Key("gains"), Key("poles")], e.to_string()))?;
+                Ok(([k[0], k[1]], f, Some(poles)))
+            }
+            (None, Some(k), Some(f)) => {
+                let k = self.finite(&[Key("gains"), Key("k")], k)?;
+                let [f] = self.finite(&[Key("gains"), Key("f")], [f])?;
+                Ok((k, f, None))
+            }
+            (None, _, _) => Err(self.error(
+                &[Key("gains")],
+                "needs `k` and `f` (and optionally `g`), or `poles` to design them from",
+            )),
+        }
+    }
+
+    fn li2013(
+        &self,
+        raw: &RawLi2013,
+        model: &ChannelModel,
+        topology: &Topology,
+    ) -> Result<Li2013Design, ScenarioError> {
+        use Seg::Key;
+        let followers_min_re = design::follower_block_min_re(topology).unwrap_or(1.0);
+        if followers_min_re <= 0.0 {
+            return Err(self.error(
+                &[Key("topology")],
+                "the followers' block of H is singular: Li et al. 2013 needs every follower \
+                 reached from the leader",
+            ));
+        }
+        let min_coupling = 1.0 / followers_min_re;
+        let k = match raw.k {
+            Some(k) => self.finite(&[Key("li2013"), Key("k")], k)?,
+            None => {
+                let k = design::li2013_feedback(model);
+                [k[0], k[1]]
+            }
+        };
+        let coupling = match raw.coupling {
+            Some(c) => self.positive(&[Key("li2013"), Key("coupling")], c)?,
+            None => min_coupling,
+        };
+        let rho = self.positive(&[Key("li2013"), Key("rho")], raw.rho.unwrap_or(1.0))?;
+        let kappa = self.positive(&[Key("li2013"), Key("kappa")], raw.kappa.unwrap_or(0.1))?;
+        Ok(Li2013Design {
+            gains: Li2013Gains {
+                k: RowVector2::new(k[0], k[1]),
+                coupling,
+                rho,
+                kappa,
+            },
+            min_coupling,
+        })
+    }
+
+    fn signals(
+        &self,
+        channel: &'static str,
+        signals: Vec<Signal>,
+    ) -> Result<Vec<Signal>, ScenarioError> {
+        use Seg::{Index, Key};
+        for (i, signal) in signals.iter().enumerate() {
+            let key = [Key("reference"), Key(channel), Index(i)];
+            if !signal.start_s().is_finite() || signal.start_s() < 0.0 {
+                return Err(self.error(&key, "start_s must be a finite time >= 0"));
+            }
+            if let Signal::Points { points, .. } = signal {
+                if points.is_empty() {
+                    return Err(
+                        self.error(&key, "`points` needs at least one [time_s, value] pair")
+                    );
+                }
+                if points.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(self.error(&key, "`points` must be finite"));
+                }
+                if let Some(w) = points.windows(2).find(|w| w[1][0] <= w[0][0]) {
+                    return Err(self.error(
+                        &key,
+                        format!(
+                            "point times must increase strictly ({} then {})",
+                            w[0][0], w[1][0]
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(signals)
+    }
+}
+
+fn key_text(key: &[Seg]) -> String {
+    let mut text = String::new();
+    for seg in key {
+        match seg {
+            Seg::Key(name) => {
+                if !text.is_empty() {
+                    text.push('.');
+                }
+                text.push_str(name);
+            }
+            Seg::Index(i) => text.push_str(&format!("[{i}]")),
+        }
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+duration_s = 1.0
+[topology]
+preset = "path"
+[gains]
+k = [2.0, 2.0]
+f = 0.01
+[[agents]]
+id = 1
+[[agents]]
+id = 2
+position_m = [1.0, 0.0, 0.0]
+"#;
+
+    fn load(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_toml(Path::new("test.toml"), text)
+    }
+
+    #[test]
+    fn minimal_scenario_loads_with_defaults() {
+        let s = load(MINIMAL).expect("valid");
+        assert_eq!(s.agent_count(), 2);
+        assert_eq!(s.tick_count(), 1000);
+        assert_eq!(s.record_every_ticks(), 100);
+        assert_eq!(s.gains.g, 2.0);
+        assert_eq!(s.name, "test");
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_line() {
+        let text = MINIMAL.replace("duration_s = 1.0", "duration_s = 1.0\ndurration = 2");
+        let err = load(&text).expect_err("unknown key").to_string();
+        assert!(err.contains("test.toml"), "{err}");
+        assert!(err.contains("durration"), "{err}");
+        assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn syntax_error_names_line() {
+        let text = MINIMAL.replace("preset = \"path\"", "preset = \"path");
+        let err = load(&text).expect_err("syntax").to_string();
+        assert!(err.contains("line 4"), "{err}");
+    }
+
+    #[test]
+    fn negative_mass_names_key_and_line() {
+        let text = format!("{MINIMAL}\n[vehicle]\nmass_kg = -1.0\n");
+        let err = load(&text).expect_err("negative mass").to_string();
+        assert!(err.starts_with("test.toml:15: `vehicle.mass_kg`"), "{err}");
+    }
+
+    #[test]
+    fn bad_agent_id_is_located() {
+        let text = MINIMAL.replace("id = 2", "id = 7");
+        let err = load(&text).expect_err("bad id").to_string();
+        assert!(
+            err.contains("`agents[1].id`") && err.contains(":11:"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn graph_without_spanning_tree_is_refused() {
+        let text = MINIMAL.replace("preset = \"path\"", "edges = [[1, 2]]");
+        let err = load(&text).expect_err("agent 2 hears nobody").to_string();
+        assert!(
+            err.contains("`topology`") && err.contains("agent(s) 2"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn unstable_gains_are_refused() {
+        let text = MINIMAL.replace("k = [2.0, 2.0]", "k = [2.0, -2.0]");
+        let err = load(&text).expect_err("unstable").to_string();
+        assert!(
+            err.contains("`gains`") && err.contains("Proposition 1"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let text = MINIMAL.replace("duration_s = 1.0", "duration_s = \"long\"");
+        let err = load(&text).expect_err("wrong type").to_string();
+        assert!(
+            err.contains("duration_s") && err.contains("line 2"),
+            "{err}"
+        );
+    }
+}

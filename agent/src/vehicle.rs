@@ -1,0 +1,184 @@
+//! One agent, one tick: the single function both the in-process simulator and the agent
+//! process call (read inputs, control, plant).
+
+use nalgebra::Vector2;
+
+use crate::channel::{ChannelState, ConsensusLaw, Li2013Gains};
+use crate::linearization::feedback_linearize;
+use crate::plant::{hold_blocked, idx, rk4_step, Actuation, PlantState, VehicleParams};
+
+/// Number of controlled channels: altitude, roll, pitch, yaw.
+pub const CHANNELS: usize = 4;
+/// Channel names as used in files.
+pub const CHANNEL_NAMES: [&str; CHANNELS] = ["z", "phi", "theta", "psi"];
+
+/// Plant state indices of each channel's (value, rate).
+const CHANNEL_STATE_IDX: [(usize, usize); CHANNELS] = [
+    (idx::Z, idx::VZ),
+    (idx::PHI, idx::PHI_RATE),
+    (idx::THETA, idx::THETA_RATE),
+    (idx::PSI, idx::PSI_RATE),
+];
+
+/// The channel state x_i = [value, rate] of channel `channel` (eq. 29-32).
+pub fn channel_state(plant: &PlantState, channel: usize) -> ChannelState<2> {
+    let (value, rate) = CHANNEL_STATE_IDX[channel];
+    Vector2::new(plant.values[value], plant.values[rate])
+}
+
+/// Which law an agent flies with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AgentLaw {
+    /// The paper's consensus tracking with a cooperative leader (eq. 20-21), per channel.
+    Consensus([ConsensusLaw<2>; CHANNELS]),
+    /// A follower under the Li et al. 2013 benchmark law, per channel.
+    Li2013([Li2013Gains<2>; CHANNELS]),
+}
+
+/// Everything fixed about one agent during a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentConfig {
+    pub vehicle: VehicleParams,
+    pub law: AgentLaw,
+    /// Whether the reference reaches this agent (q_i = 1 in eq. 19).
+    pub is_leader: bool,
+    pub dt_s: f64,
+}
+
+/// What changes from tick to tick: the plant and the controller's integral states xi.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AgentState {
+    pub plant: PlantState,
+    /// xi_i of eq. 21, per channel.
+    pub integral: [f64; CHANNELS],
+}
+
+/// What one tick computed, for metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickReport {
+    /// v of eq. 12-15 per channel.
+    pub virtual_input: [f64; CHANNELS],
+    pub actuation: Actuation,
+    pub thrust_saturated: bool,
+}
+
+/// Advance one agent by one tick of `config.dt_s`.
+///
+/// `neighbours` are the latest states of the agents this agent hears over links that are up
+/// (a_ij = 1); `reference` is r(t) per channel at this tick (used only by the leader);
+/// `blocked` applies the virtual obstacle. The control is computed from the states at the
+/// start of the tick and held over it (RK4 for the plant, forward Euler for xi).
+pub fn step_agent<'a>(
+    config: &AgentConfig,
+    state: &mut AgentState,
+    neighbours: impl IntoIterator<Item = &'a PlantState>,
+    reference: &[f64; CHANNELS],
+    blocked: bool,
+) -> TickReport {
+    let own: [ChannelState<2>; CHANNELS] = std::array::from_fn(|c| channel_state(&state.plant, c));
+    let mut disagreement = [ChannelState::<2>::zeros(); CHANNELS];
+    for neighbour in neighbours {
+        for (c, sum) in disagreement.iter_mut().enumerate() {
+            *sum += own[c] - channel_state(neighbour, c);
+        }
+    }
+
+    let mut virtual_input = [0.0; CHANNELS];
+    let mut integral_rate = [0.0; CHANNELS];
+    for c in 0..CHANNELS {
+        let leader_reference = config.is_leader.then_some(reference[c]);
+        match &config.law {
+            AgentLaw::Consensus(laws) => {
+                let law = &laws[c];
+                virtual_input[c] = law.input(
+                    &own[c],
+                    &disagreement[c],
+                    state.integral[c],
+                    leader_reference,
+                );
+                integral_rate[c] = law.integral_rate(&own[c], &disagreement[c], leader_reference);
+            }
+            AgentLaw::Li2013(gains) => virtual_input[c] = gains[c].input(&disagreement[c]),
+        }
+    }
+
+    let linearized = feedback_linearize(&config.vehicle, &state.plant, &virtual_input);
+    state.plant = if blocked {
+        hold_blocked(&state.plant)
+    } else {
+        rk4_step(
+            &config.vehicle,
+            &state.plant,
+            &linearized.actuation,
+            config.dt_s,
+        )
+    };
+    for (xi, rate) in state.integral.iter_mut().zip(integral_rate) {
+        *xi += config.dt_s * rate;
+    }
+
+    TickReport {
+        virtual_input,
+        actuation: linearized.actuation,
+        thrust_saturated: linearized.thrust_saturated,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::channel::ConsensusGains;
+    use nalgebra::RowVector2;
+
+    fn paper_config(is_leader: bool) -> AgentConfig {
+        let law = ConsensusLaw {
+            gains: ConsensusGains {
+                k: RowVector2::new(2.0, 2.0),
+                f: 0.01,
+                g: 2.0,
+            },
+            c: RowVector2::new(1.0, 0.0),
+        };
+        AgentConfig {
+            vehicle: VehicleParams::default(),
+            law: AgentLaw::Consensus([law; CHANNELS]),
+            is_leader,
+            dt_s: 0.001,
+        }
+    }
+
+    #[test]
+    fn lone_leader_settles_on_a_step_reference() {
+        let config = paper_config(true);
+        let mut state = AgentState::default();
+        for _ in 0..200_000 {
+            step_agent(&config, &mut state, [], &[1.0, 0.1, -0.1, 0.2], false);
+        }
+        let s = &state.plant.values;
+        assert!((s[idx::Z] - 1.0).abs() < 0.05, "z = {}", s[idx::Z]);
+        assert!((s[idx::PSI] - 0.2).abs() < 0.01, "psi = {}", s[idx::PSI]);
+    }
+
+    #[test]
+    fn follower_moves_toward_its_neighbour() {
+        let config = paper_config(false);
+        let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0; 3], [0.0; 3], [0.0; 3]);
+        let mut state = AgentState::default();
+        let report = step_agent(&config, &mut state, [&neighbour], &[0.0; 4], false);
+        assert!(report.virtual_input[0] > 0.0);
+        assert!(state.plant.values[idx::VZ] > 0.0);
+        assert!(state.integral[0] > 0.0);
+    }
+
+    #[test]
+    fn blocked_agent_does_not_move() {
+        let config = paper_config(true);
+        let mut state = AgentState {
+            plant: PlantState::new([0.0, 0.0, 5.0], [0.0, 0.0, 1.0], [0.0; 3], [0.0; 3]),
+            integral: [0.0; 4],
+        };
+        step_agent(&config, &mut state, [], &[10.0, 0.0, 0.0, 0.0], true);
+        assert_eq!(state.plant.values[idx::Z], 5.0);
+        assert_eq!(state.plant.values[idx::VZ], 0.0);
+    }
+}
