@@ -244,6 +244,23 @@ impl Scenario {
         checker.resolve(raw)
     }
 
+    /// The same scenario with its consensus gains placed from `poles` (eq. 28) at min
+    /// Re(lambda(H)); G follows K_1 as in the paper.
+    pub fn with_poles(&self, poles: &[Complex<f64>]) -> Result<Scenario, design::DesignError> {
+        let model = ChannelModel::double_integrator();
+        let (k, f) = design::place_poles(&model, self.design.min_re_eigenvalue, poles)?;
+        let design = design::analyse(&self.topology, &model, &k, f)?;
+        let mut scenario = self.clone();
+        scenario.gains = ConsensusGains {
+            k: RowVector2::new(k[0], k[1]),
+            f,
+            g: k[0],
+        };
+        scenario.design = design;
+        scenario.design_poles = Some(poles.to_vec());
+        Ok(scenario)
+    }
+
     pub fn agent_count(&self) -> usize {
         self.initial_states.len()
     }

@@ -62,6 +62,22 @@ pub struct TickReport {
     pub thrust_saturated: bool,
 }
 
+/// Running totals an agent keeps for its metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickTotals {
+    /// Integral of the squared virtual inputs, sum over channels of v^2 dt.
+    pub control_effort: f64,
+    /// Ticks on which the thrust law was saturated near the singular attitude.
+    pub thrust_saturations: u64,
+}
+
+impl TickTotals {
+    pub fn add(&mut self, report: &TickReport, dt_s: f64) {
+        self.control_effort += dt_s * report.virtual_input.iter().map(|v| v * v).sum::<f64>();
+        self.thrust_saturations += u64::from(report.thrust_saturated);
+    }
+}
+
 /// Advance one agent by one tick of `config.dt_s`.
 ///
 /// `neighbours` are the latest states of the agents this agent hears over links that are up

@@ -1,1 +1,7 @@
+//! The coordinator: fleet simulation, range emulation, run records, plots and design reports.
 
+pub mod links;
+pub mod output;
+pub mod plots;
+pub mod report;
+pub mod simulate;

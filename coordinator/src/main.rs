@@ -1,1 +1,196 @@
-fn main() {}
+//! `coordinator`: design, simulate and run fleets of quadrotors under consensus tracking.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use agent::scenario::Scenario;
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use nalgebra::Complex;
+
+/// Distributed consensus tracking of quadrotor fleets (Lazim et al., 2020).
+#[derive(Parser)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print H = L + Q, its eigenvalues, the gains and every closed-loop pole (Proposition 1).
+    ///
+    /// Example: coordinator design scenarios/paper-case2-cooperative.toml --poles=-0.0785+0.3938i,-0.0785-0.3938i,-0.005
+    Design {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Design K and F from these poles at min Re(lambda(H)) instead of the scenario's
+        /// gains: comma-separated, e.g. "-0.0785+0.3938i,-0.0785-0.3938i,-0.005".
+        #[arg(long, allow_hyphen_values = true)]
+        poles: Option<String>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the whole fleet in this process, deterministically, and write its records.
+    ///
+    /// Example: coordinator simulate scenarios/paper-case2-cooperative.toml --out runs/case2b
+    Simulate {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Directory for trajectory.csv, links.csv, summary.json and the plots.
+        #[arg(long)]
+        out: PathBuf,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+        /// Print only errors.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match execute(cli) {
+        Ok(code) => code,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn execute(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Design {
+            scenario,
+            poles,
+            json,
+        } => {
+            let mut scenario = Scenario::load(&scenario)?;
+            if let Some(poles) = poles {
+                let poles = parse_poles(&poles)?;
+                scenario = scenario
+                    .with_poles(&poles)
+                    .with_context(|| format!("--poles {}", format_poles(&poles)))?;
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&coordinator::report::design_json(&scenario))?
+                );
+            } else {
+                print!("{}", coordinator::report::design_text(&scenario));
+            }
+        }
+        Command::Simulate {
+            scenario,
+            out,
+            no_plots,
+            quiet,
+        } => {
+            let scenario = Scenario::load(&scenario)?;
+            let started = std::time::Instant::now();
+            let summary = coordinator::simulate::simulate(&scenario, &out, |_| {})
+                .with_context(|| format!("writing the run into {}", out.display()))?;
+            let elapsed = started.elapsed().as_secs_f64();
+            if !quiet {
+                println!(
+                    "simulated {} s of {} ({} agents) in {:.3} s ({:.0}x real time)",
+                    scenario.duration_s,
+                    scenario.name,
+                    scenario.agent_count(),
+                    elapsed,
+                    scenario.duration_s / elapsed.max(1e-9)
+                );
+                print_summary_line(&summary);
+            }
+            finish_plots(&out, &scenario, no_plots, quiet);
+            if !quiet {
+                println!("records in {}", out.display());
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary_line(summary: &coordinator::output::Summary) {
+    match summary.first_link_loss_s {
+        Some(t) => println!(
+            "first link loss at t = {t} s; links lost: {}",
+            summary
+                .links_lost
+                .iter()
+                .map(|[a, b]| format!("{a}-{b}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => println!("no link was lost"),
+    }
+    for agent in &summary.agents {
+        println!(
+            "  agent {}: final tracking error {:.4} m, rms {:.4} m",
+            agent.id, agent.final_tracking_error_m, agent.rms_tracking_error_m
+        );
+    }
+}
+
+/// Plots are drawn after the records are safe on disk; failing to draw them is reported but
+/// does not fail the run.
+fn finish_plots(out: &Path, scenario: &Scenario, no_plots: bool, quiet: bool) {
+    if no_plots {
+        return;
+    }
+    match coordinator::plots::draw_run_plots(out, scenario) {
+        Ok(files) if !quiet => println!("plots: {}", files.len()),
+        Ok(_) => {}
+        Err(e) => eprintln!("warning: plots not drawn: {e}"),
+    }
+}
+
+/// "-0.0785+0.3938i,-0.0785-0.3938i,-0.005" → poles.
+fn parse_poles(text: &str) -> Result<Vec<Complex<f64>>> {
+    text.split(',').map(|p| parse_complex(p.trim())).collect()
+}
+
+fn parse_complex(text: &str) -> Result<Complex<f64>> {
+    let bad = || anyhow::anyhow!("--poles: cannot read `{text}` as a number like -0.0785+0.3938i");
+    let Some(body) = text.strip_suffix('i') else {
+        return text
+            .parse::<f64>()
+            .map(|re| Complex::new(re, 0.0))
+            .map_err(|_| bad());
+    };
+    // The sign that starts the imaginary part is the last + or - not at the start or after e.
+    let bytes = body.as_bytes();
+    let split = (1..bytes.len())
+        .rev()
+        .find(|&i| (bytes[i] == b'+' || bytes[i] == b'-') && !matches!(bytes[i - 1], b'e' | b'E'));
+    match split {
+        Some(i) => {
+            let re = body[..i].parse::<f64>().map_err(|_| bad())?;
+            let im_text = &body[i..];
+            let im = match im_text {
+                "+" => 1.0,
+                "-" => -1.0,
+                t => t.parse::<f64>().map_err(|_| bad())?,
+            };
+            Ok(Complex::new(re, im))
+        }
+        None => {
+            if body.is_empty() {
+                bail!(bad());
+            }
+            Ok(Complex::new(0.0, body.parse::<f64>().map_err(|_| bad())?))
+        }
+    }
+}
+
+fn format_poles(poles: &[Complex<f64>]) -> String {
+    poles
+        .iter()
+        .map(agent::design::complex_text)
+        .collect::<Vec<_>>()
+        .join(", ")
+}

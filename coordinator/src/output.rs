@@ -1,0 +1,290 @@
+//! The files of a run: `trajectory.csv`, `links.csv` and `summary.json`, written the same way
+//! by `simulate` and `run`. Rows are streamed and flushed as they come, so that a run cut
+//! short still leaves its records on disk.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use agent::plant::idx;
+use agent::scenario::Scenario;
+use agent::vehicle::{AgentState, TickTotals};
+use serde::Serialize;
+
+use crate::links::LinkEvent;
+
+/// Why a run's files could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: cannot encode the summary: {source}", path.display())]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+}
+
+pub const TRAJECTORY_FILE: &str = "trajectory.csv";
+pub const LINKS_FILE: &str = "links.csv";
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// Header of `trajectory.csv`.
+pub const TRAJECTORY_HEADER: &str = "t_s,agent,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,phi_rad,theta_rad,psi_rad,\
+phi_rate_rad_s,theta_rate_rad_s,psi_rate_rad_s,xi_z,xi_phi,xi_theta,xi_psi,control_effort,thrust_saturations";
+
+/// One agent's state at one record tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordRow {
+    pub tick: u64,
+    /// Agent index (0-based; written 1-based).
+    pub agent: usize,
+    pub state: AgentState,
+    pub totals: TickTotals,
+}
+
+/// Per-agent figures of `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct AgentSummary {
+    pub id: usize,
+    /// |z_i - r_z| at the last record.
+    pub final_tracking_error_m: f64,
+    /// RMS of z_i - r_z over the record ticks.
+    pub rms_tracking_error_m: f64,
+    /// |angle - reference| of roll, pitch and yaw at the last record.
+    pub final_attitude_error_rad: [f64; 3],
+    /// Integral of the squared virtual inputs.
+    pub control_effort: f64,
+    pub thrust_saturations: u64,
+    /// Closest approach to any other agent over the record ticks.
+    pub min_distance_to_others_m: Option<f64>,
+    pub final_position_m: [f64; 3],
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub source: String,
+    pub controller: String,
+    pub agent_count: usize,
+    pub duration_s: f64,
+    pub loop_rate_hz: f64,
+    pub record_rate_hz: f64,
+    pub comm_range_m: Option<f64>,
+    pub record_ticks: u64,
+    pub first_link_loss_s: Option<f64>,
+    /// Pairs [a, b], a < b, numbered from 1, that were lost at least once.
+    pub links_lost: Vec<[usize; 2]>,
+    pub link_events: usize,
+    /// Over the record ticks, the closest two agents came (3D).
+    pub min_pairwise_distance_m: Option<f64>,
+    /// Spread of the altitudes (max - min) at the last record, and its largest value.
+    pub final_consensus_disagreement_m: f64,
+    pub max_consensus_disagreement_m: f64,
+    pub agents: Vec<AgentSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<serde_json::Value>,
+}
+
+/// Streams a run's records to its directory and keeps the running figures of its summary.
+pub struct RunWriter {
+    dir: PathBuf,
+    scenario: Scenario,
+    trajectory: BufWriter<File>,
+    links: BufWriter<File>,
+    record_ticks: u64,
+    squared_error_sum: Vec<f64>,
+    last_rows: Vec<RecordRow>,
+    min_distance: Vec<Option<f64>>,
+    max_disagreement_m: f64,
+    link_events: Vec<LinkEvent>,
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl RunWriter {
+    /// Create `dir` (and parents) and open the record files.
+    pub fn create(dir: &Path, scenario: &Scenario) -> Result<Self, OutputError> {
+        std::fs::create_dir_all(dir).map_err(io_error(dir))?;
+        let open = |name: &str, header: &str| -> Result<BufWriter<File>, OutputError> {
+            let path = dir.join(name);
+            let mut file = BufWriter::new(File::create(&path).map_err(io_error(&path))?);
+            writeln!(file, "{header}").map_err(io_error(&path))?;
+            Ok(file)
+        };
+        let n = scenario.agent_count();
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            scenario: scenario.clone(),
+            trajectory: open(TRAJECTORY_FILE, TRAJECTORY_HEADER)?,
+            links: open(LINKS_FILE, "t_s,agent_a,agent_b,event")?,
+            record_ticks: 0,
+            squared_error_sum: vec![0.0; n],
+            last_rows: Vec::with_capacity(n),
+            min_distance: vec![None; n],
+            max_disagreement_m: 0.0,
+            link_events: Vec::new(),
+        })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Write one record tick: every agent's row, in agent order.
+    pub fn record_tick(&mut self, rows: &[RecordRow]) -> Result<(), OutputError> {
+        let path = self.dir.join(TRAJECTORY_FILE);
+        let Some(first) = rows.first() else {
+            return Ok(());
+        };
+        let t_s = self.scenario.tick_time_s(first.tick);
+        let reference = self.scenario.references.sample(t_s);
+        for row in rows {
+            let s = &row.state.plant.values;
+            let mut line = format!("{t_s},{}", row.agent + 1);
+            for v in s.iter().chain(&row.state.integral) {
+                line.push(',');
+                line.push_str(&v.to_string());
+            }
+            line.push_str(&format!(
+                ",{},{}",
+                row.totals.control_effort, row.totals.thrust_saturations
+            ));
+            writeln!(self.trajectory, "{line}").map_err(io_error(&path))?;
+            self.squared_error_sum[row.agent] += (s[idx::Z] - reference[0]).powi(2);
+        }
+        for (i, a) in rows.iter().enumerate() {
+            for b in &rows[i + 1..] {
+                let d = a.state.plant.distance_m(&b.state.plant);
+                for agent in [a.agent, b.agent] {
+                    let slot = &mut self.min_distance[agent];
+                    *slot = Some(slot.map_or(d, |m: f64| m.min(d)));
+                }
+            }
+        }
+        self.max_disagreement_m = self.max_disagreement_m.max(altitude_spread(rows));
+        self.record_ticks += 1;
+        self.last_rows.clear();
+        self.last_rows.extend_from_slice(rows);
+        Ok(())
+    }
+
+    pub fn link_event(&mut self, event: LinkEvent) -> Result<(), OutputError> {
+        let path = self.dir.join(LINKS_FILE);
+        writeln!(
+            self.links,
+            "{},{},{},{}",
+            self.scenario.tick_time_s(event.tick),
+            event.agent_a + 1,
+            event.agent_b + 1,
+            if event.lost { "lost" } else { "restored" }
+        )
+        .map_err(io_error(&path))?;
+        self.link_events.push(event);
+        Ok(())
+    }
+
+    /// Push what is buffered to disk.
+    pub fn flush(&mut self) -> Result<(), OutputError> {
+        let trajectory = self.dir.join(TRAJECTORY_FILE);
+        self.trajectory.flush().map_err(io_error(&trajectory))?;
+        let links = self.dir.join(LINKS_FILE);
+        self.links.flush().map_err(io_error(&links))
+    }
+
+    /// Flush the records and write `summary.json`, with `timing` if the run measured any.
+    pub fn finish(mut self, timing: Option<serde_json::Value>) -> Result<Summary, OutputError> {
+        self.flush()?;
+        let summary = self.summary(timing);
+        let path = self.dir.join(SUMMARY_FILE);
+        let text = serde_json::to_string_pretty(&summary).map_err(|source| OutputError::Json {
+            path: path.clone(),
+            source,
+        })?;
+        std::fs::write(&path, text + "\n").map_err(io_error(&path))?;
+        Ok(summary)
+    }
+
+    fn summary(&self, timing: Option<serde_json::Value>) -> Summary {
+        let scenario = &self.scenario;
+        let final_t_s = self
+            .last_rows
+            .first()
+            .map_or(0.0, |r| scenario.tick_time_s(r.tick));
+        let reference = scenario.references.sample(final_t_s);
+        let agents = self
+            .last_rows
+            .iter()
+            .map(|row| {
+                let s = &row.state.plant.values;
+                AgentSummary {
+                    id: row.agent + 1,
+                    final_tracking_error_m: (s[idx::Z] - reference[0]).abs(),
+                    rms_tracking_error_m: (self.squared_error_sum[row.agent]
+                        / self.record_ticks.max(1) as f64)
+                        .sqrt(),
+                    final_attitude_error_rad: [
+                        (s[idx::PHI] - reference[1]).abs(),
+                        (s[idx::THETA] - reference[2]).abs(),
+                        (s[idx::PSI] - reference[3]).abs(),
+                    ],
+                    control_effort: row.totals.control_effort,
+                    thrust_saturations: row.totals.thrust_saturations,
+                    min_distance_to_others_m: self.min_distance[row.agent],
+                    final_position_m: row.state.plant.position_m(),
+                }
+            })
+            .collect();
+        let mut links_lost: Vec<[usize; 2]> = Vec::new();
+        for event in self.link_events.iter().filter(|e| e.lost) {
+            let pair = [event.agent_a + 1, event.agent_b + 1];
+            if !links_lost.contains(&pair) {
+                links_lost.push(pair);
+            }
+        }
+        links_lost.sort_unstable();
+        Summary {
+            scenario: scenario.name.clone(),
+            source: scenario.source.display().to_string(),
+            controller: format!("{:?}", scenario.controller).to_lowercase(),
+            agent_count: scenario.agent_count(),
+            duration_s: scenario.duration_s,
+            loop_rate_hz: scenario.loop_rate_hz,
+            record_rate_hz: scenario.record_rate_hz,
+            comm_range_m: scenario.comm_range_m,
+            record_ticks: self.record_ticks,
+            first_link_loss_s: self
+                .link_events
+                .iter()
+                .find(|e| e.lost)
+                .map(|e| scenario.tick_time_s(e.tick)),
+            links_lost,
+            link_events: self.link_events.len(),
+            min_pairwise_distance_m: self.min_distance.iter().flatten().copied().reduce(f64::min),
+            final_consensus_disagreement_m: altitude_spread(&self.last_rows),
+            max_consensus_disagreement_m: self.max_disagreement_m,
+            agents,
+            timing,
+        }
+    }
+}
+
+fn altitude_spread(rows: &[RecordRow]) -> f64 {
+    let altitudes = rows.iter().map(|r| r.state.plant.values[idx::Z]);
+    let max = altitudes.clone().fold(f64::NEG_INFINITY, f64::max);
+    let min = altitudes.fold(f64::INFINITY, f64::min);
+    if rows.is_empty() {
+        0.0
+    } else {
+        max - min
+    }
+}

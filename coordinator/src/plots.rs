@@ -1,0 +1,342 @@
+//! PNG plots of a run, drawn from its `trajectory.csv` and `links.csv`: each channel against
+//! time with the reference (the paper's Figures 5-8), and altitude snapshots with the lost
+//! links marked (Figures 9-10).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use agent::scenario::Scenario;
+use plotters::prelude::*;
+
+use crate::output::{LINKS_FILE, TRAJECTORY_FILE};
+
+/// Why the plots of a run could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("{}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}:{line}: {message}", path.display())]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("no TrueType font found (looked for {0}); install fonts-dejavu-core")]
+    NoFont(String),
+    #[error("drawing {}: {message}", path.display())]
+    Draw { path: PathBuf, message: String },
+}
+
+const FONT_CANDIDATES: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+fn register_font() -> Result<(), PlotError> {
+    static FONT: OnceLock<bool> = OnceLock::new();
+    let found = *FONT.get_or_init(|| {
+        for candidate in FONT_CANDIDATES {
+            if let Ok(bytes) = std::fs::read(candidate) {
+                // plotters keeps fonts for the life of the process.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    });
+    if found {
+        Ok(())
+    } else {
+        Err(PlotError::NoFont(FONT_CANDIDATES.join(", ")))
+    }
+}
+
+/// The columns of `trajectory.csv` the plots use.
+struct Series {
+    /// Per agent: (t_s, [z, phi, theta, psi]).
+    agents: Vec<Vec<(f64, [f64; 4])>>,
+}
+
+fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| PlotError::Parse {
+                path: path.to_path_buf(),
+                line: 1,
+                message: format!("no column `{name}`"),
+            })
+    };
+    let cols = [
+        column("t_s")?,
+        column("agent")?,
+        column("z_m")?,
+        column("phi_rad")?,
+        column("theta_rad")?,
+        column("psi_rad")?,
+    ];
+    let mut agents: Vec<Vec<(f64, [f64; 4])>> = Vec::new();
+    for (number, line) in lines.enumerate() {
+        let fields: Vec<&str> = line.split(',').collect();
+        let value = |c: usize| -> Result<f64, PlotError> {
+            fields
+                .get(c)
+                .and_then(|f| f.parse::<f64>().ok())
+                .ok_or_else(|| PlotError::Parse {
+                    path: path.to_path_buf(),
+                    line: number + 2,
+                    message: format!("bad value in column {}", c + 1),
+                })
+        };
+        let agent = value(cols[1])? as usize;
+        if agent == 0 {
+            continue;
+        }
+        if agents.len() < agent {
+            agents.resize(agent, Vec::new());
+        }
+        agents[agent - 1].push((
+            value(cols[0])?,
+            [
+                value(cols[2])?,
+                value(cols[3])?,
+                value(cols[4])?,
+                value(cols[5])?,
+            ],
+        ));
+    }
+    Ok(Series { agents })
+}
+
+/// (t_s, a, b, lost) from `links.csv`.
+fn read_links(path: &Path) -> Result<Vec<(f64, usize, usize, bool)>, PlotError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut events = Vec::new();
+    for (number, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let parsed = (|| {
+            Some((
+                f.first()?.parse().ok()?,
+                f.get(1)?.parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                *f.get(3)? == "lost",
+            ))
+        })();
+        events.push(parsed.ok_or_else(|| PlotError::Parse {
+            path: path.to_path_buf(),
+            line: number + 1,
+            message: "expected t_s,agent_a,agent_b,event".to_string(),
+        })?);
+    }
+    Ok(events)
+}
+
+fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+    move |message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+const CHANNEL_PLOTS: [(&str, &str, &str); 4] = [
+    ("altitude.png", "Altitude p_z", "z (m)"),
+    ("roll.png", "Roll phi", "phi (rad)"),
+    ("pitch.png", "Pitch theta", "theta (rad)"),
+    ("yaw.png", "Yaw psi", "psi (rad)"),
+];
+
+/// Draw every plot of the run in `dir`; returns the files written.
+pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<Vec<PathBuf>, PlotError> {
+    register_font()?;
+    let series = read_trajectory(&dir.join(TRAJECTORY_FILE))?;
+    let links = read_links(&dir.join(LINKS_FILE))?;
+    let mut written = Vec::new();
+    for (channel, (file, title, unit)) in CHANNEL_PLOTS.iter().enumerate() {
+        let path = dir.join(file);
+        draw_channel(&path, scenario, &series, channel, title, unit).map_err(draw_error(&path))?;
+        written.push(path);
+    }
+    let path = dir.join("altitude_snapshots.png");
+    draw_snapshots(&path, scenario, &series, &links).map_err(draw_error(&path))?;
+    written.push(path);
+    Ok(written)
+}
+
+fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+fn draw_channel(
+    path: &Path,
+    scenario: &Scenario,
+    series: &Series,
+    channel: usize,
+    title: &str,
+    unit: &str,
+) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let samples = series.agents.iter().flatten();
+    let t_end = samples
+        .clone()
+        .map(|(t, _)| *t)
+        .fold(0.0, f64::max)
+        .max(1e-6);
+    let reference: Vec<(f64, f64)> = series
+        .agents
+        .first()
+        .map(|a| {
+            a.iter()
+                .map(|(t, _)| (*t, scenario.references.sample(*t)[channel]))
+                .collect()
+        })
+        .unwrap_or_default();
+    let (lo, hi) = range_of(
+        samples
+            .map(|(_, v)| v[channel])
+            .chain(reference.iter().map(|r| r.1)),
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{title}: {}", scenario.name), ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(unit)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (agent, points) in series.agents.iter().enumerate() {
+        let color = Palette99::pick(agent).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(|(t, v)| (*t, v[channel])),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(format!("agent {}", agent + 1))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
+        .map_err(|e| e.to_string())?
+        .label("reference r(t)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Altitude of every agent at nine evenly spaced times (the paper's t = 0, 20, ..., 160 s),
+/// lost links drawn in red.
+fn draw_snapshots(
+    path: &Path,
+    scenario: &Scenario,
+    series: &Series,
+    links: &[(f64, usize, usize, bool)],
+) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let n = series.agents.len();
+    let snapshot_count = 9;
+    let times: Vec<f64> = (0..snapshot_count)
+        .map(|k| scenario.duration_s * k as f64 / (snapshot_count - 1) as f64)
+        .collect();
+    let altitude_at = |agent: usize, t: f64| -> Option<f64> {
+        let points = &series.agents[agent];
+        points
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .map(|p| p.1[0])
+    };
+    let (lo, hi) = range_of(series.agents.iter().flatten().map(|(_, v)| v[0]));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Altitude snapshots, lost links in red: {}", scenario.name),
+            ("sans-serif", 24),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.5..(n as f64 + 0.5), lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("agent")
+        .y_desc("z (m)")
+        .x_labels(n.min(20))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (k, &t) in times.iter().enumerate() {
+        let color = Palette99::pick(k).to_rgba();
+        let points: Vec<(f64, f64)> = (0..n)
+            .filter_map(|a| altitude_at(a, t).map(|z| ((a + 1) as f64, z)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points.clone(), color.stroke_width(1)))
+            .map_err(|e| e.to_string())?
+            .label(format!("t = {t:.0} s"))
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
+            .map_err(|e| e.to_string())?;
+        // A link is down at t if its last event at or before t was a loss.
+        let mut down: Vec<(usize, usize)> = Vec::new();
+        for &(event_t, a, b, lost) in links.iter().filter(|e| e.0 <= t) {
+            down.retain(|&pair| pair != (a, b));
+            if lost {
+                down.push((a, b));
+            }
+            let _ = event_t;
+        }
+        for (a, b) in down {
+            if let (Some(za), Some(zb)) = (altitude_at(a - 1, t), altitude_at(b - 1, t)) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(a as f64, za), (b as f64, zb)],
+                        RED.stroke_width(4),
+                    )))
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}

@@ -1,0 +1,83 @@
+//! The whole fleet in one process, deterministically: every agent steps from the states of
+//! the same tick (the same schedule `run --mode lockstep` enforces across processes).
+
+use std::path::Path;
+
+use agent::scenario::Scenario;
+use agent::vehicle::{step_agent, AgentState, TickTotals};
+
+use crate::links::LinkTracker;
+use crate::output::{OutputError, RecordRow, RunWriter, Summary};
+
+/// Run `scenario` to its end, writing its records into `out_dir`. `on_progress` is called
+/// with the simulated time now and then.
+pub fn simulate(
+    scenario: &Scenario,
+    out_dir: &Path,
+    mut on_progress: impl FnMut(f64),
+) -> Result<Summary, OutputError> {
+    let n = scenario.agent_count();
+    let configs: Vec<_> = (0..n).map(|i| scenario.agent_config(i)).collect();
+    let mut states: Vec<AgentState> = scenario
+        .initial_states
+        .iter()
+        .map(|&plant| AgentState {
+            plant,
+            integral: [0.0; 4],
+        })
+        .collect();
+    let mut next_states = states.clone();
+    let mut totals = vec![TickTotals::default(); n];
+    let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
+    let mut writer = RunWriter::create(out_dir, scenario)?;
+    let mut rows = Vec::with_capacity(n);
+    let record_every = scenario.record_every_ticks();
+    let progress_every = (scenario.loop_rate_hz as u64).max(1);
+    let mut link_events = Vec::new();
+
+    let ticks = scenario.tick_count();
+    for tick in 0..=ticks {
+        links.update(tick, |i| states[i].plant, |e| link_events.push(e));
+        for event in link_events.drain(..) {
+            writer.link_event(event)?;
+        }
+        if tick % record_every == 0 {
+            rows.clear();
+            rows.extend((0..n).map(|agent| RecordRow {
+                tick,
+                agent,
+                state: states[agent],
+                totals: totals[agent],
+            }));
+            writer.record_tick(&rows)?;
+        }
+        if tick == ticks {
+            break;
+        }
+        let t_s = scenario.tick_time_s(tick);
+        if tick % progress_every == 0 {
+            on_progress(t_s);
+        }
+        let reference = scenario.references.sample(t_s);
+        for i in 0..n {
+            let neighbours = scenario
+                .topology
+                .hears(i)
+                .iter()
+                .filter(|&&j| links.is_up(i, j))
+                .map(|&j| &states[j].plant);
+            let mut state = states[i];
+            let report = step_agent(
+                &configs[i],
+                &mut state,
+                neighbours,
+                &reference,
+                scenario.is_blocked(i, t_s),
+            );
+            totals[i].add(&report, configs[i].dt_s);
+            next_states[i] = state;
+        }
+        std::mem::swap(&mut states, &mut next_states);
+    }
+    writer.finish(None)
+}

@@ -1,0 +1,127 @@
+//! The coordinator's command line on good and bad input.
+
+use std::process::{Command, Output};
+
+use quadfleet::paths;
+
+fn coordinator(args: &[&str]) -> Output {
+    Command::new(paths::binary("coordinator"))
+        .args(args)
+        .output()
+        .expect("run coordinator (build it first: cargo build --workspace)")
+}
+
+fn write_scenario(dir: &std::path::Path, text: &str) -> String {
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    path.display().to_string()
+}
+
+const GOOD: &str = "duration_s = 1.0\n[topology]\npreset = \"path\"\n[gains]\nk = [2.0, 2.0]\nf = 0.01\n[[agents]]\nid = 1\n[[agents]]\nid = 2\n";
+
+fn fails_with(text: &str, expected: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_scenario(dir.path(), text);
+    let out = coordinator(&["design", &path]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(stderr.contains("bad.toml"), "{stderr}");
+    for e in expected {
+        assert!(stderr.contains(e), "expected `{e}` in: {stderr}");
+    }
+}
+
+#[test]
+fn syntax_error_names_file_and_line() {
+    fails_with(&GOOD.replace("f = 0.01", "f = = 0.01"), &["line 6"]);
+}
+
+#[test]
+fn unknown_key_names_the_key() {
+    fails_with(
+        &GOOD.replace("f = 0.01", "f = 0.01\nfoo = 1"),
+        &["foo", "line 7"],
+    );
+}
+
+#[test]
+fn graph_without_spanning_tree_names_the_agents() {
+    fails_with(
+        &GOOD.replace("preset = \"path\"", "edges = [[1, 2]]"),
+        &["agent(s) 2", "spanning tree"],
+    );
+}
+
+#[test]
+fn unstable_gains_name_the_pole() {
+    fails_with(
+        &GOOD.replace("k = [2.0, 2.0]", "k = [-2.0, 2.0]"),
+        &["Proposition 1", "gains"],
+    );
+}
+
+#[test]
+fn design_json_matches_the_paper() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let out = coordinator(&["design", path.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let min_re = json["min_re_eigenvalue"].as_f64().unwrap();
+    assert!((min_re - 0.0810).abs() < 5e-5);
+    assert_eq!(json["modes"].as_array().unwrap().len(), 5);
+}
+
+#[test]
+fn design_from_poles_gives_the_paper_gains() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let out = coordinator(&[
+        "design",
+        path.to_str().unwrap(),
+        "--json",
+        "--poles=-0.0785+0.3938i,-0.0785-0.3938i,-0.005",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let k = json["gains"]["k"].as_array().unwrap();
+    assert!((k[0].as_f64().unwrap() - 2.0).abs() < 0.01);
+    assert!((json["gains"]["f"].as_f64().unwrap() - 0.01).abs() < 2e-4);
+}
+
+#[test]
+fn simulate_writes_records_summary_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let out = coordinator(&[
+        "simulate",
+        path.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["scenario"], "paper-case2-cooperative");
+    assert!(summary["first_link_loss_s"].is_null());
+    assert_eq!(summary["agents"].as_array().unwrap().len(), 5);
+    for png in [
+        "altitude.png",
+        "roll.png",
+        "pitch.png",
+        "yaw.png",
+        "altitude_snapshots.png",
+    ] {
+        let bytes = std::fs::read(out_dir.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+}
