@@ -6,8 +6,12 @@
 pub mod channel;
 pub mod design;
 pub mod linearization;
+pub mod metrics;
 pub mod plant;
+pub mod process;
 pub mod reference;
+pub mod rt;
 pub mod scenario;
 pub mod topology;
+pub mod transport;
 pub mod vehicle;

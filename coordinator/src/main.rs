@@ -48,6 +48,47 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
+    ///
+    /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 10
+    Run {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Directory for the records, summary.json (with `timing`), timing/*.hgrm and plots.
+        #[arg(long)]
+        out: PathBuf,
+        /// `realtime`: the agents' clocks drive the loop; `lockstep`: ticks advance when every
+        /// agent has produced the previous one (byte-identical to `simulate`).
+        #[arg(long, value_enum, default_value_t = Mode::Realtime)]
+        mode: Mode,
+        /// Simulated seconds per wall second (realtime).
+        #[arg(long, default_value_t = 1.0)]
+        time_scale: f64,
+        /// Spread the agents over these cores, e.g. 0,1.
+        #[arg(long, value_delimiter = ',')]
+        cores: Vec<usize>,
+        /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
+        #[arg(long)]
+        rt: bool,
+        /// SCHED_FIFO priority used with --rt.
+        #[arg(long, default_value_t = 80)]
+        rt_priority: i32,
+        /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
+        #[arg(long)]
+        fleet: Option<String>,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+        /// Print only errors.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Mode {
+    Realtime,
+    Lockstep,
 }
 
 fn main() -> ExitCode {
@@ -111,8 +152,70 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                 println!("records in {}", out.display());
             }
         }
+        Command::Run {
+            scenario,
+            out,
+            mode,
+            time_scale,
+            cores,
+            rt,
+            rt_priority,
+            fleet,
+            no_plots,
+            quiet,
+        } => {
+            let scenario = Scenario::load(&scenario)?;
+            if !(time_scale.is_finite() && time_scale > 0.0) {
+                bail!("--time-scale must be a positive number, got {time_scale}");
+            }
+            let options = coordinator::fleet::RunOptions {
+                fleet: fleet.unwrap_or_else(|| scenario.name.clone()),
+                mode: match mode {
+                    Mode::Realtime => ipc_types::RunMode::Realtime,
+                    Mode::Lockstep => ipc_types::RunMode::Lockstep,
+                },
+                time_scale,
+                cores,
+                realtime_priority: rt.then_some(rt_priority),
+                agent_binary: agent_binary()?,
+                startup_timeout: std::time::Duration::from_secs(30),
+            };
+            let result = coordinator::fleet::run_fleet(&scenario, &options, &out, |_| {})
+                .with_context(|| {
+                    format!(
+                        "running fleet `{}` ({})",
+                        options.fleet,
+                        scenario.source.display()
+                    )
+                })?;
+            if !quiet {
+                if result.interrupted {
+                    println!("interrupted: the records up to now are kept");
+                }
+                print_summary_line(&result.summary);
+                if let Some(timing) = &result.summary.timing {
+                    print!("{}", coordinator::report::timing_table(timing));
+                }
+            }
+            finish_plots(&out, &scenario, no_plots, quiet);
+            if !quiet {
+                println!("records in {}", out.display());
+            }
+            if result.interrupted {
+                return Ok(ExitCode::from(130));
+            }
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The `agent` binary next to this executable.
+fn agent_binary() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the coordinator executable")?;
+    let dir = exe
+        .parent()
+        .context("the coordinator executable has no directory")?;
+    Ok(dir.join("agent"))
 }
 
 fn print_summary_line(summary: &coordinator::output::Summary) {

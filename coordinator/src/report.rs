@@ -110,3 +110,58 @@ pub fn design_text(scenario: &Scenario) -> String {
     }
     out
 }
+
+/// The timing report of a run as a table, in microseconds.
+pub fn timing_table(timing: &Value) -> String {
+    let mut out = String::new();
+    let figures = agent::metrics::FIGURES;
+    let us = |v: &Value, key: &str| {
+        v.get(key)
+            .and_then(Value::as_f64)
+            .map_or("-".to_string(), |ns| format!("{:.1}", ns / 1000.0))
+    };
+    out.push_str(&format!(
+        "\ntiming ({} mode), microseconds: p50 / p99 / p99.9 / max\n{:<8}",
+        timing["mode"].as_str().unwrap_or("?"),
+        "agent"
+    ));
+    for figure in figures {
+        out.push_str(&format!(" {:>30}", figure.trim_end_matches("_ns")));
+    }
+    out.push_str(&format!(
+        " {:>9} {:>7} {:>9}\n",
+        "overruns", "cpu %", "rss KiB"
+    ));
+    let mut rows: Vec<(String, &Value)> = timing["agents"]
+        .as_array()
+        .map(|a| a.iter().map(|v| (v["id"].to_string(), v)).collect())
+        .unwrap_or_default();
+    rows.push(("fleet".to_string(), &timing["fleet"]));
+    for (name, v) in rows {
+        out.push_str(&format!("{name:<8}"));
+        for figure in figures {
+            let h = &v[figure];
+            let cell = format!(
+                "{}/{}/{}/{}",
+                us(h, "p50"),
+                us(h, "p99"),
+                us(h, "p99_9"),
+                us(h, "max")
+            );
+            out.push_str(&format!(" {cell:>30}"));
+        }
+        let cpu = v
+            .get("cpu_percent")
+            .and_then(Value::as_f64)
+            .map_or("-".to_string(), |c| format!("{c:.1}"));
+        let rss = v
+            .get("peak_rss_kib")
+            .and_then(Value::as_u64)
+            .map_or("-".to_string(), |r| r.to_string());
+        out.push_str(&format!(
+            " {:>9} {:>7} {:>9}\n",
+            v["deadline_overruns"], cpu, rss
+        ));
+    }
+    out
+}

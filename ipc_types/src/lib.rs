@@ -1,5 +1,225 @@
 //! The contract between the coordinator and agent processes: `#[repr(C)]` message types and
 //! the service naming scheme. Nothing else lives here.
+//!
+//! Every type carries a versioned `#[type_name]`: iceoryx2 compares name, size and alignment
+//! when a port opens a service, so a process built from another version of this contract is
+//! refused (`IncompatibleTypes`) instead of misreading the bytes.
+
+use iceoryx2::prelude::ZeroCopySend;
 
 /// The largest fleet the transport is sized for.
 pub const MAX_AGENTS: usize = 256;
+/// Plant states per agent: position, velocity, attitude, attitude rates.
+pub const PLANT_STATES: usize = 12;
+/// Controlled channels per agent: altitude, roll, pitch, yaw.
+pub const CHANNELS: usize = 4;
+/// Words of an agent bitset.
+pub const AGENT_WORDS: usize = MAX_AGENTS / 64;
+
+/// One agent's state at one tick, published after each tick on the agent's state service and,
+/// at record ticks, on the fleet's record service.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.AgentState.v1")]
+pub struct AgentStateMsg {
+    /// Agent number, from 1.
+    pub agent_id: u32,
+    pub _reserved: u32,
+    /// Counts every message this agent published on this service, from 0.
+    pub sequence: u64,
+    /// The state is the one at the start of this tick.
+    pub tick: u64,
+    /// CLOCK_MONOTONIC at send, nanoseconds.
+    pub send_time_ns: u64,
+    /// [x, y, z, x', y', z', phi, theta, psi, phi', theta', psi'].
+    pub plant: [f64; PLANT_STATES],
+    /// The controller's integral states xi, per channel.
+    pub integral: [f64; CHANNELS],
+    /// Running integral of the squared virtual inputs.
+    pub control_effort: f64,
+    /// Running count of ticks with a saturated thrust command.
+    pub thrust_saturations: u64,
+}
+
+/// r(t) per channel, published by the coordinator.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.Reference.v1")]
+pub struct ReferenceMsg {
+    /// The tick whose time the sample belongs to.
+    pub tick: u64,
+    pub values: [f64; CHANNELS],
+}
+
+/// Which links are up: a symmetric bit matrix over agent indices (from 0).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.LinkMask.v1")]
+pub struct LinkMaskMsg {
+    /// The tick whose positions decided this mask.
+    pub tick: u64,
+    /// Row i, bit j: the link between agents i and j is up.
+    pub rows: [[u64; AGENT_WORDS]; MAX_AGENTS],
+}
+
+impl LinkMaskMsg {
+    pub fn all_up(tick: u64) -> Self {
+        Self {
+            tick,
+            rows: [[u64::MAX; AGENT_WORDS]; MAX_AGENTS],
+        }
+    }
+
+    pub fn is_up(&self, i: usize, j: usize) -> bool {
+        self.rows[i][j / 64] & (1 << (j % 64)) != 0
+    }
+
+    pub fn set(&mut self, i: usize, j: usize, up: bool) {
+        for (row, col) in [(i, j), (j, i)] {
+            let bit = 1u64 << (col % 64);
+            if up {
+                self.rows[row][col / 64] |= bit;
+            } else {
+                self.rows[row][col / 64] &= !bit;
+            }
+        }
+    }
+}
+
+/// What a [`CommandMsg`] asks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.CommandKind.v1")]
+pub enum CommandKind {
+    /// Begin the run: realtime agents start their clocks at `start_time_ns`.
+    Start,
+    /// Lockstep: every agent may compute tick `tick`.
+    Tick,
+    /// Stop and exit.
+    Stop,
+    /// The agents in `agents` are held by an obstacle from now on; the others are free.
+    SetBlocked,
+}
+
+/// How the run is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.RunMode.v1")]
+pub enum RunMode {
+    /// The agents' own clocks drive the loop.
+    Realtime,
+    /// Ticks advance when every agent has produced the previous one.
+    Lockstep,
+}
+
+/// A run command from the coordinator.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.Command.v1")]
+pub struct CommandMsg {
+    pub kind: CommandKind,
+    pub mode: RunMode,
+    pub sequence: u64,
+    pub tick: u64,
+    /// CLOCK_MONOTONIC instant of tick 0 (Start, realtime).
+    pub start_time_ns: u64,
+    /// Simulated seconds per wall second (Start, realtime).
+    pub time_scale: f64,
+    /// Bitset of blocked agent indices (SetBlocked).
+    pub agents: [u64; AGENT_WORDS],
+}
+
+impl CommandMsg {
+    pub fn new(kind: CommandKind, mode: RunMode, sequence: u64, tick: u64) -> Self {
+        Self {
+            kind,
+            mode,
+            sequence,
+            tick,
+            start_time_ns: 0,
+            time_scale: 1.0,
+            agents: [0; AGENT_WORDS],
+        }
+    }
+
+    pub fn agent_flag(&self, index: usize) -> bool {
+        self.agents[index / 64] & (1 << (index % 64)) != 0
+    }
+
+    pub fn set_agent_flag(&mut self, index: usize) {
+        self.agents[index / 64] |= 1 << (index % 64);
+    }
+}
+
+/// Service and node names, all under `quadfleet/<fleet>/` so that two fleets on one machine
+/// never see each other's messages.
+pub mod names {
+    /// Whether `fleet` can be used in service names: 1 to 64 of `[A-Za-z0-9_-]`.
+    pub fn is_valid_fleet_name(fleet: &str) -> bool {
+        !fleet.is_empty()
+            && fleet.len() <= 64
+            && fleet
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    }
+
+    pub const PREFIX: &str = "quadfleet/";
+
+    /// The state stream of agent `agent_id` (from 1).
+    pub fn agent_state(fleet: &str, agent_id: usize) -> String {
+        format!("{PREFIX}{fleet}/agent/{agent_id}/state")
+    }
+
+    /// Every agent's state at the record ticks, for the coordinator.
+    pub fn records(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/records")
+    }
+
+    pub fn reference(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/reference")
+    }
+
+    pub fn links(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/links")
+    }
+
+    pub fn commands(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/commands")
+    }
+
+    pub fn agent_node(fleet: &str, agent_id: usize) -> String {
+        format!("{PREFIX}{fleet}/agent/{agent_id}")
+    }
+
+    pub fn coordinator_node(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/coordinator")
+    }
+
+    /// The fleet a node or service name belongs to, if it is one of ours.
+    pub fn fleet_of(name: &str) -> Option<&str> {
+        name.strip_prefix(PREFIX)?.split('/').next()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn link_mask_is_symmetric() {
+        let mut mask = LinkMaskMsg::all_up(0);
+        mask.set(3, 200, false);
+        assert!(!mask.is_up(3, 200) && !mask.is_up(200, 3));
+        assert!(mask.is_up(3, 4));
+        mask.set(200, 3, true);
+        assert!(mask.is_up(3, 200));
+    }
+
+    #[test]
+    fn names_are_namespaced_by_fleet() {
+        assert_eq!(names::agent_state("a", 2), "quadfleet/a/agent/2/state");
+        assert_eq!(names::fleet_of(&names::records("b-1")), Some("b-1"));
+        assert!(names::is_valid_fleet_name("case2_test-7"));
+        assert!(!names::is_valid_fleet_name("a/b") && !names::is_valid_fleet_name(""));
+    }
+}

@@ -1,0 +1,528 @@
+//! The agent process: one quadrotor in its own OS process, exchanging its state with its
+//! neighbours over iceoryx2 and stepping with the same [`step_agent`] as the simulator.
+//!
+//! Everything the loop touches is created before it starts; inside the loop there is no
+//! allocation, no lock and no I/O other than iceoryx2's shared-memory ports.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use ipc_types::{
+    names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
+};
+
+use crate::metrics::LoopTimings;
+use crate::plant::PlantState;
+use crate::rt;
+use crate::scenario::{Scenario, ScenarioError};
+use crate::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
+use crate::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
+
+/// How an agent process is started.
+#[derive(Debug, Clone)]
+pub struct AgentOptions {
+    pub fleet: String,
+    /// From 1, as in the scenario.
+    pub agent_id: usize,
+    pub scenario: PathBuf,
+    pub core: Option<usize>,
+    /// SCHED_FIFO priority, mlockall and /dev/cpu_dma_latency.
+    pub realtime_priority: Option<i32>,
+    /// Where to leave the timing histograms at the end.
+    pub timing_file: Option<PathBuf>,
+    /// Give up when the coordinator says nothing for this long.
+    pub coordinator_timeout: Duration,
+}
+
+/// Why an agent stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("agent {agent_id} is not in the scenario, which has agents 1 to {agent_count}")]
+    UnknownAgent { agent_id: usize, agent_count: usize },
+    #[error("invalid fleet name `{0}`: use 1 to 64 letters, digits, `_` or `-`")]
+    FleetName(String),
+    #[error("agent {agent_id}: {source}")]
+    Transport {
+        agent_id: usize,
+        source: TransportError,
+    },
+    #[error("agent {agent_id}: no word from the coordinator for {seconds:.1} s; giving up")]
+    CoordinatorSilent { agent_id: usize, seconds: f64 },
+    #[error("agent {agent_id}: {source}")]
+    Timing {
+        agent_id: usize,
+        source: crate::metrics::TimingFileError,
+    },
+}
+
+/// How a run ended for this agent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AgentExit {
+    /// The coordinator said stop.
+    Stopped,
+    /// SIGINT or SIGTERM.
+    Terminated,
+}
+
+/// A neighbour's stream and what was last accepted from it.
+struct NeighbourPort {
+    index: usize,
+    subscriber: Sub<AgentStateMsg>,
+    service: String,
+    last: Option<AgentStateMsg>,
+    /// Lockstep: a state of a later tick than the one being computed, kept for its tick
+    /// (a fast neighbour can be one tick ahead).
+    ahead: Option<AgentStateMsg>,
+    plant: PlantState,
+}
+
+impl NeighbourPort {
+    fn accept(&mut self, msg: AgentStateMsg, now_ns: u64, timings: &mut LoopTimings) {
+        if let Some(last) = self.last {
+            // Samples the neighbour sent that this agent never saw.
+            timings.counters.overwritten_samples += msg.sequence.saturating_sub(last.sequence + 1);
+        }
+        timings.record(1, now_ns.saturating_sub(msg.send_time_ns));
+        self.plant = PlantState { values: msg.plant };
+        self.last = Some(msg);
+    }
+}
+
+/// Everything the loop uses, created before it starts.
+struct AgentLoop {
+    agent_id: usize,
+    index: usize,
+    config: AgentConfig,
+    scenario_ticks: u64,
+    record_every: u64,
+    agent_count: usize,
+    state: AgentState,
+    totals: TickTotals,
+    sequence: u64,
+    record_sequence: u64,
+    state_pub: Pub<AgentStateMsg>,
+    state_name: String,
+    record_pub: Pub<AgentStateMsg>,
+    record_name: String,
+    neighbours: Vec<NeighbourPort>,
+    reference_sub: Sub<ReferenceMsg>,
+    reference_name: String,
+    links_sub: Sub<LinkMaskMsg>,
+    links_name: String,
+    command_sub: Sub<CommandMsg>,
+    command_name: String,
+    reference: [f64; 4],
+    links: Box<LinkMaskMsg>,
+    blocked: bool,
+    timings: LoopTimings,
+    last_command_ns: u64,
+    coordinator_timeout_ns: u64,
+}
+
+/// What the coordinator asked since the last look.
+enum Pending {
+    Nothing,
+    Tick(u64),
+    Start(CommandMsg),
+    Stop,
+}
+
+/// Run agent `options.agent_id` of fleet `options.fleet` until the coordinator stops it.
+/// Settings that could not be applied are returned in the report lines (printed by the
+/// binary before the loop starts).
+pub fn run_agent(
+    options: &AgentOptions,
+    mut report: impl FnMut(&str),
+) -> Result<AgentExit, AgentError> {
+    if !names::is_valid_fleet_name(&options.fleet) {
+        return Err(AgentError::FleetName(options.fleet.clone()));
+    }
+    let scenario = Scenario::load(&options.scenario)?;
+    let agent_id = options.agent_id;
+    if agent_id == 0 || agent_id > scenario.agent_count() {
+        return Err(AgentError::UnknownAgent {
+            agent_id,
+            agent_count: scenario.agent_count(),
+        });
+    }
+    rt::install_termination_handler();
+    if let Err(e) = rt::minimise_timer_slack() {
+        report(&format!("agent {agent_id}: NOT applied: {e}"));
+    }
+    if let Some(core) = options.core {
+        if let Err(e) = rt::pin_to_core(core) {
+            report(&format!("agent {agent_id}: NOT applied: {e}"));
+        }
+    }
+    let _realtime = options.realtime_priority.map(|priority| {
+        let guard = rt::apply_realtime(priority);
+        for line in &guard.report {
+            report(&format!("agent {agent_id}: {line}"));
+        }
+        guard
+    });
+
+    let transport_error = |source| AgentError::Transport { agent_id, source };
+    let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))
+        .map_err(transport_error)?;
+    let mut agent = AgentLoop::new(&scenario, options, &node).map_err(transport_error)?;
+    let exit = agent.run().map_err(|e| match e {
+        LoopError::Transport(source) => AgentError::Transport { agent_id, source },
+        LoopError::CoordinatorSilent(seconds) => {
+            AgentError::CoordinatorSilent { agent_id, seconds }
+        }
+    })?;
+    if let Some(path) = &options.timing_file {
+        agent
+            .timings
+            .write_to(path)
+            .map_err(|source| AgentError::Timing { agent_id, source })?;
+    }
+    Ok(exit)
+}
+
+enum LoopError {
+    Transport(TransportError),
+    CoordinatorSilent(f64),
+}
+
+impl From<TransportError> for LoopError {
+    fn from(e: TransportError) -> Self {
+        LoopError::Transport(e)
+    }
+}
+
+/// How long a neighbour's state may be before it counts as a lost link, in loop periods.
+const STALE_AFTER_PERIODS: u64 = 50;
+/// ... and never less than this (wall time), so one scheduler hiccup does not cut links.
+const STALE_AFTER_MIN_NS: u64 = 50_000_000;
+
+impl AgentLoop {
+    fn new(
+        scenario: &Scenario,
+        options: &AgentOptions,
+        node: &iceoryx2::prelude::Node<transport::Ipc>,
+    ) -> Result<Self, TransportError> {
+        let agent_id = options.agent_id;
+        let index = agent_id - 1;
+        let fleet = options.fleet.as_str();
+        let services = FleetServices {
+            node,
+            fleet,
+            sizing: FleetSizing::from_scenario(scenario),
+        };
+        let state_name = names::agent_state(fleet, agent_id);
+        let state_pub = transport::publisher(&services.agent_state(agent_id)?, &state_name)?;
+        let record_name = names::records(fleet);
+        let record_pub = transport::publisher(&services.records()?, &record_name)?;
+        let mut neighbours = Vec::new();
+        for &j in scenario.topology.hears(index) {
+            let service = names::agent_state(fleet, j + 1);
+            // Room for one state ahead in lockstep, and some slack.
+            let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
+            neighbours.push(NeighbourPort {
+                index: j,
+                subscriber,
+                service,
+                last: None,
+                ahead: None,
+                plant: PlantState::default(),
+            });
+        }
+        let reference_name = names::reference(fleet);
+        let reference_sub = transport::subscriber(&services.reference()?, &reference_name, 1)?;
+        let links_name = names::links(fleet);
+        let links_sub = transport::subscriber(&services.links()?, &links_name, 1)?;
+        let command_name = names::commands(fleet);
+        let command_sub = transport::subscriber(&services.commands()?, &command_name, 64)?;
+        Ok(Self {
+            agent_id,
+            index,
+            config: scenario.agent_config(index),
+            scenario_ticks: scenario.tick_count(),
+            record_every: scenario.record_every_ticks(),
+            agent_count: scenario.agent_count(),
+            state: AgentState {
+                plant: scenario.initial_states[index],
+                integral: [0.0; 4],
+            },
+            totals: TickTotals::default(),
+            sequence: 0,
+            record_sequence: 0,
+            state_pub,
+            state_name,
+            record_pub,
+            record_name,
+            neighbours,
+            reference_sub,
+            reference_name,
+            links_sub,
+            links_name,
+            command_sub,
+            command_name,
+            reference: [0.0; 4],
+            links: Box::new(LinkMaskMsg::all_up(0)),
+            blocked: false,
+            timings: LoopTimings::new(),
+            last_command_ns: rt::monotonic_ns(),
+            coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
+        })
+    }
+
+    fn message(&self, tick: u64, sequence: u64) -> AgentStateMsg {
+        AgentStateMsg {
+            agent_id: self.agent_id as u32,
+            _reserved: 0,
+            sequence,
+            tick,
+            send_time_ns: rt::monotonic_ns(),
+            plant: self.state.plant.values,
+            integral: self.state.integral,
+            control_effort: self.totals.control_effort,
+            thrust_saturations: self.totals.thrust_saturations,
+        }
+    }
+
+    /// Publish the state at the start of `tick`, and record it at record ticks.
+    fn publish(&mut self, tick: u64) -> Result<(), TransportError> {
+        let msg = self.message(tick, self.sequence);
+        self.sequence += 1;
+        transport::send(&self.state_pub, msg, &self.state_name)?;
+        if tick % self.record_every == 0 {
+            let record = AgentStateMsg {
+                sequence: self.record_sequence,
+                ..msg
+            };
+            self.record_sequence += 1;
+            transport::send(&self.record_pub, record, &self.record_name)?;
+        }
+        Ok(())
+    }
+
+    /// Apply the waiting SetBlocked commands and return at the first command that changes the
+    /// flow (Start, Tick, Stop), leaving later ones queued for the next call.
+    fn poll_commands(&mut self) -> Result<Pending, TransportError> {
+        loop {
+            let sample = self
+                .command_sub
+                .receive()
+                .map_err(|e| TransportError::Receive {
+                    service: self.command_name.clone(),
+                    message: e.to_string(),
+                })?;
+            let Some(sample) = sample else {
+                return Ok(Pending::Nothing);
+            };
+            let command = *sample.payload();
+            self.last_command_ns = rt::monotonic_ns();
+            match command.kind {
+                CommandKind::SetBlocked => self.blocked = command.agent_flag(self.index),
+                CommandKind::Stop => return Ok(Pending::Stop),
+                CommandKind::Start => return Ok(Pending::Start(command)),
+                CommandKind::Tick => return Ok(Pending::Tick(command.tick)),
+            }
+        }
+    }
+
+    fn coordinator_silent(&self) -> Option<f64> {
+        let silent_ns = rt::monotonic_ns().saturating_sub(self.last_command_ns);
+        (silent_ns > self.coordinator_timeout_ns).then_some(silent_ns as f64 * 1e-9)
+    }
+
+    fn run(&mut self) -> Result<AgentExit, LoopError> {
+        // Tick 0's state tells the coordinator this agent is up.
+        self.publish(0)?;
+        let start = loop {
+            if rt::termination_requested() {
+                return Ok(AgentExit::Terminated);
+            }
+            match self.poll_commands()? {
+                Pending::Start(command) => break command,
+                Pending::Stop => return Ok(AgentExit::Stopped),
+                _ => {}
+            }
+            if let Some(seconds) = self.coordinator_silent() {
+                return Err(LoopError::CoordinatorSilent(seconds));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        };
+        match start.mode {
+            RunMode::Lockstep => self.run_lockstep(),
+            RunMode::Realtime => self.run_realtime(&start),
+        }
+    }
+
+    /// Take the newest reference, link mask and neighbour states, checking each neighbour
+    /// message (a bad one is counted and ignored: that link counts as faulty this tick).
+    /// With `until_tick`, neighbour states of later ticks are kept for later.
+    fn refresh_inputs(
+        &mut self,
+        now_ns: u64,
+        until_tick: Option<u64>,
+    ) -> Result<(), TransportError> {
+        if let (Some(reference), _) = transport::latest(&self.reference_sub, &self.reference_name)?
+        {
+            self.reference = reference.values;
+        }
+        // The mask is large: read it in place rather than through `latest`'s copy.
+        loop {
+            let sample = self
+                .links_sub
+                .receive()
+                .map_err(|e| TransportError::Receive {
+                    service: self.links_name.clone(),
+                    message: e.to_string(),
+                })?;
+            match sample {
+                Some(sample) => *self.links = *sample.payload(),
+                None => break,
+            }
+        }
+        for neighbour in &mut self.neighbours {
+            if let Some(ahead) = neighbour
+                .ahead
+                .take_if(|a| until_tick.is_none_or(|k| a.tick <= k))
+            {
+                neighbour.accept(ahead, now_ns, &mut self.timings);
+            }
+            loop {
+                let sample =
+                    neighbour
+                        .subscriber
+                        .receive()
+                        .map_err(|e| TransportError::Receive {
+                            service: neighbour.service.clone(),
+                            message: e.to_string(),
+                        })?;
+                let Some(sample) = sample else { break };
+                let msg = *sample.payload();
+                let newest_seen = neighbour.ahead.or(neighbour.last);
+                let valid = msg.agent_id as usize == neighbour.index + 1
+                    && msg.agent_id as usize <= self.agent_count
+                    && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
+                    && newest_seen.is_none_or(|last| msg.sequence > last.sequence);
+                if !valid {
+                    self.timings.counters.rejected_messages += 1;
+                } else if until_tick.is_some_and(|k| msg.tick > k) {
+                    neighbour.ahead = Some(msg);
+                } else {
+                    neighbour.accept(msg, now_ns, &mut self.timings);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One control tick from the current inputs. `tick_filter` says whether a neighbour's
+    /// last state may still be used; one that may not counts as a lost link.
+    fn step(&mut self, now_ns: u64, tick_filter: impl Fn(&AgentStateMsg) -> bool) {
+        let index = self.index;
+        let links = &self.links;
+        let mut stale = 0;
+        let timings = &mut self.timings;
+        let usable = self.neighbours.iter().filter(|n| {
+            let Some(last) = &n.last else {
+                stale += 1;
+                return false;
+            };
+            if !links.is_up(index, n.index) {
+                return false;
+            }
+            if !tick_filter(last) {
+                stale += 1;
+                return false;
+            }
+            timings.record(2, now_ns.saturating_sub(last.send_time_ns));
+            true
+        });
+        let report = step_agent(
+            &self.config,
+            &mut self.state,
+            usable.map(|n| &n.plant),
+            &self.reference,
+            self.blocked,
+        );
+        self.timings.counters.stale_neighbour_uses += stale;
+        self.totals.add(&report, self.config.dt_s);
+        self.timings.counters.ticks += 1;
+    }
+
+    /// Ticks advance only when the coordinator grants them, after every agent published the
+    /// previous one: the schedule `coordinator simulate` follows in one process.
+    fn run_lockstep(&mut self) -> Result<AgentExit, LoopError> {
+        let mut tick = 0u64;
+        loop {
+            let mut idle_polls = 0u32;
+            let granted = loop {
+                if rt::termination_requested() {
+                    return Ok(AgentExit::Terminated);
+                }
+                match self.poll_commands()? {
+                    Pending::Stop => return Ok(AgentExit::Stopped),
+                    Pending::Tick(k) if k == tick => break k,
+                    _ => {}
+                }
+                if let Some(seconds) = self.coordinator_silent() {
+                    return Err(LoopError::CoordinatorSilent(seconds));
+                }
+                idle_polls += 1;
+                if idle_polls > 64 {
+                    std::thread::yield_now();
+                }
+            };
+            let wake_ns = rt::monotonic_ns();
+            self.refresh_inputs(wake_ns, Some(granted))?;
+            self.step(wake_ns, |last| last.tick == granted);
+            tick += 1;
+            self.publish(tick)?;
+            self.timings
+                .record(3, rt::monotonic_ns().saturating_sub(wake_ns));
+        }
+    }
+
+    /// The agent's own clock drives the loop, on absolute deadlines.
+    fn run_realtime(&mut self, start: &CommandMsg) -> Result<AgentExit, LoopError> {
+        let period_ns = ((self.config.dt_s / start.time_scale) * 1e9)
+            .round()
+            .max(1.0) as u64;
+        let stale_after_ns = (STALE_AFTER_PERIODS * period_ns).max(STALE_AFTER_MIN_NS);
+        for tick in 0..self.scenario_ticks {
+            let deadline_ns = start.start_time_ns + tick * period_ns;
+            rt::sleep_until_ns(deadline_ns);
+            let wake_ns = rt::monotonic_ns();
+            self.timings.record(0, wake_ns.saturating_sub(deadline_ns));
+            if rt::termination_requested() {
+                return Ok(AgentExit::Terminated);
+            }
+            if let Pending::Stop = self.poll_commands()? {
+                return Ok(AgentExit::Stopped);
+            }
+            self.refresh_inputs(wake_ns, None)?;
+            self.step(wake_ns, |last| {
+                wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
+            });
+            self.publish(tick + 1)?;
+            let done_ns = rt::monotonic_ns();
+            self.timings.record(3, done_ns.saturating_sub(wake_ns));
+            if done_ns > deadline_ns + period_ns {
+                self.timings.counters.deadline_overruns += 1;
+            }
+        }
+        // The run is over: stay until the coordinator has what it needs and says stop.
+        self.last_command_ns = rt::monotonic_ns();
+        loop {
+            if rt::termination_requested() {
+                return Ok(AgentExit::Terminated);
+            }
+            if let Pending::Stop = self.poll_commands()? {
+                return Ok(AgentExit::Stopped);
+            }
+            if let Some(seconds) = self.coordinator_silent() {
+                return Err(LoopError::CoordinatorSilent(seconds));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}

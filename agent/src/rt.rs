@@ -1,0 +1,158 @@
+//! The clock, the sleep on absolute deadlines, termination signals and the optional real-time
+//! settings of a process. Each setting that cannot be applied is reported, not skipped.
+
+use std::fs::File;
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// CLOCK_MONOTONIC now, in nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleep until the CLOCK_MONOTONIC instant `deadline_ns` (`clock_nanosleep` with
+/// `TIMER_ABSTIME`, so lateness does not accumulate). Returns early on a signal.
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: plain syscall with a valid timespec; no remaining-time output for ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        )
+    };
+}
+
+static TERMINATION_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_termination_signal(_: libc::c_int) {
+    TERMINATION_REQUESTED.store(true, Ordering::SeqCst);
+}
+
+/// Route SIGINT and SIGTERM to a flag the loops poll ([`termination_requested`]).
+pub fn install_termination_handler() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        let handler = on_termination_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+pub fn termination_requested() -> bool {
+    TERMINATION_REQUESTED.load(Ordering::SeqCst)
+}
+
+/// Ask the kernel for SIGTERM when the parent dies, so that no agent outlives a crashed
+/// coordinator.
+pub fn exit_with_parent() -> Result<(), String> {
+    // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number.
+    let rc = unsafe {
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGTERM as libc::c_ulong,
+            0,
+            0,
+            0,
+        )
+    };
+    if rc != 0 {
+        return Err(format!(
+            "parent-death signal: {}",
+            std::io::Error::last_os_error()
+        ));
+    }
+    // The parent may have died before the request took effect.
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } == 1 {
+        return Err("the parent is already gone".to_string());
+    }
+    Ok(())
+}
+
+/// Set the timer slack to its minimum (1 ns) so that `clock_nanosleep` wakes on time instead
+/// of up to 50 us late.
+pub fn minimise_timer_slack() -> Result<(), String> {
+    // SAFETY: prctl with PR_SET_TIMERSLACK takes a plain integer.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(format!("timer slack: {}", std::io::Error::last_os_error()))
+    }
+}
+
+/// Pin the calling thread to `core`. The `CoreId` is built from the number because a child
+/// of a pinned parent cannot list the other cores.
+pub fn pin_to_core(core: usize) -> Result<(), String> {
+    if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
+        Ok(())
+    } else {
+        Err(format!("pinning to core {core} failed"))
+    }
+}
+
+/// Settings asked for with `--rt`, and what became of each.
+pub struct RealtimeGuard {
+    /// Held open: the request lasts as long as the file is open.
+    _dma_latency: Option<File>,
+    pub report: Vec<String>,
+}
+
+/// Ask for SCHED_FIFO at `priority`, lock all memory, and hold `/dev/cpu_dma_latency` at 0
+/// (keeps idle cores out of deep sleep states, as cyclictest does).
+pub fn apply_realtime(priority: i32) -> RealtimeGuard {
+    let mut report = Vec::new();
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: valid sched_param for the calling process.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        report.push(format!("SCHED_FIFO priority {priority}: applied"));
+    } else {
+        report.push(format!(
+            "SCHED_FIFO priority {priority}: NOT applied ({})",
+            std::io::Error::last_os_error()
+        ));
+    }
+    // SAFETY: mlockall takes flags only.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+        report.push("mlockall: applied".to_string());
+    } else {
+        report.push(format!(
+            "mlockall: NOT applied ({})",
+            std::io::Error::last_os_error()
+        ));
+    }
+    let dma_latency = match File::options().write(true).open("/dev/cpu_dma_latency") {
+        Ok(mut file) => match file.write_all(&0i32.to_ne_bytes()) {
+            Ok(()) => {
+                report.push("/dev/cpu_dma_latency = 0: applied".to_string());
+                Some(file)
+            }
+            Err(e) => {
+                report.push(format!("/dev/cpu_dma_latency: NOT applied ({e})"));
+                None
+            }
+        },
+        Err(e) => {
+            report.push(format!("/dev/cpu_dma_latency: NOT applied ({e})"));
+            None
+        }
+    };
+    RealtimeGuard {
+        _dma_latency: dma_latency,
+        report,
+    }
+}

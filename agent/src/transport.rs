@@ -1,0 +1,310 @@
+//! The fleet's iceoryx2 services, opened the same way by agents and the coordinator.
+//!
+//! Limits are sized from the scenario (the defaults stop at 8 subscribers and 2 publishers per
+//! service) and the configuration is built in code, so that every process of a fleet agrees
+//! whatever `iceoryx2.toml` its working directory holds. A service created with smaller limits
+//! cannot be opened with larger ones, so every process computes them with [`FleetSizing`].
+
+use std::fmt::Debug;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use ipc_types::names;
+
+use crate::scenario::Scenario;
+
+pub type Ipc = ipc::Service;
+pub type Pub<T> = Publisher<Ipc, T, ()>;
+pub type Sub<T> = Subscriber<Ipc, T, ()>;
+pub type Service<T> = PortFactory<Ipc, T, ()>;
+
+/// Why a port of the fleet could not be set up.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TransportError {
+    #[error("invalid iceoryx2 name `{name}`: {message}")]
+    Name { name: String, message: String },
+    #[error("cannot create iceoryx2 node `{node}`: {message}")]
+    Node { node: String, message: String },
+    #[error("cannot open service `{service}`: {message} (a process built from another version of the message types is refused this way)")]
+    Service { service: String, message: String },
+    #[error("cannot create a {port} on `{service}`: {message}")]
+    Port {
+        service: String,
+        port: &'static str,
+        message: String,
+    },
+    #[error("sending on `{service}`: {message}")]
+    Send { service: String, message: String },
+    #[error("receiving on `{service}`: {message}")]
+    Receive { service: String, message: String },
+}
+
+/// The iceoryx2 configuration every process of a fleet uses, set in code.
+pub fn fleet_config() -> Config {
+    let mut config = Config::default();
+    // Clean what crashed processes left whenever a node or port is created or opened.
+    config.global.node.cleanup_dead_nodes_on_creation = true;
+    config.global.node.cleanup_dead_nodes_on_destruction = true;
+    config.global.service.cleanup_dead_nodes_on_open = true;
+    config
+}
+
+/// Create a node; our own code handles SIGINT/SIGTERM (iceoryx2's handling would only start
+/// at its first wait call).
+pub fn create_node(name: &str) -> Result<Node<Ipc>, TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::Name {
+        name: name.to_string(),
+        message: format!("{e:?}"),
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&fleet_config())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| TransportError::Node {
+            node: name.to_string(),
+            message: e.to_string(),
+        })
+}
+
+/// Limits of every service of a fleet, derived from its scenario only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FleetSizing {
+    pub agent_count: usize,
+    /// The most agents that hear any one agent.
+    pub max_listeners_per_agent: usize,
+}
+
+/// Spare ports per service: a restarted process may overlap its dead predecessor, and tools
+/// (`iox2`, `coordinator status`) may attach.
+const SPARE_PORTS: usize = 4;
+/// Record samples buffered for the coordinator per agent.
+const RECORD_BUFFER_PER_AGENT: usize = 256;
+
+impl FleetSizing {
+    pub fn from_scenario(scenario: &Scenario) -> Self {
+        let n = scenario.agent_count();
+        let mut listeners = vec![0usize; n];
+        for i in 0..n {
+            for &j in scenario.topology.hears(i) {
+                listeners[j] += 1;
+            }
+        }
+        Self {
+            agent_count: n,
+            max_listeners_per_agent: listeners.into_iter().max().unwrap_or(0),
+        }
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|e| TransportError::Name {
+        name: name.to_string(),
+        message: format!("{e:?}"),
+    })
+}
+
+/// Open or create a publish-subscribe service with explicit limits.
+fn open_service<T: Debug + ZeroCopySend>(
+    node: &Node<Ipc>,
+    name: &str,
+    publishers: usize,
+    subscribers: usize,
+    buffer: usize,
+    history: usize,
+) -> Result<Service<T>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .max_publishers(publishers)
+        .max_subscribers(subscribers)
+        .max_nodes(publishers + subscribers + SPARE_PORTS)
+        .subscriber_max_buffer_size(buffer)
+        .history_size(history)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| TransportError::Service {
+            service: name.to_string(),
+            message: e.to_string(),
+        })
+}
+
+/// The services of one fleet, opened lazily by name.
+pub struct FleetServices<'a> {
+    pub node: &'a Node<Ipc>,
+    pub fleet: &'a str,
+    pub sizing: FleetSizing,
+}
+
+impl FleetServices<'_> {
+    /// Agent `agent_id`'s state stream: its neighbours and the coordinator subscribe; a late
+    /// subscriber gets the latest state from the history.
+    pub fn agent_state(
+        &self,
+        agent_id: usize,
+    ) -> Result<Service<ipc_types::AgentStateMsg>, TransportError> {
+        open_service(
+            self.node,
+            &names::agent_state(self.fleet, agent_id),
+            1 + SPARE_PORTS,
+            self.sizing.max_listeners_per_agent + 1 + SPARE_PORTS,
+            // The coordinator drains it each tick in lockstep; neighbours take the latest.
+            4,
+            1,
+        )
+    }
+
+    pub fn records(&self) -> Result<Service<ipc_types::AgentStateMsg>, TransportError> {
+        let n = self.sizing.agent_count;
+        open_service(
+            self.node,
+            &names::records(self.fleet),
+            n + SPARE_PORTS,
+            1 + SPARE_PORTS,
+            n * RECORD_BUFFER_PER_AGENT,
+            0,
+        )
+    }
+
+    pub fn reference(&self) -> Result<Service<ipc_types::ReferenceMsg>, TransportError> {
+        self.broadcast(&names::reference(self.fleet))
+    }
+
+    pub fn links(&self) -> Result<Service<ipc_types::LinkMaskMsg>, TransportError> {
+        self.broadcast(&names::links(self.fleet))
+    }
+
+    pub fn commands(&self) -> Result<Service<ipc_types::CommandMsg>, TransportError> {
+        let n = self.sizing.agent_count;
+        open_service(
+            self.node,
+            &names::commands(self.fleet),
+            1 + SPARE_PORTS,
+            n + SPARE_PORTS,
+            // Commands must not be lost: Start, then one SetBlocked per event, then Stop.
+            64,
+            1,
+        )
+    }
+
+    /// Coordinator to every agent, latest value.
+    fn broadcast<T: Debug + ZeroCopySend>(&self, name: &str) -> Result<Service<T>, TransportError> {
+        open_service(
+            self.node,
+            name,
+            1 + SPARE_PORTS,
+            self.sizing.agent_count + SPARE_PORTS,
+            4,
+            1,
+        )
+    }
+}
+
+pub fn publisher<T: Debug + ZeroCopySend>(
+    service: &Service<T>,
+    name: &str,
+) -> Result<Pub<T>, TransportError> {
+    service
+        .publisher_builder()
+        .create()
+        .map_err(|e| TransportError::Port {
+            service: name.to_string(),
+            port: "publisher",
+            message: e.to_string(),
+        })
+}
+
+pub fn subscriber<T: Debug + ZeroCopySend>(
+    service: &Service<T>,
+    name: &str,
+    buffer: usize,
+) -> Result<Sub<T>, TransportError> {
+    service
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| TransportError::Port {
+            service: name.to_string(),
+            port: "subscriber",
+            message: e.to_string(),
+        })
+}
+
+/// Send a copy of `value`; the payloads are small plain data.
+pub fn send<T: Debug + ZeroCopySend + Copy>(
+    publisher: &Pub<T>,
+    value: T,
+    name: &str,
+) -> Result<(), TransportError> {
+    publisher
+        .send_copy(value)
+        .map(|_| ())
+        .map_err(|e| TransportError::Send {
+            service: name.to_string(),
+            message: e.to_string(),
+        })
+}
+
+/// The newest sample waiting on `subscriber`, and how many older ones were passed over.
+pub fn latest<T: Debug + ZeroCopySend + Copy>(
+    subscriber: &Sub<T>,
+    name: &str,
+) -> Result<(Option<T>, usize), TransportError> {
+    let mut newest = None;
+    let mut skipped = 0;
+    loop {
+        match subscriber.receive() {
+            Ok(Some(sample)) => {
+                if newest.is_some() {
+                    skipped += 1;
+                }
+                newest = Some(*sample.payload());
+            }
+            Ok(None) => return Ok((newest, skipped)),
+            Err(e) => {
+                return Err(TransportError::Receive {
+                    service: name.to_string(),
+                    message: e.to_string(),
+                })
+            }
+        }
+    }
+}
+
+/// Remove what dead processes of any fleet left behind (nodes and their ports). Returns the
+/// number of dead nodes cleaned.
+pub fn clean_stale_resources() -> usize {
+    let config = fleet_config();
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    dead.into_iter()
+        .filter(|view| view.clone().try_remove_stale_resources().is_ok())
+        .count()
+}
+
+/// The process id of a live node called `node_name`, if there is one.
+pub fn live_node_pid(node_name: &str) -> Option<u32> {
+    let config = fleet_config();
+    let mut pid = None;
+    let _ = Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state {
+            let matches = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == node_name);
+            if matches {
+                pid = view.id().pid::<Ipc>().ok().map(|p| p.value() as u32);
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    pid
+}
