@@ -17,6 +17,7 @@ use crate::rt;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
 use crate::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
+use iceoryx2::port::update_connections::UpdateConnections;
 
 /// How an agent process is started.
 #[derive(Debug, Clone)]
@@ -84,7 +85,10 @@ impl NeighbourPort {
             // Samples the neighbour sent that this agent never saw.
             timings.counters.overwritten_samples += msg.sequence.saturating_sub(last.sequence + 1);
         }
-        timings.record(1, now_ns.saturating_sub(msg.send_time_ns));
+        // Tick 0's state was sent while the fleet was still starting up.
+        if msg.tick > 0 {
+            timings.record(1, now_ns.saturating_sub(msg.send_time_ns));
+        }
         self.plant = PlantState { values: msg.plant };
         self.last = Some(msg);
     }
@@ -274,7 +278,7 @@ impl AgentLoop {
     fn message(&self, tick: u64, sequence: u64) -> AgentStateMsg {
         AgentStateMsg {
             agent_id: self.agent_id as u32,
-            _reserved: 0,
+            flags: 0,
             sequence,
             tick,
             send_time_ns: rt::monotonic_ns(),
@@ -290,7 +294,7 @@ impl AgentLoop {
         let msg = self.message(tick, self.sequence);
         self.sequence += 1;
         transport::send(&self.state_pub, msg, &self.state_name)?;
-        if tick % self.record_every == 0 {
+        if tick.is_multiple_of(self.record_every) {
             let record = AgentStateMsg {
                 sequence: self.record_sequence,
                 ..msg
@@ -332,8 +336,11 @@ impl AgentLoop {
     }
 
     fn run(&mut self) -> Result<AgentExit, LoopError> {
-        // Tick 0's state tells the coordinator this agent is up.
+        // Tick 0's state tells the coordinator this agent is up; once the first state of every
+        // neighbour is here it says so again, flagged ready, and the coordinator starts the
+        // fleet when every agent is ready.
         self.publish(0)?;
+        let mut announced_ready = false;
         let start = loop {
             if rt::termination_requested() {
                 return Ok(AgentExit::Terminated);
@@ -345,6 +352,21 @@ impl AgentLoop {
             }
             if let Some(seconds) = self.coordinator_silent() {
                 return Err(LoopError::CoordinatorSilent(seconds));
+            }
+            // Late subscribers receive the history (this tick-0 state) on the next update.
+            self.state_pub
+                .update_connections()
+                .map_err(|e| TransportError::Send {
+                    service: self.state_name.clone(),
+                    message: format!("{e:?}"),
+                })?;
+            self.refresh_inputs(rt::monotonic_ns(), Some(0))?;
+            if !announced_ready && self.neighbours.iter().all(|n| n.last.is_some()) {
+                let mut ready = self.message(0, self.sequence);
+                ready.flags |= AgentStateMsg::FLAG_READY;
+                self.sequence += 1;
+                transport::send(&self.state_pub, ready, &self.state_name)?;
+                announced_ready = true;
             }
             std::thread::sleep(Duration::from_micros(200));
         };

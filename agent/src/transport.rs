@@ -308,3 +308,33 @@ pub fn live_node_pid(node_name: &str) -> Option<u32> {
     });
     pid
 }
+
+/// The iceoryx2 nodes (alive or dead) and services of `fleet` present on this machine.
+pub fn fleet_resources(fleet: &str) -> (Vec<String>, Vec<String>) {
+    use iceoryx2::service::Service as _;
+    let config = fleet_config();
+    let mut nodes = Vec::new();
+    let _ = Node::<Ipc>::list(&config, |state| {
+        let details = match &state {
+            NodeState::Alive(view) => view.details().clone(),
+            NodeState::Dead(view) => view.details().clone(),
+            _ => None,
+        };
+        if let Some(details) = details {
+            let name = details.name().as_str().to_string();
+            if names::fleet_of(&name) == Some(fleet) {
+                nodes.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let mut services = Vec::new();
+    let _ = Ipc::list(&config, |service| {
+        let name = service.static_details.name().as_str().to_string();
+        if names::fleet_of(&name) == Some(fleet) {
+            services.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    (nodes, services)
+}

@@ -162,7 +162,7 @@ impl RecordCollector {
             if index == 0
                 || index > self.agent_count
                 || msg.tick < self.next_tick
-                || msg.tick % self.record_every != 0
+                || !msg.tick.is_multiple_of(self.record_every)
             {
                 continue;
             }
@@ -304,19 +304,22 @@ pub fn run_fleet(
     })?;
     let mut children = spawn_agents(scenario, options, &timing_dir)?;
 
-    // Up: every agent has published its tick-0 state.
+    // Up: every agent has published its tick-0 state and holds its neighbours' (ready).
     let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
     let started = Instant::now();
+    let is_ready = |s: &Option<AgentStateMsg>| {
+        s.is_some_and(|s| s.tick == 0 && s.flags & AgentStateMsg::FLAG_READY != 0)
+    };
     loop {
         poll_states(&ports, &mut latest)?;
-        if latest.iter().all(|s| s.is_some_and(|s| s.tick == 0)) {
+        if latest.iter().all(is_ready) {
             break;
         }
         if let Some((agent_id, status)) = children.exited() {
             return Err(RunError::AgentDied { agent_id, status });
         }
         if started.elapsed() > options.startup_timeout {
-            let missing = (0..n).filter(|&i| latest[i].is_none()).collect();
+            let missing = (0..n).filter(|&i| !is_ready(&latest[i])).collect();
             return Err(RunError::StartupTimeout {
                 missing,
                 seconds: options.startup_timeout.as_secs_f64(),
@@ -513,7 +516,7 @@ fn run_lockstep(
                 break;
             }
             polls += 1;
-            if polls % 1024 == 0 {
+            if polls.is_multiple_of(1024) {
                 if rt::termination_requested() {
                     return Ok(true);
                 }
@@ -535,7 +538,7 @@ fn run_lockstep(
         if tick == ticks {
             break;
         }
-        if tick % progress_every == 0 {
+        if tick.is_multiple_of(progress_every) {
             on_progress(scenario.tick_time_s(tick));
         }
         apply_events(scenario, ports, blocked, tick)?;

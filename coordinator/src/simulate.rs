@@ -41,7 +41,7 @@ pub fn simulate(
         for event in link_events.drain(..) {
             writer.link_event(event)?;
         }
-        if tick % record_every == 0 {
+        if tick.is_multiple_of(record_every) {
             rows.clear();
             rows.extend((0..n).map(|agent| RecordRow {
                 tick,
@@ -55,7 +55,7 @@ pub fn simulate(
             break;
         }
         let t_s = scenario.tick_time_s(tick);
-        if tick % progress_every == 0 {
+        if tick.is_multiple_of(progress_every) {
             on_progress(t_s);
         }
         let reference = scenario.references.sample(t_s);

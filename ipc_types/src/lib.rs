@@ -24,7 +24,8 @@ pub const AGENT_WORDS: usize = MAX_AGENTS / 64;
 pub struct AgentStateMsg {
     /// Agent number, from 1.
     pub agent_id: u32,
-    pub _reserved: u32,
+    /// [`AgentStateMsg::FLAG_READY`] and future flags.
+    pub flags: u32,
     /// Counts every message this agent published on this service, from 0.
     pub sequence: u64,
     /// The state is the one at the start of this tick.
@@ -39,6 +40,12 @@ pub struct AgentStateMsg {
     pub control_effort: f64,
     /// Running count of ticks with a saturated thrust command.
     pub thrust_saturations: u64,
+}
+
+impl AgentStateMsg {
+    /// Set on the tick-0 state once the agent holds the first state of every neighbour it
+    /// hears: from then on it can compute tick 0 exactly as the simulator does.
+    pub const FLAG_READY: u32 = 1;
 }
 
 /// r(t) per channel, published by the coordinator.

@@ -1,0 +1,123 @@
+//! Helpers shared by the runtime tests: real coordinator and agent processes over real
+//! iceoryx2 shared memory, each test with a fleet name of its own.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use quadfleet::paths;
+
+/// A fleet name unique to this test process and `label`.
+pub fn fleet_name(label: &str) -> String {
+    format!("t{}-{label}", std::process::id())
+}
+
+pub fn coordinator() -> Command {
+    Command::new(paths::binary("coordinator"))
+}
+
+/// Run the coordinator to completion and insist on success.
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = coordinator()
+        .args(args)
+        .output()
+        .expect("start coordinator");
+    assert!(
+        out.status.success(),
+        "coordinator {args:?} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+pub fn simulate(scenario: &Path, out: &Path) {
+    run_ok(&[
+        "simulate",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+}
+
+pub fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary.json"))
+        .expect("json")
+}
+
+/// (t_s, a, b, event) rows of links.csv.
+pub fn link_events(dir: &Path) -> Vec<(f64, usize, usize, String)> {
+    let text = std::fs::read_to_string(dir.join("links.csv")).expect("links.csv");
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].to_string(),
+            )
+        })
+        .collect()
+}
+
+/// Processes whose command line names this fleet.
+pub fn fleet_processes(fleet: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        let names_fleet = args
+            .windows(2)
+            .any(|w| w[0] == b"--fleet" && w[1] == fleet.as_bytes());
+        if names_fleet {
+            // A zombie still has its cmdline emptied; only live processes count.
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// Assert that nothing of `fleet` is left: no process, no iceoryx2 node or service.
+pub fn assert_clean(fleet: &str) {
+    let processes = fleet_processes(fleet);
+    assert!(
+        processes.is_empty(),
+        "processes of fleet {fleet} left: {processes:?}"
+    );
+    let (nodes, services) = agent::transport::fleet_resources(fleet);
+    assert!(
+        nodes.is_empty(),
+        "iceoryx2 nodes of fleet {fleet} left: {nodes:?}"
+    );
+    assert!(
+        services.is_empty(),
+        "iceoryx2 services of fleet {fleet} left: {services:?}"
+    );
+}
+
+pub fn temp_dir() -> tempfile::TempDir {
+    tempfile::tempdir().expect("temp dir")
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    paths::scenario(name)
+}
+
+/// A copy of a shipped scenario with its duration shortened, for quick runs.
+pub fn shortened(name: &str, duration_s: f64, dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(scenario(name)).expect("scenario");
+    let text = text.replace("duration_s = 160.0", &format!("duration_s = {duration_s}"));
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write scenario");
+    path
+}

@@ -1,0 +1,122 @@
+//! `coordinator run --mode realtime`: the agents' own clocks, a time scale, the paper's
+//! Case 2 result, and clean shutdown on SIGINT.
+
+mod common;
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Realtime runs are timing-sensitive: one at a time in this binary.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, String) {
+    let dir = temp_dir();
+    let out = dir.path().join("run");
+    let fleet = fleet_name(label);
+    run_ok(&[
+        "run",
+        scenario(name).to_str().unwrap(),
+        "--time-scale",
+        "10",
+        "--fleet",
+        &fleet,
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    (dir, out, fleet)
+}
+
+#[test]
+fn realtime_case2_noncooperative_loses_link_4_5_around_80_s() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (_dir, out, fleet) = realtime("paper-case2-noncooperative.toml", "rt-noncoop");
+    let loss = link_events(&out)
+        .into_iter()
+        .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")
+        .expect("link 4-5 lost");
+    assert!((70.0..=90.0).contains(&loss.0), "4-5 lost at {} s", loss.0);
+    let summary = summary(&out);
+    assert_eq!(summary["timing"]["mode"], "realtime");
+    // Every record tick of every agent is there: 160 s at 10 Hz, both ends, 5 agents.
+    let rows = std::fs::read_to_string(out.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows, 1601 * 5);
+    assert!(
+        summary["timing"]["fleet"]["wake_lateness_ns"]["count"]
+            .as_u64()
+            .unwrap()
+            > 100_000
+    );
+    assert_clean(&fleet);
+}
+
+#[test]
+fn realtime_case2_cooperative_keeps_every_link() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (_dir, out, fleet) = realtime("paper-case2-cooperative.toml", "rt-coop");
+    let summary = summary(&out);
+    assert!(
+        summary["first_link_loss_s"].is_null(),
+        "links lost: {}",
+        summary["links_lost"]
+    );
+    assert!(summary["final_consensus_disagreement_m"].as_f64().unwrap() < 1.5);
+    assert_clean(&fleet);
+}
+
+#[test]
+fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let out = dir.path().join("run");
+    let fleet = fleet_name("sigint");
+    let mut child = coordinator()
+        .args([
+            "run",
+            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
+        ])
+        .args([
+            "--fleet",
+            &fleet,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+        ])
+        .spawn()
+        .expect("spawn");
+    // Let it fly a little: wait until records are coming in.
+    let started = Instant::now();
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
+    {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no records within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(
+        fleet_processes(&fleet).len() >= 5,
+        "the agents should be running"
+    );
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "interrupted runs exit 130");
+    let summary = summary(&out);
+    assert_eq!(summary["timing"]["interrupted"], true);
+    let rows = std::fs::read_to_string(out.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(rows >= 25 && rows.is_multiple_of(5), "{rows} rows kept");
+    assert_clean(&fleet);
+}
