@@ -1,7 +1,9 @@
 //! The coordinator: fleet simulation, range emulation, run records, plots and design reports.
 
+pub mod bench_transport;
 pub mod fleet;
 pub mod links;
+pub mod machine;
 pub mod output;
 pub mod plots;
 pub mod report;

@@ -83,6 +83,58 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Latency benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+    /// The echoing side of `bench transport` (started by it).
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(value_enum)]
+        method: coordinator::bench_transport::Method,
+        #[arg(long)]
+        tag: String,
+        #[arg(long)]
+        payload_bytes: usize,
+        #[arg(long)]
+        core: usize,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Round trips of one message between two processes pinned to two cores, over iceoryx2
+    /// (polling, event, blackboard), a Unix socket, UDP, a crossbeam channel and a bare cache
+    /// line, side by side in one run.
+    ///
+    /// Example: coordinator bench transport --samples 100000 --out runs/bench-transport
+    Transport {
+        /// Measured round trips per method.
+        #[arg(long, default_value_t = 100_000)]
+        samples: u64,
+        /// Round trips before measuring.
+        #[arg(long, default_value_t = 10_000)]
+        warmup: u64,
+        /// Payload size: 64, 168 (one agent state), 1024 or 4096 bytes.
+        #[arg(long, default_value_t = 168)]
+        payload_bytes: usize,
+        /// Methods to run (default: all).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        methods: Vec<coordinator::bench_transport::Method>,
+        /// Measuring and echoing cores.
+        #[arg(long, value_delimiter = ',', default_values_t = [0, 1])]
+        cores: Vec<usize>,
+        /// Do not hold /dev/cpu_dma_latency at 0 during the run.
+        #[arg(long)]
+        no_dma_latency: bool,
+        /// Write every figure as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Directory for the .hgrm files and the percentile plot.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -203,6 +255,80 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             }
             if result.interrupted {
                 return Ok(ExitCode::from(130));
+            }
+        }
+        Command::Bench { what } => return bench(what),
+        Command::BenchPeer {
+            method,
+            tag,
+            payload_bytes,
+            core,
+        } => coordinator::bench_transport::run_peer(method, &tag, payload_bytes, core)?,
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench(what: BenchCommand) -> Result<ExitCode> {
+    use coordinator::bench_transport::{self as transport_bench, Method};
+    match what {
+        BenchCommand::Transport {
+            samples,
+            warmup,
+            payload_bytes,
+            methods,
+            cores,
+            no_dma_latency,
+            json,
+            out,
+        } => {
+            let [measure_core, echo_core] = cores[..] else {
+                bail!("--cores takes two cores, the measuring and the echoing one, e.g. 0,1");
+            };
+            let bench = transport_bench::TransportBench {
+                samples,
+                warmup,
+                payload_bytes,
+                cores: (measure_core, echo_core),
+                peer_binary: std::env::current_exe()
+                    .context("locating the coordinator executable")?,
+                tag: format!("t{}", std::process::id()),
+                hold_dma_latency: !no_dma_latency,
+            };
+            let methods = if methods.is_empty() {
+                Method::ALL.to_vec()
+            } else {
+                methods
+            };
+            let results = transport_bench::run_transport_bench(&bench, &methods, |m| {
+                eprintln!("measuring {} ({samples} round trips)", m.name());
+            })?;
+            print!("{}", transport_bench::transport_table(&results));
+            let report = transport_bench::transport_json(&bench, &results);
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            if let Some(dir) = out {
+                std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                for (method, histogram) in &results {
+                    let path = dir.join(format!("transport-{}.hgrm", method.name()));
+                    coordinator::report::write_hgrm(&path, histogram)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                }
+                std::fs::write(
+                    dir.join("transport.json"),
+                    serde_json::to_string_pretty(&report)? + "\n",
+                )?;
+                let series: Vec<(String, &hdrhistogram::Histogram<u64>)> = results
+                    .iter()
+                    .map(|(m, h)| (m.name().to_string(), h))
+                    .collect();
+                let plot = dir.join("transport-percentiles.png");
+                let title = format!("Round trip, {payload_bytes}-byte payload, cores {measure_core} and {echo_core}");
+                if let Err(e) = coordinator::plots::draw_percentile_plot(&plot, &title, &series) {
+                    eprintln!("warning: plot not drawn: {e}");
+                }
             }
         }
     }

@@ -340,3 +340,74 @@ fn draw_snapshots(
         .map_err(|e| e.to_string())?;
     root.present().map_err(|e| e.to_string())
 }
+
+/// Latency percentile distributions side by side: x in "nines" (1 = p90, 2 = p99, 3 = p99.9),
+/// y in microseconds on a log scale.
+pub fn draw_percentile_plot(
+    path: &Path,
+    title: &str,
+    series: &[(String, &hdrhistogram::Histogram<u64>)],
+) -> Result<(), PlotError> {
+    register_font()?;
+    let draw = || -> Result<(), String> {
+        let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let curves: Vec<Vec<(f64, f64)>> = series
+            .iter()
+            .map(|(_, h)| {
+                h.iter_quantiles(4)
+                    .map(|v| {
+                        let q = v.quantile_iterated_to().min(0.999_999);
+                        (
+                            -(1.0 - q).log10(),
+                            (v.value_iterated_to() as f64 / 1000.0).max(0.01),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let (lo, hi) = curves
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), p| {
+                (lo.min(p.1), hi.max(p.1))
+            });
+        let (lo, hi) = if lo.is_finite() {
+            (lo * 0.8, hi * 1.25)
+        } else {
+            (0.01, 1.0)
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..6.0, (lo..hi).log_scale())
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("percentile (nines: 1 = p90, 2 = p99, 3 = p99.9, 4 = p99.99)")
+            .y_desc("microseconds")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for (i, ((name, _), curve)) in series.iter().zip(curves).enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(curve, color.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(draw_error(path))
+}

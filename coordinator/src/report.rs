@@ -5,6 +5,7 @@ use agent::design::{complex_text, DesignReport};
 use agent::scenario::Scenario;
 use nalgebra::Complex;
 use serde_json::{json, Value};
+use std::path::Path;
 
 fn complex_json(z: &Complex<f64>) -> Value {
     json!([z.re, z.im])
@@ -164,4 +165,49 @@ pub fn timing_table(timing: &Value) -> String {
         ));
     }
     out
+}
+
+/// count, p50, p99, p99.9 and max of a histogram.
+pub fn percentiles(histogram: &hdrhistogram::Histogram<u64>) -> Value {
+    if histogram.is_empty() {
+        return json!({ "count": 0 });
+    }
+    json!({
+        "count": histogram.len(),
+        "p50": histogram.value_at_quantile(0.5),
+        "p99": histogram.value_at_quantile(0.99),
+        "p99_9": histogram.value_at_quantile(0.999),
+        "max": histogram.max(),
+    })
+}
+
+/// Write one histogram's percentile distribution in HdrHistogram's `.hgrm` text format.
+pub fn write_hgrm(path: &Path, histogram: &hdrhistogram::Histogram<u64>) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
+    for v in histogram.iter_quantiles(1) {
+        let q = v.quantile_iterated_to();
+        let inverse = if q < 1.0 {
+            format!("{:.2}", 1.0 / (1.0 - q))
+        } else {
+            "inf".to_string()
+        };
+        let _ = writeln!(
+            text,
+            "{:12} {:14.12} {:10} {:>14}",
+            v.value_iterated_to(),
+            q,
+            v.count_since_last_iteration(),
+            inverse
+        );
+    }
+    let _ = writeln!(
+        text,
+        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n#[Max     = {:12}, Total count    = {:12}]",
+        histogram.mean(),
+        histogram.stdev(),
+        histogram.max(),
+        histogram.len()
+    );
+    std::fs::write(path, text)
 }

@@ -1,0 +1,813 @@
+//! `coordinator bench transport`: round trips of one message between two processes pinned to
+//! two cores, over iceoryx2 and its peers, measured side by side in one invocation.
+//!
+//! The measuring side sends a ping carrying a sequence number and spins (or blocks, for the
+//! event variant) until the pong with that number comes back; the round trip goes into an
+//! hdrhistogram. The echoing side is this same executable started as `coordinator bench-peer`.
+
+use std::net::UdpSocket;
+use std::os::unix::net::UnixDatagram;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use agent::rt;
+use agent::transport::{self, Ipc};
+use hdrhistogram::Histogram;
+use iceoryx2::prelude::*;
+
+/// The ways a message can go from one side to the other and back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// iceoryx2 publish-subscribe, both sides spinning on receive.
+    Iceoryx2Polling,
+    /// iceoryx2 publish-subscribe with an iceoryx2 event: each side blocks until notified.
+    Iceoryx2Event,
+    /// iceoryx2 blackboard (latest-value key/value store), both sides spinning.
+    Iceoryx2Blackboard,
+    /// Unix datagram socket, non-blocking, spinning.
+    UnixSocket,
+    /// UDP on loopback, non-blocking, spinning.
+    Udp,
+    /// crossbeam channel between two threads of one process, spinning.
+    CrossbeamThreads,
+    /// One cache line bounced between two pinned threads: the floor.
+    CacheLine,
+}
+
+impl Method {
+    pub const ALL: [Method; 7] = [
+        Method::Iceoryx2Polling,
+        Method::Iceoryx2Event,
+        Method::Iceoryx2Blackboard,
+        Method::UnixSocket,
+        Method::Udp,
+        Method::CrossbeamThreads,
+        Method::CacheLine,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Iceoryx2Polling => "iceoryx2-polling",
+            Method::Iceoryx2Event => "iceoryx2-event",
+            Method::Iceoryx2Blackboard => "iceoryx2-blackboard",
+            Method::UnixSocket => "unix-socket",
+            Method::Udp => "udp",
+            Method::CrossbeamThreads => "crossbeam-threads",
+            Method::CacheLine => "cache-line",
+        }
+    }
+
+    fn crosses_processes(self) -> bool {
+        !matches!(self, Method::CrossbeamThreads | Method::CacheLine)
+    }
+}
+
+/// Payload sizes offered, in bytes (multiples of 8; 168 is one agent-state message).
+pub const PAYLOAD_SIZES: [usize; 4] = [64, 168, 1024, 4096];
+
+/// A payload of `W` 64-bit words; word 0 carries the sequence number.
+#[derive(Debug, Clone, Copy)]
+#[repr(C)]
+pub struct Payload<const W: usize>([u64; W]);
+
+// SAFETY: a plain array of integers, no pointers, `repr(C)`.
+unsafe impl<const W: usize> ZeroCopySend for Payload<W> {}
+
+impl<const W: usize> Default for Payload<W> {
+    fn default() -> Self {
+        Payload([0; W])
+    }
+}
+
+/// Why a transport bench could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("{method}: {message}")]
+    Method {
+        method: &'static str,
+        message: String,
+    },
+    #[error("payload of {0} bytes is not offered; choose one of 64, 168, 1024, 4096")]
+    PayloadSize(usize),
+    #[error("starting the echo process: {0}")]
+    Spawn(std::io::Error),
+}
+
+fn fail(method: Method, message: impl std::fmt::Display) -> BenchError {
+    BenchError::Method {
+        method: method.name(),
+        message: message.to_string(),
+    }
+}
+
+/// Settings of one transport bench.
+#[derive(Debug, Clone)]
+pub struct TransportBench {
+    pub samples: u64,
+    pub warmup: u64,
+    pub payload_bytes: usize,
+    /// Measuring side's core and echoing side's core.
+    pub cores: (usize, usize),
+    /// `coordinator` executable, started again as the echo peer.
+    pub peer_binary: PathBuf,
+    /// Unique tag for service names and socket paths.
+    pub tag: String,
+    /// Hold /dev/cpu_dma_latency at 0 during the bench.
+    pub hold_dma_latency: bool,
+}
+
+/// Which side a process plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Measure,
+    Echo,
+}
+
+fn ping_pong_names(tag: &str) -> (String, String) {
+    (
+        format!("{}bench-{tag}/ping", ipc_types::names::PREFIX),
+        format!("{}bench-{tag}/pong", ipc_types::names::PREFIX),
+    )
+}
+
+fn socket_paths(tag: &str) -> (PathBuf, PathBuf) {
+    let dir = std::env::temp_dir();
+    (
+        dir.join(format!("quadfleet-bench-{tag}-measure.sock")),
+        dir.join(format!("quadfleet-bench-{tag}-echo.sock")),
+    )
+}
+
+/// The end of a run: the echo side stops when it sees this sequence number.
+const STOP: u64 = u64::MAX;
+/// How long either side waits for the other before giving up.
+const PEER_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// One message exchange endpoint, whatever the transport.
+trait Endpoint {
+    fn send(&mut self, sequence: u64) -> Result<(), String>;
+    /// Wait for a message; returns its sequence number.
+    fn receive(&mut self) -> Result<u64, String>;
+    /// A message if one is waiting.
+    fn try_receive(&mut self) -> Result<Option<u64>, String>;
+}
+
+/// The handshake's sequence number (a blackboard's initial 0 would not count as news).
+const HELLO: u64 = u64::MAX - 1;
+
+/// Until the other side answers: datagrams sent before it was bound are lost, so ping again
+/// every 10 ms.
+fn handshake(endpoint: &mut dyn Endpoint) -> Result<(), String> {
+    let deadline = Instant::now() + PEER_TIMEOUT;
+    while Instant::now() < deadline {
+        endpoint.send(HELLO)?;
+        let resend = Instant::now() + Duration::from_millis(10);
+        while Instant::now() < resend {
+            if endpoint.try_receive()? == Some(HELLO) {
+                return Ok(());
+            }
+        }
+    }
+    Err("the other side never answered".to_string())
+}
+
+struct Iceoryx2Endpoint<const W: usize> {
+    _node: Node<Ipc>,
+    publisher: transport::Pub<Payload<W>>,
+    subscriber: transport::Sub<Payload<W>>,
+    /// Blocking variant: notify after send, wait before receive.
+    event: Option<(
+        iceoryx2::port::notifier::Notifier<Ipc>,
+        iceoryx2::port::listener::Listener<Ipc>,
+    )>,
+    deadline: Instant,
+}
+
+impl<const W: usize> Iceoryx2Endpoint<W> {
+    fn new(tag: &str, side: Side, blocking: bool) -> Result<Self, String> {
+        let (ping, pong) = ping_pong_names(tag);
+        let (out_name, in_name) = match side {
+            Side::Measure => (ping, pong),
+            Side::Echo => (pong, ping),
+        };
+        let node =
+            transport::create_node(&format!("{out_name}-node")).map_err(|e| e.to_string())?;
+        let open = |name: &str| -> Result<transport::Service<Payload<W>>, String> {
+            let service_name = ServiceName::new(name).map_err(|e| format!("{e:?}"))?;
+            node.service_builder(&service_name)
+                .publish_subscribe::<Payload<W>>()
+                .max_publishers(1)
+                .max_subscribers(1)
+                .subscriber_max_buffer_size(1)
+                .history_size(0)
+                .enable_safe_overflow(true)
+                .open_or_create()
+                .map_err(|e| e.to_string())
+        };
+        let out_service = open(&out_name)?;
+        let in_service = open(&in_name)?;
+        let publisher = transport::publisher(&out_service, &out_name).map_err(|e| e.to_string())?;
+        let subscriber =
+            transport::subscriber(&in_service, &in_name, 1).map_err(|e| e.to_string())?;
+        let event = if blocking {
+            let event = |name: &str| -> Result<_, String> {
+                let service_name =
+                    ServiceName::new(&format!("{name}-event")).map_err(|e| format!("{e:?}"))?;
+                node.service_builder(&service_name)
+                    .event()
+                    .open_or_create()
+                    .map_err(|e| e.to_string())
+            };
+            let notifier = event(&out_name)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| e.to_string())?;
+            let listener = event(&in_name)?
+                .listener_builder()
+                .create()
+                .map_err(|e| e.to_string())?;
+            Some((notifier, listener))
+        } else {
+            None
+        };
+        Ok(Self {
+            _node: node,
+            publisher,
+            subscriber,
+            event,
+            deadline: Instant::now() + PEER_TIMEOUT,
+        })
+    }
+}
+
+impl<const W: usize> Endpoint for Iceoryx2Endpoint<W> {
+    fn send(&mut self, sequence: u64) -> Result<(), String> {
+        let mut payload = Payload::<W>::default();
+        payload.0[0] = sequence;
+        let sample = self.publisher.loan_uninit().map_err(|e| e.to_string())?;
+        sample
+            .write_payload(payload)
+            .send()
+            .map_err(|e| e.to_string())?;
+        if let Some((notifier, _)) = &self.event {
+            notifier.notify().map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    fn receive(&mut self) -> Result<u64, String> {
+        let mut spins = 0u64;
+        loop {
+            if let Some(sample) = self.subscriber.receive().map_err(|e| e.to_string())? {
+                self.deadline = Instant::now() + PEER_TIMEOUT;
+                return Ok(sample.payload().0[0]);
+            }
+            if let Some((_, listener)) = &self.event {
+                listener
+                    .timed_wait(|_| {}, Duration::from_millis(100))
+                    .map_err(|e| e.to_string())?;
+            }
+            spins += 1;
+            if spins.is_multiple_of(1 << 16) && Instant::now() > self.deadline {
+                return Err("the other side went silent".to_string());
+            }
+        }
+    }
+
+    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|e| e.to_string())?
+            .map(|sample| sample.payload().0[0]))
+    }
+}
+
+/// The blackboard has one entry per direction; a new value is seen by its changed sequence.
+struct BlackboardEndpoint<const W: usize> {
+    _node: Node<Ipc>,
+    _services: (
+        iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>,
+        iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>,
+    ),
+    writer: iceoryx2::port::writer::EntryHandleMut<Ipc, u64, Payload<W>>,
+    reader: iceoryx2::port::reader::EntryHandle<Ipc, u64, Payload<W>>,
+    last_seen: u64,
+    deadline: Instant,
+}
+
+impl<const W: usize> BlackboardEndpoint<W> {
+    fn new(tag: &str, side: Side) -> Result<Self, String> {
+        // A blackboard has one writer: each side writes its own board and reads the other's.
+        let (ping, pong) = ping_pong_names(tag);
+        let (own_name, other_name) = match side {
+            Side::Measure => (format!("{ping}-blackboard"), format!("{pong}-blackboard")),
+            Side::Echo => (format!("{pong}-blackboard"), format!("{ping}-blackboard")),
+        };
+        let node =
+            transport::create_node(&format!("{own_name}-node")).map_err(|e| e.to_string())?;
+        let name = |n: &str| ServiceName::new(n).map_err(|e| format!("{e:?}"));
+        let own = node
+            .service_builder(&name(&own_name)?)
+            .blackboard_creator::<u64>()
+            .add::<Payload<W>>(0, Payload::default())
+            .create()
+            .map_err(|e| e.to_string())?;
+        let deadline = Instant::now() + PEER_TIMEOUT;
+        let other = loop {
+            match node
+                .service_builder(&name(&other_name)?)
+                .blackboard_opener::<u64>()
+                .open()
+            {
+                Ok(service) => break service,
+                Err(e) if Instant::now() > deadline => return Err(e.to_string()),
+                Err(_) => std::thread::sleep(Duration::from_millis(5)),
+            }
+        };
+        let writer = own.writer_builder().create().map_err(|e| e.to_string())?;
+        let reader = other.reader_builder().create().map_err(|e| e.to_string())?;
+        let writer = writer
+            .entry::<Payload<W>>(&0)
+            .map_err(|e| format!("{e:?}"))?;
+        let reader = reader
+            .entry::<Payload<W>>(&0)
+            .map_err(|e| format!("{e:?}"))?;
+        Ok(Self {
+            _node: node,
+            _services: (own, other),
+            writer,
+            reader,
+            last_seen: 0,
+            deadline: Instant::now() + PEER_TIMEOUT,
+        })
+    }
+}
+
+impl<const W: usize> Endpoint for BlackboardEndpoint<W> {
+    fn send(&mut self, sequence: u64) -> Result<(), String> {
+        let mut payload = Payload::<W>::default();
+        payload.0[0] = sequence;
+        self.writer.update_with_copy(payload);
+        Ok(())
+    }
+
+    fn receive(&mut self) -> Result<u64, String> {
+        let mut spins = 0u64;
+        loop {
+            let sequence = self.reader.get().0[0];
+            if sequence != self.last_seen {
+                self.last_seen = sequence;
+                self.deadline = Instant::now() + PEER_TIMEOUT;
+                return Ok(sequence);
+            }
+            spins += 1;
+            if spins.is_multiple_of(1 << 16) && Instant::now() > self.deadline {
+                return Err("the other side went silent".to_string());
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+        let sequence = self.reader.get().0[0];
+        if sequence != self.last_seen {
+            self.last_seen = sequence;
+            return Ok(Some(sequence));
+        }
+        Ok(None)
+    }
+}
+
+/// A non-blocking datagram socket of either family.
+enum Datagram {
+    Unix(UnixDatagram),
+    Udp(UdpSocket),
+}
+
+struct SocketEndpoint {
+    socket: Datagram,
+    buffer: Vec<u8>,
+    deadline: Instant,
+}
+
+impl SocketEndpoint {
+    fn unix(tag: &str, side: Side) -> Result<Self, String> {
+        let (measure_path, echo_path) = socket_paths(tag);
+        let (own, peer) = match side {
+            Side::Measure => (&measure_path, &echo_path),
+            Side::Echo => (&echo_path, &measure_path),
+        };
+        let _ = std::fs::remove_file(own);
+        let socket = UnixDatagram::bind(own).map_err(|e| format!("bind {}: {e}", own.display()))?;
+        let deadline = Instant::now() + PEER_TIMEOUT;
+        while socket.connect(peer).is_err() {
+            if Instant::now() > deadline {
+                return Err(format!(
+                    "connect {}: the other side never bound it",
+                    peer.display()
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        socket.set_nonblocking(true).map_err(|e| e.to_string())?;
+        Ok(Self {
+            socket: Datagram::Unix(socket),
+            buffer: Vec::new(),
+            deadline: Instant::now() + PEER_TIMEOUT,
+        })
+    }
+
+    /// The measuring side binds `port_base`, the echo side `port_base + 1`, on 127.0.0.1.
+    fn udp(port_base: u16, side: Side) -> Result<Self, String> {
+        let (own, peer) = match side {
+            Side::Measure => (port_base, port_base + 1),
+            Side::Echo => (port_base + 1, port_base),
+        };
+        let socket = UdpSocket::bind(("127.0.0.1", own))
+            .map_err(|e| format!("bind 127.0.0.1:{own}: {e}"))?;
+        socket
+            .connect(("127.0.0.1", peer))
+            .map_err(|e| e.to_string())?;
+        socket.set_nonblocking(true).map_err(|e| e.to_string())?;
+        Ok(Self {
+            socket: Datagram::Udp(socket),
+            buffer: Vec::new(),
+            deadline: Instant::now() + PEER_TIMEOUT,
+        })
+    }
+
+    fn with_payload(mut self, payload_bytes: usize) -> Self {
+        self.buffer = vec![0u8; payload_bytes];
+        self
+    }
+}
+
+impl Endpoint for SocketEndpoint {
+    fn send(&mut self, sequence: u64) -> Result<(), String> {
+        self.buffer[..8].copy_from_slice(&sequence.to_le_bytes());
+        loop {
+            let sent = match &self.socket {
+                Datagram::Unix(s) => s.send(&self.buffer),
+                Datagram::Udp(s) => s.send(&self.buffer),
+            };
+            match sent {
+                Ok(_) => return Ok(()),
+                // The peer is not bound yet (connection refused) or its queue is full.
+                Err(_) if Instant::now() < self.deadline => std::hint::spin_loop(),
+                Err(e) => return Err(e.to_string()),
+            }
+        }
+    }
+
+    fn receive(&mut self) -> Result<u64, String> {
+        let mut spins = 0u64;
+        loop {
+            let received = match &self.socket {
+                Datagram::Unix(s) => s.recv(&mut self.buffer),
+                Datagram::Udp(s) => s.recv(&mut self.buffer),
+            };
+            match received {
+                Ok(n) if n >= 8 => {
+                    self.deadline = Instant::now() + PEER_TIMEOUT;
+                    let mut word = [0u8; 8];
+                    word.copy_from_slice(&self.buffer[..8]);
+                    return Ok(u64::from_le_bytes(word));
+                }
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                Err(e) => return Err(e.to_string()),
+            }
+            spins += 1;
+            if spins.is_multiple_of(1 << 14) && Instant::now() > self.deadline {
+                return Err("the other side went silent".to_string());
+            }
+        }
+    }
+
+    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+        let received = match &self.socket {
+            Datagram::Unix(s) => s.recv(&mut self.buffer),
+            Datagram::Udp(s) => s.recv(&mut self.buffer),
+        };
+        match received {
+            Ok(n) if n >= 8 => {
+                let mut word = [0u8; 8];
+                word.copy_from_slice(&self.buffer[..8]);
+                Ok(Some(u64::from_le_bytes(word)))
+            }
+            Ok(_) => Ok(None),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(e.to_string()),
+        }
+    }
+}
+
+fn udp_port_base(tag: &str) -> u16 {
+    // A port pair derived from the tag (which holds our pid), in the dynamic range.
+    let hash = tag
+        .bytes()
+        .fold(0u32, |h, b| h.wrapping_mul(31).wrapping_add(b as u32));
+    49152 + (hash % 16000) as u16 * 2
+}
+
+fn endpoint<const W: usize>(
+    method: Method,
+    tag: &str,
+    side: Side,
+) -> Result<Box<dyn Endpoint>, String> {
+    let bytes = W * 8;
+    Ok(match method {
+        Method::Iceoryx2Polling => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, false)?),
+        Method::Iceoryx2Event => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, true)?),
+        Method::Iceoryx2Blackboard => Box::new(BlackboardEndpoint::<W>::new(tag, side)?),
+        Method::UnixSocket => Box::new(SocketEndpoint::unix(tag, side)?.with_payload(bytes)),
+        Method::Udp => Box::new(SocketEndpoint::udp(udp_port_base(tag), side)?.with_payload(bytes)),
+        Method::CrossbeamThreads | Method::CacheLine => {
+            return Err("runs within one process".to_string())
+        }
+    })
+}
+
+fn endpoint_sized(
+    method: Method,
+    tag: &str,
+    side: Side,
+    payload_bytes: usize,
+) -> Result<Box<dyn Endpoint>, String> {
+    match payload_bytes {
+        64 => endpoint::<8>(method, tag, side),
+        168 => endpoint::<21>(method, tag, side),
+        1024 => endpoint::<128>(method, tag, side),
+        4096 => endpoint::<512>(method, tag, side),
+        other => Err(format!("payload of {other} bytes is not offered")),
+    }
+}
+
+/// The echo side, run as `coordinator bench-peer`: return every ping until STOP.
+pub fn run_peer(
+    method: Method,
+    tag: &str,
+    payload_bytes: usize,
+    core: usize,
+) -> Result<(), BenchError> {
+    let _ = rt::pin_to_core(core);
+    let mut endpoint =
+        endpoint_sized(method, tag, Side::Echo, payload_bytes).map_err(|e| fail(method, e))?;
+    loop {
+        let sequence = endpoint.receive().map_err(|e| fail(method, e))?;
+        if sequence == STOP {
+            return Ok(());
+        }
+        endpoint.send(sequence).map_err(|e| fail(method, e))?;
+    }
+}
+
+fn new_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant bounds are valid")
+}
+
+/// Measure round trips between this process and a spawned echo process.
+fn measure_across_processes(
+    method: Method,
+    bench: &TransportBench,
+) -> Result<Histogram<u64>, BenchError> {
+    let mut peer: Child = Command::new(&bench.peer_binary)
+        .args(["bench-peer", method.name(), "--tag", &bench.tag])
+        .args(["--payload-bytes", &bench.payload_bytes.to_string()])
+        .args(["--core", &bench.cores.1.to_string()])
+        .stdin(Stdio::null())
+        .spawn()
+        .map_err(BenchError::Spawn)?;
+    let result = (|| {
+        let mut endpoint = endpoint_sized(method, &bench.tag, Side::Measure, bench.payload_bytes)
+            .map_err(|e| fail(method, e))?;
+        handshake(endpoint.as_mut()).map_err(|e| fail(method, e))?;
+        let mut histogram = new_histogram();
+        for sequence in 1..=bench.warmup + bench.samples {
+            let sent_ns = rt::monotonic_ns();
+            endpoint.send(sequence).map_err(|e| fail(method, e))?;
+            loop {
+                let got = endpoint.receive().map_err(|e| fail(method, e))?;
+                if got == sequence {
+                    break;
+                }
+            }
+            if sequence > bench.warmup {
+                histogram.saturating_record((rt::monotonic_ns() - sent_ns).max(1));
+            }
+        }
+        let _ = endpoint.send(STOP);
+        Ok(histogram)
+    })();
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = peer.try_wait() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = peer.kill();
+    let _ = peer.wait();
+    if method == Method::UnixSocket {
+        let (a, b) = socket_paths(&bench.tag);
+        let _ = std::fs::remove_file(a);
+        let _ = std::fs::remove_file(b);
+    }
+    result
+}
+
+/// Two pinned threads of this process.
+fn measure_threads(method: Method, bench: &TransportBench) -> Result<Histogram<u64>, BenchError> {
+    let total = bench.warmup + bench.samples;
+    let echo_core = bench.cores.1;
+    let mut histogram = new_histogram();
+    match method {
+        Method::CacheLine => {
+            // Even values from the measuring side, odd from the echo side.
+            let line = Arc::new(AtomicU64::new(0));
+            let echo_line = Arc::clone(&line);
+            let echo = std::thread::spawn(move || {
+                let _ = rt::pin_to_core(echo_core);
+                for i in 0..total {
+                    while echo_line.load(Ordering::Acquire) != 2 * i + 1 {
+                        std::hint::spin_loop();
+                    }
+                    echo_line.store(2 * i + 2, Ordering::Release);
+                }
+            });
+            for i in 0..total {
+                let sent_ns = rt::monotonic_ns();
+                line.store(2 * i + 1, Ordering::Release);
+                while line.load(Ordering::Acquire) != 2 * i + 2 {
+                    std::hint::spin_loop();
+                }
+                if i >= bench.warmup {
+                    histogram.saturating_record((rt::monotonic_ns() - sent_ns).max(1));
+                }
+            }
+            let _ = echo.join();
+        }
+        Method::CrossbeamThreads => {
+            let words = bench.payload_bytes / 8;
+            let (ping_tx, ping_rx) = crossbeam::channel::bounded::<Vec<u64>>(1);
+            let (pong_tx, pong_rx) = crossbeam::channel::bounded::<Vec<u64>>(1);
+            let echo = std::thread::spawn(move || {
+                let _ = rt::pin_to_core(echo_core);
+                for _ in 0..total {
+                    let message = loop {
+                        if let Ok(m) = ping_rx.try_recv() {
+                            break m;
+                        }
+                        std::hint::spin_loop();
+                    };
+                    if pong_tx.send(message).is_err() {
+                        return;
+                    }
+                }
+            });
+            // One buffer goes back and forth: the payload is moved, not reallocated.
+            let mut buffer = vec![0u64; words.max(1)];
+            for i in 0..total {
+                buffer[0] = i;
+                let sent_ns = rt::monotonic_ns();
+                ping_tx.send(buffer).map_err(|e| fail(method, e))?;
+                buffer = loop {
+                    if let Ok(m) = pong_rx.try_recv() {
+                        break m;
+                    }
+                    std::hint::spin_loop();
+                };
+                if i >= bench.warmup {
+                    histogram.saturating_record((rt::monotonic_ns() - sent_ns).max(1));
+                }
+            }
+            let _ = echo.join();
+        }
+        _ => return Err(fail(method, "crosses processes")),
+    }
+    Ok(histogram)
+}
+
+/// Measure `methods` one after the other in this invocation.
+pub fn run_transport_bench(
+    bench: &TransportBench,
+    methods: &[Method],
+    mut on_method: impl FnMut(Method),
+) -> Result<Vec<(Method, Histogram<u64>)>, BenchError> {
+    if !PAYLOAD_SIZES.contains(&bench.payload_bytes) {
+        return Err(BenchError::PayloadSize(bench.payload_bytes));
+    }
+    let _ = rt::pin_to_core(bench.cores.0);
+    let _dma = bench.hold_dma_latency.then(hold_dma_latency);
+    let mut results = Vec::with_capacity(methods.len());
+    for &method in methods {
+        on_method(method);
+        let histogram = if method.crosses_processes() {
+            measure_across_processes(method, bench)?
+        } else {
+            measure_threads(method, bench)?
+        };
+        results.push((method, histogram));
+    }
+    transport::clean_stale_resources();
+    Ok(results)
+}
+
+/// Hold /dev/cpu_dma_latency at 0 while the returned file is open (None if refused).
+pub fn hold_dma_latency() -> Option<std::fs::File> {
+    use std::io::Write;
+    let mut file = std::fs::File::options()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .ok()?;
+    file.write_all(&0i32.to_ne_bytes()).ok()?;
+    Some(file)
+}
+
+/// The results as JSON: settings, machine, and per method the percentiles (ns) and the ratio
+/// of each to iceoryx2 polling's.
+pub fn transport_json(
+    bench: &TransportBench,
+    results: &[(Method, Histogram<u64>)],
+) -> serde_json::Value {
+    use serde_json::json;
+    let baseline = results
+        .iter()
+        .find(|(m, _)| *m == Method::Iceoryx2Polling)
+        .map(|(_, h)| h.clone());
+    let methods: Vec<serde_json::Value> = results
+        .iter()
+        .map(|(method, histogram)| {
+            let mut value = crate::report::percentiles(histogram);
+            value["method"] = json!(method.name());
+            if let Some(base) = &baseline {
+                let ratio = |q: f64| {
+                    histogram.value_at_quantile(q) as f64 / base.value_at_quantile(q).max(1) as f64
+                };
+                value["ratio_to_iceoryx2_polling"] = json!({
+                    "p50": ratio(0.5), "p99": ratio(0.99), "p99_9": ratio(0.999),
+                    "max": histogram.max() as f64 / base.max().max(1) as f64,
+                });
+            }
+            value
+        })
+        .collect();
+    json!({
+        "bench": "transport",
+        "unit": "ns",
+        "what": "round trip of one message between two pinned processes (threads for crossbeam and cache-line)",
+        "settings": {
+            "samples": bench.samples,
+            "warmup": bench.warmup,
+            "payload_bytes": bench.payload_bytes,
+            "cores": [bench.cores.0, bench.cores.1],
+            "cpu_dma_latency_held": bench.hold_dma_latency,
+        },
+        "machine": crate::machine::machine_info(),
+        "methods": methods,
+    })
+}
+
+/// A table of the results in microseconds.
+pub fn transport_table(results: &[(Method, Histogram<u64>)]) -> String {
+    let baseline = results
+        .iter()
+        .find(|(m, _)| *m == Method::Iceoryx2Polling)
+        .map(|(_, h)| h);
+    let mut out = format!(
+        "{:<20} {:>9} {:>9} {:>9} {:>10}   {:>22}\n",
+        "round trip (us)", "p50", "p99", "p99.9", "max", "x iceoryx2 (p50 / p99)"
+    );
+    for (method, h) in results {
+        let us = |v: u64| v as f64 / 1000.0;
+        let ratio = baseline.map_or(String::from("-"), |b| {
+            format!(
+                "{:.2} / {:.2}",
+                h.value_at_quantile(0.5) as f64 / b.value_at_quantile(0.5).max(1) as f64,
+                h.value_at_quantile(0.99) as f64 / b.value_at_quantile(0.99).max(1) as f64
+            )
+        });
+        out.push_str(&format!(
+            "{:<20} {:>9.2} {:>9.2} {:>9.2} {:>10.1}   {:>22}\n",
+            method.name(),
+            us(h.value_at_quantile(0.5)),
+            us(h.value_at_quantile(0.99)),
+            us(h.value_at_quantile(0.999)),
+            us(h.max()),
+            ratio
+        ));
+    }
+    out
+}
