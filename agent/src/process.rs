@@ -510,8 +510,13 @@ impl AgentLoop {
             .round()
             .max(1.0) as u64;
         let stale_after_ns = (STALE_AFTER_PERIODS * period_ns).max(STALE_AFTER_MIN_NS);
+        let phase_ns = if start.stagger_phases != 0 {
+            self.index as u64 * period_ns / self.agent_count as u64
+        } else {
+            0
+        };
         for tick in 0..self.scenario_ticks {
-            let deadline_ns = start.start_time_ns + tick * period_ns;
+            let deadline_ns = start.start_time_ns + phase_ns + tick * period_ns;
             rt::sleep_until_ns(deadline_ns);
             let wake_ns = rt::monotonic_ns();
             self.timings.record(0, wake_ns.saturating_sub(deadline_ns));

@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub agent_binary: PathBuf,
     /// How long to wait for every agent to come up.
     pub startup_timeout: Duration,
+    /// Spread the agents' loop phases over one period (realtime).
+    pub stagger_phases: bool,
 }
 
 /// Why a fleet run failed.
@@ -606,6 +608,7 @@ fn run_realtime(
     ports.command(CommandKind::Start, 0, |c| {
         c.start_time_ns = start_ns;
         c.time_scale = scale;
+        c.stagger_phases = u32::from(options.stagger_phases);
     })?;
     let end_wall_ns = start_ns + (scenario.duration_s / scale * 1e9) as u64;
     let give_up_ns = end_wall_ns + 10_000_000_000;
@@ -759,6 +762,7 @@ fn timing_report(
         "wall_s": wall_s,
         "cores": options.cores,
         "realtime_priority": options.realtime_priority,
+        "stagger_phases": options.stagger_phases,
         "agents_without_timing": missing,
         "fleet": timings_json(&fleet),
         "agents": agents,

@@ -1,5 +1,6 @@
 //! The coordinator: fleet simulation, range emulation, run records, plots and design reports.
 
+pub mod bench_fleet;
 pub mod bench_transport;
 pub mod fleet;
 pub mod links;

@@ -76,6 +76,10 @@ enum Command {
         /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
         #[arg(long)]
         fleet: Option<String>,
+        /// Spread the agents' loop phases over one period, so that neighbours' states are
+        /// fresher when used (realtime).
+        #[arg(long)]
+        stagger: bool,
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
@@ -135,6 +139,56 @@ enum BenchCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// A real fleet of agent processes at a given size, topology and rate, in real time:
+    /// lateness, latency, data age, compute, overruns, CPU and memory; with cyclictest beside
+    /// it when installed.
+    ///
+    /// Example: coordinator bench fleet --agents 5 --rate 1000 --duration 60 --rt --cores 0,1
+    ///
+    /// Example: coordinator bench fleet --sweep "agents=5,16,32,64 rate=250,500,1000,2000" --duration 10
+    Fleet {
+        #[arg(long, default_value_t = 5)]
+        agents: usize,
+        #[arg(long, value_enum, default_value_t = TopologyArg::Path)]
+        topology: TopologyArg,
+        /// Loop rate in Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Seconds per case.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Grid of cases, e.g. "agents=5,16,32,64 rate=250,500,1000,2000".
+        #[arg(long)]
+        sweep: Option<String>,
+        /// Spread the agents over these cores.
+        #[arg(long, value_delimiter = ',')]
+        cores: Vec<usize>,
+        /// Real-time settings: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
+        #[arg(long)]
+        rt: bool,
+        #[arg(long, default_value_t = 80)]
+        rt_priority: i32,
+        /// Spread the agents' loop phases over one period.
+        #[arg(long)]
+        stagger: bool,
+        /// Do not run cyclictest even if it is installed.
+        #[arg(long)]
+        no_cyclictest: bool,
+        /// Write every figure as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Directory for each case's scenario, records and .hgrm files, and the plots.
+        #[arg(long, default_value = "runs/bench-fleet")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TopologyArg {
+    Path,
+    Ring,
+    Star,
+    Complete,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -213,6 +267,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             rt,
             rt_priority,
             fleet,
+            stagger,
             no_plots,
             quiet,
         } => {
@@ -231,6 +286,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                 realtime_priority: rt.then_some(rt_priority),
                 agent_binary: agent_binary()?,
                 startup_timeout: std::time::Duration::from_secs(30),
+                stagger_phases: stagger,
             };
             let result = coordinator::fleet::run_fleet(&scenario, &options, &out, |_| {})
                 .with_context(|| {
@@ -327,6 +383,83 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
                 let plot = dir.join("transport-percentiles.png");
                 let title = format!("Round trip, {payload_bytes}-byte payload, cores {measure_core} and {echo_core}");
                 if let Err(e) = coordinator::plots::draw_percentile_plot(&plot, &title, &series) {
+                    eprintln!("warning: plot not drawn: {e}");
+                }
+            }
+        }
+        BenchCommand::Fleet {
+            agents,
+            topology,
+            rate,
+            duration,
+            sweep,
+            cores,
+            rt,
+            rt_priority,
+            stagger,
+            no_cyclictest,
+            json,
+            out,
+        } => {
+            use coordinator::bench_fleet::{self, FleetBench, FleetCase};
+            if !(duration.is_finite() && duration > 0.0) {
+                bail!("--duration must be a positive number of seconds, got {duration}");
+            }
+            let default = FleetCase {
+                agents,
+                rate_hz: rate,
+            };
+            let cases = match &sweep {
+                Some(text) => bench_fleet::parse_sweep(text, default)?,
+                None => vec![default],
+            };
+            let cyclictest = !no_cyclictest && bench_fleet::cyclictest_available();
+            if !no_cyclictest && !cyclictest {
+                eprintln!("cyclictest not found (Debian package rt-tests): the kernel's own figure is not shown");
+            }
+            let bench = FleetBench {
+                topology: match topology {
+                    TopologyArg::Path => "path",
+                    TopologyArg::Ring => "ring",
+                    TopologyArg::Star => "star",
+                    TopologyArg::Complete => "complete",
+                }
+                .to_string(),
+                duration_s: duration,
+                cores,
+                realtime_priority: rt.then_some(rt_priority),
+                stagger_phases: stagger,
+                agent_binary: agent_binary()?,
+                out_dir: out.clone(),
+                fleet_prefix: format!("bench{}", std::process::id()),
+                cyclictest,
+            };
+            let mut results = Vec::with_capacity(cases.len());
+            for (index, case) in cases.iter().enumerate() {
+                eprintln!(
+                    "[{}/{}] {} agents at {} Hz for {duration} s",
+                    index + 1,
+                    cases.len(),
+                    case.agents,
+                    case.rate_hz
+                );
+                results.push(bench_fleet::run_case(*case, &bench, index)?);
+            }
+            print!("{}", bench_fleet::fleet_table(&results));
+            let report = bench_fleet::fleet_json(&bench, &results);
+            std::fs::write(
+                out.join("fleet.json"),
+                serde_json::to_string_pretty(&report)? + "\n",
+            )
+            .with_context(|| format!("writing {}", out.join("fleet.json").display()))?;
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            if results.len() > 1 {
+                if let Err(e) =
+                    bench_fleet::draw_sweep_plot(&out.join("sweep-lateness.png"), &results)
+                {
                     eprintln!("warning: plot not drawn: {e}");
                 }
             }

@@ -126,6 +126,10 @@ pub enum RunMode {
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,
+    /// Start, realtime: 1 spreads the agents' loop phases evenly over one period (agent i
+    /// wakes i/N of a period after agent 1), 0 puts every agent on the same phase.
+    pub stagger_phases: u32,
+    pub _padding: u32,
     pub sequence: u64,
     pub tick: u64,
     /// CLOCK_MONOTONIC instant of tick 0 (Start, realtime).
@@ -141,6 +145,8 @@ impl CommandMsg {
         Self {
             kind,
             mode,
+            stagger_phases: 0,
+            _padding: 0,
             sequence,
             tick,
             start_time_ns: 0,
