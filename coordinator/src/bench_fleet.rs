@@ -423,7 +423,7 @@ mod tests {
 
     #[test]
     fn cyclictest_histogram_with_overflows() {
-        let text = "# Histogram\n000010 000003\t000001\n000020 000000\t000002\n                    # Max Latencies: 00250 00020\n# Histogram Overflows: 00001 00000\n";
+        let text = "# Histogram\n000010 000003\t000001\n000020 000000\t000002\n# Max Latencies: 00250 00020\n# Histogram Overflows: 00001 00000\n";
         let h = parse_cyclictest_histogram(text).expect("parses");
         assert_eq!(h.len(), 7);
         assert!(h.max() >= 249_000 && h.max() <= 251_000, "{}", h.max());
