@@ -111,7 +111,8 @@ struct AgentLoop {
     record_pub: Pub<AgentStateMsg>,
     record_name: String,
     neighbours: Vec<NeighbourPort>,
-    reference_sub: Sub<ReferenceMsg>,
+    /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
+    reference_sub: Option<Sub<ReferenceMsg>>,
     reference_name: String,
     links_sub: Sub<LinkMaskMsg>,
     links_name: String,
@@ -236,7 +237,16 @@ impl AgentLoop {
             });
         }
         let reference_name = names::reference(fleet);
-        let reference_sub = transport::subscriber(&services.reference()?, &reference_name, 1)?;
+        let config = scenario.agent_config(index);
+        let reference_sub = if config.is_leader {
+            Some(transport::subscriber(
+                &services.reference()?,
+                &reference_name,
+                1,
+            )?)
+        } else {
+            None
+        };
         let links_name = names::links(fleet);
         let links_sub = transport::subscriber(&services.links()?, &links_name, 1)?;
         let command_name = names::commands(fleet);
@@ -244,7 +254,7 @@ impl AgentLoop {
         Ok(Self {
             agent_id,
             index,
-            config: scenario.agent_config(index),
+            config,
             scenario_ticks: scenario.tick_count(),
             record_every: scenario.record_every_ticks(),
             agent_count: scenario.agent_count(),
@@ -384,9 +394,10 @@ impl AgentLoop {
         now_ns: u64,
         until_tick: Option<u64>,
     ) -> Result<(), TransportError> {
-        if let (Some(reference), _) = transport::latest(&self.reference_sub, &self.reference_name)?
-        {
-            self.reference = reference.values;
+        if let Some(reference_sub) = &self.reference_sub {
+            if let (Some(reference), _) = transport::latest(reference_sub, &self.reference_name)? {
+                self.reference = reference.values;
+            }
         }
         // The mask is large: read it in place rather than through `latest`'s copy.
         loop {

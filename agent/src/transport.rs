@@ -52,9 +52,30 @@ pub fn fleet_config() -> Config {
     config
 }
 
+/// iceoryx2 falls back to its global configuration in a few places (cleaning a dead node whose
+/// details are gone); initialise that one quietly with the defaults instead of letting it warn
+/// about a missing config file in every process.
+fn quiet_global_config() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let level = match iceoryx2_log::get_log_level() {
+            0 => LogLevel::Trace,
+            1 => LogLevel::Debug,
+            2 => LogLevel::Info,
+            3 => LogLevel::Warn,
+            4 => LogLevel::Error,
+            _ => LogLevel::Fatal,
+        };
+        set_log_level(LogLevel::Error);
+        let _ = Config::global_config();
+        set_log_level(level);
+    });
+}
+
 /// Create a node; our own code handles SIGINT/SIGTERM (iceoryx2's handling would only start
 /// at its first wait call).
 pub fn create_node(name: &str) -> Result<Node<Ipc>, TransportError> {
+    quiet_global_config();
     let node_name = NodeName::new(name).map_err(|e| TransportError::Name {
         name: name.to_string(),
         message: format!("{e:?}"),

@@ -451,7 +451,7 @@ fn poll_states(ports: &Ports, latest: &mut [Option<AgentStateMsg>]) -> Result<()
     Ok(())
 }
 
-/// Send SetBlocked when the set of blocked agents at `t_s` changed.
+/// Send SetBlocked when the set of blocked agents at `tick` changed.
 fn apply_events(
     scenario: &Scenario,
     ports: &mut Ports,
@@ -459,13 +459,15 @@ fn apply_events(
     tick: u64,
 ) -> Result<(), TransportError> {
     let t_s = scenario.tick_time_s(tick);
-    let now: Vec<bool> = (0..blocked.len())
-        .map(|i| scenario.is_blocked(i, t_s))
-        .collect();
-    if now != blocked {
-        blocked.copy_from_slice(&now);
+    let mut changed = false;
+    for (i, b) in blocked.iter_mut().enumerate() {
+        let now = scenario.is_blocked(i, t_s);
+        changed |= now != *b;
+        *b = now;
+    }
+    if changed {
         ports.command(CommandKind::SetBlocked, tick, |c| {
-            for (i, b) in now.iter().enumerate() {
+            for (i, b) in blocked.iter().enumerate() {
                 if *b {
                     c.set_agent_flag(i);
                 }
@@ -628,8 +630,11 @@ fn run_realtime(
                 seconds: (now_ns - end_wall_ns) as f64 * 1e-9,
             });
         }
-        if let Some((agent_id, status)) = children.exited() {
-            return Err(RunError::AgentDied { agent_id, status });
+        // One waitpid per child: every 16 ms is often enough to notice a dead agent.
+        if iteration.is_multiple_of(16) {
+            if let Some((agent_id, status)) = children.exited() {
+                return Err(RunError::AgentDied { agent_id, status });
+            }
         }
         let sim_t_s = (now_ns.saturating_sub(start_ns)) as f64 * 1e-9 * scale;
         let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
