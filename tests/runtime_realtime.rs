@@ -106,6 +106,27 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
         fleet_processes(&fleet).len() >= 5,
         "the agents should be running"
     );
+    // A second coordinator for the same fleet is refused, naming the running one.
+    let second = coordinator()
+        .args([
+            "run",
+            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
+        ])
+        .args([
+            "--fleet",
+            &fleet,
+            "--out",
+            dir.path().join("second").to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .expect("run second coordinator");
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("already running") && stderr.contains(&format!("pid {}", child.id())),
+        "{stderr}"
+    );
     // SAFETY: signalling our own child.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
     let status = child.wait().unwrap();
