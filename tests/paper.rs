@@ -68,11 +68,8 @@ fn placing_the_paper_poles_gives_k_2_2_and_f_0_01() {
 #[test]
 fn case2_non_cooperative_loses_link_4_5_around_80_s() {
     let (summary, dir) = simulate("paper-case2-noncooperative.toml");
-    assert!(
-        summary.links_lost.contains(&[4, 5]),
-        "{:?}",
-        summary.links_lost
-    );
+    // As in the paper, the 4-5 link is the one that breaks.
+    assert_eq!(summary.links_lost, vec![[4, 5]]);
     let loss_4_5 = link_events(dir.path())
         .into_iter()
         .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")

@@ -37,7 +37,13 @@ fn realtime_case2_noncooperative_loses_link_4_5_around_80_s() {
     let loss = link_events(&out)
         .into_iter()
         .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")
-        .expect("link 4-5 lost");
+        .unwrap_or_else(|| {
+            panic!(
+                "link 4-5 not lost; links.csv:\n{}\nsummary:\n{}",
+                std::fs::read_to_string(out.join("links.csv")).unwrap_or_default(),
+                std::fs::read_to_string(out.join("summary.json")).unwrap_or_default()
+            )
+        });
     assert!((70.0..=90.0).contains(&loss.0), "4-5 lost at {} s", loss.0);
     let summary = summary(&out);
     assert_eq!(summary["timing"]["mode"], "realtime");
@@ -139,5 +145,55 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
         .count()
         - 1;
     assert!(rows >= 25 && rows.is_multiple_of(5), "{rows} rows kept");
+    assert_clean(&fleet);
+}
+
+#[test]
+fn interval_logs_hold_every_tick_as_the_run_goes() {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let scenario = shortened("paper-case2-cooperative.toml", 20.0, dir.path());
+    let out = dir.path().join("run");
+    let fleet = fleet_name("hlog");
+    run_ok(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--time-scale",
+        "10",
+        "--report-interval-s",
+        "0.5",
+        "--fleet",
+        &fleet,
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    for agent in 1..=5 {
+        let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
+        let mut intervals = 0;
+        let mut lateness_samples = 0;
+        for entry in IntervalLogIterator::new(&text) {
+            if let Ok(LogEntry::Interval(interval)) = entry {
+                if interval.tag().map(|t| t.as_str()) == Some("wake_lateness_ns") {
+                    intervals += 1;
+                    let bytes = base64::engine::general_purpose::STANDARD
+                        .decode(interval.encoded_histogram())
+                        .unwrap();
+                    let histogram: hdrhistogram::Histogram<u64> =
+                        hdrhistogram::serialization::Deserializer::new()
+                            .deserialize(&mut &bytes[..])
+                            .unwrap();
+                    lateness_samples += histogram.len();
+                }
+            }
+        }
+        // 2 s of wall time in 0.5 s intervals, plus the last partial one.
+        assert!(intervals >= 3, "agent {agent}: {intervals} intervals");
+        // Every one of the 20 000 ticks is in exactly one interval.
+        assert_eq!(lateness_samples, 20_000, "agent {agent}");
+    }
     assert_clean(&fleet);
 }

@@ -37,6 +37,12 @@ struct Cli {
     /// and after the last tick).
     #[arg(long, default_value_t = 30.0)]
     coordinator_timeout_s: f64,
+    /// Append each interval's timing histograms to this HdrHistogram interval log (realtime).
+    #[arg(long)]
+    interval_log: Option<PathBuf>,
+    /// Length of one interval of --interval-log, in seconds.
+    #[arg(long, default_value_t = 10.0)]
+    report_interval_s: f64,
     /// Get SIGTERM when the parent process dies (the coordinator passes this).
     #[arg(long)]
     exit_with_parent: bool,
@@ -57,6 +63,8 @@ fn main() -> ExitCode {
         realtime_priority: cli.rt_priority,
         timing_file: cli.timing_file,
         coordinator_timeout: Duration::from_secs_f64(cli.coordinator_timeout_s.max(0.0)),
+        interval_log: cli.interval_log,
+        report_interval: Duration::from_secs_f64(cli.report_interval_s.max(0.001)),
     };
     match run_agent(&options, |line| eprintln!("{line}")) {
         Ok(AgentExit::Stopped) => ExitCode::SUCCESS,

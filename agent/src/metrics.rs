@@ -3,6 +3,7 @@
 
 use std::io::{Read, Write};
 use std::path::Path;
+use std::time::Duration;
 
 use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
 use hdrhistogram::Histogram;
@@ -96,6 +97,14 @@ impl LoopTimings {
         self.histograms[figure].saturating_record(value_ns.max(1));
     }
 
+    /// Empty every histogram and counter (keeps the allocation).
+    pub fn reset(&mut self) {
+        for histogram in &mut self.histograms {
+            histogram.reset();
+        }
+        self.counters = LoopCounters::default();
+    }
+
     /// Add another agent's figures (for the fleet-wide report).
     pub fn merge(&mut self, other: &LoopTimings) {
         for (mine, theirs) in self.histograms.iter_mut().zip(&other.histograms) {
@@ -173,6 +182,161 @@ impl LoopTimings {
         }
         Ok(timings)
     }
+}
+
+/// What the loop records into: the whole run's figures and, when interval reports are on,
+/// the current interval's.
+pub struct AgentTimings {
+    pub total: LoopTimings,
+    pub interval: Option<IntervalHandoff>,
+}
+
+impl AgentTimings {
+    pub fn new() -> Self {
+        Self {
+            total: LoopTimings::new(),
+            interval: None,
+        }
+    }
+
+    #[inline]
+    pub fn record(&mut self, figure: usize, value_ns: u64) {
+        self.total.record(figure, value_ns);
+        if let Some(interval) = &mut self.interval {
+            interval.current().record(figure, value_ns);
+        }
+    }
+
+    #[inline]
+    pub fn count(&mut self, add: impl Fn(&mut LoopCounters)) {
+        add(&mut self.total.counters);
+        if let Some(interval) = &mut self.interval {
+            add(&mut interval.current().counters);
+        }
+    }
+}
+
+impl Default for AgentTimings {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// One interval's figures, on its way from the loop to the reporter thread.
+pub struct IntervalRecord {
+    pub timings: LoopTimings,
+    pub start_ns: u64,
+    pub end_ns: u64,
+}
+
+/// Hands each interval's histograms from the loop to a reporter thread and gets an emptied
+/// set back, so that the loop neither allocates, locks nor does I/O: two boxed sets circulate
+/// through two bounded channels.
+pub struct IntervalHandoff {
+    current: Box<IntervalRecord>,
+    to_reporter: crossbeam::channel::Sender<Box<IntervalRecord>>,
+    spares: crossbeam::channel::Receiver<Box<IntervalRecord>>,
+    /// Intervals merged into the next one because the reporter was still busy.
+    pub late_handoffs: u64,
+}
+
+impl IntervalHandoff {
+    pub fn current(&mut self) -> &mut LoopTimings {
+        &mut self.current.timings
+    }
+
+    /// Close the interval at `now_ns` and start the next one. If the reporter has not handed
+    /// back the previous set yet, the interval simply goes on (and is reported with the next).
+    pub fn rotate(&mut self, now_ns: u64) {
+        let Ok(mut spare) = self.spares.try_recv() else {
+            self.late_handoffs += 1;
+            return;
+        };
+        spare.start_ns = now_ns;
+        let mut full = std::mem::replace(&mut self.current, spare);
+        full.end_ns = now_ns;
+        if let Err(e) = self.to_reporter.try_send(full) {
+            // Cannot happen with one set in flight; keep the set rather than lose it.
+            let _ = e;
+        }
+    }
+}
+
+impl IntervalHandoff {
+    /// Hand over the last, partial interval (off the loop: may wait for the reporter).
+    pub fn finish(mut self, now_ns: u64) {
+        if let Ok(mut spare) = self.spares.recv_timeout(Duration::from_secs(2)) {
+            spare.start_ns = now_ns;
+            let mut full = std::mem::replace(&mut self.current, spare);
+            full.end_ns = now_ns;
+            let _ = self.to_reporter.send(full);
+        }
+    }
+}
+
+/// Start the reporter thread that appends every interval to `path` as an HdrHistogram
+/// interval log (`.hlog`, one tagged histogram per figure), flushed as it goes, so that a run
+/// killed half-way still leaves its figures. The thread ends when the handoff is dropped.
+pub fn spawn_interval_reporter(
+    path: &Path,
+    start_ns: u64,
+) -> Result<(IntervalHandoff, std::thread::JoinHandle<()>), TimingFileError> {
+    let file = std::fs::File::create(path).map_err(|source| TimingFileError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let (to_reporter, from_loop) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
+    let (to_loop, spares) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
+    let blank = || {
+        Box::new(IntervalRecord {
+            timings: LoopTimings::new(),
+            start_ns,
+            end_ns: start_ns,
+        })
+    };
+    let _ = to_loop.send(blank());
+    let handoff = IntervalHandoff {
+        current: blank(),
+        to_reporter,
+        spares,
+        late_handoffs: 0,
+    };
+    let handle = std::thread::spawn(move || {
+        // Unbuffered: each interval reaches the file as soon as it is written.
+        let mut writer = file;
+        let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
+        let Ok(mut log) =
+            hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
+                .add_comment("quadfleet agent loop timings, one tagged histogram per figure (ns)")
+                .begin_log_with(&mut writer, &mut serializer)
+        else {
+            return;
+        };
+        while let Ok(mut record) = from_loop.recv() {
+            let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
+            let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
+            for (figure, histogram) in FIGURES.iter().zip(&record.timings.histograms) {
+                let tag = hdrhistogram::serialization::interval_log::Tag::new(figure);
+                let _ = log.write_histogram(histogram, start, length, tag);
+            }
+            let c = record.timings.counters;
+            let _ = log.write_comment(&format!(
+                "counters start_s={:.3} ticks={} deadline_overruns={} overwritten_samples={} \
+                 stale_neighbour_uses={} rejected_messages={}",
+                start.as_secs_f64(),
+                c.ticks,
+                c.deadline_overruns,
+                c.overwritten_samples,
+                c.stale_neighbour_uses,
+                c.rejected_messages
+            ));
+            record.timings.reset();
+            if to_loop.send(record).is_err() {
+                break;
+            }
+        }
+    });
+    Ok((handoff, handle))
 }
 
 impl Default for LoopTimings {

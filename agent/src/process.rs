@@ -11,7 +11,7 @@ use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
 };
 
-use crate::metrics::LoopTimings;
+use crate::metrics::{spawn_interval_reporter, AgentTimings};
 use crate::plant::PlantState;
 use crate::rt;
 use crate::scenario::{Scenario, ScenarioError};
@@ -33,6 +33,9 @@ pub struct AgentOptions {
     pub timing_file: Option<PathBuf>,
     /// Give up when the coordinator says nothing for this long.
     pub coordinator_timeout: Duration,
+    /// Append every interval's histograms here (HdrHistogram interval log), realtime.
+    pub interval_log: Option<PathBuf>,
+    pub report_interval: Duration,
 }
 
 /// Why an agent stopped with an error.
@@ -80,10 +83,11 @@ struct NeighbourPort {
 }
 
 impl NeighbourPort {
-    fn accept(&mut self, msg: AgentStateMsg, now_ns: u64, timings: &mut LoopTimings) {
+    fn accept(&mut self, msg: AgentStateMsg, now_ns: u64, timings: &mut AgentTimings) {
         if let Some(last) = self.last {
             // Samples the neighbour sent that this agent never saw.
-            timings.counters.overwritten_samples += msg.sequence.saturating_sub(last.sequence + 1);
+            let missed = msg.sequence.saturating_sub(last.sequence + 1);
+            timings.count(|c| c.overwritten_samples += missed);
         }
         // Tick 0's state was sent while the fleet was still starting up.
         if msg.tick > 0 {
@@ -121,8 +125,10 @@ struct AgentLoop {
     reference: [f64; 4],
     links: Box<LinkMaskMsg>,
     blocked: bool,
-    timings: LoopTimings,
+    timings: AgentTimings,
     last_command_ns: u64,
+    interval_log: Option<PathBuf>,
+    report_interval_ns: u64,
     coordinator_timeout_ns: u64,
 }
 
@@ -182,6 +188,7 @@ pub fn run_agent(
     if let Some(path) = &options.timing_file {
         agent
             .timings
+            .total
             .write_to(path)
             .map_err(|source| AgentError::Timing { agent_id, source })?;
     }
@@ -279,8 +286,10 @@ impl AgentLoop {
             reference: [0.0; 4],
             links: Box::new(LinkMaskMsg::all_up(0)),
             blocked: false,
-            timings: LoopTimings::new(),
+            timings: AgentTimings::new(),
             last_command_ns: rt::monotonic_ns(),
+            interval_log: options.interval_log.clone(),
+            report_interval_ns: options.report_interval.as_nanos().max(1) as u64,
             coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
         })
     }
@@ -437,7 +446,7 @@ impl AgentLoop {
                     && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
                     && newest_seen.is_none_or(|last| msg.sequence > last.sequence);
                 if !valid {
-                    self.timings.counters.rejected_messages += 1;
+                    self.timings.count(|c| c.rejected_messages += 1);
                 } else if until_tick.is_some_and(|k| msg.tick > k) {
                     neighbour.ahead = Some(msg);
                 } else {
@@ -477,9 +486,9 @@ impl AgentLoop {
             &self.reference,
             self.blocked,
         );
-        self.timings.counters.stale_neighbour_uses += stale;
+        self.timings.count(|c| c.stale_neighbour_uses += stale);
         self.totals.add(&report, self.config.dt_s);
-        self.timings.counters.ticks += 1;
+        self.timings.count(|c| c.ticks += 1);
     }
 
     /// Ticks advance only when the coordinator grants them, after every agent published the
@@ -521,6 +530,18 @@ impl AgentLoop {
             .round()
             .max(1.0) as u64;
         let stale_after_ns = (STALE_AFTER_PERIODS * period_ns).max(STALE_AFTER_MIN_NS);
+        // Interval reports: a reporter thread writes each interval off the loop.
+        let reporter = match &self.interval_log {
+            Some(path) => match spawn_interval_reporter(path, start.start_time_ns) {
+                Ok((handoff, handle)) => {
+                    self.timings.interval = Some(handoff);
+                    Some(handle)
+                }
+                Err(_) => None,
+            },
+            None => None,
+        };
+        let mut next_report_ns = start.start_time_ns + self.report_interval_ns;
         let phase_ns = if start.stagger_phases != 0 {
             self.index as u64 * period_ns / self.agent_count as u64
         } else {
@@ -545,8 +566,21 @@ impl AgentLoop {
             let done_ns = rt::monotonic_ns();
             self.timings.record(3, done_ns.saturating_sub(wake_ns));
             if done_ns > deadline_ns + period_ns {
-                self.timings.counters.deadline_overruns += 1;
+                self.timings.count(|c| c.deadline_overruns += 1);
             }
+            if done_ns >= next_report_ns {
+                if let Some(interval) = &mut self.timings.interval {
+                    interval.rotate(done_ns);
+                }
+                next_report_ns += self.report_interval_ns;
+            }
+        }
+        // The last, partial interval; then the reporter ends once the handoff is gone.
+        if let Some(interval) = self.timings.interval.take() {
+            interval.finish(rt::monotonic_ns());
+        }
+        if let Some(handle) = reporter {
+            let _ = handle.join();
         }
         // The run is over: stay until the coordinator has what it needs and says stop.
         self.last_command_ns = rt::monotonic_ns();

@@ -172,6 +172,7 @@ pub fn run_case(
         agent_binary: bench.agent_binary.clone(),
         startup_timeout: Duration::from_secs(60),
         stagger_phases: bench.stagger_phases,
+        report_interval: Duration::from_secs(10),
     };
     let coordinator_cpu_before = own_cpu_s();
     let result = run_fleet(&scenario, &options, &case_dir, |_| {}).map_err(|source| {

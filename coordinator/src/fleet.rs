@@ -42,6 +42,9 @@ pub struct RunOptions {
     pub startup_timeout: Duration,
     /// Spread the agents' loop phases over one period (realtime).
     pub stagger_phases: bool,
+    /// Each agent appends its timing histograms every this long to
+    /// `timing/agent-<id>.hlog` (realtime).
+    pub report_interval: Duration,
 }
 
 /// Why a fleet run failed.
@@ -422,6 +425,10 @@ fn spawn_agents(
             .arg(&scenario.source)
             .arg("--timing-file")
             .arg(timing_dir.join(format!("agent-{agent_id}.timing")))
+            .arg("--interval-log")
+            .arg(timing_dir.join(format!("agent-{agent_id}.hlog")))
+            .arg("--report-interval-s")
+            .arg(options.report_interval.as_secs_f64().to_string())
             .arg("--exit-with-parent")
             .stdin(Stdio::null());
         if !options.cores.is_empty() {

@@ -80,6 +80,9 @@ enum Command {
         /// fresher when used (realtime).
         #[arg(long)]
         stagger: bool,
+        /// Seconds per interval of the agents' timing/agent-<id>.hlog interval logs.
+        #[arg(long, default_value_t = 10.0)]
+        report_interval_s: f64,
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
@@ -284,6 +287,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             rt_priority,
             fleet,
             stagger,
+            report_interval_s,
             no_plots,
             quiet,
         } => {
@@ -303,6 +307,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                 agent_binary: agent_binary()?,
                 startup_timeout: std::time::Duration::from_secs(30),
                 stagger_phases: stagger,
+                report_interval: std::time::Duration::from_secs_f64(report_interval_s.max(0.001)),
             };
             let result = coordinator::fleet::run_fleet(&scenario, &options, &out, |_| {})
                 .with_context(|| {
