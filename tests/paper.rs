@@ -1,6 +1,9 @@
 //! The paper's own numbers and results, reproduced from the shipped scenarios.
 
+mod common;
+
 use agent::scenario::Scenario;
+use common::link_events;
 use coordinator::output::Summary;
 use nalgebra::Complex;
 use quadfleet::paths;
@@ -11,22 +14,6 @@ fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
     let summary =
         coordinator::simulate::simulate(&scenario, dir.path(), |_| {}).expect("simulates");
     (summary, dir)
-}
-
-fn link_events(dir: &std::path::Path) -> Vec<(f64, usize, usize, String)> {
-    let text = std::fs::read_to_string(dir.join("links.csv")).expect("links.csv");
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[0].parse().unwrap(),
-                f[1].parse().unwrap(),
-                f[2].parse().unwrap(),
-                f[3].to_string(),
-            )
-        })
-        .collect()
 }
 
 #[test]

@@ -347,32 +347,20 @@ pub fn run_fleet(
     let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
     let mut mask = Box::new(LinkMaskMsg::all_up(0));
     let mut blocked = vec![false; n];
+    let mut run = ModeLoop {
+        scenario,
+        latest: &mut latest,
+        ports: &mut ports,
+        children: &mut children,
+        writer: &mut writer,
+        collector: &mut collector,
+        links: &mut links,
+        mask: &mut mask,
+        blocked: &mut blocked,
+    };
     let outcome = match options.mode {
-        RunMode::Lockstep => run_lockstep(
-            scenario,
-            &mut latest,
-            &mut ports,
-            &mut children,
-            &mut writer,
-            &mut collector,
-            &mut links,
-            &mut mask,
-            &mut blocked,
-            &mut on_progress,
-        ),
-        RunMode::Realtime => run_realtime(
-            scenario,
-            options,
-            &mut latest,
-            &mut ports,
-            &mut children,
-            &mut writer,
-            &mut collector,
-            &mut links,
-            &mut mask,
-            &mut blocked,
-            &mut on_progress,
-        ),
+        RunMode::Lockstep => run.lockstep(&mut on_progress),
+        RunMode::Realtime => run.realtime(options, &mut on_progress),
     };
     let wall_s = run_started.elapsed().as_secs_f64();
     let cpu_after = cpu_times(&children.pids());
@@ -501,177 +489,197 @@ fn update_links(
     Ok(!events.is_empty())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_lockstep(
-    scenario: &Scenario,
-    latest: &mut [Option<AgentStateMsg>],
-    ports: &mut Ports,
-    children: &mut Children,
-    writer: &mut RunWriter,
-    collector: &mut RecordCollector,
-    links: &mut LinkTracker,
-    mask: &mut LinkMaskMsg,
-    blocked: &mut [bool],
-    on_progress: &mut impl FnMut(f64),
-) -> Result<bool, RunError> {
-    let n = scenario.agent_count();
-    let ticks = scenario.tick_count();
-    let mut plants = vec![PlantState::default(); n];
-    ports.command(CommandKind::Start, 0, |_| {})?;
-    let progress_every = (scenario.loop_rate_hz as u64).max(1);
-    for tick in 0..=ticks {
-        // Wait for every agent's state of this tick.
-        let mut polls = 0u64;
-        loop {
-            poll_states(ports, latest)?;
-            if latest.iter().all(|s| s.is_some_and(|s| s.tick == tick)) {
+/// The coordinator's own period in realtime mode (wall clock).
+const COORDINATOR_PERIOD_NS: u64 = 1_000_000;
+
+/// What both mode loops work on.
+struct ModeLoop<'a> {
+    scenario: &'a Scenario,
+    latest: &'a mut [Option<AgentStateMsg>],
+    ports: &'a mut Ports,
+    children: &'a mut Children,
+    writer: &'a mut RunWriter,
+    collector: &'a mut RecordCollector,
+    links: &'a mut LinkTracker,
+    mask: &'a mut LinkMaskMsg,
+    blocked: &'a mut [bool],
+}
+
+impl ModeLoop<'_> {
+    /// Returns whether a termination signal cut the run short.
+    fn lockstep(&mut self, on_progress: &mut impl FnMut(f64)) -> Result<bool, RunError> {
+        let Self {
+            scenario,
+            latest,
+            ports,
+            children,
+            writer,
+            collector,
+            links,
+            mask,
+            blocked,
+        } = self;
+        let scenario = *scenario;
+        let n = scenario.agent_count();
+        let ticks = scenario.tick_count();
+        let mut plants = vec![PlantState::default(); n];
+        ports.command(CommandKind::Start, 0, |_| {})?;
+        let progress_every = (scenario.loop_rate_hz as u64).max(1);
+        for tick in 0..=ticks {
+            // Wait for every agent's state of this tick.
+            let mut polls = 0u64;
+            loop {
+                poll_states(ports, latest)?;
+                if latest.iter().all(|s| s.is_some_and(|s| s.tick == tick)) {
+                    break;
+                }
+                polls += 1;
+                if polls.is_multiple_of(1024) {
+                    if rt::termination_requested() {
+                        return Ok(true);
+                    }
+                    if let Some((agent_id, status)) = children.exited() {
+                        return Err(RunError::AgentDied { agent_id, status });
+                    }
+                }
+                if polls > 64 {
+                    std::thread::yield_now();
+                }
+            }
+            for (plant, msg) in plants.iter_mut().zip(latest.iter()) {
+                if let Some(msg) = msg {
+                    plant.values = msg.plant;
+                }
+            }
+            update_links(links, mask, tick, &plants, writer)?;
+            collector.drain(&ports.records, writer)?;
+            if tick == ticks {
                 break;
             }
-            polls += 1;
-            if polls.is_multiple_of(1024) {
-                if rt::termination_requested() {
-                    return Ok(true);
-                }
+            if tick.is_multiple_of(progress_every) {
+                on_progress(scenario.tick_time_s(tick));
+            }
+            apply_events(scenario, ports, blocked, tick)?;
+            let reference = ReferenceMsg {
+                tick,
+                values: scenario.references.sample(scenario.tick_time_s(tick)),
+            };
+            transport::send(&ports.reference, reference, &names::reference(&ports.fleet))?;
+            ports.publish_links(mask)?;
+            ports.command(CommandKind::Tick, tick, |_| {})?;
+        }
+        // The last record tick may still be on its way.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while collector.next_tick <= ticks && Instant::now() < deadline {
+            collector.drain(&ports.records, writer)?;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(false)
+    }
+
+    /// Returns whether a termination signal cut the run short.
+    fn realtime(
+        &mut self,
+        options: &RunOptions,
+        on_progress: &mut impl FnMut(f64),
+    ) -> Result<bool, RunError> {
+        let Self {
+            scenario,
+            latest,
+            ports,
+            children,
+            writer,
+            collector,
+            links,
+            mask,
+            blocked,
+        } = self;
+        let scenario = *scenario;
+        let ticks = scenario.tick_count();
+        let scale = options.time_scale;
+        // Give every agent time to see Start before tick 0.
+        let start_ns = rt::monotonic_ns() + 100_000_000;
+        // Publish r(0) and the initial mask before anyone starts.
+        poll_states(ports, latest)?;
+        let mut plants: Vec<PlantState> = latest
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                s.map_or(scenario.initial_states[i], |m| PlantState {
+                    values: m.plant,
+                })
+            })
+            .collect();
+        update_links(links, mask, 0, &plants, writer)?;
+        ports.publish_links(mask)?;
+        apply_events(scenario, ports, blocked, 0)?;
+        transport::send(
+            &ports.reference,
+            ReferenceMsg {
+                tick: 0,
+                values: scenario.references.sample(0.0),
+            },
+            &names::reference(&ports.fleet),
+        )?;
+        ports.command(CommandKind::Start, 0, |c| {
+            c.start_time_ns = start_ns;
+            c.time_scale = scale;
+            c.stagger_phases = u32::from(options.stagger_phases);
+        })?;
+        let end_wall_ns = start_ns + (scenario.duration_s / scale * 1e9) as u64;
+        let give_up_ns = end_wall_ns + 10_000_000_000;
+        let mut iteration = 0u64;
+        let mut last_progress_s = -1.0;
+        while collector.next_tick <= ticks {
+            iteration += 1;
+            rt::sleep_until_ns(
+                start_ns.saturating_sub(100_000_000) + iteration * COORDINATOR_PERIOD_NS,
+            );
+            let now_ns = rt::monotonic_ns();
+            if rt::termination_requested() {
+                return Ok(true);
+            }
+            if now_ns > give_up_ns {
+                return Err(RunError::FellBehind {
+                    seconds: (now_ns - end_wall_ns) as f64 * 1e-9,
+                });
+            }
+            // One waitpid per child: every 16 ms is often enough to notice a dead agent.
+            if iteration.is_multiple_of(16) {
                 if let Some((agent_id, status)) = children.exited() {
                     return Err(RunError::AgentDied { agent_id, status });
                 }
             }
-            if polls > 64 {
-                std::thread::yield_now();
+            let sim_t_s = (now_ns.saturating_sub(start_ns)) as f64 * 1e-9 * scale;
+            let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
+            poll_states(ports, latest)?;
+            for (plant, msg) in plants.iter_mut().zip(latest.iter()) {
+                if let Some(msg) = msg {
+                    plant.values = msg.plant;
+                }
+            }
+            let state_tick = latest.iter().flatten().map(|m| m.tick).max().unwrap_or(0);
+            if update_links(links, mask, state_tick, &plants, writer)? {
+                ports.publish_links(mask)?;
+            }
+            apply_events(scenario, ports, blocked, tick)?;
+            transport::send(
+                &ports.reference,
+                ReferenceMsg {
+                    tick,
+                    values: scenario.references.sample(scenario.tick_time_s(tick)),
+                },
+                &names::reference(&ports.fleet),
+            )?;
+            collector.drain(&ports.records, writer)?;
+            if sim_t_s - last_progress_s >= 1.0 {
+                last_progress_s = sim_t_s;
+                on_progress(sim_t_s.min(scenario.duration_s));
+                writer.flush()?;
             }
         }
-        for (plant, msg) in plants.iter_mut().zip(latest.iter()) {
-            if let Some(msg) = msg {
-                plant.values = msg.plant;
-            }
-        }
-        update_links(links, mask, tick, &plants, writer)?;
-        collector.drain(&ports.records, writer)?;
-        if tick == ticks {
-            break;
-        }
-        if tick.is_multiple_of(progress_every) {
-            on_progress(scenario.tick_time_s(tick));
-        }
-        apply_events(scenario, ports, blocked, tick)?;
-        let reference = ReferenceMsg {
-            tick,
-            values: scenario.references.sample(scenario.tick_time_s(tick)),
-        };
-        transport::send(&ports.reference, reference, &names::reference(&ports.fleet))?;
-        ports.publish_links(mask)?;
-        ports.command(CommandKind::Tick, tick, |_| {})?;
+        Ok(false)
     }
-    // The last record tick may still be on its way.
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while collector.next_tick <= ticks && Instant::now() < deadline {
-        collector.drain(&ports.records, writer)?;
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    Ok(false)
-}
-
-/// The coordinator's own period in realtime mode (wall clock).
-const COORDINATOR_PERIOD_NS: u64 = 1_000_000;
-
-#[allow(clippy::too_many_arguments)]
-fn run_realtime(
-    scenario: &Scenario,
-    options: &RunOptions,
-    latest: &mut [Option<AgentStateMsg>],
-    ports: &mut Ports,
-    children: &mut Children,
-    writer: &mut RunWriter,
-    collector: &mut RecordCollector,
-    links: &mut LinkTracker,
-    mask: &mut LinkMaskMsg,
-    blocked: &mut [bool],
-    on_progress: &mut impl FnMut(f64),
-) -> Result<bool, RunError> {
-    let ticks = scenario.tick_count();
-    let scale = options.time_scale;
-    // Give every agent time to see Start before tick 0.
-    let start_ns = rt::monotonic_ns() + 100_000_000;
-    // Publish r(0) and the initial mask before anyone starts.
-    poll_states(ports, latest)?;
-    let mut plants: Vec<PlantState> = latest
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            s.map_or(scenario.initial_states[i], |m| PlantState {
-                values: m.plant,
-            })
-        })
-        .collect();
-    update_links(links, mask, 0, &plants, writer)?;
-    ports.publish_links(mask)?;
-    apply_events(scenario, ports, blocked, 0)?;
-    transport::send(
-        &ports.reference,
-        ReferenceMsg {
-            tick: 0,
-            values: scenario.references.sample(0.0),
-        },
-        &names::reference(&ports.fleet),
-    )?;
-    ports.command(CommandKind::Start, 0, |c| {
-        c.start_time_ns = start_ns;
-        c.time_scale = scale;
-        c.stagger_phases = u32::from(options.stagger_phases);
-    })?;
-    let end_wall_ns = start_ns + (scenario.duration_s / scale * 1e9) as u64;
-    let give_up_ns = end_wall_ns + 10_000_000_000;
-    let mut iteration = 0u64;
-    let mut last_progress_s = -1.0;
-    while collector.next_tick <= ticks {
-        iteration += 1;
-        rt::sleep_until_ns(
-            start_ns.saturating_sub(100_000_000) + iteration * COORDINATOR_PERIOD_NS,
-        );
-        let now_ns = rt::monotonic_ns();
-        if rt::termination_requested() {
-            return Ok(true);
-        }
-        if now_ns > give_up_ns {
-            return Err(RunError::FellBehind {
-                seconds: (now_ns - end_wall_ns) as f64 * 1e-9,
-            });
-        }
-        // One waitpid per child: every 16 ms is often enough to notice a dead agent.
-        if iteration.is_multiple_of(16) {
-            if let Some((agent_id, status)) = children.exited() {
-                return Err(RunError::AgentDied { agent_id, status });
-            }
-        }
-        let sim_t_s = (now_ns.saturating_sub(start_ns)) as f64 * 1e-9 * scale;
-        let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
-        poll_states(ports, latest)?;
-        for (plant, msg) in plants.iter_mut().zip(latest.iter()) {
-            if let Some(msg) = msg {
-                plant.values = msg.plant;
-            }
-        }
-        let state_tick = latest.iter().flatten().map(|m| m.tick).max().unwrap_or(0);
-        if update_links(links, mask, state_tick, &plants, writer)? {
-            ports.publish_links(mask)?;
-        }
-        apply_events(scenario, ports, blocked, tick)?;
-        transport::send(
-            &ports.reference,
-            ReferenceMsg {
-                tick,
-                values: scenario.references.sample(scenario.tick_time_s(tick)),
-            },
-            &names::reference(&ports.fleet),
-        )?;
-        collector.drain(&ports.records, writer)?;
-        if sim_t_s - last_progress_s >= 1.0 {
-            last_progress_s = sim_t_s;
-            on_progress(sim_t_s.min(scenario.duration_s));
-            writer.flush()?;
-        }
-    }
-    Ok(false)
 }
 
 /// utime + stime of each process, in seconds, from /proc/<pid>/stat.
