@@ -515,7 +515,30 @@ impl AgentLoop {
                 }
             };
             let wake_ns = rt::monotonic_ns();
-            self.refresh_inputs(wake_ns, Some(granted))?;
+            // A neighbour's send reaches its subscribers one after the other: the coordinator
+            // may have seen its state of this tick (and granted the tick) before this agent's
+            // copy is in the queue. Wait for every heard neighbour's state of this tick.
+            let mut waits = 0u32;
+            loop {
+                self.refresh_inputs(wake_ns, Some(granted))?;
+                if self
+                    .neighbours
+                    .iter()
+                    .all(|n| n.last.is_some_and(|last| last.tick == granted))
+                {
+                    break;
+                }
+                if rt::termination_requested() {
+                    return Ok(AgentExit::Terminated);
+                }
+                waits += 1;
+                if waits.is_multiple_of(1024) {
+                    if let Some(seconds) = self.coordinator_silent() {
+                        return Err(LoopError::CoordinatorSilent(seconds));
+                    }
+                }
+                std::thread::yield_now();
+            }
             self.step(wake_ns, |last| last.tick == granted);
             tick += 1;
             self.publish(tick)?;

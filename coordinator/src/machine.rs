@@ -20,7 +20,9 @@ pub fn machine_info() -> Value {
                 .map(|(_, v)| v.trim().to_string())
         });
     json!({
-        "cores": std::thread::available_parallelism().map(|n| n.get()).ok(),
+        // Online cores of the machine, not the ones this (possibly pinned) process may use.
+        // SAFETY: sysconf has no preconditions.
+        "cores": unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) },
         "cpu_model": cpu_model,
         "kernel": read_trimmed("/proc/sys/kernel/osrelease"),
         "clock_source": read_trimmed("/sys/devices/system/clocksource/clocksource0/current_clocksource"),
