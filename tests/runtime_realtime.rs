@@ -197,3 +197,58 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     }
     assert_clean(&fleet);
 }
+
+#[test]
+fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let out = dir.path().join("run");
+    let fleet = fleet_name("stop");
+    let mut child = coordinator()
+        .args([
+            "run",
+            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
+        ])
+        .args([
+            "--fleet",
+            &fleet,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+        ])
+        .spawn()
+        .expect("spawn");
+    let started = Instant::now();
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
+    {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no records within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let list = run_ok(&["list", "--json"]);
+    let fleets: serde_json::Value = serde_json::from_slice(&list.stdout).unwrap();
+    let ours = fleets
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["fleet"] == fleet.as_str())
+        .unwrap_or_else(|| panic!("{fleet} not in {fleets}"));
+    assert_eq!(ours["agents"], 5);
+    assert_eq!(ours["coordinator_pid"], child.id());
+
+    run_ok(&["stop", &fleet]);
+    assert_eq!(
+        child.wait().unwrap().code(),
+        Some(130),
+        "a stopped run exits as interrupted"
+    );
+    assert_eq!(summary(&out)["timing"]["interrupted"], true);
+    assert_clean(&fleet);
+
+    let again = coordinator().args(["stop", &fleet]).output().unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("is not running"));
+}

@@ -359,3 +359,48 @@ pub fn fleet_resources(fleet: &str) -> (Vec<String>, Vec<String>) {
     });
     (nodes, services)
 }
+
+/// A fleet with live processes on this machine, from iceoryx2's node listing.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LiveFleet {
+    pub name: String,
+    pub coordinator_pid: Option<u32>,
+    pub agents: usize,
+}
+
+/// Every fleet with a live coordinator or agent node, sorted by name.
+pub fn live_fleets() -> Vec<LiveFleet> {
+    let config = fleet_config();
+    let mut fleets: Vec<LiveFleet> = Vec::new();
+    let _ = Node::<Ipc>::list(&config, |state| {
+        let NodeState::Alive(view) = &state else {
+            return CallbackProgression::Continue;
+        };
+        let Some(details) = view.details() else {
+            return CallbackProgression::Continue;
+        };
+        let name = details.name().as_str();
+        let Some(fleet) = names::fleet_of(name) else {
+            return CallbackProgression::Continue;
+        };
+        let index = match fleets.iter().position(|f| f.name == fleet) {
+            Some(i) => i,
+            None => {
+                fleets.push(LiveFleet {
+                    name: fleet.to_string(),
+                    coordinator_pid: None,
+                    agents: 0,
+                });
+                fleets.len() - 1
+            }
+        };
+        if name == names::coordinator_node(fleet) {
+            fleets[index].coordinator_pid = view.id().pid::<Ipc>().ok().map(|p| p.value() as u32);
+        } else if name.starts_with(&format!("{}{fleet}/agent/", names::PREFIX)) {
+            fleets[index].agents += 1;
+        }
+        CallbackProgression::Continue
+    });
+    fleets.sort_by(|a, b| a.name.cmp(&b.name));
+    fleets
+}

@@ -90,6 +90,23 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// The fleets running on this machine (from iceoryx2's node listing).
+    ///
+    /// Example: coordinator list
+    List {
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop a running fleet from another terminal (as Ctrl-C would: its records are kept).
+    ///
+    /// Example: coordinator stop paper-case2-cooperative
+    Stop {
+        /// The fleet's name (see `coordinator list`).
+        fleet: String,
+    },
+    /// Remove the iceoryx2 resources that crashed processes left behind.
+    Clean,
     /// Latency benchmarks.
     Bench {
         #[command(subcommand)]
@@ -334,6 +351,29 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                 return Ok(ExitCode::from(130));
             }
         }
+        Command::List { json } => {
+            let fleets = agent::transport::live_fleets();
+            if json {
+                let list: Vec<serde_json::Value> = fleets
+                    .iter()
+                    .map(|f| serde_json::json!({ "fleet": f.name, "agents": f.agents, "coordinator_pid": f.coordinator_pid }))
+                    .collect();
+                println!("{}", serde_json::to_string_pretty(&list)?);
+            } else if fleets.is_empty() {
+                println!("no fleet is running");
+            } else {
+                println!("{:<40} {:>7} {:>16}", "fleet", "agents", "coordinator pid");
+                for f in &fleets {
+                    let pid = f.coordinator_pid.map_or("-".to_string(), |p| p.to_string());
+                    println!("{:<40} {:>7} {:>16}", f.name, f.agents, pid);
+                }
+            }
+        }
+        Command::Stop { fleet } => stop_fleet(&fleet)?,
+        Command::Clean => {
+            let cleaned = agent::transport::clean_stale_resources();
+            println!("removed the resources of {cleaned} dead iceoryx2 node(s)");
+        }
         Command::Bench { what } => return bench(what),
         Command::BenchPeer {
             method,
@@ -487,6 +527,30 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// SIGINT to the fleet's coordinator, then wait until its node is gone.
+fn stop_fleet(fleet: &str) -> Result<()> {
+    let node = ipc_types::names::coordinator_node(fleet);
+    let Some(pid) = agent::transport::live_node_pid(&node) else {
+        bail!("fleet `{fleet}` is not running (see `coordinator list`)");
+    };
+    // SAFETY: kill(2) with a pid iceoryx2 reported for a live node.
+    if unsafe { libc::kill(pid as libc::pid_t, libc::SIGINT) } != 0 {
+        bail!(
+            "cannot signal coordinator pid {pid}: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(15);
+    while agent::transport::live_node_pid(&node).is_some() {
+        if std::time::Instant::now() > deadline {
+            bail!("fleet `{fleet}` (coordinator pid {pid}) did not stop within 15 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    println!("stopped fleet `{fleet}` (coordinator pid {pid})");
+    Ok(())
 }
 
 /// The `agent` binary next to this executable.
