@@ -3,7 +3,7 @@
 mod common;
 
 use agent::scenario::Scenario;
-use common::link_events;
+use common::first_loss;
 use coordinator::output::Summary;
 use nalgebra::Complex;
 use quadfleet::paths;
@@ -57,14 +57,10 @@ fn case2_non_cooperative_loses_link_4_5_around_80_s() {
     let (summary, dir) = simulate("paper-case2-noncooperative.toml");
     // As in the paper, the 4-5 link is the one that breaks.
     assert_eq!(summary.links_lost, vec![[4, 5]]);
-    let loss_4_5 = link_events(dir.path())
-        .into_iter()
-        .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")
-        .expect("4-5 lost");
+    let loss_4_5_s = first_loss(dir.path(), 4, 5).expect("4-5 lost");
     assert!(
-        (70.0..=90.0).contains(&loss_4_5.0),
-        "4-5 lost at {} s",
-        loss_4_5.0
+        (70.0..=90.0).contains(&loss_4_5_s),
+        "4-5 lost at {loss_4_5_s} s"
     );
 }
 
@@ -97,14 +93,10 @@ fn case2_cooperative_keeps_every_link_and_followers_catch_up() {
 #[test]
 fn case2_li2013_benchmark_loses_link_4_5_around_80_s() {
     let (summary, dir) = simulate("paper-case2-li2013.toml");
-    let loss_4_5 = link_events(dir.path())
-        .into_iter()
-        .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")
-        .expect("4-5 lost");
+    let loss_4_5_s = first_loss(dir.path(), 4, 5).expect("4-5 lost");
     assert!(
-        (70.0..=90.0).contains(&loss_4_5.0),
-        "4-5 lost at {} s",
-        loss_4_5.0
+        (70.0..=90.0).contains(&loss_4_5_s),
+        "4-5 lost at {loss_4_5_s} s"
     );
     assert!(summary.agents[4].final_tracking_error_m > 5.0);
 }

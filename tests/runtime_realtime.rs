@@ -4,7 +4,6 @@
 mod common;
 
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
 
 use common::*;
 
@@ -34,17 +33,14 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
 fn realtime_case2_noncooperative_loses_link_4_5_around_80_s() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, out, fleet) = realtime("paper-case2-noncooperative.toml", "rt-noncoop");
-    let loss = link_events(&out)
-        .into_iter()
-        .find(|e| e.1 == 4 && e.2 == 5 && e.3 == "lost")
-        .unwrap_or_else(|| {
-            panic!(
-                "link 4-5 not lost; links.csv:\n{}\nsummary:\n{}",
-                std::fs::read_to_string(out.join("links.csv")).unwrap_or_default(),
-                std::fs::read_to_string(out.join("summary.json")).unwrap_or_default()
-            )
-        });
-    assert!((70.0..=90.0).contains(&loss.0), "4-5 lost at {} s", loss.0);
+    let loss_s = first_loss(&out, 4, 5).unwrap_or_else(|| {
+        panic!(
+            "link 4-5 not lost; links.csv:\n{}\nsummary:\n{}",
+            std::fs::read_to_string(out.join("links.csv")).unwrap_or_default(),
+            std::fs::read_to_string(out.join("summary.json")).unwrap_or_default()
+        )
+    });
+    assert!((70.0..=90.0).contains(&loss_s), "4-5 lost at {loss_s} s");
     let summary = summary(&out);
     assert_eq!(summary["timing"]["mode"], "realtime");
     // Every record tick of every agent is there: 160 s at 10 Hz, both ends, 5 agents.
@@ -83,31 +79,7 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name("sigint");
-    let mut child = coordinator()
-        .args([
-            "run",
-            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
-        ])
-        .args([
-            "--fleet",
-            &fleet,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-plots",
-            "--quiet",
-        ])
-        .spawn()
-        .expect("spawn");
-    // Let it fly a little: wait until records are coming in.
-    let started = Instant::now();
-    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
-    {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "no records within 30 s"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let mut child = start_flying_fleet(&fleet, &out);
     assert!(
         fleet_processes(&fleet).len() >= 5,
         "the agents should be running"
@@ -204,30 +176,7 @@ fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name("stop");
-    let mut child = coordinator()
-        .args([
-            "run",
-            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
-        ])
-        .args([
-            "--fleet",
-            &fleet,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-plots",
-            "--quiet",
-        ])
-        .spawn()
-        .expect("spawn");
-    let started = Instant::now();
-    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
-    {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "no records within 30 s"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let mut child = start_flying_fleet(&fleet, &out);
     let list = run_ok(&["list", "--json"]);
     let fleets: serde_json::Value = serde_json::from_slice(&list.stdout).unwrap();
     let ours = fleets

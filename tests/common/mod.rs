@@ -4,7 +4,8 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
 
 use quadfleet::paths;
 
@@ -120,4 +121,42 @@ pub fn shortened(name: &str, duration_s: f64, dir: &Path) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write scenario");
     path
+}
+
+/// When the link between agents `a` and `b` (a < b) was first lost, from links.csv.
+pub fn first_loss(dir: &Path, a: usize, b: usize) -> Option<f64> {
+    link_events(dir)
+        .into_iter()
+        .find(|e| e.1 == a && e.2 == b && e.3 == "lost")
+        .map(|e| e.0)
+}
+
+/// Start Case 2 (cooperative) in real time as fleet `fleet`, writing into `out`, and return
+/// once records are coming in.
+pub fn start_flying_fleet(fleet: &str, out: &Path) -> Child {
+    let child = coordinator()
+        .args([
+            "run",
+            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
+        ])
+        .args([
+            "--fleet",
+            fleet,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+        ])
+        .spawn()
+        .expect("spawn coordinator");
+    let started = Instant::now();
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
+    {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no records within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child
 }
