@@ -4,6 +4,7 @@
 //! run.
 
 pub mod channel;
+pub mod cli;
 pub mod design;
 pub mod linearization;
 pub mod metrics;

@@ -36,6 +36,9 @@ pub struct AgentOptions {
     /// Append every interval's histograms here (HdrHistogram interval log), realtime.
     pub interval_log: Option<PathBuf>,
     pub report_interval: Duration,
+    /// A restarted agent: wait for the coordinator's Rejoin and resume from the state it
+    /// carries, instead of starting the fleet from the scenario's initial state.
+    pub rejoin: bool,
 }
 
 /// Why an agent stopped with an error.
@@ -54,6 +57,10 @@ pub enum AgentError {
     },
     #[error("agent {agent_id}: no word from the coordinator for {seconds:.1} s; giving up")]
     CoordinatorSilent { agent_id: usize, seconds: f64 },
+    #[error(
+        "agent {agent_id}: the coordinator is gone; held the vehicle for {held_s:.1} s and exited"
+    )]
+    CoordinatorLost { agent_id: usize, held_s: f64 },
     #[error("agent {agent_id}: {source}")]
     Timing {
         agent_id: usize,
@@ -130,6 +137,8 @@ struct AgentLoop {
     interval_log: Option<PathBuf>,
     report_interval_ns: u64,
     coordinator_timeout_ns: u64,
+    /// Waiting for a Rejoin (a restarted agent).
+    rejoining: bool,
 }
 
 /// What the coordinator asked since the last look.
@@ -137,6 +146,7 @@ enum Pending {
     Nothing,
     Tick(u64),
     Start(CommandMsg),
+    Rejoin(CommandMsg),
     Stop,
 }
 
@@ -178,26 +188,57 @@ pub fn run_agent(
     let transport_error = |source| AgentError::Transport { agent_id, source };
     let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))
         .map_err(transport_error)?;
+    watch_coordinator(names::coordinator_node(&options.fleet));
     let mut agent = AgentLoop::new(&scenario, options, &node).map_err(transport_error)?;
     let exit = agent.run().map_err(|e| match e {
         LoopError::Transport(source) => AgentError::Transport { agent_id, source },
         LoopError::CoordinatorSilent(seconds) => {
             AgentError::CoordinatorSilent { agent_id, seconds }
         }
-    })?;
+        LoopError::CoordinatorLost(held_s) => AgentError::CoordinatorLost { agent_id, held_s },
+    });
+    // The figures so far are worth keeping however the run ended.
     if let Some(path) = &options.timing_file {
-        agent
-            .timings
-            .total
-            .write_to(path)
-            .map_err(|source| AgentError::Timing { agent_id, source })?;
+        let written = agent.timings.total.write_to(path);
+        let exit = exit?;
+        written.map_err(|source| AgentError::Timing { agent_id, source })?;
+        return Ok(exit);
     }
-    Ok(exit)
+    exit
+}
+
+/// How often the watchdog looks for the coordinator's iceoryx2 node (a scan costs well under
+/// a millisecond, off the loop).
+const COORDINATOR_WATCH_PERIOD: Duration = Duration::from_millis(200);
+/// How long an agent holds its vehicle once the coordinator is gone, before it exits.
+const COORDINATOR_LOST_HOLD_NS: u64 = 1_000_000_000;
+
+/// A thread that marks the coordinator lost once its node, seen alive, is alive no more: the
+/// way an agent started by hand (without a parent-death signal) notices a crashed coordinator.
+fn watch_coordinator(coordinator_node: String) {
+    let spawned = std::thread::Builder::new()
+        .name("coordinator-watch".to_string())
+        .spawn(move || {
+            let mut seen = false;
+            loop {
+                let alive = transport::live_node_pid(&coordinator_node).is_some();
+                if seen && !alive {
+                    rt::note_coordinator_lost();
+                    return;
+                }
+                seen |= alive;
+                std::thread::sleep(COORDINATOR_WATCH_PERIOD);
+            }
+        });
+    // Without the thread the parent-death signal and the silence timeout still apply.
+    drop(spawned);
 }
 
 enum LoopError {
     Transport(TransportError),
     CoordinatorSilent(f64),
+    /// The coordinator died; the vehicle was held this many seconds.
+    CoordinatorLost(f64),
 }
 
 impl From<TransportError> for LoopError {
@@ -291,6 +332,7 @@ impl AgentLoop {
             interval_log: options.interval_log.clone(),
             report_interval_ns: options.report_interval.as_nanos().max(1) as u64,
             coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
+            rejoining: options.rejoin,
         })
     }
 
@@ -345,16 +387,34 @@ impl AgentLoop {
                 CommandKind::Stop => return Ok(Pending::Stop),
                 CommandKind::Start => return Ok(Pending::Start(command)),
                 CommandKind::Tick => return Ok(Pending::Tick(command.tick)),
+                // Repeated until the coordinator sees the rejoined state; only the first
+                // one addressed to a waiting agent counts.
+                CommandKind::Rejoin => {
+                    if self.rejoining && command.agent_flag(self.index) {
+                        return Ok(Pending::Rejoin(command));
+                    }
+                }
             }
         }
     }
 
-    fn coordinator_silent(&self) -> Option<f64> {
+    /// Give up when the coordinator is gone or has been silent too long (outside the realtime
+    /// loop, where the vehicle is not flying: nothing to hold).
+    fn check_coordinator(&self) -> Result<(), LoopError> {
+        if rt::coordinator_lost() {
+            return Err(LoopError::CoordinatorLost(0.0));
+        }
         let silent_ns = rt::monotonic_ns().saturating_sub(self.last_command_ns);
-        (silent_ns > self.coordinator_timeout_ns).then_some(silent_ns as f64 * 1e-9)
+        if silent_ns > self.coordinator_timeout_ns {
+            return Err(LoopError::CoordinatorSilent(silent_ns as f64 * 1e-9));
+        }
+        Ok(())
     }
 
     fn run(&mut self) -> Result<AgentExit, LoopError> {
+        if self.rejoining {
+            return self.rejoin();
+        }
         // Tick 0's state tells the coordinator this agent is up; once the first state of every
         // neighbour is here it says so again, flagged ready, and the coordinator starts the
         // fleet when every agent is ready.
@@ -369,9 +429,7 @@ impl AgentLoop {
                 Pending::Stop => return Ok(AgentExit::Stopped),
                 _ => {}
             }
-            if let Some(seconds) = self.coordinator_silent() {
-                return Err(LoopError::CoordinatorSilent(seconds));
-            }
+            self.check_coordinator()?;
             // Late subscribers receive the history (this tick-0 state) on the next update.
             self.state_pub
                 .update_connections()
@@ -391,8 +449,53 @@ impl AgentLoop {
         };
         match start.mode {
             RunMode::Lockstep => self.run_lockstep(),
-            RunMode::Realtime => self.run_realtime(&start),
+            RunMode::Realtime => self.run_realtime(&start, 0),
         }
+    }
+
+    /// A restarted agent: wait for the coordinator's Rejoin, take the predecessor's last
+    /// state from it, and join the running fleet's clock at the next tick.
+    fn rejoin(&mut self) -> Result<AgentExit, LoopError> {
+        let command = loop {
+            if rt::termination_requested() {
+                return Ok(AgentExit::Terminated);
+            }
+            match self.poll_commands()? {
+                Pending::Rejoin(command) => break command,
+                Pending::Stop => return Ok(AgentExit::Stopped),
+                _ => {}
+            }
+            self.check_coordinator()?;
+            std::thread::sleep(Duration::from_micros(200));
+        };
+        self.rejoining = false;
+        let resume = command.resume;
+        self.state = AgentState {
+            plant: PlantState {
+                values: resume.plant,
+            },
+            integral: resume.integral,
+        };
+        self.totals = TickTotals {
+            control_effort: resume.control_effort,
+            thrust_saturations: resume.thrust_saturations,
+        };
+        // Neighbours refuse a sequence that goes backwards: continue the predecessor's.
+        self.sequence = resume.sequence + 1;
+        // The plant stood still while no process flew it; it resumes at the current tick.
+        let period_ns = self.period_ns(&command);
+        let elapsed_ns = rt::monotonic_ns().saturating_sub(command.start_time_ns);
+        let first_tick = (elapsed_ns / period_ns + 1)
+            .max(resume.tick)
+            .min(self.scenario_ticks);
+        self.publish(first_tick)?;
+        self.run_realtime(&command, first_tick)
+    }
+
+    fn period_ns(&self, start: &CommandMsg) -> u64 {
+        ((self.config.dt_s / start.time_scale) * 1e9)
+            .round()
+            .max(1.0) as u64
     }
 
     /// Take the newest reference, link mask and neighbour states, checking each neighbour
@@ -506,9 +609,7 @@ impl AgentLoop {
                     Pending::Tick(k) if k == tick => break k,
                     _ => {}
                 }
-                if let Some(seconds) = self.coordinator_silent() {
-                    return Err(LoopError::CoordinatorSilent(seconds));
-                }
+                self.check_coordinator()?;
                 idle_polls += 1;
                 if idle_polls > 64 {
                     std::thread::yield_now();
@@ -533,9 +634,7 @@ impl AgentLoop {
                 }
                 waits += 1;
                 if waits.is_multiple_of(1024) {
-                    if let Some(seconds) = self.coordinator_silent() {
-                        return Err(LoopError::CoordinatorSilent(seconds));
-                    }
+                    self.check_coordinator()?;
                 }
                 std::thread::yield_now();
             }
@@ -548,10 +647,12 @@ impl AgentLoop {
     }
 
     /// The agent's own clock drives the loop, on absolute deadlines.
-    fn run_realtime(&mut self, start: &CommandMsg) -> Result<AgentExit, LoopError> {
-        let period_ns = ((self.config.dt_s / start.time_scale) * 1e9)
-            .round()
-            .max(1.0) as u64;
+    fn run_realtime(
+        &mut self,
+        start: &CommandMsg,
+        first_tick: u64,
+    ) -> Result<AgentExit, LoopError> {
+        let period_ns = self.period_ns(start);
         let stale_after_ns = (STALE_AFTER_PERIODS * period_ns).max(STALE_AFTER_MIN_NS);
         // Interval reports: a reporter thread writes each interval off the loop.
         let reporter = match &self.interval_log {
@@ -564,19 +665,34 @@ impl AgentLoop {
             },
             None => None,
         };
-        let mut next_report_ns = start.start_time_ns + self.report_interval_ns;
+        // Interval boundaries are multiples of the interval from the fleet's start, also for
+        // an agent that rejoins later.
+        let since_start_ns = rt::monotonic_ns().saturating_sub(start.start_time_ns);
+        let mut next_report_ns = start.start_time_ns
+            + (since_start_ns / self.report_interval_ns + 1) * self.report_interval_ns;
         let phase_ns = if start.stagger_phases != 0 {
             self.index as u64 * period_ns / self.agent_count as u64
         } else {
             0
         };
-        for tick in 0..self.scenario_ticks {
+        let mut holding_since_ns = None;
+        for tick in first_tick..self.scenario_ticks {
             let deadline_ns = start.start_time_ns + phase_ns + tick * period_ns;
             rt::sleep_until_ns(deadline_ns);
             let wake_ns = rt::monotonic_ns();
             self.timings.record(0, wake_ns.saturating_sub(deadline_ns));
             if rt::termination_requested() {
                 return Ok(AgentExit::Terminated);
+            }
+            // Without a coordinator there is no reference and no range emulation: hold the
+            // vehicle where it is for a while, then give up.
+            if rt::coordinator_lost() {
+                let since_ns = *holding_since_ns.get_or_insert(wake_ns);
+                self.blocked = true;
+                let held_ns = wake_ns - since_ns;
+                if held_ns >= COORDINATOR_LOST_HOLD_NS {
+                    return Err(LoopError::CoordinatorLost(held_ns as f64 * 1e-9));
+                }
             }
             if let Pending::Stop = self.poll_commands()? {
                 return Ok(AgentExit::Stopped);
@@ -614,9 +730,7 @@ impl AgentLoop {
             if let Pending::Stop = self.poll_commands()? {
                 return Ok(AgentExit::Stopped);
             }
-            if let Some(seconds) = self.coordinator_silent() {
-                return Err(LoopError::CoordinatorSilent(seconds));
-            }
+            self.check_coordinator()?;
             std::thread::sleep(Duration::from_millis(1));
         }
     }

@@ -54,14 +54,36 @@ pub fn termination_requested() -> bool {
     TERMINATION_REQUESTED.load(Ordering::SeqCst)
 }
 
-/// Ask the kernel for SIGTERM when the parent dies, so that no agent outlives a crashed
-/// coordinator.
+static COORDINATOR_LOST: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_parent_death(_: libc::c_int) {
+    COORDINATOR_LOST.store(true, Ordering::SeqCst);
+}
+
+/// Say that the coordinator is gone (its process died, or its iceoryx2 node did).
+pub fn note_coordinator_lost() {
+    COORDINATOR_LOST.store(true, Ordering::SeqCst);
+}
+
+/// Whether the coordinator is known to be gone: the loops then hold the vehicle and exit.
+pub fn coordinator_lost() -> bool {
+    COORDINATOR_LOST.load(Ordering::Relaxed)
+}
+
+/// Ask the kernel for a signal (SIGUSR1) when the parent dies, which marks the coordinator
+/// lost ([`coordinator_lost`]): no agent outlives a crashed coordinator, and each first holds
+/// its vehicle instead of vanishing mid-air.
 pub fn exit_with_parent() -> Result<(), String> {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        let handler = on_parent_death as extern "C" fn(libc::c_int) as libc::sighandler_t;
+        libc::signal(libc::SIGUSR1, handler);
+    }
     // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number.
     let rc = unsafe {
         libc::prctl(
             libc::PR_SET_PDEATHSIG,
-            libc::SIGTERM as libc::c_ulong,
+            libc::SIGUSR1 as libc::c_ulong,
             0,
             0,
             0,
@@ -76,6 +98,7 @@ pub fn exit_with_parent() -> Result<(), String> {
     // The parent may have died before the request took effect.
     // SAFETY: getppid has no preconditions.
     if unsafe { libc::getppid() } == 1 {
+        note_coordinator_lost();
         return Err("the parent is already gone".to_string());
     }
     Ok(())

@@ -70,6 +70,63 @@ struct RawScenario {
     agents: Vec<RawAgent>,
     #[serde(default)]
     events: Vec<RawEvent>,
+    #[serde(default)]
+    soak: RawSoak,
+    signals_after: Option<RawSignalsAfter>,
+}
+
+/// `[soak]`: how `coordinator soak` runs this scenario and judges it. Flags override.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSoak {
+    reference: Option<SignalsAfter>,
+    interval_s: Option<f64>,
+    max_lateness_p99_us: Option<f64>,
+    max_overrun_rate: Option<f64>,
+    max_rss_growth_kib: Option<f64>,
+    restart: Option<RestartKind>,
+    max_restarts: Option<u32>,
+    restart_backoff_s: Option<f64>,
+}
+
+/// `[signals_after]`: what the reference and the events do past `after_s` (written by
+/// `coordinator soak` into the scenario it derives for a run longer than the original).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSignalsAfter {
+    after_s: f64,
+    mode: SignalsAfter,
+}
+
+/// What the reference and the events do past the scenario's own duration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SignalsAfter {
+    /// Start over: time is taken modulo the original duration.
+    Repeat,
+    /// Stay as they are at the end of the original duration.
+    Hold,
+}
+
+/// Whether a failed agent process is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartKind {
+    Never,
+    OnFailure,
+}
+
+/// The `[soak]` table, checked; every field optional (the coordinator has defaults).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SoakSettings {
+    pub reference: Option<SignalsAfter>,
+    pub interval_s: Option<f64>,
+    pub max_lateness_p99_us: Option<f64>,
+    pub max_overrun_rate: Option<f64>,
+    pub max_rss_growth_kib: Option<f64>,
+    pub restart: Option<RestartKind>,
+    pub max_restarts: Option<u32>,
+    pub restart_backoff_s: Option<f64>,
 }
 
 fn default_loop_rate_hz() -> f64 {
@@ -222,6 +279,9 @@ pub struct Scenario {
     pub design: DesignReport,
     /// The desired poles the gains were placed from, if any.
     pub design_poles: Option<Vec<Complex<f64>>>,
+    pub soak: SoakSettings,
+    /// Past this time, the reference and the events repeat or hold.
+    pub signals_after: Option<(f64, SignalsAfter)>,
 }
 
 impl Scenario {
@@ -284,8 +344,24 @@ impl Scenario {
         tick as f64 / self.loop_rate_hz
     }
 
-    /// Whether agent `agent` is held by an obstacle at time `t_s`.
+    /// The time the reference and the events are read at, at run time `t_s`: past
+    /// `[signals_after] after_s` they repeat or hold.
+    pub fn signal_time_s(&self, t_s: f64) -> f64 {
+        match self.signals_after {
+            Some((after_s, SignalsAfter::Repeat)) if t_s >= after_s => t_s % after_s,
+            Some((after_s, SignalsAfter::Hold)) => t_s.min(after_s),
+            _ => t_s,
+        }
+    }
+
+    /// r(t) per channel at run time `t_s`.
+    pub fn reference_at(&self, t_s: f64) -> [f64; 4] {
+        self.references.sample(self.signal_time_s(t_s))
+    }
+
+    /// Whether agent `agent` is held by an obstacle at run time `t_s`.
     pub fn is_blocked(&self, agent: usize, t_s: f64) -> bool {
+        let t_s = self.signal_time_s(t_s);
         self.blocks
             .iter()
             .any(|b| b.agent == agent && t_s >= b.start_s && t_s < b.end_s)
@@ -534,6 +610,15 @@ impl Checker<'_> {
             });
         }
 
+        let soak = self.soak(&raw.soak)?;
+        let signals_after = raw
+            .signals_after
+            .map(|after| {
+                self.positive(&[Key("signals_after"), Key("after_s")], after.after_s)
+                    .map(|after_s| (after_s, after.mode))
+            })
+            .transpose()?;
+
         let name = raw.name.unwrap_or_else(|| {
             self.path
                 .file_stem()
@@ -562,6 +647,57 @@ impl Checker<'_> {
             blocks,
             design,
             design_poles,
+            soak,
+            signals_after,
+        })
+    }
+
+    fn soak(&self, raw: &RawSoak) -> Result<SoakSettings, ScenarioError> {
+        use Seg::Key;
+        let positive = |key: &'static str, value: Option<f64>| {
+            value
+                .map(|v| self.positive(&[Key("soak"), Key(key)], v))
+                .transpose()
+        };
+        let max_overrun_rate = raw.max_overrun_rate.map(|rate| {
+            if (0.0..=1.0).contains(&rate) {
+                Ok(rate)
+            } else {
+                Err(self.error(
+                    &[Key("soak"), Key("max_overrun_rate")],
+                    format!("must be a fraction of the ticks, from 0 to 1; got {rate}"),
+                ))
+            }
+        });
+        let max_rss_growth_kib = raw.max_rss_growth_kib.map(|kib| {
+            if kib.is_finite() && kib >= 0.0 {
+                Ok(kib)
+            } else {
+                Err(self.error(
+                    &[Key("soak"), Key("max_rss_growth_kib")],
+                    format!("must be 0 or more; got {kib}"),
+                ))
+            }
+        });
+        let restart_backoff_s = raw.restart_backoff_s.map(|s| {
+            if s.is_finite() && s >= 0.0 {
+                Ok(s)
+            } else {
+                Err(self.error(
+                    &[Key("soak"), Key("restart_backoff_s")],
+                    format!("must be 0 or more seconds; got {s}"),
+                ))
+            }
+        });
+        Ok(SoakSettings {
+            reference: raw.reference,
+            interval_s: positive("interval_s", raw.interval_s)?,
+            max_lateness_p99_us: positive("max_lateness_p99_us", raw.max_lateness_p99_us)?,
+            max_overrun_rate: max_overrun_rate.transpose()?,
+            max_rss_growth_kib: max_rss_growth_kib.transpose()?,
+            restart: raw.restart,
+            max_restarts: raw.max_restarts,
+            restart_backoff_s: restart_backoff_s.transpose()?,
         })
     }
 

@@ -164,18 +164,18 @@ pub fn run_case(
     })?;
     let scenario = Scenario::load(&scenario_path)?;
     let options = RunOptions {
-        fleet: format!("{}-{index}", bench.fleet_prefix),
-        mode: ipc_types::RunMode::Realtime,
-        time_scale: 1.0,
         cores: bench.cores.clone(),
         realtime_priority: bench.realtime_priority,
-        agent_binary: bench.agent_binary.clone(),
         startup_timeout: Duration::from_secs(60),
         stagger_phases: bench.stagger_phases,
-        report_interval: Duration::from_secs(10),
+        ..RunOptions::new(
+            &format!("{}-{index}", bench.fleet_prefix),
+            ipc_types::RunMode::Realtime,
+            bench.agent_binary.clone(),
+        )
     };
     let coordinator_cpu_before = own_cpu_s();
-    let result = run_fleet(&scenario, &options, &case_dir, |_| {}).map_err(|source| {
+    let result = run_fleet(&scenario, &options, &case_dir, &mut ()).map_err(|source| {
         FleetBenchError::Run {
             agents: case.agents,
             rate_hz: case.rate_hz,

@@ -9,3 +9,5 @@ pub mod output;
 pub mod plots;
 pub mod report;
 pub mod simulate;
+pub mod soak;
+pub mod supervise;

@@ -22,6 +22,8 @@ pub struct LinkTracker {
     pairs: Vec<(usize, usize)>,
     /// Row-major agent_count x agent_count, symmetric.
     up: Vec<bool>,
+    /// Agents whose process is down: every link of theirs is lost whatever the range.
+    agent_down: Vec<bool>,
 }
 
 impl LinkTracker {
@@ -33,6 +35,7 @@ impl LinkTracker {
             comm_range_m,
             pairs: topology.link_pairs(),
             up: vec![true; n * n],
+            agent_down: vec![false; n],
         }
     }
 
@@ -45,18 +48,26 @@ impl LinkTracker {
         &self.pairs
     }
 
-    /// Apply the range to the positions at `tick`, calling `on_event` for every change.
+    /// Mark agent `agent`'s process down (every link of its lost from the next update on) or
+    /// back up (its links follow the range again).
+    pub fn set_agent_down(&mut self, agent: usize, down: bool) {
+        self.agent_down[agent] = down;
+    }
+
+    /// Apply the range and the agents that are down to the positions at `tick`, calling
+    /// `on_event` for every change.
     pub fn update(
         &mut self,
         tick: u64,
         positions: impl Fn(usize) -> PlantState,
         mut on_event: impl FnMut(LinkEvent),
     ) {
-        let Some(range) = self.comm_range_m else {
-            return;
-        };
         for &(a, b) in &self.pairs {
-            let in_range = positions(a).distance_m(&positions(b)) <= range;
+            let in_range = !self.agent_down[a]
+                && !self.agent_down[b]
+                && self
+                    .comm_range_m
+                    .is_none_or(|range| positions(a).distance_m(&positions(b)) <= range);
             let index = a * self.agent_count + b;
             if self.up[index] != in_range {
                 self.up[index] = in_range;
@@ -93,5 +104,24 @@ mod tests {
         assert_eq!(events.len(), 2);
         assert!(events[0].lost && events[0].tick == 1 && !tracker.is_up(1, 0) || !events[1].lost);
         assert!(!events[1].lost && events[1].tick == 3 && tracker.is_up(1, 0));
+    }
+
+    #[test]
+    fn a_down_agent_loses_every_link_until_it_is_back() {
+        let topology = Topology::from_preset(Preset::Path, 3, true);
+        let mut tracker = LinkTracker::new(&topology, None);
+        let here = |_: usize| PlantState::default();
+        let mut events = Vec::new();
+        tracker.update(0, here, |e| events.push(e));
+        assert!(events.is_empty());
+        tracker.set_agent_down(1, true);
+        tracker.update(1, here, |e| events.push(e));
+        assert_eq!(events.len(), 2);
+        assert!(events
+            .iter()
+            .all(|e| e.lost && (e.agent_a == 1 || e.agent_b == 1)));
+        tracker.set_agent_down(1, false);
+        tracker.update(2, here, |e| events.push(e));
+        assert!(events[2..].iter().all(|e| !e.lost) && events.len() == 4);
     }
 }

@@ -51,6 +51,10 @@ enum Command {
     /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
     ///
     /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 10
+    ///
+    /// Exit status: 0 when the run completed with every agent flying, 1 when it completed but
+    /// an agent failed on the way, 2 for bad input or a run that could not go on, 130 after
+    /// Ctrl-C (what was recorded is kept).
     Run {
         /// Scenario file (TOML).
         scenario: PathBuf,
@@ -61,34 +65,78 @@ enum Command {
         /// agent has produced the previous one (byte-identical to `simulate`).
         #[arg(long, value_enum, default_value_t = Mode::Realtime)]
         mode: Mode,
-        /// Simulated seconds per wall second (realtime).
-        #[arg(long, default_value_t = 1.0)]
-        time_scale: f64,
-        /// Spread the agents over these cores, e.g. 0,1.
-        #[arg(long, value_delimiter = ',')]
-        cores: Vec<usize>,
-        /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
-        #[arg(long)]
-        rt: bool,
-        /// SCHED_FIFO priority used with --rt.
-        #[arg(long, default_value_t = 80)]
-        rt_priority: i32,
-        /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
-        #[arg(long)]
-        fleet: Option<String>,
-        /// Spread the agents' loop phases over one period, so that neighbours' states are
-        /// fresher when used (realtime).
-        #[arg(long)]
-        stagger: bool,
+        #[command(flatten)]
+        fleet: FleetArgs,
         /// Seconds per interval of the agents' timing/agent-<id>.hlog interval logs.
         #[arg(long, default_value_t = 10.0)]
         report_interval_s: f64,
+        /// What happens to a failed agent process (realtime): `never` flies on without it,
+        /// `on-failure` restarts it (see --max-restarts, --restart-backoff).
+        #[arg(long, value_enum, default_value_t = RestartArg::Never)]
+        restart: RestartArg,
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
         /// Print only errors.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Fly a fleet in real time for a long while, under load and faults if asked; print and
+    /// record one line per interval; judge the run against thresholds at the end.
+    ///
+    /// Example: coordinator soak scenarios/paper-case2-cooperative.toml --duration 1h --cores 0,1 --out runs/soak
+    ///
+    /// Example: coordinator soak scenarios/paper-case2-cooperative.toml --duration 10m --cores 0,1 --load --inject kill-agent-every=30s --out runs/soak-faults
+    ///
+    /// Thresholds and the restart policy come from the scenario's [soak] table, then from these
+    /// flags. Writes the run's records, soak-intervals.jsonl (one line per interval, as it goes),
+    /// timing/*.hlog and soak-report.json. Exit status: 0 pass, 1 fail, 2 bad input or a soak
+    /// that could not run, 130 after Ctrl-C.
+    Soak {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// How long to fly, e.g. 90s, 10m, 1h; the reference repeats (or holds, see the
+        /// scenario's [soak] reference) past the scenario's own duration.
+        #[arg(long, value_parser = parse_duration_arg)]
+        duration: std::time::Duration,
+        /// Directory for the records, the interval lines and the report.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        fleet: FleetArgs,
+        /// Length of one interval [default: [soak] interval_s, else 10s].
+        #[arg(long, value_parser = parse_duration_arg)]
+        interval: Option<std::time::Duration>,
+        /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
+        #[arg(long)]
+        max_lateness_p99_us: Option<f64>,
+        /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
+        #[arg(long)]
+        max_overrun_rate: Option<f64>,
+        /// Fail when a process's resident memory grows more than this [default: [soak], else 1024].
+        #[arg(long)]
+        max_rss_growth_kib: Option<f64>,
+        /// What happens to a failed agent process [default: [soak] restart, else on-failure].
+        #[arg(long, value_enum)]
+        restart: Option<RestartArg>,
+        /// Add a competing CPU load on the fleet's cores (stress-ng if installed, else an
+        /// in-built spinner).
+        #[arg(long)]
+        load: bool,
+        /// Print the report as JSON at the end instead of the verdict lines.
+        #[arg(long)]
+        json: bool,
+        /// No interval lines on the terminal (they are still recorded).
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Busy threads on the given cores (the in-built load of `soak --load`).
+    #[command(hide = true)]
+    Spin {
+        #[arg(long, value_delimiter = ',')]
+        cores: Vec<usize>,
+        #[arg(long)]
+        seconds: f64,
     },
     /// The fleets running on this machine (from iceoryx2's node listing).
     ///
@@ -203,6 +251,130 @@ enum BenchCommand {
     },
 }
 
+/// How the fleet's processes run: shared by `run` and `soak`.
+#[derive(clap::Args)]
+struct FleetArgs {
+    /// Simulated seconds per wall second (realtime).
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    /// Spread the agents over these cores, e.g. 0,1.
+    #[arg(long, value_delimiter = ',')]
+    cores: Vec<usize>,
+    /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
+    #[arg(long)]
+    rt: bool,
+    /// SCHED_FIFO priority used with --rt.
+    #[arg(long, default_value_t = 80)]
+    rt_priority: i32,
+    /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
+    #[arg(long)]
+    fleet: Option<String>,
+    /// Spread the agents' loop phases over one period, so that neighbours' states are
+    /// fresher when used (realtime).
+    #[arg(long)]
+    stagger: bool,
+    /// Restarts allowed per agent with `--restart on-failure` [default: [soak] max_restarts,
+    /// else 10].
+    #[arg(long)]
+    max_restarts: Option<u32>,
+    /// Wait before the first restart, doubled after each (at most 10 s) [default: [soak]
+    /// restart_backoff_s, else 0.5s].
+    #[arg(long, value_parser = parse_duration_arg)]
+    restart_backoff: Option<std::time::Duration>,
+    /// An agent that publishes nothing this long is taken for hung and killed (realtime).
+    #[arg(long, value_parser = parse_duration_arg, default_value = "500ms")]
+    hang_timeout: std::time::Duration,
+    /// Cause faults during the run: kill-agent-every=30s, kill-agent-at=45s,
+    /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers).
+    #[arg(long, value_parser = parse_injection_arg)]
+    inject: Vec<coordinator::supervise::Injection>,
+    /// Run agent ID with another program, e.g. 3=target/debug/crash-agent (the fault-test
+    /// agents; repeatable).
+    #[arg(long, value_parser = parse_agent_program_arg)]
+    agent_program: Vec<(usize, PathBuf)>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RestartArg {
+    Never,
+    OnFailure,
+}
+
+fn parse_duration_arg(text: &str) -> Result<std::time::Duration, String> {
+    coordinator::supervise::parse_duration(text).map_err(|e| e.to_string())
+}
+
+fn parse_injection_arg(text: &str) -> Result<coordinator::supervise::Injection, String> {
+    coordinator::supervise::Injection::parse(text).map_err(|e| e.to_string())
+}
+
+fn parse_agent_program_arg(text: &str) -> Result<(usize, PathBuf), String> {
+    let (id, program) = text
+        .split_once('=')
+        .ok_or_else(|| format!("`{text}`: use ID=PROGRAM, e.g. 3=target/debug/crash-agent"))?;
+    let id = id
+        .trim()
+        .parse::<usize>()
+        .map_err(|_| format!("`{id}` is not an agent number"))?;
+    Ok((id, PathBuf::from(program)))
+}
+
+impl FleetArgs {
+    /// Run options from the flags, the scenario's [soak] table for what the flags leave open,
+    /// then the defaults.
+    fn options(
+        &self,
+        scenario: &Scenario,
+        mode: ipc_types::RunMode,
+        restart: RestartArg,
+    ) -> Result<coordinator::fleet::RunOptions> {
+        use coordinator::supervise::RestartPolicy;
+        if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
+            bail!(
+                "--time-scale must be a positive number, got {}",
+                self.time_scale
+            );
+        }
+        for (id, _) in &self.agent_program {
+            if *id == 0 || *id > scenario.agent_count() {
+                bail!(
+                    "--agent-program {id}=...: agent {id} is not in {} (agents 1 to {})",
+                    scenario.source.display(),
+                    scenario.agent_count()
+                );
+            }
+        }
+        let soak = &scenario.soak;
+        let restart = match restart {
+            RestartArg::Never => RestartPolicy::Never,
+            RestartArg::OnFailure => RestartPolicy::OnFailure {
+                max_restarts: self.max_restarts.or(soak.max_restarts).unwrap_or(10),
+                backoff: self
+                    .restart_backoff
+                    .or(soak
+                        .restart_backoff_s
+                        .map(std::time::Duration::from_secs_f64))
+                    .unwrap_or(std::time::Duration::from_millis(500)),
+            },
+        };
+        Ok(coordinator::fleet::RunOptions {
+            time_scale: self.time_scale,
+            cores: self.cores.clone(),
+            realtime_priority: self.rt.then_some(self.rt_priority),
+            stagger_phases: self.stagger,
+            restart,
+            hang_timeout: self.hang_timeout,
+            injections: self.inject.clone(),
+            agent_programs: self.agent_program.iter().cloned().collect(),
+            ..coordinator::fleet::RunOptions::new(
+                self.fleet.as_deref().unwrap_or(&scenario.name),
+                mode,
+                agent_binary()?,
+            )
+        })
+    }
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum TopologyArg {
     Path,
@@ -298,35 +470,21 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             scenario,
             out,
             mode,
-            time_scale,
-            cores,
-            rt,
-            rt_priority,
             fleet,
-            stagger,
             report_interval_s,
+            restart,
             no_plots,
             quiet,
         } => {
             let scenario = Scenario::load(&scenario)?;
-            if !(time_scale.is_finite() && time_scale > 0.0) {
-                bail!("--time-scale must be a positive number, got {time_scale}");
-            }
-            let options = coordinator::fleet::RunOptions {
-                fleet: fleet.unwrap_or_else(|| scenario.name.clone()),
-                mode: match mode {
-                    Mode::Realtime => ipc_types::RunMode::Realtime,
-                    Mode::Lockstep => ipc_types::RunMode::Lockstep,
-                },
-                time_scale,
-                cores,
-                realtime_priority: rt.then_some(rt_priority),
-                agent_binary: agent_binary()?,
-                startup_timeout: std::time::Duration::from_secs(30),
-                stagger_phases: stagger,
-                report_interval: std::time::Duration::from_secs_f64(report_interval_s.max(0.001)),
+            let mode = match mode {
+                Mode::Realtime => ipc_types::RunMode::Realtime,
+                Mode::Lockstep => ipc_types::RunMode::Lockstep,
             };
-            let result = coordinator::fleet::run_fleet(&scenario, &options, &out, |_| {})
+            let mut options = fleet.options(&scenario, mode, restart)?;
+            options.report_interval =
+                std::time::Duration::from_secs_f64(report_interval_s.max(0.001));
+            let result = coordinator::fleet::run_fleet(&scenario, &options, &out, &mut ())
                 .with_context(|| {
                     format!(
                         "running fleet `{}` ({})",
@@ -343,6 +501,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                     print!("{}", coordinator::report::timing_table(timing));
                 }
             }
+            print_faults(&result.faults);
             finish_plots(&out, &scenario, no_plots, quiet);
             if !quiet {
                 println!("records in {}", out.display());
@@ -350,6 +509,50 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             if result.interrupted {
                 return Ok(ExitCode::from(130));
             }
+            if !result.agents_down_at_end.is_empty() || !result.faults.is_empty() {
+                eprintln!(
+                    "the run completed, but {} agent fault(s) happened (see `faults` in summary.json)",
+                    result
+                        .faults
+                        .iter()
+                        .filter(|f| f.kind == coordinator::supervise::FaultKind::Exited)
+                        .count()
+                );
+                return Ok(ExitCode::from(1));
+            }
+        }
+        Command::Soak {
+            scenario,
+            duration,
+            out,
+            fleet,
+            interval,
+            max_lateness_p99_us,
+            max_overrun_rate,
+            max_rss_growth_kib,
+            restart,
+            load,
+            json,
+            quiet,
+        } => {
+            return soak(SoakArgs {
+                scenario,
+                duration,
+                out,
+                fleet,
+                interval,
+                max_lateness_p99_us,
+                max_overrun_rate,
+                max_rss_growth_kib,
+                restart,
+                load,
+                json,
+                quiet,
+            })
+        }
+        Command::Spin { cores, seconds } => {
+            agent::rt::install_termination_handler();
+            coordinator::soak::spin(&cores, seconds);
         }
         Command::List { json } => {
             let fleets = agent::transport::live_fleets();
@@ -527,6 +730,141 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+struct SoakArgs {
+    scenario: PathBuf,
+    duration: std::time::Duration,
+    out: PathBuf,
+    fleet: FleetArgs,
+    interval: Option<std::time::Duration>,
+    max_lateness_p99_us: Option<f64>,
+    max_overrun_rate: Option<f64>,
+    max_rss_growth_kib: Option<f64>,
+    restart: Option<RestartArg>,
+    load: bool,
+    json: bool,
+    quiet: bool,
+}
+
+fn soak(args: SoakArgs) -> Result<ExitCode> {
+    use agent::scenario::{RestartKind, SignalsAfter};
+    use coordinator::soak::{SoakOptions, Thresholds};
+    let scenario = Scenario::load(&args.scenario)?;
+    if args.duration.is_zero() {
+        bail!("--duration must be longer than zero");
+    }
+    let settings = scenario.soak.clone();
+    let restart = args.restart.unwrap_or(match settings.restart {
+        Some(RestartKind::Never) => RestartArg::Never,
+        Some(RestartKind::OnFailure) | None => RestartArg::OnFailure,
+    });
+    let defaults = Thresholds::default();
+    let thresholds = Thresholds {
+        max_lateness_p99_us: args
+            .max_lateness_p99_us
+            .or(settings.max_lateness_p99_us)
+            .unwrap_or(defaults.max_lateness_p99_us),
+        max_overrun_rate: args
+            .max_overrun_rate
+            .or(settings.max_overrun_rate)
+            .unwrap_or(defaults.max_overrun_rate),
+        max_rss_growth_kib: args
+            .max_rss_growth_kib
+            .or(settings.max_rss_growth_kib)
+            .unwrap_or(defaults.max_rss_growth_kib),
+    };
+    for (flag, value) in [
+        ("--max-lateness-p99-us", thresholds.max_lateness_p99_us),
+        ("--max-overrun-rate", thresholds.max_overrun_rate),
+        ("--max-rss-growth-kib", thresholds.max_rss_growth_kib),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            bail!("{flag} must be 0 or more, got {value}");
+        }
+    }
+    let options = SoakOptions {
+        run: args
+            .fleet
+            .options(&scenario, ipc_types::RunMode::Realtime, restart)?,
+        duration: args.duration,
+        interval: args
+            .interval
+            .or(settings.interval_s.map(std::time::Duration::from_secs_f64))
+            .unwrap_or(std::time::Duration::from_secs(10)),
+        thresholds,
+        signals_after: settings.reference.unwrap_or(SignalsAfter::Repeat),
+        load: args.load,
+        print_intervals: !args.quiet && !args.json,
+    };
+    if options.interval < std::time::Duration::from_millis(100) {
+        bail!("--interval must be at least 100ms");
+    }
+    if !args.quiet && !args.json {
+        println!(
+            "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",
+            scenario.name,
+            options.duration.as_secs_f64(),
+            options.run.fleet,
+            scenario.agent_count(),
+            options.interval.as_secs_f64()
+        );
+    }
+    let report = coordinator::soak::run_soak(&scenario, &options, &args.out, None)
+        .with_context(|| format!("soak of fleet `{}`", options.run.fleet))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        if let Some(load) = &report.load {
+            println!("load: {load}");
+        }
+        println!(
+            "ticks {} | overruns {} (rate {:.5}) | worst interval lateness p99 {:.1} us, max {:.1} us | one-hop p99 {:.1} us | lost {} | rejected {} | rss growth {:.0} KiB | iceoryx2 shm files {} before, {} after",
+            report.ticks,
+            report.deadline_overruns,
+            report.overrun_rate,
+            report.worst_interval_lateness_p99_us,
+            report.max_lateness_us,
+            report.worst_interval_one_hop_p99_us,
+            report.samples_lost,
+            report.rejected_messages,
+            report.rss_growth_kib,
+            report.shm_files_before,
+            report.shm_files_after,
+        );
+        print_faults(&report.faults);
+        if report.pass {
+            println!(
+                "PASS: every threshold held ({})",
+                args.out.join("soak-report.json").display()
+            );
+        } else {
+            println!("FAIL:");
+            for failure in &report.failures {
+                println!("  - {failure}");
+            }
+        }
+    }
+    Ok(if report.interrupted {
+        ExitCode::from(130)
+    } else if report.pass {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn print_faults(faults: &[coordinator::supervise::FaultEvent]) {
+    if faults.is_empty() {
+        return;
+    }
+    println!("faults:");
+    for f in faults {
+        println!(
+            "  {:>8.3} s (t = {:.3} s) agent {}: {:?}: {}",
+            f.wall_s, f.sim_t_s, f.agent, f.kind, f.detail
+        );
+    }
 }
 
 /// SIGINT to the fleet's coordinator, then wait until its node is gone.

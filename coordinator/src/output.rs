@@ -12,6 +12,7 @@ use agent::vehicle::{AgentState, TickTotals};
 use serde::Serialize;
 
 use crate::links::LinkEvent;
+use crate::supervise::FaultEvent;
 
 /// Why a run's files could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -88,6 +89,9 @@ pub struct Summary {
     pub agents: Vec<AgentSummary>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timing: Option<serde_json::Value>,
+    /// Agent failures, restarts and injected faults (fleet runs).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultEvent>,
 }
 
 /// Streams a run's records to its directory and keeps the running figures of its summary.
@@ -102,6 +106,7 @@ pub struct RunWriter {
     min_distance: Vec<Option<f64>>,
     max_disagreement_m: f64,
     link_events: Vec<LinkEvent>,
+    faults: Vec<FaultEvent>,
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
@@ -133,6 +138,7 @@ impl RunWriter {
             min_distance: vec![None; n],
             max_disagreement_m: 0.0,
             link_events: Vec::new(),
+            faults: Vec::new(),
         })
     }
 
@@ -147,7 +153,7 @@ impl RunWriter {
             return Ok(());
         };
         let t_s = self.scenario.tick_time_s(first.tick);
-        let reference = self.scenario.references.sample(t_s);
+        let reference = self.scenario.reference_at(t_s);
         for row in rows {
             let s = &row.state.plant.values;
             let mut line = format!("{t_s},{}", row.agent + 1);
@@ -193,6 +199,11 @@ impl RunWriter {
         Ok(())
     }
 
+    /// The faults to report in summary.json.
+    pub fn set_faults(&mut self, faults: &[FaultEvent]) {
+        self.faults = faults.to_vec();
+    }
+
     /// Push what is buffered to disk.
     pub fn flush(&mut self) -> Result<(), OutputError> {
         let trajectory = self.dir.join(TRAJECTORY_FILE);
@@ -220,7 +231,7 @@ impl RunWriter {
             .last_rows
             .first()
             .map_or(0.0, |r| scenario.tick_time_s(r.tick));
-        let reference = scenario.references.sample(final_t_s);
+        let reference = scenario.reference_at(final_t_s);
         let agents = self
             .last_rows
             .iter()
@@ -274,6 +285,7 @@ impl RunWriter {
             max_consensus_disagreement_m: self.max_disagreement_m,
             agents,
             timing,
+            faults: self.faults.clone(),
         }
     }
 }

@@ -210,7 +210,7 @@ fn draw_channel(
         .first()
         .map(|a| {
             a.iter()
-                .map(|(t, _)| (*t, scenario.references.sample(*t)[channel]))
+                .map(|(t, _)| (*t, scenario.reference_at(*t)[channel]))
                 .collect()
         })
         .unwrap_or_default();

@@ -58,7 +58,7 @@ pub fn simulate(
         if tick.is_multiple_of(progress_every) {
             on_progress(t_s);
         }
-        let reference = scenario.references.sample(t_s);
+        let reference = scenario.reference_at(t_s);
         for i in 0..n {
             let neighbours = scenario
                 .topology

@@ -46,6 +46,21 @@ impl AgentStateMsg {
     /// Set on the tick-0 state once the agent holds the first state of every neighbour it
     /// hears: from then on it can compute tick 0 exactly as the simulator does.
     pub const FLAG_READY: u32 = 1;
+
+    /// All fields zero (agent 0 does not exist, so this is never a valid state).
+    pub const fn zeroed() -> Self {
+        Self {
+            agent_id: 0,
+            flags: 0,
+            sequence: 0,
+            tick: 0,
+            send_time_ns: 0,
+            plant: [0.0; PLANT_STATES],
+            integral: [0.0; CHANNELS],
+            control_effort: 0.0,
+            thrust_saturations: 0,
+        }
+    }
 }
 
 /// r(t) per channel, published by the coordinator.
@@ -96,7 +111,7 @@ impl LinkMaskMsg {
 /// What a [`CommandMsg`] asks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.CommandKind.v1")]
+#[type_name("quadfleet.CommandKind.v2")]
 pub enum CommandKind {
     /// Begin the run: realtime agents start their clocks at `start_time_ns`.
     Start,
@@ -106,6 +121,10 @@ pub enum CommandKind {
     Stop,
     /// The agents in `agents` are held by an obstacle from now on; the others are free.
     SetBlocked,
+    /// Realtime: the restarted agents in `agents` join the running fleet, on the clock given
+    /// by `start_time_ns`, `time_scale` and `stagger_phases`, from the state in `resume`
+    /// (their predecessor's last published state; their sequence continues after it).
+    Rejoin,
 }
 
 /// How the run is paced.
@@ -122,7 +141,7 @@ pub enum RunMode {
 /// A run command from the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Command.v1")]
+#[type_name("quadfleet.Command.v2")]
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,
@@ -136,8 +155,10 @@ pub struct CommandMsg {
     pub start_time_ns: u64,
     /// Simulated seconds per wall second (Start, realtime).
     pub time_scale: f64,
-    /// Bitset of blocked agent indices (SetBlocked).
+    /// Bitset of agent indices: the blocked ones (SetBlocked), the rejoining ones (Rejoin).
     pub agents: [u64; AGENT_WORDS],
+    /// Rejoin: the state to resume from.
+    pub resume: AgentStateMsg,
 }
 
 impl CommandMsg {
@@ -152,6 +173,7 @@ impl CommandMsg {
             start_time_ns: 0,
             time_scale: 1.0,
             agents: [0; AGENT_WORDS],
+            resume: AgentStateMsg::zeroed(),
         }
     }
 

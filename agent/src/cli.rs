@@ -1,0 +1,83 @@
+//! The agent's command line, shared by the `agent` binary and the fault-test agents (which
+//! are the same agent with one fault added).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use crate::process::{run_agent, AgentExit, AgentOptions};
+
+/// One quadrotor agent of a fleet: publishes its state, hears its neighbours over iceoryx2,
+/// and flies the scenario's law until the coordinator says stop.
+///
+/// Example: agent --fleet demo --id 2 --scenario scenarios/paper-case2-cooperative.toml
+#[derive(Debug, Clone, clap::Parser)]
+#[command(version, about)]
+pub struct AgentCli {
+    /// Fleet name: namespaces every service, so fleets on one machine never mix.
+    #[arg(long)]
+    pub fleet: String,
+    /// This agent's number in the scenario (from 1).
+    #[arg(long)]
+    pub id: usize,
+    /// Scenario file (TOML), the same the coordinator runs.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Pin the loop to this core.
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority, mlockall and /dev/cpu_dma_latency = 0.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Write the loop's timing histograms here at the end.
+    #[arg(long)]
+    pub timing_file: Option<PathBuf>,
+    /// Give up when the coordinator is silent this many seconds (before start, in lockstep,
+    /// and after the last tick).
+    #[arg(long, default_value_t = 30.0)]
+    pub coordinator_timeout_s: f64,
+    /// Append each interval's timing histograms to this HdrHistogram interval log (realtime).
+    #[arg(long)]
+    pub interval_log: Option<PathBuf>,
+    /// Length of one interval of --interval-log, in seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub report_interval_s: f64,
+    /// Hold and exit when the parent process dies (the coordinator passes this).
+    #[arg(long)]
+    pub exit_with_parent: bool,
+    /// A restarted agent: wait for the coordinator's Rejoin command and resume from the state
+    /// it carries (the coordinator passes this when it restarts a failed agent).
+    #[arg(long)]
+    pub rejoin: bool,
+}
+
+impl AgentCli {
+    /// Run the agent as the command line says; the process's exit status.
+    pub fn run(self) -> ExitCode {
+        if self.exit_with_parent {
+            if let Err(e) = crate::rt::exit_with_parent() {
+                eprintln!("agent {}: NOT applied: {e}", self.id);
+            }
+        }
+        let options = AgentOptions {
+            fleet: self.fleet,
+            agent_id: self.id,
+            scenario: self.scenario,
+            core: self.core,
+            realtime_priority: self.rt_priority,
+            timing_file: self.timing_file,
+            coordinator_timeout: Duration::from_secs_f64(self.coordinator_timeout_s.max(0.0)),
+            interval_log: self.interval_log,
+            report_interval: Duration::from_secs_f64(self.report_interval_s.max(0.001)),
+            rejoin: self.rejoin,
+        };
+        match run_agent(&options, |line| eprintln!("{line}")) {
+            Ok(AgentExit::Stopped) => ExitCode::SUCCESS,
+            Ok(AgentExit::Terminated) => ExitCode::from(130),
+            Err(error) => {
+                eprintln!("error: {error}");
+                ExitCode::from(2)
+            }
+        }
+    }
+}

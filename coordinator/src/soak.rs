@@ -1,0 +1,810 @@
+//! `coordinator soak`: a fleet flown in real time for a long while, under load and faults if
+//! asked, watched interval by interval, and judged against thresholds at the end.
+//!
+//! The fleet run itself is [`run_fleet`]'s; this module adds the scenario stretched to the
+//! soak's duration, a monitor thread that reads the agents' interval logs and the processes'
+//! memory as the run goes (off the coordinator's loop), the competing load, and the report.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use agent::metrics::FIGURES;
+use agent::scenario::{Scenario, ScenarioError, SignalsAfter};
+use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
+use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::fleet::{run_fleet, timing_path, FleetObserver, FleetStatus, RunError, RunOptions};
+use crate::supervise::{FaultEvent, FaultKind};
+
+/// What a soak must stay within.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Thresholds {
+    /// Worst interval's wake-up lateness p99, over every agent.
+    pub max_lateness_p99_us: f64,
+    /// Deadline overruns per tick over the whole soak.
+    pub max_overrun_rate: f64,
+    /// Growth of any process's resident memory from its first interval to its last.
+    pub max_rss_growth_kib: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self {
+            // One period at 1 kHz.
+            max_lateness_p99_us: 1000.0,
+            max_overrun_rate: 0.01,
+            max_rss_growth_kib: 1024.0,
+        }
+    }
+}
+
+/// How to soak.
+#[derive(Debug, Clone)]
+pub struct SoakOptions {
+    pub run: RunOptions,
+    pub duration: Duration,
+    pub interval: Duration,
+    pub thresholds: Thresholds,
+    /// What the reference and events do past the scenario's own duration.
+    pub signals_after: SignalsAfter,
+    /// Competing CPU load on the fleet's cores.
+    pub load: bool,
+    /// Print one line per interval (else only record them).
+    pub print_intervals: bool,
+}
+
+/// Why a soak could not run (a soak that ran and failed its thresholds is a report, not this).
+#[derive(Debug, thiserror::Error)]
+pub enum SoakError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: cannot rewrite the scenario with the soak's duration: {message}", path.display())]
+    Derive { path: PathBuf, message: String },
+    #[error("starting the competing load ({program}): {source}")]
+    Load {
+        program: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// The scenario file a soak flies: the original with `duration_s` set to the soak's length and
+/// `[signals_after]` saying how the reference and events go on past the original duration.
+/// Written into the run directory (`scenario.toml`), which is also what the agents read.
+pub fn derive_scenario(
+    original: &Scenario,
+    duration: Duration,
+    signals_after: SignalsAfter,
+    out_dir: &Path,
+) -> Result<Scenario, SoakError> {
+    let source = &original.source;
+    let text = std::fs::read_to_string(source).map_err(|e| SoakError::Io {
+        path: source.clone(),
+        source: e,
+    })?;
+    let derive_error = |message: String| SoakError::Derive {
+        path: source.clone(),
+        message,
+    };
+    let mut table: toml::Table = text.parse().map_err(|e| derive_error(format!("{e}")))?;
+    table.insert(
+        "duration_s".to_string(),
+        toml::Value::Float(duration.as_secs_f64()),
+    );
+    if !table.contains_key("signals_after") {
+        let mut after = toml::Table::new();
+        after.insert(
+            "after_s".to_string(),
+            toml::Value::Float(original.duration_s),
+        );
+        let mode = match signals_after {
+            SignalsAfter::Repeat => "repeat",
+            SignalsAfter::Hold => "hold",
+        };
+        after.insert("mode".to_string(), toml::Value::String(mode.to_string()));
+        table.insert("signals_after".to_string(), toml::Value::Table(after));
+    }
+    let body = toml::to_string(&table).map_err(|e| derive_error(format!("{e}")))?;
+    std::fs::create_dir_all(out_dir).map_err(|e| SoakError::Io {
+        path: out_dir.to_path_buf(),
+        source: e,
+    })?;
+    let path = out_dir.join("scenario.toml");
+    let header = format!(
+        "# Written by `coordinator soak` from {}: duration_s set to the soak's length.\n",
+        source.display()
+    );
+    std::fs::write(&path, header + &body).map_err(|e| SoakError::Io {
+        path: path.clone(),
+        source: e,
+    })?;
+    Ok(Scenario::load(&path)?)
+}
+
+/// One soak interval, over the whole fleet.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct IntervalLine {
+    /// Wall seconds from the start of the soak to the end of the interval.
+    pub t_s: f64,
+    /// The worst agent's wake-up lateness p99 in this interval, and the largest.
+    pub lateness_p99_us: f64,
+    pub lateness_max_us: f64,
+    pub ticks: u64,
+    pub deadline_overruns: u64,
+    /// The worst agent's one-hop latency p99.
+    pub one_hop_p99_us: f64,
+    /// Neighbour samples replaced before they were read (sequence gaps).
+    pub samples_lost: u64,
+    /// Neighbour messages refused as invalid.
+    pub rejected_messages: u64,
+    /// Agents whose interval log had a new interval.
+    pub agents_reporting: usize,
+    /// Resident memory (KiB) and open file descriptors, per process ("coordinator",
+    /// "agent-3", "agent-3.r1").
+    pub rss_kib: BTreeMap<String, u64>,
+    pub open_fds: BTreeMap<String, u64>,
+    /// Files in /dev/shm that belong to iceoryx2.
+    pub shm_files: usize,
+    pub faults_so_far: usize,
+}
+
+/// Where one interval log has been read up to.
+struct LogCursor {
+    path: PathBuf,
+    offset: u64,
+}
+
+impl LogCursor {
+    /// The complete lines appended since the last read.
+    fn new_lines(&mut self) -> Vec<u8> {
+        let Ok(mut file) = File::open(&self.path) else {
+            return Vec::new();
+        };
+        if file.seek(SeekFrom::Start(self.offset)).is_err() {
+            return Vec::new();
+        }
+        let mut bytes = Vec::new();
+        if file.read_to_end(&mut bytes).is_err() {
+            return Vec::new();
+        }
+        // A line being written stays for the next read.
+        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        bytes.truncate(complete);
+        self.offset += complete as u64;
+        bytes
+    }
+}
+
+/// One agent's figures read from the new part of its interval log.
+#[derive(Debug, Default)]
+struct LogDelta {
+    intervals: usize,
+    lateness: Option<Histogram<u64>>,
+    one_hop: Option<Histogram<u64>>,
+    counters: BTreeMap<String, u64>,
+}
+
+fn decode_histogram(encoded: &str) -> Option<Histogram<u64>> {
+    use base64::Engine as _;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(encoded)
+        .ok()?;
+    hdrhistogram::serialization::Deserializer::new()
+        .deserialize(&mut &bytes[..])
+        .ok()
+}
+
+fn merge_into(slot: &mut Option<Histogram<u64>>, histogram: Histogram<u64>) {
+    match slot {
+        Some(total) => {
+            let _ = total.add(&histogram);
+        }
+        None => *slot = Some(histogram),
+    }
+}
+
+/// Parse lines of an agent's `.hlog`: the tagged histograms and the `#counters` comments.
+fn parse_log_lines(bytes: &[u8]) -> LogDelta {
+    let mut delta = LogDelta::default();
+    for entry in IntervalLogIterator::new(bytes).flatten() {
+        let LogEntry::Interval(interval) = entry else {
+            continue;
+        };
+        let tag = interval.tag().map(|t| t.as_str());
+        let Some(histogram) = decode_histogram(interval.encoded_histogram()) else {
+            continue;
+        };
+        if tag == Some(FIGURES[0]) {
+            delta.intervals += 1;
+            merge_into(&mut delta.lateness, histogram);
+        } else if tag == Some(FIGURES[1]) {
+            merge_into(&mut delta.one_hop, histogram);
+        }
+    }
+    let text = String::from_utf8_lossy(bytes);
+    for line in text.lines().filter_map(|l| l.strip_prefix("#counters ")) {
+        for field in line.split_whitespace() {
+            if let Some((key, value)) = field.split_once('=') {
+                if let Ok(value) = value.parse::<u64>() {
+                    *delta.counters.entry(key.to_string()).or_default() += value;
+                }
+            }
+        }
+    }
+    delta
+}
+
+/// VmRSS (KiB) and the number of open file descriptors of `pid`.
+fn process_figures(pid: u32) -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss = status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64;
+    Some((rss, fds))
+}
+
+/// iceoryx2's files in /dev/shm (they start with `iox2_`).
+pub fn iceoryx2_shm_files() -> usize {
+    std::fs::read_dir("/dev/shm").map_or(0, |dir| {
+        dir.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+            .count()
+    })
+}
+
+enum MonitorMsg {
+    Started {
+        agent_id: usize,
+        incarnation: u32,
+        pid: u32,
+    },
+    Fault(FaultEvent),
+}
+
+/// Hears the fleet's status about once a simulated second (a progress bar, say).
+pub type ProgressHook = Box<dyn FnMut(&FleetStatus)>;
+
+/// Hands what the fleet run reports to the monitor thread (never blocks the run).
+struct MonitorLink {
+    to_monitor: Sender<MonitorMsg>,
+    progress: Option<ProgressHook>,
+}
+
+impl FleetObserver for MonitorLink {
+    fn progress(&mut self, status: &FleetStatus) {
+        if let Some(progress) = &mut self.progress {
+            progress(status);
+        }
+    }
+
+    fn agent_started(&mut self, agent_id: usize, incarnation: u32, pid: u32) {
+        let _ = self.to_monitor.send(MonitorMsg::Started {
+            agent_id,
+            incarnation,
+            pid,
+        });
+    }
+
+    fn fault(&mut self, event: &FaultEvent) {
+        let _ = self.to_monitor.send(MonitorMsg::Fault(event.clone()));
+    }
+}
+
+/// The monitor's state: which processes exist and where their logs are read up to.
+struct Monitor {
+    timing_dir: PathBuf,
+    interval: Duration,
+    print: bool,
+    lines_path: PathBuf,
+    processes: BTreeMap<String, u32>,
+    cursors: BTreeMap<String, LogCursor>,
+    faults: Vec<FaultEvent>,
+    lines: Vec<IntervalLine>,
+    /// RSS at each process's first interval.
+    first_rss: BTreeMap<String, u64>,
+    started: Instant,
+}
+
+fn process_key(agent_id: usize, incarnation: u32) -> String {
+    if incarnation == 0 {
+        format!("agent-{agent_id}")
+    } else {
+        format!("agent-{agent_id}.r{incarnation}")
+    }
+}
+
+impl Monitor {
+    fn take(&mut self, msg: MonitorMsg) {
+        match msg {
+            MonitorMsg::Started {
+                agent_id,
+                incarnation,
+                pid,
+            } => {
+                let key = process_key(agent_id, incarnation);
+                self.processes.insert(key.clone(), pid);
+                self.cursors.insert(
+                    key,
+                    LogCursor {
+                        path: timing_path(&self.timing_dir, agent_id, incarnation, "hlog"),
+                        offset: 0,
+                    },
+                );
+            }
+            MonitorMsg::Fault(event) => {
+                if self.print {
+                    println!(
+                        "[{:>6.1} s] agent {}: {:?}: {}",
+                        event.wall_s, event.agent, event.kind, event.detail
+                    );
+                }
+                self.faults.push(event);
+            }
+        }
+    }
+
+    fn run(mut self, from_run: Receiver<MonitorMsg>) -> Self {
+        // Read a little after each boundary, once the agents have written the interval.
+        let offset = Duration::from_millis(300);
+        let mut next = self.started + self.interval + offset;
+        loop {
+            let wait = next.saturating_duration_since(Instant::now());
+            match from_run.recv_timeout(wait) {
+                Ok(msg) => self.take(msg),
+                Err(RecvTimeoutError::Timeout) => {
+                    self.interval_line();
+                    next += self.interval;
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    // The run is over: its last, partial interval is in the logs now.
+                    self.interval_line();
+                    return self;
+                }
+            }
+        }
+    }
+
+    fn interval_line(&mut self) {
+        let mut line = IntervalLine {
+            t_s: self.started.elapsed().as_secs_f64(),
+            faults_so_far: self
+                .faults
+                .iter()
+                .filter(|f| !matches!(f.kind, FaultKind::Restarted | FaultKind::Rejoined))
+                .count(),
+            shm_files: iceoryx2_shm_files(),
+            ..IntervalLine::default()
+        };
+        let mut lateness_max_ns = 0u64;
+        let mut lateness_p99_ns = 0u64;
+        let mut one_hop_p99_ns = 0u64;
+        for cursor in self.cursors.values_mut() {
+            let delta = parse_log_lines(&cursor.new_lines());
+            if delta.intervals > 0 {
+                line.agents_reporting += 1;
+            }
+            if let Some(h) = &delta.lateness {
+                lateness_p99_ns = lateness_p99_ns.max(h.value_at_quantile(0.99));
+                lateness_max_ns = lateness_max_ns.max(h.max());
+            }
+            if let Some(h) = &delta.one_hop {
+                one_hop_p99_ns = one_hop_p99_ns.max(h.value_at_quantile(0.99));
+            }
+            let count = |key: &str| delta.counters.get(key).copied().unwrap_or(0);
+            line.ticks += count("ticks");
+            line.deadline_overruns += count("deadline_overruns");
+            line.samples_lost += count("overwritten_samples");
+            line.rejected_messages += count("rejected_messages");
+        }
+        line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
+        line.lateness_max_us = lateness_max_ns as f64 / 1e3;
+        line.one_hop_p99_us = one_hop_p99_ns as f64 / 1e3;
+        let own = ("coordinator".to_string(), std::process::id());
+        for (key, pid) in self
+            .processes
+            .iter()
+            .map(|(k, p)| (k.clone(), *p))
+            .chain([own])
+        {
+            if let Some((rss, fds)) = process_figures(pid) {
+                self.first_rss.entry(key.clone()).or_insert(rss);
+                line.rss_kib.insert(key.clone(), rss);
+                line.open_fds.insert(key, fds);
+            }
+        }
+        if self.print {
+            println!("{}", interval_text(&line));
+        }
+        if let Ok(text) = serde_json::to_string(&line) {
+            // Appended and closed at once: a soak killed half-way keeps every line so far.
+            let written = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.lines_path)
+                .and_then(|mut file| writeln!(file, "{text}"));
+            if let Err(e) = written {
+                eprintln!("warning: {}: {e}", self.lines_path.display());
+            }
+        }
+        self.lines.push(line);
+    }
+
+    /// The largest growth of any process's resident memory since its first interval.
+    fn rss_growth_kib(&self) -> (f64, Option<String>) {
+        let Some(last) = self.lines.last() else {
+            return (0.0, None);
+        };
+        let mut worst = (0.0, None);
+        for (key, rss) in &last.rss_kib {
+            if let Some(first) = self.first_rss.get(key) {
+                let growth = *rss as f64 - *first as f64;
+                if growth > worst.0 {
+                    worst = (growth, Some(key.clone()));
+                }
+            }
+        }
+        worst
+    }
+}
+
+/// One interval as a line for people.
+pub fn interval_text(line: &IntervalLine) -> String {
+    let range = |values: &BTreeMap<String, u64>| -> String {
+        let min = values.values().min().copied().unwrap_or(0);
+        let max = values.values().max().copied().unwrap_or(0);
+        format!("{min}-{max}")
+    };
+    let rss_mib = |values: &BTreeMap<String, u64>| -> String {
+        let min = values.values().min().copied().unwrap_or(0) as f64 / 1024.0;
+        let max = values.values().max().copied().unwrap_or(0) as f64 / 1024.0;
+        format!("{min:.1}-{max:.1}")
+    };
+    format!(
+        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us | overruns {:>5} of {:>7} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
+        line.t_s,
+        line.lateness_p99_us,
+        line.lateness_max_us,
+        line.deadline_overruns,
+        line.ticks,
+        line.one_hop_p99_us,
+        line.samples_lost,
+        line.rejected_messages,
+        rss_mib(&line.rss_kib),
+        range(&line.open_fds),
+        line.shm_files,
+        line.faults_so_far,
+    )
+}
+
+/// The competing load: stress-ng where installed, else spinning threads in a child process.
+struct Load {
+    child: Child,
+    pub what: String,
+}
+
+impl Load {
+    fn start(cores: &[usize], duration: Duration) -> Result<Load, SoakError> {
+        let cores: Vec<usize> = if cores.is_empty() {
+            (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect()
+        } else {
+            cores.to_vec()
+        };
+        let list = cores
+            .iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        let timeout_s = (duration.as_secs_f64() + 30.0).ceil() as u64;
+        let stress_ng = Command::new("stress-ng")
+            .arg("--version")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        let (mut command, what) = if stress_ng {
+            let mut command = Command::new("stress-ng");
+            command
+                .args(["--cpu", &cores.len().to_string(), "--taskset", &list])
+                .args(["--timeout", &format!("{timeout_s}s"), "--quiet"]);
+            (
+                command,
+                format!("stress-ng --cpu {} --taskset {list}", cores.len()),
+            )
+        } else {
+            let program = std::env::current_exe().map_err(|source| SoakError::Load {
+                program: "coordinator spin".to_string(),
+                source,
+            })?;
+            let mut command = Command::new(program);
+            command.args([
+                "spin",
+                "--cores",
+                &list,
+                "--seconds",
+                &timeout_s.to_string(),
+            ]);
+            (command, format!("in-built spinner on cores {list}"))
+        };
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .map_err(|source| SoakError::Load {
+                program: what.clone(),
+                source,
+            })?;
+        Ok(Load { child, what })
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child; stress-ng forwards SIGTERM to its workers.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Busy threads, one per core, for `seconds` (the in-built load, `coordinator spin`).
+pub fn spin(cores: &[usize], seconds: f64) {
+    let until = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+    let threads: Vec<_> = cores
+        .iter()
+        .map(|&core| {
+            std::thread::spawn(move || {
+                let _ = agent::rt::pin_to_core(core);
+                let mut x = 0u64;
+                while Instant::now() < until && !agent::rt::termination_requested() {
+                    for _ in 0..10_000 {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                }
+            })
+        })
+        .collect();
+    for thread in threads {
+        let _ = thread.join();
+    }
+}
+
+/// A finished soak: its verdict and figures (`soak-report.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SoakReport {
+    pub scenario: String,
+    pub fleet: String,
+    pub duration_s: f64,
+    pub wall_s: f64,
+    pub pass: bool,
+    /// Each threshold or condition that failed, in words.
+    pub failures: Vec<String>,
+    pub interrupted: bool,
+    pub thresholds: Thresholds,
+    pub load: Option<String>,
+    pub ticks: u64,
+    pub deadline_overruns: u64,
+    pub overrun_rate: f64,
+    pub worst_interval_lateness_p99_us: f64,
+    pub max_lateness_us: f64,
+    pub worst_interval_one_hop_p99_us: f64,
+    pub samples_lost: u64,
+    pub rejected_messages: u64,
+    pub rss_growth_kib: f64,
+    pub rss_growth_process: Option<String>,
+    pub shm_files_before: usize,
+    pub shm_files_after: usize,
+    pub agents_down_at_end: Vec<usize>,
+    pub faults: Vec<FaultEvent>,
+    pub intervals: Vec<IntervalLine>,
+    /// The fleet run's own summary (timing, links, tracking).
+    pub summary: Value,
+}
+
+/// Fly the soak and judge it. `progress` hears the fleet's status about once a second.
+pub fn run_soak(
+    scenario: &Scenario,
+    options: &SoakOptions,
+    out_dir: &Path,
+    progress: Option<ProgressHook>,
+) -> Result<SoakReport, SoakError> {
+    let derived = derive_scenario(scenario, options.duration, options.signals_after, out_dir)?;
+    let shm_files_before = iceoryx2_shm_files();
+    let timing_dir = out_dir.join("timing");
+    let lines_path = out_dir.join("soak-intervals.jsonl");
+    let _ = std::fs::remove_file(&lines_path);
+    let load = if options.load {
+        Some(Load::start(&options.run.cores, options.duration)?)
+    } else {
+        None
+    };
+    let (to_monitor, from_run) = crossbeam::channel::unbounded();
+    let monitor = Monitor {
+        timing_dir,
+        interval: options.interval,
+        print: options.print_intervals,
+        lines_path,
+        processes: BTreeMap::new(),
+        cursors: BTreeMap::new(),
+        faults: Vec::new(),
+        lines: Vec::new(),
+        first_rss: BTreeMap::new(),
+        started: Instant::now(),
+    };
+    let monitor = std::thread::Builder::new()
+        .name("soak-monitor".to_string())
+        .spawn(move || monitor.run(from_run))
+        .map_err(|source| SoakError::Io {
+            path: out_dir.to_path_buf(),
+            source,
+        })?;
+    let mut link = MonitorLink {
+        to_monitor,
+        progress,
+    };
+    let mut run_options = options.run.clone();
+    run_options.report_interval = options.interval;
+    let started = Instant::now();
+    let result = run_fleet(&derived, &run_options, out_dir, &mut link);
+    drop(link);
+    let monitor = monitor.join();
+    let load_what = load.as_ref().map(|l| l.what.clone());
+    drop(load);
+    let result = result?;
+    let Ok(monitor) = monitor else {
+        return Err(SoakError::Io {
+            path: out_dir.to_path_buf(),
+            source: std::io::Error::other("the soak monitor thread panicked"),
+        });
+    };
+
+    let summary = serde_json::to_value(&result.summary).unwrap_or(Value::Null);
+    let fleet = &summary["timing"]["fleet"];
+    let ticks = fleet["ticks"].as_u64().unwrap_or(0);
+    let deadline_overruns = fleet["deadline_overruns"].as_u64().unwrap_or(0);
+    let overrun_rate = deadline_overruns as f64 / ticks.max(1) as f64;
+    let worst = |f: fn(&IntervalLine) -> f64| monitor.lines.iter().map(f).fold(0.0, f64::max);
+    // A soak shorter than one interval has no interval line: judge the whole run instead.
+    let whole_run_p99_us = fleet["wake_lateness_ns"]["p99"].as_f64().unwrap_or(0.0) / 1e3;
+    let worst_interval_lateness_p99_us = if monitor.lines.iter().any(|l| l.ticks > 0) {
+        worst(|l| l.lateness_p99_us)
+    } else {
+        whole_run_p99_us
+    };
+    let max_lateness_us = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e3;
+    let (rss_growth_kib, rss_growth_process) = monitor.rss_growth_kib();
+    let thresholds = options.thresholds;
+    let mut failures = Vec::new();
+    if result.interrupted {
+        failures.push("interrupted before the end".to_string());
+    }
+    if worst_interval_lateness_p99_us > thresholds.max_lateness_p99_us {
+        failures.push(format!(
+            "wake-up lateness p99 reached {worst_interval_lateness_p99_us:.1} us in an interval (limit {:.1} us)",
+            thresholds.max_lateness_p99_us
+        ));
+    }
+    if overrun_rate > thresholds.max_overrun_rate {
+        failures.push(format!(
+            "{deadline_overruns} deadline overruns in {ticks} ticks: rate {overrun_rate:.5} (limit {})",
+            thresholds.max_overrun_rate
+        ));
+    }
+    if rss_growth_kib > thresholds.max_rss_growth_kib {
+        failures.push(format!(
+            "resident memory of {} grew {rss_growth_kib:.0} KiB (limit {:.0} KiB)",
+            rss_growth_process.as_deref().unwrap_or("a process"),
+            thresholds.max_rss_growth_kib
+        ));
+    }
+    if !result.agents_down_at_end.is_empty() {
+        failures.push(format!(
+            "agent(s) {} down at the end",
+            agent::design::agent_list(
+                &result
+                    .agents_down_at_end
+                    .iter()
+                    .map(|a| a - 1)
+                    .collect::<Vec<_>>()
+            )
+        ));
+    }
+    let shm_files_after = iceoryx2_shm_files();
+    let report = SoakReport {
+        scenario: scenario.name.clone(),
+        fleet: options.run.fleet.clone(),
+        duration_s: options.duration.as_secs_f64(),
+        wall_s: started.elapsed().as_secs_f64(),
+        pass: failures.is_empty(),
+        failures,
+        interrupted: result.interrupted,
+        thresholds,
+        load: load_what,
+        ticks,
+        deadline_overruns,
+        overrun_rate,
+        worst_interval_lateness_p99_us,
+        max_lateness_us,
+        worst_interval_one_hop_p99_us: worst(|l| l.one_hop_p99_us),
+        samples_lost: monitor.lines.iter().map(|l| l.samples_lost).sum(),
+        rejected_messages: fleet["rejected_messages"].as_u64().unwrap_or(0),
+        rss_growth_kib,
+        rss_growth_process,
+        shm_files_before,
+        shm_files_after,
+        agents_down_at_end: result.agents_down_at_end.clone(),
+        faults: result.faults.clone(),
+        intervals: monitor.lines.clone(),
+        summary,
+    };
+    let path = out_dir.join("soak-report.json");
+    let text = serde_json::to_string_pretty(&report)
+        .unwrap_or_else(|e| json!({"error": e.to_string()}).to_string());
+    std::fs::write(&path, text + "\n").map_err(|source| SoakError::Io { path, source })?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_and_histograms_are_read_from_new_log_lines() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("agent-1.hlog");
+        let mut timings = agent::metrics::LoopTimings::new();
+        timings.record(0, 40_000);
+        timings.record(0, 2_000_000);
+        let mut file = File::create(&path).expect("create");
+        let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
+        let mut log = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
+            .begin_log_with(&mut file, &mut serializer)
+            .expect("log");
+        let tag = hdrhistogram::serialization::interval_log::Tag::new(FIGURES[0]);
+        log.write_histogram(
+            &timings.histograms[0],
+            Duration::ZERO,
+            Duration::from_secs(1),
+            tag,
+        )
+        .expect("write");
+        log.write_comment("counters start_s=0.000 ticks=2 deadline_overruns=1 overwritten_samples=3 stale_neighbour_uses=0 rejected_messages=4")
+            .expect("comment");
+        drop(log);
+        let mut cursor = LogCursor { path, offset: 0 };
+        let delta = parse_log_lines(&cursor.new_lines());
+        assert_eq!(delta.intervals, 1);
+        assert_eq!(delta.counters["deadline_overruns"], 1);
+        assert_eq!(delta.counters["rejected_messages"], 4);
+        let lateness = delta.lateness.expect("lateness");
+        assert!(lateness.max() >= 1_990_000);
+        // Nothing new: nothing read twice.
+        assert_eq!(parse_log_lines(&cursor.new_lines()).intervals, 0);
+    }
+}
