@@ -122,8 +122,6 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
 
 #[test]
 fn interval_logs_hold_every_tick_as_the_run_goes() {
-    use base64::Engine as _;
-    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir();
     let scenario = shortened("paper-case2-cooperative.toml", 20.0, dir.path());
@@ -145,23 +143,9 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     ]);
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
-        let mut intervals = 0;
-        let mut lateness_samples = 0;
-        for entry in IntervalLogIterator::new(&text) {
-            if let Ok(LogEntry::Interval(interval)) = entry {
-                if interval.tag().map(|t| t.as_str()) == Some("wake_lateness_ns") {
-                    intervals += 1;
-                    let bytes = base64::engine::general_purpose::STANDARD
-                        .decode(interval.encoded_histogram())
-                        .unwrap();
-                    let histogram: hdrhistogram::Histogram<u64> =
-                        hdrhistogram::serialization::Deserializer::new()
-                            .deserialize(&mut &bytes[..])
-                            .unwrap();
-                    lateness_samples += histogram.len();
-                }
-            }
-        }
+        let part = agent::metrics::parse_interval_log(&text);
+        let intervals = part.intervals;
+        let lateness_samples = part.timings.histograms[0].len();
         // 2 s of wall time in 0.5 s intervals, plus the last partial one.
         assert!(intervals >= 3, "agent {agent}: {intervals} intervals");
         // Every one of the 20 000 ticks is in exactly one interval.

@@ -36,6 +36,14 @@ pub struct LoopCounters {
 }
 
 const COUNTERS: usize = 5;
+/// The counters' names, in [`LoopCounters::to_array`]'s order (also the interval log's keys).
+const COUNTER_NAMES: [&str; COUNTERS] = [
+    "ticks",
+    "deadline_overruns",
+    "overwritten_samples",
+    "stale_neighbour_uses",
+    "rejected_messages",
+];
 
 impl LoopCounters {
     fn to_array(self) -> [u64; COUNTERS] {
@@ -319,17 +327,11 @@ pub fn spawn_interval_reporter(
                 let tag = hdrhistogram::serialization::interval_log::Tag::new(figure);
                 let _ = log.write_histogram(histogram, start, length, tag);
             }
-            let c = record.timings.counters;
-            let _ = log.write_comment(&format!(
-                "counters start_s={:.3} ticks={} deadline_overruns={} overwritten_samples={} \
-                 stale_neighbour_uses={} rejected_messages={}",
-                start.as_secs_f64(),
-                c.ticks,
-                c.deadline_overruns,
-                c.overwritten_samples,
-                c.stale_neighbour_uses,
-                c.rejected_messages
-            ));
+            let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
+            for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
+                comment.push_str(&format!(" {name}={value}"));
+            }
+            let _ = log.write_comment(&comment);
             record.timings.reset();
             if to_loop.send(record).is_err() {
                 break;
@@ -343,6 +345,60 @@ impl Default for LoopTimings {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// What some complete lines of an interval log (`.hlog`) hold, merged.
+#[derive(Debug, Clone, Default)]
+pub struct IntervalLogPart {
+    /// Intervals found (counted by their lateness histogram).
+    pub intervals: usize,
+    pub timings: LoopTimings,
+}
+
+/// Read lines written by [`spawn_interval_reporter`]: its tagged histograms and its
+/// `#counters` comments. Works on any run of whole lines, so a reader can follow the log as
+/// it grows; a line it cannot read is skipped.
+pub fn parse_interval_log(bytes: &[u8]) -> IntervalLogPart {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    let mut part = IntervalLogPart::default();
+    for entry in IntervalLogIterator::new(bytes).flatten() {
+        let LogEntry::Interval(interval) = entry else {
+            continue;
+        };
+        let Some(figure) = interval
+            .tag()
+            .and_then(|tag| FIGURES.iter().position(|f| *f == tag.as_str()))
+        else {
+            continue;
+        };
+        let Ok(encoded) =
+            base64::engine::general_purpose::STANDARD.decode(interval.encoded_histogram())
+        else {
+            continue;
+        };
+        let Ok(histogram) = Deserializer::new().deserialize::<u64, _>(&mut &encoded[..]) else {
+            continue;
+        };
+        if figure == 0 {
+            part.intervals += 1;
+        }
+        let _ = part.timings.histograms[figure].add(&histogram);
+    }
+    let text = String::from_utf8_lossy(bytes);
+    let mut counters = part.timings.counters.to_array();
+    for line in text.lines().filter_map(|l| l.strip_prefix("#counters ")) {
+        for (key, value) in line.split_whitespace().filter_map(|f| f.split_once('=')) {
+            let Ok(value) = value.parse::<u64>() else {
+                continue;
+            };
+            if let Some(i) = COUNTER_NAMES.iter().position(|name| *name == key) {
+                counters[i] += value;
+            }
+        }
+    }
+    part.timings.counters = LoopCounters::from_array(counters);
+    part
 }
 
 #[cfg(test)]

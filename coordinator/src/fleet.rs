@@ -182,6 +182,8 @@ struct AgentProcess {
     phase: Phase,
     /// When the coordinator SIGKILLed or SIGSTOPped it, to measure how fast that is noticed.
     faulted_at: Option<Instant>,
+    /// Killed as hung; its exit is on the way.
+    kill_sent: bool,
 }
 
 /// The agent children; killed and reaped whatever way the run ends.
@@ -599,6 +601,7 @@ fn spawn_agents(
             restarts: 0,
             phase: Phase::Up,
             faulted_at: None,
+            kill_sent: false,
         });
     }
     Ok(children)
@@ -981,7 +984,7 @@ impl ModeLoop<'_> {
         for index in 0..self.scenario.agent_count() {
             let agent_id = index + 1;
             let process = self.children.get(agent_id);
-            if !matches!(process.phase, Phase::Up) || process.child.is_none() {
+            if !matches!(process.phase, Phase::Up) || process.child.is_none() || process.kill_sent {
                 continue;
             }
             let Some(last) = self.latest[index] else {
@@ -990,6 +993,7 @@ impl ModeLoop<'_> {
             let silent_ns = now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns));
             if last.tick < ticks && silent_ns > hang_ns {
                 self.children.signal(agent_id, libc::SIGKILL);
+                self.children.get(agent_id).kill_sent = true;
                 self.fault(
                     agent_id,
                     tick,
@@ -1076,6 +1080,7 @@ impl ModeLoop<'_> {
             let pid = child.id();
             let process = self.children.get(agent_id);
             process.child = Some(child);
+            process.kill_sent = false;
             process.incarnation = incarnation;
             process.restarts += 1;
             process.phase = Phase::Rejoining {
@@ -1109,6 +1114,7 @@ impl ModeLoop<'_> {
             if since.elapsed() > REJOIN_TIMEOUT {
                 // Counts as failing again: the exit check restarts or gives up.
                 self.children.get(agent_id).phase = Phase::Up;
+                self.children.get(agent_id).kill_sent = true;
                 self.children.signal(agent_id, libc::SIGKILL);
                 let detail = format!("not back within {} s; killed", REJOIN_TIMEOUT.as_secs());
                 self.fault(agent_id, tick, FaultKind::Hung, detail);
@@ -1223,6 +1229,17 @@ fn timing_report(
             if let Ok(part) = LoopTimings::read_from(&path) {
                 timings.merge(&part);
                 found += 1;
+                continue;
+            }
+            // A killed process wrote no timing file: its interval log has what it measured
+            // up to its last full interval.
+            let log = timing_path(timing_dir, agent_id, incarnation, "hlog");
+            if let Ok(bytes) = std::fs::read(&log) {
+                let part = agent::metrics::parse_interval_log(&bytes);
+                if part.intervals > 0 {
+                    timings.merge(&part.timings);
+                    found += 1;
+                }
             }
         }
         if found == 0 {

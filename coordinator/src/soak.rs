@@ -12,11 +12,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agent::metrics::FIGURES;
+use agent::metrics::parse_interval_log;
 use agent::scenario::{Scenario, ScenarioError, SignalsAfter};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
-use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
-use hdrhistogram::Histogram;
 use serde::Serialize;
 use serde_json::{json, Value};
 
@@ -188,65 +186,6 @@ impl LogCursor {
     }
 }
 
-/// One agent's figures read from the new part of its interval log.
-#[derive(Debug, Default)]
-struct LogDelta {
-    intervals: usize,
-    lateness: Option<Histogram<u64>>,
-    one_hop: Option<Histogram<u64>>,
-    counters: BTreeMap<String, u64>,
-}
-
-fn decode_histogram(encoded: &str) -> Option<Histogram<u64>> {
-    use base64::Engine as _;
-    let bytes = base64::engine::general_purpose::STANDARD
-        .decode(encoded)
-        .ok()?;
-    hdrhistogram::serialization::Deserializer::new()
-        .deserialize(&mut &bytes[..])
-        .ok()
-}
-
-fn merge_into(slot: &mut Option<Histogram<u64>>, histogram: Histogram<u64>) {
-    match slot {
-        Some(total) => {
-            let _ = total.add(&histogram);
-        }
-        None => *slot = Some(histogram),
-    }
-}
-
-/// Parse lines of an agent's `.hlog`: the tagged histograms and the `#counters` comments.
-fn parse_log_lines(bytes: &[u8]) -> LogDelta {
-    let mut delta = LogDelta::default();
-    for entry in IntervalLogIterator::new(bytes).flatten() {
-        let LogEntry::Interval(interval) = entry else {
-            continue;
-        };
-        let tag = interval.tag().map(|t| t.as_str());
-        let Some(histogram) = decode_histogram(interval.encoded_histogram()) else {
-            continue;
-        };
-        if tag == Some(FIGURES[0]) {
-            delta.intervals += 1;
-            merge_into(&mut delta.lateness, histogram);
-        } else if tag == Some(FIGURES[1]) {
-            merge_into(&mut delta.one_hop, histogram);
-        }
-    }
-    let text = String::from_utf8_lossy(bytes);
-    for line in text.lines().filter_map(|l| l.strip_prefix("#counters ")) {
-        for field in line.split_whitespace() {
-            if let Some((key, value)) = field.split_once('=') {
-                if let Ok(value) = value.parse::<u64>() {
-                    *delta.counters.entry(key.to_string()).or_default() += value;
-                }
-            }
-        }
-    }
-    delta
-}
-
 /// VmRSS (KiB) and the number of open file descriptors of `pid`.
 fn process_figures(pid: u32) -> Option<(u64, u64)> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -397,22 +336,20 @@ impl Monitor {
         let mut lateness_p99_ns = 0u64;
         let mut one_hop_p99_ns = 0u64;
         for cursor in self.cursors.values_mut() {
-            let delta = parse_log_lines(&cursor.new_lines());
-            if delta.intervals > 0 {
-                line.agents_reporting += 1;
+            let part = parse_interval_log(&cursor.new_lines());
+            if part.intervals == 0 {
+                continue;
             }
-            if let Some(h) = &delta.lateness {
-                lateness_p99_ns = lateness_p99_ns.max(h.value_at_quantile(0.99));
-                lateness_max_ns = lateness_max_ns.max(h.max());
-            }
-            if let Some(h) = &delta.one_hop {
-                one_hop_p99_ns = one_hop_p99_ns.max(h.value_at_quantile(0.99));
-            }
-            let count = |key: &str| delta.counters.get(key).copied().unwrap_or(0);
-            line.ticks += count("ticks");
-            line.deadline_overruns += count("deadline_overruns");
-            line.samples_lost += count("overwritten_samples");
-            line.rejected_messages += count("rejected_messages");
+            line.agents_reporting += 1;
+            let [lateness, one_hop, ..] = &part.timings.histograms;
+            lateness_p99_ns = lateness_p99_ns.max(lateness.value_at_quantile(0.99));
+            lateness_max_ns = lateness_max_ns.max(lateness.max());
+            one_hop_p99_ns = one_hop_p99_ns.max(one_hop.value_at_quantile(0.99));
+            let c = part.timings.counters;
+            line.ticks += c.ticks;
+            line.deadline_overruns += c.deadline_overruns;
+            line.samples_lost += c.overwritten_samples;
+            line.rejected_messages += c.rejected_messages;
         }
         line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
         line.lateness_max_us = lateness_max_ns as f64 / 1e3;
@@ -786,7 +723,7 @@ mod tests {
         let mut log = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
             .begin_log_with(&mut file, &mut serializer)
             .expect("log");
-        let tag = hdrhistogram::serialization::interval_log::Tag::new(FIGURES[0]);
+        let tag = hdrhistogram::serialization::interval_log::Tag::new(agent::metrics::FIGURES[0]);
         log.write_histogram(
             &timings.histograms[0],
             Duration::ZERO,
@@ -798,13 +735,12 @@ mod tests {
             .expect("comment");
         drop(log);
         let mut cursor = LogCursor { path, offset: 0 };
-        let delta = parse_log_lines(&cursor.new_lines());
-        assert_eq!(delta.intervals, 1);
-        assert_eq!(delta.counters["deadline_overruns"], 1);
-        assert_eq!(delta.counters["rejected_messages"], 4);
-        let lateness = delta.lateness.expect("lateness");
-        assert!(lateness.max() >= 1_990_000);
+        let part = parse_interval_log(&cursor.new_lines());
+        assert_eq!(part.intervals, 1);
+        assert_eq!(part.timings.counters.deadline_overruns, 1);
+        assert_eq!(part.timings.counters.rejected_messages, 4);
+        assert!(part.timings.histograms[0].max() >= 1_990_000);
         // Nothing new: nothing read twice.
-        assert_eq!(parse_log_lines(&cursor.new_lines()).intervals, 0);
+        assert_eq!(parse_interval_log(&cursor.new_lines()).intervals, 0);
     }
 }

@@ -1,0 +1,342 @@
+//! Faults the fleet survives, each with real agent processes over real iceoryx2 shared memory:
+//! an agent that crashes, one that hangs, one that publishes garbage, a restart policy of
+//! `never`, a coordinator killed with SIGKILL, and a process built from another version of the
+//! message types.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use std::time::{Duration, Instant};
+
+use common::*;
+use quadfleet::paths;
+
+/// Four agents on a path at 250 Hz for 8 s, with a range no flight reaches: every lost link
+/// is a fault's doing.
+const FAULT_SCENARIO: &str = r#"
+name = "fault-test"
+duration_s = 8.0
+loop_rate_hz = 250.0
+record_rate_hz = 10.0
+comm_range_m = 50.0
+
+[topology]
+preset = "path"
+cooperative_leader = true
+
+[gains]
+k = [2.0, 2.0]
+f = 0.01
+
+[[reference.z]]
+kind = "ramp"
+slope = 0.5
+
+[[agents]]
+id = 1
+position_m = [0.0, 0.0, 0.0]
+
+[[agents]]
+id = 2
+position_m = [1.0, 0.0, 0.0]
+
+[[agents]]
+id = 3
+position_m = [2.0, 0.0, 0.0]
+
+[[agents]]
+id = 4
+position_m = [3.0, 0.0, 0.0]
+"#;
+
+fn fault_scenario(dir: &Path) -> PathBuf {
+    let path = dir.join("fault-test.toml");
+    std::fs::write(&path, FAULT_SCENARIO).expect("write scenario");
+    path
+}
+
+/// `coordinator run` of the fault scenario with agent 3 run by `program` (if any).
+fn run_with(fleet: &str, dir: &Path, program: Option<&str>, extra: &[&str]) -> (Output, PathBuf) {
+    let scenario = fault_scenario(dir);
+    let out = dir.join("run");
+    let mut command = coordinator();
+    command
+        .args(["run", scenario.to_str().unwrap(), "--fleet", fleet])
+        .args(["--out", out.to_str().unwrap(), "--no-plots", "--quiet"])
+        .args(extra)
+        // The fault strikes 2 s after the agent process starts.
+        .env("QUADFLEET_FAULT_AFTER_S", "2");
+    if let Some(program) = program {
+        let path = paths::binary(program);
+        command
+            .arg("--agent-program")
+            .arg(format!("3={}", path.display()));
+    }
+    let output = command.output().expect("run coordinator");
+    (output, out)
+}
+
+fn fault_kinds(summary: &serde_json::Value, agent: u64) -> Vec<String> {
+    summary["faults"]
+        .as_array()
+        .map(|faults| {
+            faults
+                .iter()
+                .filter(|f| f["agent"].as_u64() == Some(agent))
+                .map(|f| f["kind"].as_str().unwrap_or("").to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn describe(output: &Output, out: &Path) -> String {
+    format!(
+        "status {}\nstdout:\n{}\nstderr:\n{}\nsummary faults: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr),
+        std::fs::read_to_string(out.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .map(|s| s["faults"].to_string())
+            .unwrap_or_default()
+    )
+}
+
+/// Agent 3's links (2-3 and 3-4) were lost and later restored.
+fn links_of_three_lost_and_restored(out: &Path) -> bool {
+    let events = link_events(out);
+    [(2, 3), (3, 4)].iter().all(|&(a, b)| {
+        let lost = events
+            .iter()
+            .position(|e| (e.1, e.2) == (a, b) && e.3 == "lost");
+        let restored = events
+            .iter()
+            .rposition(|e| (e.1, e.2) == (a, b) && e.3 == "restored");
+        matches!((lost, restored), (Some(l), Some(r)) if l < r)
+    })
+}
+
+/// Agents that have a row in trajectory.csv at the last record tick.
+fn agents_in_last_record(out: &Path) -> Vec<usize> {
+    let text = std::fs::read_to_string(out.join("trajectory.csv")).expect("trajectory.csv");
+    let rows: Vec<(String, usize)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let mut f = l.split(',');
+            (
+                f.next().unwrap().to_string(),
+                f.next().unwrap().parse().unwrap(),
+            )
+        })
+        .collect();
+    let last_t = rows.last().expect("records").0.clone();
+    rows.into_iter()
+        .filter(|r| r.0 == last_t)
+        .map(|r| r.1)
+        .collect()
+}
+
+#[test]
+fn crashed_agent_is_restarted_and_rejoins() {
+    let dir = temp_dir();
+    let fleet = fleet_name("crash");
+    let (output, out) = run_with(
+        &fleet,
+        dir.path(),
+        Some("crash-agent"),
+        &["--restart", "on-failure", "--restart-backoff", "200ms"],
+    );
+    let context = describe(&output, &out);
+    // The run completed, with an agent failure on the way.
+    assert_eq!(output.status.code(), Some(1), "{context}");
+    let summary = summary(&out);
+    assert_eq!(
+        fault_kinds(&summary, 3),
+        ["exited", "restarted", "rejoined"],
+        "{context}"
+    );
+    assert!(links_of_three_lost_and_restored(&out), "{context}");
+    assert_eq!(agents_in_last_record(&out), [1, 2, 3, 4], "{context}");
+    assert!(summary["timing"]["agents_down_at_end"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+    // The restarted process left its own timing files.
+    assert!(out.join("timing/agent-3.r1.hlog").is_file());
+    assert_clean(&fleet);
+}
+
+#[test]
+fn hung_agent_is_killed_and_restarted() {
+    let dir = temp_dir();
+    let fleet = fleet_name("hang");
+    let (output, out) = run_with(
+        &fleet,
+        dir.path(),
+        Some("hang-agent"),
+        &["--restart", "on-failure", "--hang-timeout", "300ms"],
+    );
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(1), "{context}");
+    let summary = summary(&out);
+    assert_eq!(
+        fault_kinds(&summary, 3),
+        ["hung", "exited", "restarted", "rejoined"],
+        "{context}"
+    );
+    assert!(links_of_three_lost_and_restored(&out), "{context}");
+    assert_eq!(agents_in_last_record(&out), [1, 2, 3, 4], "{context}");
+    assert_clean(&fleet);
+}
+
+#[test]
+fn garbage_messages_are_rejected_and_counted_while_the_fleet_flies() {
+    let dir = temp_dir();
+    let fleet = fleet_name("garbage");
+    let (output, out) = run_with(&fleet, dir.path(), Some("garbage-agent"), &[]);
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(0), "{context}");
+    let summary = summary(&out);
+    assert!(fault_kinds(&summary, 3).is_empty(), "{context}");
+    let agents = summary["timing"]["agents"].as_array().unwrap();
+    let rejected = |id: u64| {
+        agents
+            .iter()
+            .find(|a| a["id"].as_u64() == Some(id))
+            .and_then(|a| a["rejected_messages"].as_u64())
+            .unwrap()
+    };
+    // Agent 3's neighbours refuse the garbage; agents that do not hear 3 see none.
+    assert!(rejected(2) > 100 && rejected(4) > 100, "{context}");
+    assert_eq!(rejected(1), 0);
+    assert!(
+        summary["timing"]["rejected_states_at_coordinator"]
+            .as_u64()
+            .unwrap()
+            > 100
+    );
+    // Nothing was lost: the good states kept every link up and every record complete.
+    assert!(link_events(&out).is_empty(), "{:?}", link_events(&out));
+    assert_eq!(summary["timing"]["missing_record_rows"].as_u64(), Some(0));
+    assert_clean(&fleet);
+}
+
+#[test]
+fn with_restart_never_the_fleet_flies_on_without_the_agent() {
+    let dir = temp_dir();
+    let fleet = fleet_name("never");
+    let (output, out) = run_with(
+        &fleet,
+        dir.path(),
+        Some("crash-agent"),
+        &["--restart", "never"],
+    );
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(1), "{context}");
+    let summary = summary(&out);
+    assert_eq!(fault_kinds(&summary, 3), ["exited", "gave_up"], "{context}");
+    assert_eq!(
+        summary["timing"]["agents_down_at_end"],
+        serde_json::json!([3])
+    );
+    // The others flew to the end; the records up to the crash include agent 3.
+    assert_eq!(agents_in_last_record(&out), [1, 2, 4], "{context}");
+    let trajectory = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(
+        trajectory.lines().any(|l| l.starts_with("1,3,")),
+        "agent 3 at t = 1 s"
+    );
+    assert_clean(&fleet);
+}
+
+#[test]
+fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean() {
+    let dir = temp_dir();
+    let fleet = fleet_name("coordkill");
+    let scenario = fault_scenario(dir.path());
+    let out = dir.path().join("first");
+    let mut coordinator_process = coordinator()
+        .args(["run", scenario.to_str().unwrap(), "--fleet", &fleet])
+        .args(["--out", out.to_str().unwrap(), "--no-plots", "--quiet"])
+        .spawn()
+        .expect("spawn coordinator");
+    let started = Instant::now();
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 10
+    {
+        assert!(started.elapsed() < Duration::from_secs(30), "no records");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let agents = fleet_processes(&fleet).len();
+    assert_eq!(agents, 5, "coordinator and four agents");
+    coordinator_process.kill().expect("SIGKILL the coordinator");
+    coordinator_process.wait().expect("reap it");
+    // Each agent holds for a second, then exits.
+    let killed = Instant::now();
+    while !fleet_processes(&fleet).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "agents still alive 10 s after the coordinator died: {:?}",
+            fleet_processes(&fleet)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // What was recorded before the crash is on disk and readable.
+    let trajectory = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(trajectory.lines().count() > 10);
+    // The dead coordinator's node is stale, not running: the same fleet name starts again.
+    let second = dir.path().join("second");
+    let output = coordinator()
+        .args(["run", scenario.to_str().unwrap(), "--fleet", &fleet])
+        .args(["--out", second.to_str().unwrap(), "--no-plots", "--quiet"])
+        .output()
+        .expect("second run");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_clean(&fleet);
+}
+
+#[test]
+fn a_process_built_from_another_version_of_the_messages_is_refused() {
+    use iceoryx2::prelude::*;
+
+    /// The agent state as an older contract had it.
+    #[derive(Debug, Clone, Copy, ZeroCopySend)]
+    #[repr(C)]
+    #[type_name("quadfleet.AgentState.v0")]
+    struct OldAgentState {
+        agent_id: u32,
+        z: f64,
+    }
+
+    let dir = temp_dir();
+    let scenario = agent::scenario::Scenario::load(&fault_scenario(dir.path())).unwrap();
+    let fleet = fleet_name("version");
+    let node = agent::transport::create_node(&ipc_types::names::agent_node(&fleet, 1)).unwrap();
+    let services = agent::transport::FleetServices {
+        node: &node,
+        fleet: &fleet,
+        sizing: agent::transport::FleetSizing::from_scenario(&scenario),
+    };
+    let current = services.agent_state(1).expect("the current contract opens");
+    let name = ipc_types::names::agent_state(&fleet, 1);
+    let old = node
+        .service_builder(&name.as_str().try_into().unwrap())
+        .publish_subscribe::<OldAgentState>()
+        .open_or_create();
+    let Err(error) = old else {
+        panic!("an old message type must be refused");
+    };
+    assert!(
+        format!("{error:?}").contains("IncompatibleTypes"),
+        "{error:?}"
+    );
+    drop(current);
+    drop(node);
+    assert_clean(&fleet);
+}

@@ -1,0 +1,70 @@
+//! A one-minute soak in the suite: Case 2's fleet of 5 at 1 kHz on two cores, an agent killed
+//! half-way. It must pass its thresholds, have the agent back, and leave nothing behind.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() {
+    let dir = temp_dir();
+    let fleet = fleet_name("soak");
+    let out = dir.path().join("soak");
+    let scenario = scenario("paper-case2-cooperative.toml");
+    let output = coordinator()
+        .args(["soak", scenario.to_str().unwrap(), "--duration", "60s"])
+        .args(["--cores", "0,1", "--interval", "10s"])
+        .args(["--inject", "kill-agent-at=30s"])
+        // This runs beside a compiler and other tests on a shared machine: thresholds that
+        // catch a broken loop, not a noisy neighbour (the 1 h figures are in the README).
+        .args([
+            "--max-lateness-p99-us",
+            "5000",
+            "--max-overrun-rate",
+            "0.05",
+        ])
+        .args(["--fleet", &fleet, "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .expect("run coordinator soak");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("soak-report.json")).expect("soak-report.json"),
+    )
+    .expect("json");
+    let context = format!(
+        "status {}\n{stdout}\n{stderr}\nfailures: {}\nfaults: {}",
+        output.status, report["failures"], report["faults"]
+    );
+    assert_eq!(output.status.code(), Some(0), "{context}");
+    assert_eq!(report["pass"], serde_json::json!(true), "{context}");
+    // One kill, noticed, restarted, back.
+    let kinds: Vec<&str> = report["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        ["injected_kill", "exited", "restarted", "rejoined"],
+        "{context}"
+    );
+    assert!(report["agents_down_at_end"].as_array().unwrap().is_empty());
+    // An interval line every 10 s, each with every process's memory, written as it went.
+    let lines = std::fs::read_to_string(out.join("soak-intervals.jsonl")).unwrap();
+    assert!(lines.lines().count() >= 6, "{lines}");
+    let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    assert_eq!(first["agents_reporting"], serde_json::json!(5));
+    assert_eq!(first["rss_kib"].as_object().unwrap().len(), 6, "{first}");
+    // Every tick of every agent: 60 s at 1 kHz, less what the killed agent missed while down
+    // and the figures of its last, partial interval (up to 10 s), which died with it.
+    let ticks = report["ticks"].as_u64().unwrap();
+    assert!((285_000..=300_000).contains(&ticks), "{ticks} ticks");
+    // Nothing left: no process, no iceoryx2 node or service of the fleet, no more shm files.
+    assert_clean(&fleet);
+    assert!(
+        report["shm_files_after"].as_u64() <= report["shm_files_before"].as_u64(),
+        "{context}"
+    );
+}
