@@ -125,3 +125,105 @@ fn simulate_writes_records_summary_and_plots() {
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
 }
+
+#[test]
+fn out_of_range_values_name_key_and_line() {
+    fails_with(
+        &GOOD.replace("duration_s = 1.0", "duration_s = 1.0\ncomm_range_m = 0.0"),
+        &["bad.toml:2:", "comm_range_m"],
+    );
+    fails_with(
+        &GOOD.replace("duration_s = 1.0", "duration_s = 1.0\nloop_rate_hz = 0.0"),
+        &["bad.toml:2:", "loop_rate_hz"],
+    );
+    fails_with(
+        &GOOD.replace("[gains]", "[vehicle]\nmass_kg = -1.0\n[gains]"),
+        &["bad.toml:5:", "mass_kg"],
+    );
+}
+
+#[test]
+fn more_agents_than_the_transport_holds_is_refused() {
+    let mut text = GOOD.replace("[[agents]]\nid = 1\n[[agents]]\nid = 2\n", "");
+    for id in 1..=ipc_types::MAX_AGENTS + 1 {
+        text.push_str(&format!("[[agents]]\nid = {id}\n"));
+    }
+    fails_with(&text, &["257 agents", "256"]);
+}
+
+#[test]
+fn soak_settings_out_of_range_name_key_and_line() {
+    fails_with(
+        &format!("{GOOD}[soak]\nmax_overrun_rate = 2.0\n"),
+        &["bad.toml:12:", "soak.max_overrun_rate"],
+    );
+    fails_with(
+        &format!("{GOOD}[soak]\nrestart = \"sometimes\"\n"),
+        &["sometimes", "line 12"],
+    );
+}
+
+/// Bad flags of `run` and `soak` are refused before anything starts.
+#[test]
+fn bad_fleet_flags_are_refused_with_what_is_wrong() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let scenario = path.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never-written");
+    let out = out.to_str().unwrap();
+    for (args, expected) in [
+        (
+            vec!["soak", scenario, "--duration", "10 parsecs", "--out", out],
+            "is not a duration",
+        ),
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "10s",
+                "--out",
+                out,
+                "--inject",
+                "explode=1s",
+            ],
+            "is not a fault to inject",
+        ),
+        (
+            vec![
+                "run",
+                scenario,
+                "--out",
+                out,
+                "--agent-program",
+                "9=/bin/true",
+            ],
+            "agent 9 is not in",
+        ),
+        (
+            vec!["run", scenario, "--out", out, "--time-scale=-1"],
+            "--time-scale must be a positive number",
+        ),
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "10s",
+                "--out",
+                out,
+                "--max-overrun-rate=-0.5",
+            ],
+            "--max-overrun-rate must be 0 or more",
+        ),
+    ] {
+        let output = coordinator(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(expected),
+            "{args:?}: expected `{expected}` in {stderr}"
+        );
+    }
+    assert!(!std::path::Path::new(out).exists(), "nothing may start");
+}
