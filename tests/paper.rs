@@ -12,7 +12,7 @@ fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
     let scenario = Scenario::load(&paths::scenario(name)).expect("shipped scenario loads");
     let dir = tempfile::tempdir().expect("temp dir");
     let summary =
-        coordinator::simulate::simulate(&scenario, dir.path(), |_| {}).expect("simulates");
+        coordinator::simulate::simulate(&scenario, dir.path(), false, |_| {}).expect("simulates");
     (summary, dir)
 }
 

@@ -57,6 +57,8 @@ pub struct RunOptions {
     pub injections: Vec<Injection>,
     /// Agents run by another program than `agent_binary` (the fault-test agents), by id.
     pub agent_programs: BTreeMap<usize, PathBuf>,
+    /// Also write the run as `run.mcap`.
+    pub mcap: bool,
 }
 
 impl RunOptions {
@@ -76,6 +78,7 @@ impl RunOptions {
             hang_timeout: Duration::from_millis(500),
             injections: Vec::new(),
             agent_programs: BTreeMap::new(),
+            mcap: false,
         }
     }
 }
@@ -461,6 +464,9 @@ pub fn run_fleet(
     };
 
     let mut writer = RunWriter::create(out_dir, scenario)?;
+    if options.mcap {
+        writer.enable_mcap()?;
+    }
     let timing_dir = out_dir.join("timing");
     std::fs::create_dir_all(&timing_dir).map_err(|source| OutputError::Io {
         path: timing_dir.clone(),

@@ -5,6 +5,7 @@ pub mod bench_transport;
 pub mod fleet;
 pub mod links;
 pub mod machine;
+pub mod mcap_out;
 pub mod output;
 pub mod plots;
 pub mod report;

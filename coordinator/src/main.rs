@@ -44,6 +44,9 @@ enum Command {
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
+        #[arg(long)]
+        mcap: bool,
         /// Print only errors.
         #[arg(long)]
         quiet: bool,
@@ -273,6 +276,9 @@ struct FleetArgs {
     /// fresher when used (realtime).
     #[arg(long)]
     stagger: bool,
+    /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
+    #[arg(long)]
+    mcap: bool,
     /// Restarts allowed per agent with `--restart on-failure` [default: [soak] max_restarts,
     /// else 10].
     #[arg(long)]
@@ -366,6 +372,7 @@ impl FleetArgs {
             hang_timeout: self.hang_timeout,
             injections: self.inject.clone(),
             agent_programs: self.agent_program.iter().cloned().collect(),
+            mcap: self.mcap,
             ..coordinator::fleet::RunOptions::new(
                 self.fleet.as_deref().unwrap_or(&scenario.name),
                 mode,
@@ -443,11 +450,12 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             scenario,
             out,
             no_plots,
+            mcap,
             quiet,
         } => {
             let scenario = Scenario::load(&scenario)?;
             let started = std::time::Instant::now();
-            let summary = coordinator::simulate::simulate(&scenario, &out, |_| {})
+            let summary = coordinator::simulate::simulate(&scenario, &out, mcap, |_| {})
                 .with_context(|| format!("writing the run into {}", out.display()))?;
             let elapsed = started.elapsed().as_secs_f64();
             if !quiet {

@@ -12,6 +12,7 @@ use agent::vehicle::{AgentState, TickTotals};
 use serde::Serialize;
 
 use crate::links::LinkEvent;
+use crate::mcap_out::{McapError, McapSink};
 use crate::supervise::FaultEvent;
 
 /// Why a run's files could not be written.
@@ -27,11 +28,15 @@ pub enum OutputError {
         path: PathBuf,
         source: serde_json::Error,
     },
+    #[error(transparent)]
+    Mcap(#[from] McapError),
 }
 
 pub const TRAJECTORY_FILE: &str = "trajectory.csv";
 pub const LINKS_FILE: &str = "links.csv";
 pub const SUMMARY_FILE: &str = "summary.json";
+/// The scenario a run flew, copied into its directory (for `plot`, `report`, `compare`).
+pub const SCENARIO_FILE: &str = "scenario.toml";
 
 /// Header of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "t_s,agent,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,phi_rad,theta_rad,psi_rad,\
@@ -107,6 +112,7 @@ pub struct RunWriter {
     max_disagreement_m: f64,
     link_events: Vec<LinkEvent>,
     faults: Vec<FaultEvent>,
+    mcap: Option<McapSink>,
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
@@ -127,6 +133,15 @@ impl RunWriter {
             Ok(file)
         };
         let n = scenario.agent_count();
+        // The run's directory holds the scenario it flew, unless that is where it came from.
+        let copy = dir.join(SCENARIO_FILE);
+        let same = std::fs::canonicalize(&scenario.source)
+            .ok()
+            .zip(std::fs::canonicalize(&copy).ok())
+            .is_some_and(|(a, b)| a == b);
+        if !same {
+            std::fs::copy(&scenario.source, &copy).map_err(io_error(&copy))?;
+        }
         Ok(Self {
             dir: dir.to_path_buf(),
             scenario: scenario.clone(),
@@ -139,11 +154,18 @@ impl RunWriter {
             max_disagreement_m: 0.0,
             link_events: Vec::new(),
             faults: Vec::new(),
+            mcap: None,
         })
     }
 
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// Also write the run as `run.mcap`.
+    pub fn enable_mcap(&mut self) -> Result<(), OutputError> {
+        self.mcap = Some(McapSink::create(&self.dir, self.scenario.agent_count())?);
+        Ok(())
     }
 
     /// Write one record tick: every agent's row, in agent order.
@@ -178,6 +200,9 @@ impl RunWriter {
             }
         }
         self.max_disagreement_m = self.max_disagreement_m.max(altitude_spread(rows));
+        if let Some(mcap) = &mut self.mcap {
+            mcap.record(t_s, rows, reference)?;
+        }
         self.record_ticks += 1;
         self.last_rows.clear();
         self.last_rows.extend_from_slice(rows);
@@ -195,6 +220,10 @@ impl RunWriter {
             if event.lost { "lost" } else { "restored" }
         )
         .map_err(io_error(&path))?;
+        if let Some(mcap) = &mut self.mcap {
+            let t_s = self.scenario.tick_time_s(event.tick);
+            mcap.link(t_s, event.agent_a + 1, event.agent_b + 1, event.lost)?;
+        }
         self.link_events.push(event);
         Ok(())
     }
@@ -216,6 +245,13 @@ impl RunWriter {
     pub fn finish(mut self, timing: Option<serde_json::Value>) -> Result<Summary, OutputError> {
         self.flush()?;
         let summary = self.summary(timing);
+        if let Some(mcap) = self.mcap.take() {
+            let end_t_s = self
+                .last_rows
+                .first()
+                .map_or(0.0, |r| self.scenario.tick_time_s(r.tick));
+            mcap.finish(end_t_s, summary.timing.as_ref())?;
+        }
         let path = self.dir.join(SUMMARY_FILE);
         let text = serde_json::to_string_pretty(&summary).map_err(|source| OutputError::Json {
             path: path.clone(),

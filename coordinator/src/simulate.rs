@@ -14,6 +14,7 @@ use crate::output::{OutputError, RecordRow, RunWriter, Summary};
 pub fn simulate(
     scenario: &Scenario,
     out_dir: &Path,
+    mcap: bool,
     mut on_progress: impl FnMut(f64),
 ) -> Result<Summary, OutputError> {
     let n = scenario.agent_count();
@@ -30,6 +31,9 @@ pub fn simulate(
     let mut totals = vec![TickTotals::default(); n];
     let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
     let mut writer = RunWriter::create(out_dir, scenario)?;
+    if mcap {
+        writer.enable_mcap()?;
+    }
     let mut rows = Vec::with_capacity(n);
     let record_every = scenario.record_every_ticks();
     let progress_every = (scenario.loop_rate_hz as u64).max(1);
