@@ -8,13 +8,11 @@ use std::path::Path;
 
 use common::*;
 
-/// Messages per topic, and each topic's (schema name, schema encoding, message encoding).
-fn read_mcap(
-    path: &Path,
-) -> (
-    BTreeMap<String, usize>,
-    BTreeMap<String, (String, String, String)>,
-) {
+/// Per topic: (schema name, schema encoding, message encoding).
+type Encodings = BTreeMap<String, (String, String, String)>;
+
+/// Messages per topic, and each topic's encodings.
+fn read_mcap(path: &Path) -> (BTreeMap<String, usize>, Encodings) {
     let bytes = std::fs::read(path).expect("run.mcap");
     let mut counts = BTreeMap::new();
     let mut channels = BTreeMap::new();
