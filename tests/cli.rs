@@ -227,3 +227,107 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
     }
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
+
+fn simulate_into(name: &str, out: &std::path::Path) {
+    let path = paths::scenario(name);
+    let output = coordinator(&[
+        "simulate",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+#[test]
+fn report_plot_and_compare_read_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("coop"), dir.path().join("noncoop"));
+    simulate_into("paper-case2-cooperative.toml", &a);
+    simulate_into("paper-case2-noncooperative.toml", &b);
+    let (a_arg, b_arg) = (a.to_str().unwrap(), b.to_str().unwrap());
+
+    let report = coordinator(&["report", b_arg]);
+    let text = String::from_utf8_lossy(&report.stdout);
+    assert!(report.status.success());
+    assert!(
+        text.contains("first lost at t = 80.441 s") && text.contains("4-5"),
+        "{text}"
+    );
+
+    // The plots are drawn again from the records and the run's copy of its scenario.
+    assert!(!b.join("altitude.png").exists());
+    let plot = coordinator(&["plot", b_arg]);
+    assert!(
+        plot.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plot.stderr)
+    );
+    assert_eq!(
+        &std::fs::read(b.join("altitude.png")).unwrap()[1..4],
+        b"PNG"
+    );
+
+    let png = dir.path().join("compare.png");
+    let compare = coordinator(&[
+        "compare",
+        a_arg,
+        b_arg,
+        "--json",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        compare.status.success(),
+        "{}",
+        String::from_utf8_lossy(&compare.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&compare.stdout).unwrap();
+    let figure = |name: &str| {
+        json["figures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["figure"] == name)
+            .cloned()
+            .unwrap()
+    };
+    // The cooperative leader keeps every link; the non-cooperative one loses 4-5 at 80.44 s.
+    assert!(figure("first link loss (s)")["a"].is_null());
+    assert!((figure("first link loss (s)")["b"].as_f64().unwrap() - 80.441).abs() < 1e-9);
+    assert_eq!(
+        figure("links lost at least once")["b_minus_a"].as_f64(),
+        Some(1.0)
+    );
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+
+    let not_a_run = coordinator(&["report", dir.path().to_str().unwrap()]);
+    assert_eq!(not_a_run.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&not_a_run.stderr).contains("not a run directory"));
+}
+
+#[test]
+fn completions_and_help_cover_every_subcommand() {
+    let bash = coordinator(&["completions", "bash"]);
+    assert!(bash.status.success());
+    let script = String::from_utf8_lossy(&bash.stdout);
+    for sub in [
+        "design", "simulate", "run", "soak", "list", "status", "stop", "clean", "report", "plot",
+        "compare", "bench",
+    ] {
+        assert!(script.contains(sub), "completion for {sub}");
+        let help = coordinator(&[sub, "--help"]);
+        let text = String::from_utf8_lossy(&help.stdout);
+        assert!(help.status.success(), "{sub} --help");
+        assert!(
+            text.contains("Example: coordinator"),
+            "{sub} --help has no example:\n{text}"
+        );
+    }
+}

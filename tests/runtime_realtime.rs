@@ -171,6 +171,19 @@ fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
         .unwrap_or_else(|| panic!("{fleet} not in {fleets}"));
     assert_eq!(ours["agents"], 5);
     assert_eq!(ours["coordinator_pid"], child.id());
+    assert!(ours["uptime_s"].as_f64().unwrap() >= 0.0);
+
+    // `status` attaches to the fleet's own services as one more subscriber.
+    let status = run_ok(&["status", &fleet, "--once", "--json"]);
+    let table: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(table["coordinator_pid"], child.id());
+    let agents = table["agents"].as_array().unwrap();
+    assert_eq!(agents.len(), 5);
+    for agent in agents {
+        assert!(agent["tick"].as_u64().unwrap() > 0, "{agent}");
+        assert_eq!(agent["links_up"], agent["links_total"], "{agent}");
+        assert!(agent["position_m"][2].as_f64().unwrap().is_finite());
+    }
 
     run_ok(&["stop", &fleet]);
     assert_eq!(

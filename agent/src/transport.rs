@@ -210,6 +210,19 @@ impl FleetServices<'_> {
         )
     }
 
+    /// The fleet's description, for tools: sized without the scenario, since the scenario's
+    /// path is what a tool learns from it.
+    pub fn info(&self) -> Result<Service<ipc_types::FleetInfoMsg>, TransportError> {
+        open_service(
+            self.node,
+            &names::info(self.fleet),
+            1 + SPARE_PORTS,
+            16,
+            1,
+            1,
+        )
+    }
+
     /// Coordinator to every agent, latest value.
     fn broadcast<T: Debug + ZeroCopySend>(&self, name: &str) -> Result<Service<T>, TransportError> {
         open_service(

@@ -16,8 +16,9 @@ use agent::rt;
 use agent::scenario::Scenario;
 use agent::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
 use agent::vehicle::{AgentState, TickTotals};
+use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
-    names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
+    names, AgentStateMsg, CommandKind, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg, RunMode,
 };
 use serde_json::{json, Value};
 
@@ -106,6 +107,9 @@ pub struct FleetStatus {
     pub agents_up: usize,
     pub agent_count: usize,
     pub faults: usize,
+    /// Realtime: the latest any agent published a state past its tick's deadline so far
+    /// (wake-up lateness plus compute).
+    pub worst_lateness_ms: Option<f64>,
 }
 
 /// Why a fleet run failed.
@@ -372,6 +376,8 @@ struct Ports {
     reference: Pub<ReferenceMsg>,
     links: Pub<LinkMaskMsg>,
     commands: Pub<CommandMsg>,
+    info: Pub<FleetInfoMsg>,
+    info_msg: FleetInfoMsg,
     fleet: String,
     command_sequence: u64,
     mode: RunMode,
@@ -390,6 +396,23 @@ impl Ports {
         transport::send(&self.commands, command, &names::commands(&self.fleet))
     }
 
+    /// Hand the fleet's description to tools that attached since the last call (a publisher
+    /// delivers its history to a new subscriber only when it sends or updates connections).
+    fn serve_info(&self) -> Result<(), TransportError> {
+        self.info
+            .update_connections()
+            .map_err(|e| TransportError::Send {
+                service: names::info(&self.fleet),
+                message: format!("{e:?}"),
+            })
+    }
+
+    /// Say what this fleet is (again, with the start time once it is known).
+    fn publish_info(&mut self, start_time_ns: u64) -> Result<(), TransportError> {
+        self.info_msg.start_time_ns = start_time_ns;
+        transport::send(&self.info, self.info_msg, &names::info(&self.fleet))
+    }
+
     fn publish_links(&self, mask: &LinkMaskMsg) -> Result<(), TransportError> {
         let name = names::links(&self.fleet);
         let sample = self.links.loan_uninit().map_err(|e| TransportError::Send {
@@ -404,6 +427,27 @@ impl Ports {
                 service: name,
                 message: e.to_string(),
             })
+    }
+}
+
+/// The fleet's description for tools (`coordinator status`); paths too long to fit are left
+/// empty.
+fn fleet_info(scenario: &Scenario, options: &RunOptions, out_dir: &Path) -> FleetInfoMsg {
+    let absolute = |path: &Path| {
+        std::fs::canonicalize(path)
+            .ok()
+            .and_then(|p| FleetInfoMsg::path_field(&p.to_string_lossy()))
+            .unwrap_or([0; ipc_types::PATH_BYTES])
+    };
+    FleetInfoMsg {
+        coordinator_pid: std::process::id(),
+        agent_count: scenario.agent_count() as u32,
+        loop_rate_hz: scenario.loop_rate_hz,
+        duration_s: scenario.duration_s,
+        time_scale: options.time_scale,
+        start_time_ns: 0,
+        scenario_path: absolute(&scenario.source),
+        out_dir: absolute(out_dir),
     }
 }
 
@@ -457,6 +501,8 @@ pub fn run_fleet(
             reference: transport::publisher(&services.reference()?, &names::reference(fleet))?,
             links: transport::publisher(&services.links()?, &names::links(fleet))?,
             commands: transport::publisher(&services.commands()?, &names::commands(fleet))?,
+            info: transport::publisher(&services.info()?, &names::info(fleet))?,
+            info_msg: fleet_info(scenario, options, out_dir),
             fleet: fleet.to_string(),
             command_sequence: 0,
             mode: options.mode,
@@ -467,6 +513,9 @@ pub fn run_fleet(
     if options.mcap {
         writer.enable_mcap()?;
     }
+    // After the writer made the directory, so that its absolute path exists.
+    ports.info_msg = fleet_info(scenario, options, out_dir);
+    ports.publish_info(0)?;
     let timing_dir = out_dir.join("timing");
     std::fs::create_dir_all(&timing_dir).map_err(|source| OutputError::Io {
         path: timing_dir.clone(),
@@ -534,6 +583,8 @@ pub fn run_fleet(
         run_started,
         rejected_states,
         injections: InjectionSchedule::new(&options.injections),
+        worst_lateness_ns: None,
+        lateness_seen: vec![u64::MAX; n],
     };
     let outcome = match options.mode {
         RunMode::Lockstep => run.lockstep(),
@@ -730,6 +781,8 @@ const COORDINATOR_PERIOD_NS: u64 = 1_000_000;
 const EXIT_CHECK_PERIODS: u64 = 16;
 /// Coordinator periods between two Rejoin commands to an agent that has not rejoined yet.
 const REJOIN_RESEND_PERIODS: u64 = 10;
+/// Coordinator periods between two hand-outs of the fleet's description to new tools.
+const INFO_PERIODS: u64 = 100;
 /// A restarted agent that has not rejoined within this long has failed again.
 const REJOIN_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -751,6 +804,9 @@ struct ModeLoop<'a> {
     run_started: Instant,
     rejected_states: u64,
     injections: InjectionSchedule,
+    worst_lateness_ns: Option<u64>,
+    /// The sequence of each agent's state last looked at for lateness.
+    lateness_seen: Vec<u64>,
 }
 
 /// The realtime clock every agent follows.
@@ -802,6 +858,7 @@ impl ModeLoop<'_> {
                 .iter()
                 .filter(|f| !matches!(f.kind, FaultKind::Restarted | FaultKind::Rejoined))
                 .count(),
+            worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
         }
     }
 
@@ -810,6 +867,7 @@ impl ModeLoop<'_> {
         let scenario = self.scenario;
         let ticks = scenario.tick_count();
         let mut plants = self.plants();
+        self.ports.publish_info(rt::monotonic_ns())?;
         self.ports.command(CommandKind::Start, 0, |_| {})?;
         let progress_every = (scenario.loop_rate_hz as u64).max(1);
         for tick in 0..=ticks {
@@ -849,6 +907,7 @@ impl ModeLoop<'_> {
                 break;
             }
             if tick.is_multiple_of(progress_every) {
+                self.ports.serve_info()?;
                 let status = self.status(scenario.tick_time_s(tick));
                 self.observer.progress(&status);
             }
@@ -899,6 +958,7 @@ impl ModeLoop<'_> {
             },
             &names::reference(&self.ports.fleet),
         )?;
+        self.ports.publish_info(clock.start_ns)?;
         self.ports.command(CommandKind::Start, 0, |c| {
             c.start_time_ns = clock.start_ns;
             c.time_scale = clock.time_scale;
@@ -925,11 +985,15 @@ impl ModeLoop<'_> {
             let sim_t_s = (now_ns.saturating_sub(clock.start_ns)) as f64 * 1e-9 * clock.time_scale;
             let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
             self.poll_states()?;
+            self.track_lateness(&clock);
             if iteration.is_multiple_of(EXIT_CHECK_PERIODS) {
                 self.supervise(tick, &clock, now_ns)?;
             }
             if iteration.is_multiple_of(REJOIN_RESEND_PERIODS) {
                 self.rejoin_restarted(&clock, tick)?;
+            }
+            if iteration.is_multiple_of(INFO_PERIODS) {
+                self.ports.serve_info()?;
             }
             let since_start = Duration::from_nanos(now_ns.saturating_sub(clock.start_ns));
             for kind in self.injections.due(since_start) {
@@ -968,6 +1032,30 @@ impl ModeLoop<'_> {
             }
         }
         Ok(false)
+    }
+
+    /// An agent publishes its state of tick k once it has computed tick k-1: how far past
+    /// tick k-1's deadline that was.
+    fn track_lateness(&mut self, clock: &FleetClock) {
+        let n = self.scenario.agent_count() as u64;
+        let period_ns = self.scenario.dt_s() / clock.time_scale * 1e9;
+        for (i, state) in self.latest.iter().enumerate() {
+            let Some(state) = state else { continue };
+            if state.tick == 0 || self.lateness_seen[i] == state.sequence {
+                continue;
+            }
+            self.lateness_seen[i] = state.sequence;
+            let phase_ns = if clock.stagger_phases {
+                i as f64 * period_ns / n as f64
+            } else {
+                0.0
+            };
+            let deadline_ns =
+                clock.start_ns as f64 + phase_ns + (state.tick - 1) as f64 * period_ns;
+            let late_ns = (state.send_time_ns as f64 - deadline_ns).max(0.0) as u64;
+            self.worst_lateness_ns =
+                Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
+        }
     }
 
     fn fault(&mut self, agent_id: usize, tick: u64, kind: FaultKind, detail: String) {

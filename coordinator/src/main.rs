@@ -141,13 +141,32 @@ enum Command {
         #[arg(long)]
         seconds: f64,
     },
-    /// The fleets running on this machine (from iceoryx2's node listing).
+    /// The fleets running on this machine (from iceoryx2's node listing): name, agents,
+    /// uptime, coordinator pid.
     ///
     /// Example: coordinator list
     List {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+    },
+    /// A live per-agent table of a running fleet, refreshed in place: altitude, attitude,
+    /// links up, last sample age, period jitter (seen here) and lateness p99 (the agents' own
+    /// interval logs). Ends when the fleet does, or with Ctrl-C.
+    ///
+    /// Example: coordinator status paper-case2-cooperative
+    Status {
+        /// The fleet's name (see `coordinator list`).
+        fleet: String,
+        /// Print the table once and exit.
+        #[arg(long)]
+        once: bool,
+        /// Print JSON (one document per refresh; with --once, one document).
+        #[arg(long)]
+        json: bool,
+        /// Time between two refreshes.
+        #[arg(long, value_parser = parse_duration_arg, default_value = "500ms")]
+        refresh: std::time::Duration,
     },
     /// Stop a running fleet from another terminal (as Ctrl-C would: its records are kept).
     ///
@@ -157,8 +176,52 @@ enum Command {
         fleet: String,
     },
     /// Remove the iceoryx2 resources that crashed processes left behind.
+    ///
+    /// Example: coordinator clean
     Clean,
-    /// Latency benchmarks.
+    /// Print a finished run's summary as tables: links, tracking, timing, faults, soak verdict.
+    ///
+    /// Example: coordinator report runs/case2-cooperative
+    Report {
+        /// A run directory (written by simulate, run or soak with --out).
+        run: PathBuf,
+        /// Print summary.json (and the soak report, if any) as one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw every plot of a finished run again (from its records and its copy of the scenario).
+    ///
+    /// Example: coordinator plot runs/case2-cooperative
+    Plot {
+        /// A run directory.
+        run: PathBuf,
+    },
+    /// Two runs' figures side by side (B - A too), and both runs' altitudes on one plot.
+    ///
+    /// Example: coordinator compare runs/case2-cooperative runs/case2-noncooperative --plot runs/compare.png
+    Compare {
+        /// Run A.
+        run_a: PathBuf,
+        /// Run B.
+        run_b: PathBuf,
+        /// Draw both runs' altitudes into this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a shell completion script for the coordinator.
+    ///
+    /// Example: coordinator completions bash > ~/.local/share/bash-completion/completions/coordinator
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
+    /// Latency benchmarks: `bench transport` (one message between two processes, iceoryx2
+    /// against sockets and threads) and `bench fleet` (a real fleet at a given size and rate).
+    ///
+    /// Example: coordinator bench transport --samples 100000 --out runs/bench-transport
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
@@ -455,8 +518,14 @@ fn execute(cli: Cli) -> Result<ExitCode> {
         } => {
             let scenario = Scenario::load(&scenario)?;
             let started = std::time::Instant::now();
-            let summary = coordinator::simulate::simulate(&scenario, &out, mcap, |_| {})
-                .with_context(|| format!("writing the run into {}", out.display()))?;
+            let mut progress =
+                coordinator::progress::Progress::new("simulate", scenario.duration_s, "s", quiet);
+            let summary = coordinator::simulate::simulate(&scenario, &out, mcap, |t_s| {
+                progress.set(t_s, &format!("t = {t_s:.1} s"));
+            });
+            progress.finish();
+            let summary =
+                summary.with_context(|| format!("writing the run into {}", out.display()))?;
             let elapsed = started.elapsed().as_secs_f64();
             if !quiet {
                 println!(
@@ -492,14 +561,17 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             let mut options = fleet.options(&scenario, mode, restart)?;
             options.report_interval =
                 std::time::Duration::from_secs_f64(report_interval_s.max(0.001));
-            let result = coordinator::fleet::run_fleet(&scenario, &options, &out, &mut ())
-                .with_context(|| {
-                    format!(
-                        "running fleet `{}` ({})",
-                        options.fleet,
-                        scenario.source.display()
-                    )
-                })?;
+            let mut progress =
+                coordinator::progress::Progress::new("run", scenario.duration_s, "s", quiet);
+            let result = coordinator::fleet::run_fleet(&scenario, &options, &out, &mut progress);
+            progress.finish();
+            let result = result.with_context(|| {
+                format!(
+                    "running fleet `{}` ({})",
+                    options.fleet,
+                    scenario.source.display()
+                )
+            })?;
             if !quiet {
                 if result.interrupted {
                     println!("interrupted: the records up to now are kept");
@@ -567,20 +639,102 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             if json {
                 let list: Vec<serde_json::Value> = fleets
                     .iter()
-                    .map(|f| serde_json::json!({ "fleet": f.name, "agents": f.agents, "coordinator_pid": f.coordinator_pid }))
+                    .map(|f| {
+                        serde_json::json!({
+                            "fleet": f.name,
+                            "agents": f.agents,
+                            "coordinator_pid": f.coordinator_pid,
+                            "uptime_s": f.coordinator_pid.and_then(process_uptime_s),
+                        })
+                    })
                     .collect();
                 println!("{}", serde_json::to_string_pretty(&list)?);
             } else if fleets.is_empty() {
                 println!("no fleet is running");
             } else {
-                println!("{:<40} {:>7} {:>16}", "fleet", "agents", "coordinator pid");
+                println!(
+                    "{:<40} {:>7} {:>10} {:>16}",
+                    "fleet", "agents", "uptime", "coordinator pid"
+                );
                 for f in &fleets {
                     let pid = f.coordinator_pid.map_or("-".to_string(), |p| p.to_string());
-                    println!("{:<40} {:>7} {:>16}", f.name, f.agents, pid);
+                    let uptime = f
+                        .coordinator_pid
+                        .and_then(process_uptime_s)
+                        .map_or("-".to_string(), |s| format!("{s:.0} s"));
+                    println!("{:<40} {:>7} {:>10} {:>16}", f.name, f.agents, uptime, pid);
                 }
             }
         }
         Command::Stop { fleet } => stop_fleet(&fleet)?,
+        Command::Status {
+            fleet,
+            once,
+            json,
+            refresh,
+        } => status(&fleet, once, json, refresh)?,
+        Command::Report { run, json } => {
+            let run = coordinator::results::RunDir::open(&run)?;
+            if json {
+                let mut value = serde_json::json!({ "summary": run.summary });
+                if let Some(soak) = &run.soak {
+                    value["soak"] = soak.clone();
+                }
+                println!("{}", serde_json::to_string_pretty(&value)?);
+            } else {
+                print!("{}", coordinator::results::report_text(&run));
+            }
+        }
+        Command::Plot { run } => {
+            let dir = coordinator::results::RunDir::open(&run)?;
+            let scenario = dir.scenario()?;
+            let files = coordinator::plots::draw_run_plots(&run, &scenario)
+                .with_context(|| format!("drawing the plots of {}", run.display()))?;
+            for file in files {
+                println!("{}", file.display());
+            }
+        }
+        Command::Compare {
+            run_a,
+            run_b,
+            plot,
+            json,
+        } => {
+            let a = coordinator::results::RunDir::open(&run_a)?;
+            let b = coordinator::results::RunDir::open(&run_b)?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&coordinator::results::compare_json(&a, &b))?
+                );
+            } else {
+                print!("{}", coordinator::results::compare_text(&a, &b));
+            }
+            if let Some(path) = plot {
+                let (scenario_a, scenario_b) = (a.scenario()?, b.scenario()?);
+                let (label_a, label_b) = (a.label(), b.label());
+                coordinator::plots::draw_compare_plot(
+                    &path,
+                    [
+                        (&a.dir, &label_a, &scenario_a),
+                        (&b.dir, &label_b, &scenario_b),
+                    ],
+                )
+                .with_context(|| format!("drawing {}", path.display()))?;
+                if !json {
+                    println!("plot: {}", path.display());
+                }
+            }
+        }
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "coordinator",
+                &mut std::io::stdout(),
+            );
+        }
         Command::Clean => {
             let cleaned = agent::transport::clean_stale_resources();
             println!("removed the resources of {cleaned} dead iceoryx2 node(s)");
@@ -803,7 +957,6 @@ fn soak(args: SoakArgs) -> Result<ExitCode> {
         thresholds,
         signals_after: settings.reference.unwrap_or(SignalsAfter::Repeat),
         load: args.load,
-        print_intervals: !args.quiet && !args.json,
     };
     if options.interval < std::time::Duration::from_millis(100) {
         bail!("--interval must be at least 100ms");
@@ -818,8 +971,25 @@ fn soak(args: SoakArgs) -> Result<ExitCode> {
             options.interval.as_secs_f64()
         );
     }
-    let report = coordinator::soak::run_soak(&scenario, &options, &args.out, None)
+    let progress = std::rc::Rc::new(std::cell::RefCell::new(
+        coordinator::progress::Progress::new(
+            "soak",
+            options.duration.as_secs_f64() * options.run.time_scale,
+            "s",
+            args.quiet || args.json,
+        ),
+    ));
+    let printer = (!args.quiet && !args.json).then(|| progress.borrow().printer());
+    let hook = {
+        let progress = progress.clone();
+        Box::new(move |status: &coordinator::fleet::FleetStatus| {
+            let line = coordinator::progress::status_line(status);
+            progress.borrow_mut().set(status.sim_t_s, &line);
+        })
+    };
+    let report = coordinator::soak::run_soak(&scenario, &options, &args.out, Some(hook), printer)
         .with_context(|| format!("soak of fleet `{}`", options.run.fleet))?;
+    progress.borrow().finish();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -873,6 +1043,63 @@ fn print_faults(faults: &[coordinator::supervise::FaultEvent]) {
             f.wall_s, f.sim_t_s, f.agent, f.kind, f.detail
         );
     }
+}
+
+fn status(fleet: &str, once: bool, json: bool, refresh: std::time::Duration) -> Result<()> {
+    use std::io::IsTerminal;
+    agent::rt::install_termination_handler();
+    let mut watcher = coordinator::status::StatusWatcher::attach(fleet)?;
+    // A moment of states first, for the jitter figure.
+    let settle = std::time::Instant::now() + refresh.min(std::time::Duration::from_millis(300));
+    while std::time::Instant::now() < settle {
+        watcher.poll()?;
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let in_place = std::io::stdout().is_terminal() && !json && !once;
+    loop {
+        watcher.poll()?;
+        let table = watcher.table();
+        if json {
+            println!("{}", serde_json::to_string_pretty(&table)?);
+        } else {
+            if in_place {
+                // Home and clear: the table is redrawn where it was.
+                print!("\x1b[H\x1b[2J");
+            }
+            print!("{}", coordinator::status::table_text(&table));
+        }
+        if once {
+            return Ok(());
+        }
+        let next = std::time::Instant::now() + refresh;
+        while std::time::Instant::now() < next {
+            if agent::rt::termination_requested() {
+                return Ok(());
+            }
+            watcher.poll()?;
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        if !watcher.fleet_running() {
+            println!("fleet `{fleet}` has ended");
+            return Ok(());
+        }
+    }
+}
+
+/// Seconds since process `pid` started, from /proc.
+fn process_uptime_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let start_ticks: f64 = fields.get(19)?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let ticks_per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    let uptime: f64 = std::fs::read_to_string("/proc/uptime")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some(uptime - start_ticks / ticks_per_s)
 }
 
 /// SIGINT to the fleet's coordinator, then wait until its node is gone.

@@ -472,3 +472,111 @@ pub fn draw_xy_plot(
     };
     draw().map_err(draw_error(path))
 }
+
+/// Altitude of every agent of two runs on one plot (A in blues, B in reds), with each run's
+/// reference: `coordinator compare --plot`.
+pub fn draw_compare_plot(
+    path: &Path,
+    runs: [(&Path, &str, &Scenario); 2],
+) -> Result<(), PlotError> {
+    register_font()?;
+    let mut series = Vec::with_capacity(2);
+    for (dir, _, _) in &runs {
+        series.push(read_trajectory(&dir.join(TRAJECTORY_FILE))?);
+    }
+    draw_compare(path, &runs, &series).map_err(draw_error(path))
+}
+
+fn draw_compare(
+    path: &Path,
+    runs: &[(&Path, &str, &Scenario); 2],
+    series: &[Series],
+) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let samples = series.iter().flat_map(|s| s.agents.iter().flatten());
+    let t_end = samples
+        .clone()
+        .map(|(t, _)| *t)
+        .fold(0.0, f64::max)
+        .max(1e-6);
+    let references: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .zip(runs)
+        .map(|(s, (_, _, scenario))| {
+            s.agents
+                .first()
+                .map(|a| {
+                    a.iter()
+                        .map(|(t, _)| (*t, scenario.reference_at(*t)[0]))
+                        .collect()
+                })
+                .unwrap_or_default()
+        })
+        .collect();
+    let (lo, hi) = range_of(
+        samples
+            .map(|(_, v)| v[0])
+            .chain(references.iter().flatten().map(|r| r.1)),
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("altitude: {} (blue) vs {} (red)", runs[0].1, runs[1].1),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("z (m)")
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (run, (s, (_, label, _))) in series.iter().zip(runs).enumerate() {
+        let agents = s.agents.len().max(1);
+        for (agent, points) in s.agents.iter().enumerate() {
+            // Shades from dark to light, blue for A and red for B.
+            let shade = (60 + 150 * agent / agents) as u8;
+            let color = if run == 0 {
+                RGBColor(0, shade / 2, 255 - shade / 3)
+            } else {
+                RGBColor(255 - shade / 3, shade / 3, 0)
+            };
+            let series = chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|(t, v)| (*t, v[0])),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+            if agent == 0 {
+                series
+                    .label(format!("{label}: agents 1-{}", s.agents.len()))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+            }
+        }
+    }
+    for (run, reference) in references.into_iter().enumerate() {
+        let color = if run == 0 {
+            BLACK
+        } else {
+            RGBColor(120, 120, 120)
+        };
+        chart
+            .draw_series(LineSeries::new(reference, color.stroke_width(1)))
+            .map_err(|e| e.to_string())?
+            .label(format!("reference of {}", runs[run].1))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}

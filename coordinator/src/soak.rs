@@ -54,9 +54,10 @@ pub struct SoakOptions {
     pub signals_after: SignalsAfter,
     /// Competing CPU load on the fleet's cores.
     pub load: bool,
-    /// Print one line per interval (else only record them).
-    pub print_intervals: bool,
 }
+
+/// Where the soak's interval and fault lines go as it runs (stdout, or above a progress bar).
+pub type Printer = Box<dyn Fn(&str) + Send>;
 
 /// Why a soak could not run (a soak that ran and failed its thresholds is a report, not this).
 #[derive(Debug, thiserror::Error)]
@@ -159,15 +160,15 @@ pub struct IntervalLine {
     pub faults_so_far: usize,
 }
 
-/// Where one interval log has been read up to.
-struct LogCursor {
-    path: PathBuf,
-    offset: u64,
+/// Where one interval log has been read up to: follows an agent's `.hlog` as it grows.
+pub struct LogCursor {
+    pub path: PathBuf,
+    pub offset: u64,
 }
 
 impl LogCursor {
     /// The complete lines appended since the last read.
-    fn new_lines(&mut self) -> Vec<u8> {
+    pub fn new_lines(&mut self) -> Vec<u8> {
         let Ok(mut file) = File::open(&self.path) else {
             return Vec::new();
         };
@@ -251,7 +252,7 @@ impl FleetObserver for MonitorLink {
 struct Monitor {
     timing_dir: PathBuf,
     interval: Duration,
-    print: bool,
+    print: Option<Printer>,
     lines_path: PathBuf,
     processes: BTreeMap<String, u32>,
     cursors: BTreeMap<String, LogCursor>,
@@ -289,11 +290,11 @@ impl Monitor {
                 );
             }
             MonitorMsg::Fault(event) => {
-                if self.print {
-                    println!(
+                if let Some(print) = &self.print {
+                    print(&format!(
                         "[{:>6.1} s] agent {}: {:?}: {}",
                         event.wall_s, event.agent, event.kind, event.detail
-                    );
+                    ));
                 }
                 self.faults.push(event);
             }
@@ -367,8 +368,8 @@ impl Monitor {
                 line.open_fds.insert(key, fds);
             }
         }
-        if self.print {
-            println!("{}", interval_text(&line));
+        if let Some(print) = &self.print {
+            print(&interval_text(&line));
         }
         if let Ok(text) = serde_json::to_string(&line) {
             // Appended and closed at once: a soak killed half-way keeps every line so far.
@@ -570,6 +571,7 @@ pub fn run_soak(
     options: &SoakOptions,
     out_dir: &Path,
     progress: Option<ProgressHook>,
+    printer: Option<Printer>,
 ) -> Result<SoakReport, SoakError> {
     let derived = derive_scenario(scenario, options.duration, options.signals_after, out_dir)?;
     let shm_files_before = iceoryx2_shm_files();
@@ -585,7 +587,7 @@ pub fn run_soak(
     let monitor = Monitor {
         timing_dir,
         interval: options.interval,
-        print: options.print_intervals,
+        print: printer,
         lines_path,
         processes: BTreeMap::new(),
         cursors: BTreeMap::new(),

@@ -186,6 +186,47 @@ impl CommandMsg {
     }
 }
 
+/// Bytes of a path in [`FleetInfoMsg`].
+pub const PATH_BYTES: usize = 1024;
+
+/// What a running fleet is, published by its coordinator (latest value kept for late
+/// subscribers): how `coordinator status` finds the scenario and the run directory.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadfleet.FleetInfo.v1")]
+pub struct FleetInfoMsg {
+    pub coordinator_pid: u32,
+    pub agent_count: u32,
+    pub loop_rate_hz: f64,
+    pub duration_s: f64,
+    pub time_scale: f64,
+    /// CLOCK_MONOTONIC instant of tick 0; 0 while the fleet is starting up.
+    pub start_time_ns: u64,
+    /// Absolute path of the scenario file the agents read, UTF-8, NUL-padded.
+    pub scenario_path: [u8; PATH_BYTES],
+    /// Absolute path of the run directory, UTF-8, NUL-padded.
+    pub out_dir: [u8; PATH_BYTES],
+}
+
+impl FleetInfoMsg {
+    /// `text` as a NUL-padded field, or `None` if it does not fit.
+    pub fn path_field(text: &str) -> Option<[u8; PATH_BYTES]> {
+        let bytes = text.as_bytes();
+        if bytes.len() >= PATH_BYTES || bytes.contains(&0) {
+            return None;
+        }
+        let mut field = [0u8; PATH_BYTES];
+        field[..bytes.len()].copy_from_slice(bytes);
+        Some(field)
+    }
+
+    /// The text of a NUL-padded field.
+    pub fn path_text(field: &[u8; PATH_BYTES]) -> Option<&str> {
+        let end = field.iter().position(|&b| b == 0).unwrap_or(PATH_BYTES);
+        std::str::from_utf8(&field[..end]).ok()
+    }
+}
+
 /// Service and node names, all under `quadfleet/<fleet>/` so that two fleets on one machine
 /// never see each other's messages.
 pub mod names {
@@ -222,6 +263,15 @@ pub mod names {
         format!("{PREFIX}{fleet}/commands")
     }
 
+    pub fn info(fleet: &str) -> String {
+        format!("{PREFIX}{fleet}/info")
+    }
+
+    /// A `coordinator status` watching the fleet.
+    pub fn status_node(fleet: &str, pid: u32) -> String {
+        format!("{PREFIX}{fleet}/status-{pid}")
+    }
+
     pub fn agent_node(fleet: &str, agent_id: usize) -> String {
         format!("{PREFIX}{fleet}/agent/{agent_id}")
     }
@@ -248,6 +298,13 @@ mod tests {
         assert!(mask.is_up(3, 4));
         mask.set(200, 3, true);
         assert!(mask.is_up(3, 200));
+    }
+
+    #[test]
+    fn paths_round_trip_through_the_info_message() {
+        let field = FleetInfoMsg::path_field("/runs/case 2/é").expect("fits");
+        assert_eq!(FleetInfoMsg::path_text(&field), Some("/runs/case 2/é"));
+        assert!(FleetInfoMsg::path_field(&"x".repeat(PATH_BYTES)).is_none());
     }
 
     #[test]

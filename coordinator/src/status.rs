@@ -1,0 +1,310 @@
+//! `coordinator status FLEET`: a live per-agent table of a running fleet, read from the fleet's
+//! own iceoryx2 services (as one more subscriber) and from its agents' interval logs.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use agent::plant::idx;
+use agent::rt;
+use agent::scenario::{Scenario, ScenarioError};
+use agent::transport::{self, FleetServices, FleetSizing, Sub, TransportError};
+use ipc_types::{names, AgentStateMsg, FleetInfoMsg, LinkMaskMsg};
+use serde::Serialize;
+
+use crate::fleet::timing_path;
+use crate::soak::LogCursor;
+
+/// Why a fleet's status could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum StatusError {
+    #[error("fleet `{0}` is not running (see `coordinator list`)")]
+    NotRunning(String),
+    #[error("fleet `{0}` says nothing about itself (its coordinator is older than this tool, or still starting)")]
+    NoInfo(String),
+    #[error("the scenario of fleet `{fleet}`: {source}")]
+    Scenario {
+        fleet: String,
+        source: ScenarioError,
+    },
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+}
+
+/// One agent's line of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct AgentStatus {
+    pub id: usize,
+    /// The tick of the newest state seen.
+    pub tick: Option<u64>,
+    pub position_m: Option<[f64; 3]>,
+    pub attitude_deg: Option<[f64; 3]>,
+    /// Links of this agent up / in the topology.
+    pub links_up: usize,
+    pub links_total: usize,
+    /// The newest state's age (now - its send time).
+    pub last_sample_age_ms: Option<f64>,
+    /// p99 of (time between two states - the loop period) over the last seconds seen here.
+    pub period_jitter_p99_us: Option<f64>,
+    /// Wake-up lateness p99 of the agent's newest interval (from its interval log).
+    pub lateness_p99_us: Option<f64>,
+}
+
+/// The whole table.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetStatusTable {
+    pub fleet: String,
+    pub coordinator_pid: u32,
+    pub scenario: String,
+    pub run_dir: String,
+    /// Simulated time since tick 0 (None while starting).
+    pub sim_t_s: Option<f64>,
+    pub duration_s: f64,
+    pub agents: Vec<AgentStatus>,
+}
+
+/// How many state intervals per agent the jitter figure looks at.
+const JITTER_WINDOW: usize = 2000;
+
+/// A live view of one fleet.
+pub struct StatusWatcher {
+    fleet: String,
+    info: FleetInfoMsg,
+    scenario: Scenario,
+    period_ns: f64,
+    states: Vec<Sub<AgentStateMsg>>,
+    state_names: Vec<String>,
+    links: Sub<LinkMaskMsg>,
+    latest: Vec<Option<AgentStateMsg>>,
+    intervals_ns: Vec<VecDeque<f64>>,
+    mask: Box<LinkMaskMsg>,
+    logs: Vec<LogCursor>,
+    lateness_p99_us: Vec<Option<f64>>,
+    // Kept alive: the ports belong to it.
+    _node: iceoryx2::prelude::Node<transport::Ipc>,
+}
+
+impl StatusWatcher {
+    /// Attach to running fleet `fleet`.
+    pub fn attach(fleet: &str) -> Result<StatusWatcher, StatusError> {
+        if transport::live_node_pid(&names::coordinator_node(fleet)).is_none() {
+            return Err(StatusError::NotRunning(fleet.to_string()));
+        }
+        let node = transport::create_node(&names::status_node(fleet, std::process::id()))?;
+        let unsized_services = FleetServices {
+            node: &node,
+            fleet,
+            sizing: FleetSizing {
+                agent_count: 0,
+                max_listeners_per_agent: 0,
+            },
+        };
+        let info_name = names::info(fleet);
+        let info_sub = transport::subscriber(&unsized_services.info()?, &info_name, 1)?;
+        let deadline = Instant::now() + Duration::from_secs(2);
+        let info = loop {
+            if let (Some(info), _) = transport::latest(&info_sub, &info_name)? {
+                break info;
+            }
+            if Instant::now() > deadline {
+                return Err(StatusError::NoInfo(fleet.to_string()));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let scenario_path = FleetInfoMsg::path_text(&info.scenario_path).unwrap_or_default();
+        let scenario = Scenario::load(&PathBuf::from(scenario_path)).map_err(|source| {
+            StatusError::Scenario {
+                fleet: fleet.to_string(),
+                source,
+            }
+        })?;
+        let services = FleetServices {
+            node: &node,
+            fleet,
+            sizing: FleetSizing::from_scenario(&scenario),
+        };
+        let n = scenario.agent_count();
+        let mut states = Vec::with_capacity(n);
+        let mut state_names = Vec::with_capacity(n);
+        for id in 1..=n {
+            let name = names::agent_state(fleet, id);
+            states.push(transport::subscriber(&services.agent_state(id)?, &name, 4)?);
+            state_names.push(name);
+        }
+        let links = transport::subscriber(&services.links()?, &names::links(fleet), 1)?;
+        let run_dir = PathBuf::from(FleetInfoMsg::path_text(&info.out_dir).unwrap_or_default());
+        let logs = (1..=n)
+            .map(|id| LogCursor {
+                path: timing_path(&run_dir.join("timing"), id, 0, "hlog"),
+                offset: 0,
+            })
+            .collect();
+        Ok(StatusWatcher {
+            fleet: fleet.to_string(),
+            period_ns: 1e9 / scenario.loop_rate_hz / info.time_scale.max(1e-9),
+            info,
+            scenario,
+            states,
+            state_names,
+            links,
+            latest: vec![None; n],
+            intervals_ns: vec![VecDeque::with_capacity(JITTER_WINDOW); n],
+            mask: Box::new(LinkMaskMsg::all_up(0)),
+            logs,
+            lateness_p99_us: vec![None; n],
+            _node: node,
+        })
+    }
+
+    /// Whether the fleet's coordinator is still alive.
+    pub fn fleet_running(&self) -> bool {
+        transport::live_node_pid(&names::coordinator_node(&self.fleet)).is_some()
+    }
+
+    /// Take what arrived since the last look.
+    pub fn poll(&mut self) -> Result<(), TransportError> {
+        for (i, subscriber) in self.states.iter().enumerate() {
+            loop {
+                let sample = subscriber.receive().map_err(|e| TransportError::Receive {
+                    service: self.state_names[i].clone(),
+                    message: e.to_string(),
+                })?;
+                let Some(sample) = sample else { break };
+                let msg = *sample.payload();
+                if msg.agent_id as usize != i + 1 {
+                    continue;
+                }
+                if let Some(last) = self.latest[i] {
+                    if msg.sequence == last.sequence + 1 && msg.tick == last.tick + 1 {
+                        let window = &mut self.intervals_ns[i];
+                        if window.len() == JITTER_WINDOW {
+                            window.pop_front();
+                        }
+                        window.push_back(msg.send_time_ns as f64 - last.send_time_ns as f64);
+                    }
+                }
+                self.latest[i] = Some(msg);
+            }
+        }
+        loop {
+            let sample = self.links.receive().map_err(|e| TransportError::Receive {
+                service: names::links(&self.fleet),
+                message: e.to_string(),
+            })?;
+            match sample {
+                Some(sample) => *self.mask = *sample.payload(),
+                None => break,
+            }
+        }
+        // Agents' restarts write new logs (agent-3.r1.hlog); the first process's is followed.
+        for (i, log) in self.logs.iter_mut().enumerate() {
+            let part = agent::metrics::parse_interval_log(&log.new_lines());
+            if part.intervals > 0 {
+                let p99 = part.timings.histograms[0].value_at_quantile(0.99);
+                self.lateness_p99_us[i] = Some(p99 as f64 / 1e3);
+            }
+        }
+        Ok(())
+    }
+
+    pub fn table(&self) -> FleetStatusTable {
+        let now_ns = rt::monotonic_ns();
+        let n = self.scenario.agent_count();
+        let agents = (0..n)
+            .map(|i| {
+                let latest = self.latest[i];
+                let neighbours = self.scenario.topology.hears(i);
+                let stale_ns = 50.0 * self.period_ns.max(1e6);
+                let links_up = neighbours
+                    .iter()
+                    .filter(|&&j| {
+                        self.mask.is_up(i, j)
+                            && self.latest[j].is_some_and(|s| {
+                                (now_ns.saturating_sub(s.send_time_ns) as f64) < stale_ns
+                            })
+                    })
+                    .count();
+                let mut jitter: Vec<f64> = self.intervals_ns[i]
+                    .iter()
+                    .map(|d| (d - self.period_ns).abs())
+                    .collect();
+                jitter.sort_by(f64::total_cmp);
+                let p99 = (!jitter.is_empty()).then(|| {
+                    jitter[((jitter.len() as f64 * 0.99) as usize).min(jitter.len() - 1)] / 1e3
+                });
+                AgentStatus {
+                    id: i + 1,
+                    tick: latest.map(|s| s.tick),
+                    position_m: latest.map(|s| [s.plant[idx::X], s.plant[idx::Y], s.plant[idx::Z]]),
+                    attitude_deg: latest.map(|s| {
+                        [s.plant[idx::PHI], s.plant[idx::THETA], s.plant[idx::PSI]]
+                            .map(f64::to_degrees)
+                    }),
+                    links_up,
+                    links_total: neighbours.len(),
+                    last_sample_age_ms: latest
+                        .map(|s| now_ns.saturating_sub(s.send_time_ns) as f64 / 1e6),
+                    period_jitter_p99_us: p99,
+                    lateness_p99_us: self.lateness_p99_us[i],
+                }
+            })
+            .collect();
+        let sim_t_s = (self.info.start_time_ns > 0).then(|| {
+            now_ns.saturating_sub(self.info.start_time_ns) as f64 * 1e-9 * self.info.time_scale
+        });
+        FleetStatusTable {
+            fleet: self.fleet.clone(),
+            coordinator_pid: self.info.coordinator_pid,
+            scenario: self.scenario.name.clone(),
+            run_dir: FleetInfoMsg::path_text(&self.info.out_dir)
+                .unwrap_or_default()
+                .to_string(),
+            sim_t_s: sim_t_s.map(|t| t.min(self.info.duration_s)),
+            duration_s: self.info.duration_s,
+            agents,
+        }
+    }
+}
+
+/// The table for people.
+pub fn table_text(table: &FleetStatusTable) -> String {
+    let opt =
+        |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
+    let mut out = format!(
+        "fleet `{}` (coordinator pid {}): scenario `{}`, t = {} / {} s, records in {}\n",
+        table.fleet,
+        table.coordinator_pid,
+        table.scenario,
+        opt(table.sim_t_s, 1),
+        table.duration_s,
+        table.run_dir
+    );
+    out.push_str(&format!(
+        "{:<6} {:>9} {:>9} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+        "agent",
+        "tick",
+        "z m",
+        "roll/pitch/yaw deg",
+        "links",
+        "sample age ms",
+        "period jitter p99",
+        "lateness p99 us"
+    ));
+    for a in &table.agents {
+        let attitude = a
+            .attitude_deg
+            .map_or("-".to_string(), |[r, p, y]| format!("{r:.2}/{p:.2}/{y:.2}"));
+        out.push_str(&format!(
+            "{:<6} {:>9} {:>9} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+            a.id,
+            a.tick.map_or("-".to_string(), |t| t.to_string()),
+            opt(a.position_m.map(|p| p[2]), 3),
+            attitude,
+            format!("{}/{}", a.links_up, a.links_total),
+            opt(a.last_sample_age_ms, 1),
+            opt(a.period_jitter_p99_us, 1),
+            opt(a.lateness_p99_us, 1),
+        ));
+    }
+    out
+}
