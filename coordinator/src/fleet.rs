@@ -609,7 +609,12 @@ pub fn run_fleet(
     transport::clean_stale_resources();
     writer.set_faults(&faults);
     let interrupted = match outcome {
-        Ok(interrupted) => interrupted,
+        Ok(interrupted) => {
+            if interrupted {
+                writer.set_interrupted();
+            }
+            interrupted
+        }
         Err(error) => {
             let _ = writer.flush();
             return Err(error);

@@ -47,7 +47,10 @@ enum Command {
         /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
         #[arg(long)]
         mcap: bool,
-        /// Print only errors.
+        /// Print summary.json at the end instead of the text.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar and no summary: a plain progress line now and then, and errors.
         #[arg(long)]
         quiet: bool,
     },
@@ -80,7 +83,10 @@ enum Command {
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
-        /// Print only errors.
+        /// Print summary.json at the end instead of the text.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar and no summary: a plain progress line now and then, and errors.
         #[arg(long)]
         quiet: bool,
     },
@@ -514,9 +520,12 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             out,
             no_plots,
             mcap,
+            json,
             quiet,
         } => {
+            let quiet = quiet || json;
             let scenario = Scenario::load(&scenario)?;
+            agent::rt::install_termination_handler();
             let started = std::time::Instant::now();
             let mut progress =
                 coordinator::progress::Progress::new("simulate", scenario.duration_s, "s", quiet);
@@ -542,6 +551,17 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             if !quiet {
                 println!("records in {}", out.display());
             }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            }
+            if summary.interrupted {
+                println!(
+                    "interrupted: {} record ticks kept in {}",
+                    summary.record_ticks,
+                    out.display()
+                );
+                return Ok(ExitCode::from(130));
+            }
         }
         Command::Run {
             scenario,
@@ -551,8 +571,10 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             report_interval_s,
             restart,
             no_plots,
+            json,
             quiet,
         } => {
+            let quiet = quiet || json;
             let scenario = Scenario::load(&scenario)?;
             let mode = match mode {
                 Mode::Realtime => ipc_types::RunMode::Realtime,
@@ -574,17 +596,26 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             })?;
             if !quiet {
                 if result.interrupted {
-                    println!("interrupted: the records up to now are kept");
+                    println!(
+                        "interrupted: {} record ticks kept in {}",
+                        result.summary.record_ticks,
+                        out.display()
+                    );
                 }
                 print_summary_line(&result.summary);
                 if let Some(timing) = &result.summary.timing {
                     print!("{}", coordinator::report::timing_table(timing));
                 }
             }
-            print_faults(&result.faults);
+            if !quiet {
+                print_faults(&result.faults);
+            }
             finish_plots(&out, &scenario, no_plots, quiet);
             if !quiet {
                 println!("records in {}", out.display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result.summary)?);
             }
             if result.interrupted {
                 return Ok(ExitCode::from(130));
@@ -861,16 +892,23 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
                 cyclictest,
             };
             let mut results = Vec::with_capacity(cases.len());
+            let mut progress =
+                coordinator::progress::Progress::new("bench", cases.len() as f64, "cases", false);
             for (index, case) in cases.iter().enumerate() {
-                eprintln!(
+                progress.println(&format!(
                     "[{}/{}] {} agents at {} Hz for {duration} s",
                     index + 1,
                     cases.len(),
                     case.agents,
                     case.rate_hz
-                );
+                ));
                 results.push(bench_fleet::run_case(*case, &bench, index)?);
+                progress.set(
+                    (index + 1) as f64,
+                    &format!("{} of {} cases", index + 1, cases.len()),
+                );
             }
+            progress.finish();
             print!("{}", bench_fleet::fleet_table(&results));
             let report = bench_fleet::fleet_json(&bench, &results);
             std::fs::write(

@@ -97,6 +97,9 @@ pub struct Summary {
     /// Agent failures, restarts and injected faults (fleet runs).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultEvent>,
+    /// Ctrl-C ended the run early; the records up to then are complete.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
 }
 
 /// Streams a run's records to its directory and keeps the running figures of its summary.
@@ -113,6 +116,7 @@ pub struct RunWriter {
     link_events: Vec<LinkEvent>,
     faults: Vec<FaultEvent>,
     mcap: Option<McapSink>,
+    interrupted: bool,
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
@@ -155,6 +159,7 @@ impl RunWriter {
             link_events: Vec::new(),
             faults: Vec::new(),
             mcap: None,
+            interrupted: false,
         })
     }
 
@@ -226,6 +231,11 @@ impl RunWriter {
         }
         self.link_events.push(event);
         Ok(())
+    }
+
+    /// Say in the summary that the run was cut short.
+    pub fn set_interrupted(&mut self) {
+        self.interrupted = true;
     }
 
     /// The faults to report in summary.json.
@@ -322,6 +332,7 @@ impl RunWriter {
             agents,
             timing,
             faults: self.faults.clone(),
+            interrupted: self.interrupted,
         }
     }
 }

@@ -61,6 +61,11 @@ pub fn simulate(
         let t_s = scenario.tick_time_s(tick);
         if tick.is_multiple_of(progress_every) {
             on_progress(t_s);
+            // Ctrl-C (when the caller routes it to the flag): keep what was simulated.
+            if agent::rt::termination_requested() {
+                writer.set_interrupted();
+                break;
+            }
         }
         let reference = scenario.reference_at(t_s);
         for i in 0..n {
