@@ -196,7 +196,13 @@ fn hung_agent_is_killed_and_restarted() {
 fn garbage_messages_are_rejected_and_counted_while_the_fleet_flies() {
     let dir = temp_dir();
     let fleet = fleet_name("garbage");
-    let (output, out) = run_with(&fleet, dir.path(), Some("garbage-agent"), &[]);
+    // A host stall must not pass for a hang here: this test expects no fault at all.
+    let (output, out) = run_with(
+        &fleet,
+        dir.path(),
+        Some("garbage-agent"),
+        &["--hang-timeout", "3s"],
+    );
     let context = describe(&output, &out);
     assert_eq!(output.status.code(), Some(0), "{context}");
     let summary = summary(&out);

@@ -15,6 +15,8 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         .args(["soak", scenario.to_str().unwrap(), "--duration", "60s"])
         .args(["--cores", "0,1", "--interval", "10s"])
         .args(["--inject", "kill-agent-at=30s"])
+        // Only the injected fault is expected: a host stall must not pass for a hang.
+        .args(["--hang-timeout", "3s"])
         // This runs beside a compiler and other tests on a shared machine: thresholds that
         // catch a broken loop, not a noisy neighbour (the 1 h figures are in the README).
         .args([
