@@ -210,6 +210,21 @@ impl FleetServices<'_> {
         )
     }
 
+    /// A subscriber to each of the fleet's `agent_count` state streams.
+    pub fn state_subscribers(
+        &self,
+        agent_count: usize,
+    ) -> Result<StateSubscribers, TransportError> {
+        let mut subscribers = Vec::with_capacity(agent_count);
+        let mut names = Vec::with_capacity(agent_count);
+        for id in 1..=agent_count {
+            let name = names::agent_state(self.fleet, id);
+            subscribers.push(subscriber(&self.agent_state(id)?, &name, 4)?);
+            names.push(name);
+        }
+        Ok(StateSubscribers { subscribers, names })
+    }
+
     /// The fleet's description, for tools: sized without the scenario, since the scenario's
     /// path is what a tool learns from it.
     pub fn info(&self) -> Result<Service<ipc_types::FleetInfoMsg>, TransportError> {
@@ -279,6 +294,44 @@ pub fn send<T: Debug + ZeroCopySend + Copy>(
             service: name.to_string(),
             message: e.to_string(),
         })
+}
+
+/// Hand every waiting sample on `subscriber` to `on_sample`, oldest first.
+pub fn drain<T: Debug + ZeroCopySend + Copy>(
+    subscriber: &Sub<T>,
+    name: &str,
+    mut on_sample: impl FnMut(T),
+) -> Result<(), TransportError> {
+    loop {
+        let sample = subscriber.receive().map_err(|e| TransportError::Receive {
+            service: name.to_string(),
+            message: e.to_string(),
+        })?;
+        match sample {
+            Some(sample) => on_sample(*sample.payload()),
+            None => return Ok(()),
+        }
+    }
+}
+
+/// A subscriber to every agent's state stream, with the service names, indexed by agent
+/// (from 0): what the coordinator and the tools watch.
+pub struct StateSubscribers {
+    pub subscribers: Vec<Sub<ipc_types::AgentStateMsg>>,
+    pub names: Vec<String>,
+}
+
+impl StateSubscribers {
+    /// Every waiting state of every agent, oldest first per agent: `on_state(index, msg)`.
+    pub fn drain(
+        &self,
+        mut on_state: impl FnMut(usize, ipc_types::AgentStateMsg),
+    ) -> Result<(), TransportError> {
+        for (index, (subscriber, name)) in self.subscribers.iter().zip(&self.names).enumerate() {
+            drain(subscriber, name, |msg| on_state(index, msg))?;
+        }
+        Ok(())
+    }
 }
 
 /// The newest sample waiting on `subscriber`, and how many older ones were passed over.

@@ -14,7 +14,9 @@ use agent::metrics::{LoopTimings, FIGURES};
 use agent::plant::PlantState;
 use agent::rt;
 use agent::scenario::Scenario;
-use agent::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
+use agent::transport::{
+    self, FleetServices, FleetSizing, Pub, StateSubscribers, Sub, TransportError,
+};
 use agent::vehicle::{AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
@@ -305,29 +307,24 @@ impl RecordCollector {
         subscriber: &Sub<AgentStateMsg>,
         writer: &mut RunWriter,
     ) -> Result<(), RunError> {
-        let name = "records";
-        loop {
-            let sample = subscriber.receive().map_err(|e| TransportError::Receive {
-                service: name.to_string(),
-                message: e.to_string(),
-            })?;
-            let Some(sample) = sample else { break };
-            let msg = *sample.payload();
+        let (agent_count, record_every, next_tick) =
+            (self.agent_count, self.record_every, self.next_tick);
+        let pending = &mut self.pending;
+        transport::drain(subscriber, "records", |msg| {
             let index = msg.agent_id as usize;
             if index == 0
-                || index > self.agent_count
-                || msg.tick < self.next_tick
-                || !msg.tick.is_multiple_of(self.record_every)
+                || index > agent_count
+                || msg.tick < next_tick
+                || !msg.tick.is_multiple_of(record_every)
                 || !msg.plant.iter().all(|v| v.is_finite())
             {
-                continue;
+                return;
             }
-            let (_, slots) = self
-                .pending
+            let (_, slots) = pending
                 .entry(msg.tick)
-                .or_insert_with(|| (Instant::now(), vec![None; self.agent_count]));
+                .or_insert_with(|| (Instant::now(), vec![None; agent_count]));
             slots[index - 1] = Some(msg);
-        }
+        })?;
         while let Some(entry) = self.pending.first_entry() {
             let tick = *entry.key();
             let (first_seen, slots) = entry.get();
@@ -370,8 +367,7 @@ fn state_of(msg: &AgentStateMsg) -> AgentState {
 
 /// The coordinator's ports.
 struct Ports {
-    states: Vec<Sub<AgentStateMsg>>,
-    state_names: Vec<String>,
+    states: StateSubscribers,
     records: Sub<AgentStateMsg>,
     reference: Pub<ReferenceMsg>,
     links: Pub<LinkMaskMsg>,
@@ -487,16 +483,8 @@ pub fn run_fleet(
         sizing: FleetSizing::from_scenario(scenario),
     };
     let mut ports = {
-        let mut states = Vec::with_capacity(n);
-        let mut state_names = Vec::with_capacity(n);
-        for id in 1..=n {
-            let name = names::agent_state(fleet, id);
-            states.push(transport::subscriber(&services.agent_state(id)?, &name, 4)?);
-            state_names.push(name);
-        }
         Ports {
-            states,
-            state_names,
+            states: services.state_subscribers(n)?,
             records: transport::subscriber(&services.records()?, &names::records(fleet), n * 256)?,
             reference: transport::publisher(&services.reference()?, &names::reference(fleet))?,
             links: transport::publisher(&services.links()?, &names::links(fleet))?,
@@ -715,24 +703,16 @@ fn spawn_agent(
 /// or a sequence number that does not move forward is refused; returns how many were.
 fn poll_states(ports: &Ports, latest: &mut [Option<AgentStateMsg>]) -> Result<u64, TransportError> {
     let mut rejected = 0;
-    for (i, subscriber) in ports.states.iter().enumerate() {
-        loop {
-            let sample = subscriber.receive().map_err(|e| TransportError::Receive {
-                service: ports.state_names[i].clone(),
-                message: e.to_string(),
-            })?;
-            let Some(sample) = sample else { break };
-            let msg = *sample.payload();
-            let valid = msg.agent_id as usize == i + 1
-                && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
-                && latest[i].is_none_or(|last| msg.sequence > last.sequence);
-            if valid {
-                latest[i] = Some(msg);
-            } else {
-                rejected += 1;
-            }
+    ports.states.drain(|i, msg| {
+        let valid = msg.agent_id as usize == i + 1
+            && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
+            && latest[i].is_none_or(|last| msg.sequence > last.sequence);
+        if valid {
+            latest[i] = Some(msg);
+        } else {
+            rejected += 1;
         }
-    }
+    })?;
     Ok(rejected)
 }
 

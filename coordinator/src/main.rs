@@ -101,44 +101,7 @@ enum Command {
     /// flags. Writes the run's records, soak-intervals.jsonl (one line per interval, as it goes),
     /// timing/*.hlog and soak-report.json. Exit status: 0 pass, 1 fail, 2 bad input or a soak
     /// that could not run, 130 after Ctrl-C.
-    Soak {
-        /// Scenario file (TOML).
-        scenario: PathBuf,
-        /// How long to fly, e.g. 90s, 10m, 1h; the reference repeats (or holds, see the
-        /// scenario's [soak] reference) past the scenario's own duration.
-        #[arg(long, value_parser = parse_duration_arg)]
-        duration: std::time::Duration,
-        /// Directory for the records, the interval lines and the report.
-        #[arg(long)]
-        out: PathBuf,
-        #[command(flatten)]
-        fleet: FleetArgs,
-        /// Length of one interval [default: [soak] interval_s, else 10s].
-        #[arg(long, value_parser = parse_duration_arg)]
-        interval: Option<std::time::Duration>,
-        /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
-        #[arg(long)]
-        max_lateness_p99_us: Option<f64>,
-        /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
-        #[arg(long)]
-        max_overrun_rate: Option<f64>,
-        /// Fail when a process's resident memory grows more than this [default: [soak], else 1024].
-        #[arg(long)]
-        max_rss_growth_kib: Option<f64>,
-        /// What happens to a failed agent process [default: [soak] restart, else on-failure].
-        #[arg(long, value_enum)]
-        restart: Option<RestartArg>,
-        /// Add a competing CPU load on the fleet's cores (stress-ng if installed, else an
-        /// in-built spinner).
-        #[arg(long)]
-        load: bool,
-        /// Print the report as JSON at the end instead of the verdict lines.
-        #[arg(long)]
-        json: bool,
-        /// No interval lines on the terminal (they are still recorded).
-        #[arg(long)]
-        quiet: bool,
-    },
+    Soak(SoakArgs),
     /// Busy threads on the given cores (the in-built load of `soak --load`).
     #[command(hide = true)]
     Spin {
@@ -467,6 +430,22 @@ enum Mode {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Commands that only print end quietly when their reader goes away (`coordinator list |
+    // head`), as Unix tools do; commands that fly a fleet keep Rust's default, so that a
+    // closed pipe cannot kill a coordinator in the middle of a run.
+    let prints_only = matches!(
+        cli.command,
+        Command::Design { .. }
+            | Command::List { .. }
+            | Command::Status { .. }
+            | Command::Report { .. }
+            | Command::Compare { .. }
+            | Command::Completions { .. }
+    );
+    if prints_only {
+        // SAFETY: resetting a signal's disposition before any thread starts.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
     match execute(cli) {
         Ok(code) => code,
         Err(error) => {
@@ -632,35 +611,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
                 return Ok(ExitCode::from(1));
             }
         }
-        Command::Soak {
-            scenario,
-            duration,
-            out,
-            fleet,
-            interval,
-            max_lateness_p99_us,
-            max_overrun_rate,
-            max_rss_growth_kib,
-            restart,
-            load,
-            json,
-            quiet,
-        } => {
-            return soak(SoakArgs {
-                scenario,
-                duration,
-                out,
-                fleet,
-                interval,
-                max_lateness_p99_us,
-                max_overrun_rate,
-                max_rss_growth_kib,
-                restart,
-                load,
-                json,
-                quiet,
-            })
-        }
+        Command::Soak(args) => return soak(args),
         Command::Spin { cores, seconds } => {
             agent::rt::install_termination_handler();
             coordinator::soak::spin(&cores, seconds);
@@ -932,18 +883,44 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `coordinator soak`'s flags.
+#[derive(clap::Args)]
 struct SoakArgs {
+    /// Scenario file (TOML).
     scenario: PathBuf,
+    /// How long to fly, e.g. 90s, 10m, 1h; the reference repeats (or holds, see the
+    /// scenario's [soak] reference) past the scenario's own duration.
+    #[arg(long, value_parser = parse_duration_arg)]
     duration: std::time::Duration,
+    /// Directory for the records, the interval lines and the report.
+    #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
     fleet: FleetArgs,
+    /// Length of one interval [default: [soak] interval_s, else 10s].
+    #[arg(long, value_parser = parse_duration_arg)]
     interval: Option<std::time::Duration>,
+    /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
+    #[arg(long)]
     max_lateness_p99_us: Option<f64>,
+    /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
+    #[arg(long)]
     max_overrun_rate: Option<f64>,
+    /// Fail when a process's resident memory grows more than this [default: [soak], else 1024].
+    #[arg(long)]
     max_rss_growth_kib: Option<f64>,
+    /// What happens to a failed agent process [default: [soak] restart, else on-failure].
+    #[arg(long, value_enum)]
     restart: Option<RestartArg>,
+    /// Add a competing CPU load on the fleet's cores (stress-ng if installed, else an
+    /// in-built spinner).
+    #[arg(long)]
     load: bool,
+    /// Print the report as JSON at the end instead of the verdict lines.
+    #[arg(long)]
     json: bool,
+    /// No interval lines on the terminal (they are still recorded).
+    #[arg(long)]
     quiet: bool,
 }
 

@@ -189,6 +189,37 @@ fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+type TimeChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A chart over time, 0 to `t_end` seconds, with its mesh drawn.
+fn time_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    caption_size: u32,
+    t_end: f64,
+    (lo, hi): (f64, f64),
+    y_desc: &str,
+) -> Result<TimeChart<'a, 'b>, String> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", caption_size))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 fn draw_channel(
     path: &Path,
     scenario: &Scenario,
@@ -219,19 +250,8 @@ fn draw_channel(
             .map(|(_, v)| v[channel])
             .chain(reference.iter().map(|r| r.1)),
     );
-    let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{title}: {}", scenario.name), ("sans-serif", 24))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_end, lo..hi)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc(unit)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let caption = format!("{title}: {}", scenario.name);
+    let mut chart = time_chart(&root, &caption, 24, t_end, (lo, hi), unit)?;
     for (agent, points) in series.agents.iter().enumerate() {
         let color = Palette99::pick(agent).to_rgba();
         chart
@@ -519,22 +539,8 @@ fn draw_compare(
             .map(|(_, v)| v[0])
             .chain(references.iter().flatten().map(|r| r.1)),
     );
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("altitude: {} (blue) vs {} (red)", runs[0].1, runs[1].1),
-            ("sans-serif", 22),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_end, lo..hi)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("z (m)")
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let caption = format!("altitude: {} (blue) vs {} (red)", runs[0].1, runs[1].1);
+    let mut chart = time_chart(&root, &caption, 22, t_end, (lo, hi), "z (m)")?;
     for (run, (s, (_, label, _))) in series.iter().zip(runs).enumerate() {
         let agents = s.agents.len().max(1);
         for (agent, points) in s.agents.iter().enumerate() {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use agent::plant::idx;
 use agent::rt;
 use agent::scenario::{Scenario, ScenarioError};
-use agent::transport::{self, FleetServices, FleetSizing, Sub, TransportError};
+use agent::transport::{self, FleetServices, FleetSizing, StateSubscribers, Sub, TransportError};
 use ipc_types::{names, AgentStateMsg, FleetInfoMsg, LinkMaskMsg};
 use serde::Serialize;
 
@@ -72,8 +72,7 @@ pub struct StatusWatcher {
     info: FleetInfoMsg,
     scenario: Scenario,
     period_ns: f64,
-    states: Vec<Sub<AgentStateMsg>>,
-    state_names: Vec<String>,
+    states: StateSubscribers,
     links: Sub<LinkMaskMsg>,
     latest: Vec<Option<AgentStateMsg>>,
     intervals_ns: Vec<VecDeque<f64>>,
@@ -124,13 +123,7 @@ impl StatusWatcher {
             sizing: FleetSizing::from_scenario(&scenario),
         };
         let n = scenario.agent_count();
-        let mut states = Vec::with_capacity(n);
-        let mut state_names = Vec::with_capacity(n);
-        for id in 1..=n {
-            let name = names::agent_state(fleet, id);
-            states.push(transport::subscriber(&services.agent_state(id)?, &name, 4)?);
-            state_names.push(name);
-        }
+        let states = services.state_subscribers(n)?;
         let links = transport::subscriber(&services.links()?, &names::links(fleet), 1)?;
         let run_dir = PathBuf::from(FleetInfoMsg::path_text(&info.out_dir).unwrap_or_default());
         let logs = (1..=n)
@@ -145,7 +138,6 @@ impl StatusWatcher {
             info,
             scenario,
             states,
-            state_names,
             links,
             latest: vec![None; n],
             intervals_ns: vec![VecDeque::with_capacity(JITTER_WINDOW); n],
@@ -163,39 +155,24 @@ impl StatusWatcher {
 
     /// Take what arrived since the last look.
     pub fn poll(&mut self) -> Result<(), TransportError> {
-        for (i, subscriber) in self.states.iter().enumerate() {
-            loop {
-                let sample = subscriber.receive().map_err(|e| TransportError::Receive {
-                    service: self.state_names[i].clone(),
-                    message: e.to_string(),
-                })?;
-                let Some(sample) = sample else { break };
-                let msg = *sample.payload();
-                if msg.agent_id as usize != i + 1 {
-                    continue;
-                }
-                if let Some(last) = self.latest[i] {
-                    if msg.sequence == last.sequence + 1 && msg.tick == last.tick + 1 {
-                        let window = &mut self.intervals_ns[i];
-                        if window.len() == JITTER_WINDOW {
-                            window.pop_front();
-                        }
-                        window.push_back(msg.send_time_ns as f64 - last.send_time_ns as f64);
+        let (latest, intervals_ns) = (&mut self.latest, &mut self.intervals_ns);
+        self.states.drain(|i, msg| {
+            if msg.agent_id as usize != i + 1 {
+                return;
+            }
+            if let Some(last) = latest[i] {
+                if msg.sequence == last.sequence + 1 && msg.tick == last.tick + 1 {
+                    let window = &mut intervals_ns[i];
+                    if window.len() == JITTER_WINDOW {
+                        window.pop_front();
                     }
+                    window.push_back(msg.send_time_ns as f64 - last.send_time_ns as f64);
                 }
-                self.latest[i] = Some(msg);
             }
-        }
-        loop {
-            let sample = self.links.receive().map_err(|e| TransportError::Receive {
-                service: names::links(&self.fleet),
-                message: e.to_string(),
-            })?;
-            match sample {
-                Some(sample) => *self.mask = *sample.payload(),
-                None => break,
-            }
-        }
+            latest[i] = Some(msg);
+        })?;
+        let mask = &mut self.mask;
+        transport::drain(&self.links, &names::links(&self.fleet), |m| **mask = m)?;
         // Agents' restarts write new logs (agent-3.r1.hlog); the first process's is followed.
         for (i, log) in self.logs.iter_mut().enumerate() {
             let part = agent::metrics::parse_interval_log(&log.new_lines());
