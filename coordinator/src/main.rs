@@ -263,17 +263,8 @@ enum BenchCommand {
         /// Grid of cases, e.g. "agents=5,16,32,64 rate=250,500,1000,2000".
         #[arg(long)]
         sweep: Option<String>,
-        /// Spread the agents over these cores.
-        #[arg(long, value_delimiter = ',')]
-        cores: Vec<usize>,
-        /// Real-time settings: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
-        #[arg(long)]
-        rt: bool,
-        #[arg(long, default_value_t = 80)]
-        rt_priority: i32,
-        /// Spread the agents' loop phases over one period.
-        #[arg(long)]
-        stagger: bool,
+        #[command(flatten)]
+        process: AgentProcessArgs,
         /// Do not run cyclictest even if it is installed.
         #[arg(long)]
         no_cyclictest: bool,
@@ -286,12 +277,9 @@ enum BenchCommand {
     },
 }
 
-/// How the fleet's processes run: shared by `run` and `soak`.
+/// Where and how the agent processes run: shared by `run`, `soak` and `bench fleet`.
 #[derive(clap::Args)]
-struct FleetArgs {
-    /// Simulated seconds per wall second (realtime).
-    #[arg(long, default_value_t = 1.0)]
-    time_scale: f64,
+struct AgentProcessArgs {
     /// Spread the agents over these cores, e.g. 0,1.
     #[arg(long, value_delimiter = ',')]
     cores: Vec<usize>,
@@ -301,13 +289,23 @@ struct FleetArgs {
     /// SCHED_FIFO priority used with --rt.
     #[arg(long, default_value_t = 80)]
     rt_priority: i32,
-    /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
-    #[arg(long)]
-    fleet: Option<String>,
     /// Spread the agents' loop phases over one period, so that neighbours' states are
     /// fresher when used (realtime).
     #[arg(long)]
     stagger: bool,
+}
+
+/// How the fleet's processes run: shared by `run` and `soak`.
+#[derive(clap::Args)]
+struct FleetArgs {
+    /// Simulated seconds per wall second (realtime).
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    #[command(flatten)]
+    process: AgentProcessArgs,
+    /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
+    #[arg(long)]
+    fleet: Option<String>,
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     mcap: bool,
@@ -397,9 +395,9 @@ impl FleetArgs {
         };
         Ok(coordinator::fleet::RunOptions {
             time_scale: self.time_scale,
-            cores: self.cores.clone(),
-            realtime_priority: self.rt.then_some(self.rt_priority),
-            stagger_phases: self.stagger,
+            cores: self.process.cores.clone(),
+            realtime_priority: self.process.rt.then_some(self.process.rt_priority),
+            stagger_phases: self.process.stagger,
             restart,
             hang_timeout: self.hang_timeout,
             injections: self.inject.clone(),
@@ -801,10 +799,7 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
             rate,
             duration,
             sweep,
-            cores,
-            rt,
-            rt_priority,
-            stagger,
+            process,
             no_cyclictest,
             json,
             out,
@@ -834,9 +829,9 @@ fn bench(what: BenchCommand) -> Result<ExitCode> {
                 }
                 .to_string(),
                 duration_s: duration,
-                cores,
-                realtime_priority: rt.then_some(rt_priority),
-                stagger_phases: stagger,
+                cores: process.cores,
+                realtime_priority: process.rt.then_some(process.rt_priority),
+                stagger_phases: process.stagger,
                 agent_binary: agent_binary()?,
                 out_dir: out.clone(),
                 fleet_prefix: format!("bench{}", std::process::id()),
