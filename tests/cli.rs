@@ -201,6 +201,19 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
             "agent 9 is not in",
         ),
         (
+            vec![
+                "run",
+                scenario,
+                "--out",
+                out,
+                "--mode",
+                "lockstep",
+                "--inject",
+                "kill-agent-at=1s",
+            ],
+            "need --mode realtime",
+        ),
+        (
             vec!["run", scenario, "--out", out, "--time-scale=-1"],
             "--time-scale must be a positive number",
         ),

@@ -380,6 +380,11 @@ impl FleetArgs {
                 );
             }
         }
+        if mode == ipc_types::RunMode::Lockstep
+            && (!self.inject.is_empty() || restart == RestartArg::OnFailure)
+        {
+            bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
+        }
         let soak = &scenario.soak;
         let restart = match restart {
             RestartArg::Never => RestartPolicy::Never,
