@@ -310,19 +310,20 @@ impl Monitor {
             match from_run.recv_timeout(wait) {
                 Ok(msg) => self.take(msg),
                 Err(RecvTimeoutError::Timeout) => {
-                    self.interval_line();
+                    self.interval_line(false);
                     next += self.interval;
                 }
                 Err(RecvTimeoutError::Disconnected) => {
-                    // The run is over: its last, partial interval is in the logs now.
-                    self.interval_line();
+                    // The run is over: its last, partial interval is in the logs now, unless
+                    // the last look already had it.
+                    self.interval_line(true);
                     return self;
                 }
             }
         }
     }
 
-    fn interval_line(&mut self) {
+    fn interval_line(&mut self, only_if_new: bool) {
         let mut line = IntervalLine {
             t_s: self.started.elapsed().as_secs_f64(),
             faults_so_far: self
@@ -351,6 +352,9 @@ impl Monitor {
             line.deadline_overruns += c.deadline_overruns;
             line.samples_lost += c.overwritten_samples;
             line.rejected_messages += c.rejected_messages;
+        }
+        if only_if_new && line.agents_reporting == 0 {
+            return;
         }
         line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
         line.lateness_max_us = lateness_max_ns as f64 / 1e3;
