@@ -78,6 +78,9 @@ pub struct StatusWatcher {
     intervals_ns: Vec<VecDeque<f64>>,
     mask: Box<LinkMaskMsg>,
     logs: Vec<LogCursor>,
+    /// Which process of each agent `logs` follows (0, then one per restart).
+    incarnations: Vec<u32>,
+    timing_dir: PathBuf,
     lateness_p99_us: Vec<Option<f64>>,
     // Kept alive: the ports belong to it.
     _node: iceoryx2::prelude::Node<transport::Ipc>,
@@ -143,6 +146,8 @@ impl StatusWatcher {
             intervals_ns: vec![VecDeque::with_capacity(JITTER_WINDOW); n],
             mask: Box::new(LinkMaskMsg::all_up(0)),
             logs,
+            incarnations: vec![0; n],
+            timing_dir: run_dir.join("timing"),
             lateness_p99_us: vec![None; n],
             _node: node,
         })
@@ -173,8 +178,16 @@ impl StatusWatcher {
         })?;
         let mask = &mut self.mask;
         transport::drain(&self.links, &names::links(&self.fleet), |m| **mask = m)?;
-        // Agents' restarts write new logs (agent-3.r1.hlog); the first process's is followed.
+        // A restarted agent writes a new log (agent-3.r1.hlog): follow the newest process's.
         for (i, log) in self.logs.iter_mut().enumerate() {
+            let next = timing_path(&self.timing_dir, i + 1, self.incarnations[i] + 1, "hlog");
+            if next.is_file() {
+                self.incarnations[i] += 1;
+                *log = LogCursor {
+                    path: next,
+                    offset: 0,
+                };
+            }
             let part = agent::metrics::parse_interval_log(&log.new_lines());
             if part.intervals > 0 {
                 let p99 = part.timings.histograms[0].value_at_quantile(0.99);
