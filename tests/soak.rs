@@ -17,11 +17,12 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         .args(["--inject", "kill-agent-at=30s"])
         // Only the injected fault is expected: a host stall must not pass for a hang.
         .args(["--hang-timeout", "3s"])
-        // This runs beside a compiler and other tests on a shared machine: thresholds that
-        // catch a broken loop, not a noisy neighbour (the 1 h figures are in the README).
+        // A shared VM stalls now and then for 50-110 ms, and one stall puts a 10 s interval's
+        // p99 at tens of ms (seen: 9.5 ms in one CI run): these thresholds catch a loop that
+        // falls behind or leaks, not a noisy host (the defaults are for a quiet machine).
         .args([
             "--max-lateness-p99-us",
-            "5000",
+            "50000",
             "--max-overrun-rate",
             "0.05",
         ])
