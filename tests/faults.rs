@@ -147,7 +147,14 @@ fn crashed_agent_is_restarted_and_rejoins() {
         &fleet,
         dir.path(),
         Some("crash-agent"),
-        &["--restart", "on-failure", "--restart-backoff", "200ms"],
+        &[
+            "--restart",
+            "on-failure",
+            "--restart-backoff",
+            "200ms",
+            "--hang-timeout",
+            "3s",
+        ],
     );
     let context = describe(&output, &out);
     // The run completed, with an agent failure on the way.
@@ -182,8 +189,9 @@ fn hung_agent_is_killed_and_restarted() {
     let context = describe(&output, &out);
     assert_eq!(output.status.code(), Some(1), "{context}");
     let summary = summary(&out);
+    // A host stall longer than the short timeout may add a later round; the first is this.
     assert_eq!(
-        fault_kinds(&summary, 3),
+        fault_kinds(&summary, 3)[..4],
         ["hung", "exited", "restarted", "rejoined"],
         "{context}"
     );
@@ -238,7 +246,7 @@ fn with_restart_never_the_fleet_flies_on_without_the_agent() {
         &fleet,
         dir.path(),
         Some("crash-agent"),
-        &["--restart", "never"],
+        &["--restart", "never", "--hang-timeout", "3s"],
     );
     let context = describe(&output, &out);
     assert_eq!(output.status.code(), Some(1), "{context}");

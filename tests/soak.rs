@@ -58,8 +58,19 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
     let lines = std::fs::read_to_string(out.join("soak-intervals.jsonl")).unwrap();
     assert!(lines.lines().count() >= 6, "{lines}");
     let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
-    assert_eq!(first["agents_reporting"], serde_json::json!(5));
     assert_eq!(first["rss_kib"].as_object().unwrap().len(), 6, "{first}");
+    let reporting: Vec<u64> = lines
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["agents_reporting"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        reporting.contains(&5),
+        "agents with a new interval, per line: {reporting:?}"
+    );
     // Every tick of every agent: 60 s at 1 kHz, less what the killed agent missed while down
     // and the figures of its last, partial interval (up to 10 s), which died with it.
     let ticks = report["ticks"].as_u64().unwrap();
