@@ -354,3 +354,41 @@ fn a_process_built_from_another_version_of_the_messages_is_refused() {
     drop(node);
     assert_clean(&fleet);
 }
+
+#[test]
+fn an_agent_started_by_hand_notices_its_coordinator_is_gone() {
+    let dir = temp_dir();
+    let fleet = fleet_name("byhand");
+    let scenario = fault_scenario(dir.path());
+    // A stand-in coordinator: only its iceoryx2 node, which the agent watches.
+    let node = agent::transport::create_node(&ipc_types::names::coordinator_node(&fleet)).unwrap();
+    let mut agent = std::process::Command::new(paths::binary("agent"))
+        .args(["--fleet", &fleet, "--id", "1", "--scenario"])
+        .arg(&scenario)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start an agent by hand");
+    // Let the agent see the coordinator alive, then take the coordinator away.
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        agent.try_wait().unwrap().is_none(),
+        "the agent waits for its coordinator"
+    );
+    drop(node);
+    let gone = Instant::now();
+    let status = loop {
+        if let Some(status) = agent.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            gone.elapsed() < Duration::from_secs(10),
+            "the agent did not notice (its silence timeout is 30 s)"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let output = agent.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("the coordinator is gone"), "{stderr}");
+    assert_clean(&fleet);
+}

@@ -70,6 +70,7 @@ impl AgentCli {
             interval_log: self.interval_log,
             report_interval: Duration::from_secs_f64(self.report_interval_s.max(0.001)),
             rejoin: self.rejoin,
+            watch_coordinator: !self.exit_with_parent,
         };
         match run_agent(&options, |line| eprintln!("{line}")) {
             Ok(AgentExit::Stopped) => ExitCode::SUCCESS,

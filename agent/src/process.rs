@@ -39,6 +39,10 @@ pub struct AgentOptions {
     /// A restarted agent: wait for the coordinator's Rejoin and resume from the state it
     /// carries, instead of starting the fleet from the scenario's initial state.
     pub rejoin: bool,
+    /// Watch the coordinator's iceoryx2 node from a thread (for agents started by hand; a
+    /// child of the coordinator learns of its death from the parent-death signal, and 64
+    /// watchers scanning the node list would cost a tenth of a core).
+    pub watch_coordinator: bool,
 }
 
 /// Why an agent stopped with an error.
@@ -188,7 +192,9 @@ pub fn run_agent(
     let transport_error = |source| AgentError::Transport { agent_id, source };
     let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))
         .map_err(transport_error)?;
-    watch_coordinator(names::coordinator_node(&options.fleet));
+    if options.watch_coordinator {
+        watch_coordinator(names::coordinator_node(&options.fleet));
+    }
     let mut agent = AgentLoop::new(&scenario, options, &node).map_err(transport_error)?;
     let exit = agent.run().map_err(|e| match e {
         LoopError::Transport(source) => AgentError::Transport { agent_id, source },
