@@ -98,9 +98,9 @@ enum Command {
     /// Example: coordinator soak scenarios/paper-case2-cooperative.toml --duration 10m --cores 0,1 --load --inject kill-agent-every=30s --out runs/soak-faults
     ///
     /// Thresholds and the restart policy come from these flags, else from the scenario's [soak]
-    /// table, else the defaults. Writes the run's records, soak-intervals.jsonl (one line per interval, as it goes),
-    /// timing/*.hlog and soak-report.json. Exit status: 0 pass, 1 fail, 2 bad input or a soak
-    /// that could not run, 130 after Ctrl-C.
+    /// table, else the defaults. Writes the run's records, soak-intervals.jsonl (one line per
+    /// interval, as it goes), timing/*.hlog and soak-report.json. Exit status: 0 pass, 1 fail,
+    /// 2 bad input or a soak that could not run, 130 after Ctrl-C.
     Soak(SoakArgs),
     /// Busy threads on the given cores (the in-built load of `soak --load`).
     #[command(hide = true)]
