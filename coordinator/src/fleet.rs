@@ -981,8 +981,11 @@ impl ModeLoop<'_> {
                 self.ports.serve_info()?;
             }
             let since_start = Duration::from_nanos(now_ns.saturating_sub(clock.start_ns));
-            for kind in self.injections.due(since_start) {
-                self.inject(kind, tick);
+            // Faults are for the flight, not for the wait for the last records.
+            if tick < ticks {
+                for kind in self.injections.due(since_start) {
+                    self.inject(kind, tick);
+                }
             }
             for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
                 if let Some(msg) = msg {

@@ -906,7 +906,7 @@ struct SoakArgs {
     /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
     #[arg(long)]
     max_overrun_rate: Option<f64>,
-    /// Fail when a process's resident memory grows more than this [default: [soak], else 1024].
+    /// Fail when an agent process's resident memory grows more than this [default: [soak], else 1024].
     #[arg(long)]
     max_rss_growth_kib: Option<f64>,
     /// What happens to a failed agent process [default: [soak] restart, else on-failure].

@@ -28,7 +28,7 @@ pub struct Thresholds {
     pub max_lateness_p99_us: f64,
     /// Deadline overruns per tick over the whole soak.
     pub max_overrun_rate: f64,
-    /// Growth of any process's resident memory from its first interval to its last.
+    /// Growth of any agent process's resident memory from its first interval to its last.
     pub max_rss_growth_kib: f64,
 }
 
@@ -359,13 +359,19 @@ impl Monitor {
         line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
         line.lateness_max_us = lateness_max_ns as f64 / 1e3;
         line.one_hop_p99_us = one_hop_p99_ns as f64 / 1e3;
+        // After the run (the last, partial interval) the agents are gone and the coordinator
+        // is writing its report: no process figures then.
         let own = ("coordinator".to_string(), std::process::id());
-        for (key, pid) in self
-            .processes
-            .iter()
-            .map(|(k, p)| (k.clone(), *p))
-            .chain([own])
-        {
+        let processes: Vec<(String, u32)> = if only_if_new {
+            Vec::new()
+        } else {
+            self.processes
+                .iter()
+                .map(|(k, p)| (k.clone(), *p))
+                .chain([own])
+                .collect()
+        };
+        for (key, pid) in processes {
             if let Some((rss, fds)) = process_figures(pid) {
                 self.first_rss.entry(key.clone()).or_insert(rss);
                 line.rss_kib.insert(key.clone(), rss);
@@ -389,21 +395,20 @@ impl Monitor {
         self.lines.push(line);
     }
 
-    /// The largest growth of any process's resident memory since its first interval.
-    fn rss_growth_kib(&self) -> (f64, Option<String>) {
-        let Some(last) = self.lines.last() else {
-            return (0.0, None);
-        };
-        let mut worst = (0.0, None);
-        for (key, rss) in &last.rss_kib {
-            if let Some(first) = self.first_rss.get(key) {
-                let growth = *rss as f64 - *first as f64;
-                if growth > worst.0 {
-                    worst = (growth, Some(key.clone()));
-                }
+    /// Growth of each process's resident memory from its first interval to its last.
+    fn rss_growth_kib(&self) -> BTreeMap<String, f64> {
+        let mut last = BTreeMap::new();
+        for line in &self.lines {
+            for (key, rss) in &line.rss_kib {
+                last.insert(key.clone(), *rss);
             }
         }
-        worst
+        last.into_iter()
+            .filter_map(|(key, rss)| {
+                let first = self.first_rss.get(&key)?;
+                Some((key, rss as f64 - *first as f64))
+            })
+            .collect()
     }
 }
 
@@ -558,8 +563,11 @@ pub struct SoakReport {
     pub worst_interval_one_hop_p99_us: f64,
     pub samples_lost: u64,
     pub rejected_messages: u64,
+    /// The largest growth of an agent process's resident memory (what the threshold judges).
     pub rss_growth_kib: f64,
     pub rss_growth_process: Option<String>,
+    /// The coordinator's, for information.
+    pub coordinator_rss_growth_kib: f64,
     pub shm_files_before: usize,
     pub shm_files_after: usize,
     pub agents_down_at_end: Vec<usize>,
@@ -641,7 +649,20 @@ pub fn run_soak(
         whole_run_p99_us
     };
     let max_lateness_us = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e3;
-    let (rss_growth_kib, rss_growth_process) = monitor.rss_growth_kib();
+    // The threshold is for the flying processes: the coordinator keeps every interval line
+    // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
+    let growth = monitor.rss_growth_kib();
+    let coordinator_rss_growth_kib = growth.get("coordinator").copied().unwrap_or(0.0);
+    let (rss_growth_kib, rss_growth_process) = growth
+        .iter()
+        .filter(|(key, _)| key.as_str() != "coordinator")
+        .fold((0.0, None), |worst, (key, kib)| {
+            if *kib > worst.0 {
+                (*kib, Some(key.clone()))
+            } else {
+                worst
+            }
+        });
     let thresholds = options.thresholds;
     let mut failures = Vec::new();
     if result.interrupted {
@@ -699,6 +720,7 @@ pub fn run_soak(
         rejected_messages: fleet["rejected_messages"].as_u64().unwrap_or(0),
         rss_growth_kib,
         rss_growth_process,
+        coordinator_rss_growth_kib,
         shm_files_before,
         shm_files_after,
         agents_down_at_end: result.agents_down_at_end.clone(),
