@@ -654,50 +654,52 @@ impl Checker<'_> {
 
     fn soak(&self, raw: &RawSoak) -> Result<SoakSettings, ScenarioError> {
         use Seg::Key;
-        let positive = |key: &'static str, value: Option<f64>| {
-            value
-                .map(|v| self.positive(&[Key("soak"), Key(key)], v))
-                .transpose()
-        };
-        let max_overrun_rate = raw.max_overrun_rate.map(|rate| {
-            if (0.0..=1.0).contains(&rate) {
-                Ok(rate)
-            } else {
-                Err(self.error(
-                    &[Key("soak"), Key("max_overrun_rate")],
-                    format!("must be a fraction of the ticks, from 0 to 1; got {rate}"),
-                ))
-            }
-        });
-        let max_rss_growth_kib = raw.max_rss_growth_kib.map(|kib| {
-            if kib.is_finite() && kib >= 0.0 {
-                Ok(kib)
-            } else {
-                Err(self.error(
-                    &[Key("soak"), Key("max_rss_growth_kib")],
-                    format!("must be 0 or more; got {kib}"),
-                ))
-            }
-        });
-        let restart_backoff_s = raw.restart_backoff_s.map(|s| {
-            if s.is_finite() && s >= 0.0 {
-                Ok(s)
-            } else {
-                Err(self.error(
-                    &[Key("soak"), Key("restart_backoff_s")],
-                    format!("must be 0 or more seconds; got {s}"),
-                ))
-            }
-        });
+        // `[soak].key`, if given, must satisfy `valid`; `expected` says what it must be.
+        let checked =
+            |key: &'static str, value: Option<f64>, valid: fn(f64) -> bool, expected: &str| {
+                value
+                    .map(|v| {
+                        if valid(v) {
+                            Ok(v)
+                        } else {
+                            Err(self
+                                .error(&[Key("soak"), Key(key)], format!("{expected}, got {v}")))
+                        }
+                    })
+                    .transpose()
+            };
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let at_least_zero = |v: f64| v.is_finite() && v >= 0.0;
+        let positive_text = "must be a positive number";
         Ok(SoakSettings {
             reference: raw.reference,
-            interval_s: positive("interval_s", raw.interval_s)?,
-            max_lateness_p99_us: positive("max_lateness_p99_us", raw.max_lateness_p99_us)?,
-            max_overrun_rate: max_overrun_rate.transpose()?,
-            max_rss_growth_kib: max_rss_growth_kib.transpose()?,
+            interval_s: checked("interval_s", raw.interval_s, positive, positive_text)?,
+            max_lateness_p99_us: checked(
+                "max_lateness_p99_us",
+                raw.max_lateness_p99_us,
+                positive,
+                positive_text,
+            )?,
+            max_overrun_rate: checked(
+                "max_overrun_rate",
+                raw.max_overrun_rate,
+                |rate| (0.0..=1.0).contains(&rate),
+                "must be a fraction of the ticks, from 0 to 1",
+            )?,
+            max_rss_growth_kib: checked(
+                "max_rss_growth_kib",
+                raw.max_rss_growth_kib,
+                at_least_zero,
+                "must be 0 or more",
+            )?,
             restart: raw.restart,
             max_restarts: raw.max_restarts,
-            restart_backoff_s: restart_backoff_s.transpose()?,
+            restart_backoff_s: checked(
+                "restart_backoff_s",
+                raw.restart_backoff_s,
+                at_least_zero,
+                "must be 0 or more seconds",
+            )?,
         })
     }
 
