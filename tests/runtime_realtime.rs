@@ -69,7 +69,12 @@ fn realtime_case2_cooperative_keeps_every_link() {
         "links lost: {}",
         summary["links_lost"]
     );
-    assert!(summary["final_consensus_disagreement_m"].as_f64().unwrap() < 1.5);
+    assert!(
+        summary["final_consensus_disagreement_m"].as_f64().unwrap() < 1.5,
+        "final altitude spread {} m; timing: {}",
+        summary["final_consensus_disagreement_m"],
+        summary["timing"]["fleet"]
+    );
     assert_clean(&fleet);
 }
 

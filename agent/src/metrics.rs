@@ -347,6 +347,37 @@ impl Default for LoopTimings {
     }
 }
 
+/// Follows an interval log as its writer appends to it: each read returns what the whole
+/// lines added since the last read hold.
+#[derive(Debug, Clone)]
+pub struct IntervalLogFollower {
+    path: std::path::PathBuf,
+    offset: u64,
+}
+
+impl IntervalLogFollower {
+    pub fn new(path: std::path::PathBuf) -> Self {
+        Self { path, offset: 0 }
+    }
+
+    /// The intervals written since the last read (none while the file is missing).
+    pub fn read_new(&mut self) -> IntervalLogPart {
+        use std::io::{Seek, SeekFrom};
+        let mut bytes = Vec::new();
+        let read = std::fs::File::open(&self.path).and_then(|mut file| {
+            file.seek(SeekFrom::Start(self.offset))?;
+            file.read_to_end(&mut bytes)
+        });
+        if read.is_err() {
+            return IntervalLogPart::default();
+        }
+        // A line being written stays for the next read.
+        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        self.offset += complete as u64;
+        parse_interval_log(&bytes[..complete])
+    }
+}
+
 /// What some complete lines of an interval log (`.hlog`) hold, merged.
 #[derive(Debug, Clone, Default)]
 pub struct IntervalLogPart {

@@ -258,6 +258,50 @@ const STALE_AFTER_PERIODS: u64 = 50;
 /// ... and never less than this (wall time), so one scheduler hiccup does not cut links.
 const STALE_AFTER_MIN_NS: u64 = 50_000_000;
 
+/// When one agent's realtime ticks fall due: the fleet clock's rules in one place, for the
+/// agent's loop and for the coordinator and tools that judge its states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopSchedule {
+    /// CLOCK_MONOTONIC instant of the fleet's tick 0.
+    pub start_ns: u64,
+    pub period_ns: u64,
+    /// With staggered phases agent i wakes i/N of a period after agent 1.
+    pub phase_ns: u64,
+}
+
+impl LoopSchedule {
+    pub fn new(
+        start_ns: u64,
+        dt_s: f64,
+        time_scale: f64,
+        stagger_phases: bool,
+        index: usize,
+        agent_count: usize,
+    ) -> Self {
+        let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
+        let phase_ns = if stagger_phases {
+            index as u64 * period_ns / agent_count.max(1) as u64
+        } else {
+            0
+        };
+        Self {
+            start_ns,
+            period_ns,
+            phase_ns,
+        }
+    }
+
+    /// The deadline of `tick`.
+    pub fn deadline_ns(&self, tick: u64) -> u64 {
+        self.start_ns + self.phase_ns + tick * self.period_ns
+    }
+
+    /// A neighbour's state older than this counts as a lost link.
+    pub fn stale_after_ns(&self) -> u64 {
+        (STALE_AFTER_PERIODS * self.period_ns).max(STALE_AFTER_MIN_NS)
+    }
+}
+
 impl AgentLoop {
     fn new(
         scenario: &Scenario,
@@ -489,7 +533,7 @@ impl AgentLoop {
         // Neighbours refuse a sequence that goes backwards: continue the predecessor's.
         self.sequence = resume.sequence + 1;
         // The plant stood still while no process flew it; it resumes at the current tick.
-        let period_ns = self.period_ns(&command);
+        let period_ns = self.schedule(&command).period_ns;
         let elapsed_ns = rt::monotonic_ns().saturating_sub(command.start_time_ns);
         let first_tick = (elapsed_ns / period_ns + 1)
             .max(resume.tick)
@@ -498,10 +542,15 @@ impl AgentLoop {
         self.run_realtime(&command, first_tick)
     }
 
-    fn period_ns(&self, start: &CommandMsg) -> u64 {
-        ((self.config.dt_s / start.time_scale) * 1e9)
-            .round()
-            .max(1.0) as u64
+    fn schedule(&self, start: &CommandMsg) -> LoopSchedule {
+        LoopSchedule::new(
+            start.start_time_ns,
+            self.config.dt_s,
+            start.time_scale,
+            start.stagger_phases != 0,
+            self.index,
+            self.agent_count,
+        )
     }
 
     /// Take the newest reference, link mask and neighbour states, checking each neighbour
@@ -658,8 +707,8 @@ impl AgentLoop {
         start: &CommandMsg,
         first_tick: u64,
     ) -> Result<AgentExit, LoopError> {
-        let period_ns = self.period_ns(start);
-        let stale_after_ns = (STALE_AFTER_PERIODS * period_ns).max(STALE_AFTER_MIN_NS);
+        let schedule = self.schedule(start);
+        let (period_ns, stale_after_ns) = (schedule.period_ns, schedule.stale_after_ns());
         // Interval reports: a reporter thread writes each interval off the loop.
         let reporter = match &self.interval_log {
             Some(path) => match spawn_interval_reporter(path, start.start_time_ns) {
@@ -676,14 +725,9 @@ impl AgentLoop {
         let since_start_ns = rt::monotonic_ns().saturating_sub(start.start_time_ns);
         let mut next_report_ns = start.start_time_ns
             + (since_start_ns / self.report_interval_ns + 1) * self.report_interval_ns;
-        let phase_ns = if start.stagger_phases != 0 {
-            self.index as u64 * period_ns / self.agent_count as u64
-        } else {
-            0
-        };
         let mut holding_since_ns = None;
         for tick in first_tick..self.scenario_ticks {
-            let deadline_ns = start.start_time_ns + phase_ns + tick * period_ns;
+            let deadline_ns = schedule.deadline_ns(tick);
             rt::sleep_until_ns(deadline_ns);
             let wake_ns = rt::monotonic_ns();
             self.timings.record(0, wake_ns.saturating_sub(deadline_ns));

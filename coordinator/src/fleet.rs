@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use agent::metrics::{LoopTimings, FIGURES};
 use agent::plant::PlantState;
+use agent::process::LoopSchedule;
 use agent::rt;
 use agent::scenario::Scenario;
 use agent::transport::{
@@ -1025,22 +1026,24 @@ impl ModeLoop<'_> {
     /// An agent publishes its state of tick k once it has computed tick k-1: how far past
     /// tick k-1's deadline that was.
     fn track_lateness(&mut self, clock: &FleetClock) {
-        let n = self.scenario.agent_count() as u64;
-        let period_ns = self.scenario.dt_s() / clock.time_scale * 1e9;
+        let n = self.scenario.agent_count();
         for (i, state) in self.latest.iter().enumerate() {
             let Some(state) = state else { continue };
             if state.tick == 0 || self.lateness_seen[i] == state.sequence {
                 continue;
             }
             self.lateness_seen[i] = state.sequence;
-            let phase_ns = if clock.stagger_phases {
-                i as f64 * period_ns / n as f64
-            } else {
-                0.0
-            };
-            let deadline_ns =
-                clock.start_ns as f64 + phase_ns + (state.tick - 1) as f64 * period_ns;
-            let late_ns = (state.send_time_ns as f64 - deadline_ns).max(0.0) as u64;
+            let schedule = LoopSchedule::new(
+                clock.start_ns,
+                self.scenario.dt_s(),
+                clock.time_scale,
+                clock.stagger_phases,
+                i,
+                n,
+            );
+            let late_ns = state
+                .send_time_ns
+                .saturating_sub(schedule.deadline_ns(state.tick - 1));
             self.worst_lateness_ns =
                 Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
         }

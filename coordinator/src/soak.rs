@@ -6,13 +6,12 @@
 //! memory as the run goes (off the coordinator's loop), the competing load, and the report.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agent::metrics::parse_interval_log;
+use agent::metrics::IntervalLogFollower;
 use agent::scenario::{Scenario, ScenarioError, SignalsAfter};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
 use serde::Serialize;
@@ -160,33 +159,6 @@ pub struct IntervalLine {
     pub faults_so_far: usize,
 }
 
-/// Where one interval log has been read up to: follows an agent's `.hlog` as it grows.
-pub struct LogCursor {
-    pub path: PathBuf,
-    pub offset: u64,
-}
-
-impl LogCursor {
-    /// The complete lines appended since the last read.
-    pub fn new_lines(&mut self) -> Vec<u8> {
-        let Ok(mut file) = File::open(&self.path) else {
-            return Vec::new();
-        };
-        if file.seek(SeekFrom::Start(self.offset)).is_err() {
-            return Vec::new();
-        }
-        let mut bytes = Vec::new();
-        if file.read_to_end(&mut bytes).is_err() {
-            return Vec::new();
-        }
-        // A line being written stays for the next read.
-        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-        bytes.truncate(complete);
-        self.offset += complete as u64;
-        bytes
-    }
-}
-
 /// VmRSS (KiB) and the number of open file descriptors of `pid`.
 fn process_figures(pid: u32) -> Option<(u64, u64)> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -255,11 +227,9 @@ struct Monitor {
     print: Option<Printer>,
     lines_path: PathBuf,
     processes: BTreeMap<String, u32>,
-    cursors: BTreeMap<String, LogCursor>,
+    cursors: BTreeMap<String, IntervalLogFollower>,
     faults: Vec<FaultEvent>,
     lines: Vec<IntervalLine>,
-    /// RSS at each process's first interval.
-    first_rss: BTreeMap<String, u64>,
     started: Instant,
 }
 
@@ -283,10 +253,12 @@ impl Monitor {
                 self.processes.insert(key.clone(), pid);
                 self.cursors.insert(
                     key,
-                    LogCursor {
-                        path: timing_path(&self.timing_dir, agent_id, incarnation, "hlog"),
-                        offset: 0,
-                    },
+                    IntervalLogFollower::new(timing_path(
+                        &self.timing_dir,
+                        agent_id,
+                        incarnation,
+                        "hlog",
+                    )),
                 );
             }
             MonitorMsg::Fault(event) => {
@@ -338,7 +310,7 @@ impl Monitor {
         let mut lateness_p99_ns = 0u64;
         let mut one_hop_p99_ns = 0u64;
         for cursor in self.cursors.values_mut() {
-            let part = parse_interval_log(&cursor.new_lines());
+            let part = cursor.read_new();
             if part.intervals == 0 {
                 continue;
             }
@@ -373,7 +345,6 @@ impl Monitor {
         };
         for (key, pid) in processes {
             if let Some((rss, fds)) = process_figures(pid) {
-                self.first_rss.entry(key.clone()).or_insert(rss);
                 line.rss_kib.insert(key.clone(), rss);
                 line.open_fds.insert(key, fds);
             }
@@ -397,17 +368,15 @@ impl Monitor {
 
     /// Growth of each process's resident memory from its first interval to its last.
     fn rss_growth_kib(&self) -> BTreeMap<String, f64> {
-        let mut last = BTreeMap::new();
+        let mut first_and_last: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
         for line in &self.lines {
-            for (key, rss) in &line.rss_kib {
-                last.insert(key.clone(), *rss);
+            for (key, &rss) in &line.rss_kib {
+                first_and_last.entry(key).or_insert((rss, rss)).1 = rss;
             }
         }
-        last.into_iter()
-            .filter_map(|(key, rss)| {
-                let first = self.first_rss.get(&key)?;
-                Some((key, rss as f64 - *first as f64))
-            })
+        first_and_last
+            .into_iter()
+            .map(|(key, (first, last))| (key.to_string(), last as f64 - first as f64))
             .collect()
     }
 }
@@ -605,7 +574,6 @@ pub fn run_soak(
         cursors: BTreeMap::new(),
         faults: Vec::new(),
         lines: Vec::new(),
-        first_rss: BTreeMap::new(),
         started: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
@@ -738,6 +706,7 @@ pub fn run_soak(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs::File;
 
     #[test]
     fn counters_and_histograms_are_read_from_new_log_lines() {
@@ -762,13 +731,13 @@ mod tests {
         log.write_comment("counters start_s=0.000 ticks=2 deadline_overruns=1 overwritten_samples=3 stale_neighbour_uses=0 rejected_messages=4")
             .expect("comment");
         drop(log);
-        let mut cursor = LogCursor { path, offset: 0 };
-        let part = parse_interval_log(&cursor.new_lines());
+        let mut follower = IntervalLogFollower::new(path);
+        let part = follower.read_new();
         assert_eq!(part.intervals, 1);
         assert_eq!(part.timings.counters.deadline_overruns, 1);
         assert_eq!(part.timings.counters.rejected_messages, 4);
         assert!(part.timings.histograms[0].max() >= 1_990_000);
         // Nothing new: nothing read twice.
-        assert_eq!(parse_interval_log(&cursor.new_lines()).intervals, 0);
+        assert_eq!(follower.read_new().intervals, 0);
     }
 }

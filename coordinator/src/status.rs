@@ -12,8 +12,10 @@ use agent::transport::{self, FleetServices, FleetSizing, StateSubscribers, Sub, 
 use ipc_types::{names, AgentStateMsg, FleetInfoMsg, LinkMaskMsg};
 use serde::Serialize;
 
+use agent::metrics::IntervalLogFollower;
+use agent::process::LoopSchedule;
+
 use crate::fleet::timing_path;
-use crate::soak::LogCursor;
 
 /// Why a fleet's status could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -71,13 +73,14 @@ pub struct StatusWatcher {
     fleet: String,
     info: FleetInfoMsg,
     scenario: Scenario,
-    period_ns: f64,
+    /// Agent 1's schedule (the period and the staleness rule are every agent's).
+    schedule: LoopSchedule,
     states: StateSubscribers,
     links: Sub<LinkMaskMsg>,
     latest: Vec<Option<AgentStateMsg>>,
     intervals_ns: Vec<VecDeque<f64>>,
     mask: Box<LinkMaskMsg>,
-    logs: Vec<LogCursor>,
+    logs: Vec<IntervalLogFollower>,
     /// Which process of each agent `logs` follows (0, then one per restart).
     incarnations: Vec<u32>,
     timing_dir: PathBuf,
@@ -130,14 +133,18 @@ impl StatusWatcher {
         let links = transport::subscriber(&services.links()?, &names::links(fleet), 1)?;
         let run_dir = PathBuf::from(FleetInfoMsg::path_text(&info.out_dir).unwrap_or_default());
         let logs = (1..=n)
-            .map(|id| LogCursor {
-                path: timing_path(&run_dir.join("timing"), id, 0, "hlog"),
-                offset: 0,
-            })
+            .map(|id| IntervalLogFollower::new(timing_path(&run_dir.join("timing"), id, 0, "hlog")))
             .collect();
         Ok(StatusWatcher {
             fleet: fleet.to_string(),
-            period_ns: 1e9 / scenario.loop_rate_hz / info.time_scale.max(1e-9),
+            schedule: LoopSchedule::new(
+                info.start_time_ns,
+                scenario.dt_s(),
+                info.time_scale.max(1e-9),
+                false,
+                0,
+                n,
+            ),
             info,
             scenario,
             states,
@@ -183,12 +190,9 @@ impl StatusWatcher {
             let next = timing_path(&self.timing_dir, i + 1, self.incarnations[i] + 1, "hlog");
             if next.is_file() {
                 self.incarnations[i] += 1;
-                *log = LogCursor {
-                    path: next,
-                    offset: 0,
-                };
+                *log = IntervalLogFollower::new(next);
             }
-            let part = agent::metrics::parse_interval_log(&log.new_lines());
+            let part = log.read_new();
             if part.intervals > 0 {
                 let p99 = part.timings.histograms[0].value_at_quantile(0.99);
                 self.lateness_p99_us[i] = Some(p99 as f64 / 1e3);
@@ -204,19 +208,19 @@ impl StatusWatcher {
             .map(|i| {
                 let latest = self.latest[i];
                 let neighbours = self.scenario.topology.hears(i);
-                let stale_ns = 50.0 * self.period_ns.max(1e6);
+                // Up as the agents see it: in the mask and fresh by their staleness rule.
+                let stale_ns = self.schedule.stale_after_ns();
                 let links_up = neighbours
                     .iter()
                     .filter(|&&j| {
                         self.mask.is_up(i, j)
-                            && self.latest[j].is_some_and(|s| {
-                                (now_ns.saturating_sub(s.send_time_ns) as f64) < stale_ns
-                            })
+                            && self.latest[j]
+                                .is_some_and(|s| now_ns.saturating_sub(s.send_time_ns) <= stale_ns)
                     })
                     .count();
                 let mut jitter: Vec<f64> = self.intervals_ns[i]
                     .iter()
-                    .map(|d| (d - self.period_ns).abs())
+                    .map(|d| (d - self.schedule.period_ns as f64).abs())
                     .collect();
                 jitter.sort_by(f64::total_cmp);
                 let p99 = (!jitter.is_empty()).then(|| {
