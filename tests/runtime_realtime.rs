@@ -10,13 +10,19 @@ use common::*;
 /// Realtime runs are timing-sensitive: one at a time in this binary.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
+/// Case 2 in real time at ten times its speed, at 200 Hz instead of the paper's 1 kHz: at 1 kHz
+/// that is a 100 us wall period, which five agents on two shared cores do not keep (49-86 % of
+/// ticks overran here, the fleet fell up to 1 s behind and the links it kept depended on how
+/// it was scheduled); at 200 Hz it is 500 us (0.7 % overran). The simulated result is the same
+/// to 0.1 mm (final spread 0.9323 m at 200 Hz, 0.9324 m at 1 kHz).
 fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, String) {
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name(label);
+    let scenario = with_settings(name, &[("loop_rate_hz", 200.0)], dir.path());
     run_ok(&[
         "run",
-        scenario(name).to_str().unwrap(),
+        scenario.to_str().unwrap(),
         "--time-scale",
         "10",
         "--fleet",
@@ -50,11 +56,10 @@ fn realtime_case2_noncooperative_loses_link_4_5_around_80_s() {
         .count()
         - 1;
     assert_eq!(rows, 1601 * 5);
-    assert!(
-        summary["timing"]["fleet"]["wake_lateness_ns"]["count"]
-            .as_u64()
-            .unwrap()
-            > 100_000
+    // Every agent flew every tick: 160 s at 200 Hz, 5 agents.
+    assert_eq!(
+        summary["timing"]["fleet"]["wake_lateness_ns"]["count"].as_u64(),
+        Some(160 * 200 * 5)
     );
     assert_clean(&fleet);
 }

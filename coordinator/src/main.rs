@@ -56,7 +56,7 @@ enum Command {
     },
     /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
     ///
-    /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 10
+    /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 2
     ///
     /// Exit status: 0 when the run completed with every agent flying, 1 when it completed but
     /// an agent failed on the way, 2 for bad input or a run that could not go on, 130 after
@@ -591,6 +591,13 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             }
             if !quiet {
                 print_faults(&result.faults);
+            }
+            if let Some(warning) =
+                result.summary.timing.as_ref().and_then(|t| {
+                    coordinator::report::fell_behind_warning(t, scenario.loop_rate_hz)
+                })
+            {
+                eprintln!("{warning}");
             }
             finish_plots(&out, &scenario, no_plots, quiet);
             if !quiet {

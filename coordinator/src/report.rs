@@ -211,3 +211,58 @@ pub fn write_hgrm(path: &Path, histogram: &hdrhistogram::Histogram<u64>) -> std:
     );
     std::fs::write(path, text)
 }
+
+/// A warning when a realtime run did not keep its clock: more of its ticks overran their
+/// deadline than a soak allows by default. The run's figures are still right for the fleet that
+/// flew, but that fleet ran late, so its results are not those of the scenario's timing.
+pub fn fell_behind_warning(timing: &Value, loop_rate_hz: f64) -> Option<String> {
+    if timing["mode"].as_str() != Some("realtime") {
+        return None;
+    }
+    let fleet = &timing["fleet"];
+    let ticks = fleet["ticks"].as_f64().filter(|t| *t > 0.0)?;
+    let overrun_rate = fleet["deadline_overruns"].as_f64()? / ticks;
+    if overrun_rate <= crate::soak::Thresholds::default().max_overrun_rate {
+        return None;
+    }
+    let time_scale = timing["time_scale"].as_f64().unwrap_or(1.0);
+    let period_us = 1e6 / (loop_rate_hz * time_scale);
+    let worst_ms = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e6;
+    let advice = if time_scale > 1.0 {
+        "a smaller --time-scale (or loop_rate_hz) gives each tick more time"
+    } else {
+        "a lower loop_rate_hz, more --cores or --rt give each tick more room"
+    };
+    Some(format!(
+        "warning: the fleet did not keep its clock: {:.1} % of ticks overran their deadline \
+         (worst wake-up {worst_ms:.1} ms late) at a wall period of {period_us:.0} us \
+         ({loop_rate_hz} Hz x time scale {time_scale}); the results are those of a fleet running \
+         late; {advice}.",
+        overrun_rate * 100.0
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn timing(mode: &str, overruns: u64) -> Value {
+        json!({
+            "mode": mode,
+            "time_scale": 10.0,
+            "fleet": {"ticks": 1000, "deadline_overruns": overruns,
+                      "wake_lateness_ns": {"max": 2_500_000.0}},
+        })
+    }
+
+    #[test]
+    fn a_realtime_run_that_overran_more_than_a_soak_allows_is_warned_about() {
+        let warning = fell_behind_warning(&timing("realtime", 490), 1000.0).expect("warned");
+        assert!(warning.contains("49.0 % of ticks"), "{warning}");
+        assert!(warning.contains("100 us"), "{warning}");
+        assert!(warning.contains("2.5 ms late"), "{warning}");
+        assert_eq!(fell_behind_warning(&timing("realtime", 10), 1000.0), None);
+        // Lockstep has no deadlines to keep.
+        assert_eq!(fell_behind_warning(&timing("lockstep", 490), 1000.0), None);
+    }
+}

@@ -116,10 +116,22 @@ pub fn scenario(name: &str) -> PathBuf {
 
 /// A copy of a shipped scenario with its duration shortened, for quick runs.
 pub fn shortened(name: &str, duration_s: f64, dir: &Path) -> PathBuf {
+    with_settings(name, &[("duration_s", duration_s)], dir)
+}
+
+/// A copy of a shipped scenario with top-level `key = value` settings replaced.
+pub fn with_settings(name: &str, settings: &[(&str, f64)], dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(scenario(name)).expect("scenario");
-    let text = text.replace("duration_s = 160.0", &format!("duration_s = {duration_s}"));
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    for (key, value) in settings {
+        let line = lines
+            .iter_mut()
+            .find(|l| l.split('=').next().map(str::trim) == Some(*key))
+            .unwrap_or_else(|| panic!("{name} has no `{key}` line"));
+        *line = format!("{key} = {value:?}");
+    }
     let path = dir.join(name);
-    std::fs::write(&path, text).expect("write scenario");
+    std::fs::write(&path, lines.join("\n") + "\n").expect("write scenario");
     path
 }
 
