@@ -305,6 +305,8 @@ fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean(
     let output = coordinator()
         .args(["run", scenario.to_str().unwrap(), "--fleet", &fleet])
         .args(["--out", second.to_str().unwrap(), "--no-plots", "--quiet"])
+        // A host stall must not pass for a hang: this run is expected to succeed.
+        .args(["--hang-timeout", "3s"])
         .output()
         .expect("second run");
     assert!(

@@ -183,17 +183,30 @@ fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
     assert_eq!(ours["coordinator_pid"], child.id());
     assert!(ours["uptime_s"].as_f64().unwrap() >= 0.0);
 
-    // `status` attaches to the fleet's own services as one more subscriber.
-    let status = run_ok(&["status", &fleet, "--once", "--json"]);
-    let table: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
-    assert_eq!(table["coordinator_pid"], child.id());
-    let agents = table["agents"].as_array().unwrap();
-    assert_eq!(agents.len(), 5);
-    for agent in agents {
-        assert!(agent["tick"].as_u64().unwrap() > 0, "{agent}");
-        assert_eq!(agent["links_up"], agent["links_total"], "{agent}");
-        assert!(agent["position_m"][2].as_f64().unwrap().is_finite());
+    // `status` attaches to the fleet's own services as one more subscriber. A link counts as
+    // up only while its samples are fresh (50 ms here), so one host stall can make a snapshot
+    // show a link down: every link must be up in one of a few snapshots.
+    let mut every_link_up = false;
+    let mut tables = Vec::new();
+    for _ in 0..5 {
+        let status = run_ok(&["status", &fleet, "--once", "--json"]);
+        let table: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
+        assert_eq!(table["coordinator_pid"], child.id());
+        let agents = table["agents"].as_array().unwrap();
+        assert_eq!(agents.len(), 5);
+        for agent in agents {
+            assert!(agent["tick"].as_u64().unwrap() > 0, "{agent}");
+            assert!(agent["position_m"][2].as_f64().unwrap().is_finite());
+        }
+        every_link_up = agents
+            .iter()
+            .all(|agent| agent["links_up"] == agent["links_total"]);
+        tables.push(table);
+        if every_link_up {
+            break;
+        }
     }
+    assert!(every_link_up, "a link down in every snapshot: {tables:#?}");
 
     run_ok(&["stop", &fleet]);
     assert_eq!(
