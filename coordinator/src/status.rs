@@ -281,7 +281,7 @@ pub fn table_text(table: &FleetStatusTable) -> String {
         "roll/pitch/yaw deg",
         "links",
         "sample age ms",
-        "period jitter us",
+        "jitter p99 us",
         "lateness p99 us"
     ));
     for a in &table.agents {
