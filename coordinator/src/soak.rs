@@ -231,6 +231,8 @@ struct Monitor {
     faults: Vec<FaultEvent>,
     lines: Vec<IntervalLine>,
     started: Instant,
+    /// How long the fleet flies: process figures are taken only within it.
+    flight: Duration,
 }
 
 fn process_key(agent_id: usize, incarnation: u32) -> String {
@@ -331,10 +333,12 @@ impl Monitor {
         line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
         line.lateness_max_us = lateness_max_ns as f64 / 1e3;
         line.one_hop_p99_us = one_hop_p99_ns as f64 / 1e3;
-        // After the run (the last, partial interval) the agents are gone and the coordinator
-        // is writing its report: no process figures then.
+        // Once the flight is over the agents are leaving and the coordinator is merging their
+        // figures and writing its report (5 MiB more resident memory in a 1 h soak): no process
+        // figures then, so that the growth is the flight's.
         let own = ("coordinator".to_string(), std::process::id());
-        let processes: Vec<(String, u32)> = if only_if_new {
+        let flying = !only_if_new && self.started.elapsed() < self.flight;
+        let processes: Vec<(String, u32)> = if !flying {
             Vec::new()
         } else {
             self.processes
@@ -575,6 +579,7 @@ pub fn run_soak(
         faults: Vec::new(),
         lines: Vec::new(),
         started: Instant::now(),
+        flight: options.duration,
     };
     let monitor = std::thread::Builder::new()
         .name("soak-monitor".to_string())
