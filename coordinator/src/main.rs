@@ -592,10 +592,11 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             if !quiet {
                 print_faults(&result.faults);
             }
-            if let Some(warning) =
-                result.summary.timing.as_ref().and_then(|t| {
-                    coordinator::report::fell_behind_warning(t, scenario.loop_rate_hz)
-                })
+            if let Some(warning) = result
+                .summary
+                .timing
+                .as_ref()
+                .and_then(|t| coordinator::report::fell_behind_warning(t, &scenario))
             {
                 eprintln!("{warning}");
             }

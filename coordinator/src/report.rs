@@ -215,7 +215,7 @@ pub fn write_hgrm(path: &Path, histogram: &hdrhistogram::Histogram<u64>) -> std:
 /// A warning when a realtime run did not keep its clock: more of its ticks overran their
 /// deadline than a soak allows by default. The run's figures are still right for the fleet that
 /// flew, but that fleet ran late, so its results are not those of the scenario's timing.
-pub fn fell_behind_warning(timing: &Value, loop_rate_hz: f64) -> Option<String> {
+pub fn fell_behind_warning(timing: &Value, scenario: &Scenario) -> Option<String> {
     if timing["mode"].as_str() != Some("realtime") {
         return None;
     }
@@ -226,7 +226,9 @@ pub fn fell_behind_warning(timing: &Value, loop_rate_hz: f64) -> Option<String> 
         return None;
     }
     let time_scale = timing["time_scale"].as_f64().unwrap_or(1.0);
-    let period_us = 1e6 / (loop_rate_hz * time_scale);
+    let schedule = agent::process::LoopSchedule::new(0, scenario.dt_s(), time_scale, false, 0, 1);
+    let period_us = schedule.period_ns as f64 / 1e3;
+    let loop_rate_hz = scenario.loop_rate_hz;
     let worst_ms = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e6;
     let advice = if time_scale > 1.0 {
         "a smaller --time-scale (or loop_rate_hz) gives each tick more time"
@@ -257,12 +259,17 @@ mod tests {
 
     #[test]
     fn a_realtime_run_that_overran_more_than_a_soak_allows_is_warned_about() {
-        let warning = fell_behind_warning(&timing("realtime", 490), 1000.0).expect("warned");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-case2-cooperative.toml");
+        let scenario = Scenario::load(&path).expect("shipped scenario");
+        let fell_behind_warning = |timing: &Value| fell_behind_warning(timing, &scenario);
+        let warning = fell_behind_warning(&timing("realtime", 490)).expect("warned");
         assert!(warning.contains("49.0 % of ticks"), "{warning}");
         assert!(warning.contains("100 us"), "{warning}");
         assert!(warning.contains("2.5 ms late"), "{warning}");
-        assert_eq!(fell_behind_warning(&timing("realtime", 10), 1000.0), None);
+        assert!(warning.contains("1000 Hz x time scale 10"), "{warning}");
+        assert_eq!(fell_behind_warning(&timing("realtime", 10)), None);
         // Lockstep has no deadlines to keep.
-        assert_eq!(fell_behind_warning(&timing("lockstep", 490), 1000.0), None);
+        assert_eq!(fell_behind_warning(&timing("lockstep", 490)), None);
     }
 }
