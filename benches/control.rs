@@ -1,10 +1,10 @@
 //! Criterion benches of the control core: one agent tick, and a whole Case 2 simulation.
 
-use agent::plant::PlantState;
-use agent::scenario::Scenario;
-use agent::vehicle::{step_agent, AgentState};
+use control::plant::PlantState;
+use control::vehicle::{step_agent, AgentState};
 use criterion::{criterion_group, criterion_main, Criterion};
 use quadfleet::paths;
+use scenario::Scenario;
 use std::hint::black_box;
 
 fn one_agent_tick(c: &mut Criterion) {

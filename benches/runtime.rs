@@ -1,12 +1,12 @@
 //! Criterion benches of the runtime's pieces: one publish plus receive of an agent state
 //! through iceoryx2, and the link-mask update for 64 agents.
 
-use agent::plant::PlantState;
-use agent::topology::{Preset, Topology};
-use agent::transport::{self, FleetServices, FleetSizing};
+use control::plant::PlantState;
+use control::topology::{Preset, Topology};
 use coordinator::links::LinkTracker;
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
+use runtime::transport::{self, FleetServices, FleetSizing};
 use std::hint::black_box;
 
 fn publish_and_receive(c: &mut Criterion) {

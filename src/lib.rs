@@ -1,9 +1,12 @@
-//! quadfleet: the facade over the workspace's three crates, so that the top-level `tests/`
+//! quadfleet: the facade over the workspace's crates, so that the top-level `tests/`
 //! and `benches/` can reach all of them.
 
 pub use agent;
+pub use control;
 pub use coordinator;
 pub use ipc_types;
+pub use runtime;
+pub use scenario;
 
 /// Paths shared by the top-level tests and benches.
 pub mod paths {

@@ -331,13 +331,13 @@ fn a_process_built_from_another_version_of_the_messages_is_refused() {
     }
 
     let dir = temp_dir();
-    let scenario = agent::scenario::Scenario::load(&fault_scenario(dir.path())).unwrap();
+    let scenario = scenario::Scenario::load(&fault_scenario(dir.path())).unwrap();
     let fleet = fleet_name("version");
-    let node = agent::transport::create_node(&ipc_types::names::agent_node(&fleet, 1)).unwrap();
-    let services = agent::transport::FleetServices {
+    let node = runtime::transport::create_node(&ipc_types::names::agent_node(&fleet, 1)).unwrap();
+    let services = runtime::transport::FleetServices {
         node: &node,
         fleet: &fleet,
-        sizing: agent::transport::FleetSizing::from_scenario(&scenario),
+        sizing: runtime::transport::FleetSizing::from_scenario(&scenario),
     };
     let current = services.agent_state(1).expect("the current contract opens");
     let name = ipc_types::names::agent_state(&fleet, 1);
@@ -363,7 +363,8 @@ fn an_agent_started_by_hand_notices_its_coordinator_is_gone() {
     let fleet = fleet_name("byhand");
     let scenario = fault_scenario(dir.path());
     // A stand-in coordinator: only its iceoryx2 node, which the agent watches.
-    let node = agent::transport::create_node(&ipc_types::names::coordinator_node(&fleet)).unwrap();
+    let node =
+        runtime::transport::create_node(&ipc_types::names::coordinator_node(&fleet)).unwrap();
     let mut agent = std::process::Command::new(paths::binary("agent"))
         .args(["--fleet", &fleet, "--id", "1", "--scenario"])
         .arg(&scenario)

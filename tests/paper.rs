@@ -2,11 +2,11 @@
 
 mod common;
 
-use agent::scenario::Scenario;
 use common::first_loss;
 use coordinator::output::Summary;
 use nalgebra::Complex;
 use quadfleet::paths;
+use scenario::Scenario;
 
 fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
     let scenario = Scenario::load(&paths::scenario(name)).expect("shipped scenario loads");

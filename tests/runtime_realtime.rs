@@ -153,7 +153,7 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     ]);
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
-        let part = agent::metrics::parse_interval_log(&text);
+        let part = runtime::timing::parse_interval_log(&text);
         let intervals = part.intervals;
         let lateness_samples = part.timings.histograms[0].len();
         // 2 s of wall time in 0.5 s intervals, plus the last partial one.

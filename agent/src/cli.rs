@@ -55,7 +55,7 @@ impl AgentCli {
     /// Run the agent as the command line says; the process's exit status.
     pub fn run(self) -> ExitCode {
         if self.exit_with_parent {
-            if let Err(e) = crate::rt::exit_with_parent() {
+            if let Err(e) = runtime::rt::exit_with_parent() {
                 eprintln!("agent {}: NOT applied: {e}", self.id);
             }
         }

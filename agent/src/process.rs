@@ -11,13 +11,14 @@ use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
 };
 
-use crate::metrics::{spawn_interval_reporter, AgentTimings};
-use crate::plant::PlantState;
-use crate::rt;
-use crate::scenario::{Scenario, ScenarioError};
-use crate::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
-use crate::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
+use control::plant::PlantState;
+use control::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
+use runtime::rt;
+use runtime::schedule::LoopSchedule;
+use runtime::timing::{spawn_interval_reporter, AgentTimings};
+use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
+use scenario::{Scenario, ScenarioError};
 
 /// How an agent process is started.
 #[derive(Debug, Clone)]
@@ -68,7 +69,7 @@ pub enum AgentError {
     #[error("agent {agent_id}: {source}")]
     Timing {
         agent_id: usize,
-        source: crate::metrics::TimingFileError,
+        source: runtime::timing::TimingFileError,
     },
 }
 
@@ -250,55 +251,6 @@ enum LoopError {
 impl From<TransportError> for LoopError {
     fn from(e: TransportError) -> Self {
         LoopError::Transport(e)
-    }
-}
-
-/// How long a neighbour's state may be before it counts as a lost link, in loop periods.
-const STALE_AFTER_PERIODS: u64 = 50;
-/// ... and never less than this (wall time), so one scheduler hiccup does not cut links.
-const STALE_AFTER_MIN_NS: u64 = 50_000_000;
-
-/// When one agent's realtime ticks fall due: the fleet clock's rules in one place, for the
-/// agent's loop and for the coordinator and tools that judge its states.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LoopSchedule {
-    /// CLOCK_MONOTONIC instant of the fleet's tick 0.
-    pub start_ns: u64,
-    pub period_ns: u64,
-    /// With staggered phases agent i wakes i/N of a period after agent 1.
-    pub phase_ns: u64,
-}
-
-impl LoopSchedule {
-    pub fn new(
-        start_ns: u64,
-        dt_s: f64,
-        time_scale: f64,
-        stagger_phases: bool,
-        index: usize,
-        agent_count: usize,
-    ) -> Self {
-        let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
-        let phase_ns = if stagger_phases {
-            index as u64 * period_ns / agent_count.max(1) as u64
-        } else {
-            0
-        };
-        Self {
-            start_ns,
-            period_ns,
-            phase_ns,
-        }
-    }
-
-    /// The deadline of `tick`.
-    pub fn deadline_ns(&self, tick: u64) -> u64 {
-        self.start_ns + self.phase_ns + tick * self.period_ns
-    }
-
-    /// A neighbour's state older than this counts as a lost link.
-    pub fn stale_after_ns(&self) -> u64 {
-        (STALE_AFTER_PERIODS * self.period_ns).max(STALE_AFTER_MIN_NS)
     }
 }
 

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use agent::scenario::Scenario;
 use hdrhistogram::Histogram;
+use scenario::Scenario;
 use serde_json::{json, Value};
 
 use crate::fleet::{run_fleet, RunError, RunOptions};
@@ -47,7 +47,7 @@ pub enum FleetBenchError {
         source: std::io::Error,
     },
     #[error("the generated scenario is invalid")]
-    Scenario(#[from] agent::scenario::ScenarioError),
+    Scenario(#[from] scenario::ScenarioError),
     #[error("{agents} agents at {rate_hz} Hz")]
     Run {
         agents: usize,

@@ -13,10 +13,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use agent::rt;
-use agent::transport::{self, Ipc};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
+use runtime::rt;
+use runtime::transport::{self, Ipc};
 
 /// The ways a message can go from one side to the other and back.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

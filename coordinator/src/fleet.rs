@@ -10,19 +10,19 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agent::metrics::{LoopTimings, FIGURES};
-use agent::plant::PlantState;
-use agent::process::LoopSchedule;
-use agent::rt;
-use agent::scenario::Scenario;
-use agent::transport::{
-    self, FleetServices, FleetSizing, Pub, StateSubscribers, Sub, TransportError,
-};
-use agent::vehicle::{AgentState, TickTotals};
+use control::plant::PlantState;
+use control::vehicle::{AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg, RunMode,
 };
+use runtime::rt;
+use runtime::schedule::LoopSchedule;
+use runtime::timing::{LoopTimings, FIGURES};
+use runtime::transport::{
+    self, FleetServices, FleetSizing, Pub, StateSubscribers, Sub, TransportError,
+};
+use scenario::Scenario;
 use serde_json::{json, Value};
 
 use crate::links::LinkTracker;
@@ -136,7 +136,7 @@ pub enum RunError {
         agent_id: usize,
         source: std::io::Error,
     },
-    #[error("agents {} did not come up within {seconds:.0} s", agent::design::agent_list(.missing))]
+    #[error("agents {} did not come up within {seconds:.0} s", control::design::agent_list(.missing))]
     StartupTimeout { missing: Vec<usize>, seconds: f64 },
     #[error("the fleet fell behind: the last record tick had not arrived {seconds:.1} s after the scenario's end")]
     FellBehind { seconds: f64 },
@@ -1320,7 +1320,7 @@ fn timing_report(
             // up to its last full interval.
             let log = timing_path(timing_dir, agent_id, incarnation, "hlog");
             if let Ok(bytes) = std::fs::read(&log) {
-                let part = agent::metrics::parse_interval_log(&bytes);
+                let part = runtime::timing::parse_interval_log(&bytes);
                 if part.intervals > 0 {
                     timings.merge(&part.timings);
                     found += 1;

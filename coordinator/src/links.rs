@@ -1,8 +1,8 @@
 //! Emulation of the communication range: a link is lost while its two ends are further apart,
 //! in three dimensions, than the range, and restored when they are within it again.
 
-use agent::plant::PlantState;
-use agent::topology::Topology;
+use control::plant::PlantState;
+use control::topology::Topology;
 
 /// A change of one link's state.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,7 +86,7 @@ impl LinkTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agent::topology::Preset;
+    use control::topology::Preset;
 
     #[test]
     fn link_is_lost_beyond_range_and_restored_within() {

@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use agent::scenario::Scenario;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use nalgebra::Complex;
+use scenario::Scenario;
 
 /// Distributed consensus tracking of quadrotor fleets (Lazim et al., 2020).
 #[derive(Parser)]
@@ -507,7 +507,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
         } => {
             let quiet = quiet || json;
             let scenario = Scenario::load(&scenario)?;
-            agent::rt::install_termination_handler();
+            runtime::rt::install_termination_handler();
             let started = std::time::Instant::now();
             let mut progress =
                 coordinator::progress::Progress::new("simulate", scenario.duration_s, "s", quiet);
@@ -624,11 +624,11 @@ fn execute(cli: Cli) -> Result<ExitCode> {
         }
         Command::Soak(args) => return soak(args),
         Command::Spin { cores, seconds } => {
-            agent::rt::install_termination_handler();
+            runtime::rt::install_termination_handler();
             coordinator::soak::spin(&cores, seconds);
         }
         Command::List { json } => {
-            let fleets = agent::transport::live_fleets();
+            let fleets = runtime::transport::live_fleets();
             if json {
                 let list: Vec<serde_json::Value> = fleets
                     .iter()
@@ -729,7 +729,7 @@ fn execute(cli: Cli) -> Result<ExitCode> {
             );
         }
         Command::Clean => {
-            let cleaned = agent::transport::clean_stale_resources();
+            let cleaned = runtime::transport::clean_stale_resources();
             println!("removed the resources of {cleaned} dead iceoryx2 node(s)");
         }
         Command::Bench { what } => return bench(what),
@@ -933,8 +933,8 @@ struct SoakArgs {
 }
 
 fn soak(args: SoakArgs) -> Result<ExitCode> {
-    use agent::scenario::{RestartKind, SignalsAfter};
     use coordinator::soak::{SoakOptions, Thresholds};
+    use scenario::{RestartKind, SignalsAfter};
     let scenario = Scenario::load(&args.scenario)?;
     if args.duration.is_zero() {
         bail!("--duration must be longer than zero");
@@ -1070,7 +1070,7 @@ fn print_faults(faults: &[coordinator::supervise::FaultEvent]) {
 
 fn status(fleet: &str, once: bool, json: bool, refresh: std::time::Duration) -> Result<()> {
     use std::io::IsTerminal;
-    agent::rt::install_termination_handler();
+    runtime::rt::install_termination_handler();
     let mut watcher = coordinator::status::StatusWatcher::attach(fleet)?;
     // A moment of states first, for the jitter figure.
     let settle = std::time::Instant::now() + refresh.min(std::time::Duration::from_millis(300));
@@ -1096,7 +1096,7 @@ fn status(fleet: &str, once: bool, json: bool, refresh: std::time::Duration) -> 
         }
         let next = std::time::Instant::now() + refresh;
         while std::time::Instant::now() < next {
-            if agent::rt::termination_requested() {
+            if runtime::rt::termination_requested() {
                 return Ok(());
             }
             watcher.poll()?;
@@ -1128,7 +1128,7 @@ fn process_uptime_s(pid: u32) -> Option<f64> {
 /// SIGINT to the fleet's coordinator, then wait until its node is gone.
 fn stop_fleet(fleet: &str) -> Result<()> {
     let node = ipc_types::names::coordinator_node(fleet);
-    let Some(pid) = agent::transport::live_node_pid(&node) else {
+    let Some(pid) = runtime::transport::live_node_pid(&node) else {
         bail!("fleet `{fleet}` is not running (see `coordinator list`)");
     };
     // SAFETY: kill(2) with a pid iceoryx2 reported for a live node.
@@ -1139,7 +1139,7 @@ fn stop_fleet(fleet: &str) -> Result<()> {
         );
     }
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(15);
-    while agent::transport::live_node_pid(&node).is_some() {
+    while runtime::transport::live_node_pid(&node).is_some() {
         if std::time::Instant::now() > deadline {
             bail!("fleet `{fleet}` (coordinator pid {pid}) did not stop within 15 s");
         }
@@ -1233,7 +1233,7 @@ fn parse_complex(text: &str) -> Result<Complex<f64>> {
 fn format_poles(poles: &[Complex<f64>]) -> String {
     poles
         .iter()
-        .map(agent::design::complex_text)
+        .map(control::design::complex_text)
         .collect::<Vec<_>>()
         .join(", ")
 }

@@ -6,9 +6,9 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use agent::plant::idx;
-use agent::scenario::Scenario;
-use agent::vehicle::{AgentState, TickTotals};
+use control::plant::idx;
+use control::vehicle::{AgentState, TickTotals};
+use scenario::Scenario;
 use serde::Serialize;
 
 use crate::links::LinkEvent;

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use agent::scenario::Scenario;
 use plotters::prelude::*;
+use scenario::Scenario;
 
 use crate::output::{LINKS_FILE, TRAJECTORY_FILE};
 

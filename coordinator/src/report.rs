@@ -1,9 +1,9 @@
 //! What `coordinator design` prints: eigenvalues of H, min Re, the gains and every
 //! closed-loop pole, as text or JSON.
 
-use agent::design::{complex_text, DesignReport};
-use agent::scenario::Scenario;
+use control::design::{complex_text, DesignReport};
 use nalgebra::Complex;
+use scenario::Scenario;
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -115,7 +115,7 @@ pub fn design_text(scenario: &Scenario) -> String {
 /// The timing report of a run as a table, in microseconds.
 pub fn timing_table(timing: &Value) -> String {
     let mut out = String::new();
-    let figures = agent::metrics::FIGURES;
+    let figures = runtime::timing::FIGURES;
     let us = |v: &Value, key: &str| {
         v.get(key)
             .and_then(Value::as_f64)
@@ -226,7 +226,8 @@ pub fn fell_behind_warning(timing: &Value, scenario: &Scenario) -> Option<String
         return None;
     }
     let time_scale = timing["time_scale"].as_f64().unwrap_or(1.0);
-    let schedule = agent::process::LoopSchedule::new(0, scenario.dt_s(), time_scale, false, 0, 1);
+    let schedule =
+        runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), time_scale, false, 0, 1);
     let period_us = schedule.period_ns as f64 / 1e3;
     let loop_rate_hz = scenario.loop_rate_hz;
     let worst_ms = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e6;

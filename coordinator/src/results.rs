@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use agent::scenario::{Scenario, ScenarioError};
+use scenario::{Scenario, ScenarioError};
 use serde_json::{json, Value};
 
 use crate::output::{SCENARIO_FILE, SUMMARY_FILE};

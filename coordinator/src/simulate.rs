@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use agent::scenario::Scenario;
-use agent::vehicle::{step_agent, AgentState, TickTotals};
+use control::vehicle::{step_agent, AgentState, TickTotals};
+use scenario::Scenario;
 
 use crate::links::LinkTracker;
 use crate::output::{OutputError, RecordRow, RunWriter, Summary};
@@ -62,7 +62,7 @@ pub fn simulate(
         if tick.is_multiple_of(progress_every) {
             on_progress(t_s);
             // Ctrl-C (when the caller routes it to the flag): keep what was simulated.
-            if agent::rt::termination_requested() {
+            if runtime::rt::termination_requested() {
                 writer.set_interrupted();
                 break;
             }

@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agent::metrics::IntervalLogFollower;
-use agent::scenario::{Scenario, ScenarioError, SignalsAfter};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
+use runtime::timing::IntervalLogFollower;
+use scenario::{Scenario, ScenarioError, SignalsAfter};
 use serde::Serialize;
 use serde_json::{json, Value};
 
@@ -498,9 +498,9 @@ pub fn spin(cores: &[usize], seconds: f64) {
         .iter()
         .map(|&core| {
             std::thread::spawn(move || {
-                let _ = agent::rt::pin_to_core(core);
+                let _ = runtime::rt::pin_to_core(core);
                 let mut x = 0u64;
-                while Instant::now() < until && !agent::rt::termination_requested() {
+                while Instant::now() < until && !runtime::rt::termination_requested() {
                     for _ in 0..10_000 {
                         x = std::hint::black_box(
                             x.wrapping_mul(6364136223846793005).wrapping_add(1),
@@ -663,7 +663,7 @@ pub fn run_soak(
     if !result.agents_down_at_end.is_empty() {
         failures.push(format!(
             "agent(s) {} down at the end",
-            agent::design::agent_list(
+            control::design::agent_list(
                 &result
                     .agents_down_at_end
                     .iter()
@@ -717,7 +717,7 @@ mod tests {
     fn counters_and_histograms_are_read_from_new_log_lines() {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("agent-1.hlog");
-        let mut timings = agent::metrics::LoopTimings::new();
+        let mut timings = runtime::timing::LoopTimings::new();
         timings.record(0, 40_000);
         timings.record(0, 2_000_000);
         let mut file = File::create(&path).expect("create");
@@ -725,7 +725,7 @@ mod tests {
         let mut log = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
             .begin_log_with(&mut file, &mut serializer)
             .expect("log");
-        let tag = hdrhistogram::serialization::interval_log::Tag::new(agent::metrics::FIGURES[0]);
+        let tag = hdrhistogram::serialization::interval_log::Tag::new(runtime::timing::FIGURES[0]);
         log.write_histogram(
             &timings.histograms[0],
             Duration::ZERO,

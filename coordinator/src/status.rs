@@ -5,15 +5,15 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use agent::plant::idx;
-use agent::rt;
-use agent::scenario::{Scenario, ScenarioError};
-use agent::transport::{self, FleetServices, FleetSizing, StateSubscribers, Sub, TransportError};
+use control::plant::idx;
 use ipc_types::{names, AgentStateMsg, FleetInfoMsg, LinkMaskMsg};
+use runtime::rt;
+use runtime::transport::{self, FleetServices, FleetSizing, StateSubscribers, Sub, TransportError};
+use scenario::{Scenario, ScenarioError};
 use serde::Serialize;
 
-use agent::metrics::IntervalLogFollower;
-use agent::process::LoopSchedule;
+use runtime::schedule::LoopSchedule;
+use runtime::timing::IntervalLogFollower;
 
 use crate::fleet::timing_path;
 

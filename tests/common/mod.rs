@@ -95,7 +95,7 @@ pub fn assert_clean(fleet: &str) {
         processes.is_empty(),
         "processes of fleet {fleet} left: {processes:?}"
     );
-    let (nodes, services) = agent::transport::fleet_resources(fleet);
+    let (nodes, services) = runtime::transport::fleet_resources(fleet);
     assert!(
         nodes.is_empty(),
         "iceoryx2 nodes of fleet {fleet} left: {nodes:?}"

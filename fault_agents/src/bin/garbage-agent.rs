@@ -7,10 +7,10 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use agent::cli::AgentCli;
-use agent::scenario::Scenario;
-use agent::transport::{self, FleetServices, FleetSizing};
 use clap::Parser;
 use ipc_types::{names, AgentStateMsg};
+use runtime::transport::{self, FleetServices, FleetSizing};
+use scenario::Scenario;
 
 fn main() -> ExitCode {
     let cli = AgentCli::parse();
@@ -69,7 +69,7 @@ fn publish_garbage(fleet: &str, agent_id: usize, scenario: &std::path::Path) -> 
     ];
     for message in garbage.iter().cycle() {
         let message = AgentStateMsg {
-            send_time_ns: agent::rt::monotonic_ns(),
+            send_time_ns: runtime::rt::monotonic_ns(),
             ..*message
         };
         transport::send(&publisher, message, &name).map_err(|e| e.to_string())?;

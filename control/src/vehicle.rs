@@ -1,9 +1,9 @@
 //! One agent, one tick: the single function both the in-process simulator and the agent
 //! process call (read inputs, control, plant).
 
-use nalgebra::Vector2;
+use nalgebra::{RowVector2, Vector2};
 
-use crate::channel::{ChannelState, ConsensusLaw, Li2013Gains};
+use crate::channel::{ChannelState, ConsensusGains, ConsensusLaw, Li2013Gains};
 use crate::linearization::feedback_linearize;
 use crate::plant::{hold_blocked, idx, rk4_step, Actuation, PlantState, VehicleParams};
 
@@ -43,6 +43,28 @@ pub struct AgentConfig {
     /// Whether the reference reaches this agent (q_i = 1 in eq. 19).
     pub is_leader: bool,
     pub dt_s: f64,
+}
+
+impl AgentConfig {
+    /// An agent flying the paper's law (eq. 20-21) with `gains` on all four channels, each
+    /// with output y = C x = value (C = [1 0], eq. 29-32).
+    pub fn consensus(
+        vehicle: VehicleParams,
+        gains: ConsensusGains<2>,
+        is_leader: bool,
+        dt_s: f64,
+    ) -> Self {
+        let law = ConsensusLaw {
+            gains,
+            c: RowVector2::new(1.0, 0.0),
+        };
+        Self {
+            vehicle,
+            law: AgentLaw::Consensus([law; CHANNELS]),
+            is_leader,
+            dt_s,
+        }
+    }
 }
 
 /// What changes from tick to tick: the plant and the controller's integral states xi.
@@ -143,24 +165,14 @@ pub fn step_agent<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::channel::ConsensusGains;
-    use nalgebra::RowVector2;
 
     fn paper_config(is_leader: bool) -> AgentConfig {
-        let law = ConsensusLaw {
-            gains: ConsensusGains {
-                k: RowVector2::new(2.0, 2.0),
-                f: 0.01,
-                g: 2.0,
-            },
-            c: RowVector2::new(1.0, 0.0),
+        let gains = ConsensusGains {
+            k: RowVector2::new(2.0, 2.0),
+            f: 0.01,
+            g: 2.0,
         };
-        AgentConfig {
-            vehicle: VehicleParams::default(),
-            law: AgentLaw::Consensus([law; CHANNELS]),
-            is_leader,
-            dt_s: 0.001,
-        }
+        AgentConfig::consensus(VehicleParams::default(), gains, is_leader, 0.001)
     }
 
     #[test]

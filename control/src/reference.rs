@@ -1,40 +1,23 @@
 //! Reference signals r(t) per channel. A channel's reference is the sum of its components;
 //! each component is zero before its start time.
 
-use serde::Deserialize;
-
 /// One component of a reference signal.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Signal {
     /// `value` from `start_s` on.
-    Step {
-        value: f64,
-        #[serde(default)]
-        start_s: f64,
-    },
+    Step { value: f64, start_s: f64 },
     /// `slope * (t - start_s)` from `start_s` on (the paper's r_z = 0.5 t).
-    Ramp {
-        slope: f64,
-        #[serde(default)]
-        start_s: f64,
-    },
+    Ramp { slope: f64, start_s: f64 },
     /// `amplitude * sin(2 pi frequency_hz (t - start_s) + phase_rad)` from `start_s` on.
     Sinusoid {
         amplitude: f64,
         frequency_hz: f64,
-        #[serde(default)]
         phase_rad: f64,
-        #[serde(default)]
         start_s: f64,
     },
     /// `[time_s, value]` pairs, times relative to `start_s` and strictly increasing,
     /// interpolated linearly and held before the first and after the last point.
-    Points {
-        points: Vec<[f64; 2]>,
-        #[serde(default)]
-        start_s: f64,
-    },
+    Points { points: Vec<[f64; 2]>, start_s: f64 },
 }
 
 impl Signal {

@@ -8,12 +8,15 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Complex, RowDVector, RowVector2};
 use serde::Deserialize;
 
-use crate::channel::{ConsensusGains, ConsensusLaw, Li2013Gains};
-use crate::design::{self, ChannelModel, DesignReport};
-use crate::plant::{PlantState, VehicleParams};
-use crate::reference::{References, Signal};
-use crate::topology::{Preset, Topology, LEADER};
-use crate::vehicle::{AgentConfig, AgentLaw, CHANNELS};
+use control::channel::{ConsensusGains, Li2013Gains};
+use control::design::{self, ChannelModel, DesignReport};
+use control::plant::{PlantState, VehicleParams};
+use control::reference::{References, Signal};
+
+mod file;
+use control::topology::{Preset, Topology, LEADER};
+use control::vehicle::{AgentConfig, AgentLaw, CHANNELS};
+use file::{RawPreset, RawSignal};
 
 /// Why a scenario could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -176,7 +179,7 @@ impl Default for RawVehicle {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTopology {
-    preset: Option<Preset>,
+    preset: Option<RawPreset>,
     /// (i, j) pairs: agent i hears agent j.
     edges: Option<Vec<[i64; 2]>>,
     cooperative_leader: Option<bool>,
@@ -205,13 +208,13 @@ struct RawLi2013 {
 #[serde(deny_unknown_fields)]
 struct RawReferences {
     #[serde(default)]
-    z: Vec<Signal>,
+    z: Vec<RawSignal>,
     #[serde(default)]
-    phi: Vec<Signal>,
+    phi: Vec<RawSignal>,
     #[serde(default)]
-    theta: Vec<Signal>,
+    theta: Vec<RawSignal>,
     #[serde(default)]
-    psi: Vec<Signal>,
+    psi: Vec<RawSignal>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -370,20 +373,11 @@ impl Scenario {
     /// The fixed configuration of agent `agent` (0-based).
     pub fn agent_config(&self, agent: usize) -> AgentConfig {
         let is_leader = agent == LEADER;
-        let consensus = ConsensusLaw {
-            gains: self.gains,
-            c: RowVector2::new(1.0, 0.0),
-        };
-        let law = match (&self.li2013, is_leader) {
-            (Some(li), false) => AgentLaw::Li2013([li.gains; CHANNELS]),
-            _ => AgentLaw::Consensus([consensus; CHANNELS]),
-        };
-        AgentConfig {
-            vehicle: self.vehicle,
-            law,
-            is_leader,
-            dt_s: self.dt_s(),
+        let mut config = AgentConfig::consensus(self.vehicle, self.gains, is_leader, self.dt_s());
+        if let (Some(li), false) = (&self.li2013, is_leader) {
+            config.law = AgentLaw::Li2013([li.gains; CHANNELS]);
         }
+        config
     }
 }
 
@@ -715,7 +709,7 @@ impl Checker<'_> {
                 "needs `preset` (path, ring, star, complete) or `edges`",
             )),
             (Some(preset), None) => Ok(Topology::from_preset(
-                *preset,
+                Preset::from(*preset),
                 agent_count,
                 raw.cooperative_leader.unwrap_or(false),
             )),
@@ -833,9 +827,10 @@ impl Checker<'_> {
     fn signals(
         &self,
         channel: &'static str,
-        signals: Vec<Signal>,
+        signals: Vec<RawSignal>,
     ) -> Result<Vec<Signal>, ScenarioError> {
         use Seg::{Index, Key};
+        let signals: Vec<Signal> = signals.into_iter().map(Signal::from).collect();
         for (i, signal) in signals.iter().enumerate() {
             let key = [Key("reference"), Key(channel), Index(i)];
             if !signal.start_s().is_finite() || signal.start_s() < 0.0 {

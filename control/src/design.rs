@@ -3,9 +3,8 @@
 //! (eq. 24-27) and gains by pole placement (eq. 28). The Li et al. 2013 benchmark's feedback
 //! gain comes from a Riccati equation here too.
 //!
-//! This lives in the agent library, beside the law it designs, because an agent process must
-//! be able to turn a scenario's desired poles into the gains it flies with; `coordinator
-//! design` reports the same computation.
+//! It lives beside the law it designs because an agent process turns a scenario's desired
+//! poles into the gains it flies with, and `coordinator design` reports the same computation.
 
 use nalgebra::{Complex, DMatrix, DVector, RowDVector};
 

@@ -2,14 +2,11 @@
 //! (as in the paper); agent 1 (index 0) is the leader, the only one the reference reaches
 //! (Q = diag(1, 0, ..., 0), eq. 19).
 
-use serde::Deserialize;
-
 /// Index of the leader, the agent that sees the reference.
 pub const LEADER: usize = 0;
 
 /// The shapes a scenario can name instead of listing edges.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
     /// 1 - 2 - ... - N, undirected between followers (the paper's Figure 4).
     Path,

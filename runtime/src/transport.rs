@@ -14,7 +14,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use ipc_types::names;
 
-use crate::scenario::Scenario;
+use scenario::Scenario;
 
 pub type Ipc = ipc::Service;
 pub type Pub<T> = Publisher<Ipc, T, ()>;

@@ -1,0 +1,10 @@
+//! The runtime both processes of a fleet share: the iceoryx2 configuration, services and ports
+//! ([`transport`]), the fleet clock ([`schedule`]), the process's clock, signals and real-time
+//! settings ([`rt`]), and the loop's timing histograms and interval logs ([`timing`]).
+//!
+//! The agent and the coordinator binaries both build on this crate and never on each other.
+
+pub mod rt;
+pub mod schedule;
+pub mod timing;
+pub mod transport;

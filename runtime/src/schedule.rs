@@ -1,0 +1,52 @@
+//! The fleet clock: when one agent's realtime ticks fall due, and when a neighbour's state is
+//! too old to use. One home for the agent's loop and for the coordinator and tools that judge
+//! its states.
+
+/// How long a neighbour's state may be before it counts as a lost link, in loop periods.
+const STALE_AFTER_PERIODS: u64 = 50;
+/// ... and never less than this (wall time), so one scheduler hiccup does not cut links.
+const STALE_AFTER_MIN_NS: u64 = 50_000_000;
+
+/// When one agent's realtime ticks fall due: the fleet clock's rules in one place, for the
+/// agent's loop and for the coordinator and tools that judge its states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopSchedule {
+    /// CLOCK_MONOTONIC instant of the fleet's tick 0.
+    pub start_ns: u64,
+    pub period_ns: u64,
+    /// With staggered phases agent i wakes i/N of a period after agent 1.
+    pub phase_ns: u64,
+}
+
+impl LoopSchedule {
+    pub fn new(
+        start_ns: u64,
+        dt_s: f64,
+        time_scale: f64,
+        stagger_phases: bool,
+        index: usize,
+        agent_count: usize,
+    ) -> Self {
+        let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
+        let phase_ns = if stagger_phases {
+            index as u64 * period_ns / agent_count.max(1) as u64
+        } else {
+            0
+        };
+        Self {
+            start_ns,
+            period_ns,
+            phase_ns,
+        }
+    }
+
+    /// The deadline of `tick`.
+    pub fn deadline_ns(&self, tick: u64) -> u64 {
+        self.start_ns + self.phase_ns + tick * self.period_ns
+    }
+
+    /// A neighbour's state older than this counts as a lost link.
+    pub fn stale_after_ns(&self) -> u64 {
+        (STALE_AFTER_PERIODS * self.period_ns).max(STALE_AFTER_MIN_NS)
+    }
+}
