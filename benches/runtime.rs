@@ -3,7 +3,7 @@
 
 use control::plant::PlantState;
 use control::topology::{Preset, Topology};
-use coordinator::links::LinkTracker;
+use coordinator::range::LinkTracker;
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
 use runtime::transport::{self, FleetServices, FleetSizing};

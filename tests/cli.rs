@@ -1,15 +1,9 @@
 //! The coordinator's command line on good and bad input.
 
-use std::process::{Command, Output};
+mod common;
 
+use common::coordinator_output as coordinator;
 use quadfleet::paths;
-
-fn coordinator(args: &[&str]) -> Output {
-    Command::new(paths::binary("coordinator"))
-        .args(args)
-        .output()
-        .expect("run coordinator (build it first: cargo build --workspace)")
-}
 
 fn write_scenario(dir: &std::path::Path, text: &str) -> String {
     let path = dir.join("bad.toml");
@@ -241,29 +235,12 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
 
-fn simulate_into(name: &str, out: &std::path::Path) {
-    let path = paths::scenario(name);
-    let output = coordinator(&[
-        "simulate",
-        path.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-}
-
 #[test]
 fn report_plot_and_compare_read_finished_runs() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("coop"), dir.path().join("noncoop"));
-    simulate_into("paper-case2-cooperative.toml", &a);
-    simulate_into("paper-case2-noncooperative.toml", &b);
+    common::simulate(&paths::scenario("paper-case2-cooperative.toml"), &a);
+    common::simulate(&paths::scenario("paper-case2-noncooperative.toml"), &b);
     let (a_arg, b_arg) = (a.to_str().unwrap(), b.to_str().unwrap());
 
     let report = coordinator(&["report", b_arg]);

@@ -60,21 +60,17 @@ fn fault_scenario(dir: &Path) -> PathBuf {
 fn run_with(fleet: &str, dir: &Path, program: Option<&str>, extra: &[&str]) -> (Output, PathBuf) {
     let scenario = fault_scenario(dir);
     let out = dir.join("run");
-    let mut command = coordinator();
-    command
-        .args(["run", scenario.to_str().unwrap(), "--fleet", fleet])
-        .args(["--out", out.to_str().unwrap(), "--no-plots", "--quiet"])
+    let mut run = FleetRun::run(&scenario, fleet, &out)
         .args(extra)
         // The fault strikes 2 s after the agent process starts.
         .env("QUADFLEET_FAULT_AFTER_S", "2");
     if let Some(program) = program {
         let path = paths::binary(program);
-        command
+        run = run
             .arg("--agent-program")
             .arg(format!("3={}", path.display()));
     }
-    let output = command.output().expect("run coordinator");
-    (output, out)
+    (run.output(), out)
 }
 
 fn fault_kinds(summary: &serde_json::Value, agent: u64) -> Vec<String> {
@@ -272,11 +268,7 @@ fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean(
     let fleet = fleet_name("coordkill");
     let scenario = fault_scenario(dir.path());
     let out = dir.path().join("first");
-    let mut coordinator_process = coordinator()
-        .args(["run", scenario.to_str().unwrap(), "--fleet", &fleet])
-        .args(["--out", out.to_str().unwrap(), "--no-plots", "--quiet"])
-        .spawn()
-        .expect("spawn coordinator");
+    let mut coordinator_process = FleetRun::run(&scenario, &fleet, &out).spawn();
     let started = Instant::now();
     while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 10
     {
@@ -302,18 +294,10 @@ fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean(
     assert!(trajectory.lines().count() > 10);
     // The dead coordinator's node is stale, not running: the same fleet name starts again.
     let second = dir.path().join("second");
-    let output = coordinator()
-        .args(["run", scenario.to_str().unwrap(), "--fleet", &fleet])
-        .args(["--out", second.to_str().unwrap(), "--no-plots", "--quiet"])
+    FleetRun::run(&scenario, &fleet, &second)
         // A host stall must not pass for a hang: this run is expected to succeed.
         .args(["--hang-timeout", "3s"])
-        .output()
-        .expect("second run");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+        .run_ok();
     assert_clean(&fleet);
 }
 

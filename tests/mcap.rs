@@ -83,19 +83,10 @@ fn a_fleet_run_adds_its_timing_to_the_mcap_file() {
     let scenario = shortened("paper-case2-cooperative.toml", 5.0, dir.path());
     let out = dir.path().join("run");
     let fleet = fleet_name("mcap");
-    run_ok(&[
-        "run",
-        scenario.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--fleet",
-        &fleet,
-        "--out",
-        out.to_str().unwrap(),
-        "--mcap",
-        "--no-plots",
-        "--quiet",
-    ]);
+    FleetRun::run(&scenario, &fleet, &out)
+        .lockstep()
+        .arg("--mcap")
+        .run_ok();
     let (counts, _) = read_mcap(&out.join("run.mcap"));
     assert_eq!(counts["/timing"], 1);
     assert_eq!(counts["/agent_3/state"], 51);

@@ -3,7 +3,7 @@
 mod common;
 
 use common::first_loss;
-use coordinator::output::Summary;
+use coordinator::records::summary::Summary;
 use nalgebra::Complex;
 use quadfleet::paths;
 use scenario::Scenario;

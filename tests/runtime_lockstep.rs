@@ -12,18 +12,7 @@ fn lockstep_equals_simulate(name: &str, label: &str) {
     let run = dir.path().join("run");
     simulate(&scenario, &sim);
     let fleet = fleet_name(label);
-    run_ok(&[
-        "run",
-        scenario.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--fleet",
-        &fleet,
-        "--out",
-        run.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
+    FleetRun::run(&scenario, &fleet, &run).lockstep().run_ok();
     let expected = std::fs::read(sim.join("trajectory.csv")).unwrap();
     let actual = std::fs::read(run.join("trajectory.csv")).unwrap();
     assert!(expected.len() > 10_000);
@@ -70,18 +59,7 @@ fn two_fleets_run_side_by_side_without_interfering() {
         .map(|(scenario, label)| {
             let out = dir.path().join(label);
             let fleet = fleet_name(label);
-            let child = coordinator()
-                .args([
-                    "run",
-                    scenario.to_str().unwrap(),
-                    "--mode",
-                    "lockstep",
-                    "--fleet",
-                    &fleet,
-                ])
-                .args(["--out", out.to_str().unwrap(), "--no-plots", "--quiet"])
-                .spawn()
-                .expect("spawn");
+            let child = FleetRun::run(scenario, &fleet, &out).lockstep().spawn();
             (scenario.clone(), out, fleet, child)
         })
         .collect();

@@ -20,18 +20,9 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
     let out = dir.path().join("run");
     let fleet = fleet_name(label);
     let scenario = with_settings(name, &[("loop_rate_hz", 200.0)], dir.path());
-    run_ok(&[
-        "run",
-        scenario.to_str().unwrap(),
-        "--time-scale",
-        "10",
-        "--fleet",
-        &fleet,
-        "--out",
-        out.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
+    FleetRun::run(&scenario, &fleet, &out)
+        .args(["--time-scale", "10"])
+        .run_ok();
     (dir, out, fleet)
 }
 
@@ -95,20 +86,12 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
         "the agents should be running"
     );
     // A second coordinator for the same fleet is refused, naming the running one.
-    let second = coordinator()
-        .args([
-            "run",
-            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
-        ])
-        .args([
-            "--fleet",
-            &fleet,
-            "--out",
-            dir.path().join("second").to_str().unwrap(),
-            "--quiet",
-        ])
-        .output()
-        .expect("run second coordinator");
+    let second = FleetRun::run(
+        &scenario("paper-case2-cooperative.toml"),
+        &fleet,
+        &dir.path().join("second"),
+    )
+    .output();
     let stderr = String::from_utf8_lossy(&second.stderr);
     assert_eq!(second.status.code(), Some(2), "{stderr}");
     assert!(
@@ -137,25 +120,17 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     let scenario = shortened("paper-case2-cooperative.toml", 20.0, dir.path());
     let out = dir.path().join("run");
     let fleet = fleet_name("hlog");
-    run_ok(&[
-        "run",
-        scenario.to_str().unwrap(),
-        "--time-scale",
-        "10",
-        "--report-interval-s",
-        "0.5",
-        "--fleet",
-        &fleet,
-        "--out",
-        out.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
+    FleetRun::run(&scenario, &fleet, &out)
+        .args(["--time-scale", "10", "--report-interval-s", "0.5"])
+        .run_ok();
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
         let part = runtime::timing::parse_interval_log(&text);
         let intervals = part.intervals;
-        let lateness_samples = part.timings.histograms[0].len();
+        let lateness_samples = part
+            .timings
+            .histogram(quadfleet::runtime::timing::Figure::WakeLateness)
+            .len();
         // 2 s of wall time in 0.5 s intervals, plus the last partial one.
         assert!(intervals >= 3, "agent {agent}: {intervals} intervals");
         // Every one of the 20 000 ticks is in exactly one interval.

@@ -11,8 +11,7 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
     let fleet = fleet_name("soak");
     let out = dir.path().join("soak");
     let scenario = scenario("paper-case2-cooperative.toml");
-    let output = coordinator()
-        .args(["soak", scenario.to_str().unwrap(), "--duration", "60s"])
+    let output = FleetRun::soak(&scenario, &fleet, &out, "60s")
         .args(["--cores", "0,1", "--interval", "10s"])
         .args(["--inject", "kill-agent-at=30s"])
         // Only the injected fault is expected: a host stall must not pass for a hang.
@@ -26,9 +25,7 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
             "--max-overrun-rate",
             "0.05",
         ])
-        .args(["--fleet", &fleet, "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .expect("run coordinator soak");
+        .output();
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     let report: serde_json::Value = serde_json::from_str(

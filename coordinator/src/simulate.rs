@@ -6,8 +6,10 @@ use std::path::Path;
 use control::vehicle::{step_agent, AgentState, TickTotals};
 use scenario::Scenario;
 
-use crate::links::LinkTracker;
-use crate::output::{OutputError, RecordRow, RunWriter, Summary};
+use crate::range::LinkTracker;
+use crate::records::summary::Summary;
+use crate::records::writer::{OutputError, RunWriter};
+use crate::records::RecordRow;
 
 /// Run `scenario` to its end, writing its records into `out_dir`. `on_progress` is called
 /// with the simulated time now and then.

@@ -70,10 +70,23 @@ pub fn coordinator_lost() -> bool {
     COORDINATOR_LOST.load(Ordering::Relaxed)
 }
 
+/// A process setting that could not be applied.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingError {
+    #[error("parent-death signal: {0}")]
+    ParentDeathSignal(#[source] std::io::Error),
+    #[error("parent-death signal: the parent is already gone")]
+    ParentGone,
+    #[error("timer slack: {0}")]
+    TimerSlack(#[source] std::io::Error),
+    #[error("pinning to core {0} failed")]
+    Pin(usize),
+}
+
 /// Ask the kernel for a signal (SIGUSR1) when the parent dies, which marks the coordinator
 /// lost ([`coordinator_lost`]): no agent outlives a crashed coordinator, and each first holds
 /// its vehicle instead of vanishing mid-air.
-pub fn exit_with_parent() -> Result<(), String> {
+pub fn exit_with_parent() -> Result<(), SettingError> {
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     unsafe {
         let handler = on_parent_death as extern "C" fn(libc::c_int) as libc::sighandler_t;
@@ -90,39 +103,38 @@ pub fn exit_with_parent() -> Result<(), String> {
         )
     };
     if rc != 0 {
-        return Err(format!(
-            "parent-death signal: {}",
-            std::io::Error::last_os_error()
+        return Err(SettingError::ParentDeathSignal(
+            std::io::Error::last_os_error(),
         ));
     }
     // The parent may have died before the request took effect.
     // SAFETY: getppid has no preconditions.
     if unsafe { libc::getppid() } == 1 {
         note_coordinator_lost();
-        return Err("the parent is already gone".to_string());
+        return Err(SettingError::ParentGone);
     }
     Ok(())
 }
 
 /// Set the timer slack to its minimum (1 ns) so that `clock_nanosleep` wakes on time instead
 /// of up to 50 us late.
-pub fn minimise_timer_slack() -> Result<(), String> {
+pub fn minimise_timer_slack() -> Result<(), SettingError> {
     // SAFETY: prctl with PR_SET_TIMERSLACK takes a plain integer.
     let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!("timer slack: {}", std::io::Error::last_os_error()))
+        Err(SettingError::TimerSlack(std::io::Error::last_os_error()))
     }
 }
 
 /// Pin the calling thread to `core`. The `CoreId` is built from the number because a child
 /// of a pinned parent cannot list the other cores.
-pub fn pin_to_core(core: usize) -> Result<(), String> {
+pub fn pin_to_core(core: usize) -> Result<(), SettingError> {
     if core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
         Ok(())
     } else {
-        Err(format!("pinning to core {core} failed"))
+        Err(SettingError::Pin(core))
     }
 }
 

@@ -13,13 +13,43 @@ const HIGHEST_NS: u64 = 60_000_000_000;
 /// Significant digits: 0.1 % resolution.
 const SIGNIFICANT_DIGITS: u8 = 3;
 
-/// The measured figures, in the order they are stored.
-pub const FIGURES: [&str; 4] = [
-    "wake_lateness_ns",
-    "one_hop_latency_ns",
-    "data_age_ns",
-    "compute_ns",
-];
+/// What the loop measures, each into a histogram of its own (nanoseconds).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Figure {
+    /// How late the loop woke after a tick's deadline.
+    WakeLateness,
+    /// From a neighbour's send to this agent's receipt of the state.
+    OneHopLatency,
+    /// Age of a neighbour's state when the law used it.
+    DataAge,
+    /// From the wake-up to the published state: the tick's own work.
+    Compute,
+}
+
+impl Figure {
+    /// Every figure, in the order the histograms are stored and written.
+    pub const ALL: [Figure; 4] = [
+        Figure::WakeLateness,
+        Figure::OneHopLatency,
+        Figure::DataAge,
+        Figure::Compute,
+    ];
+
+    /// The figure's key in files: the interval log's tag, the timing report's field.
+    pub const fn key(self) -> &'static str {
+        match self {
+            Figure::WakeLateness => "wake_lateness_ns",
+            Figure::OneHopLatency => "one_hop_latency_ns",
+            Figure::DataAge => "data_age_ns",
+            Figure::Compute => "compute_ns",
+        }
+    }
+
+    /// The figure a file's key names.
+    pub fn from_key(key: &str) -> Option<Figure> {
+        Figure::ALL.into_iter().find(|f| f.key() == key)
+    }
+}
 
 /// Counters kept beside the histograms.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -70,8 +100,8 @@ impl LoopCounters {
 /// One agent's timing figures.
 #[derive(Debug, Clone)]
 pub struct LoopTimings {
-    /// Indexed like [`FIGURES`].
-    pub histograms: [Histogram<u64>; 4],
+    /// In [`Figure::ALL`]'s order; reached through [`LoopTimings::histogram`].
+    histograms: [Histogram<u64>; 4],
     pub counters: LoopCounters,
 }
 
@@ -100,9 +130,18 @@ impl LoopTimings {
     }
 
     #[inline]
-    pub fn record(&mut self, figure: usize, value_ns: u64) {
+    pub fn record(&mut self, figure: Figure, value_ns: u64) {
         // Never allocates: the histogram does not auto-resize; values past the top saturate.
-        self.histograms[figure].saturating_record(value_ns.max(1));
+        self.histograms[figure as usize].saturating_record(value_ns.max(1));
+    }
+
+    pub fn histogram(&self, figure: Figure) -> &Histogram<u64> {
+        &self.histograms[figure as usize]
+    }
+
+    /// Every figure with its histogram, in [`Figure::ALL`]'s order.
+    pub fn figures(&self) -> impl Iterator<Item = (Figure, &Histogram<u64>)> {
+        Figure::ALL.into_iter().zip(&self.histograms)
     }
 
     /// Empty every histogram and counter (keeps the allocation).
@@ -208,7 +247,7 @@ impl AgentTimings {
     }
 
     #[inline]
-    pub fn record(&mut self, figure: usize, value_ns: u64) {
+    pub fn record(&mut self, figure: Figure, value_ns: u64) {
         self.total.record(figure, value_ns);
         if let Some(interval) = &mut self.interval {
             interval.current().record(figure, value_ns);
@@ -323,8 +362,8 @@ pub fn spawn_interval_reporter(
         while let Ok(mut record) = from_loop.recv() {
             let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
             let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
-            for (figure, histogram) in FIGURES.iter().zip(&record.timings.histograms) {
-                let tag = hdrhistogram::serialization::interval_log::Tag::new(figure);
+            for (figure, histogram) in record.timings.figures() {
+                let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
                 let _ = log.write_histogram(histogram, start, length, tag);
             }
             let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
@@ -399,7 +438,7 @@ pub fn parse_interval_log(bytes: &[u8]) -> IntervalLogPart {
         };
         let Some(figure) = interval
             .tag()
-            .and_then(|tag| FIGURES.iter().position(|f| *f == tag.as_str()))
+            .and_then(|tag| Figure::from_key(tag.as_str()))
         else {
             continue;
         };
@@ -411,10 +450,12 @@ pub fn parse_interval_log(bytes: &[u8]) -> IntervalLogPart {
         let Ok(histogram) = Deserializer::new().deserialize::<u64, _>(&mut &encoded[..]) else {
             continue;
         };
-        if figure == 0 {
+        if figure == Figure::WakeLateness {
             part.intervals += 1;
         }
-        let _ = part.timings.histograms[figure].add(&histogram);
+        // Same bounds as every agent's (or refused whole): a histogram that does not fit is
+        // not from this log's writer.
+        let _ = part.timings.histograms[figure as usize].add(&histogram);
     }
     let text = String::from_utf8_lossy(bytes);
     let mut counters = part.timings.counters.to_array();
@@ -440,7 +481,7 @@ mod tests {
     fn timing_file_round_trips() {
         let mut timings = LoopTimings::new();
         for v in [1_000u64, 20_000, 3_000_000] {
-            timings.record(0, v);
+            timings.record(Figure::WakeLateness, v);
         }
         timings.counters.deadline_overruns = 7;
         let dir = std::env::temp_dir().join(format!("qf-timing-{}", std::process::id()));
@@ -449,8 +490,9 @@ mod tests {
         timings.write_to(&path).expect("write");
         let back = LoopTimings::read_from(&path).expect("read");
         assert_eq!(back.counters.deadline_overruns, 7);
-        assert_eq!(back.histograms[0].len(), 3);
-        assert_eq!(back.histograms[0].max(), timings.histograms[0].max());
+        let lateness = |t: &LoopTimings| t.histogram(Figure::WakeLateness).clone();
+        assert_eq!(lateness(&back).len(), 3);
+        assert_eq!(lateness(&back).max(), lateness(&timings).max());
         std::fs::remove_dir_all(&dir).ok();
     }
 }

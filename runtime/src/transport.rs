@@ -7,11 +7,17 @@
 
 use std::fmt::Debug;
 
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeCreationFailure, NodeView};
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::port::update_connections::ConnectionFailure;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2::service::service_name::ServiceNameError;
 use ipc_types::names;
 
 use scenario::Scenario;
@@ -21,25 +27,68 @@ pub type Pub<T> = Publisher<Ipc, T, ()>;
 pub type Sub<T> = Subscriber<Ipc, T, ()>;
 pub type Service<T> = PortFactory<Ipc, T, ()>;
 
-/// Why a port of the fleet could not be set up.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum TransportError {
-    #[error("invalid iceoryx2 name `{name}`: {message}")]
-    Name { name: String, message: String },
-    #[error("cannot create iceoryx2 node `{node}`: {message}")]
-    Node { node: String, message: String },
-    #[error("cannot open service `{service}`: {message} (a process built from another version of the message types is refused this way)")]
-    Service { service: String, message: String },
-    #[error("cannot create a {port} on `{service}`: {message}")]
-    Port {
-        service: String,
-        port: &'static str,
-        message: String,
+/// What iceoryx2 refused: one variant per operation, each carrying that operation's own error
+/// enum (match on it to tell its cases apart).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Iceoryx2Error {
+    #[error("invalid iceoryx2 node name: {source}")]
+    NodeName { source: SemanticStringError },
+    #[error("invalid iceoryx2 service name: {source}")]
+    ServiceName { source: ServiceNameError },
+    #[error("cannot create iceoryx2 node: {source}")]
+    Node { source: NodeCreationFailure },
+    #[error("{}", service_error_text(source))]
+    Service {
+        source: PublishSubscribeOpenOrCreateError,
     },
-    #[error("sending on `{service}`: {message}")]
-    Send { service: String, message: String },
-    #[error("receiving on `{service}`: {message}")]
-    Receive { service: String, message: String },
+    #[error("cannot create a publisher: {source}")]
+    Publisher { source: PublisherCreateError },
+    #[error("cannot create a subscriber: {source}")]
+    Subscriber { source: SubscriberCreateError },
+    #[error("cannot loan a sample: {source}")]
+    Loan { source: LoanError },
+    #[error("cannot send: {source}")]
+    Send { source: SendError },
+    #[error("cannot receive: {source}")]
+    Receive { source: ReceiveError },
+    #[error("cannot deliver the history to new subscribers: {source}")]
+    Connect { source: ConnectionFailure },
+}
+
+/// Why a port of the fleet could not be set up or used: iceoryx2's error, with the node or
+/// service it happened on.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{name}`: {error}")]
+pub struct TransportError {
+    /// The iceoryx2 node or service name.
+    pub name: String,
+    #[source]
+    pub error: Iceoryx2Error,
+}
+
+impl Iceoryx2Error {
+    /// This error on node or service `name`.
+    pub fn on(self, name: &str) -> TransportError {
+        TransportError {
+            name: name.to_string(),
+            error: self,
+        }
+    }
+}
+
+/// Only a payload of another type, size or alignment is refused with `IncompatibleTypes`: that
+/// is what a process built from another version of the message types meets.
+fn service_error_text(error: &PublishSubscribeOpenOrCreateError) -> String {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+    match error {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::IncompatibleTypes,
+        ) => format!(
+            "cannot open the service: {error} (its payload type differs from this build's: a \
+             process built from another version of the message types is refused this way)"
+        ),
+        _ => format!("cannot open the service: {error}"),
+    }
 }
 
 /// The iceoryx2 configuration every process of a fleet uses, set in code.
@@ -76,19 +125,14 @@ fn quiet_global_config() {
 /// at its first wait call).
 pub fn create_node(name: &str) -> Result<Node<Ipc>, TransportError> {
     quiet_global_config();
-    let node_name = NodeName::new(name).map_err(|e| TransportError::Name {
-        name: name.to_string(),
-        message: format!("{e:?}"),
-    })?;
+    let node_name =
+        NodeName::new(name).map_err(|source| Iceoryx2Error::NodeName { source }.on(name))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&fleet_config())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| TransportError::Node {
-            node: name.to_string(),
-            message: e.to_string(),
-        })
+        .map_err(|source| Iceoryx2Error::Node { source }.on(name))
 }
 
 /// Limits of every service of a fleet, derived from its scenario only.
@@ -122,10 +166,7 @@ impl FleetSizing {
 }
 
 fn service_name(name: &str) -> Result<ServiceName, TransportError> {
-    ServiceName::new(name).map_err(|e| TransportError::Name {
-        name: name.to_string(),
-        message: format!("{e:?}"),
-    })
+    ServiceName::new(name).map_err(|source| Iceoryx2Error::ServiceName { source }.on(name))
 }
 
 /// Open or create a publish-subscribe service with explicit limits.
@@ -146,10 +187,7 @@ fn open_service<T: Debug + ZeroCopySend>(
         .history_size(history)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| TransportError::Service {
-            service: name.to_string(),
-            message: e.to_string(),
-        })
+        .map_err(|source| Iceoryx2Error::Service { source }.on(name))
 }
 
 /// The services of one fleet, opened lazily by name.
@@ -258,11 +296,7 @@ pub fn publisher<T: Debug + ZeroCopySend>(
     service
         .publisher_builder()
         .create()
-        .map_err(|e| TransportError::Port {
-            service: name.to_string(),
-            port: "publisher",
-            message: e.to_string(),
-        })
+        .map_err(|source| Iceoryx2Error::Publisher { source }.on(name))
 }
 
 pub fn subscriber<T: Debug + ZeroCopySend>(
@@ -274,11 +308,7 @@ pub fn subscriber<T: Debug + ZeroCopySend>(
         .subscriber_builder()
         .buffer_size(buffer)
         .create()
-        .map_err(|e| TransportError::Port {
-            service: name.to_string(),
-            port: "subscriber",
-            message: e.to_string(),
-        })
+        .map_err(|source| Iceoryx2Error::Subscriber { source }.on(name))
 }
 
 /// Send a copy of `value`; the payloads are small plain data.
@@ -290,10 +320,7 @@ pub fn send<T: Debug + ZeroCopySend + Copy>(
     publisher
         .send_copy(value)
         .map(|_| ())
-        .map_err(|e| TransportError::Send {
-            service: name.to_string(),
-            message: e.to_string(),
-        })
+        .map_err(|source| Iceoryx2Error::Send { source }.on(name))
 }
 
 /// Hand every waiting sample on `subscriber` to `on_sample`, oldest first.
@@ -303,10 +330,9 @@ pub fn drain<T: Debug + ZeroCopySend + Copy>(
     mut on_sample: impl FnMut(T),
 ) -> Result<(), TransportError> {
     loop {
-        let sample = subscriber.receive().map_err(|e| TransportError::Receive {
-            service: name.to_string(),
-            message: e.to_string(),
-        })?;
+        let sample = subscriber
+            .receive()
+            .map_err(|source| Iceoryx2Error::Receive { source }.on(name))?;
         match sample {
             Some(sample) => on_sample(*sample.payload()),
             None => return Ok(()),
@@ -350,12 +376,7 @@ pub fn latest<T: Debug + ZeroCopySend + Copy>(
                 newest = Some(*sample.payload());
             }
             Ok(None) => return Ok((newest, skipped)),
-            Err(e) => {
-                return Err(TransportError::Receive {
-                    service: name.to_string(),
-                    message: e.to_string(),
-                })
-            }
+            Err(source) => return Err(Iceoryx2Error::Receive { source }.on(name)),
         }
     }
 }

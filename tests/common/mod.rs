@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+use std::ffi::{OsStr, OsString};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
@@ -18,12 +19,17 @@ pub fn coordinator() -> Command {
     Command::new(paths::binary("coordinator"))
 }
 
-/// Run the coordinator to completion and insist on success.
-pub fn run_ok(args: &[&str]) -> Output {
-    let out = coordinator()
+/// Run the coordinator with `args` to completion.
+pub fn coordinator_output(args: &[&str]) -> Output {
+    coordinator()
         .args(args)
         .output()
-        .expect("start coordinator");
+        .expect("run coordinator (build it first: cargo build --workspace)")
+}
+
+/// Run the coordinator to completion and insist on success.
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = coordinator_output(args);
     assert!(
         out.status.success(),
         "coordinator {args:?} failed ({}):\n{}",
@@ -31,6 +37,88 @@ pub fn run_ok(args: &[&str]) -> Output {
         String::from_utf8_lossy(&out.stderr)
     );
     out
+}
+
+/// A `coordinator run` (or `soak`) of a scenario as a fleet of its own, writing into a run
+/// directory, quietly and without plots: what every runtime test starts from, with the
+/// options each adds.
+pub struct FleetRun {
+    args: Vec<OsString>,
+    env: Vec<(OsString, OsString)>,
+}
+
+impl FleetRun {
+    /// `coordinator run SCENARIO --fleet FLEET --out OUT --no-plots --quiet`.
+    pub fn run(scenario: &Path, fleet: &str, out: &Path) -> Self {
+        Self::new("run", scenario, fleet, out).arg("--no-plots")
+    }
+
+    /// `coordinator soak SCENARIO --duration DURATION --fleet FLEET --out OUT --quiet`.
+    pub fn soak(scenario: &Path, fleet: &str, out: &Path, duration: &str) -> Self {
+        Self::new("soak", scenario, fleet, out).args(["--duration", duration])
+    }
+
+    fn new(subcommand: &str, scenario: &Path, fleet: &str, out: &Path) -> Self {
+        let args = vec![
+            OsString::from(subcommand),
+            scenario.as_os_str().to_owned(),
+            "--fleet".into(),
+            fleet.into(),
+            "--out".into(),
+            out.as_os_str().to_owned(),
+            "--quiet".into(),
+        ];
+        Self {
+            args,
+            env: Vec::new(),
+        }
+    }
+
+    pub fn arg(mut self, arg: impl AsRef<OsStr>) -> Self {
+        self.args.push(arg.as_ref().to_owned());
+        self
+    }
+
+    pub fn args<S: AsRef<OsStr>>(self, args: impl IntoIterator<Item = S>) -> Self {
+        args.into_iter().fold(self, Self::arg)
+    }
+
+    /// `--mode lockstep`.
+    pub fn lockstep(self) -> Self {
+        self.args(["--mode", "lockstep"])
+    }
+
+    pub fn env(mut self, key: &str, value: &str) -> Self {
+        self.env.push((key.into(), value.into()));
+        self
+    }
+
+    pub fn command(&self) -> Command {
+        let mut command = coordinator();
+        command.args(&self.args).envs(self.env.iter().cloned());
+        command
+    }
+
+    pub fn output(&self) -> Output {
+        self.command().output().expect("run coordinator")
+    }
+
+    pub fn spawn(&self) -> Child {
+        self.command().spawn().expect("spawn coordinator")
+    }
+
+    /// Run to the end and insist on success.
+    pub fn run_ok(&self) -> Output {
+        let out = self.output();
+        assert!(
+            out.status.success(),
+            "coordinator {:?} failed ({}):\n{}",
+            self.args,
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    }
 }
 
 pub fn simulate(scenario: &Path, out: &Path) {
@@ -146,21 +234,7 @@ pub fn first_loss(dir: &Path, a: usize, b: usize) -> Option<f64> {
 /// Start Case 2 (cooperative) in real time as fleet `fleet`, writing into `out`, and return
 /// once records are coming in.
 pub fn start_flying_fleet(fleet: &str, out: &Path) -> Child {
-    let child = coordinator()
-        .args([
-            "run",
-            scenario("paper-case2-cooperative.toml").to_str().unwrap(),
-        ])
-        .args([
-            "--fleet",
-            fleet,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-plots",
-            "--quiet",
-        ])
-        .spawn()
-        .expect("spawn coordinator");
+    let child = FleetRun::run(&scenario("paper-case2-cooperative.toml"), fleet, out).spawn();
     let started = Instant::now();
     while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
     {

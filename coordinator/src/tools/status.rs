@@ -15,7 +15,7 @@ use serde::Serialize;
 use runtime::schedule::LoopSchedule;
 use runtime::timing::IntervalLogFollower;
 
-use crate::fleet::timing_path;
+use crate::records::timing_path;
 
 /// Why a fleet's status could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -194,7 +194,10 @@ impl StatusWatcher {
             }
             let part = log.read_new();
             if part.intervals > 0 {
-                let p99 = part.timings.histograms[0].value_at_quantile(0.99);
+                let p99 = part
+                    .timings
+                    .histogram(runtime::timing::Figure::WakeLateness)
+                    .value_at_quantile(0.99);
                 self.lateness_p99_us[i] = Some(p99 as f64 / 1e3);
             }
         }

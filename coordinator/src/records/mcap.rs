@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use crate::output::RecordRow;
+use crate::records::summary::TimingReport;
+use crate::records::RecordRow;
 
 pub const MCAP_FILE: &str = "run.mcap";
 
@@ -207,9 +208,9 @@ impl McapSink {
     }
 
     /// The timing report (if any) and the file's summary section.
-    pub fn finish(mut self, end_t_s: f64, timing: Option<&Value>) -> Result<(), McapError> {
+    pub fn finish(mut self, end_t_s: f64, timing: Option<&TimingReport>) -> Result<(), McapError> {
         if let Some(timing) = timing {
-            self.write(self.timing, end_t_s, timing)?;
+            self.write(self.timing, end_t_s, &json!(timing))?;
         }
         self.writer.finish().map(|_| ()).map_err(|e| McapError {
             path: self.path.clone(),

@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::fleet::{FleetObserver, FleetStatus};
-use crate::supervise::FaultEvent;
+use coordinator::fleet::{FleetObserver, FleetStatus};
+use coordinator::records::summary::FaultEvent;
 
 /// Steps of the bar per unit of work (simulated seconds, cases).
 const STEPS_PER_UNIT: f64 = 10.0;
@@ -130,8 +130,10 @@ impl FleetObserver for Progress {
 
     fn fault(&mut self, event: &FaultEvent) {
         self.println(&format!(
-            "agent {}: {:?}: {}",
-            event.agent, event.kind, event.detail
+            "agent {}: {}: {}",
+            event.agent,
+            event.kind.key(),
+            event.detail
         ));
     }
 }

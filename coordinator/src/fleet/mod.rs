@@ -5,6 +5,8 @@
 //! sees, applies the scenario's events, collects every record tick, and at the end stops and
 //! reaps every child and gathers their timing histograms.
 
+pub mod supervise;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -18,19 +20,21 @@ use ipc_types::{
 };
 use runtime::rt;
 use runtime::schedule::LoopSchedule;
-use runtime::timing::{LoopTimings, FIGURES};
+use runtime::timing::LoopTimings;
 use runtime::transport::{
-    self, FleetServices, FleetSizing, Pub, StateSubscribers, Sub, TransportError,
+    self, FleetServices, FleetSizing, Iceoryx2Error, Pub, StateSubscribers, Sub, TransportError,
 };
 use scenario::Scenario;
-use serde_json::{json, Value};
 
-use crate::links::LinkTracker;
-use crate::output::{OutputError, RecordRow, RunWriter, Summary};
-use crate::report::{percentiles, write_hgrm};
-use crate::supervise::{
+use crate::fleet::supervise::{
     FaultEvent, FaultKind, Injection, InjectionKind, InjectionSchedule, RestartPolicy,
 };
+use crate::range::LinkTracker;
+use crate::records::summary::{AgentTiming, LoopFigures, Summary, TimingReport};
+use crate::records::timing_path;
+use crate::records::writer::write_hgrm;
+use crate::records::writer::{OutputError, RunWriter};
+use crate::records::RecordRow;
 
 /// How to run a fleet.
 #[derive(Debug, Clone)]
@@ -156,16 +160,6 @@ pub struct RunResult {
     pub faults: Vec<FaultEvent>,
     /// Agents whose process was down when the run ended.
     pub agents_down_at_end: Vec<usize>,
-}
-
-/// Where agent `agent_id`'s process number `incarnation` leaves a timing file (`ext`
-/// "timing" or "hlog"): `agent-3.timing`, then `agent-3.r1.timing` after a restart.
-pub fn timing_path(dir: &Path, agent_id: usize, incarnation: u32, ext: &str) -> PathBuf {
-    if incarnation == 0 {
-        dir.join(format!("agent-{agent_id}.{ext}"))
-    } else {
-        dir.join(format!("agent-{agent_id}.r{incarnation}.{ext}"))
-    }
 }
 
 /// Where an agent's process stands.
@@ -398,10 +392,7 @@ impl Ports {
     fn serve_info(&self) -> Result<(), TransportError> {
         self.info
             .update_connections()
-            .map_err(|e| TransportError::Send {
-                service: names::info(&self.fleet),
-                message: format!("{e:?}"),
-            })
+            .map_err(|source| Iceoryx2Error::Connect { source }.on(&names::info(&self.fleet)))
     }
 
     /// Say what this fleet is (again, with the start time once it is known).
@@ -412,18 +403,15 @@ impl Ports {
 
     fn publish_links(&self, mask: &LinkMaskMsg) -> Result<(), TransportError> {
         let name = names::links(&self.fleet);
-        let sample = self.links.loan_uninit().map_err(|e| TransportError::Send {
-            service: name.clone(),
-            message: e.to_string(),
-        })?;
+        let sample = self
+            .links
+            .loan_uninit()
+            .map_err(|source| Iceoryx2Error::Loan { source }.on(&name))?;
         sample
             .write_payload(*mask)
             .send()
             .map(|_| ())
-            .map_err(|e| TransportError::Send {
-                service: name,
-                message: e.to_string(),
-            })
+            .map_err(|source| Iceoryx2Error::Send { source }.on(&name))
     }
 }
 
@@ -537,7 +525,10 @@ pub fn run_fleet(
         if rt::termination_requested() {
             children.reap(Duration::ZERO);
             return Ok(RunResult {
-                summary: writer.finish(Some(json!({ "interrupted": true })))?,
+                summary: {
+                    writer.set_interrupted();
+                    writer.finish(None)?
+                },
                 interrupted: true,
                 faults: Vec::new(),
                 agents_down_at_end: Vec::new(),
@@ -609,7 +600,7 @@ pub fn run_fleet(
             return Err(error);
         }
     };
-    let mut timing = timing_report(
+    let (mut timing, hgrm_written) = timing_report(
         scenario,
         options,
         &timing_dir,
@@ -620,10 +611,11 @@ pub fn run_fleet(
         &cpu_after,
         &memory,
     );
-    timing["rejected_states_at_coordinator"] = json!(rejected_states);
-    timing["missing_record_rows"] = json!(collector.missing_rows);
-    timing["agents_down_at_end"] = json!(agents_down_at_end);
+    timing.rejected_states_at_coordinator = rejected_states;
+    timing.missing_record_rows = collector.missing_rows;
+    timing.agents_down_at_end = agents_down_at_end.clone();
     let summary = writer.finish(Some(timing))?;
+    hgrm_written?;
     Ok(RunResult {
         summary,
         interrupted,
@@ -1275,20 +1267,6 @@ fn peak_rss_kib(pids: &[(usize, u32)]) -> Vec<(usize, Option<u64>)> {
         .collect()
 }
 
-fn timings_json(timings: &LoopTimings) -> Value {
-    let mut value = json!({
-        "ticks": timings.counters.ticks,
-        "deadline_overruns": timings.counters.deadline_overruns,
-        "overwritten_samples": timings.counters.overwritten_samples,
-        "stale_neighbour_uses": timings.counters.stale_neighbour_uses,
-        "rejected_messages": timings.counters.rejected_messages,
-    });
-    for (figure, histogram) in FIGURES.iter().zip(&timings.histograms) {
-        value[*figure] = percentiles(histogram);
-    }
-    value
-}
-
 #[allow(clippy::too_many_arguments)]
 fn timing_report(
     scenario: &Scenario,
@@ -1300,7 +1278,9 @@ fn timing_report(
     cpu_before: &[(usize, Option<f64>)],
     cpu_after: &[(usize, Option<f64>)],
     memory: &[(usize, Option<u64>)],
-) -> Value {
+) -> (TimingReport, Result<(), OutputError>) {
+    // The `.hgrm` files are written here; a failure is reported once the summary is safe.
+    let mut hgrm_written = Ok(());
     let mut fleet = LoopTimings::new();
     let mut agents = Vec::new();
     let mut missing = Vec::new();
@@ -1332,15 +1312,12 @@ fn timing_report(
             continue;
         }
         fleet.merge(&timings);
-        for (figure, histogram) in FIGURES.iter().zip(&timings.histograms) {
-            let _ = write_hgrm(
-                &timing_dir.join(format!("agent-{agent_id}-{figure}.hgrm")),
-                histogram,
-            );
+        for (figure, histogram) in timings.figures() {
+            let path = timing_dir.join(format!("agent-{agent_id}-{}.hgrm", figure.key()));
+            if let Err(source) = write_hgrm(&path, histogram) {
+                hgrm_written = hgrm_written.and(Err(OutputError::Io { path, source }));
+            }
         }
-        let mut value = timings_json(&timings);
-        value["id"] = json!(agent_id);
-        value["processes"] = json!(last_incarnation + 1);
         // A restarted agent's process is new: its whole CPU time counts.
         let before = if last_incarnation == 0 {
             cpu_before
@@ -1352,25 +1329,36 @@ fn timing_report(
         };
         let after = cpu_after.iter().find(|a| a.0 == agent_id).and_then(|a| a.1);
         let cpu = before.zip(after).map(|(b, a)| a - b);
-        value["cpu_s"] = json!(cpu);
-        value["cpu_percent"] = json!(cpu.map(|c| 100.0 * c / wall_s.max(1e-9)));
-        value["peak_rss_kib"] = json!(memory.iter().find(|m| m.0 == agent_id).and_then(|m| m.1));
-        agents.push(value);
+        agents.push(AgentTiming {
+            id: agent_id,
+            figures: LoopFigures::of(&timings),
+            processes: last_incarnation + 1,
+            cpu_s: cpu,
+            cpu_percent: cpu.map(|c| 100.0 * c / wall_s.max(1e-9)),
+            peak_rss_kib: memory.iter().find(|m| m.0 == agent_id).and_then(|m| m.1),
+        });
     }
-    for (figure, histogram) in FIGURES.iter().zip(&fleet.histograms) {
-        let _ = write_hgrm(&timing_dir.join(format!("fleet-{figure}.hgrm")), histogram);
+    for (figure, histogram) in fleet.figures() {
+        let path = timing_dir.join(format!("fleet-{}.hgrm", figure.key()));
+        if let Err(source) = write_hgrm(&path, histogram) {
+            hgrm_written = hgrm_written.and(Err(OutputError::Io { path, source }));
+        }
     }
-    json!({
-        "mode": match options.mode { RunMode::Lockstep => "lockstep", RunMode::Realtime => "realtime" },
-        "time_scale": options.time_scale,
-        "fleet_name": options.fleet,
-        "interrupted": interrupted,
-        "wall_s": wall_s,
-        "cores": options.cores,
-        "realtime_priority": options.realtime_priority,
-        "stagger_phases": options.stagger_phases,
-        "agents_without_timing": missing,
-        "fleet": timings_json(&fleet),
-        "agents": agents,
-    })
+    let report = TimingReport {
+        mode: options.mode.into(),
+        time_scale: options.time_scale,
+        fleet_name: options.fleet.clone(),
+        interrupted,
+        wall_s,
+        cores: options.cores.clone(),
+        realtime_priority: options.realtime_priority,
+        stagger_phases: options.stagger_phases,
+        agents_without_timing: missing,
+        fleet: LoopFigures::of(&fleet),
+        agents,
+        rejected_states_at_coordinator: 0,
+        missing_record_rows: 0,
+        agents_down_at_end: Vec::new(),
+    };
+    (report, hgrm_written)
 }

@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use scenario::Scenario;
 
-use crate::output::{LINKS_FILE, TRAJECTORY_FILE};
+use crate::records::{LINKS_FILE, TRAJECTORY_FILE};
 
 /// Why the plots of a run could not be drawn.
 #[derive(Debug, thiserror::Error)]
@@ -26,8 +26,20 @@ pub enum PlotError {
     },
     #[error("no TrueType font found (looked for {0}); install fonts-dejavu-core")]
     NoFont(String),
-    #[error("drawing {}: {message}", path.display())]
-    Draw { path: PathBuf, message: String },
+    #[error("drawing {}: {source}", path.display())]
+    Draw { path: PathBuf, source: DrawError },
+}
+
+/// What the drawing backend refused. plotters' error type is generic over its backend; this is
+/// its message, so that one type serves every chart.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct DrawError(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(error: DrawingAreaErrorKind<E>) -> Self {
+        DrawError(error.to_string())
+    }
 }
 
 const FONT_CANDIDATES: [&str; 3] = [
@@ -147,10 +159,10 @@ fn read_links(path: &Path) -> Result<Vec<(f64, usize, usize, bool)>, PlotError> 
     Ok(events)
 }
 
-fn draw_error(path: &Path) -> impl Fn(String) -> PlotError + '_ {
-    move |message| PlotError::Draw {
+fn draw_error(path: &Path) -> impl Fn(DrawError) -> PlotError + '_ {
+    move |source| PlotError::Draw {
         path: path.to_path_buf(),
-        message,
+        source,
     }
 }
 
@@ -203,20 +215,18 @@ fn time_chart<'a, 'b>(
     t_end: f64,
     (lo, hi): (f64, f64),
     y_desc: &str,
-) -> Result<TimeChart<'a, 'b>, String> {
+) -> Result<TimeChart<'a, 'b>, DrawError> {
     let mut chart = ChartBuilder::on(root)
         .caption(caption, ("sans-serif", caption_size))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_end, lo..hi)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(0.0..t_end, lo..hi)?;
     chart
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_desc)
-        .draw()
-        .map_err(|e| e.to_string())?;
+        .draw()?;
     Ok(chart)
 }
 
@@ -227,9 +237,9 @@ fn draw_channel(
     channel: usize,
     title: &str,
     unit: &str,
-) -> Result<(), String> {
+) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let samples = series.agents.iter().flatten();
     let t_end = samples
         .clone()
@@ -258,25 +268,23 @@ fn draw_channel(
             .draw_series(LineSeries::new(
                 points.iter().map(|(t, v)| (*t, v[channel])),
                 color.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?
+            ))?
             .label(format!("agent {}", agent + 1))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
     }
     chart
-        .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))
-        .map_err(|e| e.to_string())?
+        .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))?
         .label("reference r(t)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+        .draw()?;
+    root.present()?;
+    Ok(())
 }
 
 /// Altitude of every agent at nine evenly spaced times (the paper's t = 0, 20, ..., 160 s),
@@ -286,9 +294,9 @@ fn draw_snapshots(
     scenario: &Scenario,
     series: &Series,
     links: &[(f64, usize, usize, bool)],
-) -> Result<(), String> {
+) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let n = series.agents.len();
     let snapshot_count = 9;
     let times: Vec<f64> = (0..snapshot_count)
@@ -310,28 +318,23 @@ fn draw_snapshots(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.5..(n as f64 + 0.5), lo..hi)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(0.5..(n as f64 + 0.5), lo..hi)?;
     chart
         .configure_mesh()
         .x_desc("agent")
         .y_desc("z (m)")
         .x_labels(n.min(20))
-        .draw()
-        .map_err(|e| e.to_string())?;
+        .draw()?;
     for (k, &t) in times.iter().enumerate() {
         let color = Palette99::pick(k).to_rgba();
         let points: Vec<(f64, f64)> = (0..n)
             .filter_map(|a| altitude_at(a, t).map(|z| ((a + 1) as f64, z)))
             .collect();
         chart
-            .draw_series(LineSeries::new(points.clone(), color.stroke_width(1)))
-            .map_err(|e| e.to_string())?
+            .draw_series(LineSeries::new(points.clone(), color.stroke_width(1)))?
             .label(format!("t = {t:.0} s"))
             .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
-        chart
-            .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
-            .map_err(|e| e.to_string())?;
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
         // A link is down at t if its last event at or before t was a loss.
         let mut down: Vec<(usize, usize)> = Vec::new();
         for &(event_t, a, b, lost) in links.iter().filter(|e| e.0 <= t) {
@@ -343,12 +346,10 @@ fn draw_snapshots(
         }
         for (a, b) in down {
             if let (Some(za), Some(zb)) = (altitude_at(a - 1, t), altitude_at(b - 1, t)) {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(a as f64, za), (b as f64, zb)],
-                        RED.stroke_width(4),
-                    )))
-                    .map_err(|e| e.to_string())?;
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(a as f64, za), (b as f64, zb)],
+                    RED.stroke_width(4),
+                )))?;
             }
         }
     }
@@ -356,9 +357,9 @@ fn draw_snapshots(
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+        .draw()?;
+    root.present()?;
+    Ok(())
 }
 
 /// Latency percentile distributions side by side: x in "nines" (1 = p90, 2 = p99, 3 = p99.9),
@@ -369,9 +370,9 @@ pub fn draw_percentile_plot(
     series: &[(String, &hdrhistogram::Histogram<u64>)],
 ) -> Result<(), PlotError> {
     register_font()?;
-    let draw = || -> Result<(), String> {
+    let draw = || -> Result<(), DrawError> {
         let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
         let curves: Vec<Vec<(f64, f64)>> = series
             .iter()
             .map(|(_, h)| {
@@ -402,19 +403,16 @@ pub fn draw_percentile_plot(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..6.0, (lo..hi).log_scale())
-            .map_err(|e| e.to_string())?;
+            .build_cartesian_2d(0.0..6.0, (lo..hi).log_scale())?;
         chart
             .configure_mesh()
             .x_desc("percentile (nines: 1 = p90, 2 = p99, 3 = p99.9, 4 = p99.99)")
             .y_desc("microseconds")
-            .draw()
-            .map_err(|e| e.to_string())?;
+            .draw()?;
         for (i, ((name, _), curve)) in series.iter().zip(curves).enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
-                .draw_series(LineSeries::new(curve, color.stroke_width(2)))
-                .map_err(|e| e.to_string())?
+                .draw_series(LineSeries::new(curve, color.stroke_width(2)))?
                 .label(name.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
@@ -425,9 +423,9 @@ pub fn draw_percentile_plot(
             .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .draw()
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())
+            .draw()?;
+        root.present()?;
+        Ok(())
     };
     draw().map_err(draw_error(path))
 }
@@ -441,9 +439,9 @@ pub fn draw_xy_plot(
     series: &[(String, Vec<(f64, f64)>)],
 ) -> Result<(), PlotError> {
     register_font()?;
-    let draw = || -> Result<(), String> {
+    let draw = || -> Result<(), DrawError> {
         let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
         let points = series.iter().flat_map(|(_, p)| p.iter());
         let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max) * 1.05;
         let y_max = points.clone().map(|p| p.1).fold(0.1, f64::max) * 1.5;
@@ -457,38 +455,33 @@ pub fn draw_xy_plot(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..x_max, (y_min..y_max).log_scale())
-            .map_err(|e| e.to_string())?;
+            .build_cartesian_2d(0.0..x_max, (y_min..y_max).log_scale())?;
         chart
             .configure_mesh()
             .x_desc(x_desc)
             .y_desc(y_desc)
-            .draw()
-            .map_err(|e| e.to_string())?;
+            .draw()?;
         for (i, (name, points)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
                 .draw_series(LineSeries::new(
                     points.iter().copied(),
                     color.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?
+                ))?
                 .label(name.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                 });
-            chart
-                .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
-                .map_err(|e| e.to_string())?;
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
         }
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .draw()
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())
+            .draw()?;
+        root.present()?;
+        Ok(())
     };
     draw().map_err(draw_error(path))
 }
@@ -511,9 +504,9 @@ fn draw_compare(
     path: &Path,
     runs: &[(&Path, &str, &Scenario); 2],
     series: &[Series],
-) -> Result<(), String> {
+) -> Result<(), DrawError> {
     let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE)?;
     let samples = series.iter().flat_map(|s| s.agents.iter().flatten());
     let t_end = samples
         .clone()
@@ -551,12 +544,10 @@ fn draw_compare(
             } else {
                 RGBColor(255 - shade / 3, shade / 3, 0)
             };
-            let series = chart
-                .draw_series(LineSeries::new(
-                    points.iter().map(|(t, v)| (*t, v[0])),
-                    color.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?;
+            let series = chart.draw_series(LineSeries::new(
+                points.iter().map(|(t, v)| (*t, v[0])),
+                color.stroke_width(2),
+            ))?;
             if agent == 0 {
                 series
                     .label(format!("{label}: agents 1-{}", s.agents.len()))
@@ -573,8 +564,7 @@ fn draw_compare(
             RGBColor(120, 120, 120)
         };
         chart
-            .draw_series(LineSeries::new(reference, color.stroke_width(1)))
-            .map_err(|e| e.to_string())?
+            .draw_series(LineSeries::new(reference, color.stroke_width(1)))?
             .label(format!("reference of {}", runs[run].1))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
     }
@@ -582,7 +572,7 @@ fn draw_compare(
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+        .draw()?;
+    root.present()?;
+    Ok(())
 }

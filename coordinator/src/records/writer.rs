@@ -7,13 +7,12 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use control::plant::idx;
-use control::vehicle::{AgentState, TickTotals};
 use scenario::Scenario;
-use serde::Serialize;
 
-use crate::links::LinkEvent;
-use crate::mcap_out::{McapError, McapSink};
-use crate::supervise::FaultEvent;
+use crate::range::LinkEvent;
+use crate::records::mcap::{McapError, McapSink};
+use crate::records::summary::{AgentSummary, FaultEvent, Summary, TimingReport};
+use crate::records::{RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
 
 /// Why a run's files could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -32,75 +31,9 @@ pub enum OutputError {
     Mcap(#[from] McapError),
 }
 
-pub const TRAJECTORY_FILE: &str = "trajectory.csv";
-pub const LINKS_FILE: &str = "links.csv";
-pub const SUMMARY_FILE: &str = "summary.json";
-/// The scenario a run flew, copied into its directory (for `plot`, `report`, `compare`).
-pub const SCENARIO_FILE: &str = "scenario.toml";
-
 /// Header of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "t_s,agent,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,phi_rad,theta_rad,psi_rad,\
 phi_rate_rad_s,theta_rate_rad_s,psi_rate_rad_s,xi_z,xi_phi,xi_theta,xi_psi,control_effort,thrust_saturations";
-
-/// One agent's state at one record tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RecordRow {
-    pub tick: u64,
-    /// Agent index (0-based; written 1-based).
-    pub agent: usize,
-    pub state: AgentState,
-    pub totals: TickTotals,
-}
-
-/// Per-agent figures of `summary.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct AgentSummary {
-    pub id: usize,
-    /// |z_i - r_z| at the last record.
-    pub final_tracking_error_m: f64,
-    /// RMS of z_i - r_z over the record ticks.
-    pub rms_tracking_error_m: f64,
-    /// |angle - reference| of roll, pitch and yaw at the last record.
-    pub final_attitude_error_rad: [f64; 3],
-    /// Integral of the squared virtual inputs.
-    pub control_effort: f64,
-    pub thrust_saturations: u64,
-    /// Closest approach to any other agent over the record ticks.
-    pub min_distance_to_others_m: Option<f64>,
-    pub final_position_m: [f64; 3],
-}
-
-/// `summary.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct Summary {
-    pub scenario: String,
-    pub source: String,
-    pub controller: String,
-    pub agent_count: usize,
-    pub duration_s: f64,
-    pub loop_rate_hz: f64,
-    pub record_rate_hz: f64,
-    pub comm_range_m: Option<f64>,
-    pub record_ticks: u64,
-    pub first_link_loss_s: Option<f64>,
-    /// Pairs [a, b], a < b, numbered from 1, that were lost at least once.
-    pub links_lost: Vec<[usize; 2]>,
-    pub link_events: usize,
-    /// Over the record ticks, the closest two agents came (3D).
-    pub min_pairwise_distance_m: Option<f64>,
-    /// Spread of the altitudes (max - min) at the last record, and its largest value.
-    pub final_consensus_disagreement_m: f64,
-    pub max_consensus_disagreement_m: f64,
-    pub agents: Vec<AgentSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub timing: Option<serde_json::Value>,
-    /// Agent failures, restarts and injected faults (fleet runs).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub faults: Vec<FaultEvent>,
-    /// Ctrl-C ended the run early; the records up to then are complete.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub interrupted: bool,
-}
 
 /// Streams a run's records to its directory and keeps the running figures of its summary.
 pub struct RunWriter {
@@ -252,7 +185,7 @@ impl RunWriter {
     }
 
     /// Flush the records and write `summary.json`, with `timing` if the run measured any.
-    pub fn finish(mut self, timing: Option<serde_json::Value>) -> Result<Summary, OutputError> {
+    pub fn finish(mut self, timing: Option<TimingReport>) -> Result<Summary, OutputError> {
         self.flush()?;
         let summary = self.summary(timing);
         if let Some(mcap) = self.mcap.take() {
@@ -271,7 +204,7 @@ impl RunWriter {
         Ok(summary)
     }
 
-    fn summary(&self, timing: Option<serde_json::Value>) -> Summary {
+    fn summary(&self, timing: Option<TimingReport>) -> Summary {
         let scenario = &self.scenario;
         let final_t_s = self
             .last_rows
@@ -346,4 +279,35 @@ fn altitude_spread(rows: &[RecordRow]) -> f64 {
     } else {
         max - min
     }
+}
+
+/// Write one histogram's percentile distribution in HdrHistogram's `.hgrm` text format.
+pub fn write_hgrm(path: &Path, histogram: &hdrhistogram::Histogram<u64>) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
+    for v in histogram.iter_quantiles(1) {
+        let q = v.quantile_iterated_to();
+        let inverse = if q < 1.0 {
+            format!("{:.2}", 1.0 / (1.0 - q))
+        } else {
+            "inf".to_string()
+        };
+        let _ = writeln!(
+            text,
+            "{:12} {:14.12} {:10} {:>14}",
+            v.value_iterated_to(),
+            q,
+            v.count_since_last_iteration(),
+            inverse
+        );
+    }
+    let _ = writeln!(
+        text,
+        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n#[Max     = {:12}, Total count    = {:12}]",
+        histogram.mean(),
+        histogram.stdev(),
+        histogram.max(),
+        histogram.len()
+    );
+    std::fs::write(path, text)
 }

@@ -12,35 +12,13 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
-use runtime::timing::IntervalLogFollower;
+use runtime::timing::{Figure, IntervalLogFollower};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
-use serde::Serialize;
-use serde_json::{json, Value};
 
-use crate::fleet::{run_fleet, timing_path, FleetObserver, FleetStatus, RunError, RunOptions};
-use crate::supervise::{FaultEvent, FaultKind};
-
-/// What a soak must stay within.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Thresholds {
-    /// Worst interval's wake-up lateness p99, over every agent.
-    pub max_lateness_p99_us: f64,
-    /// Deadline overruns per tick over the whole soak.
-    pub max_overrun_rate: f64,
-    /// Growth of any agent process's resident memory from its first interval to its last.
-    pub max_rss_growth_kib: f64,
-}
-
-impl Default for Thresholds {
-    fn default() -> Self {
-        Self {
-            // One period at 1 kHz.
-            max_lateness_p99_us: 1000.0,
-            max_overrun_rate: 0.01,
-            max_rss_growth_kib: 1024.0,
-        }
-    }
-}
+use crate::fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
+use crate::records::soak_report::{IntervalLine, SoakReport, Thresholds};
+use crate::records::summary::{FaultEvent, FaultKind};
+use crate::records::timing_path;
 
 /// How to soak.
 #[derive(Debug, Clone)]
@@ -67,6 +45,11 @@ pub enum SoakError {
     Io {
         path: PathBuf,
         source: std::io::Error,
+    },
+    #[error("{}: cannot encode the report: {source}", path.display())]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
     },
     #[error("{}: cannot rewrite the scenario with the soak's duration: {message}", path.display())]
     Derive { path: PathBuf, message: String },
@@ -132,34 +115,6 @@ pub fn derive_scenario(
     Ok(Scenario::load(&path)?)
 }
 
-/// One soak interval, over the whole fleet.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct IntervalLine {
-    /// Wall seconds from the start of the soak to the end of the interval.
-    pub t_s: f64,
-    /// The worst agent's wake-up lateness p99 in this interval, and the largest.
-    pub lateness_p99_us: f64,
-    pub lateness_max_us: f64,
-    pub ticks: u64,
-    pub deadline_overruns: u64,
-    /// The worst agent's one-hop latency p99.
-    pub one_hop_p99_us: f64,
-    /// Neighbour samples replaced before they were read (sequence gaps).
-    pub samples_lost: u64,
-    /// Neighbour messages refused as invalid.
-    pub rejected_messages: u64,
-    /// Agents whose interval log had a new interval.
-    pub agents_reporting: usize,
-    /// Resident memory (KiB) and open file descriptors, per process ("coordinator",
-    /// "agent-3", "agent-3.r1").
-    pub rss_kib: BTreeMap<String, u64>,
-    pub open_fds: BTreeMap<String, u64>,
-    /// Files in /dev/shm that belong to iceoryx2.
-    pub shm_files: usize,
-    pub faults_so_far: usize,
-}
-
-/// VmRSS (KiB) and the number of open file descriptors of `pid`.
 fn process_figures(pid: u32) -> Option<(u64, u64)> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     let rss = status
@@ -317,7 +272,8 @@ impl Monitor {
                 continue;
             }
             line.agents_reporting += 1;
-            let [lateness, one_hop, ..] = &part.timings.histograms;
+            let lateness = part.timings.histogram(Figure::WakeLateness);
+            let one_hop = part.timings.histogram(Figure::OneHopLatency);
             lateness_p99_ns = lateness_p99_ns.max(lateness.value_at_quantile(0.99));
             lateness_max_ns = lateness_max_ns.max(lateness.max());
             one_hop_p99_ns = one_hop_p99_ns.max(one_hop.value_at_quantile(0.99));
@@ -515,41 +471,6 @@ pub fn spin(cores: &[usize], seconds: f64) {
     }
 }
 
-/// A finished soak: its verdict and figures (`soak-report.json`).
-#[derive(Debug, Clone, Serialize)]
-pub struct SoakReport {
-    pub scenario: String,
-    pub fleet: String,
-    pub duration_s: f64,
-    pub wall_s: f64,
-    pub pass: bool,
-    /// Each threshold or condition that failed, in words.
-    pub failures: Vec<String>,
-    pub interrupted: bool,
-    pub thresholds: Thresholds,
-    pub load: Option<String>,
-    pub ticks: u64,
-    pub deadline_overruns: u64,
-    pub overrun_rate: f64,
-    pub worst_interval_lateness_p99_us: f64,
-    pub max_lateness_us: f64,
-    pub worst_interval_one_hop_p99_us: f64,
-    pub samples_lost: u64,
-    pub rejected_messages: u64,
-    /// The largest growth of an agent process's resident memory (what the threshold judges).
-    pub rss_growth_kib: f64,
-    pub rss_growth_process: Option<String>,
-    /// The coordinator's, for information.
-    pub coordinator_rss_growth_kib: f64,
-    pub shm_files_before: usize,
-    pub shm_files_after: usize,
-    pub agents_down_at_end: Vec<usize>,
-    pub faults: Vec<FaultEvent>,
-    pub intervals: Vec<IntervalLine>,
-    /// The fleet run's own summary (timing, links, tracking).
-    pub summary: Value,
-}
-
 /// Fly the soak and judge it. `progress` hears the fleet's status about once a second.
 pub fn run_soak(
     scenario: &Scenario,
@@ -608,20 +529,24 @@ pub fn run_soak(
         });
     };
 
-    let summary = serde_json::to_value(&result.summary).unwrap_or(Value::Null);
-    let fleet = &summary["timing"]["fleet"];
-    let ticks = fleet["ticks"].as_u64().unwrap_or(0);
-    let deadline_overruns = fleet["deadline_overruns"].as_u64().unwrap_or(0);
+    let summary = result.summary.clone();
+    let fleet = summary
+        .timing
+        .as_ref()
+        .map(|timing| timing.fleet)
+        .unwrap_or_default();
+    let ticks = fleet.ticks;
+    let deadline_overruns = fleet.deadline_overruns;
     let overrun_rate = deadline_overruns as f64 / ticks.max(1) as f64;
     let worst = |f: fn(&IntervalLine) -> f64| monitor.lines.iter().map(f).fold(0.0, f64::max);
     // A soak shorter than one interval has no interval line: judge the whole run instead.
-    let whole_run_p99_us = fleet["wake_lateness_ns"]["p99"].as_f64().unwrap_or(0.0) / 1e3;
+    let whole_run_p99_us = fleet.wake_lateness_ns.p99.unwrap_or(0) as f64 / 1e3;
     let worst_interval_lateness_p99_us = if monitor.lines.iter().any(|l| l.ticks > 0) {
         worst(|l| l.lateness_p99_us)
     } else {
         whole_run_p99_us
     };
-    let max_lateness_us = fleet["wake_lateness_ns"]["max"].as_f64().unwrap_or(0.0) / 1e3;
+    let max_lateness_us = fleet.wake_lateness_ns.max.unwrap_or(0) as f64 / 1e3;
     // The threshold is for the flying processes: the coordinator keeps every interval line
     // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
     let growth = monitor.rss_growth_kib();
@@ -690,7 +615,7 @@ pub fn run_soak(
         max_lateness_us,
         worst_interval_one_hop_p99_us: worst(|l| l.one_hop_p99_us),
         samples_lost: monitor.lines.iter().map(|l| l.samples_lost).sum(),
-        rejected_messages: fleet["rejected_messages"].as_u64().unwrap_or(0),
+        rejected_messages: fleet.rejected_messages,
         rss_growth_kib,
         rss_growth_process,
         coordinator_rss_growth_kib,
@@ -702,8 +627,10 @@ pub fn run_soak(
         summary,
     };
     let path = out_dir.join("soak-report.json");
-    let text = serde_json::to_string_pretty(&report)
-        .unwrap_or_else(|e| json!({"error": e.to_string()}).to_string());
+    let text = serde_json::to_string_pretty(&report).map_err(|source| SoakError::Json {
+        path: path.clone(),
+        source,
+    })?;
     std::fs::write(&path, text + "\n").map_err(|source| SoakError::Io { path, source })?;
     Ok(report)
 }
@@ -718,16 +645,16 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("agent-1.hlog");
         let mut timings = runtime::timing::LoopTimings::new();
-        timings.record(0, 40_000);
-        timings.record(0, 2_000_000);
+        timings.record(Figure::WakeLateness, 40_000);
+        timings.record(Figure::WakeLateness, 2_000_000);
         let mut file = File::create(&path).expect("create");
         let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
         let mut log = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
             .begin_log_with(&mut file, &mut serializer)
             .expect("log");
-        let tag = hdrhistogram::serialization::interval_log::Tag::new(runtime::timing::FIGURES[0]);
+        let tag = hdrhistogram::serialization::interval_log::Tag::new(Figure::WakeLateness.key());
         log.write_histogram(
-            &timings.histograms[0],
+            timings.histogram(Figure::WakeLateness),
             Duration::ZERO,
             Duration::from_secs(1),
             tag,
@@ -741,7 +668,7 @@ mod tests {
         assert_eq!(part.intervals, 1);
         assert_eq!(part.timings.counters.deadline_overruns, 1);
         assert_eq!(part.timings.counters.rejected_messages, 4);
-        assert!(part.timings.histograms[0].max() >= 1_990_000);
+        assert!(part.timings.histogram(Figure::WakeLateness).max() >= 1_990_000);
         // Nothing new: nothing read twice.
         assert_eq!(follower.read_new().intervals, 0);
     }

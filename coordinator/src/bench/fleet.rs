@@ -9,9 +9,11 @@ use std::time::Duration;
 
 use hdrhistogram::Histogram;
 use scenario::Scenario;
-use serde_json::{json, Value};
+use serde::Serialize;
 
 use crate::fleet::{run_fleet, RunError, RunOptions};
+use crate::records::summary::{Percentiles, TimingReport};
+use crate::records::writer::write_hgrm;
 
 /// One fleet configuration to measure.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -142,12 +144,68 @@ fn record_rate(rate_hz: f64) -> f64 {
     }
 }
 
+/// One case's figures in `fleet.json`: the run's timing report, what the processes used, and
+/// cyclictest's lateness measured with the same settings.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    pub case: CaseInfo,
+    #[serde(flatten)]
+    pub timing: TimingReport,
+    pub coordinator_cpu_percent: f64,
+    pub agents_cpu_percent_total: f64,
+    pub agents_peak_rss_kib_max: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cyclictest: Option<Cyclictest>,
+}
+
+/// Which case, and where its records are.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseInfo {
+    pub agents: usize,
+    pub rate_hz: f64,
+    pub dir: PathBuf,
+}
+
+/// cyclictest's wake-up lateness beside a case, or why it could not be had.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum Cyclictest {
+    Measured {
+        #[serde(flatten)]
+        lateness_ns: Percentiles,
+        unit: &'static str,
+        command: String,
+    },
+    Failed {
+        error: String,
+    },
+}
+
+/// `fleet.json`: the bench's settings, the machine, and every case.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetBenchReport<'a> {
+    pub bench: &'static str,
+    pub unit: &'static str,
+    pub settings: BenchSettings<'a>,
+    pub machine: serde_json::Value,
+    pub cases: &'a [CaseResult],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchSettings<'a> {
+    pub topology: &'a str,
+    pub duration_s: f64,
+    pub cores: &'a [usize],
+    pub realtime_priority: Option<i32>,
+    pub stagger_phases: bool,
+}
+
 /// Run one case and return its figures (the run's `timing`, plus cyclictest's if run).
 pub fn run_case(
     case: FleetCase,
     bench: &FleetBench,
     index: usize,
-) -> Result<Value, FleetBenchError> {
+) -> Result<CaseResult, FleetBenchError> {
     let case_dir = bench
         .out_dir
         .join(format!("{}-agents-{}-hz", case.agents, case.rate_hz));
@@ -183,29 +241,31 @@ pub fn run_case(
         }
     })?;
     let coordinator_cpu_s = own_cpu_s() - coordinator_cpu_before;
-    let mut timing = result.summary.timing.unwrap_or(Value::Null);
-    let wall_s = timing["wall_s"]
-        .as_f64()
-        .unwrap_or(bench.duration_s)
-        .max(1e-9);
-    timing["coordinator_cpu_percent"] = json!(100.0 * coordinator_cpu_s / wall_s);
-    let agents = timing["agents"].as_array().cloned().unwrap_or_default();
-    timing["agents_cpu_percent_total"] = json!(agents
-        .iter()
-        .filter_map(|a| a["cpu_percent"].as_f64())
-        .sum::<f64>());
-    timing["agents_peak_rss_kib_max"] = json!(agents
-        .iter()
-        .filter_map(|a| a["peak_rss_kib"].as_u64())
-        .max());
-    timing["case"] = json!({ "agents": case.agents, "rate_hz": case.rate_hz, "dir": case_dir.display().to_string() });
-    if bench.cyclictest {
-        timing["cyclictest"] = match run_cyclictest(case, bench) {
-            Ok(v) => v,
-            Err(e) => json!({ "error": e }),
-        };
-    }
-    Ok(timing)
+    let Some(timing) = result.summary.timing else {
+        return Err(FleetBenchError::Io {
+            path: case_dir,
+            source: std::io::Error::other("the run ended before the fleet started"),
+        });
+    };
+    let wall_s = timing.wall_s.max(1e-9);
+    let cyclictest = bench.cyclictest.then(|| match run_cyclictest(case, bench) {
+        Ok(measured) => measured,
+        Err(error) => Cyclictest::Failed {
+            error: error.to_string(),
+        },
+    });
+    Ok(CaseResult {
+        case: CaseInfo {
+            agents: case.agents,
+            rate_hz: case.rate_hz,
+            dir: case_dir,
+        },
+        coordinator_cpu_percent: 100.0 * coordinator_cpu_s / wall_s,
+        agents_cpu_percent_total: timing.agents.iter().filter_map(|a| a.cpu_percent).sum(),
+        agents_peak_rss_kib_max: timing.agents.iter().filter_map(|a| a.peak_rss_kib).max(),
+        cyclictest,
+        timing,
+    })
 }
 
 fn own_cpu_s() -> f64 {
@@ -216,6 +276,25 @@ fn own_cpu_s() -> f64 {
     seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
 
+/// Why cyclictest gave no figure beside a case.
+#[derive(Debug, thiserror::Error)]
+pub enum CyclictestError {
+    #[error("cyclictest: {0}")]
+    Start(#[source] std::io::Error),
+    #[error("cyclictest failed ({status}): {stderr}")]
+    Failed {
+        status: std::process::ExitStatus,
+        stderr: String,
+    },
+    #[error("cyclictest printed no histogram")]
+    NoHistogram,
+    #[error("{}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
 /// Whether `cyclictest` can be run here.
 pub fn cyclictest_available() -> bool {
     Command::new("cyclictest").arg("--help").output().is_ok()
@@ -223,7 +302,7 @@ pub fn cyclictest_available() -> bool {
 
 /// cyclictest with the agents' interval, thread count, cores, priority and idle-latency
 /// setting, for as long as the fleet ran; its histogram turned into percentiles.
-fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Value, String> {
+fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Cyclictest, CyclictestError> {
     let interval_us = (1e6 / case.rate_hz).round().max(1.0) as u64;
     let mut command = Command::new("cyclictest");
     command
@@ -248,34 +327,32 @@ fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Value, String> 
             command.arg("--policy=other").arg("--laptop");
         }
     }
-    let output = command.output().map_err(|e| format!("cyclictest: {e}"))?;
+    let output = command.output().map_err(CyclictestError::Start)?;
     if !output.status.success() {
-        return Err(format!(
-            "cyclictest failed ({}): {}",
-            output.status,
-            String::from_utf8_lossy(&output.stderr).trim()
-        ));
+        return Err(CyclictestError::Failed {
+            status: output.status,
+            stderr: String::from_utf8_lossy(&output.stderr).trim().to_string(),
+        });
     }
     let histogram = parse_cyclictest_histogram(&String::from_utf8_lossy(&output.stdout))?;
-    let _ = crate::report::write_hgrm(
-        &bench
-            .out_dir
-            .join(format!("{}-agents-{}-hz", case.agents, case.rate_hz))
-            .join("cyclictest-lateness.hgrm"),
-        &histogram,
-    );
-    let mut value = crate::report::percentiles(&histogram);
-    value["unit"] = json!("ns");
-    value["command"] = json!(format!("{command:?}"));
-    Ok(value)
+    let path = bench
+        .out_dir
+        .join(format!("{}-agents-{}-hz", case.agents, case.rate_hz))
+        .join("cyclictest-lateness.hgrm");
+    write_hgrm(&path, &histogram).map_err(|source| CyclictestError::Write { path, source })?;
+    Ok(Cyclictest::Measured {
+        lateness_ns: Percentiles::of(&histogram),
+        unit: "ns",
+        command: format!("{command:?}"),
+    })
 }
 
 /// cyclictest's `--histogram` output: `latency_us count_thread0 count_thread1 ...` per line,
 /// then `# Max Latencies:` and `# Histogram Overflows:` per thread. Returned in nanoseconds
 /// (microsecond resolution); overflows are counted at their thread's maximum.
-fn parse_cyclictest_histogram(text: &str) -> Result<Histogram<u64>, String> {
-    let mut histogram =
-        Histogram::new_with_bounds(1, 60_000_000_000, 3).map_err(|e| e.to_string())?;
+fn parse_cyclictest_histogram(text: &str) -> Result<Histogram<u64>, CyclictestError> {
+    let mut histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)
+        .map_err(|_| CyclictestError::NoHistogram)?;
     let numbers = |prefix: &str| -> Vec<u64> {
         text.lines()
             .find_map(|l| l.strip_prefix(prefix))
@@ -308,18 +385,17 @@ fn parse_cyclictest_histogram(text: &str) -> Result<Histogram<u64>, String> {
         }
     }
     if histogram.is_empty() {
-        return Err("cyclictest printed no histogram".to_string());
+        return Err(CyclictestError::NoHistogram);
     }
     Ok(histogram)
 }
 
-fn ns_to_us(v: &Value) -> String {
-    v.as_f64()
-        .map_or("-".to_string(), |ns| format!("{:.1}", ns / 1000.0))
+fn ns_to_us(ns: Option<u64>) -> String {
+    ns.map_or("-".to_string(), |ns| format!("{:.1}", ns as f64 / 1000.0))
 }
 
 /// One table, a row per case: the fleet-wide figures in microseconds.
-pub fn fleet_table(cases: &[Value]) -> String {
+pub fn fleet_table(cases: &[CaseResult]) -> String {
     let mut out = format!(
         "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7} {:>7} {:>8} | {:>22}\n",
         "agents",
@@ -336,35 +412,33 @@ pub fn fleet_table(cases: &[Value]) -> String {
         "cyclictest p99 (ratio)"
     );
     for case in cases {
-        let fleet = &case["fleet"];
-        let lateness = &fleet["wake_lateness_ns"];
-        let cyclic = match case.get("cyclictest") {
-            Some(c) if c.get("p99").is_some() => {
-                let ratio = lateness["p99"].as_f64().unwrap_or(0.0)
-                    / c["p99"].as_f64().unwrap_or(1.0).max(1.0);
-                format!("{} us ({ratio:.2}x)", ns_to_us(&c["p99"]))
+        let fleet = &case.timing.fleet;
+        let lateness = &fleet.wake_lateness_ns;
+        let cyclic = match &case.cyclictest {
+            Some(Cyclictest::Measured { lateness_ns, .. }) => {
+                let ratio =
+                    lateness.p99.unwrap_or(0) as f64 / lateness_ns.p99.unwrap_or(1).max(1) as f64;
+                format!("{} us ({ratio:.2}x)", ns_to_us(lateness_ns.p99))
             }
-            Some(c) => c["error"]
-                .as_str()
-                .unwrap_or("-")
-                .chars()
-                .take(22)
-                .collect(),
+            Some(Cyclictest::Failed { error }) => error.chars().take(22).collect(),
             None => "not installed".to_string(),
         };
+        let rss = case
+            .agents_peak_rss_kib_max
+            .map_or("-".to_string(), |kib| kib.to_string());
         out.push_str(&format!(
             "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7.1} {:>7.1} {:>8} | {:>22}\n",
-            case["case"]["agents"].to_string(),
-            case["case"]["rate_hz"].to_string(),
-            format!("{}/{}/{}", ns_to_us(&lateness["p50"]), ns_to_us(&lateness["p99"]), ns_to_us(&lateness["max"])),
-            ns_to_us(&fleet["one_hop_latency_ns"]["p99"]),
-            ns_to_us(&fleet["data_age_ns"]["p99"]),
-            ns_to_us(&fleet["compute_ns"]["p99"]),
-            fleet["deadline_overruns"].to_string(),
-            fleet["overwritten_samples"].to_string(),
-            case["agents_cpu_percent_total"].as_f64().unwrap_or(0.0),
-            case["coordinator_cpu_percent"].as_f64().unwrap_or(0.0),
-            case["agents_peak_rss_kib_max"].to_string(),
+            case.case.agents,
+            case.case.rate_hz,
+            format!("{}/{}/{}", ns_to_us(lateness.p50), ns_to_us(lateness.p99), ns_to_us(lateness.max)),
+            ns_to_us(fleet.one_hop_latency_ns.p99),
+            ns_to_us(fleet.data_age_ns.p99),
+            ns_to_us(fleet.compute_ns.p99),
+            fleet.deadline_overruns,
+            fleet.overwritten_samples,
+            case.agents_cpu_percent_total,
+            case.coordinator_cpu_percent,
+            rss,
             cyclic
         ));
     }
@@ -372,28 +446,28 @@ pub fn fleet_table(cases: &[Value]) -> String {
 }
 
 /// The bench as JSON: settings, machine, and every case.
-pub fn fleet_json(bench: &FleetBench, cases: &[Value]) -> Value {
-    json!({
-        "bench": "fleet",
-        "unit": "ns",
-        "settings": {
-            "topology": bench.topology,
-            "duration_s": bench.duration_s,
-            "cores": bench.cores,
-            "realtime_priority": bench.realtime_priority,
-            "stagger_phases": bench.stagger_phases,
+pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> FleetBenchReport<'a> {
+    FleetBenchReport {
+        bench: "fleet",
+        unit: "ns",
+        settings: BenchSettings {
+            topology: &bench.topology,
+            duration_s: bench.duration_s,
+            cores: &bench.cores,
+            realtime_priority: bench.realtime_priority,
+            stagger_phases: bench.stagger_phases,
         },
-        "machine": crate::machine::machine_info(),
-        "cases": cases,
-    })
+        machine: crate::bench::machine::machine_info(),
+        cases,
+    }
 }
 
 /// For a sweep: wake-lateness p99 against fleet size, one line per loop rate.
-pub fn draw_sweep_plot(path: &Path, cases: &[Value]) -> Result<(), crate::plots::PlotError> {
-    let mut rates: Vec<f64> = cases
-        .iter()
-        .filter_map(|c| c["case"]["rate_hz"].as_f64())
-        .collect();
+pub fn draw_sweep_plot(
+    path: &Path,
+    cases: &[CaseResult],
+) -> Result<(), crate::records::plots::PlotError> {
+    let mut rates: Vec<f64> = cases.iter().map(|c| c.case.rate_hz).collect();
     rates.sort_by(f64::total_cmp);
     rates.dedup();
     let series: Vec<(String, Vec<(f64, f64)>)> = rates
@@ -401,18 +475,16 @@ pub fn draw_sweep_plot(path: &Path, cases: &[Value]) -> Result<(), crate::plots:
         .map(|&rate| {
             let points = cases
                 .iter()
-                .filter(|c| c["case"]["rate_hz"].as_f64() == Some(rate))
+                .filter(|c| c.case.rate_hz == rate)
                 .filter_map(|c| {
-                    Some((
-                        c["case"]["agents"].as_f64()?,
-                        c["fleet"]["wake_lateness_ns"]["p99"].as_f64()? / 1000.0,
-                    ))
+                    let p99_ns = c.timing.fleet.wake_lateness_ns.p99?;
+                    Some((c.case.agents as f64, p99_ns as f64 / 1000.0))
                 })
                 .collect();
             (format!("{rate} Hz"), points)
         })
         .collect();
-    crate::plots::draw_xy_plot(
+    crate::records::plots::draw_xy_plot(
         path,
         "Wake-up lateness p99 against fleet size",
         "agents",

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use serde::Serialize;
+pub use crate::records::summary::{FaultEvent, FaultKind};
 
 /// Whether and how often a failed agent process is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,39 +36,6 @@ impl RestartPolicy {
             }),
         }
     }
-}
-
-/// What happened to an agent process.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultKind {
-    /// `--inject` killed it (SIGKILL).
-    InjectedKill,
-    /// `--inject` stopped it (SIGSTOP): it hangs without dying.
-    InjectedHang,
-    /// It published nothing for longer than the hang timeout; the coordinator killed it.
-    Hung,
-    /// Its process ended before the run did.
-    Exited,
-    /// A new process was started for it.
-    Restarted,
-    /// The new process is flying: its state reached the coordinator.
-    Rejoined,
-    /// The restart policy allows no further restart: it stays down.
-    GaveUp,
-}
-
-/// One line of a run's fault record (`faults` in summary.json).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FaultEvent {
-    /// Wall-clock seconds since the fleet started.
-    pub wall_s: f64,
-    /// Simulated time.
-    pub sim_t_s: f64,
-    /// Agent number, from 1.
-    pub agent: usize,
-    pub kind: FaultKind,
-    pub detail: String,
 }
 
 /// A fault the coordinator causes during a run.

@@ -96,6 +96,35 @@ pub enum BenchError {
     Spawn(std::io::Error),
 }
 
+/// Why one endpoint of a transport could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum EndpointError {
+    #[error("the other side never answered")]
+    NeverAnswered,
+    #[error("the other side went silent")]
+    Silent,
+    #[error("{address}: {source}")]
+    Bind {
+        address: String,
+        source: std::io::Error,
+    },
+    #[error("connect {0}: the other side never bound it")]
+    NeverBound(String),
+    #[error("runs within one process")]
+    InProcess,
+    #[error("payload of {0} bytes is not offered")]
+    PayloadSize(usize),
+    /// What the transport itself refused (iceoryx2, the socket, the channel).
+    #[error(transparent)]
+    Backend(Box<dyn std::error::Error + Send + Sync>),
+}
+
+impl EndpointError {
+    fn backend(error: impl std::error::Error + Send + Sync + 'static) -> Self {
+        EndpointError::Backend(Box::new(error))
+    }
+}
+
 fn fail(method: Method, message: impl std::fmt::Display) -> BenchError {
     BenchError::Method {
         method: method.name(),
@@ -148,11 +177,11 @@ const PEER_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// One message exchange endpoint, whatever the transport.
 trait Endpoint {
-    fn send(&mut self, sequence: u64) -> Result<(), String>;
+    fn send(&mut self, sequence: u64) -> Result<(), EndpointError>;
     /// Wait for a message; returns its sequence number.
-    fn receive(&mut self) -> Result<u64, String>;
+    fn receive(&mut self) -> Result<u64, EndpointError>;
     /// A message if one is waiting.
-    fn try_receive(&mut self) -> Result<Option<u64>, String>;
+    fn try_receive(&mut self) -> Result<Option<u64>, EndpointError>;
 }
 
 /// The handshake's sequence number (a blackboard's initial 0 would not count as news).
@@ -160,7 +189,7 @@ const HELLO: u64 = u64::MAX - 1;
 
 /// Until the other side answers: datagrams sent before it was bound are lost, so ping again
 /// every 10 ms.
-fn handshake(endpoint: &mut dyn Endpoint) -> Result<(), String> {
+fn handshake(endpoint: &mut dyn Endpoint) -> Result<(), EndpointError> {
     let deadline = Instant::now() + PEER_TIMEOUT;
     while Instant::now() < deadline {
         endpoint.send(HELLO)?;
@@ -171,7 +200,7 @@ fn handshake(endpoint: &mut dyn Endpoint) -> Result<(), String> {
             }
         }
     }
-    Err("the other side never answered".to_string())
+    Err(EndpointError::NeverAnswered)
 }
 
 struct Iceoryx2Endpoint<const W: usize> {
@@ -187,16 +216,16 @@ struct Iceoryx2Endpoint<const W: usize> {
 }
 
 impl<const W: usize> Iceoryx2Endpoint<W> {
-    fn new(tag: &str, side: Side, blocking: bool) -> Result<Self, String> {
+    fn new(tag: &str, side: Side, blocking: bool) -> Result<Self, EndpointError> {
         let (ping, pong) = ping_pong_names(tag);
         let (out_name, in_name) = match side {
             Side::Measure => (ping, pong),
             Side::Echo => (pong, ping),
         };
         let node =
-            transport::create_node(&format!("{out_name}-node")).map_err(|e| e.to_string())?;
-        let open = |name: &str| -> Result<transport::Service<Payload<W>>, String> {
-            let service_name = ServiceName::new(name).map_err(|e| format!("{e:?}"))?;
+            transport::create_node(&format!("{out_name}-node")).map_err(EndpointError::backend)?;
+        let open = |name: &str| -> Result<transport::Service<Payload<W>>, EndpointError> {
+            let service_name = ServiceName::new(name).map_err(EndpointError::backend)?;
             node.service_builder(&service_name)
                 .publish_subscribe::<Payload<W>>()
                 .max_publishers(1)
@@ -205,30 +234,31 @@ impl<const W: usize> Iceoryx2Endpoint<W> {
                 .history_size(0)
                 .enable_safe_overflow(true)
                 .open_or_create()
-                .map_err(|e| e.to_string())
+                .map_err(EndpointError::backend)
         };
         let out_service = open(&out_name)?;
         let in_service = open(&in_name)?;
-        let publisher = transport::publisher(&out_service, &out_name).map_err(|e| e.to_string())?;
+        let publisher =
+            transport::publisher(&out_service, &out_name).map_err(EndpointError::backend)?;
         let subscriber =
-            transport::subscriber(&in_service, &in_name, 1).map_err(|e| e.to_string())?;
+            transport::subscriber(&in_service, &in_name, 1).map_err(EndpointError::backend)?;
         let event = if blocking {
-            let event = |name: &str| -> Result<_, String> {
+            let event = |name: &str| -> Result<_, EndpointError> {
                 let service_name =
-                    ServiceName::new(&format!("{name}-event")).map_err(|e| format!("{e:?}"))?;
+                    ServiceName::new(&format!("{name}-event")).map_err(EndpointError::backend)?;
                 node.service_builder(&service_name)
                     .event()
                     .open_or_create()
-                    .map_err(|e| e.to_string())
+                    .map_err(EndpointError::backend)
             };
             let notifier = event(&out_name)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| e.to_string())?;
+                .map_err(EndpointError::backend)?;
             let listener = event(&in_name)?
                 .listener_builder()
                 .create()
-                .map_err(|e| e.to_string())?;
+                .map_err(EndpointError::backend)?;
             Some((notifier, listener))
         } else {
             None
@@ -244,44 +274,47 @@ impl<const W: usize> Iceoryx2Endpoint<W> {
 }
 
 impl<const W: usize> Endpoint for Iceoryx2Endpoint<W> {
-    fn send(&mut self, sequence: u64) -> Result<(), String> {
+    fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
         let mut payload = Payload::<W>::default();
         payload.0[0] = sequence;
-        let sample = self.publisher.loan_uninit().map_err(|e| e.to_string())?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(EndpointError::backend)?;
         sample
             .write_payload(payload)
             .send()
-            .map_err(|e| e.to_string())?;
+            .map_err(EndpointError::backend)?;
         if let Some((notifier, _)) = &self.event {
-            notifier.notify().map_err(|e| e.to_string())?;
+            notifier.notify().map_err(EndpointError::backend)?;
         }
         Ok(())
     }
 
-    fn receive(&mut self) -> Result<u64, String> {
+    fn receive(&mut self) -> Result<u64, EndpointError> {
         let mut spins = 0u64;
         loop {
-            if let Some(sample) = self.subscriber.receive().map_err(|e| e.to_string())? {
+            if let Some(sample) = self.subscriber.receive().map_err(EndpointError::backend)? {
                 self.deadline = Instant::now() + PEER_TIMEOUT;
                 return Ok(sample.payload().0[0]);
             }
             if let Some((_, listener)) = &self.event {
                 listener
                     .timed_wait(|_| {}, Duration::from_millis(100))
-                    .map_err(|e| e.to_string())?;
+                    .map_err(EndpointError::backend)?;
             }
             spins += 1;
             if spins.is_multiple_of(1 << 16) && Instant::now() > self.deadline {
-                return Err("the other side went silent".to_string());
+                return Err(EndpointError::Silent);
             }
         }
     }
 
-    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+    fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
         Ok(self
             .subscriber
             .receive()
-            .map_err(|e| e.to_string())?
+            .map_err(EndpointError::backend)?
             .map(|sample| sample.payload().0[0]))
     }
 }
@@ -300,7 +333,7 @@ struct BlackboardEndpoint<const W: usize> {
 }
 
 impl<const W: usize> BlackboardEndpoint<W> {
-    fn new(tag: &str, side: Side) -> Result<Self, String> {
+    fn new(tag: &str, side: Side) -> Result<Self, EndpointError> {
         // A blackboard has one writer: each side writes its own board and reads the other's.
         let (ping, pong) = ping_pong_names(tag);
         let (own_name, other_name) = match side {
@@ -308,14 +341,14 @@ impl<const W: usize> BlackboardEndpoint<W> {
             Side::Echo => (format!("{pong}-blackboard"), format!("{ping}-blackboard")),
         };
         let node =
-            transport::create_node(&format!("{own_name}-node")).map_err(|e| e.to_string())?;
-        let name = |n: &str| ServiceName::new(n).map_err(|e| format!("{e:?}"));
+            transport::create_node(&format!("{own_name}-node")).map_err(EndpointError::backend)?;
+        let name = |n: &str| ServiceName::new(n).map_err(EndpointError::backend);
         let own = node
             .service_builder(&name(&own_name)?)
             .blackboard_creator::<u64>()
             .add::<Payload<W>>(0, Payload::default())
             .create()
-            .map_err(|e| e.to_string())?;
+            .map_err(EndpointError::backend)?;
         let deadline = Instant::now() + PEER_TIMEOUT;
         let other = loop {
             match node
@@ -324,18 +357,24 @@ impl<const W: usize> BlackboardEndpoint<W> {
                 .open()
             {
                 Ok(service) => break service,
-                Err(e) if Instant::now() > deadline => return Err(e.to_string()),
+                Err(e) if Instant::now() > deadline => return Err(EndpointError::backend(e)),
                 Err(_) => std::thread::sleep(Duration::from_millis(5)),
             }
         };
-        let writer = own.writer_builder().create().map_err(|e| e.to_string())?;
-        let reader = other.reader_builder().create().map_err(|e| e.to_string())?;
+        let writer = own
+            .writer_builder()
+            .create()
+            .map_err(EndpointError::backend)?;
+        let reader = other
+            .reader_builder()
+            .create()
+            .map_err(EndpointError::backend)?;
         let writer = writer
             .entry::<Payload<W>>(&0)
-            .map_err(|e| format!("{e:?}"))?;
+            .map_err(EndpointError::backend)?;
         let reader = reader
             .entry::<Payload<W>>(&0)
-            .map_err(|e| format!("{e:?}"))?;
+            .map_err(EndpointError::backend)?;
         Ok(Self {
             _node: node,
             _services: (own, other),
@@ -348,14 +387,14 @@ impl<const W: usize> BlackboardEndpoint<W> {
 }
 
 impl<const W: usize> Endpoint for BlackboardEndpoint<W> {
-    fn send(&mut self, sequence: u64) -> Result<(), String> {
+    fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
         let mut payload = Payload::<W>::default();
         payload.0[0] = sequence;
         self.writer.update_with_copy(payload);
         Ok(())
     }
 
-    fn receive(&mut self) -> Result<u64, String> {
+    fn receive(&mut self) -> Result<u64, EndpointError> {
         let mut spins = 0u64;
         loop {
             let sequence = self.reader.get().0[0];
@@ -366,13 +405,13 @@ impl<const W: usize> Endpoint for BlackboardEndpoint<W> {
             }
             spins += 1;
             if spins.is_multiple_of(1 << 16) && Instant::now() > self.deadline {
-                return Err("the other side went silent".to_string());
+                return Err(EndpointError::Silent);
             }
             std::hint::spin_loop();
         }
     }
 
-    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+    fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
         let sequence = self.reader.get().0[0];
         if sequence != self.last_seen {
             self.last_seen = sequence;
@@ -395,25 +434,27 @@ struct SocketEndpoint {
 }
 
 impl SocketEndpoint {
-    fn unix(tag: &str, side: Side) -> Result<Self, String> {
+    fn unix(tag: &str, side: Side) -> Result<Self, EndpointError> {
         let (measure_path, echo_path) = socket_paths(tag);
         let (own, peer) = match side {
             Side::Measure => (&measure_path, &echo_path),
             Side::Echo => (&echo_path, &measure_path),
         };
         let _ = std::fs::remove_file(own);
-        let socket = UnixDatagram::bind(own).map_err(|e| format!("bind {}: {e}", own.display()))?;
+        let socket = UnixDatagram::bind(own).map_err(|source| EndpointError::Bind {
+            address: own.display().to_string(),
+            source,
+        })?;
         let deadline = Instant::now() + PEER_TIMEOUT;
         while socket.connect(peer).is_err() {
             if Instant::now() > deadline {
-                return Err(format!(
-                    "connect {}: the other side never bound it",
-                    peer.display()
-                ));
+                return Err(EndpointError::NeverBound(peer.display().to_string()));
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        socket.set_nonblocking(true).map_err(|e| e.to_string())?;
+        socket
+            .set_nonblocking(true)
+            .map_err(EndpointError::backend)?;
         Ok(Self {
             socket: Datagram::Unix(socket),
             buffer: Vec::new(),
@@ -422,17 +463,21 @@ impl SocketEndpoint {
     }
 
     /// The measuring side binds `port_base`, the echo side `port_base + 1`, on 127.0.0.1.
-    fn udp(port_base: u16, side: Side) -> Result<Self, String> {
+    fn udp(port_base: u16, side: Side) -> Result<Self, EndpointError> {
         let (own, peer) = match side {
             Side::Measure => (port_base, port_base + 1),
             Side::Echo => (port_base + 1, port_base),
         };
-        let socket = UdpSocket::bind(("127.0.0.1", own))
-            .map_err(|e| format!("bind 127.0.0.1:{own}: {e}"))?;
+        let socket = UdpSocket::bind(("127.0.0.1", own)).map_err(|source| EndpointError::Bind {
+            address: format!("127.0.0.1:{own}"),
+            source,
+        })?;
         socket
             .connect(("127.0.0.1", peer))
-            .map_err(|e| e.to_string())?;
-        socket.set_nonblocking(true).map_err(|e| e.to_string())?;
+            .map_err(EndpointError::backend)?;
+        socket
+            .set_nonblocking(true)
+            .map_err(EndpointError::backend)?;
         Ok(Self {
             socket: Datagram::Udp(socket),
             buffer: Vec::new(),
@@ -447,7 +492,7 @@ impl SocketEndpoint {
 }
 
 impl Endpoint for SocketEndpoint {
-    fn send(&mut self, sequence: u64) -> Result<(), String> {
+    fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
         self.buffer[..8].copy_from_slice(&sequence.to_le_bytes());
         loop {
             let sent = match &self.socket {
@@ -458,12 +503,12 @@ impl Endpoint for SocketEndpoint {
                 Ok(_) => return Ok(()),
                 // The peer is not bound yet (connection refused) or its queue is full.
                 Err(_) if Instant::now() < self.deadline => std::hint::spin_loop(),
-                Err(e) => return Err(e.to_string()),
+                Err(e) => return Err(EndpointError::backend(e)),
             }
         }
     }
 
-    fn receive(&mut self) -> Result<u64, String> {
+    fn receive(&mut self) -> Result<u64, EndpointError> {
         let mut spins = 0u64;
         loop {
             let received = match &self.socket {
@@ -480,16 +525,16 @@ impl Endpoint for SocketEndpoint {
                 Ok(_) => {}
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
-                Err(e) => return Err(e.to_string()),
+                Err(e) => return Err(EndpointError::backend(e)),
             }
             spins += 1;
             if spins.is_multiple_of(1 << 14) && Instant::now() > self.deadline {
-                return Err("the other side went silent".to_string());
+                return Err(EndpointError::Silent);
             }
         }
     }
 
-    fn try_receive(&mut self) -> Result<Option<u64>, String> {
+    fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
         let received = match &self.socket {
             Datagram::Unix(s) => s.recv(&mut self.buffer),
             Datagram::Udp(s) => s.recv(&mut self.buffer),
@@ -509,7 +554,7 @@ impl Endpoint for SocketEndpoint {
             {
                 Ok(None)
             }
-            Err(e) => Err(e.to_string()),
+            Err(e) => Err(EndpointError::backend(e)),
         }
     }
 }
@@ -526,7 +571,7 @@ fn endpoint<const W: usize>(
     method: Method,
     tag: &str,
     side: Side,
-) -> Result<Box<dyn Endpoint>, String> {
+) -> Result<Box<dyn Endpoint>, EndpointError> {
     let bytes = W * 8;
     Ok(match method {
         Method::Iceoryx2Polling => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, false)?),
@@ -534,9 +579,7 @@ fn endpoint<const W: usize>(
         Method::Iceoryx2Blackboard => Box::new(BlackboardEndpoint::<W>::new(tag, side)?),
         Method::UnixSocket => Box::new(SocketEndpoint::unix(tag, side)?.with_payload(bytes)),
         Method::Udp => Box::new(SocketEndpoint::udp(udp_port_base(tag), side)?.with_payload(bytes)),
-        Method::CrossbeamThreads | Method::CacheLine => {
-            return Err("runs within one process".to_string())
-        }
+        Method::CrossbeamThreads | Method::CacheLine => return Err(EndpointError::InProcess),
     })
 }
 
@@ -545,13 +588,13 @@ fn endpoint_sized(
     tag: &str,
     side: Side,
     payload_bytes: usize,
-) -> Result<Box<dyn Endpoint>, String> {
+) -> Result<Box<dyn Endpoint>, EndpointError> {
     match payload_bytes {
         64 => endpoint::<8>(method, tag, side),
         168 => endpoint::<21>(method, tag, side),
         1024 => endpoint::<128>(method, tag, side),
         4096 => endpoint::<512>(method, tag, side),
-        other => Err(format!("payload of {other} bytes is not offered")),
+        other => Err(EndpointError::PayloadSize(other)),
     }
 }
 
@@ -750,7 +793,7 @@ pub fn transport_json(
     let methods: Vec<serde_json::Value> = results
         .iter()
         .map(|(method, histogram)| {
-            let mut value = crate::report::percentiles(histogram);
+            let mut value = json!(crate::records::summary::Percentiles::of(histogram));
             value["method"] = json!(method.name());
             if let Some(base) = &baseline {
                 let ratio = |q: f64| {
@@ -775,7 +818,7 @@ pub fn transport_json(
             "cores": [bench.cores.0, bench.cores.1],
             "cpu_dma_latency_held": bench.hold_dma_latency,
         },
-        "machine": crate::machine::machine_info(),
+        "machine": crate::bench::machine::machine_info(),
         "methods": methods,
     })
 }

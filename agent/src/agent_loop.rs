@@ -1,0 +1,725 @@
+//! The agent's loop, in three phases as copper-rs lays out a task: [`AgentLoop::new`] creates
+//! every port and buffer the loop will touch; the run flies tick by tick ([`AgentLoop::tick`]
+//! in real time, or ticks granted one by one in lockstep); the stop phase hands the last
+//! interval to the reporter and waits for the coordinator's Stop.
+//!
+//! Inside a tick there is no allocation, no lock and no I/O other than iceoryx2's shared-memory
+//! ports (`tests/zero_alloc.rs` counts the allocations of 10,000 ticks).
+
+use std::path::PathBuf;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use control::plant::PlantState;
+use control::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
+use iceoryx2::port::update_connections::UpdateConnections;
+use ipc_types::{
+    names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
+};
+use runtime::rt;
+use runtime::schedule::LoopSchedule;
+use runtime::timing::{spawn_interval_reporter, AgentTimings, Figure, TimingFileError};
+use runtime::transport::{
+    self, FleetServices, FleetSizing, Iceoryx2Error, Ipc, Pub, Sub, TransportError,
+};
+use scenario::Scenario;
+
+use crate::process::{AgentExit, AgentOptions};
+
+/// How long an agent holds its vehicle once the coordinator is gone, before it exits.
+const COORDINATOR_LOST_HOLD_NS: u64 = 1_000_000_000;
+
+/// Why the loop stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("no word from the coordinator for {0:.1} s; giving up")]
+    CoordinatorSilent(f64),
+    /// The coordinator died; the vehicle was held this many seconds.
+    #[error("the coordinator is gone; held the vehicle for {0:.1} s and exited")]
+    CoordinatorLost(f64),
+    /// Without its interval log a soak would judge this agent without figures: refuse to fly.
+    #[error("cannot write the interval log: {0}")]
+    IntervalLog(#[source] TimingFileError),
+}
+
+/// What a tick says about the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    Exit(AgentExit),
+}
+
+/// A neighbour's stream and what was last accepted from it.
+struct NeighbourPort {
+    index: usize,
+    subscriber: Sub<AgentStateMsg>,
+    service: String,
+    last: Option<AgentStateMsg>,
+    /// Lockstep: a state of a later tick than the one being computed, kept for its tick
+    /// (a fast neighbour can be one tick ahead).
+    ahead: Option<AgentStateMsg>,
+    plant: PlantState,
+}
+
+impl NeighbourPort {
+    fn accept(&mut self, msg: AgentStateMsg, now_ns: u64, timings: &mut AgentTimings) {
+        if let Some(last) = self.last {
+            // Samples the neighbour sent that this agent never saw.
+            let missed = msg.sequence.saturating_sub(last.sequence + 1);
+            timings.count(|c| c.overwritten_samples += missed);
+        }
+        // Tick 0's state was sent while the fleet was still starting up.
+        if msg.tick > 0 {
+            timings.record(
+                Figure::OneHopLatency,
+                now_ns.saturating_sub(msg.send_time_ns),
+            );
+        }
+        self.plant = PlantState { values: msg.plant };
+        self.last = Some(msg);
+    }
+}
+
+/// A publisher with its service's name (for errors).
+struct Outbox<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static> {
+    publisher: Pub<T>,
+    name: String,
+}
+
+impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static> Outbox<T> {
+    fn open(service: &transport::Service<T>, name: String) -> Result<Self, TransportError> {
+        Ok(Self {
+            publisher: transport::publisher(service, &name)?,
+            name,
+        })
+    }
+
+    fn send(&self, value: T) -> Result<(), TransportError> {
+        transport::send(&self.publisher, value, &self.name)
+    }
+}
+
+/// A subscriber with its service's name (for errors).
+struct Inbox<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static> {
+    subscriber: Sub<T>,
+    name: String,
+}
+
+/// The realtime run's clock and interval reports, set by [`AgentLoop::start_realtime`].
+struct RealtimeRun {
+    schedule: LoopSchedule,
+    next_report_ns: u64,
+    holding_since_ns: Option<u64>,
+    reporter: Option<JoinHandle<()>>,
+}
+
+/// How the wait before the run ended (once per run: its size does not matter).
+#[allow(clippy::large_enum_variant)]
+enum Begin {
+    Realtime { start: CommandMsg, first_tick: u64 },
+    Lockstep,
+    Exit(AgentExit),
+}
+
+/// What the coordinator asked since the last look.
+enum Pending {
+    Nothing,
+    Tick(u64),
+    Start(CommandMsg),
+    Rejoin(CommandMsg),
+    Stop,
+}
+
+/// One agent's loop: everything it touches, created before it starts.
+pub struct AgentLoop {
+    agent_id: usize,
+    index: usize,
+    config: AgentConfig,
+    scenario_ticks: u64,
+    record_every: u64,
+    agent_count: usize,
+    state: AgentState,
+    totals: TickTotals,
+    sequence: u64,
+    record_sequence: u64,
+    state_out: Outbox<AgentStateMsg>,
+    record_out: Outbox<AgentStateMsg>,
+    neighbours: Vec<NeighbourPort>,
+    /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
+    reference_in: Option<Inbox<ReferenceMsg>>,
+    links_in: Inbox<LinkMaskMsg>,
+    commands_in: Inbox<CommandMsg>,
+    reference: [f64; 4],
+    /// 8 KiB: boxed once here, read in place.
+    links: Box<LinkMaskMsg>,
+    blocked: bool,
+    timings: AgentTimings,
+    last_command_ns: u64,
+    interval_log: Option<PathBuf>,
+    report_interval_ns: u64,
+    coordinator_timeout_ns: u64,
+    /// Waiting for a Rejoin (a restarted agent).
+    rejoining: bool,
+    realtime: Option<RealtimeRun>,
+}
+
+impl AgentLoop {
+    /// Start: open every port and allocate every buffer the run will use.
+    pub fn new(
+        scenario: &Scenario,
+        options: &AgentOptions,
+        node: &iceoryx2::prelude::Node<Ipc>,
+    ) -> Result<Self, TransportError> {
+        let agent_id = options.agent_id;
+        let index = agent_id - 1;
+        let fleet = options.fleet.as_str();
+        let services = FleetServices {
+            node,
+            fleet,
+            sizing: FleetSizing::from_scenario(scenario),
+        };
+        let state_out = Outbox::open(
+            &services.agent_state(agent_id)?,
+            names::agent_state(fleet, agent_id),
+        )?;
+        let record_out = Outbox::open(&services.records()?, names::records(fleet))?;
+        let mut neighbours = Vec::new();
+        for &j in scenario.topology.hears(index) {
+            let service = names::agent_state(fleet, j + 1);
+            // Room for one state ahead in lockstep, and some slack.
+            let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
+            neighbours.push(NeighbourPort {
+                index: j,
+                subscriber,
+                service,
+                last: None,
+                ahead: None,
+                plant: PlantState::default(),
+            });
+        }
+        let config = scenario.agent_config(index);
+        let reference_in = if config.is_leader {
+            let name = names::reference(fleet);
+            Some(Inbox {
+                subscriber: transport::subscriber(&services.reference()?, &name, 1)?,
+                name,
+            })
+        } else {
+            None
+        };
+        let links_name = names::links(fleet);
+        let links_in = Inbox {
+            subscriber: transport::subscriber(&services.links()?, &links_name, 1)?,
+            name: links_name,
+        };
+        let commands_name = names::commands(fleet);
+        let commands_in = Inbox {
+            subscriber: transport::subscriber(&services.commands()?, &commands_name, 64)?,
+            name: commands_name,
+        };
+        Ok(Self {
+            agent_id,
+            index,
+            config,
+            scenario_ticks: scenario.tick_count(),
+            record_every: scenario.record_every_ticks(),
+            agent_count: scenario.agent_count(),
+            state: AgentState {
+                plant: scenario.initial_states[index],
+                integral: [0.0; 4],
+            },
+            totals: TickTotals::default(),
+            sequence: 0,
+            record_sequence: 0,
+            state_out,
+            record_out,
+            neighbours,
+            reference_in,
+            links_in,
+            commands_in,
+            reference: [0.0; 4],
+            links: Box::new(LinkMaskMsg::all_up(0)),
+            blocked: false,
+            timings: AgentTimings::new(),
+            last_command_ns: rt::monotonic_ns(),
+            interval_log: options.interval_log.clone(),
+            report_interval_ns: options.report_interval.as_nanos().max(1) as u64,
+            coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
+            rejoining: options.rejoin,
+            realtime: None,
+        })
+    }
+
+    /// The whole run's timing figures so far.
+    pub fn timings(&self) -> &AgentTimings {
+        &self.timings
+    }
+
+    /// The run, from the first command to the last: wait for Start (or Rejoin), fly, stop.
+    pub fn run(&mut self) -> Result<AgentExit, LoopError> {
+        let begin = if self.rejoining {
+            self.wait_for_rejoin()?
+        } else {
+            self.wait_for_start()?
+        };
+        let (start, first_tick) = match begin {
+            Begin::Realtime { start, first_tick } => (start, first_tick),
+            Begin::Lockstep => return self.run_lockstep(),
+            Begin::Exit(exit) => return Ok(exit),
+        };
+        self.start_realtime(&start)?;
+        let schedule = self.schedule(&start);
+        for tick in first_tick..self.scenario_ticks {
+            rt::sleep_until_ns(schedule.deadline_ns(tick));
+            if let Flow::Exit(exit) = self.tick(tick)? {
+                return Ok(exit);
+            }
+        }
+        self.stop_realtime()
+    }
+
+    /// Before the fleet starts: announce this agent (tick 0's state), then, once every
+    /// neighbour's first state is here, announce it ready; the coordinator starts the fleet when
+    /// every agent is ready.
+    fn wait_for_start(&mut self) -> Result<Begin, LoopError> {
+        self.publish(0)?;
+        let mut announced_ready = false;
+        loop {
+            if rt::termination_requested() {
+                return Ok(Begin::Exit(AgentExit::Terminated));
+            }
+            match self.poll_commands()? {
+                Pending::Start(start) if start.mode == RunMode::Lockstep => {
+                    return Ok(Begin::Lockstep)
+                }
+                Pending::Start(start) => {
+                    return Ok(Begin::Realtime {
+                        start,
+                        first_tick: 0,
+                    })
+                }
+                Pending::Stop => return Ok(Begin::Exit(AgentExit::Stopped)),
+                _ => {}
+            }
+            self.check_coordinator()?;
+            // Late subscribers receive the history (this tick-0 state) on the next update.
+            self.state_out
+                .publisher
+                .update_connections()
+                .map_err(|source| Iceoryx2Error::Connect { source }.on(&self.state_out.name))?;
+            self.refresh_inputs(rt::monotonic_ns(), Some(0))?;
+            if !announced_ready && self.neighbours.iter().all(|n| n.last.is_some()) {
+                let mut ready = self.message(0, self.sequence);
+                ready.flags |= AgentStateMsg::FLAG_READY;
+                self.sequence += 1;
+                self.state_out.send(ready)?;
+                announced_ready = true;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    /// A restarted agent: wait for the coordinator's Rejoin, take the predecessor's last
+    /// state from it, and join the running fleet's clock at the next tick.
+    fn wait_for_rejoin(&mut self) -> Result<Begin, LoopError> {
+        let command = loop {
+            if rt::termination_requested() {
+                return Ok(Begin::Exit(AgentExit::Terminated));
+            }
+            match self.poll_commands()? {
+                Pending::Rejoin(command) => break command,
+                Pending::Stop => return Ok(Begin::Exit(AgentExit::Stopped)),
+                _ => {}
+            }
+            self.check_coordinator()?;
+            std::thread::sleep(Duration::from_micros(200));
+        };
+        self.rejoining = false;
+        let resume = command.resume;
+        self.state = AgentState {
+            plant: PlantState {
+                values: resume.plant,
+            },
+            integral: resume.integral,
+        };
+        self.totals = TickTotals {
+            control_effort: resume.control_effort,
+            thrust_saturations: resume.thrust_saturations,
+        };
+        // Neighbours refuse a sequence that goes backwards: continue the predecessor's.
+        self.sequence = resume.sequence + 1;
+        // The plant stood still while no process flew it; it resumes at the current tick.
+        let period_ns = self.schedule(&command).period_ns;
+        let elapsed_ns = rt::monotonic_ns().saturating_sub(command.start_time_ns);
+        let first_tick = (elapsed_ns / period_ns + 1)
+            .max(resume.tick)
+            .min(self.scenario_ticks);
+        self.publish(first_tick)?;
+        Ok(Begin::Realtime {
+            start: command,
+            first_tick,
+        })
+    }
+
+    fn schedule(&self, start: &CommandMsg) -> LoopSchedule {
+        LoopSchedule::new(
+            start.start_time_ns,
+            self.config.dt_s,
+            start.time_scale,
+            start.stagger_phases != 0,
+            self.index,
+            self.agent_count,
+        )
+    }
+
+    /// Set the fleet clock from `start` and start the interval reporter: the last step before
+    /// the first realtime tick.
+    pub fn start_realtime(&mut self, start: &CommandMsg) -> Result<(), LoopError> {
+        self.connect_inputs()?;
+        let reporter = match &self.interval_log {
+            Some(path) => {
+                let (handoff, handle) = spawn_interval_reporter(path, start.start_time_ns)
+                    .map_err(LoopError::IntervalLog)?;
+                self.timings.interval = Some(handoff);
+                Some(handle)
+            }
+            None => None,
+        };
+        // Interval boundaries are multiples of the interval from the fleet's start, also for
+        // an agent that rejoins later.
+        let since_start_ns = rt::monotonic_ns().saturating_sub(start.start_time_ns);
+        let next_report_ns = start.start_time_ns
+            + (since_start_ns / self.report_interval_ns + 1) * self.report_interval_ns;
+        self.realtime = Some(RealtimeRun {
+            schedule: self.schedule(start),
+            next_report_ns,
+            holding_since_ns: None,
+            reporter,
+        });
+        Ok(())
+    }
+
+    /// Connect every subscriber to the publishers that are there now: a connection allocates,
+    /// and is better made here than in a tick.
+    fn connect_inputs(&self) -> Result<(), TransportError> {
+        let connect = |subscriber: &dyn UpdateConnections, name: &str| {
+            subscriber
+                .update_connections()
+                .map_err(|source| Iceoryx2Error::Connect { source }.on(name))
+        };
+        for neighbour in &self.neighbours {
+            connect(&neighbour.subscriber, &neighbour.service)?;
+        }
+        if let Some(reference_in) = &self.reference_in {
+            connect(&reference_in.subscriber, &reference_in.name)?;
+        }
+        connect(&self.links_in.subscriber, &self.links_in.name)?;
+        connect(&self.commands_in.subscriber, &self.commands_in.name)
+    }
+
+    /// One realtime tick, just after its deadline: take the inputs, step the law and the
+    /// plant, publish the new state, count the timing.
+    pub fn tick(&mut self, tick: u64) -> Result<Flow, LoopError> {
+        let Some(run) = &self.realtime else {
+            return Ok(Flow::Exit(AgentExit::Stopped));
+        };
+        let schedule = run.schedule;
+        let deadline_ns = schedule.deadline_ns(tick);
+        let wake_ns = rt::monotonic_ns();
+        self.timings
+            .record(Figure::WakeLateness, wake_ns.saturating_sub(deadline_ns));
+        if rt::termination_requested() {
+            return Ok(Flow::Exit(AgentExit::Terminated));
+        }
+        self.hold_if_coordinator_lost(wake_ns)?;
+        if let Pending::Stop = self.poll_commands()? {
+            return Ok(Flow::Exit(AgentExit::Stopped));
+        }
+        self.refresh_inputs(wake_ns, None)?;
+        let stale_after_ns = schedule.stale_after_ns();
+        self.step(wake_ns, |last| {
+            wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
+        });
+        self.publish(tick + 1)?;
+        self.end_tick(wake_ns, deadline_ns + schedule.period_ns);
+        Ok(Flow::Continue)
+    }
+
+    /// Without a coordinator there is no reference and no range emulation: hold the vehicle
+    /// where it is for a while, then give up.
+    fn hold_if_coordinator_lost(&mut self, wake_ns: u64) -> Result<(), LoopError> {
+        if !rt::coordinator_lost() {
+            return Ok(());
+        }
+        let Some(run) = &mut self.realtime else {
+            return Ok(());
+        };
+        let since_ns = *run.holding_since_ns.get_or_insert(wake_ns);
+        self.blocked = true;
+        let held_ns = wake_ns - since_ns;
+        if held_ns >= COORDINATOR_LOST_HOLD_NS {
+            return Err(LoopError::CoordinatorLost(held_ns as f64 * 1e-9));
+        }
+        Ok(())
+    }
+
+    /// The tick's own figures; at an interval's end, the interval goes to the reporter.
+    fn end_tick(&mut self, wake_ns: u64, next_deadline_ns: u64) {
+        let done_ns = rt::monotonic_ns();
+        self.timings
+            .record(Figure::Compute, done_ns.saturating_sub(wake_ns));
+        if done_ns > next_deadline_ns {
+            self.timings.count(|c| c.deadline_overruns += 1);
+        }
+        let Some(run) = &mut self.realtime else {
+            return;
+        };
+        if done_ns >= run.next_report_ns {
+            if let Some(interval) = &mut self.timings.interval {
+                interval.rotate(done_ns);
+            }
+            run.next_report_ns += self.report_interval_ns;
+        }
+    }
+
+    /// Stop: hand over the last, partial interval, then stay until the coordinator has what
+    /// it needs and says stop.
+    pub fn stop_realtime(&mut self) -> Result<AgentExit, LoopError> {
+        if let Some(interval) = self.timings.interval.take() {
+            interval.finish(rt::monotonic_ns());
+        }
+        // The reporter ends once the handoff is gone.
+        if let Some(handle) = self.realtime.take().and_then(|run| run.reporter) {
+            let _ = handle.join();
+        }
+        self.last_command_ns = rt::monotonic_ns();
+        loop {
+            if rt::termination_requested() {
+                return Ok(AgentExit::Terminated);
+            }
+            if let Pending::Stop = self.poll_commands()? {
+                return Ok(AgentExit::Stopped);
+            }
+            self.check_coordinator()?;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    fn message(&self, tick: u64, sequence: u64) -> AgentStateMsg {
+        AgentStateMsg {
+            agent_id: self.agent_id as u32,
+            flags: 0,
+            sequence,
+            tick,
+            send_time_ns: rt::monotonic_ns(),
+            plant: self.state.plant.values,
+            integral: self.state.integral,
+            control_effort: self.totals.control_effort,
+            thrust_saturations: self.totals.thrust_saturations,
+        }
+    }
+
+    /// Publish the state at the start of `tick`, and record it at record ticks.
+    fn publish(&mut self, tick: u64) -> Result<(), TransportError> {
+        let msg = self.message(tick, self.sequence);
+        self.sequence += 1;
+        self.state_out.send(msg)?;
+        if tick.is_multiple_of(self.record_every) {
+            let record = AgentStateMsg {
+                sequence: self.record_sequence,
+                ..msg
+            };
+            self.record_sequence += 1;
+            self.record_out.send(record)?;
+        }
+        Ok(())
+    }
+
+    /// Apply the waiting SetBlocked commands and return at the first command that changes the
+    /// flow (Start, Tick, Stop), leaving later ones queued for the next call.
+    fn poll_commands(&mut self) -> Result<Pending, TransportError> {
+        loop {
+            let sample =
+                self.commands_in.subscriber.receive().map_err(|source| {
+                    Iceoryx2Error::Receive { source }.on(&self.commands_in.name)
+                })?;
+            let Some(sample) = sample else {
+                return Ok(Pending::Nothing);
+            };
+            let command = *sample.payload();
+            self.last_command_ns = rt::monotonic_ns();
+            match command.kind {
+                CommandKind::SetBlocked => self.blocked = command.agent_flag(self.index),
+                CommandKind::Stop => return Ok(Pending::Stop),
+                CommandKind::Start => return Ok(Pending::Start(command)),
+                CommandKind::Tick => return Ok(Pending::Tick(command.tick)),
+                // Repeated until the coordinator sees the rejoined state; only the first
+                // one addressed to a waiting agent counts.
+                CommandKind::Rejoin => {
+                    if self.rejoining && command.agent_flag(self.index) {
+                        return Ok(Pending::Rejoin(command));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Give up when the coordinator is gone or has been silent too long (outside the realtime
+    /// loop, where the vehicle is not flying: nothing to hold).
+    fn check_coordinator(&self) -> Result<(), LoopError> {
+        if rt::coordinator_lost() {
+            return Err(LoopError::CoordinatorLost(0.0));
+        }
+        let silent_ns = rt::monotonic_ns().saturating_sub(self.last_command_ns);
+        if silent_ns > self.coordinator_timeout_ns {
+            return Err(LoopError::CoordinatorSilent(silent_ns as f64 * 1e-9));
+        }
+        Ok(())
+    }
+
+    /// Take the newest reference, link mask and neighbour states, checking each neighbour
+    /// message (a bad one is counted and ignored: that link counts as faulty this tick).
+    /// With `until_tick`, neighbour states of later ticks are kept for later.
+    fn refresh_inputs(
+        &mut self,
+        now_ns: u64,
+        until_tick: Option<u64>,
+    ) -> Result<(), TransportError> {
+        if let Some(reference_in) = &self.reference_in {
+            if let (Some(reference), _) =
+                transport::latest(&reference_in.subscriber, &reference_in.name)?
+            {
+                self.reference = reference.values;
+            }
+        }
+        // The mask is large: read it in place rather than through `latest`'s copy.
+        loop {
+            let sample = self
+                .links_in
+                .subscriber
+                .receive()
+                .map_err(|source| Iceoryx2Error::Receive { source }.on(&self.links_in.name))?;
+            match sample {
+                Some(sample) => *self.links = *sample.payload(),
+                None => break,
+            }
+        }
+        for neighbour in &mut self.neighbours {
+            if let Some(ahead) = neighbour
+                .ahead
+                .take_if(|a| until_tick.is_none_or(|k| a.tick <= k))
+            {
+                neighbour.accept(ahead, now_ns, &mut self.timings);
+            }
+            loop {
+                let sample = neighbour
+                    .subscriber
+                    .receive()
+                    .map_err(|source| Iceoryx2Error::Receive { source }.on(&neighbour.service))?;
+                let Some(sample) = sample else { break };
+                let msg = *sample.payload();
+                let newest_seen = neighbour.ahead.or(neighbour.last);
+                let valid = msg.agent_id as usize == neighbour.index + 1
+                    && msg.agent_id as usize <= self.agent_count
+                    && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
+                    && newest_seen.is_none_or(|last| msg.sequence > last.sequence);
+                if !valid {
+                    self.timings.count(|c| c.rejected_messages += 1);
+                } else if until_tick.is_some_and(|k| msg.tick > k) {
+                    neighbour.ahead = Some(msg);
+                } else {
+                    neighbour.accept(msg, now_ns, &mut self.timings);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One control tick from the current inputs. `tick_filter` says whether a neighbour's
+    /// last state may still be used; one that may not counts as a lost link.
+    fn step(&mut self, now_ns: u64, tick_filter: impl Fn(&AgentStateMsg) -> bool) {
+        let index = self.index;
+        let links = &self.links;
+        let mut stale = 0;
+        let timings = &mut self.timings;
+        let usable = self.neighbours.iter().filter(|n| {
+            let Some(last) = &n.last else {
+                stale += 1;
+                return false;
+            };
+            if !links.is_up(index, n.index) {
+                return false;
+            }
+            if !tick_filter(last) {
+                stale += 1;
+                return false;
+            }
+            timings.record(Figure::DataAge, now_ns.saturating_sub(last.send_time_ns));
+            true
+        });
+        let report = step_agent(
+            &self.config,
+            &mut self.state,
+            usable.map(|n| &n.plant),
+            &self.reference,
+            self.blocked,
+        );
+        self.timings.count(|c| c.stale_neighbour_uses += stale);
+        self.totals.add(&report, self.config.dt_s);
+        self.timings.count(|c| c.ticks += 1);
+    }
+
+    /// Ticks advance only when the coordinator grants them, after every agent published the
+    /// previous one: the schedule `coordinator simulate` follows in one process.
+    fn run_lockstep(&mut self) -> Result<AgentExit, LoopError> {
+        let mut tick = 0u64;
+        loop {
+            let mut idle_polls = 0u32;
+            let granted = loop {
+                if rt::termination_requested() {
+                    return Ok(AgentExit::Terminated);
+                }
+                match self.poll_commands()? {
+                    Pending::Stop => return Ok(AgentExit::Stopped),
+                    Pending::Tick(k) if k == tick => break k,
+                    _ => {}
+                }
+                self.check_coordinator()?;
+                idle_polls += 1;
+                if idle_polls > 64 {
+                    std::thread::yield_now();
+                }
+            };
+            let wake_ns = rt::monotonic_ns();
+            // A neighbour's send reaches its subscribers one after the other: the coordinator
+            // may have seen its state of this tick (and granted the tick) before this agent's
+            // copy is in the queue. Wait for every heard neighbour's state of this tick.
+            let mut waits = 0u32;
+            loop {
+                self.refresh_inputs(wake_ns, Some(granted))?;
+                if self
+                    .neighbours
+                    .iter()
+                    .all(|n| n.last.is_some_and(|last| last.tick == granted))
+                {
+                    break;
+                }
+                if rt::termination_requested() {
+                    return Ok(AgentExit::Terminated);
+                }
+                waits += 1;
+                if waits.is_multiple_of(1024) {
+                    self.check_coordinator()?;
+                }
+                std::thread::yield_now();
+            }
+            self.step(wake_ns, |last| last.tick == granted);
+            tick += 1;
+            self.publish(tick)?;
+            self.timings
+                .record(Figure::Compute, rt::monotonic_ns().saturating_sub(wake_ns));
+        }
+    }
+}

@@ -1,0 +1,534 @@
+//! The command line's flags, as clap reads them; every subcommand's help text lives here.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::{Parser, Subcommand};
+use scenario::Scenario;
+
+use coordinator::fleet::supervise::{parse_duration, Injection};
+
+/// Distributed consensus tracking of quadrotor fleets (Lazim et al., 2020).
+#[derive(Parser)]
+#[command(version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Print H = L + Q, its eigenvalues, the gains and every closed-loop pole (Proposition 1).
+    ///
+    /// Example: coordinator design scenarios/paper-case2-cooperative.toml --poles=-0.0785+0.3938i,-0.0785-0.3938i,-0.005
+    Design(DesignArgs),
+    /// Run the whole fleet in this process, deterministically, and write its records.
+    ///
+    /// Example: coordinator simulate scenarios/paper-case2-cooperative.toml --out runs/case2b
+    Simulate(SimulateArgs),
+    /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
+    ///
+    /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 2
+    ///
+    /// Exit status: 0 when the run completed with every agent flying, 1 when it completed but
+    /// an agent failed on the way, 2 for bad input or a run that could not go on, 130 after
+    /// Ctrl-C (what was recorded is kept).
+    Run(RunArgs),
+    /// Fly a fleet in real time for a long while, under load and faults if asked; print and
+    /// record one line per interval; judge the run against thresholds at the end.
+    ///
+    /// Example: coordinator soak scenarios/paper-case2-cooperative.toml --duration 1h --cores 0,1 --out runs/soak
+    ///
+    /// Example: coordinator soak scenarios/paper-case2-cooperative.toml --duration 10m --cores 0,1 --load --inject kill-agent-every=30s --out runs/soak-faults
+    ///
+    /// Thresholds and the restart policy come from these flags, else from the scenario's [soak]
+    /// table, else the defaults. Writes the run's records, soak-intervals.jsonl (one line per
+    /// interval, as it goes), timing/*.hlog and soak-report.json. Exit status: 0 pass, 1 fail,
+    /// 2 bad input or a soak that could not run, 130 after Ctrl-C.
+    Soak(SoakArgs),
+    /// Busy threads on the given cores (the in-built load of `soak --load`).
+    #[command(hide = true)]
+    Spin(SpinArgs),
+    /// The fleets running on this machine (from iceoryx2's node listing): name, agents,
+    /// uptime, coordinator pid.
+    ///
+    /// Example: coordinator list
+    List(ListArgs),
+    /// A live per-agent table of a running fleet, refreshed in place: altitude, attitude,
+    /// links up, last sample age, period jitter (seen here) and lateness p99 (the agents' own
+    /// interval logs). Ends when the fleet does, or with Ctrl-C.
+    ///
+    /// Example: coordinator status paper-case2-cooperative
+    Status(StatusArgs),
+    /// Stop a running fleet from another terminal (as Ctrl-C would: its records are kept).
+    ///
+    /// Example: coordinator stop paper-case2-cooperative
+    Stop(StopArgs),
+    /// Remove the iceoryx2 resources that crashed processes left behind.
+    ///
+    /// Example: coordinator clean
+    Clean,
+    /// Print a finished run's summary as tables: links, tracking, timing, faults, soak verdict.
+    ///
+    /// Example: coordinator report runs/case2-cooperative
+    Report(ReportArgs),
+    /// Draw every plot of a finished run again (from its records and its copy of the scenario).
+    ///
+    /// Example: coordinator plot runs/case2-cooperative
+    Plot(PlotArgs),
+    /// Two runs' figures side by side (B - A too), and both runs' altitudes on one plot.
+    ///
+    /// Example: coordinator compare runs/case2-cooperative runs/case2-noncooperative --plot runs/compare.png
+    Compare(CompareArgs),
+    /// Print a shell completion script for the coordinator.
+    ///
+    /// Example: coordinator completions bash > ~/.local/share/bash-completion/completions/coordinator
+    Completions(CompletionsArgs),
+    /// Latency benchmarks: `bench transport` (one message between two processes, iceoryx2
+    /// against sockets and threads) and `bench fleet` (a real fleet at a given size and rate).
+    ///
+    /// Example: coordinator bench transport --samples 100000 --out runs/bench-transport
+    Bench(BenchArgs),
+    /// The echoing side of `bench transport` (started by it).
+    #[command(hide = true)]
+    BenchPeer(BenchPeerArgs),
+}
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Round trips of one message between two processes pinned to two cores, over iceoryx2
+    /// (polling, event, blackboard), a Unix socket, UDP, a crossbeam channel and a bare cache
+    /// line, side by side in one run.
+    ///
+    /// Example: coordinator bench transport --samples 100000 --out runs/bench-transport
+    Transport(BenchTransportArgs),
+    /// A real fleet of agent processes at a given size, topology and rate, in real time:
+    /// lateness, latency, data age, compute, overruns, CPU and memory; with cyclictest beside
+    /// it when installed.
+    ///
+    /// Example: coordinator bench fleet --agents 5 --rate 1000 --duration 60 --rt --cores 0,1
+    ///
+    /// Example: coordinator bench fleet --sweep "agents=5,16,32,64 rate=250,500,1000,2000" --duration 10
+    Fleet(BenchFleetArgs),
+}
+
+/// Where and how the agent processes run: shared by `run`, `soak` and `bench fleet`.
+#[derive(clap::Args)]
+pub struct AgentProcessArgs {
+    /// Spread the agents over these cores, e.g. 0,1.
+    #[arg(long, value_delimiter = ',')]
+    pub cores: Vec<usize>,
+    /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
+    #[arg(long)]
+    pub rt: bool,
+    /// SCHED_FIFO priority used with --rt.
+    #[arg(long, default_value_t = 80)]
+    pub rt_priority: i32,
+    /// Spread the agents' loop phases over one period, so that neighbours' states are
+    /// fresher when used (realtime).
+    #[arg(long)]
+    pub stagger: bool,
+}
+
+/// How the fleet's processes run: shared by `run` and `soak`.
+#[derive(clap::Args)]
+pub struct FleetArgs {
+    /// Simulated seconds per wall second (realtime).
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    #[command(flatten)]
+    pub process: AgentProcessArgs,
+    /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
+    #[arg(long)]
+    pub fleet: Option<String>,
+    /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
+    #[arg(long)]
+    pub mcap: bool,
+    /// Restarts allowed per agent with `--restart on-failure` [default: [soak] max_restarts,
+    /// else 10].
+    #[arg(long)]
+    pub max_restarts: Option<u32>,
+    /// Wait before the first restart, doubled after each (at most 10 s) [default: [soak]
+    /// restart_backoff_s, else 0.5s].
+    #[arg(long, value_parser = parse_duration)]
+    pub restart_backoff: Option<std::time::Duration>,
+    /// An agent that publishes nothing this long is taken for hung and killed (realtime).
+    #[arg(long, value_parser = parse_duration, default_value = "500ms")]
+    pub hang_timeout: std::time::Duration,
+    /// Cause faults during the run: kill-agent-every=30s, kill-agent-at=45s,
+    /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers).
+    #[arg(long, value_parser = Injection::parse)]
+    pub inject: Vec<Injection>,
+    /// Run agent ID with another program, e.g. 3=target/debug/crash-agent (the fault-test
+    /// agents; repeatable).
+    #[arg(long, value_parser = parse_agent_program_arg)]
+    pub agent_program: Vec<(usize, PathBuf)>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RestartArg {
+    Never,
+    OnFailure,
+}
+
+/// Why an `--agent-program` value could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AgentProgramError {
+    #[error("`{0}`: use ID=PROGRAM, e.g. 3=target/debug/crash-agent")]
+    NoEquals(String),
+    #[error("`{0}` is not an agent number")]
+    NotAnAgent(String),
+}
+
+fn parse_agent_program_arg(text: &str) -> Result<(usize, PathBuf), AgentProgramError> {
+    let (id, program) = text
+        .split_once('=')
+        .ok_or_else(|| AgentProgramError::NoEquals(text.to_string()))?;
+    let id = id
+        .trim()
+        .parse::<usize>()
+        .map_err(|_| AgentProgramError::NotAnAgent(id.to_string()))?;
+    Ok((id, PathBuf::from(program)))
+}
+
+impl FleetArgs {
+    /// Run options from the flags, the scenario's [soak] table for what the flags leave open,
+    /// then the defaults.
+    pub fn options(
+        &self,
+        scenario: &Scenario,
+        mode: ipc_types::RunMode,
+        restart: RestartArg,
+    ) -> Result<coordinator::fleet::RunOptions> {
+        use coordinator::fleet::supervise::RestartPolicy;
+        if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
+            bail!(
+                "--time-scale must be a positive number, got {}",
+                self.time_scale
+            );
+        }
+        for (id, _) in &self.agent_program {
+            if *id == 0 || *id > scenario.agent_count() {
+                bail!(
+                    "--agent-program {id}=...: agent {id} is not in {} (agents 1 to {})",
+                    scenario.source.display(),
+                    scenario.agent_count()
+                );
+            }
+        }
+        if mode == ipc_types::RunMode::Lockstep
+            && (!self.inject.is_empty() || restart == RestartArg::OnFailure)
+        {
+            bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
+        }
+        let soak = &scenario.soak;
+        let restart = match restart {
+            RestartArg::Never => RestartPolicy::Never,
+            RestartArg::OnFailure => RestartPolicy::OnFailure {
+                max_restarts: self.max_restarts.or(soak.max_restarts).unwrap_or(10),
+                backoff: self
+                    .restart_backoff
+                    .or(soak
+                        .restart_backoff_s
+                        .map(std::time::Duration::from_secs_f64))
+                    .unwrap_or(std::time::Duration::from_millis(500)),
+            },
+        };
+        Ok(coordinator::fleet::RunOptions {
+            time_scale: self.time_scale,
+            cores: self.process.cores.clone(),
+            realtime_priority: self.process.rt.then_some(self.process.rt_priority),
+            stagger_phases: self.process.stagger,
+            restart,
+            hang_timeout: self.hang_timeout,
+            injections: self.inject.clone(),
+            agent_programs: self.agent_program.iter().cloned().collect(),
+            mcap: self.mcap,
+            ..coordinator::fleet::RunOptions::new(
+                self.fleet.as_deref().unwrap_or(&scenario.name),
+                mode,
+                super::commands::agent_binary()?,
+            )
+        })
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum TopologyArg {
+    Path,
+    Ring,
+    Star,
+    Complete,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Mode {
+    Realtime,
+    Lockstep,
+}
+
+/// `coordinator design`'s flags.
+#[derive(clap::Args)]
+pub struct DesignArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Design K and F from these poles at min Re(lambda(H)) instead of the scenario's
+    /// gains: comma-separated, e.g. "-0.0785+0.3938i,-0.0785-0.3938i,-0.005".
+    #[arg(long, allow_hyphen_values = true)]
+    pub poles: Option<String>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator simulate`'s flags.
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Directory for trajectory.csv, links.csv, summary.json and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
+    #[arg(long)]
+    pub mcap: bool,
+    /// Print summary.json at the end instead of the text.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar and no summary: a plain progress line now and then, and errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `coordinator run`'s flags.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Directory for the records, summary.json (with `timing`), timing/*.hgrm and plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// `realtime`: the agents' clocks drive the loop; `lockstep`: ticks advance when every
+    /// agent has produced the previous one (byte-identical to `simulate`).
+    #[arg(long, value_enum, default_value_t = Mode::Realtime)]
+    pub mode: Mode,
+    #[command(flatten)]
+    pub fleet: FleetArgs,
+    /// Seconds per interval of the agents' timing/agent-<id>.hlog interval logs.
+    #[arg(long, default_value_t = 10.0)]
+    pub report_interval_s: f64,
+    /// What happens to a failed agent process (realtime): `never` flies on without it,
+    /// `on-failure` restarts it (see --max-restarts, --restart-backoff).
+    #[arg(long, value_enum, default_value_t = RestartArg::Never)]
+    pub restart: RestartArg,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Print summary.json at the end instead of the text.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar and no summary: a plain progress line now and then, and errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `coordinator spin`'s flags.
+#[derive(clap::Args)]
+pub struct SpinArgs {
+    #[arg(long, value_delimiter = ',')]
+    pub cores: Vec<usize>,
+    #[arg(long)]
+    pub seconds: f64,
+}
+
+/// `coordinator list`'s flags.
+#[derive(clap::Args)]
+pub struct ListArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator status`'s flags.
+#[derive(clap::Args)]
+pub struct StatusArgs {
+    /// The fleet's name (see `coordinator list`).
+    pub fleet: String,
+    /// Print the table once and exit.
+    #[arg(long)]
+    pub once: bool,
+    /// Print JSON (one document per refresh; with --once, one document).
+    #[arg(long)]
+    pub json: bool,
+    /// Time between two refreshes.
+    #[arg(long, value_parser = parse_duration, default_value = "500ms")]
+    pub refresh: std::time::Duration,
+}
+
+/// `coordinator stop`'s flags.
+#[derive(clap::Args)]
+pub struct StopArgs {
+    /// The fleet's name (see `coordinator list`).
+    pub fleet: String,
+}
+
+/// `coordinator report`'s flags.
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// A run directory (written by simulate, run or soak with --out).
+    pub run: PathBuf,
+    /// Print summary.json (and the soak report, if any) as one JSON document.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator plot`'s flags.
+#[derive(clap::Args)]
+pub struct PlotArgs {
+    /// A run directory.
+    pub run: PathBuf,
+}
+
+/// `coordinator compare`'s flags.
+#[derive(clap::Args)]
+pub struct CompareArgs {
+    /// Run A.
+    pub run_a: PathBuf,
+    /// Run B.
+    pub run_b: PathBuf,
+    /// Draw both runs' altitudes into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `coordinator completions`'s flags.
+#[derive(clap::Args)]
+pub struct CompletionsArgs {
+    /// bash, zsh, fish, elvish or powershell.
+    pub shell: clap_complete::Shell,
+}
+
+/// `coordinator bench`'s flags.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub what: BenchCommand,
+}
+
+/// `coordinator bench-peer`'s flags.
+#[derive(clap::Args)]
+pub struct BenchPeerArgs {
+    #[arg(value_enum)]
+    pub method: coordinator::bench::transport::Method,
+    #[arg(long)]
+    pub tag: String,
+    #[arg(long)]
+    pub payload_bytes: usize,
+    #[arg(long)]
+    pub core: usize,
+}
+
+/// `coordinator bench transport`'s flags.
+#[derive(clap::Args)]
+pub struct BenchTransportArgs {
+    /// Measured round trips per method.
+    #[arg(long, default_value_t = 100_000)]
+    pub samples: u64,
+    /// Round trips before measuring.
+    #[arg(long, default_value_t = 10_000)]
+    pub warmup: u64,
+    /// Payload size: 64, 168 (one agent state), 1024 or 4096 bytes.
+    #[arg(long, default_value_t = 168)]
+    pub payload_bytes: usize,
+    /// Methods to run (default: all).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub methods: Vec<coordinator::bench::transport::Method>,
+    /// Measuring and echoing cores.
+    #[arg(long, value_delimiter = ',', default_values_t = [0, 1])]
+    pub cores: Vec<usize>,
+    /// Do not hold /dev/cpu_dma_latency at 0 during the run.
+    #[arg(long)]
+    pub no_dma_latency: bool,
+    /// Write every figure as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Directory for the .hgrm files and the percentile plot.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `coordinator bench fleet`'s flags.
+#[derive(clap::Args)]
+pub struct BenchFleetArgs {
+    #[arg(long, default_value_t = 5)]
+    pub agents: usize,
+    #[arg(long, value_enum, default_value_t = TopologyArg::Path)]
+    pub topology: TopologyArg,
+    /// Loop rate in Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Seconds per case.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Grid of cases, e.g. "agents=5,16,32,64 rate=250,500,1000,2000".
+    #[arg(long)]
+    pub sweep: Option<String>,
+    #[command(flatten)]
+    pub process: AgentProcessArgs,
+    /// Do not run cyclictest even if it is installed.
+    #[arg(long)]
+    pub no_cyclictest: bool,
+    /// Write every figure as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Directory for each case's scenario, records and .hgrm files, and the plots.
+    #[arg(long, default_value = "runs/bench-fleet")]
+    pub out: PathBuf,
+}
+
+/// `coordinator soak`'s flags.
+#[derive(clap::Args)]
+pub struct SoakArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// How long to fly, e.g. 90s, 10m, 1h; the reference repeats (or holds, see the
+    /// scenario's [soak] reference) past the scenario's own duration.
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: std::time::Duration,
+    /// Directory for the records, the interval lines and the report.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub fleet: FleetArgs,
+    /// Length of one interval [default: [soak] interval_s, else 10s].
+    #[arg(long, value_parser = parse_duration)]
+    pub interval: Option<std::time::Duration>,
+    /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
+    #[arg(long)]
+    pub max_lateness_p99_us: Option<f64>,
+    /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
+    #[arg(long)]
+    pub max_overrun_rate: Option<f64>,
+    /// Fail when an agent process's resident memory grows more than this [default: [soak], else 1024].
+    #[arg(long)]
+    pub max_rss_growth_kib: Option<f64>,
+    /// What happens to a failed agent process [default: [soak] restart, else on-failure].
+    #[arg(long, value_enum)]
+    pub restart: Option<RestartArg>,
+    /// Add a competing CPU load on the fleet's cores (stress-ng if installed, else an
+    /// in-built spinner).
+    #[arg(long)]
+    pub load: bool,
+    /// Print the report as JSON at the end instead of the verdict lines.
+    #[arg(long)]
+    pub json: bool,
+    /// No interval lines on the terminal (they are still recorded).
+    #[arg(long)]
+    pub quiet: bool,
+}

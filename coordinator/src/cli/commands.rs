@@ -1,0 +1,707 @@
+//! One function per subcommand: each reads its flags, calls the library and prints; errors
+//! go back to `main` with their context, once.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use nalgebra::Complex;
+use scenario::Scenario;
+
+use coordinator::fleet::supervise::FaultKind;
+use coordinator::records::reader::RunDir;
+use coordinator::records::summary::{FaultEvent, Summary};
+
+use super::args::{
+    BenchFleetArgs, BenchPeerArgs, BenchTransportArgs, Cli, CompareArgs, CompletionsArgs,
+    DesignArgs, ListArgs, Mode, PlotArgs, ReportArgs, RestartArg, RunArgs, SimulateArgs, SoakArgs,
+    SpinArgs, StatusArgs, StopArgs, TopologyArg,
+};
+use super::progress::{status_line, Progress};
+
+/// The error and its causes on one line, leaving out a cause whose text an outer message
+/// already carries (many of our errors name their source in their own message).
+pub fn error_text(error: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in error.chain() {
+        let cause = cause.to_string();
+        if !text.contains(&cause) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&cause);
+        }
+    }
+    text
+}
+
+/// `coordinator design`.
+pub fn design(args: DesignArgs) -> Result<ExitCode> {
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(poles) = args.poles {
+        let poles = parse_poles(&poles)?;
+        scenario = scenario
+            .with_poles(&poles)
+            .with_context(|| format!("--poles {}", format_poles(&poles)))?;
+    }
+    if args.json {
+        let report = coordinator::design::design_json(&scenario);
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", coordinator::design::design_text(&scenario));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator simulate`.
+pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
+    let quiet = args.quiet || args.json;
+    let out = &args.out;
+    let scenario = Scenario::load(&args.scenario)?;
+    runtime::rt::install_termination_handler();
+    let started = std::time::Instant::now();
+    let mut progress = Progress::new("simulate", scenario.duration_s, "s", quiet);
+    let summary = coordinator::simulate::simulate(&scenario, out, args.mcap, |t_s| {
+        progress.set(t_s, &format!("t = {t_s:.1} s"));
+    });
+    progress.finish();
+    let summary = summary.with_context(|| format!("writing the run into {}", out.display()))?;
+    let elapsed = started.elapsed().as_secs_f64();
+    if !quiet {
+        println!(
+            "simulated {} s of {} ({} agents) in {:.3} s ({:.0}x real time)",
+            scenario.duration_s,
+            scenario.name,
+            scenario.agent_count(),
+            elapsed,
+            scenario.duration_s / elapsed.max(1e-9)
+        );
+        print_summary_line(&summary);
+    }
+    finish_plots(out, &scenario, args.no_plots, quiet);
+    if !quiet {
+        println!("records in {}", out.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    if summary.interrupted {
+        println!(
+            "interrupted: {} record ticks kept in {}",
+            summary.record_ticks,
+            out.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator run`.
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let quiet = args.quiet || args.json;
+    let out = &args.out;
+    let scenario = Scenario::load(&args.scenario)?;
+    let mode = match args.mode {
+        Mode::Realtime => ipc_types::RunMode::Realtime,
+        Mode::Lockstep => ipc_types::RunMode::Lockstep,
+    };
+    let mut options = args.fleet.options(&scenario, mode, args.restart)?;
+    options.report_interval = Duration::from_secs_f64(args.report_interval_s.max(0.001));
+    let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
+    let result = coordinator::fleet::run_fleet(&scenario, &options, out, &mut progress);
+    progress.finish();
+    let result = result.with_context(|| {
+        format!(
+            "running fleet `{}` ({})",
+            options.fleet,
+            scenario.source.display()
+        )
+    })?;
+    if !quiet {
+        if result.interrupted {
+            println!(
+                "interrupted: {} record ticks kept in {}",
+                result.summary.record_ticks,
+                out.display()
+            );
+        }
+        print_summary_line(&result.summary);
+        if let Some(timing) = &result.summary.timing {
+            print!("{}", coordinator::records::tables::timing_table(timing));
+        }
+        print_faults(&result.faults);
+    }
+    if let Some(warning) = result
+        .summary
+        .timing
+        .as_ref()
+        .and_then(|t| coordinator::records::tables::fell_behind_warning(t, &scenario))
+    {
+        eprintln!("{warning}");
+    }
+    finish_plots(out, &scenario, args.no_plots, quiet);
+    if !quiet {
+        println!("records in {}", out.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&result.summary)?);
+    }
+    if result.interrupted {
+        return Ok(ExitCode::from(130));
+    }
+    if !result.agents_down_at_end.is_empty() || !result.faults.is_empty() {
+        eprintln!(
+            "the run completed, but {} agent fault(s) happened (see `faults` in summary.json)",
+            result
+                .faults
+                .iter()
+                .filter(|f| f.kind == FaultKind::Exited)
+                .count()
+        );
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator spin` (hidden): the in-built competing load of `soak --load`.
+pub fn spin(args: SpinArgs) -> Result<ExitCode> {
+    runtime::rt::install_termination_handler();
+    coordinator::soak::spin(&args.cores, args.seconds);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator list`.
+pub fn list(args: ListArgs) -> Result<ExitCode> {
+    let fleets = coordinator::tools::live_fleets();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&fleets)?);
+    } else if fleets.is_empty() {
+        println!("no fleet is running");
+    } else {
+        println!(
+            "{:<40} {:>7} {:>10} {:>16}",
+            "fleet", "agents", "uptime", "coordinator pid"
+        );
+        for f in &fleets {
+            let pid = f.coordinator_pid.map_or("-".to_string(), |p| p.to_string());
+            let uptime = f.uptime_s.map_or("-".to_string(), |s| format!("{s:.0} s"));
+            println!("{:<40} {:>7} {:>10} {:>16}", f.fleet, f.agents, uptime, pid);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator status`.
+pub fn status(args: StatusArgs) -> Result<ExitCode> {
+    use std::io::IsTerminal;
+    let refresh = args.refresh;
+    runtime::rt::install_termination_handler();
+    let mut watcher = coordinator::tools::status::StatusWatcher::attach(&args.fleet)?;
+    // A moment of states first, for the jitter figure.
+    let settle = std::time::Instant::now() + refresh.min(Duration::from_millis(300));
+    while std::time::Instant::now() < settle {
+        watcher.poll()?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let in_place = std::io::stdout().is_terminal() && !args.json && !args.once;
+    loop {
+        watcher.poll()?;
+        let table = watcher.table();
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&table)?);
+        } else {
+            if in_place {
+                // Home and clear: the table is redrawn where it was.
+                print!("\x1b[H\x1b[2J");
+            }
+            print!("{}", coordinator::tools::status::table_text(&table));
+        }
+        if args.once {
+            return Ok(ExitCode::SUCCESS);
+        }
+        let next = std::time::Instant::now() + refresh;
+        while std::time::Instant::now() < next {
+            if runtime::rt::termination_requested() {
+                return Ok(ExitCode::SUCCESS);
+            }
+            watcher.poll()?;
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !watcher.fleet_running() {
+            println!("fleet `{}` has ended", args.fleet);
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+}
+
+/// `coordinator stop`.
+pub fn stop(args: StopArgs) -> Result<ExitCode> {
+    let pid = coordinator::tools::stop_fleet(&args.fleet, Duration::from_secs(15))?;
+    println!("stopped fleet `{}` (coordinator pid {pid})", args.fleet);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator clean`.
+pub fn clean() -> Result<ExitCode> {
+    let cleaned = runtime::transport::clean_stale_resources();
+    println!("removed the resources of {cleaned} dead iceoryx2 node(s)");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator report`.
+pub fn report(args: ReportArgs) -> Result<ExitCode> {
+    let run = RunDir::open(&args.run)?;
+    if args.json {
+        #[derive(serde::Serialize)]
+        struct Report<'a> {
+            summary: &'a Summary,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            soak: Option<&'a coordinator::records::soak_report::SoakReport>,
+        }
+        let report = Report {
+            summary: &run.summary,
+            soak: run.soak.as_ref(),
+        };
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", coordinator::records::report::report_text(&run));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator plot`.
+pub fn plot(args: PlotArgs) -> Result<ExitCode> {
+    let run = RunDir::open(&args.run)?;
+    let scenario = run.scenario()?;
+    let files = coordinator::records::plots::draw_run_plots(&args.run, &scenario)
+        .with_context(|| format!("drawing the plots of {}", args.run.display()))?;
+    for file in files {
+        println!("{}", file.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator compare`.
+pub fn compare(args: CompareArgs) -> Result<ExitCode> {
+    use coordinator::records::report::{compare_text, comparison};
+    let a = RunDir::open(&args.run_a)?;
+    let b = RunDir::open(&args.run_b)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&comparison(&a, &b))?);
+    } else {
+        print!("{}", compare_text(&a, &b));
+    }
+    if let Some(path) = args.plot {
+        let (scenario_a, scenario_b) = (a.scenario()?, b.scenario()?);
+        let (label_a, label_b) = (a.label(), b.label());
+        coordinator::records::plots::draw_compare_plot(
+            &path,
+            [
+                (&a.dir, &label_a, &scenario_a),
+                (&b.dir, &label_b, &scenario_b),
+            ],
+        )
+        .with_context(|| format!("drawing {}", path.display()))?;
+        if !args.json {
+            println!("plot: {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator completions`.
+pub fn completions(args: CompletionsArgs) -> Result<ExitCode> {
+    use clap::CommandFactory;
+    clap_complete::generate(
+        args.shell,
+        &mut Cli::command(),
+        "coordinator",
+        &mut std::io::stdout(),
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator bench-peer` (hidden): the echoing side of `bench transport`.
+pub fn bench_peer(args: BenchPeerArgs) -> Result<ExitCode> {
+    coordinator::bench::transport::run_peer(args.method, &args.tag, args.payload_bytes, args.core)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator bench transport`.
+pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
+    use coordinator::bench::transport::{self as transport_bench, Method};
+    let BenchTransportArgs {
+        samples,
+        warmup,
+        payload_bytes,
+        methods,
+        cores,
+        no_dma_latency,
+        json,
+        out,
+    } = args;
+    let [measure_core, echo_core] = cores[..] else {
+        bail!("--cores takes two cores, the measuring and the echoing one, e.g. 0,1");
+    };
+    let bench = transport_bench::TransportBench {
+        samples,
+        warmup,
+        payload_bytes,
+        cores: (measure_core, echo_core),
+        peer_binary: std::env::current_exe().context("locating the coordinator executable")?,
+        tag: format!("t{}", std::process::id()),
+        hold_dma_latency: !no_dma_latency,
+    };
+    let methods = if methods.is_empty() {
+        Method::ALL.to_vec()
+    } else {
+        methods
+    };
+    let results = transport_bench::run_transport_bench(&bench, &methods, |m| {
+        eprintln!("measuring {} ({samples} round trips)", m.name());
+    })?;
+    print!("{}", transport_bench::transport_table(&results));
+    let report = transport_bench::transport_json(&bench, &results);
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(dir) = out {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (method, histogram) in &results {
+            let path = dir.join(format!("transport-{}.hgrm", method.name()));
+            coordinator::records::writer::write_hgrm(&path, histogram)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        std::fs::write(
+            dir.join("transport.json"),
+            serde_json::to_string_pretty(&report)? + "\n",
+        )?;
+        let series: Vec<(String, &hdrhistogram::Histogram<u64>)> = results
+            .iter()
+            .map(|(m, h)| (m.name().to_string(), h))
+            .collect();
+        let plot = dir.join("transport-percentiles.png");
+        let title = format!(
+            "Round trip, {payload_bytes}-byte payload, cores {measure_core} and {echo_core}"
+        );
+        if let Err(e) = coordinator::records::plots::draw_percentile_plot(&plot, &title, &series) {
+            eprintln!("warning: plot not drawn: {e}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator bench fleet`.
+pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
+    let BenchFleetArgs {
+        agents,
+        topology,
+        rate,
+        duration,
+        sweep,
+        process,
+        no_cyclictest,
+        json,
+        out,
+    } = args;
+    use coordinator::bench::fleet::{self as bench_fleet, FleetBench, FleetCase};
+    if !(duration.is_finite() && duration > 0.0) {
+        bail!("--duration must be a positive number of seconds, got {duration}");
+    }
+    let default = FleetCase {
+        agents,
+        rate_hz: rate,
+    };
+    let cases = match &sweep {
+        Some(text) => bench_fleet::parse_sweep(text, default)?,
+        None => vec![default],
+    };
+    let cyclictest = !no_cyclictest && bench_fleet::cyclictest_available();
+    if !no_cyclictest && !cyclictest {
+        eprintln!(
+            "cyclictest not found (Debian package rt-tests): the kernel's own figure is not shown"
+        );
+    }
+    let bench = FleetBench {
+        topology: match topology {
+            TopologyArg::Path => "path",
+            TopologyArg::Ring => "ring",
+            TopologyArg::Star => "star",
+            TopologyArg::Complete => "complete",
+        }
+        .to_string(),
+        duration_s: duration,
+        cores: process.cores,
+        realtime_priority: process.rt.then_some(process.rt_priority),
+        stagger_phases: process.stagger,
+        agent_binary: agent_binary()?,
+        out_dir: out.clone(),
+        fleet_prefix: format!("bench{}", std::process::id()),
+        cyclictest,
+    };
+    let mut results = Vec::with_capacity(cases.len());
+    let mut progress = Progress::new("bench", cases.len() as f64, "cases", false);
+    for (index, case) in cases.iter().enumerate() {
+        progress.println(&format!(
+            "[{}/{}] {} agents at {} Hz for {duration} s",
+            index + 1,
+            cases.len(),
+            case.agents,
+            case.rate_hz
+        ));
+        results.push(bench_fleet::run_case(*case, &bench, index)?);
+        progress.set(
+            (index + 1) as f64,
+            &format!("{} of {} cases", index + 1, cases.len()),
+        );
+    }
+    progress.finish();
+    print!("{}", bench_fleet::fleet_table(&results));
+    let report = bench_fleet::fleet_report(&bench, &results);
+    std::fs::write(
+        out.join("fleet.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )
+    .with_context(|| format!("writing {}", out.join("fleet.json").display()))?;
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if results.len() > 1 {
+        if let Err(e) = bench_fleet::draw_sweep_plot(&out.join("sweep-lateness.png"), &results) {
+            eprintln!("warning: plot not drawn: {e}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator soak`.
+pub fn soak(args: SoakArgs) -> Result<ExitCode> {
+    use coordinator::records::soak_report::Thresholds;
+    use coordinator::soak::SoakOptions;
+    use scenario::{RestartKind, SignalsAfter};
+    let scenario = Scenario::load(&args.scenario)?;
+    if args.duration.is_zero() {
+        bail!("--duration must be longer than zero");
+    }
+    let settings = scenario.soak.clone();
+    let restart = args.restart.unwrap_or(match settings.restart {
+        Some(RestartKind::Never) => RestartArg::Never,
+        Some(RestartKind::OnFailure) | None => RestartArg::OnFailure,
+    });
+    let defaults = Thresholds::default();
+    let thresholds = Thresholds {
+        max_lateness_p99_us: args
+            .max_lateness_p99_us
+            .or(settings.max_lateness_p99_us)
+            .unwrap_or(defaults.max_lateness_p99_us),
+        max_overrun_rate: args
+            .max_overrun_rate
+            .or(settings.max_overrun_rate)
+            .unwrap_or(defaults.max_overrun_rate),
+        max_rss_growth_kib: args
+            .max_rss_growth_kib
+            .or(settings.max_rss_growth_kib)
+            .unwrap_or(defaults.max_rss_growth_kib),
+    };
+    for (flag, value) in [
+        ("--max-lateness-p99-us", thresholds.max_lateness_p99_us),
+        ("--max-overrun-rate", thresholds.max_overrun_rate),
+        ("--max-rss-growth-kib", thresholds.max_rss_growth_kib),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            bail!("{flag} must be 0 or more, got {value}");
+        }
+    }
+    let options = SoakOptions {
+        run: args
+            .fleet
+            .options(&scenario, ipc_types::RunMode::Realtime, restart)?,
+        duration: args.duration,
+        interval: args
+            .interval
+            .or(settings.interval_s.map(std::time::Duration::from_secs_f64))
+            .unwrap_or(std::time::Duration::from_secs(10)),
+        thresholds,
+        signals_after: settings.reference.unwrap_or(SignalsAfter::Repeat),
+        load: args.load,
+    };
+    if options.interval < std::time::Duration::from_millis(100) {
+        bail!("--interval must be at least 100ms");
+    }
+    if !args.quiet && !args.json {
+        println!(
+            "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",
+            scenario.name,
+            options.duration.as_secs_f64(),
+            options.run.fleet,
+            scenario.agent_count(),
+            options.interval.as_secs_f64()
+        );
+    }
+    let progress = std::rc::Rc::new(std::cell::RefCell::new(Progress::new(
+        "soak",
+        options.duration.as_secs_f64() * options.run.time_scale,
+        "s",
+        args.quiet || args.json,
+    )));
+    let printer = (!args.quiet && !args.json).then(|| progress.borrow().printer());
+    let hook = {
+        let progress = progress.clone();
+        Box::new(move |status: &coordinator::fleet::FleetStatus| {
+            let line = status_line(status);
+            progress.borrow_mut().set(status.sim_t_s, &line);
+        })
+    };
+    let report = coordinator::soak::run_soak(&scenario, &options, &args.out, Some(hook), printer)
+        .with_context(|| format!("soak of fleet `{}`", options.run.fleet))?;
+    progress.borrow().finish();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        if let Some(load) = &report.load {
+            println!("load: {load}");
+        }
+        println!(
+            "ticks {} | overruns {} (rate {:.5}) | worst interval lateness p99 {:.1} us, max {:.1} us | one-hop p99 {:.1} us | lost {} | rejected {} | rss growth {:.0} KiB | iceoryx2 shm files {} before, {} after",
+            report.ticks,
+            report.deadline_overruns,
+            report.overrun_rate,
+            report.worst_interval_lateness_p99_us,
+            report.max_lateness_us,
+            report.worst_interval_one_hop_p99_us,
+            report.samples_lost,
+            report.rejected_messages,
+            report.rss_growth_kib,
+            report.shm_files_before,
+            report.shm_files_after,
+        );
+        print_faults(&report.faults);
+        if report.pass {
+            println!(
+                "PASS: every threshold held ({})",
+                args.out.join("soak-report.json").display()
+            );
+        } else {
+            println!("FAIL:");
+            for failure in &report.failures {
+                println!("  - {failure}");
+            }
+        }
+    }
+    Ok(if report.interrupted {
+        ExitCode::from(130)
+    } else if report.pass {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn print_faults(faults: &[FaultEvent]) {
+    if faults.is_empty() {
+        return;
+    }
+    println!("faults:");
+    for f in faults {
+        println!(
+            "  {:>8.3} s (t = {:.3} s) agent {}: {}: {}",
+            f.wall_s,
+            f.sim_t_s,
+            f.agent,
+            f.kind.key(),
+            f.detail
+        );
+    }
+}
+
+/// The `agent` binary next to this executable.
+pub fn agent_binary() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the coordinator executable")?;
+    let dir = exe
+        .parent()
+        .context("the coordinator executable has no directory")?;
+    Ok(dir.join("agent"))
+}
+
+fn print_summary_line(summary: &Summary) {
+    match summary.first_link_loss_s {
+        Some(t) => println!(
+            "first link loss at t = {t} s; links lost: {}",
+            summary
+                .links_lost
+                .iter()
+                .map(|[a, b]| format!("{a}-{b}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => println!("no link was lost"),
+    }
+    for agent in &summary.agents {
+        println!(
+            "  agent {}: final tracking error {:.4} m, rms {:.4} m",
+            agent.id, agent.final_tracking_error_m, agent.rms_tracking_error_m
+        );
+    }
+}
+
+/// Plots are drawn after the records are safe on disk; failing to draw them is reported but
+/// does not fail the run.
+fn finish_plots(out: &Path, scenario: &Scenario, no_plots: bool, quiet: bool) {
+    if no_plots {
+        return;
+    }
+    match coordinator::records::plots::draw_run_plots(out, scenario) {
+        Ok(files) if !quiet => println!("plots: {}", files.len()),
+        Ok(_) => {}
+        Err(e) => eprintln!("warning: plots not drawn: {e}"),
+    }
+}
+
+/// "-0.0785+0.3938i,-0.0785-0.3938i,-0.005" → poles.
+fn parse_poles(text: &str) -> Result<Vec<Complex<f64>>> {
+    text.split(',').map(|p| parse_complex(p.trim())).collect()
+}
+
+fn parse_complex(text: &str) -> Result<Complex<f64>> {
+    let bad = || anyhow::anyhow!("--poles: cannot read `{text}` as a number like -0.0785+0.3938i");
+    let Some(body) = text.strip_suffix('i') else {
+        return text
+            .parse::<f64>()
+            .map(|re| Complex::new(re, 0.0))
+            .map_err(|_| bad());
+    };
+    // The sign that starts the imaginary part is the last + or - not at the start or after e.
+    let bytes = body.as_bytes();
+    let split = (1..bytes.len())
+        .rev()
+        .find(|&i| (bytes[i] == b'+' || bytes[i] == b'-') && !matches!(bytes[i - 1], b'e' | b'E'));
+    match split {
+        Some(i) => {
+            let re = body[..i].parse::<f64>().map_err(|_| bad())?;
+            let im_text = &body[i..];
+            let im = match im_text {
+                "+" => 1.0,
+                "-" => -1.0,
+                t => t.parse::<f64>().map_err(|_| bad())?,
+            };
+            Ok(Complex::new(re, im))
+        }
+        None => {
+            if body.is_empty() {
+                bail!(bad());
+            }
+            Ok(Complex::new(0.0, body.parse::<f64>().map_err(|_| bad())?))
+        }
+    }
+}
+
+fn format_poles(poles: &[Complex<f64>]) -> String {
+    poles
+        .iter()
+        .map(control::design::complex_text)
+        .collect::<Vec<_>>()
+        .join(", ")
+}

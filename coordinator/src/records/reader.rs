@@ -1,0 +1,89 @@
+//! A finished run read back: its directory's `summary.json`, `soak-report.json` and copy of
+//! the scenario, through the same types that wrote them.
+
+use std::path::{Path, PathBuf};
+
+use scenario::{Scenario, ScenarioError};
+use serde::de::DeserializeOwned;
+
+use crate::records::soak_report::SoakReport;
+use crate::records::summary::Summary;
+use crate::records::{SCENARIO_FILE, SUMMARY_FILE};
+
+/// Why a run directory could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    #[error("{}: not a run directory (no {SUMMARY_FILE}; runs are written by `simulate`, `run` and `soak` with --out)", .0.display())]
+    NotARun(PathBuf),
+    #[error("{}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a summary this coordinator can read: {source}", path.display())]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error("the scenario of run {}: {source}", dir.display())]
+    Scenario { dir: PathBuf, source: ScenarioError },
+}
+
+/// A finished run, as its directory holds it.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    pub dir: PathBuf,
+    pub summary: Summary,
+    /// `soak-report.json`, for a soak.
+    pub soak: Option<SoakReport>,
+}
+
+fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, RunDirError> {
+    let text = std::fs::read_to_string(path).map_err(|source| RunDirError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| RunDirError::Json {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+impl RunDir {
+    pub fn open(dir: &Path) -> Result<RunDir, RunDirError> {
+        let summary_path = dir.join(SUMMARY_FILE);
+        if !summary_path.is_file() {
+            return Err(RunDirError::NotARun(dir.to_path_buf()));
+        }
+        let soak_path = dir.join("soak-report.json");
+        Ok(RunDir {
+            dir: dir.to_path_buf(),
+            summary: read_json(&summary_path)?,
+            soak: soak_path
+                .is_file()
+                .then(|| read_json(&soak_path))
+                .transpose()?,
+        })
+    }
+
+    /// The scenario the run flew: its copy in the run directory, else the original file.
+    pub fn scenario(&self) -> Result<Scenario, RunDirError> {
+        let copy = self.dir.join(SCENARIO_FILE);
+        let path = if copy.is_file() {
+            copy
+        } else {
+            PathBuf::from(&self.summary.source)
+        };
+        Scenario::load(&path).map_err(|source| RunDirError::Scenario {
+            dir: self.dir.clone(),
+            source,
+        })
+    }
+
+    pub fn label(&self) -> String {
+        self.dir.file_name().map_or_else(
+            || self.dir.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    }
+}

@@ -1,0 +1,265 @@
+//! A finished run for people: `coordinator report`'s tables and `coordinator compare`'s
+//! figures side by side.
+
+use serde::Serialize;
+use std::path::PathBuf;
+
+use crate::records::reader::RunDir;
+use crate::records::summary::{AgentSummary, Summary};
+use crate::records::tables::timing_table;
+
+fn number(value: Option<f64>, digits: usize) -> String {
+    value.map_or("-".to_string(), |v| format!("{v:.digits$}"))
+}
+
+/// `coordinator report`: the run's summary as tables.
+pub fn report_text(run: &RunDir) -> String {
+    let s = &run.summary;
+    let mut out = format!(
+        "run {}: scenario `{}`, {} agents, {} s at {} Hz, controller {}\n",
+        run.dir.display(),
+        s.scenario,
+        s.agent_count,
+        s.duration_s,
+        s.loop_rate_hz,
+        s.controller,
+    );
+    match s.first_link_loss_s {
+        Some(t) => {
+            let lost: Vec<String> = s
+                .links_lost
+                .iter()
+                .map(|[a, b]| format!("{a}-{b}"))
+                .collect();
+            out.push_str(&format!(
+                "links: first lost at t = {t} s; lost at least once: {} ({} events)\n",
+                lost.join(", "),
+                s.link_events
+            ));
+        }
+        None => out.push_str("links: none lost\n"),
+    }
+    out.push_str(&format!(
+        "closest approach {} m; altitude spread max {} m, final {} m; {} record ticks\n\n",
+        number(s.min_pairwise_distance_m, 3),
+        number(Some(s.max_consensus_disagreement_m), 3),
+        number(Some(s.final_consensus_disagreement_m), 4),
+        s.record_ticks,
+    ));
+    out.push_str(&format!(
+        "{:<6} {:>16} {:>14} {:>15} {:>11} {:>15}\n",
+        "agent", "final error m", "rms error m", "control effort", "thrust sat", "min distance m"
+    ));
+    for a in &s.agents {
+        out.push_str(&format!(
+            "{:<6} {:>16} {:>14} {:>15} {:>11} {:>15}\n",
+            a.id,
+            number(Some(a.final_tracking_error_m), 4),
+            number(Some(a.rms_tracking_error_m), 4),
+            number(Some(a.control_effort), 2),
+            a.thrust_saturations,
+            number(a.min_distance_to_others_m, 3),
+        ));
+    }
+    if let Some(timing) = &s.timing {
+        out.push_str(&timing_table(timing));
+    }
+    if !s.faults.is_empty() {
+        out.push_str("\nfaults:\n");
+        for f in &s.faults {
+            out.push_str(&format!(
+                "  {:>9} s (t = {} s) agent {}: {}: {}\n",
+                number(Some(f.wall_s), 3),
+                number(Some(f.sim_t_s), 3),
+                f.agent,
+                f.kind.key(),
+                f.detail,
+            ));
+        }
+    }
+    if let Some(soak) = &run.soak {
+        let verdict = if soak.pass { "PASS" } else { "FAIL" };
+        out.push_str(&format!(
+            "\nsoak: {verdict} after {} s; worst interval lateness p99 {} us, overrun rate {}, rss growth {} KiB\n",
+            number(Some(soak.wall_s), 0),
+            number(Some(soak.worst_interval_lateness_p99_us), 1),
+            number(Some(soak.overrun_rate), 5),
+            number(Some(soak.rss_growth_kib), 0),
+        ));
+        for failure in &soak.failures {
+            out.push_str(&format!("  - {failure}\n"));
+        }
+    }
+    out
+}
+
+/// One compared figure: its name and each run's value.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ComparedFigure {
+    pub figure: &'static str,
+    pub a: Option<f64>,
+    pub b: Option<f64>,
+    pub b_minus_a: Option<f64>,
+    #[serde(skip)]
+    digits: usize,
+}
+
+/// `coordinator compare --json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Comparison {
+    pub a: PathBuf,
+    pub b: PathBuf,
+    pub figures: Vec<ComparedFigure>,
+}
+
+fn mean_over_agents(summary: &Summary, value: fn(&AgentSummary) -> f64) -> Option<f64> {
+    let agents = &summary.agents;
+    (!agents.is_empty()).then(|| agents.iter().map(value).sum::<f64>() / agents.len() as f64)
+}
+
+fn compared_figures(a: &Summary, b: &Summary) -> Vec<ComparedFigure> {
+    let both = |figure, digits, value: &dyn Fn(&Summary) -> Option<f64>| {
+        let (a, b) = (value(a), value(b));
+        ComparedFigure {
+            figure,
+            a,
+            b,
+            b_minus_a: a.zip(b).map(|(x, y)| y - x),
+            digits,
+        }
+    };
+    vec![
+        both("first link loss (s)", 3, &|s| s.first_link_loss_s),
+        both("links lost at least once", 0, &|s| {
+            Some(s.links_lost.len() as f64)
+        }),
+        both("link events", 0, &|s| Some(s.link_events as f64)),
+        both("closest approach (m)", 3, &|s| s.min_pairwise_distance_m),
+        both("max altitude spread (m)", 3, &|s| {
+            Some(s.max_consensus_disagreement_m)
+        }),
+        both("final altitude spread (m)", 4, &|s| {
+            Some(s.final_consensus_disagreement_m)
+        }),
+        both("mean rms tracking error (m)", 4, &|s| {
+            mean_over_agents(s, |a| a.rms_tracking_error_m)
+        }),
+        both("mean final tracking error (m)", 4, &|s| {
+            mean_over_agents(s, |a| a.final_tracking_error_m)
+        }),
+        both("total control effort", 2, &|s| {
+            Some(s.agents.iter().map(|a| a.control_effort).sum())
+        }),
+        both("wake lateness p99 (us)", 1, &|s| {
+            let p99 = s.timing.as_ref()?.fleet.wake_lateness_ns.p99?;
+            Some(p99 as f64 / 1e3)
+        }),
+        both("deadline overruns", 0, &|s| {
+            Some(s.timing.as_ref()?.fleet.deadline_overruns as f64)
+        }),
+    ]
+}
+
+/// `coordinator compare`: two runs' figures side by side, with B - A.
+pub fn compare_text(a: &RunDir, b: &RunDir) -> String {
+    let (label_a, label_b) = (a.label(), b.label());
+    let mut out = format!(
+        "A = {} ({})\nB = {} ({})\n\n{:<32} {:>14} {:>14} {:>14}\n",
+        a.dir.display(),
+        a.summary.scenario,
+        b.dir.display(),
+        b.summary.scenario,
+        "",
+        short(&label_a),
+        short(&label_b),
+        "B - A"
+    );
+    for row in compared_figures(&a.summary, &b.summary) {
+        let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.*}", row.digits));
+        out.push_str(&format!(
+            "{:<32} {:>14} {:>14} {:>14}\n",
+            row.figure,
+            cell(row.a),
+            cell(row.b),
+            cell(row.b_minus_a)
+        ));
+    }
+    out
+}
+
+fn short(label: &str) -> String {
+    if label.chars().count() <= 14 {
+        label.to_string()
+    } else {
+        let tail: String = label
+            .chars()
+            .rev()
+            .take(13)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        format!("~{tail}")
+    }
+}
+
+pub fn comparison(a: &RunDir, b: &RunDir) -> Comparison {
+    Comparison {
+        a: a.dir.clone(),
+        b: b.dir.clone(),
+        figures: compared_figures(&a.summary, &b.summary),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(first_loss: Option<f64>, links_lost: Vec<[usize; 2]>, rms: [f64; 2]) -> Summary {
+        let agent = |id, rms_tracking_error_m| AgentSummary {
+            id,
+            final_tracking_error_m: 0.0,
+            rms_tracking_error_m,
+            final_attitude_error_rad: [0.0; 3],
+            control_effort: 0.0,
+            thrust_saturations: 0,
+            min_distance_to_others_m: None,
+            final_position_m: [0.0; 3],
+        };
+        Summary {
+            scenario: "test".to_string(),
+            source: "test.toml".to_string(),
+            controller: "consensus".to_string(),
+            agent_count: 2,
+            duration_s: 1.0,
+            loop_rate_hz: 1000.0,
+            record_rate_hz: 10.0,
+            comm_range_m: None,
+            record_ticks: 11,
+            first_link_loss_s: first_loss,
+            link_events: links_lost.len() * 2,
+            links_lost,
+            min_pairwise_distance_m: None,
+            final_consensus_disagreement_m: 0.0,
+            max_consensus_disagreement_m: 0.0,
+            agents: vec![agent(1, rms[0]), agent(2, rms[1])],
+            timing: None,
+            faults: Vec::new(),
+            interrupted: false,
+        }
+    }
+
+    #[test]
+    fn compared_figures_take_differences_and_skip_missing_figures() {
+        let a = summary(Some(80.44), vec![[4, 5]], [1.0, 3.0]);
+        let b = summary(None, vec![], [0.5, 0.5]);
+        let rows = compared_figures(&a, &b);
+        let row = |name: &str| rows.iter().find(|r| r.figure == name).expect("row");
+        assert_eq!(row("first link loss (s)").b, None);
+        assert_eq!(row("links lost at least once").a, Some(1.0));
+        assert_eq!(row("links lost at least once").b_minus_a, Some(-1.0));
+        assert_eq!(row("mean rms tracking error (m)").a, Some(2.0));
+        assert_eq!(row("mean rms tracking error (m)").b, Some(0.5));
+        assert_eq!(row("wake lateness p99 (us)").a, None);
+    }
+}

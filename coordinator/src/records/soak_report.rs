@@ -1,0 +1,95 @@
+//! `soak-report.json` and `soak-intervals.jsonl`: a soak's verdict, its figures and one line
+//! per interval, written by `coordinator soak` and read back by `report`. Their JSON Schemas,
+//! generated from these types, are in `docs/schemas/`.
+
+use std::collections::BTreeMap;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::records::summary::{FaultEvent, Summary, DEFAULT_MAX_OVERRUN_RATE};
+
+/// What a soak must stay within.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Thresholds {
+    /// Worst interval's wake-up lateness p99, over every agent.
+    pub max_lateness_p99_us: f64,
+    /// Deadline overruns per tick over the whole soak.
+    pub max_overrun_rate: f64,
+    /// Growth of any agent process's resident memory from its first interval to its last.
+    pub max_rss_growth_kib: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self {
+            // One period at 1 kHz.
+            max_lateness_p99_us: 1000.0,
+            max_overrun_rate: DEFAULT_MAX_OVERRUN_RATE,
+            max_rss_growth_kib: 1024.0,
+        }
+    }
+}
+
+/// One soak interval, over the whole fleet.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct IntervalLine {
+    /// Wall seconds from the start of the soak to the end of the interval.
+    pub t_s: f64,
+    /// The worst agent's wake-up lateness p99 in this interval, and the largest.
+    pub lateness_p99_us: f64,
+    pub lateness_max_us: f64,
+    pub ticks: u64,
+    pub deadline_overruns: u64,
+    /// The worst agent's one-hop latency p99.
+    pub one_hop_p99_us: f64,
+    /// Neighbour samples replaced before they were read (sequence gaps).
+    pub samples_lost: u64,
+    /// Neighbour messages refused as invalid.
+    pub rejected_messages: u64,
+    /// Agents whose interval log had a new interval.
+    pub agents_reporting: usize,
+    /// Resident memory (KiB) and open file descriptors, per process ("coordinator",
+    /// "agent-3", "agent-3.r1").
+    pub rss_kib: BTreeMap<String, u64>,
+    pub open_fds: BTreeMap<String, u64>,
+    /// Files in /dev/shm that belong to iceoryx2.
+    pub shm_files: usize,
+    pub faults_so_far: usize,
+}
+
+/// VmRSS (KiB) and the number of open file descriptors of `pid`.
+/// A finished soak: its verdict and figures (`soak-report.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SoakReport {
+    pub scenario: String,
+    pub fleet: String,
+    pub duration_s: f64,
+    pub wall_s: f64,
+    pub pass: bool,
+    /// Each threshold or condition that failed, in words.
+    pub failures: Vec<String>,
+    pub interrupted: bool,
+    pub thresholds: Thresholds,
+    pub load: Option<String>,
+    pub ticks: u64,
+    pub deadline_overruns: u64,
+    pub overrun_rate: f64,
+    pub worst_interval_lateness_p99_us: f64,
+    pub max_lateness_us: f64,
+    pub worst_interval_one_hop_p99_us: f64,
+    pub samples_lost: u64,
+    pub rejected_messages: u64,
+    /// The largest growth of an agent process's resident memory (what the threshold judges).
+    pub rss_growth_kib: f64,
+    pub rss_growth_process: Option<String>,
+    /// The coordinator's, for information.
+    pub coordinator_rss_growth_kib: f64,
+    pub shm_files_before: usize,
+    pub shm_files_after: usize,
+    pub agents_down_at_end: Vec<usize>,
+    pub faults: Vec<FaultEvent>,
+    pub intervals: Vec<IntervalLine>,
+    /// The fleet run's own summary (timing, links, tracking).
+    pub summary: Summary,
+}
