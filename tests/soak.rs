@@ -3,10 +3,17 @@
 
 mod common;
 
+use std::sync::Mutex;
+
 use common::*;
+use quadfleet::paths;
+
+/// Soaks are timing-sensitive: one at a time in this binary.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 #[test]
 fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir();
     let fleet = fleet_name("soak");
     let out = dir.path().join("soak");
@@ -78,4 +85,58 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         report["shm_files_after"].as_u64() <= report["shm_files_before"].as_u64(),
         "{context}"
     );
+}
+
+/// An agent whose ticks outgrow their period (50 ms of work after each, from 4 s on) makes the
+/// soak fail, and the report blames that agent: the host probe beside the fleet, with the same
+/// period, priority and cores, kept its deadlines far better.
+#[test]
+fn a_soak_with_a_slow_agent_fails_and_blames_that_agent_not_the_host() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let fleet = fleet_name("slow");
+    let out = dir.path().join("soak");
+    let slow_agent = paths::binary("slow-agent");
+    let output = FleetRun::soak(
+        &scenario("paper-case2-cooperative.toml"),
+        &fleet,
+        &out,
+        "16s",
+    )
+    .args(["--cores", "0,1", "--interval", "4s", "--hang-timeout", "3s"])
+    .arg("--agent-program")
+    .arg(format!("3={}", slow_agent.display()))
+    .env("QUADFLEET_FAULT_AFTER_S", "4")
+    .env("QUADFLEET_BURN_US", "50000")
+    .output();
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("soak-report.json")).expect("soak-report.json"),
+    )
+    .expect("json");
+    let context = format!(
+        "status {}\n{}\nfailures: {}\nintervals: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr),
+        report["failures"],
+        report["intervals"]
+    );
+    assert_eq!(output.status.code(), Some(1), "{context}");
+    assert_eq!(report["pass"], false, "{context}");
+    let failures: Vec<&str> = report["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f.as_str())
+        .collect();
+    assert!(
+        failures
+            .iter()
+            .any(|f| f.contains("agent-3 woke") && f.contains("where the host did not")),
+        "{context}"
+    );
+    assert!(
+        !failures.iter().any(|f| f.contains("agent-1 woke")),
+        "only the slow agent is blamed: {context}"
+    );
+    assert_clean(&fleet);
 }

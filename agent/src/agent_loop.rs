@@ -258,7 +258,9 @@ impl AgentLoop {
     }
 
     /// The run, from the first command to the last: wait for Start (or Rejoin), fly, stop.
-    pub fn run(&mut self) -> Result<AgentExit, LoopError> {
+    /// `after_tick` is called after each realtime tick (the fault agents add their fault
+    /// there; the agent passes a no-op).
+    pub fn run(&mut self, mut after_tick: impl FnMut(u64)) -> Result<AgentExit, LoopError> {
         let begin = if self.rejoining {
             self.wait_for_rejoin()?
         } else {
@@ -271,11 +273,21 @@ impl AgentLoop {
         };
         self.start_realtime(&start)?;
         let schedule = self.schedule(&start);
-        for tick in first_tick..self.scenario_ticks {
+        let mut tick = first_tick;
+        while tick < self.scenario_ticks {
             rt::sleep_until_ns(schedule.deadline_ns(tick));
+            let overdue = schedule
+                .ticks_overdue(tick, rt::monotonic_ns())
+                .min(self.scenario_ticks - 1 - tick);
+            if overdue > 0 {
+                self.catch_up(tick, overdue)?;
+                tick += overdue;
+            }
             if let Flow::Exit(exit) = self.tick(tick)? {
                 return Ok(exit);
             }
+            after_tick(tick);
+            tick += 1;
         }
         self.stop_realtime()
     }
@@ -447,6 +459,44 @@ impl AgentLoop {
         Ok(Flow::Continue)
     }
 
+    /// Overload policy: woken when `count` more deadlines after `tick`'s have passed, the loop
+    /// integrates those ticks in one go, from the inputs it has now, and publishes only their
+    /// records; `tick + count` then runs as a normal tick. Each caught-up tick's lateness is
+    /// recorded as if it had woken now. Running every missed tick with its
+    /// own exchange would keep the core busy until caught up: a late `SCHED_FIFO` agent would
+    /// starve the others on its core, which would then fall late and do the same. Every tick
+    /// is still integrated (the simulated time stays the scenario's), each one counted in
+    /// `caught_up_ticks` and as a deadline overrun.
+    fn catch_up(&mut self, tick: u64, count: u64) -> Result<(), TransportError> {
+        let Some(run) = &self.realtime else {
+            return Ok(());
+        };
+        let schedule = run.schedule;
+        let stale_after_ns = schedule.stale_after_ns();
+        let wake_ns = rt::monotonic_ns();
+        self.refresh_inputs(wake_ns, None)?;
+        for late_tick in tick..tick + count {
+            // Each missed deadline counts, as a periodic wake-up that ran every tick (or
+            // cyclictest) would count it: a stall weighs the same in every histogram.
+            self.timings.record(
+                Figure::WakeLateness,
+                wake_ns.saturating_sub(schedule.deadline_ns(late_tick)),
+            );
+            self.step(wake_ns, |last| {
+                wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
+            });
+            // The record of a caught-up tick is still due (trajectory.csv has every row).
+            if (late_tick + 1).is_multiple_of(self.record_every) {
+                self.publish_record(late_tick + 1)?;
+            }
+        }
+        self.timings.count(|c| {
+            c.caught_up_ticks += count;
+            c.deadline_overruns += count;
+        });
+        Ok(())
+    }
+
     /// Without a coordinator there is no reference and no range emulation: hold the vehicle
     /// where it is for a while, then give up.
     fn hold_if_coordinator_lost(&mut self, wake_ns: u64) -> Result<(), LoopError> {
@@ -527,14 +577,16 @@ impl AgentLoop {
         self.sequence += 1;
         self.state_out.send(msg)?;
         if tick.is_multiple_of(self.record_every) {
-            let record = AgentStateMsg {
-                sequence: self.record_sequence,
-                ..msg
-            };
-            self.record_sequence += 1;
-            self.record_out.send(record)?;
+            self.publish_record(tick)?;
         }
         Ok(())
+    }
+
+    /// The state at the start of record tick `tick`, on the records stream.
+    fn publish_record(&mut self, tick: u64) -> Result<(), TransportError> {
+        let record = self.message(tick, self.record_sequence);
+        self.record_sequence += 1;
+        self.record_out.send(record)
     }
 
     /// Apply the waiting SetBlocked commands and return at the first command that changes the

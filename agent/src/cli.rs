@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use crate::process::{run_agent, AgentExit, AgentOptions};
+use crate::process::{run_agent_with, AgentExit, AgentOptions};
 
 /// One quadrotor agent of a fleet: publishes its state, hears its neighbours over iceoryx2,
 /// and flies the scenario's law until the coordinator says stop.
@@ -54,6 +54,12 @@ pub struct AgentCli {
 impl AgentCli {
     /// Run the agent as the command line says; the process's exit status.
     pub fn run(self) -> ExitCode {
+        self.run_with(|_| {})
+    }
+
+    /// [`AgentCli::run`], calling `after_tick` after each realtime tick (the fault agents'
+    /// hook).
+    pub fn run_with(self, after_tick: impl FnMut(u64)) -> ExitCode {
         if self.exit_with_parent {
             if let Err(e) = runtime::rt::exit_with_parent() {
                 eprintln!("agent {}: NOT applied: {e}", self.id);
@@ -72,7 +78,7 @@ impl AgentCli {
             rejoin: self.rejoin,
             watch_coordinator: !self.exit_with_parent,
         };
-        match run_agent(&options, |line| eprintln!("{line}")) {
+        match run_agent_with(&options, |line| eprintln!("{line}"), after_tick) {
             Ok(AgentExit::Stopped) => ExitCode::SUCCESS,
             Ok(AgentExit::Terminated) => ExitCode::from(130),
             Err(error) => {

@@ -75,7 +75,16 @@ pub enum AgentExit {
 /// binary before the loop starts).
 pub fn run_agent(
     options: &AgentOptions,
+    report: impl FnMut(&str),
+) -> Result<AgentExit, AgentError> {
+    run_agent_with(options, report, |_| {})
+}
+
+/// [`run_agent`], calling `after_tick` after each realtime tick (for the fault agents).
+pub fn run_agent_with(
+    options: &AgentOptions,
     mut report: impl FnMut(&str),
+    after_tick: impl FnMut(u64),
 ) -> Result<AgentExit, AgentError> {
     if !names::is_valid_fleet_name(&options.fleet) {
         return Err(AgentError::FleetName(options.fleet.clone()));
@@ -113,7 +122,7 @@ pub fn run_agent(
     }
     let mut agent = AgentLoop::new(&scenario, options, &node).map_err(transport_error)?;
     let exit = agent
-        .run()
+        .run(after_tick)
         .map_err(|source| AgentError::Loop { agent_id, source });
     // The figures so far are worth keeping however the run ended.
     if let Some(path) = &options.timing_file {

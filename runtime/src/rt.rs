@@ -81,6 +81,28 @@ pub enum SettingError {
     TimerSlack(#[source] std::io::Error),
     #[error("pinning to core {0} failed")]
     Pin(usize),
+    #[error("SCHED_FIFO priority {priority}: {source}")]
+    Fifo {
+        priority: i32,
+        source: std::io::Error,
+    },
+}
+
+/// SCHED_FIFO at `priority` for the calling thread.
+pub fn set_fifo_priority(priority: i32) -> Result<(), SettingError> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: valid sched_param; pthread_self is the calling thread.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(SettingError::Fifo {
+            priority,
+            source: std::io::Error::from_raw_os_error(rc),
+        })
+    }
 }
 
 /// Ask the kernel for a signal (SIGUSR1) when the parent dies, which marks the coordinator

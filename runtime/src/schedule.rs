@@ -45,8 +45,37 @@ impl LoopSchedule {
         self.start_ns + self.phase_ns + tick * self.period_ns
     }
 
+    /// How many ticks after `tick` were already due at `now_ns`: a loop that wakes that late
+    /// catches up on them (see `AgentLoop::catch_up`) instead of running each one.
+    pub fn ticks_overdue(&self, tick: u64, now_ns: u64) -> u64 {
+        now_ns.saturating_sub(self.deadline_ns(tick)) / self.period_ns
+    }
+
     /// A neighbour's state older than this counts as a lost link.
     pub fn stale_after_ns(&self) -> u64 {
         (STALE_AFTER_PERIODS * self.period_ns).max(STALE_AFTER_MIN_NS)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_overdue_counts_the_deadlines_passed_after_this_one() {
+        let schedule = LoopSchedule {
+            start_ns: 1_000,
+            period_ns: 100,
+            phase_ns: 0,
+        };
+        assert_eq!(schedule.ticks_overdue(5, 1_500), 0, "on time");
+        assert_eq!(
+            schedule.ticks_overdue(5, 1_599),
+            0,
+            "late, but before the next deadline"
+        );
+        assert_eq!(schedule.ticks_overdue(5, 1_600), 1);
+        assert_eq!(schedule.ticks_overdue(5, 2_050), 5);
+        assert_eq!(schedule.ticks_overdue(5, 900), 0, "before the deadline");
     }
 }

@@ -63,9 +63,11 @@ pub struct LoopCounters {
     pub stale_neighbour_uses: u64,
     /// Messages refused: non-finite values, unknown agent, sequence going backwards.
     pub rejected_messages: u64,
+    /// Ticks a late loop integrated without their own wake-up and exchange (caught up).
+    pub caught_up_ticks: u64,
 }
 
-const COUNTERS: usize = 5;
+const COUNTERS: usize = 6;
 /// The counters' names, in [`LoopCounters::to_array`]'s order (also the interval log's keys).
 const COUNTER_NAMES: [&str; COUNTERS] = [
     "ticks",
@@ -73,6 +75,7 @@ const COUNTER_NAMES: [&str; COUNTERS] = [
     "overwritten_samples",
     "stale_neighbour_uses",
     "rejected_messages",
+    "caught_up_ticks",
 ];
 
 impl LoopCounters {
@@ -83,6 +86,7 @@ impl LoopCounters {
             self.overwritten_samples,
             self.stale_neighbour_uses,
             self.rejected_messages,
+            self.caught_up_ticks,
         ]
     }
 
@@ -93,6 +97,7 @@ impl LoopCounters {
             overwritten_samples: a[2],
             stale_neighbour_uses: a[3],
             rejected_messages: a[4],
+            caught_up_ticks: a[5],
         }
     }
 }
@@ -170,7 +175,7 @@ impl LoopTimings {
             source,
         };
         let mut bytes = Vec::new();
-        bytes.extend_from_slice(b"QFTIMING1");
+        bytes.extend_from_slice(b"QFTIMING2");
         for value in self.counters.to_array() {
             bytes.extend_from_slice(&value.to_le_bytes());
         }
@@ -200,7 +205,7 @@ impl LoopTimings {
             message: message.to_string(),
         };
         let rest = bytes
-            .strip_prefix(b"QFTIMING1")
+            .strip_prefix(b"QFTIMING2")
             .ok_or_else(|| format("bad magic"))?;
         let mut reader = rest;
         let next_u64 = |reader: &mut &[u8]| -> Result<u64, TimingFileError> {

@@ -11,6 +11,8 @@ use hdrhistogram::Histogram;
 use scenario::Scenario;
 use serde::Serialize;
 
+use runtime::probe::{self, ProbeSettings};
+
 use crate::fleet::{run_fleet, RunError, RunOptions};
 use crate::records::summary::{Percentiles, TimingReport};
 use crate::records::writer::write_hgrm;
@@ -36,6 +38,8 @@ pub struct FleetBench {
     pub fleet_prefix: String,
     /// Run cyclictest beside each case when it is installed.
     pub cyclictest: bool,
+    /// The in-built host probe beside each case (`runtime::probe`).
+    pub probe: bool,
 }
 
 /// Why a fleet bench failed.
@@ -56,6 +60,8 @@ pub enum FleetBenchError {
         rate_hz: f64,
         source: RunError,
     },
+    #[error("the host probe: {0}")]
+    Probe(#[source] runtime::probe::ProbeError),
 }
 
 /// Parse `agents=5,16,32 rate=250,500` into the grid of cases.
@@ -156,6 +162,10 @@ pub struct CaseResult {
     pub agents_peak_rss_kib_max: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cyclictest: Option<Cyclictest>,
+    /// The host probe's wake-up lateness beside the fleet, in the same run: threads with the
+    /// fleet's period, priority and cores, one per core, doing nothing else.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_lateness_ns: Option<Percentiles>,
 }
 
 /// Which case, and where its records are.
@@ -200,6 +210,20 @@ pub struct BenchSettings<'a> {
     pub stagger_phases: bool,
 }
 
+/// Starts the probe's figures with the fleet's clock: the start-up (64 processes opening their
+/// ports) is not what the probe is beside the fleet for.
+struct ProbeFromStart<'a> {
+    probe: &'a Option<runtime::probe::Probe>,
+}
+
+impl crate::fleet::FleetObserver for ProbeFromStart<'_> {
+    fn started(&mut self) {
+        if let Some(probe) = self.probe {
+            probe.restart();
+        }
+    }
+}
+
 /// Run one case and return its figures (the run's `timing`, plus cyclictest's if run).
 pub fn run_case(
     case: FleetCase,
@@ -232,13 +256,31 @@ pub fn run_case(
             bench.agent_binary.clone(),
         )
     };
+    let probe = if bench.probe {
+        let period_ns = (1e9 / case.rate_hz).round().max(1.0) as u64;
+        let probe = probe::start(&ProbeSettings {
+            period_ns,
+            threads: bench.cores.len().max(1),
+            cores: bench.cores.clone(),
+            realtime_priority: bench.realtime_priority,
+            report_interval: Duration::from_secs_f64(bench.duration_s.max(1.0)),
+        })
+        .map_err(FleetBenchError::Probe)?;
+        Some(probe)
+    } else {
+        None
+    };
     let coordinator_cpu_before = own_cpu_s();
-    let result = run_fleet(&scenario, &options, &case_dir, &mut ()).map_err(|source| {
-        FleetBenchError::Run {
-            agents: case.agents,
-            rate_hz: case.rate_hz,
-            source,
-        }
+    let mut observer = ProbeFromStart { probe: &probe };
+    let result = run_fleet(&scenario, &options, &case_dir, &mut observer);
+    // Stopping the probe hands over its last interval.
+    let probe_lateness_ns = probe
+        .and_then(|probe| probe.stop())
+        .map(|lateness| Percentiles::of(&lateness));
+    let result = result.map_err(|source| FleetBenchError::Run {
+        agents: case.agents,
+        rate_hz: case.rate_hz,
+        source,
     })?;
     let coordinator_cpu_s = own_cpu_s() - coordinator_cpu_before;
     let Some(timing) = result.summary.timing else {
@@ -264,6 +306,7 @@ pub fn run_case(
         agents_cpu_percent_total: timing.agents.iter().filter_map(|a| a.cpu_percent).sum(),
         agents_peak_rss_kib_max: timing.agents.iter().filter_map(|a| a.peak_rss_kib).max(),
         cyclictest,
+        probe_lateness_ns,
         timing,
     })
 }
@@ -397,7 +440,7 @@ fn ns_to_us(ns: Option<u64>) -> String {
 /// One table, a row per case: the fleet-wide figures in microseconds.
 pub fn fleet_table(cases: &[CaseResult]) -> String {
     let mut out = format!(
-        "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7} {:>7} {:>8} | {:>22}\n",
+        "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7} {:>7} {:>8} | {:>20} | {:>22}\n",
         "agents",
         "rate Hz",
         "wake lateness p50/p99/max",
@@ -409,6 +452,7 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
         "cpu %",
         "coord %",
         "rss KiB",
+        "probe p99 (ratio)",
         "cyclictest p99 (ratio)"
     );
     for case in cases {
@@ -421,13 +465,21 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
                 format!("{} us ({ratio:.2}x)", ns_to_us(lateness_ns.p99))
             }
             Some(Cyclictest::Failed { error }) => error.chars().take(22).collect(),
-            None => "not installed".to_string(),
+            // Off or not installed: said once before the cases run.
+            None => "-".to_string(),
+        };
+        let probe = match &case.probe_lateness_ns {
+            Some(p) => {
+                let ratio = lateness.p99.unwrap_or(0) as f64 / p.p99.unwrap_or(1).max(1) as f64;
+                format!("{} us ({ratio:.2}x)", ns_to_us(p.p99))
+            }
+            None => "-".to_string(),
         };
         let rss = case
             .agents_peak_rss_kib_max
             .map_or("-".to_string(), |kib| kib.to_string());
         out.push_str(&format!(
-            "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7.1} {:>7.1} {:>8} | {:>22}\n",
+            "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7.1} {:>7.1} {:>8} | {:>20} | {:>22}\n",
             case.case.agents,
             case.case.rate_hz,
             format!("{}/{}/{}", ns_to_us(lateness.p50), ns_to_us(lateness.p99), ns_to_us(lateness.max)),
@@ -439,6 +491,7 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             case.agents_cpu_percent_total,
             case.coordinator_cpu_percent,
             rss,
+            probe,
             cyclic
         ));
     }

@@ -481,9 +481,14 @@ pub struct BenchFleetArgs {
     pub sweep: Option<String>,
     #[command(flatten)]
     pub process: AgentProcessArgs,
-    /// Do not run cyclictest even if it is installed.
+    /// Do not run cyclictest after each case, even if it is installed (it doubles the wall
+    /// time: it runs after the case, with the same settings, not beside it).
     #[arg(long)]
     pub no_cyclictest: bool,
+    /// No host probe beside each case (threads with the fleet's period, priority and cores,
+    /// one per core, measured in the same run).
+    #[arg(long)]
+    pub no_probe: bool,
     /// Write every figure as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -521,6 +526,14 @@ pub struct SoakArgs {
     /// What happens to a failed agent process [default: [soak] restart, else on-failure].
     #[arg(long, value_enum)]
     pub restart: Option<RestartArg>,
+    /// Fail an interval whose worst agent's lateness p99 exceeds this many times the host
+    /// probe's p99 plus one period [default: [soak] max_lateness_vs_probe, else 1.5].
+    #[arg(long)]
+    pub max_lateness_vs_probe: Option<f64>,
+    /// No host probe beside the fleet (periodic threads with the fleet's period, priority and
+    /// cores, one per core): the fleet is then judged by the absolute limits alone.
+    #[arg(long)]
+    pub no_probe: bool,
     /// Add a competing CPU load on the fleet's cores (stress-ng if installed, else an
     /// in-built spinner).
     #[arg(long)]

@@ -403,6 +403,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         sweep,
         process,
         no_cyclictest,
+        no_probe,
         json,
         out,
     } = args;
@@ -440,6 +441,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
         cyclictest,
+        probe: !no_probe,
     };
     let mut results = Vec::with_capacity(cases.len());
     let mut progress = Progress::new("bench", cases.len() as f64, "cases", false);
@@ -505,7 +507,17 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             .max_rss_growth_kib
             .or(settings.max_rss_growth_kib)
             .unwrap_or(defaults.max_rss_growth_kib),
+        max_lateness_vs_probe: args
+            .max_lateness_vs_probe
+            .or(settings.max_lateness_vs_probe)
+            .unwrap_or(defaults.max_lateness_vs_probe),
     };
+    if !(thresholds.max_lateness_vs_probe.is_finite() && thresholds.max_lateness_vs_probe >= 1.0) {
+        bail!(
+            "--max-lateness-vs-probe must be a ratio of 1 or more, got {}",
+            thresholds.max_lateness_vs_probe
+        );
+    }
     for (flag, value) in [
         ("--max-lateness-p99-us", thresholds.max_lateness_p99_us),
         ("--max-overrun-rate", thresholds.max_overrun_rate),
@@ -527,6 +539,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         thresholds,
         signals_after: settings.reference.unwrap_or(SignalsAfter::Repeat),
         load: args.load,
+        probe: !args.no_probe,
     };
     if options.interval < std::time::Duration::from_millis(100) {
         bail!("--interval must be at least 100ms");
@@ -578,6 +591,19 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             report.shm_files_before,
             report.shm_files_after,
         );
+        if let Some(probe_p99_us) = report.probe_worst_interval_p99_us {
+            let stalls = &report.host_stall_intervals_s;
+            println!(
+                "host probe: worst interval p99 {probe_p99_us:.1} us; the host itself stalled in {} interval(s){}",
+                stalls.len(),
+                if stalls.is_empty() {
+                    String::new()
+                } else {
+                    let at: Vec<String> = stalls.iter().map(|t| format!("{t:.0} s")).collect();
+                    format!(" (ending at {})", at.join(", "))
+                }
+            );
+        }
         print_faults(&report.faults);
         if report.pass {
             println!(

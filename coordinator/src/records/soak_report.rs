@@ -18,6 +18,9 @@ pub struct Thresholds {
     pub max_overrun_rate: f64,
     /// Growth of any agent process's resident memory from its first interval to its last.
     pub max_rss_growth_kib: f64,
+    /// An interval fails when its worst agent's lateness p99 exceeds this many times the host
+    /// probe's p99, plus one wall period: the fleet was late where the host was not.
+    pub max_lateness_vs_probe: f64,
 }
 
 impl Default for Thresholds {
@@ -27,6 +30,7 @@ impl Default for Thresholds {
             max_lateness_p99_us: 1000.0,
             max_overrun_rate: DEFAULT_MAX_OVERRUN_RATE,
             max_rss_growth_kib: 1024.0,
+            max_lateness_vs_probe: 1.5,
         }
     }
 }
@@ -39,6 +43,19 @@ pub struct IntervalLine {
     /// The worst agent's wake-up lateness p99 in this interval, and the largest.
     pub lateness_p99_us: f64,
     pub lateness_max_us: f64,
+    /// The process with that p99 ("agent-3", "agent-3.r1").
+    #[serde(default)]
+    pub worst_agent: Option<String>,
+    /// The host probe's wake-up lateness in this interval: threads with the fleet's period,
+    /// priority and cores that do nothing else (none when the probe is off).
+    #[serde(default)]
+    pub probe_lateness_p99_us: Option<f64>,
+    #[serde(default)]
+    pub probe_lateness_max_us: Option<f64>,
+    /// The host itself stalled: the probe's p99 broke the lateness limit too, so the absolute
+    /// limit does not judge the fleet in this interval (the probe comparison still does).
+    #[serde(default)]
+    pub host_stall: bool,
     pub ticks: u64,
     pub deadline_overruns: u64,
     /// The worst agent's one-hop latency p99.
@@ -58,7 +75,6 @@ pub struct IntervalLine {
     pub faults_so_far: usize,
 }
 
-/// VmRSS (KiB) and the number of open file descriptors of `pid`.
 /// A finished soak: its verdict and figures (`soak-report.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SoakReport {
@@ -76,6 +92,12 @@ pub struct SoakReport {
     pub deadline_overruns: u64,
     pub overrun_rate: f64,
     pub worst_interval_lateness_p99_us: f64,
+    /// The host probe's worst interval p99 (none without the probe).
+    #[serde(default)]
+    pub probe_worst_interval_p99_us: Option<f64>,
+    /// When (`t_s` of the interval) the host itself stalled.
+    #[serde(default)]
+    pub host_stall_intervals_s: Vec<f64>,
     pub max_lateness_us: f64,
     pub worst_interval_one_hop_p99_us: f64,
     pub samples_lost: u64,

@@ -155,6 +155,10 @@ pub struct LoopFigures {
     pub stale_neighbour_uses: u64,
     /// Neighbour messages refused as invalid.
     pub rejected_messages: u64,
+    /// Ticks a late loop integrated in one go, without their own wake-up and exchange (also
+    /// counted as deadline overruns).
+    #[serde(default)]
+    pub caught_up_ticks: u64,
     /// How late the loop woke after each deadline.
     pub wake_lateness_ns: Percentiles,
     /// From a neighbour's send to this agent's receipt.
@@ -175,6 +179,7 @@ impl LoopFigures {
             overwritten_samples: c.overwritten_samples,
             stale_neighbour_uses: c.stale_neighbour_uses,
             rejected_messages: c.rejected_messages,
+            caught_up_ticks: c.caught_up_ticks,
             wake_lateness_ns: of(Figure::WakeLateness),
             one_hop_latency_ns: of(Figure::OneHopLatency),
             data_age_ns: of(Figure::DataAge),

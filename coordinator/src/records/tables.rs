@@ -22,8 +22,8 @@ pub fn timing_table(timing: &TimingReport) -> String {
         out.push_str(&format!(" {:>30}", figure.key().trim_end_matches("_ns")));
     }
     out.push_str(&format!(
-        " {:>9} {:>7} {:>9}\n",
-        "overruns", "cpu %", "rss KiB"
+        " {:>9} {:>10} {:>7} {:>9}\n",
+        "overruns", "caught up", "cpu %", "rss KiB"
     ));
     let mut rows: Vec<(String, &LoopFigures, Option<f64>, Option<u64>)> = timing
         .agents
@@ -41,8 +41,8 @@ pub fn timing_table(timing: &TimingReport) -> String {
         let cpu = cpu_percent.map_or("-".to_string(), |c| format!("{c:.1}"));
         let rss = peak_rss_kib.map_or("-".to_string(), |r| r.to_string());
         out.push_str(&format!(
-            " {:>9} {:>7} {:>9}\n",
-            figures.deadline_overruns, cpu, rss
+            " {:>9} {:>10} {:>7} {:>9}\n",
+            figures.deadline_overruns, figures.caught_up_ticks, cpu, rss
         ));
     }
     out

@@ -12,6 +12,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
+use runtime::probe::{self, Probe, ProbeSettings};
+use runtime::schedule::LoopSchedule;
 use runtime::timing::{Figure, IntervalLogFollower};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
 
@@ -31,6 +33,8 @@ pub struct SoakOptions {
     pub signals_after: SignalsAfter,
     /// Competing CPU load on the fleet's cores.
     pub load: bool,
+    /// Run the host probe beside the fleet and judge the fleet against it.
+    pub probe: bool,
 }
 
 /// Where the soak's interval and fault lines go as it runs (stdout, or above a progress bar).
@@ -60,6 +64,8 @@ pub enum SoakError {
     },
     #[error(transparent)]
     Run(#[from] RunError),
+    #[error("the host probe: {0}")]
+    Probe(#[source] runtime::probe::ProbeError),
 }
 
 /// The scenario file a soak flies: the original with `duration_s` set to the soak's length and
@@ -188,6 +194,10 @@ struct Monitor {
     started: Instant,
     /// How long the fleet flies: process figures are taken only within it.
     flight: Duration,
+    /// The host's own lateness, beside the fleet.
+    probe: Option<Probe>,
+    /// An interval whose probe p99 is over this is the host's stall.
+    host_stall_p99_us: f64,
 }
 
 fn process_key(agent_id: usize, incarnation: u32) -> String {
@@ -221,8 +231,11 @@ impl Monitor {
             MonitorMsg::Fault(event) => {
                 if let Some(print) = &self.print {
                     print(&format!(
-                        "[{:>6.1} s] agent {}: {:?}: {}",
-                        event.wall_s, event.agent, event.kind, event.detail
+                        "[{:>6.1} s] agent {}: {}: {}",
+                        event.wall_s,
+                        event.agent,
+                        event.kind.key(),
+                        event.detail
                     ));
                 }
                 self.faults.push(event);
@@ -266,7 +279,7 @@ impl Monitor {
         let mut lateness_max_ns = 0u64;
         let mut lateness_p99_ns = 0u64;
         let mut one_hop_p99_ns = 0u64;
-        for cursor in self.cursors.values_mut() {
+        for (key, cursor) in &mut self.cursors {
             let part = cursor.read_new();
             if part.intervals == 0 {
                 continue;
@@ -274,7 +287,11 @@ impl Monitor {
             line.agents_reporting += 1;
             let lateness = part.timings.histogram(Figure::WakeLateness);
             let one_hop = part.timings.histogram(Figure::OneHopLatency);
-            lateness_p99_ns = lateness_p99_ns.max(lateness.value_at_quantile(0.99));
+            let p99_ns = lateness.value_at_quantile(0.99);
+            if line.worst_agent.is_none() || p99_ns > lateness_p99_ns {
+                line.worst_agent = Some(key.clone());
+            }
+            lateness_p99_ns = lateness_p99_ns.max(p99_ns);
             lateness_max_ns = lateness_max_ns.max(lateness.max());
             one_hop_p99_ns = one_hop_p99_ns.max(one_hop.value_at_quantile(0.99));
             let c = part.timings.counters;
@@ -288,6 +305,12 @@ impl Monitor {
         }
         line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
         line.lateness_max_us = lateness_max_ns as f64 / 1e3;
+        if let Some(probe) = self.probe.as_ref().and_then(Probe::take) {
+            let p99_us = probe.value_at_quantile(0.99) as f64 / 1e3;
+            line.probe_lateness_p99_us = Some(p99_us);
+            line.probe_lateness_max_us = Some(probe.max() as f64 / 1e3);
+            line.host_stall = p99_us > self.host_stall_p99_us;
+        }
         line.one_hop_p99_us = one_hop_p99_ns as f64 / 1e3;
         // Once the flight is over the agents are leaving and the coordinator is merging their
         // figures and writing its report (5 MiB more resident memory in a 1 h soak): no process
@@ -353,8 +376,15 @@ pub fn interval_text(line: &IntervalLine) -> String {
         let max = values.values().max().copied().unwrap_or(0) as f64 / 1024.0;
         format!("{min:.1}-{max:.1}")
     };
+    let probe = match (line.probe_lateness_p99_us, line.probe_lateness_max_us) {
+        (Some(p99), Some(max)) => format!(
+            " | host probe p99 {p99:>7.1} us max {max:>8.1} us{}",
+            if line.host_stall { " HOST STALL" } else { "" }
+        ),
+        _ => String::new(),
+    };
     format!(
-        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us | overruns {:>5} of {:>7} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
+        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
         line.t_s,
         line.lateness_p99_us,
         line.lateness_max_us,
@@ -489,6 +519,26 @@ pub fn run_soak(
     } else {
         None
     };
+    let schedule = LoopSchedule::new(0, derived.dt_s(), options.run.time_scale, false, 0, 1);
+    let probe = if options.probe {
+        let probe = probe::start(&ProbeSettings {
+            period_ns: schedule.period_ns,
+            threads: options.run.cores.len().max(1),
+            cores: options.run.cores.clone(),
+            realtime_priority: options.run.realtime_priority,
+            report_interval: options.interval,
+        })
+        .map_err(SoakError::Probe)?;
+        if let (Some(print), false) = (&printer, probe.not_applied.is_empty()) {
+            print(&format!(
+                "probe: NOT applied: {}",
+                probe.not_applied.join("; ")
+            ));
+        }
+        Some(probe)
+    } else {
+        None
+    };
     let (to_monitor, from_run) = crossbeam::channel::unbounded();
     let monitor = Monitor {
         timing_dir,
@@ -501,6 +551,8 @@ pub fn run_soak(
         lines: Vec::new(),
         started: Instant::now(),
         flight: options.duration,
+        probe,
+        host_stall_p99_us: options.thresholds.max_lateness_p99_us,
     };
     let monitor = std::thread::Builder::new()
         .name("soak-monitor".to_string())
@@ -546,6 +598,29 @@ pub fn run_soak(
     } else {
         whole_run_p99_us
     };
+    // The absolute limit judges the intervals in which the host kept it for a bare thread.
+    let worst_judged_p99_us = if monitor.lines.iter().any(|l| l.ticks > 0) {
+        monitor
+            .lines
+            .iter()
+            .filter(|l| !l.host_stall)
+            .map(|l| l.lateness_p99_us)
+            .fold(0.0, f64::max)
+    } else {
+        whole_run_p99_us
+    };
+    let probe_worst_interval_p99_us = monitor
+        .lines
+        .iter()
+        .filter_map(|l| l.probe_lateness_p99_us)
+        .reduce(f64::max);
+    let host_stall_intervals_s: Vec<f64> = monitor
+        .lines
+        .iter()
+        .filter(|l| l.host_stall)
+        .map(|l| l.t_s)
+        .collect();
+    let period_us = schedule.period_ns as f64 / 1e3;
     let max_lateness_us = fleet.wake_lateness_ns.max.unwrap_or(0) as f64 / 1e3;
     // The threshold is for the flying processes: the coordinator keeps every interval line
     // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
@@ -566,11 +641,29 @@ pub fn run_soak(
     if result.interrupted {
         failures.push("interrupted before the end".to_string());
     }
-    if worst_interval_lateness_p99_us > thresholds.max_lateness_p99_us {
+    if worst_judged_p99_us > thresholds.max_lateness_p99_us {
         failures.push(format!(
-            "wake-up lateness p99 reached {worst_interval_lateness_p99_us:.1} us in an interval (limit {:.1} us)",
-            thresholds.max_lateness_p99_us
+            "wake-up lateness p99 reached {worst_judged_p99_us:.1} us in an interval (limit {:.1} us){}",
+            thresholds.max_lateness_p99_us,
+            if options.probe { ", where the host probe stayed within the limit" } else { "" }
         ));
+    }
+    for line in &monitor.lines {
+        let Some(probe_p99_us) = line.probe_lateness_p99_us else {
+            continue;
+        };
+        let allowed_us = thresholds.max_lateness_vs_probe * probe_p99_us + period_us;
+        if line.agents_reporting > 0 && line.lateness_p99_us > allowed_us {
+            failures.push(format!(
+                "interval ending at {:.1} s: {} woke {:.1} us late (p99), more than {} x the host \
+                 probe's {probe_p99_us:.1} us + one period ({period_us:.0} us): the fleet fell \
+                 behind where the host did not",
+                line.t_s,
+                line.worst_agent.as_deref().unwrap_or("an agent"),
+                line.lateness_p99_us,
+                thresholds.max_lateness_vs_probe,
+            ));
+        }
     }
     if overrun_rate > thresholds.max_overrun_rate {
         failures.push(format!(
@@ -612,6 +705,8 @@ pub fn run_soak(
         deadline_overruns,
         overrun_rate,
         worst_interval_lateness_p99_us,
+        probe_worst_interval_p99_us,
+        host_stall_intervals_s,
         max_lateness_us,
         worst_interval_one_hop_p99_us: worst(|l| l.one_hop_p99_us),
         samples_lost: monitor.lines.iter().map(|l| l.samples_lost).sum(),

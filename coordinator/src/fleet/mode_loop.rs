@@ -1,0 +1,553 @@
+//! The coordinator's loop while the fleet flies: lockstep or realtime, range emulation,
+//! events, faults and restarts.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use control::plant::PlantState;
+use ipc_types::{names, AgentStateMsg, CommandKind, LinkMaskMsg, ReferenceMsg};
+use runtime::rt;
+use runtime::schedule::LoopSchedule;
+use runtime::transport::{self, TransportError};
+use scenario::Scenario;
+
+use crate::fleet::supervise::{
+    FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
+};
+use crate::range::LinkTracker;
+use crate::records::writer::RunWriter;
+
+use super::*;
+
+/// Send SetBlocked when the set of blocked agents at `tick` changed.
+pub(super) fn apply_events(
+    scenario: &Scenario,
+    ports: &mut Ports,
+    blocked: &mut [bool],
+    tick: u64,
+) -> Result<(), TransportError> {
+    let t_s = scenario.tick_time_s(tick);
+    let mut changed = false;
+    for (i, b) in blocked.iter_mut().enumerate() {
+        let now = scenario.is_blocked(i, t_s);
+        changed |= now != *b;
+        *b = now;
+    }
+    if changed {
+        ports.command(CommandKind::SetBlocked, tick, |c| {
+            for (i, b) in blocked.iter().enumerate() {
+                if *b {
+                    c.set_agent_flag(i);
+                }
+            }
+        })?;
+    }
+    Ok(())
+}
+
+pub(super) fn update_links(
+    links: &mut LinkTracker,
+    mask: &mut LinkMaskMsg,
+    tick: u64,
+    plants: &[PlantState],
+    writer: &mut RunWriter,
+) -> Result<bool, RunError> {
+    let mut events = Vec::new();
+    links.update(tick, |i| plants[i], |e| events.push(e));
+    for event in &events {
+        mask.set(event.agent_a, event.agent_b, !event.lost);
+        writer.link_event(*event)?;
+    }
+    mask.tick = tick;
+    Ok(!events.is_empty())
+}
+
+/// The coordinator's own period in realtime mode (wall clock).
+pub(super) const COORDINATOR_PERIOD_NS: u64 = 1_000_000;
+/// Coordinator periods between two looks for exited children (one waitpid per child each):
+/// a dead agent is noticed within this many milliseconds.
+pub(super) const EXIT_CHECK_PERIODS: u64 = 16;
+/// Coordinator periods between two Rejoin commands to an agent that has not rejoined yet.
+pub(super) const REJOIN_RESEND_PERIODS: u64 = 10;
+/// Coordinator periods between two hand-outs of the fleet's description to new tools.
+pub(super) const INFO_PERIODS: u64 = 100;
+/// A restarted agent that has not rejoined within this long has failed again.
+pub(super) const REJOIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// What both mode loops work on.
+pub(super) struct ModeLoop<'a> {
+    pub(super) scenario: &'a Scenario,
+    pub(super) options: &'a RunOptions,
+    pub(super) timing_dir: &'a Path,
+    pub(super) latest: &'a mut [Option<AgentStateMsg>],
+    pub(super) ports: &'a mut Ports,
+    pub(super) children: &'a mut Children,
+    pub(super) writer: &'a mut RunWriter,
+    pub(super) collector: &'a mut RecordCollector,
+    pub(super) links: &'a mut LinkTracker,
+    pub(super) mask: &'a mut LinkMaskMsg,
+    pub(super) blocked: &'a mut [bool],
+    pub(super) observer: &'a mut dyn FleetObserver,
+    pub(super) faults: Vec<FaultEvent>,
+    pub(super) run_started: Instant,
+    pub(super) rejected_states: u64,
+    pub(super) injections: InjectionSchedule,
+    pub(super) worst_lateness_ns: Option<u64>,
+    /// The sequence of each agent's state last looked at for lateness.
+    pub(super) lateness_seen: Vec<u64>,
+}
+
+/// The realtime clock every agent follows.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FleetClock {
+    pub(super) start_ns: u64,
+    pub(super) time_scale: f64,
+    pub(super) stagger_phases: bool,
+}
+
+impl ModeLoop<'_> {
+    pub(super) fn poll_states(&mut self) -> Result<(), TransportError> {
+        self.rejected_states += poll_states(self.ports, self.latest)?;
+        Ok(())
+    }
+
+    pub(super) fn plants(&self) -> Vec<PlantState> {
+        self.latest
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                s.map_or(self.scenario.initial_states[i], |m| PlantState {
+                    values: m.plant,
+                })
+            })
+            .collect()
+    }
+
+    pub(super) fn status(&self, sim_t_s: f64) -> FleetStatus {
+        let pairs = self.links.pairs();
+        FleetStatus {
+            sim_t_s,
+            duration_s: self.scenario.duration_s,
+            wall_s: self.run_started.elapsed().as_secs_f64(),
+            links_up: pairs
+                .iter()
+                .filter(|(a, b)| self.links.is_up(*a, *b))
+                .count(),
+            links_total: pairs.len(),
+            agents_up: self
+                .children
+                .children
+                .iter()
+                .filter(|p| matches!(p.phase, Phase::Up))
+                .count(),
+            agent_count: self.scenario.agent_count(),
+            faults: self
+                .faults
+                .iter()
+                .filter(|f| !matches!(f.kind, FaultKind::Restarted | FaultKind::Rejoined))
+                .count(),
+            worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
+        }
+    }
+
+    /// Returns whether a termination signal cut the run short.
+    pub(super) fn lockstep(&mut self) -> Result<bool, RunError> {
+        let scenario = self.scenario;
+        let ticks = scenario.tick_count();
+        let mut plants = self.plants();
+        self.ports.publish_info(rt::monotonic_ns())?;
+        self.ports.command(CommandKind::Start, 0, |_| {})?;
+        self.observer.started();
+        let progress_every = (scenario.loop_rate_hz as u64).max(1);
+        for tick in 0..=ticks {
+            // Wait for every agent's state of this tick.
+            let mut polls = 0u64;
+            loop {
+                self.poll_states()?;
+                if self
+                    .latest
+                    .iter()
+                    .all(|s| s.is_some_and(|s| s.tick == tick))
+                {
+                    break;
+                }
+                polls += 1;
+                if polls.is_multiple_of(1024) {
+                    if rt::termination_requested() {
+                        return Ok(true);
+                    }
+                    // Lockstep cannot go on without every agent.
+                    if let Some((agent_id, status)) = self.children.exited() {
+                        return Err(RunError::AgentDied { agent_id, status });
+                    }
+                }
+                if polls > 64 {
+                    std::thread::yield_now();
+                }
+            }
+            for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
+                if let Some(msg) = msg {
+                    plant.values = msg.plant;
+                }
+            }
+            update_links(self.links, self.mask, tick, &plants, self.writer)?;
+            self.collector.drain(&self.ports.records, self.writer)?;
+            if tick == ticks {
+                break;
+            }
+            if tick.is_multiple_of(progress_every) {
+                self.ports.serve_info()?;
+                let status = self.status(scenario.tick_time_s(tick));
+                self.observer.progress(&status);
+            }
+            apply_events(scenario, self.ports, self.blocked, tick)?;
+            let reference = ReferenceMsg {
+                tick,
+                values: scenario.reference_at(scenario.tick_time_s(tick)),
+            };
+            transport::send(
+                &self.ports.reference,
+                reference,
+                &names::reference(&self.ports.fleet),
+            )?;
+            self.ports.publish_links(self.mask)?;
+            self.ports.command(CommandKind::Tick, tick, |_| {})?;
+        }
+        // The last record tick may still be on its way.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while self.collector.next_tick <= ticks && Instant::now() < deadline {
+            self.collector.drain(&self.ports.records, self.writer)?;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(false)
+    }
+
+    /// Returns whether a termination signal cut the run short.
+    pub(super) fn realtime(&mut self) -> Result<bool, RunError> {
+        let scenario = self.scenario;
+        let options = self.options;
+        let ticks = scenario.tick_count();
+        let clock = FleetClock {
+            // Give every agent time to see Start before tick 0.
+            start_ns: rt::monotonic_ns() + 100_000_000,
+            time_scale: options.time_scale,
+            stagger_phases: options.stagger_phases,
+        };
+        // Publish r(0) and the initial mask before anyone starts.
+        self.poll_states()?;
+        let mut plants = self.plants();
+        update_links(self.links, self.mask, 0, &plants, self.writer)?;
+        self.ports.publish_links(self.mask)?;
+        apply_events(scenario, self.ports, self.blocked, 0)?;
+        transport::send(
+            &self.ports.reference,
+            ReferenceMsg {
+                tick: 0,
+                values: scenario.reference_at(0.0),
+            },
+            &names::reference(&self.ports.fleet),
+        )?;
+        self.ports.publish_info(clock.start_ns)?;
+        self.ports.command(CommandKind::Start, 0, |c| {
+            c.start_time_ns = clock.start_ns;
+            c.time_scale = clock.time_scale;
+            c.stagger_phases = u32::from(clock.stagger_phases);
+        })?;
+        self.observer.started();
+        let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
+        let give_up_ns = end_wall_ns + 10_000_000_000;
+        let mut iteration = 0u64;
+        let mut last_progress_s = -1.0;
+        while self.collector.next_tick <= ticks {
+            iteration += 1;
+            rt::sleep_until_ns(
+                clock.start_ns.saturating_sub(100_000_000) + iteration * COORDINATOR_PERIOD_NS,
+            );
+            let now_ns = rt::monotonic_ns();
+            if rt::termination_requested() {
+                return Ok(true);
+            }
+            if now_ns > give_up_ns {
+                return Err(RunError::FellBehind {
+                    seconds: (now_ns - end_wall_ns) as f64 * 1e-9,
+                });
+            }
+            let sim_t_s = (now_ns.saturating_sub(clock.start_ns)) as f64 * 1e-9 * clock.time_scale;
+            let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
+            self.poll_states()?;
+            self.track_lateness(&clock);
+            if iteration.is_multiple_of(EXIT_CHECK_PERIODS) {
+                self.supervise(tick, &clock, now_ns)?;
+            }
+            if iteration.is_multiple_of(REJOIN_RESEND_PERIODS) {
+                self.rejoin_restarted(&clock, tick)?;
+            }
+            if iteration.is_multiple_of(INFO_PERIODS) {
+                self.ports.serve_info()?;
+            }
+            let since_start = Duration::from_nanos(now_ns.saturating_sub(clock.start_ns));
+            // Faults are for the flight, not for the wait for the last records.
+            if tick < ticks {
+                for kind in self.injections.due(since_start) {
+                    self.inject(kind, tick);
+                }
+            }
+            for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
+                if let Some(msg) = msg {
+                    plant.values = msg.plant;
+                }
+            }
+            let state_tick = self
+                .latest
+                .iter()
+                .flatten()
+                .map(|m| m.tick)
+                .max()
+                .unwrap_or(0);
+            if update_links(self.links, self.mask, state_tick, &plants, self.writer)? {
+                self.ports.publish_links(self.mask)?;
+            }
+            apply_events(scenario, self.ports, self.blocked, tick)?;
+            transport::send(
+                &self.ports.reference,
+                ReferenceMsg {
+                    tick,
+                    values: scenario.reference_at(scenario.tick_time_s(tick)),
+                },
+                &names::reference(&self.ports.fleet),
+            )?;
+            self.collector.drain(&self.ports.records, self.writer)?;
+            if sim_t_s - last_progress_s >= 1.0 {
+                last_progress_s = sim_t_s;
+                let status = self.status(sim_t_s.min(scenario.duration_s));
+                self.observer.progress(&status);
+                self.writer.flush()?;
+            }
+        }
+        Ok(false)
+    }
+
+    /// An agent publishes its state of tick k once it has computed tick k-1: how far past
+    /// tick k-1's deadline that was.
+    pub(super) fn track_lateness(&mut self, clock: &FleetClock) {
+        let n = self.scenario.agent_count();
+        for (i, state) in self.latest.iter().enumerate() {
+            let Some(state) = state else { continue };
+            if state.tick == 0 || self.lateness_seen[i] == state.sequence {
+                continue;
+            }
+            self.lateness_seen[i] = state.sequence;
+            let schedule = LoopSchedule::new(
+                clock.start_ns,
+                self.scenario.dt_s(),
+                clock.time_scale,
+                clock.stagger_phases,
+                i,
+                n,
+            );
+            let late_ns = state
+                .send_time_ns
+                .saturating_sub(schedule.deadline_ns(state.tick - 1));
+            self.worst_lateness_ns =
+                Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
+        }
+    }
+
+    pub(super) fn fault(&mut self, agent_id: usize, tick: u64, kind: FaultKind, detail: String) {
+        let event = FaultEvent {
+            wall_s: self.run_started.elapsed().as_secs_f64(),
+            sim_t_s: self.scenario.tick_time_s(tick),
+            agent: agent_id,
+            kind,
+            detail,
+        };
+        self.observer.fault(&event);
+        self.faults.push(event);
+    }
+
+    /// Notice agents that exited or hung, and restart those whose time has come.
+    pub(super) fn supervise(
+        &mut self,
+        tick: u64,
+        clock: &FleetClock,
+        now_ns: u64,
+    ) -> Result<(), RunError> {
+        let ticks = self.scenario.tick_count();
+        // Hung: up, not finished, and silent for longer than the timeout.
+        let hang_ns = self.options.hang_timeout.as_nanos() as u64;
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let process = self.children.get(agent_id);
+            if !matches!(process.phase, Phase::Up) || process.child.is_none() || process.kill_sent {
+                continue;
+            }
+            let Some(last) = self.latest[index] else {
+                continue;
+            };
+            let silent_ns = now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns));
+            if last.tick < ticks && silent_ns > hang_ns {
+                self.children.signal(agent_id, libc::SIGKILL);
+                self.children.get(agent_id).kill_sent = true;
+                self.fault(
+                    agent_id,
+                    tick,
+                    FaultKind::Hung,
+                    format!(
+                        "no state for {:.0} ms (last of tick {}); killed",
+                        silent_ns as f64 * 1e-6,
+                        last.tick
+                    ),
+                );
+                // Its exit is handled below, now or at the next look.
+            }
+        }
+        while let Some((agent_id, status)) = self.children.exited() {
+            let process = self.children.get(agent_id);
+            if matches!(process.phase, Phase::Down { .. }) {
+                continue;
+            }
+            let noticed = process
+                .faulted_at
+                .take()
+                .map(|at| {
+                    format!(
+                        "; noticed {:.0} ms after the fault",
+                        at.elapsed().as_secs_f64() * 1e3
+                    )
+                })
+                .unwrap_or_default();
+            let restarts = process.restarts;
+            let restart_in = self.options.restart.next_restart_after(restarts);
+            process.phase = Phase::Down {
+                restart_at: restart_in.map(|wait| Instant::now() + wait),
+            };
+            self.links.set_agent_down(agent_id - 1, true);
+            self.fault(
+                agent_id,
+                tick,
+                FaultKind::Exited,
+                format!("{status}{noticed}"),
+            );
+            match restart_in {
+                Some(wait) => {
+                    let detail = format!("restart {} in {:.1} s", restarts + 1, wait.as_secs_f64());
+                    self.fault(agent_id, tick, FaultKind::Restarted, detail);
+                }
+                None => {
+                    let detail = match self.options.restart {
+                        RestartPolicy::Never => "restart policy `never`".to_string(),
+                        RestartPolicy::OnFailure { max_restarts, .. } => {
+                            format!("restarted {max_restarts} time(s) already, the limit")
+                        }
+                    };
+                    self.fault(agent_id, tick, FaultKind::GaveUp, detail);
+                }
+            }
+            // Its node and ports are stale now: remove them before a successor opens its own.
+            transport::clean_stale_resources();
+        }
+        // Restarts that are due.
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let process = self.children.get(agent_id);
+            let Phase::Down {
+                restart_at: Some(at),
+            } = process.phase
+            else {
+                continue;
+            };
+            if Instant::now() < at {
+                continue;
+            }
+            let Some(resume) = self.latest[index] else {
+                continue;
+            };
+            let incarnation = process.incarnation + 1;
+            let child = spawn_agent(
+                self.scenario,
+                self.options,
+                self.timing_dir,
+                agent_id,
+                incarnation,
+            )
+            .map_err(|source| RunError::Restart { agent_id, source })?;
+            let pid = child.id();
+            let process = self.children.get(agent_id);
+            process.child = Some(child);
+            process.kill_sent = false;
+            process.incarnation = incarnation;
+            process.restarts += 1;
+            process.phase = Phase::Rejoining {
+                since: Instant::now(),
+                resume,
+            };
+            self.observer.agent_started(agent_id, incarnation, pid);
+        }
+        Ok(())
+    }
+
+    /// Tell restarted agents to rejoin, until their state shows they have.
+    pub(super) fn rejoin_restarted(
+        &mut self,
+        clock: &FleetClock,
+        tick: u64,
+    ) -> Result<(), RunError> {
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let Phase::Rejoining { since, resume } = self.children.get(agent_id).phase else {
+                continue;
+            };
+            let rejoined = self.latest[index].is_some_and(|s| s.sequence > resume.sequence);
+            if rejoined {
+                self.children.get(agent_id).phase = Phase::Up;
+                self.links.set_agent_down(index, false);
+                let detail = format!(
+                    "flying again {:.0} ms after its restart, from its state of tick {}",
+                    since.elapsed().as_secs_f64() * 1e3,
+                    resume.tick
+                );
+                self.fault(agent_id, tick, FaultKind::Rejoined, detail);
+                continue;
+            }
+            if since.elapsed() > REJOIN_TIMEOUT {
+                // Counts as failing again: the exit check restarts or gives up.
+                self.children.get(agent_id).phase = Phase::Up;
+                self.children.get(agent_id).kill_sent = true;
+                self.children.signal(agent_id, libc::SIGKILL);
+                let detail = format!("not back within {} s; killed", REJOIN_TIMEOUT.as_secs());
+                self.fault(agent_id, tick, FaultKind::Hung, detail);
+                continue;
+            }
+            self.ports.command(CommandKind::Rejoin, tick, |c| {
+                c.set_agent_flag(index);
+                c.start_time_ns = clock.start_ns;
+                c.time_scale = clock.time_scale;
+                c.stagger_phases = u32::from(clock.stagger_phases);
+                c.resume = resume;
+            })?;
+        }
+        Ok(())
+    }
+
+    pub(super) fn inject(&mut self, kind: InjectionKind, tick: u64) {
+        let children = &self.children.children;
+        let eligible = |agent_id: usize| {
+            let process = &children[agent_id - 1];
+            matches!(process.phase, Phase::Up) && process.child.is_some()
+        };
+        let Some(agent_id) = self
+            .injections
+            .victim(self.scenario.agent_count(), eligible)
+        else {
+            return;
+        };
+        let (signal, fault, what) = match kind {
+            InjectionKind::KillAgent => (libc::SIGKILL, FaultKind::InjectedKill, "SIGKILL"),
+            InjectionKind::HangAgent => (libc::SIGSTOP, FaultKind::InjectedHang, "SIGSTOP"),
+        };
+        if self.children.signal(agent_id, signal) {
+            self.children.get(agent_id).faulted_at = Some(Instant::now());
+            self.fault(agent_id, tick, fault, format!("{what} by --inject"));
+        }
+    }
+}

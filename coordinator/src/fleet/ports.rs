@@ -1,0 +1,112 @@
+//! The coordinator's iceoryx2 ports: reference, links, commands, info out; states and records in.
+
+use std::path::Path;
+
+use iceoryx2::port::update_connections::UpdateConnections;
+use ipc_types::{
+    names, AgentStateMsg, CommandKind, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg, RunMode,
+};
+use runtime::transport::{self, Iceoryx2Error, Pub, StateSubscribers, Sub, TransportError};
+use scenario::Scenario;
+
+use super::*;
+
+/// The coordinator's ports.
+pub(super) struct Ports {
+    pub(super) states: StateSubscribers,
+    pub(super) records: Sub<AgentStateMsg>,
+    pub(super) reference: Pub<ReferenceMsg>,
+    pub(super) links: Pub<LinkMaskMsg>,
+    pub(super) commands: Pub<CommandMsg>,
+    pub(super) info: Pub<FleetInfoMsg>,
+    pub(super) info_msg: FleetInfoMsg,
+    pub(super) fleet: String,
+    pub(super) command_sequence: u64,
+    pub(super) mode: RunMode,
+}
+
+impl Ports {
+    pub(super) fn command(
+        &mut self,
+        kind: CommandKind,
+        tick: u64,
+        fill: impl FnOnce(&mut CommandMsg),
+    ) -> Result<(), TransportError> {
+        let mut command = CommandMsg::new(kind, self.mode, self.command_sequence, tick);
+        fill(&mut command);
+        self.command_sequence += 1;
+        transport::send(&self.commands, command, &names::commands(&self.fleet))
+    }
+
+    /// Hand the fleet's description to tools that attached since the last call (a publisher
+    /// delivers its history to a new subscriber only when it sends or updates connections).
+    pub(super) fn serve_info(&self) -> Result<(), TransportError> {
+        self.info
+            .update_connections()
+            .map_err(|source| Iceoryx2Error::Connect { source }.on(&names::info(&self.fleet)))
+    }
+
+    /// Say what this fleet is (again, with the start time once it is known).
+    pub(super) fn publish_info(&mut self, start_time_ns: u64) -> Result<(), TransportError> {
+        self.info_msg.start_time_ns = start_time_ns;
+        transport::send(&self.info, self.info_msg, &names::info(&self.fleet))
+    }
+
+    pub(super) fn publish_links(&self, mask: &LinkMaskMsg) -> Result<(), TransportError> {
+        let name = names::links(&self.fleet);
+        let sample = self
+            .links
+            .loan_uninit()
+            .map_err(|source| Iceoryx2Error::Loan { source }.on(&name))?;
+        sample
+            .write_payload(*mask)
+            .send()
+            .map(|_| ())
+            .map_err(|source| Iceoryx2Error::Send { source }.on(&name))
+    }
+}
+
+/// The fleet's description for tools (`coordinator status`); paths too long to fit are left
+/// empty.
+pub(super) fn fleet_info(
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+) -> FleetInfoMsg {
+    let absolute = |path: &Path| {
+        std::fs::canonicalize(path)
+            .ok()
+            .and_then(|p| FleetInfoMsg::path_field(&p.to_string_lossy()))
+            .unwrap_or([0; ipc_types::PATH_BYTES])
+    };
+    FleetInfoMsg {
+        coordinator_pid: std::process::id(),
+        agent_count: scenario.agent_count() as u32,
+        loop_rate_hz: scenario.loop_rate_hz,
+        duration_s: scenario.duration_s,
+        time_scale: options.time_scale,
+        start_time_ns: 0,
+        scenario_path: absolute(&scenario.source),
+        out_dir: absolute(out_dir),
+    }
+}
+
+/// Take every agent's newest valid state. A state with non-finite values, another agent's id
+/// or a sequence number that does not move forward is refused; returns how many were.
+pub(super) fn poll_states(
+    ports: &Ports,
+    latest: &mut [Option<AgentStateMsg>],
+) -> Result<u64, TransportError> {
+    let mut rejected = 0;
+    ports.states.drain(|i, msg| {
+        let valid = msg.agent_id as usize == i + 1
+            && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
+            && latest[i].is_none_or(|last| msg.sequence > last.sequence);
+        if valid {
+            latest[i] = Some(msg);
+        } else {
+            rejected += 1;
+        }
+    })?;
+    Ok(rejected)
+}

@@ -1,0 +1,210 @@
+//! The host's own limit, measured beside a fleet: periodic threads that do nothing but wake on
+//! absolute deadlines with the fleet's period, priority and cores, one per core, and record how
+//! late they woke. (One per agent, as `cyclictest -t N`, doubled the wake-ups of a 64-agent
+//! fleet and was late for its own load: p99 77 ms where the fleet alone had 0.47 ms.) A fleet that is late when these
+//! threads are late too is meeting the host's limit; a fleet late on its own is the runtime's
+//! (or one agent's) doing.
+//!
+//! Like the agents (and cyclictest), a probe thread that wakes after several deadlines counts
+//! each of them, so one host stall weighs the same in the probe's figures as in the fleet's.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam::channel::{Receiver, Sender};
+use hdrhistogram::Histogram;
+
+use crate::rt;
+
+/// How the probe runs: the fleet's settings.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProbeSettings {
+    /// The fleet's wall period.
+    pub period_ns: u64,
+    /// How many threads (one per core of the fleet).
+    pub threads: usize,
+    /// Spread round robin over these cores, as the agents are (empty: not pinned).
+    pub cores: Vec<usize>,
+    /// SCHED_FIFO at this priority, as the agents with `--rt`.
+    pub realtime_priority: Option<i32>,
+    /// Each thread hands over its histogram this often.
+    pub report_interval: Duration,
+}
+
+/// One probe thread's wake-up lateness over one report interval (ns).
+pub struct ProbeInterval {
+    pub lateness_ns: Histogram<u64>,
+}
+
+/// The running probe; dropping it stops and joins its threads.
+pub struct Probe {
+    stop: Arc<AtomicBool>,
+    restart: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    intervals: Receiver<ProbeInterval>,
+    /// What could not be applied (a core, the priority), said once.
+    pub not_applied: Vec<String>,
+}
+
+/// Why the probe could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ProbeError {
+    #[error("cannot start a probe thread: {0}")]
+    Spawn(#[source] std::io::Error),
+    #[error("cannot size the probe's histogram: {0}")]
+    Histogram(#[from] hdrhistogram::CreationError),
+}
+
+/// Start the probe's threads.
+pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let restart = Arc::new(AtomicBool::new(false));
+    let (to_reader, intervals) = crossbeam::channel::unbounded();
+    let (to_probe, not_applied_rx) = crossbeam::channel::unbounded::<String>();
+    let mut threads = Vec::with_capacity(settings.threads);
+    for index in 0..settings.threads.max(1) {
+        let core =
+            (!settings.cores.is_empty()).then(|| settings.cores[index % settings.cores.len()]);
+        let histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)?;
+        let thread = ProbeThread {
+            period_ns: settings.period_ns.max(1),
+            report_ns: settings.report_interval.as_nanos().max(1) as u64,
+            core,
+            realtime_priority: settings.realtime_priority,
+            stop: stop.clone(),
+            restart: restart.clone(),
+            restarted: false,
+            to_reader: to_reader.clone(),
+            not_applied: to_probe.clone(),
+            histogram,
+        };
+        let handle = std::thread::Builder::new()
+            .name(format!("probe-{index}"))
+            .spawn(move || thread.run())
+            .map_err(ProbeError::Spawn)?;
+        threads.push(handle);
+    }
+    drop(to_probe);
+    // Each thread says at once what it could not apply.
+    std::thread::sleep(Duration::from_millis(20));
+    let mut not_applied: Vec<String> = not_applied_rx.try_iter().collect();
+    not_applied.sort();
+    not_applied.dedup();
+    Ok(Probe {
+        stop,
+        restart,
+        threads,
+        intervals,
+        not_applied,
+    })
+}
+
+impl Probe {
+    /// Forget what was measured so far: each thread empties its histogram at its next wake-up.
+    pub fn restart(&self) {
+        self.restart.store(true, Ordering::Relaxed);
+        let _ = self.take();
+    }
+
+    /// Every interval handed over since the last call, merged.
+    pub fn take(&self) -> Option<Histogram<u64>> {
+        let mut merged: Option<Histogram<u64>> = None;
+        for interval in self.intervals.try_iter() {
+            match &mut merged {
+                // Same bounds on every thread: adding cannot fail.
+                Some(all) => {
+                    let _ = all.add(&interval.lateness_ns);
+                }
+                None => merged = Some(interval.lateness_ns),
+            }
+        }
+        merged
+    }
+}
+
+impl Probe {
+    /// Stop the threads and return everything not taken yet, merged.
+    pub fn stop(mut self) -> Option<Histogram<u64>> {
+        self.stop.store(true, Ordering::Relaxed);
+        // The threads end within a period; their last intervals are then in the channel.
+        for thread in self.threads.drain(..) {
+            let _ = thread.join();
+        }
+        self.take()
+    }
+}
+
+impl Drop for Probe {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for thread in self.threads.drain(..) {
+            let _ = thread.join();
+        }
+    }
+}
+
+struct ProbeThread {
+    period_ns: u64,
+    report_ns: u64,
+    core: Option<usize>,
+    realtime_priority: Option<i32>,
+    stop: Arc<AtomicBool>,
+    restart: Arc<AtomicBool>,
+    /// This thread already emptied its histogram for the last restart.
+    restarted: bool,
+    to_reader: Sender<ProbeInterval>,
+    not_applied: Sender<String>,
+    histogram: Histogram<u64>,
+}
+
+impl ProbeThread {
+    fn run(mut self) {
+        if let Err(e) = rt::minimise_timer_slack() {
+            let _ = self.not_applied.send(format!("probe: {e}"));
+        }
+        if let Some(core) = self.core {
+            if let Err(e) = rt::pin_to_core(core) {
+                let _ = self.not_applied.send(format!("probe: {e}"));
+            }
+        }
+        if let Some(priority) = self.realtime_priority {
+            if let Err(e) = rt::set_fifo_priority(priority) {
+                let _ = self.not_applied.send(format!("probe: {e}"));
+            }
+        }
+        drop(self.not_applied);
+        let start_ns = rt::monotonic_ns();
+        let mut deadline_ns = start_ns + self.period_ns;
+        let mut report_at_ns = start_ns + self.report_ns;
+        while !self.stop.load(Ordering::Relaxed) {
+            rt::sleep_until_ns(deadline_ns);
+            let now_ns = rt::monotonic_ns();
+            if !self.restarted && self.restart.load(Ordering::Relaxed) {
+                self.restarted = true;
+                self.histogram.reset();
+                deadline_ns = now_ns;
+                report_at_ns = now_ns + self.report_ns;
+            }
+            self.histogram
+                .saturating_record(now_ns.saturating_sub(deadline_ns).max(1));
+            deadline_ns += self.period_ns;
+            if now_ns >= report_at_ns {
+                let full = self.histogram.clone();
+                self.histogram.reset();
+                if self
+                    .to_reader
+                    .send(ProbeInterval { lateness_ns: full })
+                    .is_err()
+                {
+                    return;
+                }
+                report_at_ns += self.report_ns;
+            }
+        }
+        let _ = self.to_reader.send(ProbeInterval {
+            lateness_ns: self.histogram,
+        });
+    }
+}
