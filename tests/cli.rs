@@ -321,3 +321,109 @@ fn completions_and_help_cover_every_subcommand() {
         );
     }
 }
+
+/// Flag values that cannot be honoured are refused by name before any process starts: cores
+/// that are not online, empty counts, a zero rate; core lists take ranges, as taskset writes
+/// them; every duration flag takes the same syntax.
+#[test]
+fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let scenario = path.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never-written");
+    let out = out.to_str().unwrap();
+    for (args, expected) in [
+        (
+            vec!["run", scenario, "--out", out, "--cores", "4096"],
+            "--cores",
+        ),
+        (
+            vec!["run", scenario, "--out", out, "--cores", "0,4096"],
+            "core 4096 is not online",
+        ),
+        (
+            vec!["run", scenario, "--out", out, "--cores", "1-0"],
+            "the range `1-0` is empty",
+        ),
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "10s",
+                "--out",
+                out,
+                "--cores",
+                "zero",
+            ],
+            "`zero` is not a core",
+        ),
+        (
+            vec!["bench", "transport", "--cores", "0,4096"],
+            "core 4096 is not online",
+        ),
+        (vec!["bench", "transport", "--samples", "0"], "--samples"),
+        (
+            vec!["bench", "fleet", "--agents", "0", "--out", out],
+            "--agents",
+        ),
+        (
+            vec!["bench", "fleet", "--agents", "257", "--out", out],
+            "must be 1 to 256",
+        ),
+        (
+            vec!["bench", "fleet", "--rate", "0", "--out", out],
+            "must be a positive number",
+        ),
+        (
+            vec!["bench", "fleet", "--duration", "ten", "--out", out],
+            "a bare number is seconds",
+        ),
+    ] {
+        let output = coordinator(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(expected),
+            "{args:?}: expected `{expected}` in {stderr}"
+        );
+    }
+    // A range, and a human duration for bench fleet, are read; what stops these runs is the
+    // next flag's value, refused as above.
+    for (args, expected) in [
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "0s",
+                "--out",
+                out,
+                "--cores",
+                "0-1",
+            ],
+            "--duration must be longer than zero",
+        ),
+        (
+            vec![
+                "bench",
+                "fleet",
+                "--duration",
+                "15s",
+                "--agents",
+                "0",
+                "--out",
+                out,
+            ],
+            "--agents",
+        ),
+    ] {
+        let output = coordinator(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+        assert!(!stderr.contains("--cores"), "{args:?}: {stderr}");
+        assert!(!stderr.contains("--duration <"), "{args:?}: {stderr}");
+    }
+    assert!(!std::path::Path::new(out).exists(), "nothing may start");
+}

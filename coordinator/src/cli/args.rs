@@ -115,9 +115,10 @@ pub enum BenchCommand {
 /// Where and how the agent processes run: shared by `run`, `soak` and `bench fleet`.
 #[derive(clap::Args)]
 pub struct AgentProcessArgs {
-    /// Spread the agents over these cores, e.g. 0,1.
-    #[arg(long, value_delimiter = ',')]
-    pub cores: Vec<usize>,
+    /// Spread the agents over these cores, as taskset writes them: 0,1 or 0-3 or 0-1,3 (each
+    /// must be online on this machine).
+    #[arg(long, value_parser = parse_core_list)]
+    pub cores: Option<CoreList>,
     /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
     #[arg(long)]
     pub rt: bool,
@@ -152,7 +153,8 @@ pub struct FleetArgs {
     /// restart_backoff_s, else 0.5s].
     #[arg(long, value_parser = parse_duration)]
     pub restart_backoff: Option<std::time::Duration>,
-    /// An agent that publishes nothing this long is taken for hung and killed (realtime).
+    /// An agent that publishes nothing this long is taken for hung and killed (realtime; a
+    /// bare number is seconds).
     #[arg(long, value_parser = parse_duration, default_value = "500ms")]
     pub hang_timeout: std::time::Duration,
     /// Cause faults during the run: kill-agent-every=30s, kill-agent-at=45s,
@@ -169,6 +171,106 @@ pub struct FleetArgs {
 pub enum RestartArg {
     Never,
     OnFailure,
+}
+
+/// Cores as `--cores` takes them.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CoreList(pub Vec<usize>);
+
+/// Why a `--cores` value was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CoreListError {
+    #[error("`{0}` is not a core or a range of cores: use e.g. 0,1 or 0-3")]
+    Syntax(String),
+    #[error("the range `{0}` is empty: write the lower core first, e.g. 0-3")]
+    EmptyRange(String),
+    #[error("core {core} is not online on this machine (it has cores 0 to {last})")]
+    NotOnline { core: usize, last: usize },
+}
+
+/// "0,1", "0-3", "0-1,3" (as taskset writes them) into the cores, each online here.
+fn parse_core_list(text: &str) -> Result<CoreList, CoreListError> {
+    // SAFETY: sysconf has no preconditions.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let number = |part: &str| {
+        part.trim()
+            .parse::<usize>()
+            .map_err(|_| CoreListError::Syntax(part.trim().to_string()))
+    };
+    let mut cores = Vec::new();
+    for part in text.split(',').filter(|p| !p.trim().is_empty()) {
+        let (first, last) = match part.split_once('-') {
+            Some((a, b)) => (number(a)?, number(b)?),
+            None => (number(part)?, number(part)?),
+        };
+        if last < first {
+            return Err(CoreListError::EmptyRange(part.trim().to_string()));
+        }
+        for core in first..=last {
+            if core >= online {
+                return Err(CoreListError::NotOnline {
+                    core,
+                    last: online - 1,
+                });
+            }
+            if !cores.contains(&core) {
+                cores.push(core);
+            }
+        }
+    }
+    if cores.is_empty() {
+        return Err(CoreListError::Syntax(text.to_string()));
+    }
+    Ok(CoreList(cores))
+}
+
+/// Why a number flag was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NumberError {
+    #[error("`{0}` is not a number")]
+    NotANumber(String),
+    #[error("must be a positive number, got {0}")]
+    NotPositive(f64),
+    #[error("must be at least 1")]
+    Zero,
+    #[error("must be 1 to {max}, got {given}")]
+    OutOfRange { given: usize, max: usize },
+}
+
+fn parse_positive(text: &str) -> Result<f64, NumberError> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| NumberError::NotANumber(text.to_string()))?;
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(NumberError::NotPositive(value))
+    }
+}
+
+/// A count of at least one.
+fn parse_count(text: &str) -> Result<u64, NumberError> {
+    match text.trim().parse::<u64>() {
+        Ok(0) => Err(NumberError::Zero),
+        Ok(count) => Ok(count),
+        Err(_) => Err(NumberError::NotANumber(text.to_string())),
+    }
+}
+
+fn parse_agent_count(text: &str) -> Result<usize, NumberError> {
+    let given: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| NumberError::NotANumber(text.to_string()))?;
+    if (1..=ipc_types::MAX_AGENTS).contains(&given) {
+        Ok(given)
+    } else {
+        Err(NumberError::OutOfRange {
+            given,
+            max: ipc_types::MAX_AGENTS,
+        })
+    }
 }
 
 /// Why an `--agent-program` value could not be read.
@@ -236,7 +338,7 @@ impl FleetArgs {
         };
         Ok(coordinator::fleet::RunOptions {
             time_scale: self.time_scale,
-            cores: self.process.cores.clone(),
+            cores: self.process.cores.clone().unwrap_or_default().0,
             realtime_priority: self.process.rt.then_some(self.process.rt_priority),
             stagger_phases: self.process.stagger,
             restart,
@@ -437,8 +539,8 @@ pub struct BenchPeerArgs {
 /// `coordinator bench transport`'s flags.
 #[derive(clap::Args)]
 pub struct BenchTransportArgs {
-    /// Measured round trips per method.
-    #[arg(long, default_value_t = 100_000)]
+    /// Measured round trips per method (at least 1).
+    #[arg(long, default_value_t = 100_000, value_parser = parse_count)]
     pub samples: u64,
     /// Round trips before measuring.
     #[arg(long, default_value_t = 10_000)]
@@ -449,9 +551,9 @@ pub struct BenchTransportArgs {
     /// Methods to run (default: all).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub methods: Vec<coordinator::bench::transport::Method>,
-    /// Measuring and echoing cores.
-    #[arg(long, value_delimiter = ',', default_values_t = [0, 1])]
-    pub cores: Vec<usize>,
+    /// Measuring and echoing cores, e.g. 0,1 or 0-1 (each must be online on this machine).
+    #[arg(long, value_parser = parse_core_list, default_value = "0,1")]
+    pub cores: CoreList,
     /// Do not hold /dev/cpu_dma_latency at 0 during the run.
     #[arg(long)]
     pub no_dma_latency: bool,
@@ -466,16 +568,17 @@ pub struct BenchTransportArgs {
 /// `coordinator bench fleet`'s flags.
 #[derive(clap::Args)]
 pub struct BenchFleetArgs {
-    #[arg(long, default_value_t = 5)]
+    /// Agents in the fleet, 1 to 256.
+    #[arg(long, default_value_t = 5, value_parser = parse_agent_count)]
     pub agents: usize,
     #[arg(long, value_enum, default_value_t = TopologyArg::Path)]
     pub topology: TopologyArg,
-    /// Loop rate in Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Loop rate in Hz (a positive number).
+    #[arg(long, default_value_t = 1000.0, value_parser = parse_positive)]
     pub rate: f64,
-    /// Seconds per case.
-    #[arg(long, default_value_t = 10.0)]
-    pub duration: f64,
+    /// Length of each case, e.g. 10s or 2m (a bare number is seconds).
+    #[arg(long, value_parser = parse_duration, default_value = "10s")]
+    pub duration: std::time::Duration,
     /// Grid of cases, e.g. "agents=5,16,32,64 rate=250,500,1000,2000".
     #[arg(long)]
     pub sweep: Option<String>,

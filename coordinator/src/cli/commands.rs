@@ -341,7 +341,7 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         json,
         out,
     } = args;
-    let [measure_core, echo_core] = cores[..] else {
+    let [measure_core, echo_core] = cores.0[..] else {
         bail!("--cores takes two cores, the measuring and the echoing one, e.g. 0,1");
     };
     let bench = transport_bench::TransportBench {
@@ -408,8 +408,9 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         out,
     } = args;
     use coordinator::bench::fleet::{self as bench_fleet, FleetBench, FleetCase};
-    if !(duration.is_finite() && duration > 0.0) {
-        bail!("--duration must be a positive number of seconds, got {duration}");
+    let duration = duration.as_secs_f64();
+    if duration <= 0.0 {
+        bail!("--duration must be longer than zero");
     }
     let default = FleetCase {
         agents,
@@ -434,7 +435,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         }
         .to_string(),
         duration_s: duration,
-        cores: process.cores,
+        cores: process.cores.unwrap_or_default().0,
         realtime_priority: process.rt.then_some(process.rt_priority),
         stagger_phases: process.stagger,
         agent_binary: agent_binary()?,

@@ -59,7 +59,7 @@ pub enum InjectionKind {
 /// Why an `--inject` or a duration could not be read.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ParseError {
-    #[error("`{text}` is not a duration: use a number with a unit, e.g. 500ms, 30s, 10m, 1h")]
+    #[error("`{text}` is not a duration: use a number with a unit, e.g. 500ms, 30s, 10m, 1h (a bare number is seconds)")]
     Duration { text: String },
     #[error("`{text}` is not a fault to inject: use kill-agent-every=DURATION, kill-agent-at=DURATION, hang-agent-every=DURATION or hang-agent-at=DURATION")]
     Injection { text: String },
