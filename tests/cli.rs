@@ -427,3 +427,35 @@ fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
     }
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
+
+/// Gains that Proposition 1 accepts in continuous time but that the fleet's sampled loop cannot
+/// fly (poles far beyond the loop rate) are refused before anything runs, naming the rate.
+#[test]
+fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
+    // Case 2 with the poles at 500 Hz: on H_(b) (eigenvalues up to 3.6) the closed-loop
+    // poles reach -7046 rad/s, which a 2 ms tick cannot fly.
+    let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
+    let text = case2
+        .replace(
+            "k = [2.0, 2.0]\nf = 0.01\ng = 2.0",
+            "poles = [[-200.0, 0.0], [-300.0, 0.0], [-400.0, 0.0]]",
+        )
+        .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 500.0");
+    assert!(text.contains("poles =") && text.contains("500.0"));
+    fails_with(&text, &["`gains`", "sampled closed loop is unstable at 500 Hz"]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_scenario(dir.path(), &text);
+    let out = dir.path().join("run");
+    let output = coordinator(&["simulate", &path, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(!out.exists(), "nothing may be simulated");
+    // The same poles at a rate that can fly them are accepted.
+    let fast = text.replace("loop_rate_hz = 500.0", "loop_rate_hz = 100000.0");
+    let path = write_scenario(dir.path(), &fast);
+    let output = coordinator(&["design", &path]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}

@@ -52,6 +52,22 @@ pub enum DesignError {
         eigenvalue: Complex<f64>,
         pole: Complex<f64>,
     },
+    #[error(
+        "the sampled closed loop is unstable at {rate_hz} Hz (Proposition 1 holds in continuous \
+         time): for eigenvalue {} of H the tick-to-tick multiplier {} has |z| = {:.3} >= 1; the \
+         mode's fastest closed-loop pole {} needs a much shorter step than 1/{rate_hz} s: raise \
+         loop_rate_hz or choose slower poles",
+        complex_text(.eigenvalue),
+        complex_text(.multiplier),
+        .multiplier.norm(),
+        complex_text(.fastest_pole)
+    )]
+    SampledUnstable {
+        eigenvalue: Complex<f64>,
+        multiplier: Complex<f64>,
+        fastest_pole: Complex<f64>,
+        rate_hz: f64,
+    },
     #[error("pole placement needs {expected} poles for this channel, got {given}")]
     WrongPoleCount { expected: usize, given: usize },
     #[error("the desired poles must come in complex-conjugate pairs")]
@@ -129,6 +145,72 @@ pub fn mode_matrix(
         m[(n, r)] = -lambda * model.c[r];
     }
     m
+}
+
+/// The mode of eq. 27 as the fleet runs it, one tick of `dt_s` at a time: the input is computed
+/// from the states at the start of the tick and held over it, the plant is integrated with RK4
+/// (for a linear plant with a held input, the 4th-order Taylor series of the exact step; exact
+/// for the double integrator) and xi with forward Euler. Returns the matrix that maps one tick's
+/// [x; xi] to the next's.
+pub fn sampled_mode_matrix(
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+    lambda: Complex<f64>,
+    dt_s: f64,
+) -> DMatrix<Complex<f64>> {
+    let n = model.order();
+    let identity = DMatrix::<f64>::identity(n, n);
+    let ah = &model.a * dt_s;
+    let ah2 = &ah * &ah;
+    let ah3 = &ah2 * &ah;
+    let ah4 = &ah3 * &ah;
+    let a_d = &identity + &ah + &ah2 / 2.0 + &ah3 / 6.0 + &ah4 / 24.0;
+    let gamma = (&identity + &ah / 2.0 + &ah2 / 6.0 + &ah3 / 24.0) * &model.b * dt_s;
+    let to_c = |x: f64| Complex::new(x, 0.0);
+    let mut m = DMatrix::from_element(n + 1, n + 1, Complex::new(0.0, 0.0));
+    for r in 0..n {
+        for c in 0..n {
+            m[(r, c)] = to_c(a_d[(r, c)]) - lambda * gamma[r] * k[c];
+        }
+        m[(r, n)] = to_c(f * gamma[r]);
+        m[(n, r)] = -lambda * model.c[r] * dt_s;
+    }
+    m[(n, n)] = Complex::new(1.0, 0.0);
+    m
+}
+
+/// The sampled loop at `dt_s`: refuse gains whose modes are stable in continuous time
+/// (Proposition 1) but grow from tick to tick, as a pole far beyond 1/dt does.
+pub fn check_sampled(
+    report: &DesignReport,
+    model: &ChannelModel,
+    dt_s: f64,
+) -> Result<(), DesignError> {
+    for mode in &report.modes {
+        let matrix = sampled_mode_matrix(model, &report.k, report.f, mode.eigenvalue, dt_s);
+        let multipliers = complex_matrix_eigenvalues(&matrix);
+        if let Some(&multiplier) = multipliers.iter().find(|z| z.norm() >= 1.0) {
+            let fastest_pole = mode
+                .poles
+                .iter()
+                .copied()
+                .fold(Complex::new(0.0, 0.0), |a, b| {
+                    if b.norm() > a.norm() {
+                        b
+                    } else {
+                        a
+                    }
+                });
+            return Err(DesignError::SampledUnstable {
+                eigenvalue: mode.eigenvalue,
+                multiplier,
+                fastest_pole,
+                rate_hz: 1.0 / dt_s,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Eigenvalues of a complex square matrix.
@@ -315,6 +397,61 @@ pub fn follower_block_min_re(topology: &Topology) -> Option<f64> {
     }
     let block = h.view((1, 1), (n - 1, n - 1)).into_owned();
     Some(min_real_part(&eigenvalues(&block)))
+}
+
+#[cfg(test)]
+mod sampled_tests {
+    use super::*;
+    use crate::topology::Preset;
+
+    fn design(poles: &[(f64, f64)]) -> DesignReport {
+        let topology = Topology::from_preset(Preset::Path, 5, true);
+        let model = ChannelModel::double_integrator();
+        let min_re = analyse(
+            &topology,
+            &model,
+            &RowDVector::from_row_slice(&[2.0, 2.0]),
+            0.01,
+        )
+        .expect("paper gains")
+        .min_re_eigenvalue;
+        let poles: Vec<_> = poles.iter().map(|&(re, im)| Complex::new(re, im)).collect();
+        let (k, f) = place_poles(&model, min_re, &poles).expect("placed");
+        analyse(&topology, &model, &k, f).expect("stable in continuous time")
+    }
+
+    #[test]
+    fn the_paper_gains_are_stable_sampled_at_1_khz_and_far_below() {
+        let model = ChannelModel::double_integrator();
+        let report = design(&[(-0.0785, 0.3938), (-0.0785, -0.3938), (-0.005, 0.0)]);
+        for rate_hz in [1000.0, 200.0, 10.0] {
+            check_sampled(&report, &model, 1.0 / rate_hz).expect("stable sampled");
+        }
+    }
+
+    #[test]
+    fn poles_far_beyond_the_rate_are_refused_with_the_rate_named() {
+        let model = ChannelModel::double_integrator();
+        let report = design(&[(-200.0, 0.0), (-300.0, 0.0), (-400.0, 0.0)]);
+        let error = check_sampled(&report, &model, 1.0 / 500.0).expect_err("explodes at 500 Hz");
+        let text = error.to_string();
+        assert!(text.contains("500 Hz") && text.contains("|z| ="), "{text}");
+        // The same poles are fine at a rate well above them.
+        check_sampled(&report, &model, 1.0 / 100_000.0).expect("stable at 100 kHz");
+    }
+
+    #[test]
+    fn the_sampled_mode_tends_to_the_continuous_one_for_small_steps() {
+        let model = ChannelModel::double_integrator();
+        let k = RowDVector::from_row_slice(&[2.0, 2.0]);
+        let lambda = Complex::new(0.5, 0.0);
+        let dt_s = 1e-4;
+        let sampled = sampled_mode_matrix(&model, &k, 0.01, lambda, dt_s);
+        let continuous = mode_matrix(&model, &k, 0.01, lambda);
+        let identity = DMatrix::<Complex<f64>>::identity(3, 3);
+        let difference = (sampled - identity) / Complex::new(dt_s, 0.0) - continuous;
+        assert!(difference.norm() < 1e-3, "{difference}");
+    }
 }
 
 #[cfg(test)]

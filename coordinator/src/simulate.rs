@@ -7,6 +7,24 @@ use control::vehicle::{step_agent, AgentState, TickTotals};
 use scenario::Scenario;
 
 use crate::range::LinkTracker;
+
+/// Why a simulation stopped early with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulateError {
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The records up to the tick before are on disk.
+    #[error(
+        "agent {agent}'s state became non-finite at tick {tick} (t = {t_s} s): {state}; the \
+         records up to then are kept"
+    )]
+    NonFinite {
+        agent: usize,
+        tick: u64,
+        t_s: f64,
+        state: String,
+    },
+}
 use crate::records::summary::Summary;
 use crate::records::writer::{OutputError, RunWriter};
 use crate::records::RecordRow;
@@ -18,7 +36,7 @@ pub fn simulate(
     out_dir: &Path,
     mcap: bool,
     mut on_progress: impl FnMut(f64),
-) -> Result<Summary, OutputError> {
+) -> Result<Summary, SimulateError> {
     let n = scenario.agent_count();
     let configs: Vec<_> = (0..n).map(|i| scenario.agent_config(i)).collect();
     let mut states: Vec<AgentState> = scenario
@@ -86,9 +104,54 @@ pub fn simulate(
                 scenario.is_blocked(i, t_s),
             );
             totals[i].add(&report, configs[i].dt_s);
+            if !state.plant.is_finite() || !state.integral.iter().all(|v| v.is_finite()) {
+                writer.flush()?;
+                return Err(SimulateError::NonFinite {
+                    agent: i + 1,
+                    tick: tick + 1,
+                    t_s: scenario.tick_time_s(tick + 1),
+                    state: format!(
+                        "position {:?} m, attitude {:?} rad, xi {:?}",
+                        state.plant.position_m(),
+                        state.plant.attitude_rad(),
+                        state.integral
+                    ),
+                });
+            }
             next_states[i] = state;
         }
         std::mem::swap(&mut states, &mut next_states);
     }
-    writer.finish(None)
+    Ok(writer.finish(None)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use control::channel::ConsensusGains;
+    use nalgebra::RowVector2;
+
+    #[test]
+    fn a_state_gone_non_finite_stops_the_run_naming_agent_and_tick_and_keeps_the_records() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-case2-cooperative.toml");
+        let mut scenario = Scenario::load(&path).expect("shipped scenario");
+        scenario.duration_s = 5.0;
+        // Gains no scenario file may hold any more: the sampled loop grows from tick to tick.
+        scenario.gains = ConsensusGains {
+            k: RowVector2::new(1e7, 1e7),
+            f: 0.01,
+            g: 1e7,
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let error = simulate(&scenario, dir.path(), false, |_| {}).expect_err("diverges");
+        let SimulateError::NonFinite { agent, tick, .. } = &error else {
+            panic!("{error}");
+        };
+        assert!((1..=5).contains(agent) && *tick > 0, "{error}");
+        let text = error.to_string();
+        assert!(text.contains("non-finite at tick"), "{text}");
+        let rows = std::fs::read_to_string(dir.path().join("trajectory.csv")).expect("kept");
+        assert!(rows.lines().count() > 1, "the rows before are on disk");
+    }
 }

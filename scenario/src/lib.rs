@@ -315,6 +315,7 @@ impl Scenario {
         let model = ChannelModel::double_integrator();
         let (k, f) = design::place_poles(&model, self.design.min_re_eigenvalue, poles)?;
         let design = design::analyse(&self.topology, &model, &k, f)?;
+        design::check_sampled(&design, &model, self.dt_s())?;
         let mut scenario = self.clone();
         scenario.gains = ConsensusGains {
             k: RowVector2::new(k[0], k[1]),
@@ -560,6 +561,8 @@ impl Checker<'_> {
         };
         let k_row = RowDVector::from_row_slice(&k);
         let design = design::analyse(&topology, &model, &k_row, f)
+            .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
+        design::check_sampled(&design, &model, 1.0 / loop_rate_hz)
             .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
 
         let li2013 = match raw.controller {
