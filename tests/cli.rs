@@ -442,7 +442,10 @@ fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
         )
         .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 500.0");
     assert!(text.contains("poles =") && text.contains("500.0"));
-    fails_with(&text, &["`gains`", "sampled closed loop is unstable at 500 Hz"]);
+    fails_with(
+        &text,
+        &["`gains`", "sampled closed loop is unstable at 500 Hz"],
+    );
     let dir = tempfile::tempdir().unwrap();
     let path = write_scenario(dir.path(), &text);
     let out = dir.path().join("run");
