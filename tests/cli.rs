@@ -462,3 +462,53 @@ fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
         String::from_utf8_lossy(&output.stderr)
     );
 }
+
+/// `--out` never mixes two runs: a directory holding an earlier run is emptied of its files
+/// first; a non-empty directory with no run in it is refused (nothing written, nothing removed)
+/// unless `--force`.
+#[test]
+fn out_directories_never_mix_two_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let scenario = paths::scenario("paper-case2-cooperative.toml");
+    common::simulate(&scenario, &out);
+    // A file of the earlier run that the next one does not write (a fleet run's timing).
+    std::fs::create_dir_all(out.join("timing")).unwrap();
+    std::fs::write(out.join("timing/agent-9-compute_ns.hgrm"), "old").unwrap();
+    common::simulate(&scenario, &out);
+    assert!(
+        !out.join("timing").exists(),
+        "the earlier run's timing/ stayed"
+    );
+    assert!(out.join("summary.json").is_file());
+
+    let other = dir.path().join("notes");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let args = [
+        "simulate",
+        scenario.to_str().unwrap(),
+        "--out",
+        other.to_str().unwrap(),
+    ];
+    let output = coordinator(&[&args[..], &["--no-plots", "--quiet"]].concat());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("holds no finished run")
+            && stderr.contains("notes.txt")
+            && stderr.contains("--force"),
+        "{stderr}"
+    );
+    assert!(!other.join("summary.json").exists(), "nothing written");
+    let output = coordinator(&[&args[..], &["--no-plots", "--quiet", "--force"]].concat());
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(other.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}

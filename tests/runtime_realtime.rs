@@ -104,6 +104,20 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
     assert_eq!(status.code(), Some(130), "interrupted runs exit 130");
     let summary = summary(&out);
     assert_eq!(summary["timing"]["interrupted"], true);
+    // `report` and `compare` say so, and how far it got.
+    let report = run_ok(&["report", out.to_str().unwrap()]);
+    let report = String::from_utf8_lossy(&report.stdout);
+    assert!(
+        report.contains("INTERRUPTED: interrupted at t = ")
+            && report.contains("of the planned 160 s"),
+        "{report}"
+    );
+    let compare = run_ok(&["compare", out.to_str().unwrap(), out.to_str().unwrap()]);
+    let compare = String::from_utf8_lossy(&compare.stdout);
+    assert!(
+        compare.starts_with("warning: run A was interrupted"),
+        "{compare}"
+    );
     let rows = std::fs::read_to_string(out.join("trajectory.csv"))
         .unwrap()
         .lines()

@@ -134,6 +134,10 @@ pub struct AgentProcessArgs {
 /// How the fleet's processes run: shared by `run` and `soak`.
 #[derive(clap::Args)]
 pub struct FleetArgs {
+    /// Take an --out directory that holds files but no finished run: remove the run files
+    /// there first (a directory holding an earlier run is always emptied of its files).
+    #[arg(long)]
+    pub force: bool,
     /// Simulated seconds per wall second (realtime).
     #[arg(long, default_value_t = 1.0)]
     pub time_scale: f64,
@@ -403,6 +407,10 @@ pub struct SimulateArgs {
     /// No progress bar and no summary: a plain progress line now and then, and errors.
     #[arg(long)]
     pub quiet: bool,
+    /// Take an --out directory that holds files but no finished run: remove the run files
+    /// there first (a directory holding an earlier run is always emptied of its files).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `coordinator run`'s flags.

@@ -59,6 +59,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     let quiet = args.quiet || args.json;
     let out = &args.out;
     let scenario = Scenario::load(&args.scenario)?;
+    coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
     runtime::rt::install_termination_handler();
     let started = std::time::Instant::now();
     let mut progress = Progress::new("simulate", scenario.duration_s, "s", quiet);
@@ -107,6 +108,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         Mode::Lockstep => ipc_types::RunMode::Lockstep,
     };
     let mut options = args.fleet.options(&scenario, mode, args.restart)?;
+    coordinator::records::prepare_run_dir(out, &scenario.source, args.fleet.force)?;
     options.report_interval = Duration::from_secs_f64(args.report_interval_s.max(0.001));
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
     let result = coordinator::fleet::run_fleet(&scenario, &options, out, &mut progress);
@@ -545,6 +547,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     if options.interval < std::time::Duration::from_millis(100) {
         bail!("--interval must be at least 100ms");
     }
+    coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.fleet.force)?;
     if !args.quiet && !args.json {
         println!(
             "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",

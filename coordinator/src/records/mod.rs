@@ -37,6 +37,86 @@ pub struct RecordRow {
     pub totals: TickTotals,
 }
 
+/// What a run writes into its directory (besides `scenario.toml`): removed before a new run
+/// takes the directory, so that no file of the old run stays beside the new run's.
+const RUN_ENTRIES: [&str; 12] = [
+    TRAJECTORY_FILE,
+    LINKS_FILE,
+    SUMMARY_FILE,
+    "run.mcap",
+    "soak-report.json",
+    "soak-intervals.jsonl",
+    "timing",
+    "altitude.png",
+    "roll.png",
+    "pitch.png",
+    "yaw.png",
+    "altitude_snapshots.png",
+];
+
+/// Why a directory cannot take a new run.
+#[derive(Debug, thiserror::Error)]
+pub enum PrepareError {
+    #[error(
+        "{} is not empty and holds no finished run (no {SUMMARY_FILE}): {} would be mixed with \
+         the new run's records; choose another --out, or pass --force to remove the run files \
+         there first",
+        dir.display(),
+        entries.join(", ")
+    )]
+    NotARunDir { dir: PathBuf, entries: Vec<String> },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// Make `dir` ready for a new run flying `scenario_path`: create it; a directory that holds an
+/// earlier run (its `summary.json`) loses that run's files first; any other non-empty directory
+/// is refused, unless `force`, which removes the run files found there. Files that are not a
+/// run's are left alone, and so is `scenario.toml` when it is the scenario being flown.
+pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<(), PrepareError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| PrepareError::Io { path, source }
+    };
+    let entries: Vec<String> = match std::fs::read_dir(dir) {
+        Ok(listing) => listing
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    if !entries.is_empty() && !dir.join(SUMMARY_FILE).is_file() && !force {
+        let mut entries = entries;
+        entries.sort();
+        return Err(PrepareError::NotARunDir {
+            dir: dir.to_path_buf(),
+            entries,
+        });
+    }
+    let copy = dir.join(SCENARIO_FILE);
+    let flying_the_copy = std::fs::canonicalize(&copy)
+        .ok()
+        .zip(std::fs::canonicalize(scenario_path).ok())
+        .is_some_and(|(a, b)| a == b);
+    let scenario_entry = (!flying_the_copy).then_some(SCENARIO_FILE);
+    for name in RUN_ENTRIES.iter().copied().chain(scenario_entry) {
+        let path = dir.join(name);
+        let removed = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else if path.exists() {
+            std::fs::remove_file(&path)
+        } else {
+            Ok(())
+        };
+        removed.map_err(io(&path))?;
+    }
+    std::fs::create_dir_all(dir).map_err(io(dir))
+}
+
 /// The JSON Schemas of the record files, generated from their types: `(file name in
 /// docs/schemas, schema)`. `tests/schemas.rs` checks that the shipped ones are these.
 pub fn schemas() -> Vec<(&'static str, schemars::Schema)> {

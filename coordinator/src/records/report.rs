@@ -24,6 +24,9 @@ pub fn report_text(run: &RunDir) -> String {
         s.loop_rate_hz,
         s.controller,
     );
+    if let Some(interrupted) = s.interrupted_text() {
+        out.push_str(&format!("INTERRUPTED: {interrupted}\n"));
+    }
     match s.first_link_loss_s {
         Some(t) => {
             let lost: Vec<String> = s
@@ -174,6 +177,11 @@ pub fn compare_text(a: &RunDir, b: &RunDir) -> String {
         short(&label_b),
         "B - A"
     );
+    for (name, run) in [("B", b), ("A", a)] {
+        if let Some(interrupted) = run.summary.interrupted_text() {
+            out.insert_str(0, &format!("warning: run {name} was {interrupted}\n"));
+        }
+    }
     for row in compared_figures(&a.summary, &b.summary) {
         let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.*}", row.digits));
         out.push_str(&format!(

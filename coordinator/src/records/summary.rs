@@ -52,6 +52,27 @@ pub struct Summary {
     pub interrupted: bool,
 }
 
+impl Summary {
+    /// Simulated seconds the records reach: the planned duration, or less for an interrupted
+    /// run (its last record tick).
+    pub fn flown_s(&self) -> f64 {
+        (self.record_ticks.saturating_sub(1) as f64 / self.record_rate_hz).min(self.duration_s)
+    }
+
+    /// For an interrupted run, a line that says so and how far it got.
+    pub fn interrupted_text(&self) -> Option<String> {
+        self.interrupted.then(|| {
+            format!(
+                "interrupted at t = {:.1} s of the planned {} s: its final figures are those at \
+                 t = {:.1} s, not the scenario's end",
+                self.flown_s(),
+                self.duration_s,
+                self.flown_s()
+            )
+        })
+    }
+}
+
 /// Per-agent figures of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AgentSummary {
