@@ -157,6 +157,17 @@ fn soak_settings_out_of_range_name_key_and_line() {
     );
 }
 
+/// `coordinator ARGS` exits 2 with `expected` in its message.
+fn refused_naming(args: &[&str], expected: &str) {
+    let output = coordinator(args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(
+        stderr.contains(expected),
+        "{args:?}: expected `{expected}` in {stderr}"
+    );
+}
+
 /// Bad flags of `run` and `soak` are refused before anything starts.
 #[test]
 fn bad_fleet_flags_are_refused_with_what_is_wrong() {
@@ -224,13 +235,7 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
             "--max-overrun-rate must be 0 or more",
         ),
     ] {
-        let output = coordinator(&args);
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(
-            stderr.contains(expected),
-            "{args:?}: expected `{expected}` in {stderr}"
-        );
+        refused_naming(&args, expected);
     }
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
@@ -380,13 +385,7 @@ fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
             "a bare number is seconds",
         ),
     ] {
-        let output = coordinator(&args);
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(
-            stderr.contains(expected),
-            "{args:?}: expected `{expected}` in {stderr}"
-        );
+        refused_naming(&args, expected);
     }
     // A range, and a human duration for bench fleet, are read; what stops these runs is the
     // next flag's value, refused as above.
