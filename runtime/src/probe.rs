@@ -8,7 +8,7 @@
 //! Like the agents (and cyclictest), a probe thread that wakes after several deadlines counts
 //! each of them, so one host stall weighs the same in the probe's figures as in the fleet's.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -42,6 +42,7 @@ pub struct ProbeInterval {
 pub struct Probe {
     stop: Arc<AtomicBool>,
     restart: Arc<AtomicBool>,
+    restart_ns: Arc<AtomicU64>,
     threads: Vec<JoinHandle<()>>,
     intervals: Receiver<ProbeInterval>,
     /// What could not be applied (a core, the priority), said once.
@@ -61,6 +62,7 @@ pub enum ProbeError {
 pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
     let stop = Arc::new(AtomicBool::new(false));
     let restart = Arc::new(AtomicBool::new(false));
+    let restart_ns = Arc::new(AtomicU64::new(0));
     let (to_reader, intervals) = crossbeam::channel::unbounded();
     let (to_probe, not_applied_rx) = crossbeam::channel::unbounded::<String>();
     let mut threads = Vec::with_capacity(settings.threads);
@@ -75,6 +77,7 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
             realtime_priority: settings.realtime_priority,
             stop: stop.clone(),
             restart: restart.clone(),
+            restart_ns: restart_ns.clone(),
             restarted: false,
             to_reader: to_reader.clone(),
             not_applied: to_probe.clone(),
@@ -95,6 +98,7 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
     Ok(Probe {
         stop,
         restart,
+        restart_ns,
         threads,
         intervals,
         not_applied,
@@ -102,9 +106,13 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
 }
 
 impl Probe {
-    /// Forget what was measured so far: each thread empties its histogram at its next wake-up.
-    pub fn restart(&self) {
-        self.restart.store(true, Ordering::Relaxed);
+    /// Forget what was measured so far and count the report intervals from `start_ns`
+    /// (CLOCK_MONOTONIC): each thread empties its histogram at its first wake-up after the call,
+    /// so the probe's intervals line up with the fleet's (whose agents count theirs from the
+    /// fleet's start).
+    pub fn restart(&self, start_ns: u64) {
+        self.restart_ns.store(start_ns, Ordering::Relaxed);
+        self.restart.store(true, Ordering::Release);
         let _ = self.take();
     }
 
@@ -152,6 +160,7 @@ struct ProbeThread {
     realtime_priority: Option<i32>,
     stop: Arc<AtomicBool>,
     restart: Arc<AtomicBool>,
+    restart_ns: Arc<AtomicU64>,
     /// This thread already emptied its histogram for the last restart.
     restarted: bool,
     to_reader: Sender<ProbeInterval>,
@@ -181,11 +190,14 @@ impl ProbeThread {
         while !self.stop.load(Ordering::Relaxed) {
             rt::sleep_until_ns(deadline_ns);
             let now_ns = rt::monotonic_ns();
-            if !self.restarted && self.restart.load(Ordering::Relaxed) {
+            if !self.restarted && self.restart.load(Ordering::Acquire) {
                 self.restarted = true;
                 self.histogram.reset();
                 deadline_ns = now_ns;
-                report_at_ns = now_ns + self.report_ns;
+                let start_ns = self.restart_ns.load(Ordering::Relaxed);
+                // The first boundary after now, counted from the fleet's start.
+                let since_ns = now_ns.saturating_sub(start_ns);
+                report_at_ns = start_ns + (since_ns / self.report_ns + 1) * self.report_ns;
             }
             self.histogram
                 .saturating_record(now_ns.saturating_sub(deadline_ns).max(1));

@@ -217,9 +217,9 @@ struct ProbeFromStart<'a> {
 }
 
 impl crate::fleet::FleetObserver for ProbeFromStart<'_> {
-    fn started(&mut self) {
+    fn started(&mut self, start_ns: u64) {
         if let Some(probe) = self.probe {
-            probe.restart();
+            probe.restart(start_ns);
         }
     }
 }

@@ -94,8 +94,9 @@ pub trait FleetObserver {
     /// An agent process was started (`incarnation` 0 at the start, then one per restart).
     fn agent_started(&mut self, _agent_id: usize, _incarnation: u32, _pid: u32) {}
     fn fault(&mut self, _event: &FaultEvent) {}
-    /// The fleet's clock started: every agent flies from now on.
-    fn started(&mut self) {}
+    /// The fleet's clock starts at `start_ns` (CLOCK_MONOTONIC; lockstep: now): every agent
+    /// flies from then on, and the agents' interval logs count their intervals from it.
+    fn started(&mut self, _start_ns: u64) {}
 }
 
 /// Observes nothing.

@@ -157,7 +157,7 @@ impl ModeLoop<'_> {
         let mut plants = self.plants();
         self.ports.publish_info(rt::monotonic_ns())?;
         self.ports.command(CommandKind::Start, 0, |_| {})?;
-        self.observer.started();
+        self.observer.started(rt::monotonic_ns());
         let progress_every = (scenario.loop_rate_hz as u64).max(1);
         for tick in 0..=ticks {
             // Wait for every agent's state of this tick.
@@ -253,7 +253,7 @@ impl ModeLoop<'_> {
             c.time_scale = clock.time_scale;
             c.stagger_phases = u32::from(clock.stagger_phases);
         })?;
-        self.observer.started();
+        self.observer.started(clock.start_ns);
         let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
         let give_up_ns = end_wall_ns + 10_000_000_000;
         let mut iteration = 0u64;

@@ -150,6 +150,10 @@ enum MonitorMsg {
         pid: u32,
     },
     Fault(FaultEvent),
+    /// The fleet's clock starts here: the probe's intervals are counted from it.
+    FleetStarted {
+        start_ns: u64,
+    },
 }
 
 /// Hears the fleet's status about once a simulated second (a progress bar, say).
@@ -179,6 +183,10 @@ impl FleetObserver for MonitorLink {
     fn fault(&mut self, event: &FaultEvent) {
         let _ = self.to_monitor.send(MonitorMsg::Fault(event.clone()));
     }
+
+    fn started(&mut self, start_ns: u64) {
+        let _ = self.to_monitor.send(MonitorMsg::FleetStarted { start_ns });
+    }
 }
 
 /// The monitor's state: which processes exist and where their logs are read up to.
@@ -198,7 +206,12 @@ struct Monitor {
     probe: Option<Probe>,
     /// An interval whose probe p99 is over this is the host's stall.
     host_stall_p99_us: f64,
+    /// When the next interval line is read.
+    next_line: Instant,
 }
+
+/// How long after an interval's end its line is read: the agents' reporters have written it.
+const LINE_OFFSET: Duration = Duration::from_millis(300);
 
 fn process_key(agent_id: usize, incarnation: u32) -> String {
     if incarnation == 0 {
@@ -228,6 +241,17 @@ impl Monitor {
                     )),
                 );
             }
+            MonitorMsg::FleetStarted { start_ns } => {
+                if let Some(probe) = &self.probe {
+                    probe.restart(start_ns);
+                }
+                // The agents count their intervals from the fleet's start: read each line a
+                // little after those boundaries, as the probe now reports on them.
+                let now_ns = runtime::rt::monotonic_ns();
+                let fleet_start =
+                    Instant::now() + Duration::from_nanos(start_ns.saturating_sub(now_ns));
+                self.next_line = fleet_start + self.interval + LINE_OFFSET;
+            }
             MonitorMsg::Fault(event) => {
                 if let Some(print) = &self.print {
                     print(&format!(
@@ -244,16 +268,14 @@ impl Monitor {
     }
 
     fn run(mut self, from_run: Receiver<MonitorMsg>) -> Self {
-        // Read a little after each boundary, once the agents have written the interval.
-        let offset = Duration::from_millis(300);
-        let mut next = self.started + self.interval + offset;
+        self.next_line = self.started + self.interval + LINE_OFFSET;
         loop {
-            let wait = next.saturating_duration_since(Instant::now());
+            let wait = self.next_line.saturating_duration_since(Instant::now());
             match from_run.recv_timeout(wait) {
                 Ok(msg) => self.take(msg),
                 Err(RecvTimeoutError::Timeout) => {
                     self.interval_line(false);
-                    next += self.interval;
+                    self.next_line += self.interval;
                 }
                 Err(RecvTimeoutError::Disconnected) => {
                     // The run is over: its last, partial interval is in the logs now, unless
@@ -553,6 +575,7 @@ pub fn run_soak(
         flight: options.duration,
         probe,
         host_stall_p99_us: options.thresholds.max_lateness_p99_us,
+        next_line: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
         .name("soak-monitor".to_string())
