@@ -3,8 +3,9 @@
 //! in real time, or ticks granted one by one in lockstep); the stop phase hands the last
 //! interval to the reporter and waits for the coordinator's Stop.
 //!
-//! Inside a tick there is no allocation, no lock and no I/O other than iceoryx2's shared-memory
-//! ports (`tests/zero_alloc.rs` counts the allocations of 10,000 ticks).
+//! Inside a tick there is no allocation of ours, no lock and no I/O other than iceoryx2's
+//! shared-memory ports (`tests/zero_alloc.rs` counts the allocations of 10,000 ticks; iceoryx2
+//! 0.10 itself allocates one `Rc` per sample sent).
 
 use std::path::PathBuf;
 use std::thread::JoinHandle;
