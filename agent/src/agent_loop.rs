@@ -451,10 +451,7 @@ impl AgentLoop {
             return Ok(Flow::Exit(AgentExit::Stopped));
         }
         self.refresh_inputs(wake_ns, None)?;
-        let stale_after_ns = schedule.stale_after_ns();
-        self.step(wake_ns, |last| {
-            wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
-        });
+        self.step_realtime(wake_ns, schedule.stale_after_ns());
         self.publish(tick + 1)?;
         self.end_tick(wake_ns, deadline_ns + schedule.period_ns);
         Ok(Flow::Continue)
@@ -483,9 +480,7 @@ impl AgentLoop {
                 Figure::WakeLateness,
                 wake_ns.saturating_sub(schedule.deadline_ns(late_tick)),
             );
-            self.step(wake_ns, |last| {
-                wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
-            });
+            self.step_realtime(wake_ns, stale_after_ns);
             // The record of a caught-up tick is still due (trajectory.csv has every row).
             if (late_tick + 1).is_multiple_of(self.record_every) {
                 self.publish_record(late_tick + 1)?;
@@ -722,6 +717,13 @@ impl AgentLoop {
         self.timings.count(|c| c.stale_neighbour_uses += stale);
         self.totals.add(&report, self.config.dt_s);
         self.timings.count(|c| c.ticks += 1);
+    }
+
+    /// A realtime step: a neighbour's state older than `stale_after_ns` counts as a lost link.
+    fn step_realtime(&mut self, wake_ns: u64, stale_after_ns: u64) {
+        self.step(wake_ns, |last| {
+            wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
+        });
     }
 
     /// Ticks advance only when the coordinator grants them, after every agent published the

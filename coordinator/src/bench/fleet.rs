@@ -12,6 +12,7 @@ use scenario::Scenario;
 use serde::Serialize;
 
 use runtime::probe::{self, ProbeSettings};
+use runtime::schedule::LoopSchedule;
 
 use crate::fleet::{run_fleet, RunError, RunOptions};
 use crate::records::summary::{Percentiles, TimingReport};
@@ -257,9 +258,9 @@ pub fn run_case(
         )
     };
     let probe = if bench.probe {
-        let period_ns = (1e9 / case.rate_hz).round().max(1.0) as u64;
+        let schedule = LoopSchedule::new(0, scenario.dt_s(), 1.0, false, 0, 1);
         let probe = probe::start(&ProbeSettings {
-            period_ns,
+            period_ns: schedule.period_ns,
             threads: bench.cores.len().max(1),
             cores: bench.cores.clone(),
             realtime_priority: bench.realtime_priority,

@@ -97,11 +97,7 @@ pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<
             entries,
         });
     }
-    let copy = dir.join(SCENARIO_FILE);
-    let flying_the_copy = std::fs::canonicalize(&copy)
-        .ok()
-        .zip(std::fs::canonicalize(scenario_path).ok())
-        .is_some_and(|(a, b)| a == b);
+    let flying_the_copy = same_file(&dir.join(SCENARIO_FILE), scenario_path);
     let scenario_entry = (!flying_the_copy).then_some(SCENARIO_FILE);
     for name in RUN_ENTRIES.iter().copied().chain(scenario_entry) {
         let path = dir.join(name);
@@ -115,6 +111,14 @@ pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<
         removed.map_err(io(&path))?;
     }
     std::fs::create_dir_all(dir).map_err(io(dir))
+}
+
+/// Whether two paths name the same existing file.
+pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
+    std::fs::canonicalize(a)
+        .ok()
+        .zip(std::fs::canonicalize(b).ok())
+        .is_some_and(|(a, b)| a == b)
 }
 
 /// The JSON Schemas of the record files, generated from their types: `(file name in

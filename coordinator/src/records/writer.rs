@@ -12,7 +12,9 @@ use scenario::Scenario;
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
 use crate::records::summary::{AgentSummary, FaultEvent, Summary, TimingReport};
-use crate::records::{RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
+use crate::records::{
+    same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
+};
 
 /// Why a run's files could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -72,11 +74,7 @@ impl RunWriter {
         let n = scenario.agent_count();
         // The run's directory holds the scenario it flew, unless that is where it came from.
         let copy = dir.join(SCENARIO_FILE);
-        let same = std::fs::canonicalize(&scenario.source)
-            .ok()
-            .zip(std::fs::canonicalize(&copy).ok())
-            .is_some_and(|(a, b)| a == b);
-        if !same {
+        if !same_file(&scenario.source, &copy) {
             std::fs::copy(&scenario.source, &copy).map_err(io_error(&copy))?;
         }
         Ok(Self {

@@ -19,7 +19,7 @@ use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use crate::fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
 use crate::records::soak_report::{IntervalLine, SoakReport, Thresholds};
-use crate::records::summary::{FaultEvent, FaultKind};
+use crate::records::summary::{FaultEvent, FaultKind, TimingReport};
 use crate::records::timing_path;
 
 /// How to soak.
@@ -612,26 +612,30 @@ pub fn run_soak(
         .unwrap_or_default();
     let ticks = fleet.ticks;
     let deadline_overruns = fleet.deadline_overruns;
-    let overrun_rate = deadline_overruns as f64 / ticks.max(1) as f64;
+    let overrun_rate = summary
+        .timing
+        .as_ref()
+        .and_then(TimingReport::overrun_rate)
+        .unwrap_or(0.0);
     let worst = |f: fn(&IntervalLine) -> f64| monitor.lines.iter().map(f).fold(0.0, f64::max);
     // A soak shorter than one interval has no interval line: judge the whole run instead.
     let whole_run_p99_us = fleet.wake_lateness_ns.p99.unwrap_or(0) as f64 / 1e3;
-    let worst_interval_lateness_p99_us = if monitor.lines.iter().any(|l| l.ticks > 0) {
-        worst(|l| l.lateness_p99_us)
-    } else {
-        whole_run_p99_us
+    let has_intervals = monitor.lines.iter().any(|l| l.ticks > 0);
+    let worst_p99_us = |counted: fn(&IntervalLine) -> bool| {
+        if has_intervals {
+            monitor
+                .lines
+                .iter()
+                .filter(|l| counted(l))
+                .map(|l| l.lateness_p99_us)
+                .fold(0.0, f64::max)
+        } else {
+            whole_run_p99_us
+        }
     };
+    let worst_interval_lateness_p99_us = worst_p99_us(|_| true);
     // The absolute limit judges the intervals in which the host kept it for a bare thread.
-    let worst_judged_p99_us = if monitor.lines.iter().any(|l| l.ticks > 0) {
-        monitor
-            .lines
-            .iter()
-            .filter(|l| !l.host_stall)
-            .map(|l| l.lateness_p99_us)
-            .fold(0.0, f64::max)
-    } else {
-        whole_run_p99_us
-    };
+    let worst_judged_p99_us = worst_p99_us(|l| !l.host_stall);
     let probe_worst_interval_p99_us = monitor
         .lines
         .iter()
