@@ -1,7 +1,7 @@
 //! Criterion benches of the control core: one agent tick, and a whole Case 2 simulation.
 
 use control::plant::PlantState;
-use control::vehicle::{step_agent, AgentState};
+use control::vehicle::{step_agent, AgentState, Term};
 use criterion::{criterion_group, criterion_main, Criterion};
 use quadfleet::paths;
 use scenario::Scenario;
@@ -26,7 +26,7 @@ fn one_agent_tick(c: &mut Criterion) {
             black_box(step_agent(
                 &config,
                 black_box(&mut state),
-                black_box(&neighbours),
+                black_box(&neighbours).iter().map(Term::now),
                 &reference,
                 false,
             ))

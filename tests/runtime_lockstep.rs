@@ -7,12 +7,16 @@ use common::*;
 
 fn lockstep_equals_simulate(name: &str, label: &str) {
     let dir = temp_dir();
-    let scenario = scenario(name);
+    lockstep_equals_simulate_of(&scenario(name), label, &dir);
+}
+
+fn lockstep_equals_simulate_of(scenario: &std::path::Path, label: &str, dir: &tempfile::TempDir) {
+    let name = scenario.display();
     let sim = dir.path().join("sim");
     let run = dir.path().join("run");
-    simulate(&scenario, &sim);
+    simulate(scenario, &sim);
     let fleet = fleet_name(label);
-    FleetRun::run(&scenario, &fleet, &run).lockstep().run_ok();
+    FleetRun::run(scenario, &fleet, &run).lockstep().run_ok();
     let expected = std::fs::read(sim.join("trajectory.csv")).unwrap();
     let actual = std::fs::read(run.join("trajectory.csv")).unwrap();
     assert!(expected.len() > 10_000);
@@ -39,6 +43,32 @@ fn lockstep_equals_simulate_case2_cooperative() {
 #[test]
 fn lockstep_equals_simulate_case2_noncooperative() {
     lockstep_equals_simulate("paper-case2-noncooperative.toml", "ls-noncoop");
+}
+
+/// The emulated network decides the same in every mode: with delay, jitter and burst loss on
+/// every link, the agent processes fly byte for byte what `simulate` computes.
+#[test]
+fn lockstep_equals_simulate_with_delay_jitter_and_burst_loss() {
+    let dir = temp_dir();
+    let bursts = shortened("paper-case2-cooperative-bursts.toml", 30.0, dir.path());
+    lockstep_equals_simulate_of(&bursts, "ls-bursts", &dir);
+}
+
+/// The neighbour convention, a long delay and Bernoulli loss with dropped terms.
+#[test]
+fn lockstep_equals_simulate_with_neighbour_convention_and_dropped_terms() {
+    let dir = temp_dir();
+    let text = std::fs::read_to_string(scenario("paper-case2-cooperative-delay.toml"))
+        .unwrap()
+        .replace("duration_s = 160.0", "duration_s = 30.0")
+        .replace(
+            "convention = \"relative\"",
+            "convention = \"neighbour\"\non_loss = \"drop\"\nseed = 7\n\
+             loss = { kind = \"bernoulli\", p = 0.2 }",
+        );
+    let path = dir.path().join("neighbour-drop.toml");
+    std::fs::write(&path, text).unwrap();
+    lockstep_equals_simulate_of(&path, "ls-drop", &dir);
 }
 
 /// Two fleets at once, different names: each still equals its own simulation.

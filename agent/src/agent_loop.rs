@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use control::network::{DelayConvention, LinkInbox, StateHistory};
 use control::plant::PlantState;
 use control::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -61,7 +62,9 @@ struct NeighbourPort {
     /// Lockstep: a state of a later tick than the one being computed, kept for its tick
     /// (a fast neighbour can be one tick ahead).
     ahead: Option<AgentStateMsg>,
-    plant: PlantState,
+    /// The emulated network between that neighbour and this agent; each packet keeps its send
+    /// time.
+    inbox: LinkInbox<u64>,
 }
 
 impl NeighbourPort {
@@ -78,7 +81,11 @@ impl NeighbourPort {
                 now_ns.saturating_sub(msg.send_time_ns),
             );
         }
-        self.plant = PlantState { values: msg.plant };
+        self.inbox.offer(
+            msg.tick,
+            &PlantState { values: msg.plant },
+            msg.send_time_ns,
+        );
         self.last = Some(msg);
     }
 }
@@ -148,6 +155,9 @@ pub struct AgentLoop {
     state_out: Outbox<AgentStateMsg>,
     record_out: Outbox<AgentStateMsg>,
     neighbours: Vec<NeighbourPort>,
+    /// This agent's own past states, for terms that compare them with delayed neighbours.
+    history: StateHistory,
+    convention: DelayConvention,
     /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
     reference_in: Option<Inbox<ReferenceMsg>>,
     links_in: Inbox<LinkMaskMsg>,
@@ -197,7 +207,7 @@ impl AgentLoop {
                 service,
                 last: None,
                 ahead: None,
-                plant: PlantState::default(),
+                inbox: LinkInbox::new(&scenario.network.model, index, j),
             });
         }
         let config = scenario.agent_config(index);
@@ -237,6 +247,8 @@ impl AgentLoop {
             state_out,
             record_out,
             neighbours,
+            history: StateHistory::new(scenario.network.model.history_ticks()),
+            convention: scenario.network.model.convention,
             reference_in,
             links_in,
             commands_in,
@@ -369,6 +381,10 @@ impl AgentLoop {
         let first_tick = (elapsed_ns / period_ns + 1)
             .max(resume.tick)
             .min(self.scenario_ticks);
+        // The burst chains have memory: replay them to here now rather than in the first tick.
+        for neighbour in &mut self.neighbours {
+            neighbour.inbox.decide_losses_to(first_tick);
+        }
         self.publish(first_tick)?;
         Ok(Begin::Realtime {
             start: command,
@@ -451,7 +467,7 @@ impl AgentLoop {
             return Ok(Flow::Exit(AgentExit::Stopped));
         }
         self.refresh_inputs(wake_ns, None)?;
-        self.step_realtime(wake_ns, schedule.stale_after_ns());
+        self.step_realtime(tick, wake_ns, schedule.stale_after_ns(), schedule.period_ns);
         self.publish(tick + 1)?;
         self.end_tick(wake_ns, deadline_ns + schedule.period_ns);
         Ok(Flow::Continue)
@@ -480,7 +496,7 @@ impl AgentLoop {
                 Figure::WakeLateness,
                 wake_ns.saturating_sub(schedule.deadline_ns(late_tick)),
             );
-            self.step_realtime(wake_ns, stale_after_ns);
+            self.step_realtime(late_tick, wake_ns, stale_after_ns, schedule.period_ns);
             // The record of a caught-up tick is still due (trajectory.csv has every row).
             if (late_tick + 1).is_multiple_of(self.record_every) {
                 self.publish_record(late_tick + 1)?;
@@ -685,32 +701,39 @@ impl AgentLoop {
         Ok(())
     }
 
-    /// One control tick from the current inputs. `tick_filter` says whether a neighbour's
-    /// last state may still be used; one that may not counts as a lost link.
-    fn step(&mut self, now_ns: u64, tick_filter: impl Fn(&AgentStateMsg) -> bool) {
+    /// Control tick `tick` from the current inputs, through the emulated network.
+    /// `in_time(received, sent_tick)` says whether the transport delivered a neighbour's
+    /// state in time to be used; one that was not counts as a lost link.
+    fn step(&mut self, tick: u64, now_ns: u64, in_time: impl Fn(u64, u64) -> bool) {
         let index = self.index;
         let links = &self.links;
         let mut stale = 0;
         let timings = &mut self.timings;
-        let usable = self.neighbours.iter().filter(|n| {
-            let Some(last) = &n.last else {
+        self.history.record(tick, &self.state.plant);
+        let history = &self.history;
+        let convention = self.convention;
+        let terms = self.neighbours.iter_mut().filter_map(|n| {
+            if n.last.is_none() {
                 stale += 1;
-                return false;
-            };
+                return None;
+            }
             if !links.is_up(index, n.index) {
-                return false;
+                return None;
             }
-            if !tick_filter(last) {
+            // Missing by the emulated network's rules: not the transport's fault.
+            let received = n.inbox.take(tick)?;
+            let send_time_ns = *received.meta;
+            if !in_time(send_time_ns, received.sent_tick) {
                 stale += 1;
-                return false;
+                return None;
             }
-            timings.record(Figure::DataAge, now_ns.saturating_sub(last.send_time_ns));
-            true
+            timings.record(Figure::DataAge, now_ns.saturating_sub(send_time_ns));
+            convention.term(history, received.sent_tick, received.plant)
         });
         let report = step_agent(
             &self.config,
             &mut self.state,
-            usable.map(|n| &n.plant),
+            terms,
             &self.reference,
             self.blocked,
         );
@@ -719,10 +742,15 @@ impl AgentLoop {
         self.timings.count(|c| c.ticks += 1);
     }
 
-    /// A realtime step: a neighbour's state older than `stale_after_ns` counts as a lost link.
-    fn step_realtime(&mut self, wake_ns: u64, stale_after_ns: u64) {
-        self.step(wake_ns, |last| {
-            wake_ns.saturating_sub(last.send_time_ns) <= stale_after_ns
+    /// A realtime step of `tick`: a neighbour's state that reached this agent more than
+    /// `stale_after_ns` later than the emulated network delayed it counts as a lost link.
+    fn step_realtime(&mut self, tick: u64, wake_ns: u64, stale_after_ns: u64, period_ns: u64) {
+        self.step(tick, wake_ns, |send_time_ns, sent_tick| {
+            let emulated_ns = tick.saturating_sub(sent_tick) * period_ns;
+            wake_ns
+                .saturating_sub(send_time_ns)
+                .saturating_sub(emulated_ns)
+                <= stale_after_ns
         });
     }
 
@@ -770,7 +798,8 @@ impl AgentLoop {
                 }
                 std::thread::yield_now();
             }
-            self.step(wake_ns, |last| last.tick == granted);
+            // Every tick's state of every neighbour is here: the network alone decides.
+            self.step(granted, wake_ns, |_, _| true);
             tick += 1;
             self.publish(tick)?;
             self.timings

@@ -9,6 +9,7 @@
 //! [`channel::ConsensusLaw::integral_rate`] (eq. 20, 21), [`design::cooperative_leader_matrix`]
 //! (eq. 18-19), [`design::mode_matrix`] (eq. 27), [`design::analyse`] (eq. 24),
 //! [`design::place_poles`] (eq. 28); [`vehicle::step_agent`] steps one agent by one tick.
+//! [`network`] emulates the delays and losses the paper leaves to future work (section 6).
 //!
 //! # Example: the paper's Case 2 with a cooperative leader
 //!
@@ -19,7 +20,7 @@
 //! use control::design::{analyse, place_poles, ChannelModel};
 //! use control::plant::{PlantState, VehicleParams};
 //! use control::topology::{Preset, Topology};
-//! use control::vehicle::{step_agent, AgentConfig, AgentState};
+//! use control::vehicle::{step_agent, AgentConfig, AgentState, Term};
 //! use control::channel::ConsensusGains;
 //! use nalgebra::{Complex, RowVector2};
 //!
@@ -43,7 +44,7 @@
 //!     let reference = [0.5 * tick as f64 * dt_s, 0.0, 0.0, 0.0]; // r_z = 0.5 t
 //!     let before = states.clone();
 //!     for (i, state) in states.iter_mut().enumerate() {
-//!         let neighbours = topology.hears(i).iter().map(|&j| &before[j].plant);
+//!         let neighbours = topology.hears(i).iter().map(|&j| Term::now(&before[j].plant));
 //!         step_agent(&configs[i], state, neighbours, &reference, false);
 //!     }
 //! }
@@ -54,8 +55,10 @@
 //! ```
 
 pub mod channel;
+pub mod delay_margin;
 pub mod design;
 pub mod linearization;
+pub mod network;
 pub mod plant;
 pub mod reference;
 pub mod topology;

@@ -100,24 +100,47 @@ impl TickTotals {
     }
 }
 
+/// One neighbour's term x_i - x_j of the disagreement sum_j a_ij (x_i - x_j) (eq. 20-21).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Term<'a> {
+    /// x_j as received.
+    pub neighbour: &'a PlantState,
+    /// x_i as the term compares it: `None` for the own state now; `Some` for the own state when
+    /// the neighbour's was sent (a delayed relative measurement, see
+    /// [`crate::network::DelayConvention`]).
+    pub own_then: Option<&'a PlantState>,
+}
+
+impl<'a> Term<'a> {
+    /// x_i(t) - x_j as received: the paper's term, and the neighbour-delayed convention.
+    pub fn now(neighbour: &'a PlantState) -> Self {
+        Self {
+            neighbour,
+            own_then: None,
+        }
+    }
+}
+
 /// Advance one agent by one tick of `config.dt_s`.
 ///
-/// `neighbours` are the latest states of the agents this agent hears over links that are up
-/// (a_ij = 1); `reference` is r(t) per channel at this tick (used only by the leader);
-/// `blocked` applies the virtual obstacle. The control is computed from the states at the
-/// start of the tick and held over it (RK4 for the plant, forward Euler for xi).
+/// `terms` are the states of the agents this agent hears over links that are up (a_ij = 1),
+/// each with the own state it is compared with; `reference` is r(t) per channel at this tick
+/// (used only by the leader); `blocked` applies the virtual obstacle. The control is computed
+/// from the states at the start of the tick and held over it (RK4 for the plant, forward Euler
+/// for xi).
 pub fn step_agent<'a>(
     config: &AgentConfig,
     state: &mut AgentState,
-    neighbours: impl IntoIterator<Item = &'a PlantState>,
+    terms: impl IntoIterator<Item = Term<'a>>,
     reference: &[f64; CHANNELS],
     blocked: bool,
 ) -> TickReport {
     let own: [ChannelState<2>; CHANNELS] = std::array::from_fn(|c| channel_state(&state.plant, c));
     let mut disagreement = [ChannelState::<2>::zeros(); CHANNELS];
-    for neighbour in neighbours {
+    for term in terms {
         for (c, sum) in disagreement.iter_mut().enumerate() {
-            *sum += own[c] - channel_state(neighbour, c);
+            let own_then = term.own_then.map_or(own[c], |then| channel_state(then, c));
+            *sum += own_then - channel_state(term.neighbour, c);
         }
     }
 
@@ -192,7 +215,13 @@ mod tests {
         let config = paper_config(false);
         let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0; 3], [0.0; 3], [0.0; 3]);
         let mut state = AgentState::default();
-        let report = step_agent(&config, &mut state, [&neighbour], &[0.0; 4], false);
+        let report = step_agent(
+            &config,
+            &mut state,
+            [Term::now(&neighbour)],
+            &[0.0; 4],
+            false,
+        );
         assert!(report.virtual_input[0] > 0.0);
         assert!(state.plant.values[idx::VZ] > 0.0);
         assert!(state.integral[0] > 0.0);

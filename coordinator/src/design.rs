@@ -1,13 +1,115 @@
 //! What `coordinator design` prints: eigenvalues of H, min Re, the gains and every
 //! closed-loop pole, as text or JSON.
 
-use control::design::{complex_text, DesignReport};
+use control::delay_margin::{delay_margin, Crossing, DelayMargin, MAX_AGENTS_FOR_MARGIN};
+use control::design::{complex_text, ChannelModel, DesignReport};
+use control::network::{DelayConvention, LinkSettings, Loss, OnLoss};
 use nalgebra::Complex;
 use scenario::Scenario;
 use serde_json::{json, Value};
 
 fn complex_json(z: &Complex<f64>) -> Value {
     json!([z.re, z.im])
+}
+
+/// The delay margins of the scenario's gains on its graph at its loop rate, for both
+/// conventions (whatever the scenario's own network is: the margin is what it is compared
+/// with).
+pub fn margins(scenario: &Scenario) -> [DelayMargin; 2] {
+    let model = ChannelModel::double_integrator();
+    [DelayConvention::Relative, DelayConvention::Neighbour].map(|convention| {
+        delay_margin(
+            &scenario.topology,
+            &model,
+            &scenario.design,
+            convention,
+            scenario.dt_s(),
+        )
+    })
+}
+
+pub fn convention_key(convention: DelayConvention) -> &'static str {
+    match convention {
+        DelayConvention::Relative => "relative",
+        DelayConvention::Neighbour => "neighbour",
+    }
+}
+
+fn crossing_json(crossing: &Option<Crossing>, unit: &str) -> Value {
+    match crossing {
+        Some(c) => {
+            json!({ format!("delay_{unit}"): c.delay, "frequency_rad_s": c.frequency_rad_s })
+        }
+        None => Value::Null,
+    }
+}
+
+fn loss_json(loss: &Loss) -> Value {
+    match *loss {
+        Loss::None => json!({ "kind": "none" }),
+        Loss::Bernoulli { p } => json!({ "kind": "bernoulli", "p": p }),
+        Loss::GilbertElliott {
+            good_to_bad,
+            bad_to_good,
+        } => json!({
+            "kind": "gilbert-elliott",
+            "good_to_bad": good_to_bad,
+            "bad_to_good": bad_to_good,
+            "loss_rate": loss.loss_rate(),
+        }),
+    }
+}
+
+fn link_json(link: &LinkSettings) -> Value {
+    json!({
+        "delay_ticks": link.delay_ticks,
+        "jitter_ticks": link.jitter_ticks,
+        "loss": loss_json(&link.loss),
+    })
+}
+
+/// The scenario's network and the margins, as JSON.
+fn network_json(scenario: &Scenario, margins: &[DelayMargin]) -> Value {
+    let model = &scenario.network.model;
+    let links: Vec<Value> = model
+        .links
+        .iter()
+        .map(|((receiver, sender), link)| {
+            let mut value = link_json(link);
+            value["from"] = json!(sender + 1);
+            value["to"] = json!(receiver + 1);
+            value
+        })
+        .collect();
+    let margins: Vec<Value> = margins
+        .iter()
+        .map(|m| {
+            json!({
+                "convention": convention_key(m.convention),
+                "sampled_ticks": m.sampled_ticks,
+                "sampled_ms": m.sampled_ticks.map(|t| t as f64 * 1e3 * scenario.dt_s()),
+                "sampled_crossing": crossing_json(&m.sampled_crossing, "ticks"),
+                "continuous": crossing_json(&m.continuous, "s"),
+                "limiting_mode": m.limiting_mode.map(|(lambda, c)| json!({
+                    "eigenvalue": complex_json(&lambda),
+                    "delay_s": c.delay,
+                    "frequency_rad_s": c.frequency_rad_s,
+                })),
+            })
+        })
+        .collect();
+    json!({
+        "ideal": model.is_ideal(),
+        "seed": model.seed,
+        "convention": convention_key(model.convention),
+        "on_loss": match model.on_loss { OnLoss::Hold => "hold", OnLoss::Drop => "drop" },
+        "hold_max_ticks": model.hold_max_ticks,
+        "reference_delay_ticks": model.reference_delay_ticks,
+        "default_link": link_json(&model.default_link),
+        "links": links,
+        "rounding": scenario.network.rounding,
+        "delay_margins": margins,
+    })
 }
 
 /// The design of `scenario` as JSON.
@@ -45,6 +147,7 @@ pub fn design_json(scenario: &Scenario) -> Value {
         "stable": true,
         "modes": modes,
     });
+    value["network"] = network_json(scenario, &margins(scenario));
     if let Some(li) = &scenario.li2013 {
         value["li2013"] = json!({
             "k": [li.gains.k[0], li.gains.k[1]],
@@ -102,11 +205,142 @@ pub fn design_text(scenario: &Scenario) -> String {
         ));
     }
     out.push_str("\nstable: every pole has Re < 0\n");
+    out.push_str(&network_text(scenario, &margins(scenario)));
     if let Some(li) = &scenario.li2013 {
         out.push_str(&format!(
             "\nLi et al. 2013 followers: K = [{:.4} {:.4}] (Riccati), c = {:.4} (>= {:.4}), rho = {}, kappa = {}\n",
             li.gains.k[0], li.gains.k[1], li.gains.coupling, li.min_coupling, li.gains.rho, li.gains.kappa
         ));
+    }
+    out
+}
+
+fn link_text(link: &LinkSettings, dt_ms: f64) -> String {
+    let delay = link.delay_ticks as f64 * dt_ms;
+    let mut text = match link.jitter_ticks {
+        0 => format!("delay {} ticks ({delay} ms)", link.delay_ticks),
+        _ => format!(
+            "delay {}..{} ticks ({delay}..{} ms)",
+            link.delay_ticks,
+            link.max_delay_ticks(),
+            link.max_delay_ticks() as f64 * dt_ms
+        ),
+    };
+    text.push_str(&match link.loss {
+        Loss::None => ", no loss".to_string(),
+        Loss::Bernoulli { p } => format!(", Bernoulli loss p = {p}"),
+        Loss::GilbertElliott {
+            good_to_bad,
+            bad_to_good,
+        } => format!(
+            ", Gilbert-Elliott bursts (good->bad {good_to_bad}, bad->good {bad_to_good}: mean \
+             burst {:.1} ticks, loss rate {:.4})",
+            1.0 / bad_to_good,
+            link.loss.loss_rate()
+        ),
+    });
+    text
+}
+
+/// The scenario's network and the delay margins, as text.
+fn network_text(scenario: &Scenario, margins: &[DelayMargin]) -> String {
+    let model = &scenario.network.model;
+    let dt_ms = 1e3 * scenario.dt_s();
+    let mut out = String::from("\nnetwork: ");
+    if model.is_ideal() {
+        out.push_str("ideal (every state arrives at once)\n");
+    } else {
+        out.push_str(&format!(
+            "{} convention, on loss {}, seed {}\n  every link: {}\n",
+            convention_key(model.convention),
+            match model.on_loss {
+                OnLoss::Hold => format!("hold the last state up to {} ticks", model.hold_max_ticks),
+                OnLoss::Drop => "drop the term".to_string(),
+            },
+            model.seed,
+            link_text(&model.default_link, dt_ms)
+        ));
+        for ((receiver, sender), link) in &model.links {
+            out.push_str(&format!(
+                "  link {} -> {}: {}\n",
+                sender + 1,
+                receiver + 1,
+                link_text(link, dt_ms)
+            ));
+        }
+        if model.reference_delay_ticks > 0 {
+            out.push_str(&format!(
+                "  the reference reaches the leader {} ticks late\n",
+                model.reference_delay_ticks
+            ));
+        }
+    }
+    for note in &scenario.network.rounding {
+        out.push_str(&format!("  note: {note}\n"));
+    }
+    out.push_str(&format!(
+        "\ndelay margins (the same delay on every link, at {} Hz):\n",
+        scenario.loop_rate_hz
+    ));
+    if scenario.agent_count() > MAX_AGENTS_FOR_MARGIN {
+        out.push_str(&format!(
+            "  the fleet's own margin is computed for up to {MAX_AGENTS_FOR_MARGIN} agents\n"
+        ));
+    }
+    for margin in margins {
+        let sampled = match (margin.sampled_ticks, margin.sampled_crossing) {
+            (Some(ticks), Some(c)) => format!(
+                "sampled {ticks} ticks ({:.1} ms; a root crosses at {:.2} ticks, {:.3} rad/s)",
+                ticks as f64 * dt_ms,
+                c.delay,
+                c.frequency_rad_s
+            ),
+            _ => "sampled: no crossing found".to_string(),
+        };
+        let continuous = match margin.continuous {
+            Some(c) => format!(
+                "continuous {:.1} ms ({:.3} rad/s)",
+                c.delay * 1e3,
+                c.frequency_rad_s
+            ),
+            None => "continuous: no crossing found".to_string(),
+        };
+        out.push_str(&format!(
+            "  {:<9} x_i{} - x_j(t - tau): {sampled}; {continuous}\n",
+            convention_key(margin.convention),
+            match margin.convention {
+                DelayConvention::Relative => "(t - tau)",
+                DelayConvention::Neighbour => "(t)",
+            }
+        ));
+    }
+    if let Some((lambda, c)) = margins.first().and_then(|m| m.limiting_mode) {
+        out.push_str(&format!(
+            "  limiting eigenvalue of H: {} (with every term of H delayed its mode alone \
+             allows {:.1} ms, at {:.3} rad/s)\n",
+            complex_text(&lambda),
+            c.delay * 1e3,
+            c.frequency_rad_s
+        ));
+    }
+    let worst_delay = model
+        .links
+        .iter()
+        .map(|(_, l)| l.max_delay_ticks())
+        .fold(model.default_link.max_delay_ticks(), u32::max);
+    if worst_delay > 0 {
+        let own = margins.iter().find(|m| m.convention == model.convention);
+        if let Some(ticks) = own.and_then(|m| m.sampled_ticks) {
+            out.push_str(&format!(
+                "  this scenario's largest link delay, {worst_delay} ticks, is {} the {} margin\n",
+                if u64::from(worst_delay) <= ticks {
+                    "within"
+                } else {
+                    "BEYOND"
+                },
+                convention_key(model.convention)
+            ));
+        }
     }
     out
 }

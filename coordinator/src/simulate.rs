@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use control::network::{LinkInbox, StateHistory};
 use control::vehicle::{step_agent, AgentState, TickTotals};
 use scenario::Scenario;
 
@@ -50,6 +51,18 @@ pub fn simulate(
     let mut next_states = states.clone();
     let mut totals = vec![TickTotals::default(); n];
     let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
+    // What each agent hears from each of its neighbours, through the emulated network.
+    let network = &scenario.network.model;
+    let mut inboxes: Vec<Vec<LinkInbox>> = (0..n)
+        .map(|i| {
+            let hears = scenario.topology.hears(i);
+            hears
+                .iter()
+                .map(|&j| LinkInbox::new(network, i, j))
+                .collect()
+        })
+        .collect();
+    let mut histories = vec![StateHistory::new(network.history_ticks()); n];
     let mut writer = RunWriter::create(out_dir, scenario)?;
     if mcap {
         writer.enable_mcap()?;
@@ -87,19 +100,27 @@ pub fn simulate(
                 break;
             }
         }
-        let reference = scenario.reference_at(t_s);
+        let reference = scenario.reference_for_tick(tick);
         for i in 0..n {
-            let neighbours = scenario
-                .topology
-                .hears(i)
-                .iter()
-                .filter(|&&j| links.is_up(i, j))
-                .map(|&j| &states[j].plant);
+            histories[i].record(tick, &states[i].plant);
+            for inbox in &mut inboxes[i] {
+                inbox.offer(tick, &states[inbox.sender()].plant, ());
+            }
+            let history = &histories[i];
+            let terms = inboxes[i]
+                .iter_mut()
+                .filter(|inbox| links.is_up(i, inbox.sender()))
+                .filter_map(|inbox| {
+                    let received = inbox.take(tick)?;
+                    network
+                        .convention
+                        .term(history, received.sent_tick, received.plant)
+                });
             let mut state = states[i];
             let report = step_agent(
                 &configs[i],
                 &mut state,
-                neighbours,
+                terms,
                 &reference,
                 scenario.is_blocked(i, t_s),
             );

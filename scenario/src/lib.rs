@@ -14,9 +14,11 @@ use control::plant::{PlantState, VehicleParams};
 use control::reference::{References, Signal};
 
 mod file;
+mod network;
 use control::topology::{Preset, Topology, LEADER};
 use control::vehicle::{AgentConfig, AgentLaw, CHANNELS};
 use file::{RawPreset, RawSignal};
+pub use network::NetworkSettings;
 
 /// Why a scenario could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +77,8 @@ struct RawScenario {
     events: Vec<RawEvent>,
     #[serde(default)]
     soak: RawSoak,
+    #[serde(default)]
+    network: network::RawNetwork,
     signals_after: Option<RawSignalsAfter>,
 }
 
@@ -285,6 +289,8 @@ pub struct Scenario {
     /// The desired poles the gains were placed from, if any.
     pub design_poles: Option<Vec<Complex<f64>>>,
     pub soak: SoakSettings,
+    /// Delays and losses between agents; ideal unless the file has a `[network]` table.
+    pub network: NetworkSettings,
     /// Past this time, the reference and the events repeat or hold.
     pub signals_after: Option<(f64, SignalsAfter)>,
 }
@@ -363,6 +369,13 @@ impl Scenario {
     /// r(t) per channel at run time `t_s`.
     pub fn reference_at(&self, t_s: f64) -> [f64; 4] {
         self.references.sample(self.signal_time_s(t_s))
+    }
+
+    /// The reference the leader uses at `tick`: r(t) as it arrives over the network (late by
+    /// `[network] reference_delay_ms`, r(0) before it first arrives).
+    pub fn reference_for_tick(&self, tick: u64) -> [f64; 4] {
+        let sent = tick.saturating_sub(u64::from(self.network.model.reference_delay_ticks));
+        self.reference_at(self.tick_time_s(sent))
     }
 
     /// Whether agent `agent` is held by an obstacle at run time `t_s`.
@@ -610,6 +623,7 @@ impl Checker<'_> {
         }
 
         let soak = self.soak(&raw.soak)?;
+        let network = self.network(&raw.network, &topology, loop_rate_hz)?;
         let signals_after = raw
             .signals_after
             .map(|after| {
@@ -647,6 +661,7 @@ impl Checker<'_> {
             design,
             design_poles,
             soak,
+            network,
             signals_after,
         })
     }
@@ -980,5 +995,60 @@ position_m = [1.0, 0.0, 0.0]
             err.contains("duration_s") && err.contains("line 2"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn network_times_round_to_ticks_and_say_so() {
+        let text = format!(
+            "{MINIMAL}\n[network]\ndelay_ms = 2.5\njitter_ms = 1.0\nloss = {{ kind = \"bernoulli\", p = 0.1 }}\n"
+        );
+        let scenario = load(&text).expect("loads");
+        let link = scenario.network.model.default_link;
+        assert_eq!((link.delay_ticks, link.jitter_ticks), (3, 1));
+        assert_eq!(link.loss, control::network::Loss::Bernoulli { p: 0.1 });
+        assert_eq!(
+            scenario.network.rounding.len(),
+            1,
+            "{:?}",
+            scenario.network.rounding
+        );
+        assert!(scenario.network.rounding[0].contains("delay_ms: 2.5 ms rounds to 3 ticks"));
+        assert!(load(MINIMAL).expect("loads").network.model.is_ideal());
+    }
+
+    #[test]
+    fn bad_network_values_name_their_key_and_line() {
+        let cases = [
+            ("delay_ms = -1.0", "network.delay_ms", ":14:"),
+            (
+                "loss = { kind = \"bernoulli\", p = 1.5 }",
+                "network.loss",
+                ":14:",
+            ),
+            (
+                "loss = { kind = \"gilbert-elliott\", good_to_bad = 0.1, bad_to_good = 0.0 }",
+                "network.loss",
+                ":14:",
+            ),
+            (
+                "[[network.links]]\nfrom = 1\nto = 7",
+                "network.links[0].to",
+                ":16:",
+            ),
+            // A path: agent 1 does not hear agent 2 without a cooperative leader.
+            (
+                "[[network.links]]\nfrom = 2\nto = 1\ndelay_ms = 5.0",
+                "network.links[0].to",
+                ":16:",
+            ),
+        ];
+        for (network, key, line) in cases {
+            let text = format!("{MINIMAL}[network]\n{network}\n");
+            let err = load(&text).expect_err(network).to_string();
+            assert!(err.contains(key) && err.contains(line), "{network}: {err}");
+        }
+        let text = format!("{MINIMAL}[network]\nconvention = \"sideways\"\n");
+        let err = load(&text).expect_err("unknown convention").to_string();
+        assert!(err.contains("sideways") && err.contains("line 14"), "{err}");
     }
 }

@@ -203,7 +203,7 @@ impl ModeLoop<'_> {
             apply_events(scenario, self.ports, self.blocked, tick)?;
             let reference = ReferenceMsg {
                 tick,
-                values: scenario.reference_at(scenario.tick_time_s(tick)),
+                values: scenario.reference_for_tick(tick),
             };
             transport::send(
                 &self.ports.reference,
@@ -243,7 +243,7 @@ impl ModeLoop<'_> {
             &self.ports.reference,
             ReferenceMsg {
                 tick: 0,
-                values: scenario.reference_at(0.0),
+                values: scenario.reference_for_tick(0),
             },
             &names::reference(&self.ports.fleet),
         )?;
@@ -312,7 +312,7 @@ impl ModeLoop<'_> {
                 &self.ports.reference,
                 ReferenceMsg {
                     tick,
-                    values: scenario.reference_at(scenario.tick_time_s(tick)),
+                    values: scenario.reference_for_tick(tick),
                 },
                 &names::reference(&self.ports.fleet),
             )?;
