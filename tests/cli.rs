@@ -65,6 +65,109 @@ fn design_json_matches_the_paper() {
     assert_eq!(json["modes"].as_array().unwrap().len(), 5);
 }
 
+/// The delay margins of the paper's gains on H_(b), for both conventions, in `--json`.
+#[test]
+fn design_json_reports_the_delay_margins() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let out = coordinator(&["design", path.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let network = &json["network"];
+    assert_eq!(network["ideal"], true);
+    let margins = network["delay_margins"].as_array().unwrap();
+    assert_eq!(margins[0]["convention"], "relative");
+    assert_eq!(margins[0]["sampled_ticks"], 197);
+    let continuous_s = margins[0]["continuous"]["delay_s"].as_f64().unwrap();
+    assert!((continuous_s - 0.1983).abs() < 5e-4, "{continuous_s}");
+    assert_eq!(margins[1]["convention"], "neighbour");
+    assert_eq!(margins[1]["sampled_ticks"], 1214);
+    let limiting = margins[0]["limiting_mode"]["eigenvalue"][0]
+        .as_f64()
+        .unwrap();
+    assert!((limiting - 3.6825).abs() < 1e-3, "{limiting}");
+}
+
+/// A sweep of the delay writes one row per case, its plot, and the design's margin; the
+/// fleet is stable below the margin and not above it.
+#[test]
+fn sweep_writes_its_table_and_plot_with_the_predicted_margin() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = paths::scenario("paper-case2-cooperative.toml");
+    let text = std::fs::read_to_string(&scenario)
+        .unwrap()
+        .replace("comm_range_m = 4.0\n", "")
+        .replace("duration_s = 160.0", "duration_s = 60.0");
+    let path = dir.path().join("case2-60s.toml");
+    std::fs::write(&path, text).unwrap();
+    let out_dir = dir.path().join("sweep");
+    let out = coordinator(&[
+        "sweep",
+        path.to_str().unwrap(),
+        "--set",
+        "network.delay_ms=100,180,260",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let table: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = table["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    let margin_ms = table["predicted_limit"].as_f64().unwrap();
+    assert!((margin_ms - 197.8).abs() < 0.5, "{margin_ms}");
+    let spread = |i: usize| rows[i]["final_spread_m"].as_f64().unwrap_or(f64::INFINITY);
+    // Agent 5 is held by the obstacle from 50 s: about 4 m apart at 60 s.
+    assert!(spread(0) < 10.0 && spread(1) < 10.0, "{rows:?}");
+    assert!(spread(2) > 1000.0, "260 ms is past the margin: {rows:?}");
+    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(csv.starts_with("network.delay_ms,run,outcome,"), "{csv}");
+    assert!(out_dir.join("sweep.png").metadata().unwrap().len() > 1000);
+    assert!(out_dir.join("case-002/summary.json").is_file());
+    assert!(
+        std::fs::read_to_string(out_dir.join("case-002/scenario.toml"))
+            .unwrap()
+            .contains("delay_ms = 260")
+    );
+
+    // A directory holding other files is refused, by flag.
+    let busy = dir.path().join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    std::fs::write(busy.join("notes.txt"), "mine").unwrap();
+    refused_naming(
+        &[
+            "sweep",
+            path.to_str().unwrap(),
+            "--set",
+            "network.delay_ms=1",
+            "--out",
+            busy.to_str().unwrap(),
+        ],
+        "--out",
+    );
+    assert!(busy.join("notes.txt").is_file());
+}
+
+#[test]
+fn bad_sweep_values_are_refused_naming_the_flag_or_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = paths::scenario("paper-case2-cooperative.toml");
+    let scenario = scenario.to_str().unwrap();
+    let out = dir.path().join("out");
+    let out = out.to_str().unwrap();
+    for (set, expected) in [
+        ("network.delay_ms", "--set"),
+        ("network.delay_ms=10:0:20", "step must be positive"),
+        ("network.delay_ms=a,b", "not a number"),
+        // A value the scenario refuses names the key and the file of the case.
+        ("network.delay_ms=-5", "network.delay_ms"),
+        ("duration_s.x=1", "`duration_s` is not a table"),
+    ] {
+        refused_naming(&["sweep", scenario, "--set", set, "--out", out], expected);
+    }
+}
+
 #[test]
 fn design_from_poles_gives_the_paper_gains() {
     let path = paths::scenario("paper-case2-cooperative.toml");
@@ -314,7 +417,7 @@ fn completions_and_help_cover_every_subcommand() {
     let script = String::from_utf8_lossy(&bash.stdout);
     for sub in [
         "design", "simulate", "run", "soak", "list", "status", "stop", "clean", "report", "plot",
-        "compare", "bench",
+        "compare", "bench", "sweep",
     ] {
         assert!(script.contains(sub), "completion for {sub}");
         let help = coordinator(&[sub, "--help"]);

@@ -7,6 +7,7 @@
 //! - [`simulate`]: the whole fleet in one process.
 //! - [`fleet`]: the fleet as agent processes over iceoryx2, and their supervision.
 //! - [`soak`], [`bench`]: long runs judged against thresholds, and latency benchmarks.
+//! - [`sweep`]: one scenario key stepped over values, one simulated case each.
 //! - [`tools`]: looking at running fleets (list, status, stop, clean).
 
 pub mod bench;
@@ -16,4 +17,5 @@ pub mod range;
 pub mod records;
 pub mod simulate;
 pub mod soak;
+pub mod sweep;
 pub mod tools;

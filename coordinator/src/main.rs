@@ -43,6 +43,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
     match command {
         Command::Design(args) => commands::design(args),
         Command::Simulate(args) => commands::simulate(args),
+        Command::Sweep(args) => commands::sweep(args),
         Command::Run(args) => commands::run(args),
         Command::Soak(args) => commands::soak(args),
         Command::Spin(args) => commands::spin(args),

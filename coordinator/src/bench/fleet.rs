@@ -544,6 +544,7 @@ pub fn draw_sweep_plot(
         "agents",
         "lateness p99 (us)",
         &series,
+        &[],
     )
 }
 

@@ -26,6 +26,16 @@ pub enum Command {
     ///
     /// Example: coordinator simulate scenarios/paper-case2-cooperative.toml --out runs/case2b
     Simulate(SimulateArgs),
+    /// Step one scenario key over values, simulate each case, and tabulate and plot what the
+    /// fleet did against the value (with design's prediction where it has one).
+    ///
+    /// Example: coordinator sweep scenarios/paper-case2-cooperative.toml --set network.delay_ms=0:10:300 --out runs/delay-sweep
+    ///
+    /// Writes DIR/case-NNN/ (each case's scenario and records), sweep.csv, sweep.json (one row
+    /// per case: final and peak altitude spread, worst RMS tracking error, links lost, first
+    /// loss) and sweep.png. Exit status: 0 when every case ran (a case whose state became
+    /// non-finite is a row marked `diverged`), 2 for bad input, 130 after Ctrl-C.
+    Sweep(SweepArgs),
     /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
     ///
     /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 2
@@ -385,6 +395,30 @@ pub struct DesignArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `coordinator sweep`'s flags.
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// The key and its values: KEY=START:STEP:END (END included) or KEY=V1,V2,...; KEY is
+    /// dotted as in the file, e.g. network.delay_ms, network.loss.p, comm_range_m.
+    #[arg(long = "set", value_parser = coordinator::sweep::SweptKey::parse)]
+    pub swept: coordinator::sweep::SweptKey,
+    /// Directory for the cases, the table and the plot.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The figure plotted against the swept value.
+    #[arg(long, value_enum, default_value = "final-spread")]
+    pub figure: coordinator::sweep::SweepFigure,
+    /// Print the table as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Take an --out directory that holds other files: remove its sweep files and case
+    /// directories first (an earlier sweep's are always replaced).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `coordinator simulate`'s flags.

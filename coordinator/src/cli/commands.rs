@@ -16,7 +16,7 @@ use coordinator::records::summary::{FaultEvent, Summary};
 use super::args::{
     BenchFleetArgs, BenchPeerArgs, BenchTransportArgs, Cli, CompareArgs, CompletionsArgs,
     DesignArgs, ListArgs, Mode, PlotArgs, ReportArgs, RestartArg, RunArgs, SimulateArgs, SoakArgs,
-    SpinArgs, StatusArgs, StopArgs, TopologyArg,
+    SpinArgs, StatusArgs, StopArgs, SweepArgs, TopologyArg,
 };
 use super::progress::{status_line, Progress};
 
@@ -93,6 +93,75 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
             summary.record_ticks,
             out.display()
         );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `coordinator sweep`.
+pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
+    use coordinator::sweep::{prepare_sweep_dir, sweep, SWEEP_CSV, SWEEP_PLOT};
+    // Refused before the first case: a scenario that does not load as it is.
+    Scenario::load(&args.scenario)?;
+    prepare_sweep_dir(&args.out, args.force)?;
+    runtime::rt::install_termination_handler();
+    let count = args.swept.values.len();
+    let mut progress = Progress::new("sweep", count as f64, "cases", args.json);
+    let table = sweep(
+        &args.scenario,
+        &args.swept,
+        &args.out,
+        args.figure,
+        |i, value| {
+            progress.set(i as f64, &format!("{} = {value}", args.swept.key));
+        },
+    );
+    progress.finish();
+    let table = table?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&table)?);
+    } else {
+        println!(
+            "{:>12}  {:<10} {:>14} {:>14} {:>16} {:>10} {:>14}",
+            table.key,
+            "outcome",
+            "final spread m",
+            "peak spread m",
+            "tracking rms m",
+            "links lost",
+            "first loss s"
+        );
+        for row in &table.rows {
+            println!(
+                "{:>12}  {:<10} {:>14.4} {:>14.4} {:>16.4} {:>10} {:>14}",
+                row.value,
+                row.outcome,
+                row.final_spread_m,
+                row.peak_spread_m,
+                row.tracking_rms_m,
+                row.links_lost,
+                row.first_link_loss_s
+                    .map(|t| format!("{t:.2}"))
+                    .unwrap_or_else(|| "-".to_string())
+            );
+        }
+        if let Some(limit) = table.predicted_limit {
+            println!(
+                "design predicts the sampled loop loses stability at {} = {limit:.2}",
+                table.key
+            );
+        }
+        println!(
+            "table in {}, plot in {}",
+            args.out.join(SWEEP_CSV).display(),
+            args.out.join(SWEEP_PLOT).display()
+        );
+    }
+    if table
+        .rows
+        .last()
+        .is_some_and(|r| r.outcome == "interrupted")
+    {
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)

@@ -430,20 +430,27 @@ pub fn draw_percentile_plot(
     draw().map_err(draw_error(path))
 }
 
-/// Lines of (x, y) points, y on a log scale, e.g. a figure against fleet size.
+/// Lines of (x, y) points, y on a log scale, e.g. a figure against fleet size; `markers` are
+/// labelled vertical lines (a predicted limit).
 pub fn draw_xy_plot(
     path: &Path,
     title: &str,
     x_desc: &str,
     y_desc: &str,
     series: &[(String, Vec<(f64, f64)>)],
+    markers: &[(f64, String)],
 ) -> Result<(), PlotError> {
     register_font()?;
     let draw = || -> Result<(), DrawError> {
         let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
         root.fill(&WHITE)?;
         let points = series.iter().flat_map(|(_, p)| p.iter());
-        let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max) * 1.05;
+        let x_max = points
+            .clone()
+            .map(|p| p.0)
+            .chain(markers.iter().map(|m| m.0))
+            .fold(1.0, f64::max)
+            * 1.05;
         let y_max = points.clone().map(|p| p.1).fold(0.1, f64::max) * 1.5;
         let y_min = points
             .map(|p| p.1)
@@ -473,6 +480,18 @@ pub fn draw_xy_plot(
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                 });
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
+        }
+        for (x, label) in markers {
+            let x = *x;
+            chart
+                .draw_series(LineSeries::new(
+                    [(x, y_min), (x, y_max)],
+                    BLACK.stroke_width(2),
+                ))?
+                .label(label.clone())
+                .legend(move |(lx, ly)| {
+                    PathElement::new(vec![(lx, ly), (lx + 20, ly)], BLACK.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
