@@ -26,7 +26,7 @@ pub enum SimulateError {
         state: String,
     },
 }
-use crate::records::summary::Summary;
+use crate::records::summary::{LinkNetworkSummary, Summary};
 use crate::records::writer::{OutputError, RunWriter};
 use crate::records::RecordRow;
 
@@ -143,7 +143,30 @@ pub fn simulate(
         }
         std::mem::swap(&mut states, &mut next_states);
     }
+    if !network.is_ideal() {
+        writer.set_network(network_counts(&inboxes));
+    }
     Ok(writer.finish(None)?)
+}
+
+/// Each link's counts, for summary.json.
+fn network_counts(inboxes: &[Vec<LinkInbox>]) -> Vec<LinkNetworkSummary> {
+    let mut links = Vec::new();
+    for (receiver, of_receiver) in inboxes.iter().enumerate() {
+        for inbox in of_receiver {
+            let counts = inbox.counts();
+            links.push(LinkNetworkSummary {
+                from: inbox.sender() + 1,
+                to: receiver + 1,
+                lost_packets: counts.lost_packets,
+                used_ticks: counts.used_ticks,
+                held_ticks: counts.held_ticks,
+                missing_ticks: counts.missing_ticks,
+                mean_age_ticks: counts.age_ticks_sum as f64 / counts.used_ticks.max(1) as f64,
+            });
+        }
+    }
+    links
 }
 
 #[cfg(test)]
@@ -174,5 +197,41 @@ mod tests {
         assert!(text.contains("non-finite at tick"), "{text}");
         let rows = std::fs::read_to_string(dir.path().join("trajectory.csv")).expect("kept");
         assert!(rows.lines().count() > 1, "the rows before are on disk");
+    }
+
+    #[test]
+    fn the_summary_counts_what_the_network_did_on_each_link() {
+        let shipped = |name: &str| {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../scenarios")
+                .join(name);
+            let mut scenario = Scenario::load(&path).expect("shipped scenario");
+            scenario.duration_s = 20.0;
+            scenario
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let ideal = simulate(
+            &shipped("paper-case2-cooperative.toml"),
+            dir.path(),
+            false,
+            |_| {},
+        )
+        .expect("runs");
+        assert!(ideal.network.is_empty(), "an ideal network reports nothing");
+
+        let dir = tempfile::tempdir().expect("temp dir");
+        let scenario = shipped("paper-case2-cooperative-bursts.toml");
+        let summary = simulate(&scenario, dir.path(), false, |_| {}).expect("runs");
+        assert_eq!(summary.network.len(), 8, "two directions of four links");
+        let ticks = scenario.tick_count() as f64;
+        let loss_rate = scenario.network.model.default_link.loss.loss_rate();
+        for link in &summary.network {
+            let rate = link.lost_packets as f64 / ticks;
+            // 20 s of bursts 20 ticks long: a loose bound around the long-run rate.
+            assert!((rate - loss_rate).abs() < 0.05, "{link:?}");
+            assert!(link.held_ticks > 0 && link.used_ticks > 0, "{link:?}");
+            // 20-30 ms of delay, plus the held states.
+            assert!((20.0..40.0).contains(&link.mean_age_ticks), "{link:?}");
+        }
     }
 }

@@ -42,6 +42,24 @@ pub fn report_text(run: &RunDir) -> String {
         }
         None => out.push_str("links: none lost\n"),
     }
+    if !s.network.is_empty() {
+        out.push_str(&format!(
+            "network (emulated, per directed link): {:<8} {:>12} {:>10} {:>10} {:>12} {:>14}\n",
+            "link", "lost pkts", "used", "held", "missing", "mean age ticks"
+        ));
+        for link in &s.network {
+            out.push_str(&format!(
+                "{:>40} {:<8} {:>12} {:>10} {:>10} {:>12} {:>14.2}\n",
+                "",
+                format!("{} -> {}", link.from, link.to),
+                link.lost_packets,
+                link.used_ticks,
+                link.held_ticks,
+                link.missing_ticks,
+                link.mean_age_ticks
+            ));
+        }
+    }
     out.push_str(&format!(
         "closest approach {} m; altitude spread max {} m, final {} m; {} record ticks\n\n",
         number(s.min_pairwise_distance_m, 3),
@@ -254,6 +272,7 @@ mod tests {
             timing: None,
             faults: Vec::new(),
             interrupted: false,
+            network: Vec::new(),
         }
     }
 

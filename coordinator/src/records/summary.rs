@@ -50,6 +50,29 @@ pub struct Summary {
     /// Ctrl-C ended the run early; the records up to then are complete.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
+    /// What the emulated network did on each directed link (`simulate` of a scenario with a
+    /// non-ideal `[network]`; fleet runs do not report it yet).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub network: Vec<LinkNetworkSummary>,
+}
+
+/// One directed link of the emulated network over a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LinkNetworkSummary {
+    /// The agent whose state the link carries, numbered from 1 ...
+    pub from: usize,
+    /// ... and the agent that hears it.
+    pub to: usize,
+    /// Packets the network lost.
+    pub lost_packets: u64,
+    /// Ticks whose term used a state (delivered, possibly held).
+    pub used_ticks: u64,
+    /// Ticks whose term used a state older than the link's largest delay (a lost packet held).
+    pub held_ticks: u64,
+    /// Ticks with no term from this neighbour (dropped, or held too long).
+    pub missing_ticks: u64,
+    /// Mean age of the states used, in ticks (the delay the law saw).
+    pub mean_age_ticks: f64,
 }
 
 impl Summary {

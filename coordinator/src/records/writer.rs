@@ -11,7 +11,9 @@ use scenario::Scenario;
 
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
-use crate::records::summary::{AgentSummary, FaultEvent, Summary, TimingReport};
+use crate::records::summary::{
+    AgentSummary, FaultEvent, LinkNetworkSummary, Summary, TimingReport,
+};
 use crate::records::{
     same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
 };
@@ -50,6 +52,7 @@ pub struct RunWriter {
     max_disagreement_m: f64,
     link_events: Vec<LinkEvent>,
     faults: Vec<FaultEvent>,
+    network: Vec<LinkNetworkSummary>,
     mcap: Option<McapSink>,
     interrupted: bool,
 }
@@ -89,6 +92,7 @@ impl RunWriter {
             max_disagreement_m: 0.0,
             link_events: Vec::new(),
             faults: Vec::new(),
+            network: Vec::new(),
             mcap: None,
             interrupted: false,
         })
@@ -172,6 +176,11 @@ impl RunWriter {
     /// The faults to report in summary.json.
     pub fn set_faults(&mut self, faults: &[FaultEvent]) {
         self.faults = faults.to_vec();
+    }
+
+    /// What the emulated network did, per link, for summary.json.
+    pub fn set_network(&mut self, links: Vec<LinkNetworkSummary>) {
+        self.network = links;
     }
 
     /// Push what is buffered to disk.
@@ -264,6 +273,7 @@ impl RunWriter {
             timing,
             faults: self.faults.clone(),
             interrupted: self.interrupted,
+            network: self.network.clone(),
         }
     }
 }
