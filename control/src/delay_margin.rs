@@ -13,7 +13,7 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use crate::design::{ChannelModel, DesignReport};
+use crate::design::{rk4_held_input, ChannelModel, DesignReport};
 use crate::network::DelayConvention;
 use crate::topology::{Topology, LEADER};
 
@@ -237,13 +237,7 @@ fn agent_blocks(
     let (a, b, xi_step) = match base {
         TimeBase::Continuous => (model.a.clone(), model.b.clone(), 1.0),
         TimeBase::Sampled { dt_s } => {
-            let identity = DMatrix::<f64>::identity(n, n);
-            let ah = &model.a * dt_s;
-            let ah2 = &ah * &ah;
-            let ah3 = &ah2 * &ah;
-            let ah4 = &ah3 * &ah;
-            let a_d = &identity + &ah + &ah2 / 2.0 + &ah3 / 6.0 + &ah4 / 24.0;
-            let gamma = (&identity + &ah / 2.0 + &ah2 / 6.0 + &ah3 / 24.0) * &model.b * dt_s;
+            let (a_d, gamma) = rk4_held_input(model, dt_s);
             (a_d, gamma, dt_s)
         }
     };

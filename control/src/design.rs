@@ -147,6 +147,20 @@ pub fn mode_matrix(
     m
 }
 
+/// One tick of x' = A x + B v with v held over the tick, as RK4 integrates it (for a linear
+/// plant, the 4th-order Taylor series of the exact step): x[k+1] = A_d x[k] + gamma v[k].
+pub fn rk4_held_input(model: &ChannelModel, dt_s: f64) -> (DMatrix<f64>, DVector<f64>) {
+    let n = model.order();
+    let identity = DMatrix::<f64>::identity(n, n);
+    let ah = &model.a * dt_s;
+    let ah2 = &ah * &ah;
+    let ah3 = &ah2 * &ah;
+    let ah4 = &ah3 * &ah;
+    let a_d = &identity + &ah + &ah2 / 2.0 + &ah3 / 6.0 + &ah4 / 24.0;
+    let gamma = (&identity + &ah / 2.0 + &ah2 / 6.0 + &ah3 / 24.0) * &model.b * dt_s;
+    (a_d, gamma)
+}
+
 /// The mode of eq. 27 as the fleet runs it, one tick of `dt_s` at a time: the input is computed
 /// from the states at the start of the tick and held over it, the plant is integrated with RK4
 /// (for a linear plant with a held input, the 4th-order Taylor series of the exact step; exact
@@ -160,13 +174,7 @@ pub fn sampled_mode_matrix(
     dt_s: f64,
 ) -> DMatrix<Complex<f64>> {
     let n = model.order();
-    let identity = DMatrix::<f64>::identity(n, n);
-    let ah = &model.a * dt_s;
-    let ah2 = &ah * &ah;
-    let ah3 = &ah2 * &ah;
-    let ah4 = &ah3 * &ah;
-    let a_d = &identity + &ah + &ah2 / 2.0 + &ah3 / 6.0 + &ah4 / 24.0;
-    let gamma = (&identity + &ah / 2.0 + &ah2 / 6.0 + &ah3 / 24.0) * &model.b * dt_s;
+    let (a_d, gamma) = rk4_held_input(model, dt_s);
     let to_c = |x: f64| Complex::new(x, 0.0);
     let mut m = DMatrix::from_element(n + 1, n + 1, Complex::new(0.0, 0.0));
     for r in 0..n {
