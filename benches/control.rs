@@ -27,7 +27,7 @@ fn one_agent_tick(c: &mut Criterion) {
                 &config,
                 black_box(&mut state),
                 black_box(&neighbours).iter().map(Term::now),
-                &reference,
+                Some(&reference),
                 false,
             ))
         })

@@ -71,6 +71,38 @@ fn lockstep_equals_simulate_with_neighbour_convention_and_dropped_terms() {
     lockstep_equals_simulate_of(&path, "ls-drop", &dir);
 }
 
+/// A scheduled switch of the graph (H_(a) to H_(b)) with delay and loss on every link: the
+/// same tick of the switch in every mode.
+#[test]
+fn lockstep_equals_simulate_across_a_topology_switch_with_the_network_on() {
+    let dir = temp_dir();
+    let text = std::fs::read_to_string(scenario("paper-case2-switch.toml"))
+        .unwrap()
+        .replace("duration_s = 160.0", "duration_s = 30.0")
+        .replace("at_s = 70.0", "at_s = 12.5")
+        .replace(
+            "[[events]]",
+            "[network]\ndelay_ms = 40.0\nloss = { kind = \"bernoulli\", p = 0.1 }\n\n[[events]]",
+        );
+    let path = dir.path().join("switch.toml");
+    std::fs::write(&path, text).unwrap();
+    lockstep_equals_simulate_of(&path, "ls-switch", &dir);
+}
+
+/// A change of leader: agent 1 leaves, agent 2 takes the reference over (bumpless), the same
+/// tick in every mode.
+#[test]
+fn lockstep_equals_simulate_across_a_change_of_leader() {
+    let dir = temp_dir();
+    let text = std::fs::read_to_string(scenario("paper-case2-leader-change.toml"))
+        .unwrap()
+        .replace("duration_s = 160.0", "duration_s = 30.0")
+        .replace("at_s = 40.0", "at_s = 12.5");
+    let path = dir.path().join("leader-change.toml");
+    std::fs::write(&path, text).unwrap();
+    lockstep_equals_simulate_of(&path, "ls-leader", &dir);
+}
+
 /// Two fleets at once, different names: each still equals its own simulation.
 #[test]
 fn two_fleets_run_side_by_side_without_interfering() {

@@ -13,7 +13,8 @@ use std::time::Duration;
 
 use control::network::{DelayConvention, LinkInbox, StateHistory};
 use control::plant::PlantState;
-use control::vehicle::{step_agent, AgentConfig, AgentState, TickTotals};
+use control::topology::TopologySchedule;
+use control::vehicle::{step_agent, take_over, AgentConfig, AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
@@ -158,6 +159,8 @@ pub struct AgentLoop {
     /// This agent's own past states, for terms that compare them with delayed neighbours.
     history: StateHistory,
     convention: DelayConvention,
+    /// Who hears whom at each tick (scheduled switches of the graph).
+    graphs: TopologySchedule,
     /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
     reference_in: Option<Inbox<ReferenceMsg>>,
     links_in: Inbox<LinkMaskMsg>,
@@ -197,7 +200,7 @@ impl AgentLoop {
         )?;
         let record_out = Outbox::open(&services.records()?, names::records(fleet))?;
         let mut neighbours = Vec::new();
-        for &j in scenario.topology.hears(index) {
+        for &j in scenario.graphs.union().hears(index) {
             let service = names::agent_state(fleet, j + 1);
             // Room for one state ahead in lockstep, and some slack.
             let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
@@ -211,7 +214,7 @@ impl AgentLoop {
             });
         }
         let config = scenario.agent_config(index);
-        let reference_in = if config.is_leader {
+        let reference_in = if scenario.graphs.ever_leads(index) {
             let name = names::reference(fleet);
             Some(Inbox {
                 subscriber: transport::subscriber(&services.reference()?, &name, 1)?,
@@ -249,6 +252,7 @@ impl AgentLoop {
             neighbours,
             history: StateHistory::new(scenario.network.model.history_ticks()),
             convention: scenario.network.model.convention,
+            graphs: scenario.graphs.clone(),
             reference_in,
             links_in,
             commands_in,
@@ -712,7 +716,11 @@ impl AgentLoop {
         self.history.record(tick, &self.state.plant);
         let history = &self.history;
         let convention = self.convention;
+        let graph = self.graphs.at(tick);
         let terms = self.neighbours.iter_mut().filter_map(|n| {
+            if !graph.hears(index).contains(&n.index) {
+                return None;
+            }
             if n.last.is_none() {
                 stale += 1;
                 return None;
@@ -730,11 +738,15 @@ impl AgentLoop {
             timings.record(Figure::DataAge, now_ns.saturating_sub(send_time_ns));
             convention.term(history, received.sent_tick, received.plant)
         });
+        let leads = graph.leader() == index;
+        if self.graphs.takes_over_at(index, tick) {
+            take_over(&self.config, &mut self.state, &self.reference);
+        }
         let report = step_agent(
             &self.config,
             &mut self.state,
             terms,
-            &self.reference,
+            leads.then_some(&self.reference),
             self.blocked,
         );
         self.timings.count(|c| c.stale_neighbour_uses += stale);

@@ -15,7 +15,7 @@ use nalgebra::{Complex, DMatrix};
 
 use crate::design::{rk4_held_input, ChannelModel, DesignReport};
 use crate::network::DelayConvention;
-use crate::topology::{Topology, LEADER};
+use crate::topology::Topology;
 
 /// Frequencies tried between the lowest and the Nyquist frequency (log-spaced), before each
 /// crossing is bisected.
@@ -173,7 +173,7 @@ fn fleet_loop(
     // Undelayed and delayed agent-to-agent weights: M0 x(t) + M1 x(t - tau).
     let mut m0 = DMatrix::<f64>::zeros(agents, agents);
     let mut m1 = DMatrix::<f64>::zeros(agents, agents);
-    m0[(LEADER, LEADER)] = 1.0;
+    m0[(topology.leader(), topology.leader())] = 1.0;
     for i in 0..agents {
         for &j in topology.hears(i) {
             match convention {

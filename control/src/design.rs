@@ -8,7 +8,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, RowDVector};
 
-use crate::topology::{Topology, LEADER};
+use crate::topology::Topology;
 
 /// One single-input single-output linear channel x' = A x + B v, y = C x (eq. 16).
 #[derive(Debug, Clone, PartialEq)]
@@ -98,18 +98,23 @@ pub fn complex_text(z: &Complex<f64>) -> String {
 }
 
 /// Eq. 18-19: H = L + Q, L the Laplacian (row i counts the agents i hears, -1 for each of
-/// them), Q = diag(1, 0, ..., 0) connecting the reference to the leader.
+/// them), Q = diag(q) connecting the reference to the leader; over the agents still in the
+/// fleet (rows and columns in agent order, agents that left omitted).
 pub fn cooperative_leader_matrix(topology: &Topology) -> DMatrix<f64> {
-    let n = topology.agent_count();
+    let present = topology.present();
+    let n = present.len();
+    let row = |agent: usize| present.iter().position(|&p| p == agent);
     let mut h = DMatrix::zeros(n, n);
-    for i in 0..n {
+    for (r, &i) in present.iter().enumerate() {
         for &j in topology.hears(i) {
-            h[(i, j)] -= 1.0;
-            h[(i, i)] += 1.0;
+            if let Some(c) = row(j) {
+                h[(r, c)] -= 1.0;
+                h[(r, r)] += 1.0;
+            }
         }
     }
-    if n > 0 {
-        h[(LEADER, LEADER)] += 1.0;
+    if let Some(leader) = row(topology.leader()) {
+        h[(leader, leader)] += 1.0;
     }
     h
 }

@@ -35,7 +35,7 @@
 //!
 //! let dt_s = 0.001;
 //! let configs: Vec<_> = (0..5)
-//!     .map(|i| AgentConfig::consensus(VehicleParams::default(), gains, i == 0, dt_s))
+//!     .map(|_| AgentConfig::consensus(VehicleParams::default(), gains, dt_s))
 //!     .collect();
 //! let mut states: Vec<AgentState> = (0..5)
 //!     .map(|i| AgentState { plant: PlantState::new([i as f64, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]), integral: [0.0; 4] })
@@ -45,7 +45,8 @@
 //!     let before = states.clone();
 //!     for (i, state) in states.iter_mut().enumerate() {
 //!         let neighbours = topology.hears(i).iter().map(|&j| Term::now(&before[j].plant));
-//!         step_agent(&configs[i], state, neighbours, &reference, false);
+//!         let leader_reference = (i == topology.leader()).then_some(&reference);
+//!         step_agent(&configs[i], state, neighbours, leader_reference, false);
 //!     }
 //! }
 //! let altitudes: Vec<f64> = states.iter().map(|s| s.plant.position_m()[2]).collect();

@@ -19,10 +19,13 @@ pub enum Preset {
 }
 
 /// The directed interaction graph: `hears[i]` lists the agents whose state agent i receives
-/// (a_ij = 1).
+/// (a_ij = 1), and the leader, the one agent the reference reaches (q_leader = 1).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Topology {
     hears: Vec<Vec<usize>>,
+    leader: usize,
+    /// Agents that left the fleet (sorted): no links, not part of H.
+    left: Vec<usize>,
 }
 
 impl Topology {
@@ -57,7 +60,11 @@ impl Topology {
         for list in &mut hears {
             list.sort_unstable();
         }
-        Self { hears }
+        Self {
+            hears,
+            leader: LEADER,
+            left: Vec::new(),
+        }
     }
 
     /// An explicit list of (i, j) index pairs meaning "i hears j".
@@ -71,7 +78,57 @@ impl Topology {
         for list in &mut hears {
             list.sort_unstable();
         }
-        Self { hears }
+        Self {
+            hears,
+            leader: LEADER,
+            left: Vec::new(),
+        }
+    }
+
+    /// The same graph with the reference reaching `leader` instead (Q moves to it).
+    pub fn with_leader(mut self, leader: usize) -> Self {
+        self.leader = leader;
+        self
+    }
+
+    /// The same graph without `gone`'s links: nobody hears them and they hear nobody (agents
+    /// that left the fleet).
+    pub fn without(mut self, gone: &[usize]) -> Self {
+        for (i, list) in self.hears.iter_mut().enumerate() {
+            if gone.contains(&i) {
+                list.clear();
+            } else {
+                list.retain(|j| !gone.contains(j));
+            }
+        }
+        self.left
+            .extend(gone.iter().copied().filter(|g| *g < self.hears.len()));
+        self.left.sort_unstable();
+        self.left.dedup();
+        self
+    }
+
+    /// The agents still in the fleet, in order.
+    pub fn present(&self) -> Vec<usize> {
+        (0..self.hears.len())
+            .filter(|i| !self.left.contains(i))
+            .collect()
+    }
+
+    /// The agents that left the fleet.
+    pub fn left(&self) -> &[usize] {
+        &self.left
+    }
+
+    /// The same graph with the leader hearing nobody (a non-cooperative leader, H_(a)).
+    pub fn non_cooperative(mut self) -> Self {
+        self.hears[self.leader].clear();
+        self
+    }
+
+    /// The agent the reference reaches.
+    pub fn leader(&self) -> usize {
+        self.leader
     }
 
     pub fn agent_count(&self) -> usize {
@@ -85,7 +142,7 @@ impl Topology {
 
     /// Whether the leader hears any follower (a cooperative leader).
     pub fn leader_is_cooperative(&self) -> bool {
-        !self.hears[LEADER].is_empty()
+        !self.hears[self.leader].is_empty()
     }
 
     /// Unordered pairs (a < b) joined by a link in at least one direction: the links the
@@ -104,16 +161,17 @@ impl Topology {
         pairs
     }
 
-    /// Lemma 2's condition: the agents that no directed path from the reference (through the
-    /// leader) reaches. Empty when the graph has a spanning tree rooted at the reference.
+    /// Lemma 2's condition: the agents still in the fleet that no directed path from the
+    /// reference (through the leader) reaches. Empty when the graph has a spanning tree rooted
+    /// at the reference.
     pub fn unreachable_from_reference(&self) -> Vec<usize> {
         let n = self.agent_count();
         let mut reached = vec![false; n];
         if n == 0 {
             return Vec::new();
         }
-        reached[LEADER] = true;
-        let mut frontier = vec![LEADER];
+        reached[self.leader] = true;
+        let mut frontier = vec![self.leader];
         while let Some(j) = frontier.pop() {
             for (i, heard) in self.hears.iter().enumerate() {
                 if !reached[i] && heard.contains(&j) {
@@ -122,13 +180,126 @@ impl Topology {
                 }
             }
         }
-        (0..n).filter(|&i| !reached[i]).collect()
+        (0..n)
+            .filter(|&i| !reached[i] && !self.left.contains(&i))
+            .collect()
+    }
+}
+
+/// The interaction graph over a run, the paper's open issue of time-varying topology
+/// (section 6): graphs that replace each other at given ticks. The one home of "does agent i
+/// hear agent j at tick t".
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopologySchedule {
+    /// (first tick, graph), sorted by tick, the first at tick 0.
+    phases: Vec<(u64, Topology)>,
+    /// Every edge of any phase: who may ever hear whom (subscriptions, range emulation).
+    union: Topology,
+}
+
+impl TopologySchedule {
+    /// One graph for the whole run.
+    pub fn fixed(topology: Topology) -> Self {
+        Self {
+            union: topology.clone(),
+            phases: vec![(0, topology)],
+        }
+    }
+
+    /// `initial` from tick 0, then each (tick, graph) from its tick on. Switches must come in
+    /// order of their ticks, each after tick 0, over the same agents.
+    pub fn switching(initial: Topology, switches: Vec<(u64, Topology)>) -> Self {
+        let n = initial.agent_count();
+        let mut phases = vec![(0, initial)];
+        phases.extend(switches);
+        let mut edges = Vec::new();
+        for (_, graph) in &phases {
+            for i in 0..n.min(graph.agent_count()) {
+                edges.extend(graph.hears(i).iter().map(|&j| (i, j)));
+            }
+        }
+        Self {
+            union: Topology::from_edges(n, &edges),
+            phases,
+        }
+    }
+
+    /// Every edge that any phase has.
+    pub fn union(&self) -> &Topology {
+        &self.union
+    }
+
+    /// The graphs and the ticks they start at.
+    pub fn phases(&self) -> &[(u64, Topology)] {
+        &self.phases
+    }
+
+    /// The graph in force at `tick`.
+    pub fn at(&self, tick: u64) -> &Topology {
+        let phase = self.phases.iter().rev().find(|(start, _)| *start <= tick);
+        phase.map_or(&self.union, |(_, graph)| graph)
+    }
+
+    /// The agent the reference reaches at `tick`.
+    pub fn leader_at(&self, tick: u64) -> usize {
+        self.at(tick).leader()
+    }
+
+    /// Whether agent `agent` becomes the leader at `tick` (a change of leader).
+    pub fn takes_over_at(&self, agent: usize, tick: u64) -> bool {
+        tick > 0 && self.leader_at(tick) == agent && self.leader_at(tick - 1) != agent
+    }
+
+    /// Whether agent `agent` leads at any time of the run (it listens to the reference).
+    pub fn ever_leads(&self, agent: usize) -> bool {
+        self.phases.iter().any(|(_, graph)| graph.leader() == agent)
+    }
+
+    /// a_ij at `tick`: whether agent `i` hears agent `j` then.
+    pub fn hears_at(&self, tick: u64, i: usize, j: usize) -> bool {
+        self.at(tick).hears(i).contains(&j)
+    }
+
+    /// The shortest time a graph is in force, in ticks, over a run of `ticks` (`None` without
+    /// switches).
+    pub fn min_dwell_ticks(&self, ticks: u64) -> Option<u64> {
+        if self.phases.len() < 2 {
+            return None;
+        }
+        let ends = self.phases.iter().skip(1).map(|(start, _)| *start);
+        let starts = self.phases.iter().map(|(start, _)| *start);
+        let mut dwell: Vec<u64> = starts
+            .zip(ends.chain(std::iter::once(
+                ticks.max(self.phases[self.phases.len() - 1].0),
+            )))
+            .map(|(start, end)| end.saturating_sub(start))
+            .collect();
+        // The last graph's own stretch counts only if the run reaches it.
+        if dwell.last() == Some(&0) {
+            dwell.pop();
+        }
+        dwell.into_iter().min()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_schedule_answers_per_tick_and_keeps_every_edge_in_its_union() {
+        let a = Topology::from_preset(Preset::Path, 3, false);
+        let b = Topology::from_preset(Preset::Path, 3, true);
+        let schedule = TopologySchedule::switching(a.clone(), vec![(100, b.clone()), (250, a)]);
+        assert!(!schedule.hears_at(99, 0, 1));
+        assert!(schedule.hears_at(100, 0, 1) && schedule.hears_at(249, 0, 1));
+        assert!(!schedule.hears_at(250, 0, 1));
+        assert!(schedule.hears_at(0, 1, 0) && schedule.hears_at(300, 2, 1));
+        assert_eq!(schedule.union(), &b);
+        assert_eq!(schedule.min_dwell_ticks(1000), Some(100));
+        assert_eq!(schedule.min_dwell_ticks(260), Some(10));
+        assert_eq!(TopologySchedule::fixed(b).min_dwell_ticks(1000), None);
+    }
 
     #[test]
     fn paper_path_non_cooperative_and_cooperative() {

@@ -35,25 +35,19 @@ pub enum AgentLaw {
     Li2013([Li2013Gains<2>; CHANNELS]),
 }
 
-/// Everything fixed about one agent during a run.
+/// Everything fixed about one agent during a run (whether it leads may change: the reference
+/// is handed to [`step_agent`] tick by tick).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AgentConfig {
     pub vehicle: VehicleParams,
     pub law: AgentLaw,
-    /// Whether the reference reaches this agent (q_i = 1 in eq. 19).
-    pub is_leader: bool,
     pub dt_s: f64,
 }
 
 impl AgentConfig {
     /// An agent flying the paper's law (eq. 20-21) with `gains` on all four channels, each
     /// with output y = C x = value (C = [1 0], eq. 29-32).
-    pub fn consensus(
-        vehicle: VehicleParams,
-        gains: ConsensusGains<2>,
-        is_leader: bool,
-        dt_s: f64,
-    ) -> Self {
+    pub fn consensus(vehicle: VehicleParams, gains: ConsensusGains<2>, dt_s: f64) -> Self {
         let law = ConsensusLaw {
             gains,
             c: RowVector2::new(1.0, 0.0),
@@ -61,7 +55,6 @@ impl AgentConfig {
         Self {
             vehicle,
             law: AgentLaw::Consensus([law; CHANNELS]),
-            is_leader,
             dt_s,
         }
     }
@@ -125,14 +118,15 @@ impl<'a> Term<'a> {
 ///
 /// `terms` are the states of the agents this agent hears over links that are up (a_ij = 1),
 /// each with the own state it is compared with; `reference` is r(t) per channel at this tick
-/// (used only by the leader); `blocked` applies the virtual obstacle. The control is computed
+/// when the reference reaches this agent (the leader, q_i = 1), `None` otherwise; `blocked`
+/// applies the virtual obstacle. The control is computed
 /// from the states at the start of the tick and held over it (RK4 for the plant, forward Euler
 /// for xi).
 pub fn step_agent<'a>(
     config: &AgentConfig,
     state: &mut AgentState,
     terms: impl IntoIterator<Item = Term<'a>>,
-    reference: &[f64; CHANNELS],
+    reference: Option<&[f64; CHANNELS]>,
     blocked: bool,
 ) -> TickReport {
     let own: [ChannelState<2>; CHANNELS] = std::array::from_fn(|c| channel_state(&state.plant, c));
@@ -147,7 +141,7 @@ pub fn step_agent<'a>(
     let mut virtual_input = [0.0; CHANNELS];
     let mut integral_rate = [0.0; CHANNELS];
     for c in 0..CHANNELS {
-        let leader_reference = config.is_leader.then_some(reference[c]);
+        let leader_reference = reference.map(|r| r[c]);
         match &config.law {
             AgentLaw::Consensus(laws) => {
                 let law = &laws[c];
@@ -185,25 +179,45 @@ pub fn step_agent<'a>(
     }
 }
 
+/// A follower becomes the leader (a change of leader, the paper's section 6): the reference
+/// terms G r - K x_i of eq. 20 start to act on it. Its integral state absorbs them, so that its
+/// input does not jump: F xi_i drops by exactly what they add (bumpless transfer; the graph's own
+/// change, a neighbour term lost with a leader that left, is not compensated). The integral
+/// then follows eq. 21 with the leader's term from the next tick.
+pub fn take_over(config: &AgentConfig, state: &mut AgentState, reference: &[f64; CHANNELS]) {
+    let AgentLaw::Consensus(laws) = &config.law else {
+        return;
+    };
+    for (c, law) in laws.iter().enumerate() {
+        let own = channel_state(&state.plant, c);
+        let zero = ChannelState::<2>::zeros();
+        let added =
+            law.input(&own, &zero, 0.0, Some(reference[c])) - law.input(&own, &zero, 0.0, None);
+        if law.gains.f != 0.0 {
+            state.integral[c] -= added / law.gains.f;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn paper_config(is_leader: bool) -> AgentConfig {
+    fn paper_config() -> AgentConfig {
         let gains = ConsensusGains {
             k: RowVector2::new(2.0, 2.0),
             f: 0.01,
             g: 2.0,
         };
-        AgentConfig::consensus(VehicleParams::default(), gains, is_leader, 0.001)
+        AgentConfig::consensus(VehicleParams::default(), gains, 0.001)
     }
 
     #[test]
     fn lone_leader_settles_on_a_step_reference() {
-        let config = paper_config(true);
+        let config = paper_config();
         let mut state = AgentState::default();
         for _ in 0..200_000 {
-            step_agent(&config, &mut state, [], &[1.0, 0.1, -0.1, 0.2], false);
+            step_agent(&config, &mut state, [], Some(&[1.0, 0.1, -0.1, 0.2]), false);
         }
         let s = &state.plant.values;
         assert!((s[idx::Z] - 1.0).abs() < 0.05, "z = {}", s[idx::Z]);
@@ -212,29 +226,57 @@ mod tests {
 
     #[test]
     fn follower_moves_toward_its_neighbour() {
-        let config = paper_config(false);
+        let config = paper_config();
         let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0; 3], [0.0; 3], [0.0; 3]);
         let mut state = AgentState::default();
-        let report = step_agent(
-            &config,
-            &mut state,
-            [Term::now(&neighbour)],
-            &[0.0; 4],
-            false,
-        );
+        let report = step_agent(&config, &mut state, [Term::now(&neighbour)], None, false);
         assert!(report.virtual_input[0] > 0.0);
         assert!(state.plant.values[idx::VZ] > 0.0);
         assert!(state.integral[0] > 0.0);
     }
 
     #[test]
+    fn a_follower_taking_over_keeps_its_input_and_then_tracks() {
+        let config = paper_config();
+        let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0, 0.0, 0.4], [0.0; 3], [0.0; 3]);
+        let mut state = AgentState {
+            plant: PlantState::new([0.0, 0.0, 1.5], [0.0, 0.0, 0.3], [0.0; 3], [0.0; 3]),
+            integral: [3.0, 0.0, 0.0, 0.0],
+        };
+        let reference = [4.0, 0.0, 0.0, 0.0];
+        let before = step_agent(
+            &config,
+            &mut state.clone(),
+            [Term::now(&neighbour)],
+            None,
+            false,
+        );
+        take_over(&config, &mut state, &reference);
+        let after = step_agent(
+            &config,
+            &mut state.clone(),
+            [Term::now(&neighbour)],
+            Some(&reference),
+            false,
+        );
+        let jump = (after.virtual_input[0] - before.virtual_input[0]).abs();
+        assert!(jump < 1e-9, "input jumps by {jump}");
+        // Without the transfer it would have jumped by G r - K x = 8 - 3.6.
+        assert!(
+            (state.integral[0] - (3.0 - 4.4 / 0.01)).abs() < 1e-9,
+            "{:?}",
+            state.integral
+        );
+    }
+
+    #[test]
     fn blocked_agent_does_not_move() {
-        let config = paper_config(true);
+        let config = paper_config();
         let mut state = AgentState {
             plant: PlantState::new([0.0, 0.0, 5.0], [0.0, 0.0, 1.0], [0.0; 3], [0.0; 3]),
             integral: [0.0; 4],
         };
-        step_agent(&config, &mut state, [], &[10.0, 0.0, 0.0, 0.0], true);
+        step_agent(&config, &mut state, [], Some(&[10.0, 0.0, 0.0, 0.0]), true);
         assert_eq!(state.plant.values[idx::Z], 5.0);
         assert_eq!(state.plant.values[idx::VZ], 0.0);
     }

@@ -148,6 +148,25 @@ pub fn design_json(scenario: &Scenario) -> Value {
         "modes": modes,
     });
     value["network"] = network_json(scenario, &margins(scenario));
+    value["switches"] = json!(scenario
+        .switch_designs
+        .iter()
+        .zip(&scenario.graphs.phases()[1..])
+        .map(|((at_s, report), (_, graph))| json!({
+            "at_s": at_s,
+            "leader": graph.leader() + 1,
+            "left": graph.left().iter().map(|a| a + 1).collect::<Vec<_>>(),
+            "cooperative_leader": graph.leader_is_cooperative(),
+            "eigenvalues": report.eigenvalues.iter().map(complex_json).collect::<Vec<_>>(),
+            "min_re_eigenvalue": report.min_re_eigenvalue,
+            "slowest_pole": complex_json(&slowest_pole(report)),
+            "stable": true,
+        }))
+        .collect::<Vec<_>>());
+    value["min_dwell_s"] = json!(scenario
+        .graphs
+        .min_dwell_ticks(scenario.tick_count())
+        .map(|ticks| ticks as f64 * scenario.dt_s()));
     if let Some(li) = &scenario.li2013 {
         value["li2013"] = json!({
             "k": [li.gains.k[0], li.gains.k[1]],
@@ -205,6 +224,7 @@ pub fn design_text(scenario: &Scenario) -> String {
         ));
     }
     out.push_str("\nstable: every pole has Re < 0\n");
+    out.push_str(&switches_text(scenario));
     out.push_str(&network_text(scenario, &margins(scenario)));
     if let Some(li) = &scenario.li2013 {
         out.push_str(&format!(
@@ -341,6 +361,64 @@ fn network_text(scenario: &Scenario, margins: &[DelayMargin]) -> String {
                 convention_key(model.convention)
             ));
         }
+    }
+    out
+}
+
+/// The closed-loop pole nearest the imaginary axis over every mode: the slowest decay.
+fn slowest_pole(report: &DesignReport) -> Complex<f64> {
+    report
+        .modes
+        .iter()
+        .flat_map(|m| m.poles.iter().copied())
+        .max_by(|a, b| a.re.total_cmp(&b.re))
+        .unwrap_or_default()
+}
+
+/// The switched-to graphs, each checked with the gains, and the dwell time between switches.
+fn switches_text(scenario: &Scenario) -> String {
+    if scenario.switch_designs.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from("\ntopology switches (each graph with the same gains):\n");
+    let phases = &scenario.graphs.phases()[1..];
+    for ((at_s, report), (_, graph)) in scenario.switch_designs.iter().zip(phases) {
+        let eigen: Vec<String> = report.eigenvalues.iter().map(complex_text).collect();
+        let left: Vec<String> = graph.left().iter().map(|a| (a + 1).to_string()).collect();
+        out.push_str(&format!(
+            "  from {at_s} s: leader agent {}{}, {}, eigenvalues of H {}, min Re {:.4}; stable \
+             (slowest pole {})\n",
+            graph.leader() + 1,
+            if left.is_empty() {
+                String::new()
+            } else {
+                format!(" (agents {} left)", left.join(", "))
+            },
+            if graph.leader_is_cooperative() {
+                "cooperative"
+            } else {
+                "non-cooperative"
+            },
+            eigen.join(", "),
+            report.min_re_eigenvalue,
+            complex_text(&slowest_pole(report)),
+        ));
+    }
+    if let Some(ticks) = scenario.graphs.min_dwell_ticks(scenario.tick_count()) {
+        let dwell_s = ticks as f64 * scenario.dt_s();
+        let slowest = std::iter::once(&scenario.design)
+            .chain(scenario.switch_designs.iter().map(|(_, r)| r))
+            .map(|r| -slowest_pole(r).re)
+            .fold(f64::INFINITY, f64::min);
+        out.push_str(&format!(
+            "  shortest dwell {dwell_s} s; the slowest pole's time constant is {:.1} s{}\n",
+            1.0 / slowest,
+            if dwell_s * slowest < 1.0 {
+                ": each graph being stable does not by itself make the switching stable"
+            } else {
+                ""
+            }
+        ));
     }
     out
 }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use control::network::{LinkInbox, StateHistory};
-use control::vehicle::{step_agent, AgentState, TickTotals};
+use control::vehicle::{step_agent, take_over, AgentState, TickTotals};
 use scenario::Scenario;
 
 use crate::range::LinkTracker;
@@ -50,12 +50,12 @@ pub fn simulate(
         .collect();
     let mut next_states = states.clone();
     let mut totals = vec![TickTotals::default(); n];
-    let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
+    let mut links = LinkTracker::new(scenario.graphs.union(), scenario.comm_range_m);
     // What each agent hears from each of its neighbours, through the emulated network.
     let network = &scenario.network.model;
     let mut inboxes: Vec<Vec<LinkInbox>> = (0..n)
         .map(|i| {
-            let hears = scenario.topology.hears(i);
+            let hears = scenario.graphs.union().hears(i);
             hears
                 .iter()
                 .map(|&j| LinkInbox::new(network, i, j))
@@ -107,8 +107,10 @@ pub fn simulate(
                 inbox.offer(tick, &states[inbox.sender()].plant, ());
             }
             let history = &histories[i];
+            let graph = scenario.graphs.at(tick);
             let terms = inboxes[i]
                 .iter_mut()
+                .filter(|inbox| graph.hears(i).contains(&inbox.sender()))
                 .filter(|inbox| links.is_up(i, inbox.sender()))
                 .filter_map(|inbox| {
                     let received = inbox.take(tick)?;
@@ -117,11 +119,15 @@ pub fn simulate(
                         .term(history, received.sent_tick, received.plant)
                 });
             let mut state = states[i];
+            if scenario.graphs.takes_over_at(i, tick) {
+                take_over(&configs[i], &mut state, &reference);
+            }
+            let leads = scenario.graphs.leader_at(tick) == i;
             let report = step_agent(
                 &configs[i],
                 &mut state,
                 terms,
-                &reference,
+                leads.then_some(&reference),
                 scenario.is_blocked(i, t_s),
             );
             totals[i].add(&report, configs[i].dt_s);

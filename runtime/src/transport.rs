@@ -154,7 +154,7 @@ impl FleetSizing {
         let n = scenario.agent_count();
         let mut listeners = vec![0usize; n];
         for i in 0..n {
-            for &j in scenario.topology.hears(i) {
+            for &j in scenario.graphs.union().hears(i) {
                 listeners[j] += 1;
             }
         }

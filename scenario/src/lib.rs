@@ -15,7 +15,7 @@ use control::reference::{References, Signal};
 
 mod file;
 mod network;
-use control::topology::{Preset, Topology, LEADER};
+use control::topology::{Preset, Topology, TopologySchedule, LEADER};
 use control::vehicle::{AgentConfig, AgentLaw, CHANNELS};
 use file::{RawPreset, RawSignal};
 pub use network::NetworkSettings;
@@ -189,6 +189,24 @@ struct RawTopology {
     /// (i, j) pairs: agent i hears agent j.
     edges: Option<Vec<[i64; 2]>>,
     cooperative_leader: Option<bool>,
+    /// `[[topology.switch]]`: graphs that replace the graph at given times.
+    #[serde(default)]
+    switch: Vec<RawSwitch>,
+}
+
+/// `[[topology.switch]]`: from `at_s` on, this graph.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSwitch {
+    at_s: f64,
+    preset: Option<RawPreset>,
+    edges: Option<Vec<[i64; 2]>>,
+    cooperative_leader: Option<bool>,
+    /// The agent the reference reaches from `at_s` (a change of leader); default: unchanged.
+    leader: Option<i64>,
+    /// Agents that leave the fleet at `at_s`: their links are gone and they stay where they are.
+    #[serde(default)]
+    leave: Vec<i64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -278,7 +296,13 @@ pub struct Scenario {
     pub comm_range_m: Option<f64>,
     pub controller: ControllerKind,
     pub vehicle: VehicleParams,
+    /// The graph the run starts with (the one the gains are designed on).
     pub topology: Topology,
+    /// The graph at every tick: `topology`, then each `[[topology.switch]]`; its union is who
+    /// may ever hear whom.
+    pub graphs: TopologySchedule,
+    /// Proposition 1 for the gains on each switched-to graph, with its start time.
+    pub switch_designs: Vec<(f64, DesignReport)>,
     pub gains: ConsensusGains<2>,
     pub li2013: Option<Li2013Design>,
     pub references: References,
@@ -322,7 +346,14 @@ impl Scenario {
         let (k, f) = design::place_poles(&model, self.design.min_re_eigenvalue, poles)?;
         let design = design::analyse(&self.topology, &model, &k, f)?;
         design::check_sampled(&design, &model, self.dt_s())?;
+        let mut switch_designs = Vec::with_capacity(self.switch_designs.len());
+        for ((at_s, _), (_, graph)) in self.switch_designs.iter().zip(&self.graphs.phases()[1..]) {
+            let report = design::analyse(graph, &model, &k, f)?;
+            design::check_sampled(&report, &model, self.dt_s())?;
+            switch_designs.push((*at_s, report));
+        }
         let mut scenario = self.clone();
+        scenario.switch_designs = switch_designs;
         scenario.gains = ConsensusGains {
             k: RowVector2::new(k[0], k[1]),
             f,
@@ -378,8 +409,13 @@ impl Scenario {
         self.reference_at(self.tick_time_s(sent))
     }
 
-    /// Whether agent `agent` is held by an obstacle at run time `t_s`.
+    /// Whether agent `agent` is held by an obstacle at run time `t_s`, or has left the fleet
+    /// (it stays where it is).
     pub fn is_blocked(&self, agent: usize, t_s: f64) -> bool {
+        let tick = (t_s * self.loop_rate_hz).round() as u64;
+        if self.graphs.at(tick).left().contains(&agent) {
+            return true;
+        }
         let t_s = self.signal_time_s(t_s);
         self.blocks
             .iter()
@@ -389,7 +425,7 @@ impl Scenario {
     /// The fixed configuration of agent `agent` (0-based).
     pub fn agent_config(&self, agent: usize) -> AgentConfig {
         let is_leader = agent == LEADER;
-        let mut config = AgentConfig::consensus(self.vehicle, self.gains, is_leader, self.dt_s());
+        let mut config = AgentConfig::consensus(self.vehicle, self.gains, self.dt_s());
         if let (Some(li), false) = (&self.li2013, is_leader) {
             config.law = AgentLaw::Li2013([li.gains; CHANNELS]);
         }
@@ -397,7 +433,15 @@ impl Scenario {
     }
 }
 
+/// A graph's keys as read: `preset`, `edges`, `cooperative_leader`.
+type GraphKeys<'a> = (
+    &'a Option<RawPreset>,
+    &'a Option<Vec<[i64; 2]>>,
+    Option<bool>,
+);
+
 /// One step of a key path into the TOML document.
+#[derive(Clone, Copy)]
 enum Seg<'a> {
     Key(&'a str),
     Index(usize),
@@ -558,7 +602,16 @@ impl Checker<'_> {
             );
         }
 
-        let topology = self.topology(&raw.topology, agent_count)?;
+        let raw_topology = &raw.topology;
+        let topology = self.graph(
+            &[Key("topology")],
+            (
+                &raw_topology.preset,
+                &raw_topology.edges,
+                raw_topology.cooperative_leader,
+            ),
+            agent_count,
+        )?;
         if let Err(e) = design::check_spanning_tree(&topology) {
             return Err(self.error(&[Key("topology")], e.to_string()));
         }
@@ -577,6 +630,22 @@ impl Checker<'_> {
             .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
         design::check_sampled(&design, &model, 1.0 / loop_rate_hz)
             .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
+
+        let (graphs, switch_designs) = self.switches(
+            raw_topology,
+            &topology,
+            &model,
+            &k_row,
+            f,
+            duration_s,
+            loop_rate_hz,
+        )?;
+        if !switch_designs.is_empty() && raw.controller == ControllerKind::Li2013 {
+            return Err(self.error(
+                &[Key("topology"), Key("switch")],
+                "topology switches are built for the consensus controller only",
+            ));
+        }
 
         let li2013 = match raw.controller {
             ControllerKind::Consensus => None,
@@ -623,7 +692,7 @@ impl Checker<'_> {
         }
 
         let soak = self.soak(&raw.soak)?;
-        let network = self.network(&raw.network, &topology, loop_rate_hz)?;
+        let network = self.network(&raw.network, graphs.union(), loop_rate_hz)?;
         let signals_after = raw
             .signals_after
             .map(|after| {
@@ -649,6 +718,8 @@ impl Checker<'_> {
             controller: raw.controller,
             vehicle,
             topology,
+            graphs,
+            switch_designs,
             gains: ConsensusGains {
                 k: RowVector2::new(k[0], k[1]),
                 f,
@@ -723,26 +794,35 @@ impl Checker<'_> {
         })
     }
 
-    fn topology(&self, raw: &RawTopology, agent_count: usize) -> Result<Topology, ScenarioError> {
+    /// A graph from `preset` or `edges` (with `cooperative_leader`), its keys under `base`.
+    fn graph(
+        &self,
+        base: &[Seg],
+        (preset, edges, cooperative_leader): GraphKeys,
+        agent_count: usize,
+    ) -> Result<Topology, ScenarioError> {
         use Seg::{Index, Key};
-        match (&raw.preset, &raw.edges) {
+        let key = |tail: &[Seg<'static>]| -> Vec<Seg> {
+            base.iter().copied().chain(tail.iter().copied()).collect()
+        };
+        match (preset, edges) {
             (Some(_), Some(_)) => Err(self.error(
-                &[Key("topology"), Key("edges")],
+                &key(&[Key("edges")]),
                 "give either `preset` or `edges`, not both",
             )),
             (None, None) => Err(self.error(
-                &[Key("topology")],
+                base,
                 "needs `preset` (path, ring, star, complete) or `edges`",
             )),
             (Some(preset), None) => Ok(Topology::from_preset(
                 Preset::from(*preset),
                 agent_count,
-                raw.cooperative_leader.unwrap_or(false),
+                cooperative_leader.unwrap_or(false),
             )),
             (None, Some(edges)) => {
                 let mut pairs = Vec::with_capacity(edges.len());
                 for (e, [i, j]) in edges.iter().copied().enumerate() {
-                    let key = [Key("topology"), Key("edges"), Index(e)];
+                    let key = key(&[Key("edges"), Index(e)]);
                     for id in [i, j] {
                         if id < 1 || id as usize > agent_count {
                             return Err(self.error(
@@ -759,10 +839,10 @@ impl Checker<'_> {
                     pairs.push((i as usize - 1, j as usize - 1));
                 }
                 let topology = Topology::from_edges(agent_count, &pairs);
-                if let Some(cooperative) = raw.cooperative_leader {
+                if let Some(cooperative) = cooperative_leader {
                     if cooperative != topology.leader_is_cooperative() {
                         return Err(self.error(
-                            &[Key("topology"), Key("cooperative_leader")],
+                            &key(&[Key("cooperative_leader")]),
                             format!(
                                 "is {cooperative}, but the edges give the leader {} incoming \
                                  edges; with `edges` the list alone decides",
@@ -774,6 +854,120 @@ impl Checker<'_> {
                 Ok(topology)
             }
         }
+    }
+
+    /// `[[topology.switch]]`: each graph checked with the gains designed on the first one
+    /// (Lemma 2, Proposition 1, the sampled loop).
+    #[allow(clippy::too_many_arguments)]
+    fn switches(
+        &self,
+        raw: &RawTopology,
+        initial: &Topology,
+        model: &ChannelModel,
+        k: &RowDVector<f64>,
+        f: f64,
+        duration_s: f64,
+        loop_rate_hz: f64,
+    ) -> Result<(TopologySchedule, Vec<(f64, DesignReport)>), ScenarioError> {
+        use Seg::{Index, Key};
+        let agent_count = initial.agent_count();
+        let mut switches = Vec::with_capacity(raw.switch.len());
+        let mut designs = Vec::with_capacity(raw.switch.len());
+        let mut previous_s = 0.0;
+        let mut previous_leader = initial.leader();
+        let mut previous_left: Vec<usize> = Vec::new();
+        for (n, switch) in raw.switch.iter().enumerate() {
+            let base = [Key("topology"), Key("switch"), Index(n)];
+            let at_key = [Key("topology"), Key("switch"), Index(n), Key("at_s")];
+            let at_s = switch.at_s;
+            if !(at_s.is_finite() && at_s > previous_s && at_s < duration_s) {
+                return Err(self.error(
+                    &at_key,
+                    format!(
+                        "must fall after {previous_s} s (the previous graph's start) and before the run's end at {duration_s} s, got {at_s}"
+                    ),
+                ));
+            }
+            previous_s = at_s;
+            let mut leaving: Vec<usize> = previous_left.clone();
+            for (m, &id) in switch.leave.iter().enumerate() {
+                let key = [
+                    Key("topology"),
+                    Key("switch"),
+                    Index(n),
+                    Key("leave"),
+                    Index(m),
+                ];
+                if id < 1 || id as usize > agent_count {
+                    return Err(self.error(
+                        &key,
+                        format!("agent {id} is not in the fleet (agents 1 to {agent_count})"),
+                    ));
+                }
+                leaving.push(id as usize - 1);
+            }
+            let leader = match switch.leader {
+                None => previous_leader,
+                Some(id) if id >= 1 && (id as usize) <= agent_count => id as usize - 1,
+                Some(id) => {
+                    return Err(self.error(
+                        &[Key("topology"), Key("switch"), Index(n), Key("leader")],
+                        format!("agent {id} is not in the fleet (agents 1 to {agent_count})"),
+                    ))
+                }
+            };
+            if leaving.contains(&leader) {
+                return Err(self.error(
+                    &[Key("topology"), Key("switch"), Index(n), Key("leader")],
+                    format!("agent {} leads but has left the fleet", leader + 1),
+                ));
+            }
+            // `cooperative_leader` speaks of the leader from `at_s`, who may be a new one: the
+            // graph is built whole and the new leader's listening decided after.
+            let cooperative = switch.cooperative_leader;
+            let whole = self.graph(
+                &base,
+                (&switch.preset, &switch.edges, switch.preset.map(|_| true)),
+                agent_count,
+            )?;
+            let mut graph = whole.with_leader(leader).without(&leaving);
+            if switch.preset.is_some() && !cooperative.unwrap_or(false) {
+                graph = graph.non_cooperative();
+            }
+            if let (Some(cooperative), None) = (cooperative, switch.preset) {
+                if cooperative != graph.leader_is_cooperative() {
+                    return Err(self.error(
+                        &[
+                            Key("topology"),
+                            Key("switch"),
+                            Index(n),
+                            Key("cooperative_leader"),
+                        ],
+                        format!(
+                            "is {cooperative}, but the edges give the leader (agent {}) {} \
+                             incoming edges; with `edges` the list alone decides",
+                            leader + 1,
+                            if cooperative { "no" } else { "some" }
+                        ),
+                    ));
+                }
+            }
+            previous_leader = leader;
+            previous_left = graph.left().to_vec();
+            let report = design::analyse(&graph, model, k, f)
+                .and_then(|report| {
+                    design::check_sampled(&report, model, 1.0 / loop_rate_hz).map(|()| report)
+                })
+                .map_err(|e| {
+                    self.error(&base, format!("with the gains of the first graph: {e}"))
+                })?;
+            switches.push(((at_s * loop_rate_hz).round() as u64, graph));
+            designs.push((at_s, report));
+        }
+        Ok((
+            TopologySchedule::switching(initial.clone(), switches),
+            designs,
+        ))
     }
 
     #[allow(clippy::type_complexity)]
@@ -1050,5 +1244,51 @@ position_m = [1.0, 0.0, 0.0]
         let text = format!("{MINIMAL}[network]\nconvention = \"sideways\"\n");
         let err = load(&text).expect_err("unknown convention").to_string();
         assert!(err.contains("sideways") && err.contains("line 14"), "{err}");
+    }
+
+    #[test]
+    fn topology_switches_are_scheduled_and_each_graph_checked() {
+        let switch =
+            "[[topology.switch]]\nat_s = 0.5\npreset = \"path\"\ncooperative_leader = true\n";
+        let text = MINIMAL.replace(
+            "preset = \"path\"\n",
+            &format!("preset = \"path\"\n{switch}"),
+        );
+        let scenario = load(&text).expect("loads");
+        assert_eq!(scenario.switch_designs.len(), 1);
+        assert!(!scenario.graphs.hears_at(499, 0, 1));
+        assert!(scenario.graphs.hears_at(500, 0, 1));
+        assert!(scenario.graphs.union().hears(0).contains(&1));
+
+        // Out of order, past the end, a bad graph: each named by its own key and line.
+        let bad_time = text.replace("at_s = 0.5", "at_s = 2.0");
+        let err = load(&bad_time).expect_err("after the end").to_string();
+        assert!(
+            err.contains("topology.switch[0].at_s") && err.contains(":6:"),
+            "{err}"
+        );
+        let no_tree = text.replace(
+            "preset = \"path\"\ncooperative_leader = true",
+            "edges = [[1, 2]]",
+        );
+        let err = load(&no_tree).expect_err("no spanning tree").to_string();
+        assert!(
+            err.contains("topology.switch[0]") && err.contains("Lemma 2"),
+            "{err}"
+        );
+        let gone_leader = text.replace("at_s = 0.5", "at_s = 0.5\nleader = 1\nleave = [1]");
+        let err = load(&gone_leader).expect_err("leader left").to_string();
+        assert!(
+            err.contains("topology.switch[0].leader") && err.contains("left"),
+            "{err}"
+        );
+        let handover = text.replace("at_s = 0.5", "at_s = 0.5\nleader = 2\nleave = [1]");
+        let scenario = load(&handover).expect("agent 2 leads alone");
+        assert_eq!(scenario.graphs.leader_at(499), 0);
+        assert!(scenario.graphs.takes_over_at(1, 500));
+        assert!(scenario.is_blocked(0, 0.6) && !scenario.is_blocked(1, 0.6));
+        let typo = text.replace("at_s = 0.5", "at_s = 0.5\npresett = 1");
+        let err = load(&typo).expect_err("unknown key").to_string();
+        assert!(err.contains("presett"), "{err}");
     }
 }

@@ -268,7 +268,7 @@ pub fn run_fleet(
         scenario,
         (options.mode == RunMode::Realtime).then_some(RECORD_WAIT),
     );
-    let mut links = LinkTracker::new(&scenario.topology, scenario.comm_range_m);
+    let mut links = LinkTracker::new(scenario.graphs.union(), scenario.comm_range_m);
     let mut mask = Box::new(LinkMaskMsg::all_up(0));
     let mut blocked = vec![false; n];
     let mut run = ModeLoop {

@@ -210,7 +210,7 @@ impl StatusWatcher {
         let agents = (0..n)
             .map(|i| {
                 let latest = self.latest[i];
-                let neighbours = self.scenario.topology.hears(i);
+                let neighbours = self.scenario.graphs.union().hears(i);
                 // Up as the agents see it: in the mask and fresh by their staleness rule.
                 let stale_ns = self.schedule.stale_after_ns();
                 let links_up = neighbours
