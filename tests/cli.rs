@@ -276,6 +276,9 @@ fn refused_naming(args: &[&str], expected: &str) {
 fn bad_fleet_flags_are_refused_with_what_is_wrong() {
     let path = paths::scenario("paper-case2-cooperative.toml");
     let scenario = path.to_str().unwrap();
+    let failover = paths::scenario("paper-case2-failover.toml")
+        .display()
+        .to_string();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("never-written");
     let out = out.to_str().unwrap();
@@ -324,6 +327,17 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
         (
             vec!["run", scenario, "--out", out, "--time-scale=-1"],
             "--time-scale must be a positive number",
+        ),
+        (
+            vec![
+                "run",
+                failover.as_str(),
+                "--out",
+                out,
+                "--restart",
+                "on-failure",
+            ],
+            "use --restart never",
         ),
         (
             vec![

@@ -262,6 +262,66 @@ fn with_restart_never_the_fleet_flies_on_without_the_agent() {
     assert_clean(&fleet);
 }
 
+/// The leader's altitude error and the others' at the end of a run.
+fn final_errors(out: &Path) -> Vec<(u64, f64)> {
+    let summary = summary(out);
+    summary["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            (
+                a["id"].as_u64().unwrap(),
+                a["final_tracking_error_m"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// `[failover]`: the leader killed mid-climb, agent 2 notices its silence, takes the reference
+/// over and the fleet keeps tracking it; the same kill without a successor leaves the fleet
+/// behind the reference.
+#[test]
+fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
+    let dir = temp_dir();
+    let kill = ["--inject", "kill-leader-at=4s", "--restart", "never"];
+    let with = shortened("paper-case2-failover.toml", 16.0, dir.path());
+    let fleet = fleet_name("failover");
+    let out = dir.path().join("with");
+    let output = FleetRun::run(&with, &fleet, &out).args(kill).output();
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(1), "an agent died: {context}");
+    let handover = summary(&out)["handover"].clone();
+    assert_eq!(handover["from"], 1, "{context}");
+    assert_eq!(handover["to"], 2, "{context}");
+    let latency_ms = handover["detection_latency_ms"].as_f64().unwrap();
+    assert!(latency_ms >= 500.0 && latency_ms.is_finite(), "{handover}");
+    let with_errors = final_errors(&out);
+    assert!(
+        with_errors.iter().all(|(_, e)| *e < 2.0),
+        "with a successor: {with_errors:?}"
+    );
+    assert_clean(&fleet);
+
+    let without = shortened("paper-case2-cooperative.toml", 16.0, dir.path());
+    let fleet = fleet_name("no-failover");
+    let out = dir.path().join("without");
+    let output = FleetRun::run(&without, &fleet, &out).args(kill).output();
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(1), "{context}");
+    assert!(summary(&out).get("handover").is_none());
+    let errors = final_errors(&out);
+    // Twelve seconds of a 0.5 m/s ramp that nobody hears: every agent falls further behind
+    // than any did with the successor (whose bumpless start keeps the error it had at the
+    // handover, see take_over).
+    let worst_with = with_errors.iter().map(|(_, e)| *e).fold(0.0, f64::max);
+    assert!(
+        errors.iter().all(|(_, e)| *e > 1.5 * worst_with),
+        "without a successor: {errors:?}, with one: {with_errors:?}"
+    );
+    assert_clean(&fleet);
+}
+
 #[test]
 fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean() {
     let dir = temp_dir();

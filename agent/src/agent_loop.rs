@@ -161,6 +161,11 @@ pub struct AgentLoop {
     convention: DelayConvention,
     /// Who hears whom at each tick (scheduled switches of the graph).
     graphs: TopologySchedule,
+    /// Set when this agent is the `[failover]` successor: the leader to watch, and the ticks of
+    /// silence after which it takes over.
+    failover: Option<(usize, u64)>,
+    /// The tick this agent took over from a silent leader.
+    took_over_at: Option<u64>,
     /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
     reference_in: Option<Inbox<ReferenceMsg>>,
     links_in: Inbox<LinkMaskMsg>,
@@ -214,7 +219,8 @@ impl AgentLoop {
             });
         }
         let config = scenario.agent_config(index);
-        let reference_in = if scenario.graphs.ever_leads(index) {
+        let successor = scenario.failover.is_some_and(|f| f.successor == index);
+        let reference_in = if scenario.graphs.ever_leads(index) || successor {
             let name = names::reference(fleet);
             Some(Inbox {
                 subscriber: transport::subscriber(&services.reference()?, &name, 1)?,
@@ -253,6 +259,11 @@ impl AgentLoop {
             history: StateHistory::new(scenario.network.model.history_ticks()),
             convention: scenario.network.model.convention,
             graphs: scenario.graphs.clone(),
+            failover: scenario
+                .failover
+                .filter(|f| f.successor == index)
+                .map(|f| (scenario.graphs.leader_at(0), f.silence_ticks)),
+            took_over_at: None,
             reference_in,
             links_in,
             commands_in,
@@ -574,9 +585,10 @@ impl AgentLoop {
     }
 
     fn message(&self, tick: u64, sequence: u64) -> AgentStateMsg {
+        let leads = self.took_over_at.is_some() || self.graphs.leader_at(tick) == self.index;
         AgentStateMsg {
             agent_id: self.agent_id as u32,
-            flags: 0,
+            flags: if leads { AgentStateMsg::FLAG_LEADER } else { 0 },
             sequence,
             tick,
             send_time_ns: rt::monotonic_ns(),
@@ -717,8 +729,13 @@ impl AgentLoop {
         let history = &self.history;
         let convention = self.convention;
         let graph = self.graphs.at(tick);
+        // A leader this agent took over from is gone: its term with it.
+        let gone = self
+            .took_over_at
+            .and(self.failover)
+            .map(|(leader, _)| leader);
         let terms = self.neighbours.iter_mut().filter_map(|n| {
-            if !graph.hears(index).contains(&n.index) {
+            if !graph.hears(index).contains(&n.index) || gone == Some(n.index) {
                 return None;
             }
             if n.last.is_none() {
@@ -738,8 +755,8 @@ impl AgentLoop {
             timings.record(Figure::DataAge, now_ns.saturating_sub(send_time_ns));
             convention.term(history, received.sent_tick, received.plant)
         });
-        let leads = graph.leader() == index;
-        if self.graphs.takes_over_at(index, tick) {
+        let leads = graph.leader() == index || self.took_over_at.is_some();
+        if self.graphs.takes_over_at(index, tick) || self.took_over_at == Some(tick) {
             take_over(&self.config, &mut self.state, &self.reference);
         }
         let report = step_agent(
@@ -757,6 +774,7 @@ impl AgentLoop {
     /// A realtime step of `tick`: a neighbour's state that reached this agent more than
     /// `stale_after_ns` later than the emulated network delayed it counts as a lost link.
     fn step_realtime(&mut self, tick: u64, wake_ns: u64, stale_after_ns: u64, period_ns: u64) {
+        self.watch_leader(tick, wake_ns, period_ns);
         self.step(tick, wake_ns, |send_time_ns, sent_tick| {
             let emulated_ns = tick.saturating_sub(sent_tick) * period_ns;
             wake_ns
@@ -764,6 +782,28 @@ impl AgentLoop {
                 .saturating_sub(emulated_ns)
                 <= stale_after_ns
         });
+    }
+
+    /// The `[failover]` successor: once the leader has sent nothing for its silence ticks, take
+    /// over at `tick` (the leader's process died or hangs).
+    fn watch_leader(&mut self, tick: u64, wake_ns: u64, period_ns: u64) {
+        let Some((leader, silence_ticks)) = self.failover else {
+            return;
+        };
+        if self.took_over_at.is_some() {
+            return;
+        }
+        let silent = self
+            .neighbours
+            .iter()
+            .find(|n| n.index == leader)
+            .and_then(|n| n.last)
+            .is_some_and(|last| {
+                wake_ns.saturating_sub(last.send_time_ns) > silence_ticks * period_ns
+            });
+        if silent {
+            self.took_over_at = Some(tick);
+        }
     }
 
     /// Ticks advance only when the coordinator grants them, after every agent published the

@@ -46,6 +46,9 @@ impl AgentStateMsg {
     /// Set on the tick-0 state once the agent holds the first state of every neighbour it
     /// hears: from then on it can compute tick 0 exactly as the simulator does.
     pub const FLAG_READY: u32 = 1;
+    /// Set while the reference reaches this agent (it leads): the coordinator sees a change of
+    /// leader in it.
+    pub const FLAG_LEADER: u32 = 2;
 
     /// All fields zero (agent 0 does not exist, so this is never a valid state).
     pub const fn zeroed() -> Self {

@@ -79,6 +79,7 @@ struct RawScenario {
     soak: RawSoak,
     #[serde(default)]
     network: network::RawNetwork,
+    failover: Option<RawFailover>,
     signals_after: Option<RawSignalsAfter>,
 }
 
@@ -95,6 +96,30 @@ struct RawSoak {
     restart: Option<RestartKind>,
     max_restarts: Option<u32>,
     restart_backoff_s: Option<f64>,
+}
+
+/// `[failover]`: who takes over when the leader falls silent in a realtime fleet.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFailover {
+    successor: i64,
+    #[serde(default = "default_silence_ms")]
+    silence_ms: f64,
+}
+
+fn default_silence_ms() -> f64 {
+    500.0
+}
+
+/// A change of leader decided by the fleet itself: when `successor` has heard nothing from
+/// the leader for `silence_ticks`, it takes the reference over (a realtime fleet; the leader's
+/// process killed, say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Failover {
+    /// Agent index (0-based).
+    pub successor: usize,
+    /// Simulated ticks of silence (wall time divides by the time scale).
+    pub silence_ticks: u64,
 }
 
 /// `[signals_after]`: what the reference and the events do past `after_s` (written by
@@ -315,6 +340,8 @@ pub struct Scenario {
     pub soak: SoakSettings,
     /// Delays and losses between agents; ideal unless the file has a `[network]` table.
     pub network: NetworkSettings,
+    /// Who takes over from a silent leader (`[failover]`).
+    pub failover: Option<Failover>,
     /// Past this time, the reference and the events repeat or hold.
     pub signals_after: Option<(f64, SignalsAfter)>,
 }
@@ -693,6 +720,17 @@ impl Checker<'_> {
 
         let soak = self.soak(&raw.soak)?;
         let network = self.network(&raw.network, graphs.union(), loop_rate_hz)?;
+        let failover = raw
+            .failover
+            .as_ref()
+            .map(|f| self.failover(f, &graphs, loop_rate_hz))
+            .transpose()?;
+        if failover.is_some() && raw.controller == ControllerKind::Li2013 {
+            return Err(self.error(
+                &[Key("failover")],
+                "is built for the consensus controller only",
+            ));
+        }
         let signals_after = raw
             .signals_after
             .map(|after| {
@@ -733,6 +771,7 @@ impl Checker<'_> {
             design_poles,
             soak,
             network,
+            failover,
             signals_after,
         })
     }
@@ -854,6 +893,50 @@ impl Checker<'_> {
                 Ok(topology)
             }
         }
+    }
+
+    fn failover(
+        &self,
+        raw: &RawFailover,
+        graphs: &TopologySchedule,
+        loop_rate_hz: f64,
+    ) -> Result<Failover, ScenarioError> {
+        use Seg::Key;
+        let key = |name| [Key("failover"), Key(name)];
+        let agent_count = graphs.union().agent_count();
+        let leader = graphs.leader_at(0);
+        let id = raw.successor;
+        if id < 1 || id as usize > agent_count {
+            return Err(self.error(
+                &key("successor"),
+                format!("agent {id} is not in the fleet (agents 1 to {agent_count})"),
+            ));
+        }
+        let successor = id as usize - 1;
+        if successor == leader {
+            return Err(self.error(&key("successor"), "is the leader itself"));
+        }
+        if graphs.phases().iter().any(|(_, g)| g.leader() != leader) {
+            return Err(self.error(
+                &[Key("failover")],
+                "cannot be combined with a scheduled change of leader ([[topology.switch]] leader)",
+            ));
+        }
+        if !graphs.at(0).hears(successor).contains(&leader) {
+            return Err(self.error(
+                &key("successor"),
+                format!(
+                    "agent {id} does not hear the leader (agent {}): it could not notice its \
+                     silence",
+                    leader + 1
+                ),
+            ));
+        }
+        let silence_ms = self.positive(&key("silence_ms"), raw.silence_ms)?;
+        Ok(Failover {
+            successor,
+            silence_ticks: ((silence_ms * 1e-3 * loop_rate_hz).round() as u64).max(1),
+        })
     }
 
     /// `[[topology.switch]]`: each graph checked with the gains designed on the first one
@@ -1290,5 +1373,28 @@ position_m = [1.0, 0.0, 0.0]
         let typo = text.replace("at_s = 0.5", "at_s = 0.5\npresett = 1");
         let err = load(&typo).expect_err("unknown key").to_string();
         assert!(err.contains("presett"), "{err}");
+    }
+
+    #[test]
+    fn failover_names_a_successor_that_hears_the_leader() {
+        let with = |table: &str| format!("{MINIMAL}{table}");
+        // The minimal path without a cooperative leader: agent 2 hears agent 1.
+        let scenario = load(&with("[failover]\nsuccessor = 2\n")).expect("loads");
+        let failover = scenario.failover.expect("failover");
+        assert_eq!((failover.successor, failover.silence_ticks), (1, 500));
+        for (table, expected) in [
+            ("[failover]\nsuccessor = 1\n", "is the leader itself"),
+            ("[failover]\nsuccessor = 3\n", "not in the fleet"),
+            (
+                "[failover]\nsuccessor = 2\nsilence_ms = 0.0\n",
+                "failover.silence_ms",
+            ),
+        ] {
+            let err = load(&with(table)).expect_err(table).to_string();
+            assert!(
+                err.contains(expected) && err.contains("failover"),
+                "{table}: {err}"
+            );
+        }
     }
 }

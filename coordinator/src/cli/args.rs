@@ -172,7 +172,8 @@ pub struct FleetArgs {
     #[arg(long, value_parser = parse_duration, default_value = "500ms")]
     pub hang_timeout: std::time::Duration,
     /// Cause faults during the run: kill-agent-every=30s, kill-agent-at=45s,
-    /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers).
+    /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers),
+    /// kill-leader-at=20s (the leader: a scenario's [failover] successor takes over).
     #[arg(long, value_parser = Injection::parse)]
     pub inject: Vec<Injection>,
     /// Run agent ID with another program, e.g. 3=target/debug/crash-agent (the fault-test
@@ -336,6 +337,13 @@ impl FleetArgs {
             && (!self.inject.is_empty() || restart == RestartArg::OnFailure)
         {
             bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
+        }
+        if scenario.failover.is_some() && restart == RestartArg::OnFailure {
+            bail!(
+                "--restart on-failure with the [failover] of {}: a restarted leader would lead \
+                 beside its successor; use --restart never",
+                scenario.source.display()
+            );
         }
         let soak = &scenario.soak;
         let restart = match restart {

@@ -290,12 +290,15 @@ pub fn run_fleet(
         injections: InjectionSchedule::new(&options.injections),
         worst_lateness_ns: None,
         lateness_seen: vec![u64::MAX; n],
+        leader_last: None,
+        handover: None,
     };
     let outcome = match options.mode {
         RunMode::Lockstep => run.lockstep(),
         RunMode::Realtime => run.realtime(),
     };
     let faults = std::mem::take(&mut run.faults);
+    let handover = run.handover.take();
     let rejected_states = run.rejected_states;
     let wall_s = run_started.elapsed().as_secs_f64();
     let cpu_after = cpu_times(&children.pids());
@@ -313,6 +316,7 @@ pub fn run_fleet(
     let _ = collector.drain(&ports.records, &mut writer);
     transport::clean_stale_resources();
     writer.set_faults(&faults);
+    writer.set_handover(handover);
     let interrupted = match outcome {
         Ok(interrupted) => {
             if interrupted {

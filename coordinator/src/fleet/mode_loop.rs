@@ -15,6 +15,7 @@ use crate::fleet::supervise::{
     FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
 };
 use crate::range::LinkTracker;
+use crate::records::summary::HandoverSummary;
 use crate::records::writer::RunWriter;
 
 use super::*;
@@ -95,6 +96,9 @@ pub(super) struct ModeLoop<'a> {
     pub(super) worst_lateness_ns: Option<u64>,
     /// The sequence of each agent's state last looked at for lateness.
     pub(super) lateness_seen: Vec<u64>,
+    /// The leader's newest state, while it leads, and the change of leader once seen.
+    pub(super) leader_last: Option<AgentStateMsg>,
+    pub(super) handover: Option<HandoverSummary>,
 }
 
 /// The realtime clock every agent follows.
@@ -108,7 +112,39 @@ pub(super) struct FleetClock {
 impl ModeLoop<'_> {
     pub(super) fn poll_states(&mut self) -> Result<(), TransportError> {
         self.rejected_states += poll_states(self.ports, self.latest)?;
+        self.watch_handover();
         Ok(())
+    }
+
+    /// `[failover]`: note the leader's newest state, and the successor's first state as the
+    /// leader.
+    fn watch_handover(&mut self) {
+        let Some(failover) = self.scenario.failover else {
+            return;
+        };
+        if self.handover.is_some() {
+            return;
+        }
+        let leader = self.scenario.graphs.leader_at(0);
+        if let Some(msg) = self.latest[leader] {
+            self.leader_last = Some(msg);
+        }
+        let Some(successor) = self.latest[failover.successor] else {
+            return;
+        };
+        if successor.flags & AgentStateMsg::FLAG_LEADER == 0 {
+            return;
+        }
+        let last = self.leader_last;
+        self.handover = Some(HandoverSummary {
+            from: leader + 1,
+            to: failover.successor + 1,
+            leader_last_state_s: last.map_or(0.0, |m| self.scenario.tick_time_s(m.tick)),
+            taken_over_s: self.scenario.tick_time_s(successor.tick),
+            detection_latency_ms: last.map_or(f64::NAN, |m| {
+                successor.send_time_ns.saturating_sub(m.send_time_ns) as f64 / 1e6
+            }),
+        });
     }
 
     pub(super) fn plants(&self) -> Vec<PlantState> {
@@ -535,14 +571,22 @@ impl ModeLoop<'_> {
             let process = &children[agent_id - 1];
             matches!(process.phase, Phase::Up) && process.child.is_some()
         };
-        let Some(agent_id) = self
-            .injections
-            .victim(self.scenario.agent_count(), eligible)
-        else {
+        let victim = match kind {
+            InjectionKind::KillLeader => {
+                let leader = self.scenario.graphs.leader_at(tick) + 1;
+                eligible(leader).then_some(leader)
+            }
+            _ => self
+                .injections
+                .victim(self.scenario.agent_count(), eligible),
+        };
+        let Some(agent_id) = victim else {
             return;
         };
         let (signal, fault, what) = match kind {
-            InjectionKind::KillAgent => (libc::SIGKILL, FaultKind::InjectedKill, "SIGKILL"),
+            InjectionKind::KillAgent | InjectionKind::KillLeader => {
+                (libc::SIGKILL, FaultKind::InjectedKill, "SIGKILL")
+            }
             InjectionKind::HangAgent => (libc::SIGSTOP, FaultKind::InjectedHang, "SIGSTOP"),
         };
         if self.children.signal(agent_id, signal) {

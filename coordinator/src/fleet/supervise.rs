@@ -54,6 +54,8 @@ pub enum InjectionKind {
     KillAgent,
     /// SIGSTOP an agent: it stops publishing without dying.
     HangAgent,
+    /// SIGKILL the leader (a `[failover]` successor takes over).
+    KillLeader,
 }
 
 /// Why an `--inject` or a duration could not be read.
@@ -61,7 +63,7 @@ pub enum InjectionKind {
 pub enum ParseError {
     #[error("`{text}` is not a duration: use a number with a unit, e.g. 500ms, 30s, 10m, 1h (a bare number is seconds)")]
     Duration { text: String },
-    #[error("`{text}` is not a fault to inject: use kill-agent-every=DURATION, kill-agent-at=DURATION, hang-agent-every=DURATION or hang-agent-at=DURATION")]
+    #[error("`{text}` is not a fault to inject: use kill-agent-every=DURATION, kill-agent-at=DURATION, hang-agent-every=DURATION, hang-agent-at=DURATION or kill-leader-at=DURATION")]
     Injection { text: String },
 }
 
@@ -87,7 +89,8 @@ pub fn parse_duration(text: &str) -> Result<Duration, ParseError> {
 }
 
 impl Injection {
-    /// "kill-agent-every=30s", "kill-agent-at=45s", "hang-agent-every=1m", "hang-agent-at=10s".
+    /// "kill-agent-every=30s", "kill-agent-at=45s", "hang-agent-every=1m", "hang-agent-at=10s",
+    /// "kill-leader-at=20s".
     pub fn parse(text: &str) -> Result<Injection, ParseError> {
         let bad = || ParseError::Injection {
             text: text.to_string(),
@@ -98,6 +101,7 @@ impl Injection {
             "kill-agent-at" => (InjectionKind::KillAgent, false),
             "hang-agent-every" => (InjectionKind::HangAgent, true),
             "hang-agent-at" => (InjectionKind::HangAgent, false),
+            "kill-leader-at" => (InjectionKind::KillLeader, false),
             _ => return Err(bad()),
         };
         let after = parse_duration(when)?;
@@ -186,6 +190,11 @@ mod tests {
         assert_eq!(kill.kind, InjectionKind::KillAgent);
         let once = Injection::parse("hang-agent-at=10s").expect("valid");
         assert_eq!(once.every, None);
+        let leader = Injection::parse("kill-leader-at=20s").expect("valid");
+        assert_eq!(
+            (leader.kind, leader.every),
+            (InjectionKind::KillLeader, None)
+        );
         assert!(Injection::parse("explode=1s").is_err());
         assert!(Injection::parse("kill-agent-every=0s").is_err());
         let mut schedule = InjectionSchedule::new(&[kill, once]);

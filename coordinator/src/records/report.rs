@@ -42,6 +42,13 @@ pub fn report_text(run: &RunDir) -> String {
         }
         None => out.push_str("links: none lost\n"),
     }
+    if let Some(h) = &s.handover {
+        out.push_str(&format!(
+            "change of leader: agent {} took over from agent {} at t = {:.3} s (the leader's last \
+             state at t = {:.3} s; detected {:.1} ms after it, wall time)\n",
+            h.to, h.from, h.taken_over_s, h.leader_last_state_s, h.detection_latency_ms
+        ));
+    }
     if !s.network.is_empty() {
         out.push_str(&format!(
             "network (emulated, per directed link): {:<8} {:>12} {:>10} {:>10} {:>12} {:>14}\n",
@@ -273,6 +280,7 @@ mod tests {
             faults: Vec::new(),
             interrupted: false,
             network: Vec::new(),
+            handover: None,
         }
     }
 

@@ -54,6 +54,25 @@ pub struct Summary {
     /// non-ideal `[network]`; fleet runs do not report it yet).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub network: Vec<LinkNetworkSummary>,
+    /// A change of leader the fleet made itself (`[failover]`, realtime runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub handover: Option<HandoverSummary>,
+}
+
+/// The successor taking over from a silent leader, as the coordinator saw it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HandoverSummary {
+    /// The leader that fell silent, numbered from 1.
+    pub from: usize,
+    /// The agent that took over.
+    pub to: usize,
+    /// Simulated time of the leader's last state.
+    pub leader_last_state_s: f64,
+    /// Simulated time of the successor's first state as the leader.
+    pub taken_over_s: f64,
+    /// Wall time from the leader's last state to the successor's first state as the leader
+    /// (both send times): the silence limit plus the detection's own delay.
+    pub detection_latency_ms: f64,
 }
 
 /// One directed link of the emulated network over a run.

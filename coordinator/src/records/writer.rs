@@ -12,7 +12,7 @@ use scenario::Scenario;
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
 use crate::records::summary::{
-    AgentSummary, FaultEvent, LinkNetworkSummary, Summary, TimingReport,
+    AgentSummary, FaultEvent, HandoverSummary, LinkNetworkSummary, Summary, TimingReport,
 };
 use crate::records::{
     same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
@@ -53,6 +53,7 @@ pub struct RunWriter {
     link_events: Vec<LinkEvent>,
     faults: Vec<FaultEvent>,
     network: Vec<LinkNetworkSummary>,
+    handover: Option<HandoverSummary>,
     mcap: Option<McapSink>,
     interrupted: bool,
 }
@@ -93,6 +94,7 @@ impl RunWriter {
             link_events: Vec::new(),
             faults: Vec::new(),
             network: Vec::new(),
+            handover: None,
             mcap: None,
             interrupted: false,
         })
@@ -176,6 +178,11 @@ impl RunWriter {
     /// The faults to report in summary.json.
     pub fn set_faults(&mut self, faults: &[FaultEvent]) {
         self.faults = faults.to_vec();
+    }
+
+    /// The change of leader the fleet made, for summary.json.
+    pub fn set_handover(&mut self, handover: Option<HandoverSummary>) {
+        self.handover = handover;
     }
 
     /// What the emulated network did, per link, for summary.json.
@@ -274,6 +281,7 @@ impl RunWriter {
             faults: self.faults.clone(),
             interrupted: self.interrupted,
             network: self.network.clone(),
+            handover: self.handover.clone(),
         }
     }
 }
