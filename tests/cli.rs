@@ -65,6 +65,30 @@ fn design_json_matches_the_paper() {
     assert_eq!(json["modes"].as_array().unwrap().len(), 5);
 }
 
+/// A scenario name that is no valid fleet name (spaces) flies under a fleet name made from it.
+#[test]
+fn a_scenario_name_with_spaces_flies_under_a_derived_fleet_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let label = format!("spaced name {}", std::process::id());
+    let path = write_scenario(dir.path(), &format!("name = \"{label}\"\n{GOOD}"));
+    let out = dir.path().join("run");
+    let output = coordinator(&[
+        "run",
+        &path,
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["scenario"], label.as_str());
+}
+
 /// The delay margins of the paper's gains on H_(b), for both conventions, in `--json`.
 #[test]
 fn design_json_reports_the_delay_margins() {
@@ -327,6 +351,36 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
         (
             vec!["run", scenario, "--out", out, "--time-scale=-1"],
             "--time-scale must be a positive number",
+        ),
+        (
+            vec!["run", scenario, "--out", out, "--fleet", "my fleet"],
+            "--fleet `my fleet`",
+        ),
+        (
+            vec![
+                "run",
+                scenario,
+                "--out",
+                out,
+                "--time-scale",
+                "2",
+                "--inject",
+                "kill-agent-at=90s",
+            ],
+            "falls after the run's end at 80.000 s",
+        ),
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "20s",
+                "--out",
+                out,
+                "--inject",
+                "kill-agent-every=30s",
+            ],
+            "falls after the run's end at 20.000 s",
         ),
         (
             vec![

@@ -242,6 +242,26 @@ pub mod names {
                 .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
     }
 
+    /// A valid fleet name made from `name` (a scenario's, which may hold spaces): every other
+    /// character becomes `-`, cut to 64.
+    pub fn fleet_name_from(name: &str) -> String {
+        let mut fleet: String = name
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .take(64)
+            .collect();
+        if fleet.is_empty() {
+            fleet.push_str("fleet");
+        }
+        fleet
+    }
+
     pub const PREFIX: &str = "quadfleet/";
 
     /// The state stream of agent `agent_id` (from 1).
@@ -316,5 +336,10 @@ mod tests {
         assert_eq!(names::fleet_of(&names::records("b-1")), Some("b-1"));
         assert!(names::is_valid_fleet_name("case2_test-7"));
         assert!(!names::is_valid_fleet_name("a/b") && !names::is_valid_fleet_name(""));
+        assert_eq!(names::fleet_name_from("Case 2: délai"), "Case-2--d-lai");
+        assert!(names::is_valid_fleet_name(&names::fleet_name_from(
+            &"x y".repeat(40)
+        )));
+        assert_eq!(names::fleet_name_from(""), "fleet");
     }
 }

@@ -153,7 +153,8 @@ pub struct FleetArgs {
     pub time_scale: f64,
     #[command(flatten)]
     pub process: AgentProcessArgs,
-    /// Fleet name (namespaces the iceoryx2 services); default: the scenario's name.
+    /// Fleet name (namespaces the iceoryx2 services): 1 to 64 letters, digits, `_` or `-`;
+    /// default: the scenario's name with every other character made `-`.
     #[arg(long)]
     pub fleet: Option<String>,
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
@@ -171,7 +172,8 @@ pub struct FleetArgs {
     /// bare number is seconds).
     #[arg(long, value_parser = parse_duration, default_value = "500ms")]
     pub hang_timeout: std::time::Duration,
-    /// Cause faults during the run: kill-agent-every=30s, kill-agent-at=45s,
+    /// Cause faults during the run, at wall times from the fleet's start (at --time-scale 2,
+    /// kill-agent-at=10s strikes at t = 20 s of the scenario): kill-agent-every=30s, kill-agent-at=45s,
     /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers),
     /// kill-leader-at=20s (the leader: a scenario's [failover] successor takes over).
     #[arg(long, value_parser = Injection::parse)]
@@ -345,6 +347,11 @@ impl FleetArgs {
                 scenario.source.display()
             );
         }
+        if let Some(fleet) = &self.fleet {
+            if !ipc_types::names::is_valid_fleet_name(fleet) {
+                bail!("--fleet `{fleet}`: use 1 to 64 letters, digits, `_` or `-`");
+            }
+        }
         let soak = &scenario.soak;
         let restart = match restart {
             RestartArg::Never => RestartPolicy::Never,
@@ -369,12 +376,35 @@ impl FleetArgs {
             agent_programs: self.agent_program.iter().cloned().collect(),
             mcap: self.mcap,
             ..coordinator::fleet::RunOptions::new(
-                self.fleet.as_deref().unwrap_or(&scenario.name),
+                &self
+                    .fleet
+                    .clone()
+                    .unwrap_or_else(|| ipc_types::names::fleet_name_from(&scenario.name)),
                 mode,
                 super::commands::agent_binary()?,
             )
         })
     }
+}
+
+/// Refuse an `--inject` whose first fault would fall after the run's end (`run_wall`, wall
+/// time): it would never strike.
+pub fn check_injections(
+    injections: &[Injection],
+    run_wall: std::time::Duration,
+    what: &str,
+) -> Result<()> {
+    for injection in injections {
+        if injection.first_after >= run_wall {
+            bail!(
+                "--inject: the fault due {:.3} s after the start falls after the run's end at \
+                 {:.3} s of wall time ({what}); --inject times are wall time from the fleet's start",
+                injection.first_after.as_secs_f64(),
+                run_wall.as_secs_f64()
+            );
+        }
+    }
+    Ok(())
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]

@@ -177,6 +177,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         Mode::Lockstep => ipc_types::RunMode::Lockstep,
     };
     let mut options = args.fleet.options(&scenario, mode, args.restart)?;
+    super::args::check_injections(
+        &options.injections,
+        std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
+        "the scenario's duration_s over --time-scale",
+    )?;
     coordinator::records::prepare_run_dir(out, &scenario.source, args.fleet.force)?;
     options.report_interval = Duration::from_secs_f64(args.report_interval_s.max(0.001));
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
@@ -599,6 +604,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             bail!("{flag} must be 0 or more, got {value}");
         }
     }
+    super::args::check_injections(&args.fleet.inject, args.duration, "--duration")?;
     let options = SoakOptions {
         run: args
             .fleet
