@@ -25,6 +25,18 @@ fn fails_with(text: &str, expected: &[&str]) {
     }
 }
 
+/// The toml crate alone would point at the first `[[reference.z]]` header (line 11).
+#[test]
+fn a_typo_in_the_second_of_an_array_of_tables_is_named_at_its_own_line() {
+    let text = format!(
+        "{GOOD}[[reference.z]]\nkind = \"ramp\"\nslope = 0.5\n[[reference.z]]\nkind = \"step\"\nvalu = 2.0\n"
+    );
+    fails_with(
+        &text,
+        &["bad.toml:16: `valu`", "expected `value` or `start_s`"],
+    );
+}
+
 #[test]
 fn syntax_error_names_file_and_line() {
     fails_with(&GOOD.replace("f = 0.01", "f = = 0.01"), &["line 6"]);

@@ -248,6 +248,14 @@ fn with_restart_never_the_fleet_flies_on_without_the_agent() {
     assert_eq!(output.status.code(), Some(1), "{context}");
     let summary = summary(&out);
     assert_eq!(fault_kinds(&summary, 3), ["exited", "gave_up"], "{context}");
+    // One failed process, counted alike on the live line and at the end (two fault lines).
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("1 agent failure(s)"), "{context}");
+    let last_live = stderr.lines().rfind(|l| l.starts_with("[run]"));
+    assert!(
+        last_live.is_some_and(|l| l.ends_with("failures 1")),
+        "{last_live:?}"
+    );
     assert_eq!(
         summary["timing"]["agents_down_at_end"],
         serde_json::json!([3])

@@ -358,10 +358,7 @@ impl Scenario {
 
     /// Parse scenario text; `path` is used in messages and for the default name.
     pub fn from_toml(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
-        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Syntax {
-            path: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let raw: RawScenario = toml::from_str(text).map_err(|e| syntax_error(path, text, &e))?;
         let checker = Checker { path, text };
         checker.resolve(raw)
     }
@@ -1163,6 +1160,42 @@ impl Checker<'_> {
     }
 }
 
+/// A parse error as the user should see it. Inside an internally tagged table (`kind = ...`,
+/// as `[[reference.z]]` is) the toml crate reports an unknown key at the table's header; the
+/// key's own line, the first at or after that header that sets it, is named instead.
+fn syntax_error(path: &Path, text: &str, error: &toml::de::Error) -> ScenarioError {
+    let message = error.message();
+    let unknown = message
+        .strip_prefix("unknown field `")
+        .and_then(|rest| rest.split_once('`'))
+        .map(|(name, _)| name);
+    if let (Some(name), Some(span)) = (unknown, error.span()) {
+        let header_line = text[..span.start.min(text.len())].matches('\n').count();
+        let own_line = text
+            .lines()
+            .enumerate()
+            .skip(header_line)
+            .find(|(_, line)| {
+                line.trim_start()
+                    .strip_prefix(name)
+                    .is_some_and(|rest| rest.trim_start().starts_with('='))
+            });
+        // Elsewhere the crate's own message (with its excerpt) already points at the key.
+        if let Some((index, _)) = own_line.filter(|(index, _)| *index != header_line) {
+            return ScenarioError::Invalid {
+                path: path.to_path_buf(),
+                line: Some(index + 1),
+                key: name.to_string(),
+                message: message.to_string(),
+            };
+        }
+    }
+    ScenarioError::Syntax {
+        path: path.to_path_buf(),
+        message: error.to_string().trim_end().to_string(),
+    }
+}
+
 fn key_text(key: &[Seg]) -> String {
     let mut text = String::new();
     for seg in key {
@@ -1396,5 +1429,17 @@ position_m = [1.0, 0.0, 0.0]
                 "{table}: {err}"
             );
         }
+    }
+
+    #[test]
+    fn an_unknown_key_in_the_second_of_an_array_of_tables_is_named_at_its_own_line() {
+        let text = MINIMAL.replace(
+            "[[agents]]\nid = 1",
+            "[[reference.z]]\nkind = \"ramp\"\nslope = 0.5\n[[reference.z]]\nkind = \"step\"\nvalu = 2.0\n[[agents]]\nid = 1",
+        );
+        let err = load(&text).expect_err("unknown key").to_string();
+        // Line 13 holds `valu`; the toml crate alone points at line 8, the first header.
+        assert!(err.starts_with("test.toml:13: `valu`"), "{err}");
+        assert!(err.contains("expected `value` or `start_s`"), "{err}");
     }
 }

@@ -9,7 +9,6 @@ use anyhow::{bail, Context, Result};
 use nalgebra::Complex;
 use scenario::Scenario;
 
-use coordinator::fleet::supervise::FaultKind;
 use coordinator::records::reader::RunDir;
 use coordinator::records::summary::{FaultEvent, Summary};
 
@@ -228,12 +227,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     }
     if !result.agents_down_at_end.is_empty() || !result.faults.is_empty() {
         eprintln!(
-            "the run completed, but {} agent fault(s) happened (see `faults` in summary.json)",
-            result
-                .faults
-                .iter()
-                .filter(|f| f.kind == FaultKind::Exited)
-                .count()
+            "the run completed, but {} agent failure(s) happened (see `faults` in summary.json)",
+            coordinator::records::summary::failure_count(&result.faults)
         );
         return Ok(ExitCode::from(1));
     }

@@ -112,13 +112,13 @@ pub fn status_line(status: &FleetStatus) -> String {
         .worst_lateness_ms
         .map_or(String::new(), |ms| format!(", worst lateness {ms:.2} ms"));
     format!(
-        "t = {:.1} s, links up {}/{}, agents up {}/{}{lateness}, faults {}",
+        "t = {:.1} s, links up {}/{}, agents up {}/{}{lateness}, failures {}",
         status.sim_t_s,
         status.links_up,
         status.links_total,
         status.agents_up,
         status.agent_count,
-        status.faults
+        status.failures
     )
 }
 

@@ -112,7 +112,8 @@ pub struct FleetStatus {
     pub links_total: usize,
     pub agents_up: usize,
     pub agent_count: usize,
-    pub faults: usize,
+    /// Agent processes that failed so far (`records::summary::failure_count`).
+    pub failures: usize,
     /// Realtime: the latest any agent published a state past its tick's deadline so far
     /// (wake-up lateness plus compute).
     pub worst_lateness_ms: Option<f64>,

@@ -177,11 +177,7 @@ impl ModeLoop<'_> {
                 .filter(|p| matches!(p.phase, Phase::Up))
                 .count(),
             agent_count: self.scenario.agent_count(),
-            faults: self
-                .faults
-                .iter()
-                .filter(|f| !matches!(f.kind, FaultKind::Restarted | FaultKind::Rejoined))
-                .count(),
+            failures: crate::records::summary::failure_count(&self.faults),
             worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
         }
     }

@@ -324,6 +324,16 @@ impl FaultKind {
     }
 }
 
+/// How many agent processes failed, counted once each however many lines a failure writes (an
+/// injected kill is `injected_kill`, then `exited`, then `restarted` or `gave_up`): the process
+/// exits. The live line and the end of a run count with this.
+pub fn failure_count(faults: &[FaultEvent]) -> usize {
+    faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::Exited)
+        .count()
+}
+
 /// One line of a run's fault record (`faults` in summary.json).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FaultEvent {
