@@ -133,14 +133,18 @@ impl NetworkModel {
             && self.reference_delay_ticks == 0
     }
 
+    /// The largest delay any link's packet can have.
+    pub fn max_delay_ticks(&self) -> u32 {
+        self.links
+            .iter()
+            .map(|(_, link)| link.max_delay_ticks())
+            .fold(self.default_link.max_delay_ticks(), u32::max)
+    }
+
     /// How many past own states a receiver keeps for the relative convention: as old as any
     /// term it may use.
     pub fn history_ticks(&self) -> u32 {
-        let max_delay = self
-            .links
-            .iter()
-            .map(|(_, link)| link.max_delay_ticks())
-            .fold(self.default_link.max_delay_ticks(), u32::max);
+        let max_delay = self.max_delay_ticks();
         match self.on_loss {
             OnLoss::Hold => max_delay.max(self.hold_max_ticks),
             OnLoss::Drop => max_delay,

@@ -54,16 +54,18 @@ impl Topology {
                 }
             }
         }
-        if !cooperative_leader {
-            hears[LEADER].clear();
-        }
         for list in &mut hears {
             list.sort_unstable();
         }
-        Self {
+        let topology = Self {
             hears,
             leader: LEADER,
             left: Vec::new(),
+        };
+        if cooperative_leader {
+            topology
+        } else {
+            topology.non_cooperative()
         }
     }
 

@@ -343,11 +343,7 @@ fn network_text(scenario: &Scenario, margins: &[DelayMargin]) -> String {
             c.frequency_rad_s
         ));
     }
-    let worst_delay = model
-        .links
-        .iter()
-        .map(|(_, l)| l.max_delay_ticks())
-        .fold(model.default_link.max_delay_ticks(), u32::max);
+    let worst_delay = model.max_delay_ticks();
     if worst_delay > 0 {
         let own = margins.iter().find(|m| m.convention == model.convention);
         if let Some(ticks) = own.and_then(|m| m.sampled_ticks) {

@@ -101,13 +101,13 @@ pub fn simulate(
             }
         }
         let reference = scenario.reference_for_tick(tick);
+        let graph = scenario.graphs.at(tick);
         for i in 0..n {
             histories[i].record(tick, &states[i].plant);
             for inbox in &mut inboxes[i] {
                 inbox.offer(tick, &states[inbox.sender()].plant, ());
             }
             let history = &histories[i];
-            let graph = scenario.graphs.at(tick);
             let terms = inboxes[i]
                 .iter_mut()
                 .filter(|inbox| graph.hears(i).contains(&inbox.sender()))
@@ -122,7 +122,7 @@ pub fn simulate(
             if scenario.graphs.takes_over_at(i, tick) {
                 take_over(&configs[i], &mut state, &reference);
             }
-            let leads = scenario.graphs.leader_at(tick) == i;
+            let leads = graph.leader() == i;
             let report = step_agent(
                 &configs[i],
                 &mut state,

@@ -271,16 +271,18 @@ pub fn predicted_limit(scenario: &Scenario, key: &str) -> Option<f64> {
         .map(|c| c.delay * 1e3 * scenario.dt_s())
 }
 
-/// Simulate every case of `swept` on the scenario at `path` into `out_dir`/case-NNN, write
+/// Simulate every case of `swept` on `base` (its file read again for the text each case
+/// changes) into `out_dir`/case-NNN, write
 /// the table and the plot of `figure`, and return the table. `on_case` is told each case as
 /// it starts.
 pub fn sweep(
-    path: &Path,
+    base: &Scenario,
     swept: &SweptKey,
     out_dir: &Path,
     figure: SweepFigure,
     mut on_case: impl FnMut(usize, f64),
 ) -> Result<SweepTable, SweepError> {
+    let path = base.source.as_path();
     let text = std::fs::read_to_string(path).map_err(|source| SweepError::Read {
         path: path.to_path_buf(),
         source,
@@ -290,7 +292,6 @@ pub fn sweep(
         source,
     })?;
     let mut rows = Vec::with_capacity(swept.values.len());
-    let mut base_scenario = None;
     for (index, &value) in swept.values.iter().enumerate() {
         on_case(index, value);
         let run = format!("case-{index:03}");
@@ -338,19 +339,15 @@ pub fn sweep(
             }
         };
         rows.push(row);
-        base_scenario.get_or_insert(scenario);
         // Ctrl-C: the table holds the cases run so far.
         if interrupted {
             break;
         }
     }
-    let predicted = base_scenario
-        .as_ref()
-        .and_then(|s| predicted_limit(s, &swept.key));
     let table = SweepTable {
-        scenario: base_scenario.map(|s| s.name).unwrap_or_default(),
+        scenario: base.name.clone(),
         key: swept.key.clone(),
-        predicted_limit: predicted,
+        predicted_limit: predicted_limit(base, &swept.key),
         rows,
     };
     write_table(out_dir, &table)?;

@@ -635,6 +635,8 @@ impl Checker<'_> {
                 raw_topology.cooperative_leader,
             ),
             agent_count,
+            LEADER,
+            &[],
         )?;
         if let Err(e) = design::check_spanning_tree(&topology) {
             return Err(self.error(&[Key("topology")], e.to_string()));
@@ -830,12 +832,17 @@ impl Checker<'_> {
         })
     }
 
-    /// A graph from `preset` or `edges` (with `cooperative_leader`), its keys under `base`.
+    /// A graph from `preset` or `edges`, its keys under `base`, with the reference reaching
+    /// `leader` and the agents of `left` out of the fleet. `cooperative_leader` speaks of that
+    /// leader: with a preset it says whether the leader hears its neighbours; with `edges` the
+    /// list alone decides, and a `cooperative_leader` that disagrees with it is refused.
     fn graph(
         &self,
         base: &[Seg],
         (preset, edges, cooperative_leader): GraphKeys,
         agent_count: usize,
+        leader: usize,
+        left: &[usize],
     ) -> Result<Topology, ScenarioError> {
         use Seg::{Index, Key};
         let key = |tail: &[Seg<'static>]| -> Vec<Seg> {
@@ -850,11 +857,16 @@ impl Checker<'_> {
                 base,
                 "needs `preset` (path, ring, star, complete) or `edges`",
             )),
-            (Some(preset), None) => Ok(Topology::from_preset(
-                Preset::from(*preset),
-                agent_count,
-                cooperative_leader.unwrap_or(false),
-            )),
+            (Some(preset), None) => {
+                let graph = Topology::from_preset(Preset::from(*preset), agent_count, true)
+                    .with_leader(leader)
+                    .without(left);
+                Ok(if cooperative_leader.unwrap_or(false) {
+                    graph
+                } else {
+                    graph.non_cooperative()
+                })
+            }
             (None, Some(edges)) => {
                 let mut pairs = Vec::with_capacity(edges.len());
                 for (e, [i, j]) in edges.iter().copied().enumerate() {
@@ -874,14 +886,17 @@ impl Checker<'_> {
                     }
                     pairs.push((i as usize - 1, j as usize - 1));
                 }
-                let topology = Topology::from_edges(agent_count, &pairs);
+                let topology = Topology::from_edges(agent_count, &pairs)
+                    .with_leader(leader)
+                    .without(left);
                 if let Some(cooperative) = cooperative_leader {
                     if cooperative != topology.leader_is_cooperative() {
                         return Err(self.error(
                             &key(&[Key("cooperative_leader")]),
                             format!(
-                                "is {cooperative}, but the edges give the leader {} incoming \
-                                 edges; with `edges` the list alone decides",
+                                "is {cooperative}, but the edges give the leader (agent {}) {} \
+                                 incoming edges; with `edges` the list alone decides",
+                                leader + 1,
                                 if cooperative { "no" } else { "some" }
                             ),
                         ));
@@ -1002,36 +1017,13 @@ impl Checker<'_> {
                     format!("agent {} leads but has left the fleet", leader + 1),
                 ));
             }
-            // `cooperative_leader` speaks of the leader from `at_s`, who may be a new one: the
-            // graph is built whole and the new leader's listening decided after.
-            let cooperative = switch.cooperative_leader;
-            let whole = self.graph(
+            let graph = self.graph(
                 &base,
-                (&switch.preset, &switch.edges, switch.preset.map(|_| true)),
+                (&switch.preset, &switch.edges, switch.cooperative_leader),
                 agent_count,
+                leader,
+                &leaving,
             )?;
-            let mut graph = whole.with_leader(leader).without(&leaving);
-            if switch.preset.is_some() && !cooperative.unwrap_or(false) {
-                graph = graph.non_cooperative();
-            }
-            if let (Some(cooperative), None) = (cooperative, switch.preset) {
-                if cooperative != graph.leader_is_cooperative() {
-                    return Err(self.error(
-                        &[
-                            Key("topology"),
-                            Key("switch"),
-                            Index(n),
-                            Key("cooperative_leader"),
-                        ],
-                        format!(
-                            "is {cooperative}, but the edges give the leader (agent {}) {} \
-                             incoming edges; with `edges` the list alone decides",
-                            leader + 1,
-                            if cooperative { "no" } else { "some" }
-                        ),
-                    ));
-                }
-            }
             previous_leader = leader;
             previous_left = graph.left().to_vec();
             let report = design::analyse(&graph, model, k, f)

@@ -101,20 +101,14 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
 pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
     use coordinator::sweep::{prepare_sweep_dir, sweep, SWEEP_CSV, SWEEP_PLOT};
     // Refused before the first case: a scenario that does not load as it is.
-    Scenario::load(&args.scenario)?;
+    let base = Scenario::load(&args.scenario)?;
     prepare_sweep_dir(&args.out, args.force)?;
     runtime::rt::install_termination_handler();
     let count = args.swept.values.len();
     let mut progress = Progress::new("sweep", count as f64, "cases", args.json);
-    let table = sweep(
-        &args.scenario,
-        &args.swept,
-        &args.out,
-        args.figure,
-        |i, value| {
-            progress.set(i as f64, &format!("{} = {value}", args.swept.key));
-        },
-    );
+    let table = sweep(&base, &args.swept, &args.out, args.figure, |i, value| {
+        progress.set(i as f64, &format!("{} = {value}", args.swept.key));
+    });
     progress.finish();
     let table = table?;
     if args.json {
