@@ -567,6 +567,53 @@ fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
             vec!["bench", "fleet", "--duration", "ten", "--out", out],
             "a bare number is seconds",
         ),
+        (
+            vec!["bench", "fleet", "--pause", "0s", "--out", out],
+            "give a length above 0",
+        ),
+        (
+            vec![
+                "bench",
+                "fleet",
+                "--pause",
+                "3s",
+                "--duration",
+                "4s",
+                "--no-cyclictest",
+                "--out",
+                out,
+            ],
+            "leaves no time to recover",
+        ),
+        (
+            vec![
+                "bench",
+                "fleet",
+                "--pause",
+                "100ms",
+                "--cpu-burst",
+                "100ms",
+                "--out",
+                out,
+            ],
+            "cannot be used with",
+        ),
+        (
+            vec!["bench", "fleet", "--rt-priority", "99", "--out", out],
+            "--rt-priority",
+        ),
+        (
+            vec!["run", scenario, "--rt", "--no-rt", "--out", out],
+            "cannot be used with",
+        ),
+        (
+            vec!["run", scenario, "--rt", "--mode", "lockstep", "--out", out],
+            "--rt needs --mode realtime",
+        ),
+        (
+            vec!["run", scenario, "--stagger", "--no-stagger", "--out", out],
+            "cannot be used with",
+        ),
     ] {
         refused_naming(&args, expected);
     }

@@ -74,6 +74,57 @@ fn realtime_case2_cooperative_keeps_every_link() {
     assert_clean(&fleet);
 }
 
+/// The whole fleet stopped (SIGSTOP) for 200 ms in the middle of a `bench fleet` case: every
+/// agent catches up on the ticks it missed in one go and is back on its deadlines within the
+/// case; the real-time settings are said in one line for the fleet, not per agent.
+#[test]
+fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let json = dir.path().join("fleet.json");
+    let output = coordinator_output(&[
+        "bench",
+        "fleet",
+        "--agents",
+        "3",
+        "--duration",
+        "3s",
+        "--pause",
+        "200ms",
+        "--no-cyclictest",
+        "--no-probe",
+        "--json",
+        json.to_str().unwrap(),
+        "--out",
+        dir.path().join("bench").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.matches("real-time settings:").count(),
+        1,
+        "one line for the fleet: {stderr}"
+    );
+    assert!(!stderr.contains("NOT applied"), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let case = &report["cases"][0];
+    let recovery = &case["disturbance"];
+    assert_eq!(recovery["kind"], "pause");
+    assert!(
+        recovery["not_applied"].as_array().unwrap().is_empty(),
+        "{recovery}"
+    );
+    assert!(
+        recovery["recovered_after_ns"].is_u64(),
+        "the fleet was not back on its deadlines within the case: {recovery}"
+    );
+    // 200 ms at 1 kHz: about 200 missed ticks per agent, caught up rather than run late one by
+    // one (host stalls only add to it).
+    let caught_up = case["fleet"]["caught_up_ticks"].as_u64().unwrap();
+    assert!(caught_up >= 3 * 150, "caught up {caught_up} ticks: {case}");
+}
+
 #[test]
 fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -26,9 +26,16 @@ pub struct AgentCli {
     /// Pin the loop to this core.
     #[arg(long)]
     pub core: Option<usize>,
-    /// Ask for SCHED_FIFO at this priority, mlockall and /dev/cpu_dma_latency = 0.
+    /// Run the loop SCHED_FIFO at this priority.
     #[arg(long)]
     pub rt_priority: Option<i32>,
+    /// Lock all memory (mlockall), so the loop never page-faults.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Hold /dev/cpu_dma_latency at 0 while the agent runs (the coordinator holds it once for
+    /// its whole fleet instead).
+    #[arg(long)]
+    pub cpu_dma_latency: bool,
     /// Write the loop's timing histograms here at the end.
     #[arg(long)]
     pub timing_file: Option<PathBuf>,
@@ -70,7 +77,11 @@ impl AgentCli {
             agent_id: self.id,
             scenario: self.scenario,
             core: self.core,
-            realtime_priority: self.rt_priority,
+            realtime: runtime::rt::RealtimeSettings {
+                fifo_priority: self.rt_priority,
+                lock_memory: self.lock_memory,
+                hold_cpu_dma_latency: self.cpu_dma_latency,
+            },
             timing_file: self.timing_file,
             coordinator_timeout: Duration::from_secs_f64(self.coordinator_timeout_s.max(0.0)),
             interval_log: self.interval_log,

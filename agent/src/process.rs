@@ -20,8 +20,8 @@ pub struct AgentOptions {
     pub agent_id: usize,
     pub scenario: PathBuf,
     pub core: Option<usize>,
-    /// SCHED_FIFO priority, mlockall and /dev/cpu_dma_latency.
-    pub realtime_priority: Option<i32>,
+    /// SCHED_FIFO, mlockall, /dev/cpu_dma_latency: each as asked.
+    pub realtime: rt::RealtimeSettings,
     /// Where to leave the timing histograms at the end.
     pub timing_file: Option<PathBuf>,
     /// Give up when the coordinator says nothing for this long.
@@ -106,13 +106,11 @@ pub fn run_agent_with(
             report(&format!("agent {agent_id}: NOT applied: {e}"));
         }
     }
-    let _realtime = options.realtime_priority.map(|priority| {
-        let guard = rt::apply_realtime(priority);
-        for line in &guard.report {
-            report(&format!("agent {agent_id}: {line}"));
-        }
-        guard
-    });
+    // The coordinator asks only for what it found permitted, so a line here is news.
+    let _realtime = rt::apply_realtime(options.realtime);
+    for line in &_realtime.not_applied {
+        report(&format!("agent {agent_id}: NOT applied: {line}"));
+    }
 
     let transport_error = |source| AgentError::Transport { agent_id, source };
     let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))

@@ -90,7 +90,7 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         agent_id: 2,
         scenario: scenario_path,
         core: None,
-        realtime_priority: None,
+        realtime: runtime::rt::RealtimeSettings::default(),
         timing_file: None,
         coordinator_timeout: Duration::from_secs(30),
         interval_log: Some(dir.path().join("agent-2.hlog")),

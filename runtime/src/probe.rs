@@ -5,6 +5,8 @@
 //! threads are late too is meeting the host's limit; a fleet late on its own is the runtime's
 //! (or one agent's) doing.
 //!
+//! With SCHED_FIFO the probe runs one priority above the agents ([`priority_beside`]).
+//!
 //! Like the agents (and cyclictest), a probe thread that wakes after several deadlines counts
 //! each of them, so one host stall weighs the same in the probe's figures as in the fleet's.
 
@@ -27,10 +29,19 @@ pub struct ProbeSettings {
     pub threads: usize,
     /// Spread round robin over these cores, as the agents are (empty: not pinned).
     pub cores: Vec<usize>,
-    /// SCHED_FIFO at this priority, as the agents with `--rt`.
+    /// SCHED_FIFO at this priority ([`priority_beside`] of the fleet's).
     pub realtime_priority: Option<i32>,
     /// Each thread hands over its histogram this often.
     pub report_interval: Duration,
+}
+
+/// The probe's SCHED_FIFO priority beside a fleet at `fleet_priority`: one above, so that the
+/// probe measures what the host does to a real-time thread (interrupts, the hypervisor,
+/// tasks above the fleet) and not the fleet's own run queue. At the fleet's priority it waited
+/// behind 64 agents (p99 13.6 ms where the agents had 0.45 ms), and behind an agent burning
+/// its core it took the agent's fault for a stall of the host.
+pub fn priority_beside(fleet_priority: Option<i32>) -> Option<i32> {
+    fleet_priority.map(|priority| (priority + 1).min(99))
 }
 
 /// One probe thread's wake-up lateness over one report interval (ns).

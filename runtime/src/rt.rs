@@ -160,56 +160,212 @@ pub fn pin_to_core(core: usize) -> Result<(), SettingError> {
     }
 }
 
-/// Settings asked for with `--rt`, and what became of each.
-pub struct RealtimeGuard {
-    /// Held open: the request lasts as long as the file is open.
-    _dma_latency: Option<File>,
-    pub report: Vec<String>,
+/// The real-time settings of a fleet's processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RealtimeSettings {
+    /// SCHED_FIFO at this priority for the control loop.
+    pub fifo_priority: Option<i32>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page fault on the loop.
+    pub lock_memory: bool,
+    /// Hold `/dev/cpu_dma_latency` at 0, which keeps idle cores out of deep sleep states (as
+    /// cyclictest does). A request for the whole machine: one holder is enough.
+    pub hold_cpu_dma_latency: bool,
 }
 
-/// Ask for SCHED_FIFO at `priority`, lock all memory, and hold `/dev/cpu_dma_latency` at 0
-/// (keeps idle cores out of deep sleep states, as cyclictest does).
-pub fn apply_realtime(priority: i32) -> RealtimeGuard {
-    let mut report = Vec::new();
-    let param = libc::sched_param {
-        sched_priority: priority,
+impl RealtimeSettings {
+    /// Every setting, SCHED_FIFO at `priority`.
+    pub fn all(priority: i32) -> Self {
+        Self {
+            fifo_priority: Some(priority),
+            lock_memory: true,
+            hold_cpu_dma_latency: true,
+        }
+    }
+
+    pub fn is_none(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The settings as one phrase: "SCHED_FIFO 80, mlockall, cpu_dma_latency 0" or "none".
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(priority) = self.fifo_priority {
+            parts.push(format!("SCHED_FIFO {priority}"));
+        }
+        if self.lock_memory {
+            parts.push("mlockall".to_string());
+        }
+        if self.hold_cpu_dma_latency {
+            parts.push("cpu_dma_latency 0".to_string());
+        }
+        if parts.is_empty() {
+            "none".to_string()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+/// Which of the settings this process may apply, found out without keeping any of them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RealtimePermission {
+    /// What may be applied.
+    pub permitted: RealtimeSettings,
+    /// What may not, each with the reason ("SCHED_FIFO 80: Operation not permitted (needs
+    /// root, CAP_SYS_NICE or an RLIMIT_RTPRIO of 80)").
+    pub refused: Vec<String>,
+}
+
+/// Find out which of `wanted` this process (and the children it starts, which inherit its
+/// credentials and limits) may apply: SCHED_FIFO is tried on a short-lived thread (so that
+/// cgroup real-time budgets count as well as capabilities and RLIMIT_RTPRIO), memory locking
+/// needs CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK (under a finite limit `mlockall` of
+/// future pages makes later allocations fail), and `/dev/cpu_dma_latency` must open for
+/// writing.
+pub fn realtime_permission(wanted: RealtimeSettings) -> RealtimePermission {
+    let mut permitted = RealtimeSettings::default();
+    let mut refused = Vec::new();
+    if let Some(priority) = wanted.fifo_priority {
+        let trial = std::thread::spawn(move || set_fifo_priority(priority));
+        match trial.join() {
+            Ok(Ok(())) => permitted.fifo_priority = Some(priority),
+            Ok(Err(e)) => refused.push(format!(
+                "{e} (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of {priority})"
+            )),
+            Err(_) => refused.push(format!("SCHED_FIFO {priority}: the trial thread failed")),
+        }
+    }
+    if wanted.lock_memory {
+        match memory_lock_limit() {
+            MemoryLock::Unlimited => permitted.lock_memory = true,
+            MemoryLock::Limited(bytes) => refused.push(format!(
+                "mlockall: RLIMIT_MEMLOCK is {} KiB and CAP_IPC_LOCK is missing (ulimit -l \
+                 unlimited, or run as root)",
+                bytes / 1024
+            )),
+        }
+    }
+    if wanted.hold_cpu_dma_latency {
+        match File::options().write(true).open(CPU_DMA_LATENCY) {
+            Ok(_) => permitted.hold_cpu_dma_latency = true,
+            Err(e) => refused.push(format!("{CPU_DMA_LATENCY}: {e}")),
+        }
+    }
+    RealtimePermission { permitted, refused }
+}
+
+const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+enum MemoryLock {
+    Unlimited,
+    Limited(u64),
+}
+
+/// Whether this process may lock all its memory: CAP_IPC_LOCK (bit 14 of the effective
+/// set), or no RLIMIT_MEMLOCK.
+fn memory_lock_limit() -> MemoryLock {
+    const CAP_IPC_LOCK: u32 = 14;
+    let capable = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|status| {
+            status
+                .lines()
+                .find_map(|line| line.strip_prefix("CapEff:"))
+                .and_then(|bits| u64::from_str_radix(bits.trim(), 16).ok())
+        })
+        .is_some_and(|bits| bits & (1 << CAP_IPC_LOCK) != 0);
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
     };
-    // SAFETY: valid sched_param for the calling process.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-        report.push(format!("SCHED_FIFO priority {priority}: applied"));
+    // SAFETY: getrlimit writes into a valid rlimit.
+    let ok = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut limit) } == 0;
+    if capable || (ok && limit.rlim_cur == libc::RLIM_INFINITY) {
+        MemoryLock::Unlimited
     } else {
-        report.push(format!(
-            "SCHED_FIFO priority {priority}: NOT applied ({})",
-            std::io::Error::last_os_error()
-        ));
+        MemoryLock::Limited(limit.rlim_cur)
+    }
+}
+
+/// The settings applied by [`apply_realtime`]; the `/dev/cpu_dma_latency` request lasts as
+/// long as this lives.
+pub struct RealtimeGuard {
+    _cpu_dma_latency: Option<File>,
+    /// Each setting that was asked for and could not be applied, with the reason.
+    pub not_applied: Vec<String>,
+}
+
+/// Apply `settings` to the calling process (SCHED_FIFO for the whole process, so call it
+/// before starting threads that should not inherit it).
+pub fn apply_realtime(settings: RealtimeSettings) -> RealtimeGuard {
+    let mut not_applied = Vec::new();
+    if let Some(priority) = settings.fifo_priority {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: valid sched_param for the calling process.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            not_applied.push(format!(
+                "SCHED_FIFO priority {priority}: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
     }
     // SAFETY: mlockall takes flags only.
-    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
-        report.push("mlockall: applied".to_string());
-    } else {
-        report.push(format!(
-            "mlockall: NOT applied ({})",
-            std::io::Error::last_os_error()
-        ));
+    if settings.lock_memory && unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0
+    {
+        not_applied.push(format!("mlockall: {}", std::io::Error::last_os_error()));
     }
-    let dma_latency = match File::options().write(true).open("/dev/cpu_dma_latency") {
-        Ok(mut file) => match file.write_all(&0i32.to_ne_bytes()) {
-            Ok(()) => {
-                report.push("/dev/cpu_dma_latency = 0: applied".to_string());
-                Some(file)
-            }
+    let cpu_dma_latency = if settings.hold_cpu_dma_latency {
+        match hold_cpu_dma_latency() {
+            Ok(file) => Some(file),
             Err(e) => {
-                report.push(format!("/dev/cpu_dma_latency: NOT applied ({e})"));
+                not_applied.push(format!("{CPU_DMA_LATENCY}: {e}"));
                 None
             }
-        },
-        Err(e) => {
-            report.push(format!("/dev/cpu_dma_latency: NOT applied ({e})"));
-            None
         }
+    } else {
+        None
     };
     RealtimeGuard {
-        _dma_latency: dma_latency,
-        report,
+        _cpu_dma_latency: cpu_dma_latency,
+        not_applied,
+    }
+}
+
+fn hold_cpu_dma_latency() -> std::io::Result<File> {
+    let mut file = File::options().write(true).open(CPU_DMA_LATENCY)?;
+    file.write_all(&0i32.to_ne_bytes())?;
+    Ok(file)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn permission_never_grants_what_was_not_asked_for() {
+        let check = realtime_permission(RealtimeSettings::default());
+        assert!(check.permitted.is_none());
+        assert!(check.refused.is_empty());
+    }
+
+    #[test]
+    fn every_wanted_setting_is_either_permitted_or_refused_with_a_reason() {
+        let check = realtime_permission(RealtimeSettings::all(10));
+        let granted = usize::from(check.permitted.fifo_priority.is_some())
+            + usize::from(check.permitted.lock_memory)
+            + usize::from(check.permitted.hold_cpu_dma_latency);
+        assert_eq!(granted + check.refused.len(), 3, "{check:?}");
+        assert!(check.refused.iter().all(|reason| reason.contains(':')));
+    }
+
+    #[test]
+    fn settings_describe_themselves() {
+        assert_eq!(RealtimeSettings::default().describe(), "none");
+        assert_eq!(
+            RealtimeSettings::all(80).describe(),
+            "SCHED_FIFO 80, mlockall, cpu_dma_latency 0"
+        );
     }
 }

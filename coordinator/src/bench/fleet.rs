@@ -11,6 +11,7 @@ use hdrhistogram::Histogram;
 use scenario::Scenario;
 use serde::Serialize;
 
+use crate::bench::disturbance::{Disturbance, DisturbanceKind, DisturbanceRun, Recovery};
 use runtime::probe::{self, ProbeSettings};
 use runtime::schedule::LoopSchedule;
 
@@ -31,12 +32,15 @@ pub struct FleetBench {
     pub topology: String,
     pub duration_s: f64,
     pub cores: Vec<usize>,
-    pub realtime_priority: Option<i32>,
-    pub stagger_phases: bool,
+    pub realtime: runtime::rt::RealtimeSettings,
+    /// Stagger the agents' phases (`None`: where it helps, case by case).
+    pub stagger: Option<bool>,
     pub agent_binary: PathBuf,
     /// Per-case scenario files, run records and .hgrm files go under here.
     pub out_dir: PathBuf,
     pub fleet_prefix: String,
+    /// Disturb each case in its middle and measure the recovery.
+    pub disturbance: Option<Disturbance>,
     /// Run cyclictest beside each case when it is installed.
     pub cyclictest: bool,
     /// The in-built host probe beside each case (`runtime::probe`).
@@ -167,6 +171,9 @@ pub struct CaseResult {
     /// fleet's period, priority and cores, one per core, doing nothing else.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub probe_lateness_ns: Option<Percentiles>,
+    /// With `--pause` or `--cpu-burst`: how the fleet came through it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<Recovery>,
 }
 
 /// Which case, and where its records are.
@@ -208,27 +215,57 @@ pub struct BenchSettings<'a> {
     pub duration_s: f64,
     pub cores: &'a [usize],
     pub realtime_priority: Option<i32>,
-    pub stagger_phases: bool,
+    pub memory_locked: bool,
+    pub cpu_dma_latency_held: bool,
+    /// Staggered phases: always, never, or `null` where they help (each case's `timing` says).
+    pub stagger: Option<bool>,
 }
 
-/// Starts the probe's figures with the fleet's clock: the start-up (64 processes opening their
-/// ports) is not what the probe is beside the fleet for.
-struct ProbeFromStart<'a> {
+/// What runs beside a case: the probe, whose figures start with the fleet's clock (the
+/// start-up, 64 processes opening their ports, is not what the probe is beside the fleet for),
+/// and the disturbance, struck in the middle of the case.
+struct CaseObserver<'a> {
     probe: &'a Option<runtime::probe::Probe>,
+    disturbance: Option<DisturbanceRun>,
+    bench: &'a FleetBench,
+    start_ns: u64,
 }
 
-impl crate::fleet::FleetObserver for ProbeFromStart<'_> {
+impl crate::fleet::FleetObserver for CaseObserver<'_> {
     fn started(&mut self, start_ns: u64) {
+        self.start_ns = start_ns;
         if let Some(probe) = self.probe {
             probe.restart(start_ns);
+        }
+        if let Some(disturbance) = &mut self.disturbance {
+            disturbance.fleet_started(
+                start_ns,
+                Duration::from_secs_f64(self.bench.duration_s / 2.0),
+                self.bench.realtime.fifo_priority,
+                self.bench.cores.first().copied().unwrap_or(0),
+            );
+        }
+    }
+
+    fn agent_started(&mut self, agent_id: usize, _incarnation: u32, pid: u32) {
+        if let Some(disturbance) = &mut self.disturbance {
+            disturbance.agent_started(agent_id, pid);
+        }
+    }
+
+    fn state_seen(&mut self, agent_id: usize, send_time_ns: u64, late_ns: u64) {
+        if let Some(disturbance) = &mut self.disturbance {
+            disturbance.state_seen(agent_id, send_time_ns, late_ns);
         }
     }
 }
 
-/// Run one case and return its figures (the run's `timing`, plus cyclictest's if run).
+/// Run one case, with staggered phases or not, and return its figures (the run's `timing`,
+/// plus cyclictest's if run).
 pub fn run_case(
     case: FleetCase,
     bench: &FleetBench,
+    stagger_phases: bool,
     index: usize,
 ) -> Result<CaseResult, FleetBenchError> {
     let case_dir = bench
@@ -248,9 +285,9 @@ pub fn run_case(
     let scenario = Scenario::load(&scenario_path)?;
     let options = RunOptions {
         cores: bench.cores.clone(),
-        realtime_priority: bench.realtime_priority,
+        realtime: bench.realtime,
         startup_timeout: Duration::from_secs(60),
-        stagger_phases: bench.stagger_phases,
+        stagger_phases,
         ..RunOptions::new(
             &format!("{}-{index}", bench.fleet_prefix),
             ipc_types::RunMode::Realtime,
@@ -263,7 +300,7 @@ pub fn run_case(
             period_ns: schedule.period_ns,
             threads: bench.cores.len().max(1),
             cores: bench.cores.clone(),
-            realtime_priority: bench.realtime_priority,
+            realtime_priority: probe::priority_beside(bench.realtime.fifo_priority),
             report_interval: Duration::from_secs_f64(bench.duration_s.max(1.0)),
         })
         .map_err(FleetBenchError::Probe)?;
@@ -272,8 +309,19 @@ pub fn run_case(
         None
     };
     let coordinator_cpu_before = own_cpu_s();
-    let mut observer = ProbeFromStart { probe: &probe };
+    let mut observer = CaseObserver {
+        probe: &probe,
+        disturbance: bench
+            .disturbance
+            .map(|d| DisturbanceRun::new(d, (1e9 / case.rate_hz).round() as u64)),
+        bench,
+        start_ns: 0,
+    };
     let result = run_fleet(&scenario, &options, &case_dir, &mut observer);
+    let recovery = observer
+        .disturbance
+        .take()
+        .map(|d| d.finish(observer.start_ns, case.agents));
     // Stopping the probe hands over its last interval.
     let probe_lateness_ns = probe
         .and_then(|probe| probe.stop())
@@ -308,6 +356,7 @@ pub fn run_case(
         agents_peak_rss_kib_max: timing.agents.iter().filter_map(|a| a.peak_rss_kib).max(),
         cyclictest,
         probe_lateness_ns,
+        disturbance: recovery,
         timing,
     })
 }
@@ -360,16 +409,16 @@ fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Cyclictest, Cyc
         let cores: Vec<String> = bench.cores.iter().map(|c| c.to_string()).collect();
         command.arg(format!("--affinity={}", cores.join(",")));
     }
-    match bench.realtime_priority {
-        Some(priority) => {
-            command
-                .arg(format!("--priority={priority}"))
-                .arg("--mlockall");
-        }
-        // No SCHED_FIFO, no mlockall, and leave /dev/cpu_dma_latency alone, as the agents do.
-        None => {
-            command.arg("--policy=other").arg("--laptop");
-        }
+    // The fleet's settings, each as the fleet had it.
+    match bench.realtime.fifo_priority {
+        Some(priority) => command.arg(format!("--priority={priority}")),
+        None => command.arg("--policy=other"),
+    };
+    if bench.realtime.lock_memory {
+        command.arg("--mlockall");
+    }
+    if !bench.realtime.hold_cpu_dma_latency {
+        command.arg("--laptop");
     }
     let output = command.output().map_err(CyclictestError::Start)?;
     if !output.status.success() {
@@ -499,6 +548,52 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
     out
 }
 
+/// With a disturbance: a row per case, how the fleet came through it.
+pub fn recovery_table(cases: &[CaseResult]) -> String {
+    let mut out = format!(
+        "{:>6} {:>7} | {:>10} {:>9} {:>8} | {:>13} {:>11} {:>11} | {}\n",
+        "agents",
+        "rate Hz",
+        "disturbed",
+        "length",
+        "at s",
+        "back after ms",
+        "worst ms",
+        "late states",
+        "not applied"
+    );
+    for case in cases {
+        let Some(recovery) = &case.disturbance else {
+            continue;
+        };
+        out.push_str(&format!(
+            "{:>6} {:>7} | {:>10} {:>6.0} ms {:>8.3} | {:>13} {:>11.2} {:>11} | {}\n",
+            case.case.agents,
+            case.case.rate_hz,
+            match recovery.kind {
+                DisturbanceKind::Pause => "pause",
+                DisturbanceKind::CpuBurst => "cpu burst",
+            },
+            recovery.length_ns as f64 / 1e6,
+            recovery.began_after_start_ns as f64 / 1e9,
+            recovery
+                .recovered_after_ns
+                .map_or("not in case".to_string(), |ns| format!(
+                    "{:.2}",
+                    ns as f64 / 1e6
+                )),
+            recovery.worst_lateness_ns as f64 / 1e6,
+            recovery.late_states,
+            if recovery.not_applied.is_empty() {
+                "-".to_string()
+            } else {
+                recovery.not_applied.join("; ")
+            }
+        ));
+    }
+    out
+}
+
 /// The bench as JSON: settings, machine, and every case.
 pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> FleetBenchReport<'a> {
     FleetBenchReport {
@@ -508,8 +603,10 @@ pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> Fleet
             topology: &bench.topology,
             duration_s: bench.duration_s,
             cores: &bench.cores,
-            realtime_priority: bench.realtime_priority,
-            stagger_phases: bench.stagger_phases,
+            realtime_priority: bench.realtime.fifo_priority,
+            memory_locked: bench.realtime.lock_memory,
+            cpu_dma_latency_held: bench.realtime.hold_cpu_dma_latency,
+            stagger: bench.stagger,
         },
         machine: crate::bench::machine::machine_info(),
         cases,

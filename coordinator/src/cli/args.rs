@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Parser, Subcommand};
+use runtime::rt::RealtimeSettings;
 use scenario::Scenario;
 
 use coordinator::fleet::supervise::{parse_duration, Injection};
@@ -129,16 +130,75 @@ pub struct AgentProcessArgs {
     /// must be online on this machine).
     #[arg(long, value_parser = parse_core_list)]
     pub cores: Option<CoreList>,
-    /// Real-time settings for the agents: SCHED_FIFO, mlockall, /dev/cpu_dma_latency.
-    #[arg(long)]
+    /// Require the real-time settings (SCHED_FIFO for the agents, mlockall, /dev/cpu_dma_latency
+    /// held at 0): refuse to start when one of them is not permitted. Without --rt or --no-rt
+    /// a realtime fleet gets each setting this process may apply (root, or CAP_SYS_NICE,
+    /// CAP_IPC_LOCK and the limits), and one line says which.
+    #[arg(long, conflicts_with = "no_rt")]
     pub rt: bool,
-    /// SCHED_FIFO priority used with --rt.
-    #[arg(long, default_value_t = 80)]
+    /// Fly without the real-time settings.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// The agents' SCHED_FIFO priority (1 to 98: the host probe runs one above).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=98))]
     pub rt_priority: i32,
     /// Spread the agents' loop phases over one period, so that neighbours' states are
-    /// fresher when used (realtime).
-    #[arg(long)]
+    /// fresher when used (realtime). The default where it helps: while consecutive wake-ups
+    /// on one core stay 50 us apart or more (32 agents on 2 cores at 1 kHz, not 64).
+    #[arg(long, conflicts_with = "no_stagger")]
     pub stagger: bool,
+    /// Wake every agent at the same phase.
+    #[arg(long)]
+    pub no_stagger: bool,
+}
+
+impl AgentProcessArgs {
+    /// Whether to stagger the phases of `agent_count` agents at a wall period of `period_ns`:
+    /// as the flags say, else where it helps (`runtime::schedule::stagger_helps`).
+    pub fn stagger_phases(&self, period_ns: u64, agent_count: usize) -> bool {
+        if self.stagger || self.no_stagger {
+            return self.stagger;
+        }
+        let cores = match &self.cores {
+            Some(cores) if !cores.0.is_empty() => cores.0.len(),
+            _ => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        runtime::schedule::stagger_helps(period_ns, agent_count, cores)
+    }
+
+    /// The real-time settings a fleet in `mode` flies with, and the one line that says so
+    /// (`None`: nothing to say). Lockstep keeps no clock, so it takes none.
+    pub fn realtime(&self, mode: ipc_types::RunMode) -> Result<(RealtimeSettings, Option<String>)> {
+        if mode == ipc_types::RunMode::Lockstep {
+            if self.rt {
+                bail!("--rt needs --mode realtime: a lockstep fleet keeps no clock");
+            }
+            return Ok((RealtimeSettings::default(), None));
+        }
+        if self.no_rt {
+            return Ok((RealtimeSettings::default(), None));
+        }
+        let check = runtime::rt::realtime_permission(RealtimeSettings::all(self.rt_priority));
+        if self.rt && !check.refused.is_empty() {
+            bail!(
+                "--rt: not permitted here: {} (drop --rt to fly with what is permitted)",
+                check.refused.join("; ")
+            );
+        }
+        let line = if check.refused.is_empty() {
+            format!(
+                "real-time settings: {} (--no-rt to fly without)",
+                check.permitted.describe()
+            )
+        } else {
+            format!(
+                "real-time settings: {}; not permitted here: {}",
+                check.permitted.describe(),
+                check.refused.join("; ")
+            )
+        };
+        Ok((check.permitted, Some(line)))
+    }
 }
 
 /// How the fleet's processes run: shared by `run` and `soak`.
@@ -318,6 +378,7 @@ impl FleetArgs {
         scenario: &Scenario,
         mode: ipc_types::RunMode,
         restart: RestartArg,
+        realtime: RealtimeSettings,
     ) -> Result<coordinator::fleet::RunOptions> {
         use coordinator::fleet::supervise::RestartPolicy;
         if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
@@ -368,8 +429,19 @@ impl FleetArgs {
         Ok(coordinator::fleet::RunOptions {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
-            realtime_priority: self.process.rt.then_some(self.process.rt_priority),
-            stagger_phases: self.process.stagger,
+            realtime,
+            stagger_phases: self.process.stagger_phases(
+                runtime::schedule::LoopSchedule::new(
+                    0,
+                    scenario.dt_s(),
+                    self.time_scale,
+                    false,
+                    0,
+                    1,
+                )
+                .period_ns,
+                scenario.agent_count(),
+            ),
             restart,
             hang_timeout: self.hang_timeout,
             injections: self.inject.clone(),
@@ -672,12 +744,31 @@ pub struct BenchFleetArgs {
     /// one per core, measured in the same run).
     #[arg(long)]
     pub no_probe: bool,
+    /// Stop every agent process (SIGSTOP) for this long in the middle of each case, e.g.
+    /// 100ms, and report how long the fleet takes to be back within one period of every
+    /// deadline after it goes on (SIGCONT).
+    #[arg(long, value_parser = parse_disturbance_length, conflicts_with = "cpu_burst")]
+    pub pause: Option<std::time::Duration>,
+    /// Spin a thread on the fleet's first core, one SCHED_FIFO priority above the agents, for
+    /// this long in the middle of each case, e.g. 100ms, and report the recovery as --pause.
+    #[arg(long, value_parser = parse_disturbance_length)]
+    pub cpu_burst: Option<std::time::Duration>,
     /// Write every figure as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Directory for each case's scenario, records and .hgrm files, and the plots.
     #[arg(long, default_value = "runs/bench-fleet")]
     pub out: PathBuf,
+}
+
+/// A disturbance's length: more than zero, at most 10 s (a longer stop outlasts the
+/// coordinator's hang timeout).
+fn parse_disturbance_length(text: &str) -> Result<std::time::Duration, String> {
+    let length = parse_duration(text).map_err(|e| e.to_string())?;
+    if length.is_zero() || length > std::time::Duration::from_secs(10) {
+        return Err(format!("`{text}`: give a length above 0 and at most 10s"));
+    }
+    Ok(length)
 }
 
 /// `coordinator soak`'s flags.

@@ -169,7 +169,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         Mode::Realtime => ipc_types::RunMode::Realtime,
         Mode::Lockstep => ipc_types::RunMode::Lockstep,
     };
-    let mut options = args.fleet.options(&scenario, mode, args.restart)?;
+    let (realtime, _cpu_dma_latency) = start_realtime(&args.fleet.process, mode, quiet)?;
+    let mut options = args
+        .fleet
+        .options(&scenario, mode, args.restart, realtime)?;
     super::args::check_injections(
         &options.injections,
         std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
@@ -469,6 +472,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         process,
         no_cyclictest,
         no_probe,
+        pause,
+        cpu_burst,
         json,
         out,
     } = args;
@@ -485,6 +490,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         Some(text) => bench_fleet::parse_sweep(text, default)?,
         None => vec![default],
     };
+    let (realtime, _cpu_dma_latency) =
+        start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
     let cyclictest = !no_cyclictest && bench_fleet::cyclictest_available();
     if !no_cyclictest && !cyclictest {
         eprintln!(
@@ -500,15 +507,28 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         }
         .to_string(),
         duration_s: duration,
-        cores: process.cores.unwrap_or_default().0,
-        realtime_priority: process.rt.then_some(process.rt_priority),
-        stagger_phases: process.stagger,
+        cores: process.cores.clone().unwrap_or_default().0,
+        realtime,
+        stagger: process
+            .stagger
+            .then_some(true)
+            .or(process.no_stagger.then_some(false)),
         agent_binary: agent_binary()?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
         cyclictest,
         probe: !no_probe,
+        disturbance: disturbance(pause, cpu_burst),
     };
+    if let Some(d) = &bench.disturbance {
+        if d.length.as_secs_f64() * 2.0 >= duration {
+            bail!(
+                "--pause / --cpu-burst of {:?} in the middle of a {duration} s case leaves no \
+                 time to recover: make --duration longer than twice it",
+                d.length
+            );
+        }
+    }
     let mut results = Vec::with_capacity(cases.len());
     let mut progress = Progress::new("bench", cases.len() as f64, "cases", false);
     for (index, case) in cases.iter().enumerate() {
@@ -519,7 +539,9 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
             case.agents,
             case.rate_hz
         ));
-        results.push(bench_fleet::run_case(*case, &bench, index)?);
+        let period_ns = (1e9 / case.rate_hz).round() as u64;
+        let stagger_phases = process.stagger_phases(period_ns, case.agents);
+        results.push(bench_fleet::run_case(*case, &bench, stagger_phases, index)?);
         progress.set(
             (index + 1) as f64,
             &format!("{} of {} cases", index + 1, cases.len()),
@@ -527,6 +549,9 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     }
     progress.finish();
     print!("{}", bench_fleet::fleet_table(&results));
+    if bench.disturbance.is_some() {
+        print!("{}", bench_fleet::recovery_table(&results));
+    }
     let report = bench_fleet::fleet_report(&bench, &results);
     std::fs::write(
         out.join("fleet.json"),
@@ -543,6 +568,22 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn disturbance(
+    pause: Option<std::time::Duration>,
+    cpu_burst: Option<std::time::Duration>,
+) -> Option<coordinator::bench::disturbance::Disturbance> {
+    use coordinator::bench::disturbance::{Disturbance, DisturbanceKind};
+    pause
+        .map(|length| Disturbance {
+            kind: DisturbanceKind::Pause,
+            length,
+        })
+        .or(cpu_burst.map(|length| Disturbance {
+            kind: DisturbanceKind::CpuBurst,
+            length,
+        }))
 }
 
 /// `coordinator soak`.
@@ -594,10 +635,15 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         }
     }
     super::args::check_injections(&args.fleet.inject, args.duration, "--duration")?;
+    let (realtime, _cpu_dma_latency) = start_realtime(
+        &args.fleet.process,
+        ipc_types::RunMode::Realtime,
+        args.quiet || args.json,
+    )?;
     let options = SoakOptions {
         run: args
             .fleet
-            .options(&scenario, ipc_types::RunMode::Realtime, restart)?,
+            .options(&scenario, ipc_types::RunMode::Realtime, restart, realtime)?,
         duration: args.duration,
         interval: args
             .interval
@@ -712,6 +758,30 @@ fn print_faults(faults: &[FaultEvent]) {
 }
 
 /// The `agent` binary next to this executable.
+/// The fleet's real-time settings (`AgentProcessArgs::realtime`), said in one line unless
+/// `quiet`, with `/dev/cpu_dma_latency` held here for the whole fleet while the guard lives.
+fn start_realtime(
+    process: &super::args::AgentProcessArgs,
+    mode: ipc_types::RunMode,
+    quiet: bool,
+) -> Result<(runtime::rt::RealtimeSettings, runtime::rt::RealtimeGuard)> {
+    let (mut settings, line) = process.realtime(mode)?;
+    let guard = runtime::rt::apply_realtime(runtime::rt::RealtimeSettings {
+        hold_cpu_dma_latency: settings.hold_cpu_dma_latency,
+        ..Default::default()
+    });
+    if !guard.not_applied.is_empty() {
+        settings.hold_cpu_dma_latency = false;
+    }
+    if let (Some(line), false) = (line, quiet) {
+        eprintln!("{line}");
+    }
+    for line in &guard.not_applied {
+        eprintln!("NOT applied: {line}");
+    }
+    Ok((settings, guard))
+}
+
 pub fn agent_binary() -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the coordinator executable")?;
     let dir = exe

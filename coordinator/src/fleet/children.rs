@@ -181,8 +181,11 @@ pub(super) fn spawn_agent(
             .arg("--core")
             .arg(options.cores[(agent_id - 1) % options.cores.len()].to_string());
     }
-    if let Some(priority) = options.realtime_priority {
+    if let Some(priority) = options.realtime.fifo_priority {
         command.arg("--rt-priority").arg(priority.to_string());
+    }
+    if options.realtime.lock_memory {
+        command.arg("--lock-memory");
     }
     command.spawn()
 }

@@ -41,9 +41,9 @@ pub struct RunOptions {
     pub time_scale: f64,
     /// Agents are spread over these cores, round robin.
     pub cores: Vec<usize>,
-    /// Real-time settings for the agents: SCHED_FIFO at this priority, mlockall,
-    /// /dev/cpu_dma_latency.
-    pub realtime_priority: Option<i32>,
+    /// Real-time settings: SCHED_FIFO and mlockall for the agents; `/dev/cpu_dma_latency`
+    /// is held by the caller, once for the machine.
+    pub realtime: rt::RealtimeSettings,
     pub agent_binary: PathBuf,
     /// How long to wait for every agent to come up.
     pub startup_timeout: Duration,
@@ -73,7 +73,7 @@ impl RunOptions {
             mode,
             time_scale: 1.0,
             cores: Vec::new(),
-            realtime_priority: None,
+            realtime: rt::RealtimeSettings::default(),
             agent_binary,
             startup_timeout: Duration::from_secs(30),
             stagger_phases: false,
@@ -97,6 +97,9 @@ pub trait FleetObserver {
     /// The fleet's clock starts at `start_ns` (CLOCK_MONOTONIC; lockstep: now): every agent
     /// flies from then on, and the agents' interval logs count their intervals from it.
     fn started(&mut self, _start_ns: u64) {}
+    /// Realtime: an agent's newest state, sent at `send_time_ns` (CLOCK_MONOTONIC), `late_ns`
+    /// past its tick's deadline (the coordinator looks at the newest state once a millisecond).
+    fn state_seen(&mut self, _agent_id: usize, _send_time_ns: u64, _late_ns: u64) {}
 }
 
 /// Observes nothing.

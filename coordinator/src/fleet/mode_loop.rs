@@ -382,6 +382,7 @@ impl ModeLoop<'_> {
                 .saturating_sub(schedule.deadline_ns(state.tick - 1));
             self.worst_lateness_ns =
                 Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
+            self.observer.state_seen(i + 1, state.send_time_ns, late_ns);
         }
     }
 

@@ -165,8 +165,14 @@ pub struct TimingReport {
     pub wall_s: f64,
     /// Cores the agents were spread over (empty: not pinned).
     pub cores: Vec<usize>,
-    /// SCHED_FIFO priority asked for, if any.
+    /// The agents' SCHED_FIFO priority, if any.
     pub realtime_priority: Option<i32>,
+    /// The agents locked their memory (mlockall).
+    #[serde(default)]
+    pub memory_locked: bool,
+    /// `/dev/cpu_dma_latency` was held at 0 during the run.
+    #[serde(default)]
+    pub cpu_dma_latency_held: bool,
     pub stagger_phases: bool,
     /// Agents that left no timing file and no interval (numbers from 1).
     pub agents_without_timing: Vec<usize>,

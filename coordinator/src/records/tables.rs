@@ -92,6 +92,8 @@ mod tests {
             wall_s: 16.0,
             cores: Vec::new(),
             realtime_priority: None,
+            memory_locked: false,
+            cpu_dma_latency_held: false,
             stagger_phases: false,
             agents_without_timing: Vec::new(),
             fleet: LoopFigures {

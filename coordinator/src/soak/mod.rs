@@ -547,7 +547,7 @@ pub fn run_soak(
             period_ns: schedule.period_ns,
             threads: options.run.cores.len().max(1),
             cores: options.run.cores.clone(),
-            realtime_priority: options.run.realtime_priority,
+            realtime_priority: probe::priority_beside(options.run.realtime.fifo_priority),
             report_interval: options.interval,
         })
         .map_err(SoakError::Probe)?;
