@@ -412,7 +412,7 @@ impl AgentLoop {
             start.start_time_ns,
             self.config.dt_s,
             start.time_scale,
-            start.stagger_phases != 0,
+            start.phase_groups,
             self.index,
             self.agent_count,
         )

@@ -125,7 +125,7 @@ pub enum CommandKind {
     /// The agents in `agents` are held by an obstacle from now on; the others are free.
     SetBlocked,
     /// Realtime: the restarted agents in `agents` join the running fleet, on the clock given
-    /// by `start_time_ns`, `time_scale` and `stagger_phases`, from the state in `resume`
+    /// by `start_time_ns`, `time_scale` and `phase_groups`, from the state in `resume`
     /// (their predecessor's last published state; their sequence continues after it).
     Rejoin,
 }
@@ -144,13 +144,15 @@ pub enum RunMode {
 /// A run command from the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Command.v2")]
+#[type_name("quadfleet.Command.v3")]
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,
-    /// Start, realtime: 1 spreads the agents' loop phases evenly over one period (agent i
-    /// wakes i/N of a period after agent 1), 0 puts every agent on the same phase.
-    pub stagger_phases: u32,
+    /// Start, realtime: the agents' loop phases fall into this many groups spread evenly over
+    /// one period (`runtime::schedule::LoopSchedule`): 1 (or 0) puts every agent on the same
+    /// phase, N (the agent count) gives each agent its own, agent i waking i/N of a period
+    /// after agent 1. (v3: was a 0/1 flag.)
+    pub phase_groups: u32,
     pub _padding: u32,
     pub sequence: u64,
     pub tick: u64,
@@ -169,7 +171,7 @@ impl CommandMsg {
         Self {
             kind,
             mode,
-            stagger_phases: 0,
+            phase_groups: 1,
             _padding: 0,
             sequence,
             tick,

@@ -76,13 +76,13 @@ fn released() -> Vec<Layout> {
             fields: vec![],
         },
         Layout {
-            type_name: "quadfleet.Command.v2",
+            type_name: "quadfleet.Command.v3",
             size: 256,
             align: 8,
             fields: vec![
                 ("kind", 0),
                 ("mode", 4),
-                ("stagger_phases", 8),
+                ("phase_groups", 8),
                 ("_padding", 12),
                 ("sequence", 16),
                 ("tick", 24),
@@ -139,7 +139,7 @@ fn current() -> Vec<Layout> {
         layout_of::<CommandMsg>(vec![
             ("kind", offset_of!(CommandMsg, kind)),
             ("mode", offset_of!(CommandMsg, mode)),
-            ("stagger_phases", offset_of!(CommandMsg, stagger_phases)),
+            ("phase_groups", offset_of!(CommandMsg, phase_groups)),
             ("_padding", offset_of!(CommandMsg, _padding)),
             ("sequence", offset_of!(CommandMsg, sequence)),
             ("tick", offset_of!(CommandMsg, tick)),

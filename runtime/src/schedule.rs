@@ -7,19 +7,21 @@ const STALE_AFTER_PERIODS: u64 = 50;
 /// ... and never less than this (wall time), so one scheduler hiccup does not cut links.
 const STALE_AFTER_MIN_NS: u64 = 50_000_000;
 
-/// Staggered phases give each agent's wake-up a timer interrupt of its own. That pays while
-/// consecutive wake-ups on one core stay at least this far apart; closer, the interrupts and
-/// switches cost more than the fresher states gain. Measured on a 2-vCPU VM at 1 kHz, ring,
-/// SCHED_FIFO: 16 and 32 agents (125 and 62.5 us apart) woke with p99 90 and 151 us staggered
-/// against 210 and 345 us not, while 64 agents (31 us apart) collapsed staggered (109k
-/// overruns of 960k, 157 % CPU) where they kept 99 % of their deadlines not.
-const MIN_STAGGERED_SPACING_NS: u64 = 50_000;
+/// Agents in one phase group wake together, on one timer interrupt per core; the groups'
+/// wake-ups are spread over the period. One group per agent (fully staggered) gives every
+/// agent fresher neighbour states but a timer interrupt and a switch from idle of its own;
+/// one group for the fleet queues every agent of a core behind the others. Groups at least
+/// this far apart were best here (2-vCPU VM, 1 kHz, ring, SCHED_FIFO; wake lateness p99):
+/// 64 agents 458 us in 1 group, 137-143 us in 4, 117 us in 6, 192 us in 8, 536 us in 16 and a
+/// collapse in 64 (109k overruns of 960k); 32 agents 80 us in 6 groups against 151 us in 32.
+const MIN_GROUP_SPACING_NS: u64 = 150_000;
 
-/// Whether staggering the phases of `agent_count` agents spread over `cores` cores at a wall
-/// period of `period_ns` helps: the default of `--stagger` (see [`MIN_STAGGERED_SPACING_NS`]).
-pub fn stagger_helps(period_ns: u64, agent_count: usize, cores: usize) -> bool {
-    let per_core = agent_count.div_ceil(cores.max(1)) as u64;
-    per_core <= 1 || period_ns / per_core >= MIN_STAGGERED_SPACING_NS
+/// The default number of phase groups for `agent_count` agents at a wall period of
+/// `period_ns`: as many as keep the groups [`MIN_GROUP_SPACING_NS`] apart, at most one per
+/// agent (6 at 1 kHz, so five agents are fully staggered; 13 at 500 Hz).
+pub fn default_phase_groups(period_ns: u64, agent_count: usize) -> u32 {
+    let groups = (period_ns / MIN_GROUP_SPACING_NS).max(1);
+    groups.min(agent_count.max(1) as u64) as u32
 }
 
 /// When one agent's realtime ticks fall due: the fleet clock's rules in one place, for the
@@ -29,7 +31,9 @@ pub struct LoopSchedule {
     /// CLOCK_MONOTONIC instant of the fleet's tick 0.
     pub start_ns: u64,
     pub period_ns: u64,
-    /// With staggered phases agent i wakes i/N of a period after agent 1.
+    /// Agent i of N in G phase groups wakes floor(i G / N) / G of a period after agent 1
+    /// (consecutive agents share a group, so each group spans the cores they are spread
+    /// over round robin).
     pub phase_ns: u64,
 }
 
@@ -38,16 +42,14 @@ impl LoopSchedule {
         start_ns: u64,
         dt_s: f64,
         time_scale: f64,
-        stagger_phases: bool,
+        phase_groups: u32,
         index: usize,
         agent_count: usize,
     ) -> Self {
         let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
-        let phase_ns = if stagger_phases {
-            index as u64 * period_ns / agent_count.max(1) as u64
-        } else {
-            0
-        };
+        let agents = agent_count.max(1) as u64;
+        let groups = u64::from(phase_groups).clamp(1, agents);
+        let phase_ns = (index as u64 * groups / agents) * period_ns / groups;
         Self {
             start_ns,
             period_ns,
@@ -77,13 +79,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn stagger_helps_while_wake_ups_on_a_core_stay_apart() {
-        assert!(stagger_helps(1_000_000, 5, 2));
-        assert!(stagger_helps(1_000_000, 32, 2), "62.5 us apart");
-        assert!(!stagger_helps(1_000_000, 64, 2), "31 us apart");
-        assert!(stagger_helps(2_000_000, 64, 2), "62.5 us apart at 500 Hz");
-        assert!(stagger_helps(10_000, 2, 2), "one agent per core");
-        assert!(!stagger_helps(1_000_000, 64, 0), "no cores counts as one");
+    fn phase_groups_keep_their_spacing_and_never_outnumber_the_agents() {
+        assert_eq!(
+            default_phase_groups(1_000_000, 5),
+            5,
+            "five agents: one each"
+        );
+        assert_eq!(default_phase_groups(1_000_000, 64), 6);
+        assert_eq!(default_phase_groups(2_000_000, 64), 13);
+        assert_eq!(
+            default_phase_groups(100_000, 64),
+            1,
+            "a short period: one group"
+        );
+        assert_eq!(default_phase_groups(1_000_000, 0), 1);
+    }
+
+    #[test]
+    fn phase_groups_spread_consecutive_agents_over_the_period() {
+        let phase = |groups, index| LoopSchedule::new(0, 0.001, 1.0, groups, index, 8).phase_ns;
+        assert_eq!(
+            (0..8).map(|i| phase(1, i)).max(),
+            Some(0),
+            "one group: all at once"
+        );
+        assert_eq!(
+            (0..8).map(|i| phase(2, i)).collect::<Vec<_>>(),
+            [0, 0, 0, 0, 500_000, 500_000, 500_000, 500_000]
+        );
+        assert_eq!(phase(8, 3), 375_000, "one per agent: i/N of a period");
+        assert_eq!(phase(100, 3), 375_000, "never more groups than agents");
     }
 
     #[test]

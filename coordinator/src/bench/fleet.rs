@@ -33,8 +33,8 @@ pub struct FleetBench {
     pub duration_s: f64,
     pub cores: Vec<usize>,
     pub realtime: runtime::rt::RealtimeSettings,
-    /// Stagger the agents' phases (`None`: where it helps, case by case).
-    pub stagger: Option<bool>,
+    /// The agents' phase groups (`None`: the default for each case's size and rate).
+    pub phase_groups: Option<u32>,
     pub agent_binary: PathBuf,
     /// Per-case scenario files, run records and .hgrm files go under here.
     pub out_dir: PathBuf,
@@ -171,6 +171,10 @@ pub struct CaseResult {
     /// fleet's period, priority and cores, one per core, doing nothing else.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub probe_lateness_ns: Option<Percentiles>,
+    /// The probe's wake-ups later than one period, per wake-up: the host's own overrun rate
+    /// beside the fleet's (`deadline_overruns` per tick).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_overrun_rate: Option<f64>,
     /// With `--pause` or `--cpu-burst`: how the fleet came through it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disturbance: Option<Recovery>,
@@ -217,8 +221,8 @@ pub struct BenchSettings<'a> {
     pub realtime_priority: Option<i32>,
     pub memory_locked: bool,
     pub cpu_dma_latency_held: bool,
-    /// Staggered phases: always, never, or `null` where they help (each case's `timing` says).
-    pub stagger: Option<bool>,
+    /// Phase groups asked for, or `null` for the default of each case (its `timing` says).
+    pub phase_groups: Option<u32>,
 }
 
 /// What runs beside a case: the probe, whose figures start with the fleet's clock (the
@@ -260,12 +264,12 @@ impl crate::fleet::FleetObserver for CaseObserver<'_> {
     }
 }
 
-/// Run one case, with staggered phases or not, and return its figures (the run's `timing`,
+/// Run one case with its agents in `phase_groups` and return its figures (the run's `timing`,
 /// plus cyclictest's if run).
 pub fn run_case(
     case: FleetCase,
     bench: &FleetBench,
-    stagger_phases: bool,
+    phase_groups: u32,
     index: usize,
 ) -> Result<CaseResult, FleetBenchError> {
     let case_dir = bench
@@ -287,7 +291,7 @@ pub fn run_case(
         cores: bench.cores.clone(),
         realtime: bench.realtime,
         startup_timeout: Duration::from_secs(60),
-        stagger_phases,
+        phase_groups,
         ..RunOptions::new(
             &format!("{}-{index}", bench.fleet_prefix),
             ipc_types::RunMode::Realtime,
@@ -295,7 +299,7 @@ pub fn run_case(
         )
     };
     let probe = if bench.probe {
-        let schedule = LoopSchedule::new(0, scenario.dt_s(), 1.0, false, 0, 1);
+        let schedule = LoopSchedule::new(0, scenario.dt_s(), 1.0, 1, 0, 1);
         let probe = probe::start(&ProbeSettings {
             period_ns: schedule.period_ns,
             threads: bench.cores.len().max(1),
@@ -323,9 +327,12 @@ pub fn run_case(
         .take()
         .map(|d| d.finish(observer.start_ns, case.agents));
     // Stopping the probe hands over its last interval.
-    let probe_lateness_ns = probe
-        .and_then(|probe| probe.stop())
-        .map(|lateness| Percentiles::of(&lateness));
+    let probe_lateness = probe.and_then(|probe| probe.stop());
+    let period_ns = (1e9 / case.rate_hz).round() as u64;
+    let probe_overrun_rate = probe_lateness.as_ref().map(|lateness| {
+        lateness.count_between(period_ns + 1, u64::MAX) as f64 / lateness.len().max(1) as f64
+    });
+    let probe_lateness_ns = probe_lateness.as_ref().map(Percentiles::of);
     let result = result.map_err(|source| FleetBenchError::Run {
         agents: case.agents,
         rate_hz: case.rate_hz,
@@ -356,6 +363,7 @@ pub fn run_case(
         agents_peak_rss_kib_max: timing.agents.iter().filter_map(|a| a.peak_rss_kib).max(),
         cyclictest,
         probe_lateness_ns,
+        probe_overrun_rate,
         disturbance: recovery,
         timing,
     })
@@ -490,7 +498,7 @@ fn ns_to_us(ns: Option<u64>) -> String {
 /// One table, a row per case: the fleet-wide figures in microseconds.
 pub fn fleet_table(cases: &[CaseResult]) -> String {
     let mut out = format!(
-        "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7} {:>7} {:>8} | {:>20} | {:>22}\n",
+        "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>16} {:>10} {:>7} {:>7} {:>8} | {:>20} | {:>22}\n",
         "agents",
         "rate Hz",
         "wake lateness p50/p99/max",
@@ -498,6 +506,7 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
         "age p99",
         "comp p99",
         "overruns",
+        "% fleet / probe",
         "overwritten",
         "cpu %",
         "coord %",
@@ -529,7 +538,7 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             .agents_peak_rss_kib_max
             .map_or("-".to_string(), |kib| kib.to_string());
         out.push_str(&format!(
-            "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>10} {:>7.1} {:>7.1} {:>8} | {:>20} | {:>22}\n",
+            "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>16} {:>10} {:>7.1} {:>7.1} {:>8} | {:>20} | {:>22}\n",
             case.case.agents,
             case.case.rate_hz,
             format!("{}/{}/{}", ns_to_us(lateness.p50), ns_to_us(lateness.p99), ns_to_us(lateness.max)),
@@ -537,6 +546,12 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             ns_to_us(fleet.data_age_ns.p99),
             ns_to_us(fleet.compute_ns.p99),
             fleet.deadline_overruns,
+            format!(
+                "{:.3} / {}",
+                100.0 * fleet.deadline_overruns as f64 / fleet.ticks.max(1) as f64,
+                case.probe_overrun_rate
+                    .map_or("-".to_string(), |rate| format!("{:.3}", 100.0 * rate))
+            ),
             fleet.overwritten_samples,
             case.agents_cpu_percent_total,
             case.coordinator_cpu_percent,
@@ -606,7 +621,7 @@ pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> Fleet
             realtime_priority: bench.realtime.fifo_priority,
             memory_locked: bench.realtime.lock_memory,
             cpu_dma_latency_held: bench.realtime.hold_cpu_dma_latency,
-            stagger: bench.stagger,
+            phase_groups: bench.phase_groups,
         },
         machine: crate::bench::machine::machine_info(),
         cases,

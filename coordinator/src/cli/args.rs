@@ -142,28 +142,39 @@ pub struct AgentProcessArgs {
     /// The agents' SCHED_FIFO priority (1 to 98: the host probe runs one above).
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=98))]
     pub rt_priority: i32,
-    /// Spread the agents' loop phases over one period, so that neighbours' states are
-    /// fresher when used (realtime). The default where it helps: while consecutive wake-ups
-    /// on one core stay 50 us apart or more (32 agents on 2 cores at 1 kHz, not 64).
-    #[arg(long, conflicts_with = "no_stagger")]
+    /// Give every agent its own loop phase, spread over one period (agent i wakes i/N of a
+    /// period after agent 1), so that neighbours' states are fresher when used (realtime).
+    /// Without --stagger, --no-stagger or --phase-groups the agents wake in phase groups 150 us
+    /// apart or more (6 at 1 kHz; five agents each in their own).
+    #[arg(long, conflicts_with_all = ["no_stagger", "phase_groups"])]
     pub stagger: bool,
     /// Wake every agent at the same phase.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "phase_groups")]
     pub no_stagger: bool,
+    /// Spread the agents' wake-ups over this many phase groups (1: all at once).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub phase_groups: Option<u32>,
 }
 
 impl AgentProcessArgs {
-    /// Whether to stagger the phases of `agent_count` agents at a wall period of `period_ns`:
-    /// as the flags say, else where it helps (`runtime::schedule::stagger_helps`).
-    pub fn stagger_phases(&self, period_ns: u64, agent_count: usize) -> bool {
-        if self.stagger || self.no_stagger {
-            return self.stagger;
+    /// The phase groups the flags ask for (`None`: the default, which depends on the fleet).
+    pub fn phase_groups_asked(&self) -> Option<u32> {
+        if self.stagger {
+            Some(u32::MAX)
+        } else if self.no_stagger {
+            Some(1)
+        } else {
+            self.phase_groups
         }
-        let cores = match &self.cores {
-            Some(cores) if !cores.0.is_empty() => cores.0.len(),
-            _ => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        };
-        runtime::schedule::stagger_helps(period_ns, agent_count, cores)
+    }
+
+    /// The phase groups of `agent_count` agents at a wall period of `period_ns`: as the flags
+    /// say, else `runtime::schedule::default_phase_groups`.
+    pub fn phase_groups(&self, period_ns: u64, agent_count: usize) -> u32 {
+        let groups = self
+            .phase_groups_asked()
+            .unwrap_or_else(|| runtime::schedule::default_phase_groups(period_ns, agent_count));
+        groups.clamp(1, agent_count.max(1) as u32)
     }
 
     /// The real-time settings a fleet in `mode` flies with, and the one line that says so
@@ -430,16 +441,9 @@ impl FleetArgs {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
             realtime,
-            stagger_phases: self.process.stagger_phases(
-                runtime::schedule::LoopSchedule::new(
-                    0,
-                    scenario.dt_s(),
-                    self.time_scale,
-                    false,
-                    0,
-                    1,
-                )
-                .period_ns,
+            phase_groups: self.process.phase_groups(
+                runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), self.time_scale, 1, 0, 1)
+                    .period_ns,
                 scenario.agent_count(),
             ),
             restart,

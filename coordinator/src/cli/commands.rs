@@ -509,10 +509,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         duration_s: duration,
         cores: process.cores.clone().unwrap_or_default().0,
         realtime,
-        stagger: process
-            .stagger
-            .then_some(true)
-            .or(process.no_stagger.then_some(false)),
+        phase_groups: process.phase_groups_asked(),
         agent_binary: agent_binary()?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
@@ -540,8 +537,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
             case.rate_hz
         ));
         let period_ns = (1e9 / case.rate_hz).round() as u64;
-        let stagger_phases = process.stagger_phases(period_ns, case.agents);
-        results.push(bench_fleet::run_case(*case, &bench, stagger_phases, index)?);
+        let phase_groups = process.phase_groups(period_ns, case.agents);
+        results.push(bench_fleet::run_case(*case, &bench, phase_groups, index)?);
         progress.set(
             (index + 1) as f64,
             &format!("{} of {} cases", index + 1, cases.len()),

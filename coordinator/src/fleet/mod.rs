@@ -48,7 +48,7 @@ pub struct RunOptions {
     /// How long to wait for every agent to come up.
     pub startup_timeout: Duration,
     /// Spread the agents' loop phases over one period (realtime).
-    pub stagger_phases: bool,
+    pub phase_groups: u32,
     /// Each agent appends its timing histograms every this long to
     /// `timing/agent-<id>.hlog` (realtime).
     pub report_interval: Duration,
@@ -76,7 +76,7 @@ impl RunOptions {
             realtime: rt::RealtimeSettings::default(),
             agent_binary,
             startup_timeout: Duration::from_secs(30),
-            stagger_phases: false,
+            phase_groups: 1,
             report_interval: Duration::from_secs(10),
             restart: RestartPolicy::Never,
             hang_timeout: Duration::from_millis(500),

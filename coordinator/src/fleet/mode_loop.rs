@@ -106,7 +106,7 @@ pub(super) struct ModeLoop<'a> {
 pub(super) struct FleetClock {
     pub(super) start_ns: u64,
     pub(super) time_scale: f64,
-    pub(super) stagger_phases: bool,
+    pub(super) phase_groups: u32,
 }
 
 impl ModeLoop<'_> {
@@ -263,7 +263,7 @@ impl ModeLoop<'_> {
             // Give every agent time to see Start before tick 0.
             start_ns: rt::monotonic_ns() + 100_000_000,
             time_scale: options.time_scale,
-            stagger_phases: options.stagger_phases,
+            phase_groups: options.phase_groups,
         };
         // Publish r(0) and the initial mask before anyone starts.
         self.poll_states()?;
@@ -283,7 +283,7 @@ impl ModeLoop<'_> {
         self.ports.command(CommandKind::Start, 0, |c| {
             c.start_time_ns = clock.start_ns;
             c.time_scale = clock.time_scale;
-            c.stagger_phases = u32::from(clock.stagger_phases);
+            c.phase_groups = clock.phase_groups;
         })?;
         self.observer.started(clock.start_ns);
         let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
@@ -373,7 +373,7 @@ impl ModeLoop<'_> {
                 clock.start_ns,
                 self.scenario.dt_s(),
                 clock.time_scale,
-                clock.stagger_phases,
+                clock.phase_groups,
                 i,
                 n,
             );
@@ -555,7 +555,7 @@ impl ModeLoop<'_> {
                 c.set_agent_flag(index);
                 c.start_time_ns = clock.start_ns;
                 c.time_scale = clock.time_scale;
-                c.stagger_phases = u32::from(clock.stagger_phases);
+                c.phase_groups = clock.phase_groups;
                 c.resume = resume;
             })?;
         }

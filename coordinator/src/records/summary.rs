@@ -174,6 +174,10 @@ pub struct TimingReport {
     #[serde(default)]
     pub cpu_dma_latency_held: bool,
     pub stagger_phases: bool,
+    /// How many phase groups the agents' wake-ups were spread over (1: all at once; the
+    /// agent count: each its own).
+    #[serde(default = "one_group")]
+    pub phase_groups: u32,
     /// Agents that left no timing file and no interval (numbers from 1).
     pub agents_without_timing: Vec<usize>,
     /// Every agent's figures merged.
@@ -185,6 +189,10 @@ pub struct TimingReport {
     pub missing_record_rows: u64,
     /// Agents whose process was down when the run ended (numbers from 1).
     pub agents_down_at_end: Vec<usize>,
+}
+
+fn one_group() -> u32 {
+    1
 }
 
 impl TimingReport {

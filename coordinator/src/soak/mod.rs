@@ -541,7 +541,7 @@ pub fn run_soak(
     } else {
         None
     };
-    let schedule = LoopSchedule::new(0, derived.dt_s(), options.run.time_scale, false, 0, 1);
+    let schedule = LoopSchedule::new(0, derived.dt_s(), options.run.time_scale, 1, 0, 1);
     let probe = if options.probe {
         let probe = probe::start(&ProbeSettings {
             period_ns: schedule.period_ns,

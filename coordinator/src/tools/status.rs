@@ -141,7 +141,7 @@ impl StatusWatcher {
                 info.start_time_ns,
                 scenario.dt_s(),
                 info.time_scale.max(1e-9),
-                false,
+                1,
                 0,
                 n,
             ),
