@@ -21,7 +21,9 @@ use ipc_types::{
 };
 use runtime::rt;
 use runtime::schedule::LoopSchedule;
-use runtime::timing::{spawn_interval_reporter, AgentTimings, Figure, TimingFileError};
+use runtime::timing::{
+    prepare_interval_reporter, AgentTimings, Figure, PreparedReporter, TimingFileError,
+};
 use runtime::transport::{
     self, FleetServices, FleetSizing, Iceoryx2Error, Ipc, Pub, Sub, TransportError,
 };
@@ -29,6 +31,11 @@ use scenario::Scenario;
 
 use crate::process::{AgentExit, AgentOptions};
 
+/// How often an agent waiting for Start or Rejoin looks for it. Well inside the coordinator's
+/// 100 ms between Start and tick 0; at 200 us, 128 waiting SCHED_FIFO agents kept both cores
+/// busy and starved the coordinator that was to start them (the fleet began 0.6 s late; without
+/// the real-time settings it did not start within 30 s).
+const WAIT_POLL_PERIOD: Duration = Duration::from_millis(2);
 /// How long an agent holds its vehicle once the coordinator is gone, before it exits.
 const COORDINATOR_LOST_HOLD_NS: u64 = 1_000_000_000;
 
@@ -177,6 +184,8 @@ pub struct AgentLoop {
     timings: AgentTimings,
     last_command_ns: u64,
     interval_log: Option<PathBuf>,
+    /// Made ready before the wait for Start, begun at Start (realtime).
+    prepared_reporter: Option<PreparedReporter>,
     report_interval_ns: u64,
     coordinator_timeout_ns: u64,
     /// Waiting for a Rejoin (a restarted agent).
@@ -273,6 +282,7 @@ impl AgentLoop {
             timings: AgentTimings::new(),
             last_command_ns: rt::monotonic_ns(),
             interval_log: options.interval_log.clone(),
+            prepared_reporter: None,
             report_interval_ns: options.report_interval.as_nanos().max(1) as u64,
             coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
             rejoining: options.rejoin,
@@ -289,6 +299,10 @@ impl AgentLoop {
     /// `after_tick` is called after each realtime tick (the fault agents add their fault
     /// there; the agent passes a no-op).
     pub fn run(&mut self, mut after_tick: impl FnMut(u64)) -> Result<AgentExit, LoopError> {
+        if let Some(path) = &self.interval_log {
+            self.prepared_reporter =
+                Some(prepare_interval_reporter(path).map_err(LoopError::IntervalLog)?);
+        }
         let begin = if self.rejoining {
             self.wait_for_rejoin()?
         } else {
@@ -357,7 +371,7 @@ impl AgentLoop {
                 self.state_out.send(ready)?;
                 announced_ready = true;
             }
-            std::thread::sleep(Duration::from_micros(200));
+            std::thread::sleep(WAIT_POLL_PERIOD);
         }
     }
 
@@ -374,7 +388,7 @@ impl AgentLoop {
                 _ => {}
             }
             self.check_coordinator()?;
-            std::thread::sleep(Duration::from_micros(200));
+            std::thread::sleep(WAIT_POLL_PERIOD);
         };
         self.rejoining = false;
         let resume = command.resume;
@@ -422,9 +436,19 @@ impl AgentLoop {
     /// the first realtime tick.
     pub fn start_realtime(&mut self, start: &CommandMsg) -> Result<(), LoopError> {
         self.connect_inputs()?;
-        let reporter = match &self.interval_log {
-            Some(path) => {
-                let (handoff, handle) = spawn_interval_reporter(path, start.start_time_ns)
+        let prepared = match self.prepared_reporter.take() {
+            Some(prepared) => Some(prepared),
+            None => match &self.interval_log {
+                Some(path) => {
+                    Some(prepare_interval_reporter(path).map_err(LoopError::IntervalLog)?)
+                }
+                None => None,
+            },
+        };
+        let reporter = match prepared {
+            Some(prepared) => {
+                let (handoff, handle) = prepared
+                    .begin(start.start_time_ns)
                     .map_err(LoopError::IntervalLog)?;
                 self.timings.interval = Some(handoff);
                 Some(handle)

@@ -81,6 +81,8 @@ pub enum SettingError {
     TimerSlack(#[source] std::io::Error),
     #[error("pinning to core {0} failed")]
     Pin(usize),
+    #[error("SCHED_OTHER: {0}")]
+    Other(#[source] std::io::Error),
     #[error("SCHED_FIFO priority {priority}: {source}")]
     Fifo {
         priority: i32,
@@ -102,6 +104,20 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), SettingError> {
             priority,
             source: std::io::Error::from_raw_os_error(rc),
         })
+    }
+}
+
+/// Put the calling thread back on the normal scheduler (SCHED_OTHER): for the helper threads
+/// of a SCHED_FIFO loop (compression, file writes), which must never take a core from a loop.
+pub fn leave_realtime() -> Result<(), SettingError> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: valid sched_param; pthread_self is the calling thread.
+    let rc =
+        unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(SettingError::Other(std::io::Error::from_raw_os_error(rc)))
     }
 }
 

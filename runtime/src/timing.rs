@@ -326,24 +326,32 @@ impl IntervalHandoff {
     }
 }
 
-/// Start the reporter thread that appends every interval to `path` as an HdrHistogram
+/// The interval reporter, made ready before the run: its thread started and its histogram
+/// sets allocated (about 10 ms of page faults and zeroing under `mlockall`, which 128 agents
+/// doing it at Start turned into a 0.6 s late fleet), its file not created yet.
+pub struct PreparedReporter {
+    path: std::path::PathBuf,
+    handoff: IntervalHandoff,
+    begin: crossbeam::channel::Sender<u64>,
+    created: crossbeam::channel::Receiver<std::io::Result<()>>,
+    handle: std::thread::JoinHandle<()>,
+}
+
+/// Start the reporter thread that will append every interval to `path` as an HdrHistogram
 /// interval log (`.hlog`, one tagged histogram per figure), flushed as it goes, so that a run
-/// killed half-way still leaves its figures. The thread ends when the handoff is dropped.
-pub fn spawn_interval_reporter(
-    path: &Path,
-    start_ns: u64,
-) -> Result<(IntervalHandoff, std::thread::JoinHandle<()>), TimingFileError> {
-    let file = std::fs::File::create(path).map_err(|source| TimingFileError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+/// killed half-way still leaves its figures. Nothing is written until
+/// [`PreparedReporter::begin`]; the thread ends when the handoff (or the prepared reporter)
+/// is dropped.
+pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, TimingFileError> {
     let (to_reporter, from_loop) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
     let (to_loop, spares) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
+    let (begin, begun) = crossbeam::channel::bounded::<u64>(1);
+    let (report_created, created) = crossbeam::channel::bounded::<std::io::Result<()>>(1);
     let blank = || {
         Box::new(IntervalRecord {
             timings: LoopTimings::new(),
-            start_ns,
-            end_ns: start_ns,
+            start_ns: 0,
+            end_ns: 0,
         })
     };
     let _ = to_loop.send(blank());
@@ -353,36 +361,94 @@ pub fn spawn_interval_reporter(
         spares,
         late_handoffs: 0,
     };
-    let handle = std::thread::spawn(move || {
-        // Unbuffered: each interval reaches the file as soon as it is written.
-        let mut writer = file;
-        let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
-        let Ok(mut log) =
-            hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
-                .add_comment("quadfleet agent loop timings, one tagged histogram per figure (ns)")
-                .begin_log_with(&mut writer, &mut serializer)
-        else {
-            return;
+    let file_path = path.to_path_buf();
+    let handle = std::thread::Builder::new()
+        .name("interval-log".to_string())
+        .spawn(move || {
+            // Deflating four histograms takes milliseconds: at the loop's SCHED_FIFO priority,
+            // 64 agents doing it at each interval's end would stall the fleet for tens of them.
+            let _ = crate::rt::leave_realtime();
+            let Ok(start_ns) = begun.recv() else { return };
+            // Unbuffered: each interval reaches the file as soon as it is written.
+            let mut writer = match std::fs::File::create(&file_path) {
+                Ok(file) => {
+                    let _ = report_created.send(Ok(()));
+                    file
+                }
+                Err(e) => {
+                    let _ = report_created.send(Err(e));
+                    return;
+                }
+            };
+            write_interval_log(&mut writer, start_ns, &from_loop, &to_loop);
+        })
+        .map_err(|source| TimingFileError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+    Ok(PreparedReporter {
+        path: path.to_path_buf(),
+        handoff,
+        begin,
+        created,
+        handle,
+    })
+}
+
+impl PreparedReporter {
+    /// Create the log, its times counted from `start_ns` (the fleet's tick 0), and start the
+    /// first interval now.
+    pub fn begin(
+        mut self,
+        start_ns: u64,
+    ) -> Result<(IntervalHandoff, std::thread::JoinHandle<()>), TimingFileError> {
+        let error = |source| TimingFileError::Io {
+            path: self.path.display().to_string(),
+            source,
         };
-        while let Ok(mut record) = from_loop.recv() {
-            let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
-            let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
-            for (figure, histogram) in record.timings.figures() {
-                let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
-                let _ = log.write_histogram(histogram, start, length, tag);
-            }
-            let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
-            for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
-                comment.push_str(&format!(" {name}={value}"));
-            }
-            let _ = log.write_comment(&comment);
-            record.timings.reset();
-            if to_loop.send(record).is_err() {
-                break;
-            }
+        let gone = || std::io::Error::other("the interval reporter thread is gone");
+        self.begin.send(start_ns).map_err(|_| error(gone()))?;
+        self.created
+            .recv()
+            .map_err(|_| error(gone()))?
+            .map_err(error)?;
+        self.handoff.current.start_ns = start_ns;
+        Ok((self.handoff, self.handle))
+    }
+}
+
+/// The reporter's loop: every interval from the loop appended to `writer`, each set handed
+/// back emptied.
+fn write_interval_log(
+    writer: &mut std::fs::File,
+    start_ns: u64,
+    from_loop: &crossbeam::channel::Receiver<Box<IntervalRecord>>,
+    to_loop: &crossbeam::channel::Sender<Box<IntervalRecord>>,
+) {
+    let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
+    let Ok(mut log) = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
+        .add_comment("quadfleet agent loop timings, one tagged histogram per figure (ns)")
+        .begin_log_with(writer, &mut serializer)
+    else {
+        return;
+    };
+    while let Ok(mut record) = from_loop.recv() {
+        let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
+        let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
+        for (figure, histogram) in record.timings.figures() {
+            let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
+            let _ = log.write_histogram(histogram, start, length, tag);
         }
-    });
-    Ok((handoff, handle))
+        let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
+        for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
+            comment.push_str(&format!(" {name}={value}"));
+        }
+        let _ = log.write_comment(&comment);
+        record.timings.reset();
+        if to_loop.send(record).is_err() {
+            break;
+        }
+    }
 }
 
 impl Default for LoopTimings {
@@ -430,7 +496,7 @@ pub struct IntervalLogPart {
     pub timings: LoopTimings,
 }
 
-/// Read lines written by [`spawn_interval_reporter`]: its tagged histograms and its
+/// Read lines written by [`prepare_interval_reporter`]: its tagged histograms and its
 /// `#counters` comments. Works on any run of whole lines, so a reader can follow the log as
 /// it grows; a line it cannot read is skipped.
 pub fn parse_interval_log(bytes: &[u8]) -> IntervalLogPart {
