@@ -127,8 +127,9 @@ impl DisturbanceRun {
                         if let Err(e) = rt::pin_to_core(core) {
                             problems.push(e.to_string());
                         }
-                        if let Some(priority) = realtime_priority {
-                            if let Err(e) = rt::set_fifo_priority((priority + 1).min(99)) {
+                        // One above the agents, as the host probe.
+                        if let Some(priority) = runtime::probe::priority_beside(realtime_priority) {
+                            if let Err(e) = rt::set_fifo_priority(priority) {
                                 problems.push(e.to_string());
                             }
                         }

@@ -298,10 +298,10 @@ pub fn run_case(
             bench.agent_binary.clone(),
         )
     };
+    let period_ns = LoopSchedule::new(0, scenario.dt_s(), 1.0, 1, 0, 1).period_ns;
     let probe = if bench.probe {
-        let schedule = LoopSchedule::new(0, scenario.dt_s(), 1.0, 1, 0, 1);
         let probe = probe::start(&ProbeSettings {
-            period_ns: schedule.period_ns,
+            period_ns,
             threads: bench.cores.len().max(1),
             cores: bench.cores.clone(),
             realtime_priority: probe::priority_beside(bench.realtime.fifo_priority),
@@ -315,9 +315,7 @@ pub fn run_case(
     let coordinator_cpu_before = own_cpu_s();
     let mut observer = CaseObserver {
         probe: &probe,
-        disturbance: bench
-            .disturbance
-            .map(|d| DisturbanceRun::new(d, (1e9 / case.rate_hz).round() as u64)),
+        disturbance: bench.disturbance.map(|d| DisturbanceRun::new(d, period_ns)),
         bench,
         start_ns: 0,
     };
@@ -328,7 +326,6 @@ pub fn run_case(
         .map(|d| d.finish(observer.start_ns, case.agents));
     // Stopping the probe hands over its last interval.
     let probe_lateness = probe.and_then(|probe| probe.stop());
-    let period_ns = (1e9 / case.rate_hz).round() as u64;
     let probe_overrun_rate = probe_lateness.as_ref().map(|lateness| {
         lateness.count_between(period_ns + 1, u64::MAX) as f64 / lateness.len().max(1) as f64
     });
