@@ -307,6 +307,37 @@ fn refused_naming(args: &[&str], expected: &str) {
     );
 }
 
+/// Every duration flag reads the same syntax and its help says what a bare number means.
+#[test]
+fn every_duration_flag_says_a_bare_number_is_seconds() {
+    for (command, flags) in [
+        (
+            vec!["run"],
+            vec!["--hang-timeout", "--report-interval", "--restart-backoff"],
+        ),
+        (
+            vec!["soak"],
+            vec!["--duration", "--interval", "--hang-timeout"],
+        ),
+        (vec!["status"], vec!["--refresh"]),
+        (vec!["bench", "fleet"], vec!["--duration"]),
+    ] {
+        let mut args = command.clone();
+        args.push("--help");
+        let help = String::from_utf8_lossy(&coordinator(&args).stdout).to_string();
+        for flag in flags {
+            let text = help
+                .split("\n      -")
+                .find(|entry| entry.starts_with(&flag[1..]))
+                .unwrap_or_else(|| panic!("{command:?} {flag} missing from {help}"));
+            assert!(
+                text.contains("a bare number is seconds"),
+                "{command:?} {flag}: {text}"
+            );
+        }
+    }
+}
+
 /// Bad flags of `run` and `soak` are refused before anything starts.
 #[test]
 fn bad_fleet_flags_are_refused_with_what_is_wrong() {
@@ -322,6 +353,22 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
         (
             vec!["soak", scenario, "--duration", "10 parsecs", "--out", out],
             "is not a duration",
+        ),
+        // One duration syntax: --report-interval takes a duration like every other flag.
+        (
+            vec!["run", scenario, "--out", out, "--report-interval", "0.1ms"],
+            "--report-interval",
+        ),
+        (
+            vec![
+                "run",
+                scenario,
+                "--out",
+                out,
+                "--hang-timeout",
+                "500 parsecs",
+            ],
+            "--hang-timeout",
         ),
         (
             vec![
@@ -690,6 +737,301 @@ fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
+}
+
+/// `design` on a refused design shows what it computed, not only the error: H, its
+/// eigenvalues and the pole table with the failing entries marked, then exit 2; `--json` the
+/// same with each mode's verdict.
+#[test]
+fn design_shows_h_and_the_marked_poles_of_a_refused_design() {
+    let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Sampled loop refused: the poles at 500 Hz.
+    let exploding = case2
+        .replace(
+            "k = [2.0, 2.0]\nf = 0.01\ng = 2.0",
+            "poles = [[-200.0, 0.0], [-300.0, 0.0], [-400.0, 0.0]]",
+        )
+        .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 500.0");
+    let path = write_scenario(dir.path(), &exploding);
+    let out = coordinator(&["design", &path]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("sampled closed loop is unstable at 500 Hz"),
+        "{stderr}"
+    );
+    for shown in ["H = L + Q", "eigenvalues of H: 0.0810", "-7371.6757"] {
+        assert!(stdout.contains(shown), "`{shown}` missing from: {stdout}");
+    }
+    let marked = stdout
+        .lines()
+        .filter(|l| l.contains("<- grows from tick to tick at 500 Hz"))
+        .count();
+    assert_eq!(
+        marked, 4,
+        "the four fast modes marked, the slowest not: {stdout}"
+    );
+    assert!(!stdout.contains("stable: every pole"), "{stdout}");
+
+    let out = coordinator(&["design", &path, "--json"]);
+    assert_eq!(out.status.code(), Some(2));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(json["stable"], false);
+    assert!(
+        json["refused"].as_str().unwrap().contains("500 Hz"),
+        "{json}"
+    );
+    let verdicts: Vec<bool> = json["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["stable_sampled"].as_bool().unwrap())
+        .collect();
+    assert_eq!(verdicts, [true, false, false, false, false]);
+
+    // Refused in continuous time (Proposition 1): a negative integral gain.
+    let unstable = case2.replace("f = 0.01", "f = -0.01");
+    let path = write_scenario(dir.path(), &unstable);
+    let out = coordinator(&["design", &path]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stdout.contains("H = L + Q") && stdout.contains("<- Re >= 0"),
+        "{stdout}"
+    );
+}
+
+/// Physics a scenario probably did not mean is said, not flown silently: agents at one point
+/// and links out of range at the start (warnings before anything flies), an agent below the
+/// ground (refused, key named), a fleet that falls with nothing under it (a warning at the
+/// end), and the ground plane that stops it.
+#[test]
+fn silent_physics_mistakes_are_warned_of_and_a_ground_plane_stops_the_fall() {
+    let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Agent 2 on top of agent 1, agent 5 moved 10 m out: links 1-2 fine, 4-5 out of range.
+    let crowded = case2
+        .replace(
+            "position_m = [1.0, 0.0, 0.0]",
+            "position_m = [0.0, 0.0, 0.0]",
+        )
+        .replace(
+            "position_m = [4.2, 0.0, 0.0]",
+            "position_m = [13.0, 0.0, 0.0]",
+        );
+    let path = write_scenario(dir.path(), &crowded);
+    let out = coordinator(&["design", &path]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("agents 1 and 2 start at the same point")
+            && stderr.contains("`agents[1].position_m`"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("`comm_range_m`")
+            && stderr.contains("1 of 4 links")
+            && stderr.contains("4-5"),
+        "{stderr}"
+    );
+
+    // Below the ground at the start: refused, naming the agent's key.
+    let buried = case2
+        .replace("comm_range_m = 4.0", "comm_range_m = 4.0\nground_z_m = 0.5")
+        .replace(
+            "position_m = [2.0, 0.0, 0.0]",
+            "position_m = [2.0, 0.0, 1.0]",
+        );
+    let path = write_scenario(dir.path(), &buried);
+    let out = coordinator(&["design", &path]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("`agents[0].position_m`") && stderr.contains("below the ground"),
+        "{stderr}"
+    );
+
+    // A reference that goes down 0.5 m/s: with nothing under them the agents fall 80 m.
+    let falling = case2.replace("slope = 0.5", "slope = -0.5");
+    let path = write_scenario(dir.path(), &falling);
+    let run = dir.path().join("falling");
+    let out = coordinator(&[
+        "simulate",
+        &path,
+        "--out",
+        run.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("agent 1 fell to z = -"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["warnings"].as_array().unwrap().len() >= 5,
+        "{summary}"
+    );
+    assert!(summary["agents"][0]["min_altitude_m"].as_f64().unwrap() < -70.0);
+
+    // The same with a ground at z = -5 m: nobody goes below it, and the landing is said.
+    let grounded = falling.replace(
+        "comm_range_m = 4.0",
+        "comm_range_m = 4.0\nground_z_m = -5.0",
+    );
+    let path = write_scenario(dir.path(), &grounded);
+    let run = dir.path().join("grounded");
+    let out = coordinator(&[
+        "simulate",
+        &path,
+        "--out",
+        run.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("fell to"), "{stderr}");
+    assert!(
+        stderr.contains("came down on the ground (ground_z_m = -5 m)"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    for agent in summary["agents"].as_array().unwrap() {
+        assert!(agent["min_altitude_m"].as_f64().unwrap() >= -5.0, "{agent}");
+    }
+}
+
+/// A loop made unstable by a delay grows without overflowing for a long while (1e10 m after
+/// 160 s at 210 ms): it is stopped as diverged once it leaves what a quadrotor can reach, with
+/// the agent and tick named and the records kept, instead of exiting 0.
+#[test]
+fn a_diverging_delayed_fleet_is_stopped_as_diverged() {
+    let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let delayed = format!(
+        "{}\n[network]\ndelay_ms = 210.0\n",
+        case2.replace("comm_range_m = 4.0\n", "")
+    );
+    let path = write_scenario(dir.path(), &delayed);
+    let run = dir.path().join("run");
+    let out = coordinator(&[
+        "simulate",
+        &path,
+        "--out",
+        run.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("diverged") && stderr.contains("at tick"),
+        "{stderr}"
+    );
+    let rows = std::fs::read_to_string(run.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(
+        rows > 100,
+        "the records up to the divergence are kept: {rows} lines"
+    );
+}
+
+/// Plotting is bounded whatever the data: a run whose records hold 1e45 m and NaN (a diverged
+/// run's) is drawn, clipped and said so, instead of keeping a core busy for minutes. The
+/// deadline only catches a hang: drawing takes about a second.
+#[test]
+fn plots_of_huge_and_non_finite_values_are_clipped_and_finish() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    common::simulate(&paths::scenario("paper-case2-cooperative.toml"), &run);
+    let trajectory = run.join("trajectory.csv");
+    let text = std::fs::read_to_string(&trajectory).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    // Agent 5's altitude (column 5) becomes huge, then NaN, over the second half of the run.
+    let rows = lines.len();
+    for (i, line) in lines.iter_mut().enumerate().skip(rows / 2) {
+        let mut fields: Vec<String> = line.split(',').map(String::from).collect();
+        if fields[1] == "5" {
+            fields[4] = if i % 2 == 0 {
+                "1e45".into()
+            } else {
+                "NaN".into()
+            };
+            *line = fields.join(",");
+        }
+    }
+    std::fs::write(&trajectory, lines.join("\n") + "\n").unwrap();
+    let mut plot = common::coordinator()
+        .args(["plot", run.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while plot.try_wait().unwrap().is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(300) {
+            plot.kill().unwrap();
+            panic!("`coordinator plot` still drawing after 300 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let output = plot.wait_with_output().unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        &std::fs::read(run.join("altitude.png")).unwrap()[1..4],
+        b"PNG"
+    );
+}
+
+/// `--json` means the same for every command: alone or with `-` the document goes to stdout
+/// (and the text stays off it); with a file name it goes into that file and the text is printed
+/// as usual. No file named `-` is ever written.
+#[test]
+fn json_goes_to_stdout_or_to_the_file_named_the_same_everywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = paths::scenario("paper-case2-cooperative.toml");
+    let scenario = scenario.to_str().unwrap();
+    for json in [vec!["--json"], vec!["--json", "-"]] {
+        let mut args = vec!["design", scenario];
+        args.extend(&json);
+        let out = common::coordinator()
+            .args(&args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let value: serde_json::Value = serde_json::from_slice(&out.stdout).expect("only JSON");
+        assert_eq!(value["agents"], 5, "{json:?}");
+        assert!(
+            !dir.path().join("-").exists(),
+            "{json:?} wrote a file named -"
+        );
+    }
+    let file = dir.path().join("design.json");
+    let out = coordinator(&["design", scenario, "--json", file.to_str().unwrap()]);
+    assert!(out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("H = L + Q"),
+        "the text as usual"
+    );
+    let value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(value["agents"], 5);
+    // `list` reads the same flag.
+    let out = coordinator(&["list", "--json", "-"]);
+    assert!(out.status.success());
+    let fleets: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert!(fleets.is_array(), "{fleets}");
 }
 
 /// `--out` never mixes two runs: a directory holding an earlier run is emptied of its files

@@ -153,9 +153,10 @@ fn crashed_agent_is_restarted_and_rejoins() {
         ],
     );
     let context = describe(&output, &out);
-    // The run completed, with an agent failure on the way.
-    assert_eq!(output.status.code(), Some(1), "{context}");
+    // The run completed and the crash (nobody injected it) recovered: exit status 3.
+    assert_eq!(output.status.code(), Some(3), "{context}");
     let summary = summary(&out);
+    assert_eq!(summary["outcome"], "recovered", "{context}");
     assert_eq!(
         fault_kinds(&summary, 3),
         ["exited", "restarted", "rejoined"],
@@ -183,8 +184,10 @@ fn hung_agent_is_killed_and_restarted() {
         &["--restart", "on-failure", "--hang-timeout", "300ms"],
     );
     let context = describe(&output, &out);
-    assert_eq!(output.status.code(), Some(1), "{context}");
+    // Restarted and rejoined, all agents up at the end: recovered, not failed.
+    assert_eq!(output.status.code(), Some(3), "{context}");
     let summary = summary(&out);
+    assert_eq!(summary["outcome"], "recovered", "{context}");
     // A host stall longer than the short timeout may add a later round; the first is this.
     assert_eq!(
         fault_kinds(&summary, 3)[..4],
@@ -248,6 +251,7 @@ fn with_restart_never_the_fleet_flies_on_without_the_agent() {
     assert_eq!(output.status.code(), Some(1), "{context}");
     let summary = summary(&out);
     assert_eq!(fault_kinds(&summary, 3), ["exited", "gave_up"], "{context}");
+    assert_eq!(summary["outcome"], "failed", "{context}");
     // One failed process, counted alike on the live line and at the end (two fault lines).
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("1 agent failure(s)"), "{context}");
@@ -298,7 +302,13 @@ fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
     let out = dir.path().join("with");
     let output = FleetRun::run(&with, &fleet, &out).args(kill).output();
     let context = describe(&output, &out);
-    assert_eq!(output.status.code(), Some(1), "an agent died: {context}");
+    // The injected kill was planned and the successor took over: recovered as planned.
+    assert_eq!(output.status.code(), Some(0), "{context}");
+    assert_eq!(
+        summary(&out)["outcome"],
+        "recovered_as_planned",
+        "{context}"
+    );
     let handover = summary(&out)["handover"].clone();
     assert_eq!(handover["from"], 1, "{context}");
     assert_eq!(handover["to"], 2, "{context}");
@@ -317,6 +327,7 @@ fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
     let output = FleetRun::run(&without, &fleet, &out).args(kill).output();
     let context = describe(&output, &out);
     assert_eq!(output.status.code(), Some(1), "{context}");
+    assert_eq!(summary(&out)["outcome"], "failed", "{context}");
     assert!(summary(&out).get("handover").is_none());
     let errors = final_errors(&out);
     // Twelve seconds of a 0.5 m/s ramp that nobody hears: every agent falls further behind

@@ -186,7 +186,7 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     let out = dir.path().join("run");
     let fleet = fleet_name("hlog");
     FleetRun::run(&scenario, &fleet, &out)
-        .args(["--time-scale", "10", "--report-interval-s", "0.5"])
+        .args(["--time-scale", "10", "--report-interval", "500ms"])
         .run_ok();
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();

@@ -295,13 +295,22 @@ impl AgentLoop {
         &self.timings
     }
 
+    /// What the run allocates before it flies: the interval reporter's thread and histograms.
+    /// Called before the process takes its real-time settings (see `process::run_agent_with`).
+    pub fn prepare(&mut self) -> Result<(), LoopError> {
+        if let Some(path) = &self.interval_log {
+            self.prepared_reporter =
+                Some(prepare_interval_reporter(path).map_err(LoopError::IntervalLog)?);
+        }
+        Ok(())
+    }
+
     /// The run, from the first command to the last: wait for Start (or Rejoin), fly, stop.
     /// `after_tick` is called after each realtime tick (the fault agents add their fault
     /// there; the agent passes a no-op).
     pub fn run(&mut self, mut after_tick: impl FnMut(u64)) -> Result<AgentExit, LoopError> {
-        if let Some(path) = &self.interval_log {
-            self.prepared_reporter =
-                Some(prepare_interval_reporter(path).map_err(LoopError::IntervalLog)?);
+        if self.prepared_reporter.is_none() {
+            self.prepare()?;
         }
         let begin = if self.rejoining {
             self.wait_for_rejoin()?

@@ -106,12 +106,6 @@ pub fn run_agent_with(
             report(&format!("agent {agent_id}: NOT applied: {e}"));
         }
     }
-    // The coordinator asks only for what it found permitted, so a line here is news.
-    let _realtime = rt::apply_realtime(options.realtime);
-    for line in &_realtime.not_applied {
-        report(&format!("agent {agent_id}: NOT applied: {line}"));
-    }
-
     let transport_error = |source| AgentError::Transport { agent_id, source };
     let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))
         .map_err(transport_error)?;
@@ -119,6 +113,18 @@ pub fn run_agent_with(
         watch_coordinator(names::coordinator_node(&options.fleet));
     }
     let mut agent = AgentLoop::new(&scenario, options, &node).map_err(transport_error)?;
+    agent
+        .prepare()
+        .map_err(|source| AgentError::Loop { agent_id, source })?;
+    // Real time only now that everything is mapped and allocated: mlockall faults it all in
+    // at SCHED_OTHER, where the fleet's SCHED_FIFO agents preempt it (a restarted agent did
+    // this at the fleet's priority while it flew, and its core-mates woke 2-5 ms late), and
+    // the helper threads made above stay SCHED_OTHER. The coordinator asks only for what it
+    // found permitted, so a line here is news.
+    let _realtime = rt::apply_realtime(options.realtime);
+    for line in &_realtime.not_applied {
+        report(&format!("agent {agent_id}: NOT applied: {line}"));
+    }
     let exit = agent
         .run(after_tick)
         .map_err(|source| AgentError::Loop { agent_id, source });

@@ -193,6 +193,28 @@ pub fn sampled_mode_matrix(
     m
 }
 
+/// The tick-to-tick multiplier of largest modulus of one mode sampled at `dt_s` (the spectral
+/// radius of [`sampled_mode_matrix`]): the mode decays from tick to tick when its modulus is
+/// below 1.
+pub fn largest_multiplier(
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+    lambda: Complex<f64>,
+    dt_s: f64,
+) -> Complex<f64> {
+    let matrix = sampled_mode_matrix(model, k, f, lambda, dt_s);
+    complex_matrix_eigenvalues(&matrix)
+        .into_iter()
+        .fold(Complex::new(0.0, 0.0), |a, b| {
+            if b.norm() > a.norm() {
+                b
+            } else {
+                a
+            }
+        })
+}
+
 /// The sampled loop at `dt_s`: refuse gains whose modes are stable in continuous time
 /// (Proposition 1) but grow from tick to tick, as a pole far beyond 1/dt does.
 pub fn check_sampled(
@@ -201,9 +223,8 @@ pub fn check_sampled(
     dt_s: f64,
 ) -> Result<(), DesignError> {
     for mode in &report.modes {
-        let matrix = sampled_mode_matrix(model, &report.k, report.f, mode.eigenvalue, dt_s);
-        let multipliers = complex_matrix_eigenvalues(&matrix);
-        if let Some(&multiplier) = multipliers.iter().find(|z| z.norm() >= 1.0) {
+        let multiplier = largest_multiplier(model, &report.k, report.f, mode.eigenvalue, dt_s);
+        if multiplier.norm() >= 1.0 {
             let fastest_pole = mode
                 .poles
                 .iter()
@@ -224,6 +245,40 @@ pub fn check_sampled(
         }
     }
     Ok(())
+}
+
+/// A design refused, with everything computed up to the refusal, so that a report can show H,
+/// its eigenvalues and the poles with the bad ones marked instead of a bare error.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{reason}")]
+pub struct RefusedDesign {
+    pub reason: DesignError,
+    pub report: DesignReport,
+    /// The loop's tick the sampled loop was checked at.
+    pub dt_s: f64,
+}
+
+/// Every check a flown design must pass, in order: Lemma 2's spanning tree, Proposition 1
+/// (eq. 24-27) and the sampled loop at the fleet's tick. A refusal keeps the report.
+pub fn certify(
+    topology: &Topology,
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+    dt_s: f64,
+) -> Result<DesignReport, Box<RefusedDesign>> {
+    let report = survey(topology, model, k, f);
+    let verdict = check_spanning_tree(topology)
+        .and_then(|()| check_stable(&report))
+        .and_then(|()| check_sampled(&report, model, dt_s));
+    match verdict {
+        Ok(()) => Ok(report),
+        Err(reason) => Err(Box::new(RefusedDesign {
+            reason,
+            report,
+            dt_s,
+        })),
+    }
 }
 
 /// Eigenvalues of a complex square matrix.
@@ -285,25 +340,50 @@ pub fn analyse(
     f: f64,
 ) -> Result<DesignReport, DesignError> {
     check_spanning_tree(topology)?;
+    let report = survey(topology, model, k, f);
+    check_stable(&report)?;
+    Ok(report)
+}
+
+/// H, its eigenvalues and the closed-loop poles of every mode (eq. 27), whether or not they
+/// pass: what [`analyse`] checks and a refused design shows.
+pub fn survey(
+    topology: &Topology,
+    model: &ChannelModel,
+    k: &RowDVector<f64>,
+    f: f64,
+) -> DesignReport {
     let h = cooperative_leader_matrix(topology);
     let eigenvalues = eigenvalues(&h);
     let min_re_eigenvalue = min_real_part(&eigenvalues);
-    let mut modes = Vec::with_capacity(eigenvalues.len());
-    for &eigenvalue in &eigenvalues {
-        let poles = complex_matrix_eigenvalues(&mode_matrix(model, k, f, eigenvalue));
-        if let Some(&pole) = poles.iter().find(|p| p.re >= 0.0) {
-            return Err(DesignError::Unstable { eigenvalue, pole });
-        }
-        modes.push(ModePoles { eigenvalue, poles });
-    }
-    Ok(DesignReport {
+    let modes = eigenvalues
+        .iter()
+        .map(|&eigenvalue| ModePoles {
+            eigenvalue,
+            poles: complex_matrix_eigenvalues(&mode_matrix(model, k, f, eigenvalue)),
+        })
+        .collect();
+    DesignReport {
         h,
         eigenvalues,
         min_re_eigenvalue,
         k: k.clone(),
         f,
         modes,
-    })
+    }
+}
+
+/// Proposition 1: every closed-loop pole of every mode has Re < 0.
+pub fn check_stable(report: &DesignReport) -> Result<(), DesignError> {
+    for mode in &report.modes {
+        if let Some(&pole) = mode.poles.iter().find(|p| p.re >= 0.0) {
+            return Err(DesignError::Unstable {
+                eigenvalue: mode.eigenvalue,
+                pole,
+            });
+        }
+    }
+    Ok(())
 }
 
 pub fn min_real_part(values: &[Complex<f64>]) -> f64 {

@@ -28,6 +28,11 @@ impl Default for VehicleParams {
     }
 }
 
+/// The physical envelope of [`PlantState::within_envelope`]: 100 km from the origin.
+pub const ENVELOPE_POSITION_M: f64 = 1e5;
+/// ... and 1 km/s (three times the speed of sound).
+pub const ENVELOPE_SPEED_M_S: f64 = 1e3;
+
 /// Index of each of the 12 states in [`PlantState::values`].
 pub mod idx {
     pub const X: usize = 0;
@@ -77,6 +82,14 @@ impl PlantState {
         ]
     }
 
+    pub fn velocity_m_s(&self) -> [f64; 3] {
+        [
+            self.values[idx::VX],
+            self.values[idx::VY],
+            self.values[idx::VZ],
+        ]
+    }
+
     pub fn attitude_rad(&self) -> [f64; 3] {
         [
             self.values[idx::PHI],
@@ -94,6 +107,27 @@ impl PlantState {
 
     pub fn is_finite(&self) -> bool {
         self.values.iter().all(|v| v.is_finite())
+    }
+
+    /// A ground plane (not in the paper, whose vehicles fly clear of it): a vehicle that would
+    /// sink below `ground_z_m` stays on it, its downward speed stopped. Thrust can still lift
+    /// it off.
+    pub fn rest_on_ground(&mut self, ground_z_m: f64) {
+        if self.values[idx::Z] < ground_z_m {
+            self.values[idx::Z] = ground_z_m;
+            self.values[idx::VZ] = self.values[idx::VZ].max(0.0);
+        }
+    }
+
+    /// Within what any quadrotor can reach: finite, within [`ENVELOPE_POSITION_M`] of the
+    /// origin and slower than [`ENVELOPE_SPEED_M_S`]. A state outside it has diverged even
+    /// while it is still finite (a loop made unstable by a delay grows to 1e10 m before it
+    /// overflows).
+    pub fn within_envelope(&self) -> bool {
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        self.is_finite()
+            && norm(self.position_m()) <= ENVELOPE_POSITION_M
+            && norm(self.velocity_m_s()) <= ENVELOPE_SPEED_M_S
     }
 
     fn axpy(&self, scale: f64, rate: &[f64; PLANT_STATES]) -> PlantState {

@@ -42,6 +42,8 @@ pub struct AgentConfig {
     pub vehicle: VehicleParams,
     pub law: AgentLaw,
     pub dt_s: f64,
+    /// The ground plane the vehicle rests on instead of sinking through (`None`: no ground).
+    pub ground_z_m: Option<f64>,
 }
 
 impl AgentConfig {
@@ -56,6 +58,7 @@ impl AgentConfig {
             vehicle,
             law: AgentLaw::Consensus([law; CHANNELS]),
             dt_s,
+            ground_z_m: None,
         }
     }
 }
@@ -168,6 +171,9 @@ pub fn step_agent<'a>(
             config.dt_s,
         )
     };
+    if let Some(ground_z_m) = config.ground_z_m {
+        state.plant.rest_on_ground(ground_z_m);
+    }
     for (xi, rate) in state.integral.iter_mut().zip(integral_rate) {
         *xi += config.dt_s * rate;
     }

@@ -2,7 +2,9 @@
 //! closed-loop pole, as text or JSON.
 
 use control::delay_margin::{delay_margin, Crossing, DelayMargin, MAX_AGENTS_FOR_MARGIN};
-use control::design::{complex_text, ChannelModel, DesignReport};
+use control::design::{
+    complex_text, largest_multiplier, ChannelModel, DesignReport, RefusedDesign,
+};
 use control::network::{DelayConvention, LinkSettings, Loss, OnLoss};
 use nalgebra::Complex;
 use scenario::Scenario;
@@ -115,26 +117,11 @@ fn network_json(scenario: &Scenario, margins: &[DelayMargin]) -> Value {
 /// The design of `scenario` as JSON.
 pub fn design_json(scenario: &Scenario) -> Value {
     let report: &DesignReport = &scenario.design;
-    let h: Vec<Vec<f64>> = report
-        .h
-        .row_iter()
-        .map(|row| row.iter().copied().collect())
-        .collect();
-    let modes: Vec<Value> = report
-        .modes
-        .iter()
-        .map(|m| {
-            json!({
-                "eigenvalue": complex_json(&m.eigenvalue),
-                "poles": m.poles.iter().map(complex_json).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
     let mut value = json!({
         "scenario": scenario.name,
         "agents": scenario.agent_count(),
         "cooperative_leader": scenario.topology.leader_is_cooperative(),
-        "h": h,
+        "h": h_json(report),
         "eigenvalues": report.eigenvalues.iter().map(complex_json).collect::<Vec<_>>(),
         "min_re_eigenvalue": report.min_re_eigenvalue,
         "gains": {
@@ -145,7 +132,8 @@ pub fn design_json(scenario: &Scenario) -> Value {
         "designed_from_poles": scenario.design_poles.as_ref()
             .map(|p| p.iter().map(complex_json).collect::<Vec<_>>()),
         "stable": true,
-        "modes": modes,
+        "loop_rate_hz": 1.0 / scenario.dt_s(),
+        "modes": modes_json(report, scenario.dt_s()),
     });
     value["network"] = network_json(scenario, &margins(scenario));
     value["switches"] = json!(scenario
@@ -179,21 +167,57 @@ pub fn design_json(scenario: &Scenario) -> Value {
     value
 }
 
-/// The design of `scenario` as a readable text.
-pub fn design_text(scenario: &Scenario) -> String {
-    let report = &scenario.design;
-    let mut out = String::new();
-    let topology = &scenario.topology;
-    out.push_str(&format!(
-        "scenario {} ({} agents, {} leader)\n\nH = L + Q (eq. 18-19):\n",
-        scenario.name,
-        scenario.agent_count(),
-        if topology.leader_is_cooperative() {
-            "cooperative"
-        } else {
-            "non-cooperative"
-        }
-    ));
+fn h_json(report: &DesignReport) -> Value {
+    let rows: Vec<Vec<f64>> = report
+        .h
+        .row_iter()
+        .map(|row| row.iter().copied().collect())
+        .collect();
+    json!(rows)
+}
+
+/// Each mode's poles (Proposition 1, eq. 27) and its largest tick-to-tick multiplier at the
+/// loop's tick, with whether each passes.
+fn modes_json(report: &DesignReport, dt_s: f64) -> Vec<Value> {
+    let model = ChannelModel::double_integrator();
+    report
+        .modes
+        .iter()
+        .map(|mode| {
+            let multiplier = largest_multiplier(&model, &report.k, report.f, mode.eigenvalue, dt_s);
+            json!({
+                "eigenvalue": complex_json(&mode.eigenvalue),
+                "poles": mode.poles.iter().map(complex_json).collect::<Vec<_>>(),
+                "stable_continuous": mode.poles.iter().all(|p| p.re < 0.0),
+                "largest_multiplier_abs": multiplier.norm(),
+                "stable_sampled": multiplier.norm() < 1.0,
+            })
+        })
+        .collect()
+}
+
+/// A refused design as JSON: what was computed, the failing entries flagged, and why.
+pub fn refused_json(
+    scenario_path: &std::path::Path,
+    refused: &RefusedDesign,
+    message: &str,
+) -> Value {
+    let report = &refused.report;
+    json!({
+        "scenario_file": scenario_path.display().to_string(),
+        "stable": false,
+        "refused": message,
+        "h": h_json(report),
+        "eigenvalues": report.eigenvalues.iter().map(complex_json).collect::<Vec<_>>(),
+        "min_re_eigenvalue": report.min_re_eigenvalue,
+        "gains": { "k": report.k.iter().copied().collect::<Vec<_>>(), "f": report.f },
+        "loop_rate_hz": 1.0 / refused.dt_s,
+        "modes": modes_json(report, refused.dt_s),
+    })
+}
+
+fn h_text(report: &DesignReport) -> String {
+    let mut out = String::from("H = L + Q (eq. 18-19):\n");
     for row in report.h.row_iter() {
         let cells: Vec<String> = row.iter().map(|v| format!("{v:5}")).collect();
         out.push_str(&format!("  [{}]\n", cells.join(" ")));
@@ -204,6 +228,87 @@ pub fn design_text(scenario: &Scenario) -> String {
         eigen.join(", "),
         report.min_re_eigenvalue
     ));
+    out
+}
+
+/// The pole table: each mode's closed-loop poles (Proposition 1, eq. 27) and its largest
+/// tick-to-tick multiplier |z| at the loop rate, an entry that fails marked with `<-`.
+fn modes_text(report: &DesignReport, dt_s: f64) -> String {
+    let model = ChannelModel::double_integrator();
+    let rate_hz = 1.0 / dt_s;
+    let mut out = format!(
+        "closed-loop poles per eigenvalue (Proposition 1, eq. 27), and the largest tick-to-tick \
+         multiplier |z| of the loop sampled at {rate_hz} Hz (stable below 1):\n"
+    );
+    for mode in &report.modes {
+        let poles: Vec<String> = mode
+            .poles
+            .iter()
+            .map(|p| {
+                if p.re >= 0.0 {
+                    format!("{} <- Re >= 0", complex_text(p))
+                } else {
+                    complex_text(p)
+                }
+            })
+            .collect();
+        let multiplier = largest_multiplier(&model, &report.k, report.f, mode.eigenvalue, dt_s);
+        out.push_str(&format!(
+            "  lambda = {:>16}: {}; |z| = {}{}\n",
+            complex_text(&mode.eigenvalue),
+            poles.join(", "),
+            modulus_text(multiplier.norm()),
+            if multiplier.norm() >= 1.0 {
+                format!(" <- grows from tick to tick at {rate_hz} Hz")
+            } else {
+                String::new()
+            }
+        ));
+    }
+    out
+}
+
+/// |z| to six places, or as 1 minus a small number where six places would round a decaying
+/// mode (a slow integral pole at a fast rate) up to 1.
+fn modulus_text(modulus: f64) -> String {
+    if modulus < 1.0 && 1.0 - modulus < 5e-7 {
+        format!("1 - {:.1e}", 1.0 - modulus)
+    } else {
+        format!("{modulus:.6}")
+    }
+}
+
+/// A refused design as a readable text: H, its eigenvalues, the gains and the pole table with
+/// the failing entries marked (the refusal itself is the error the caller prints).
+pub fn refused_text(scenario_path: &std::path::Path, refused: &RefusedDesign) -> String {
+    let report = &refused.report;
+    let k: Vec<String> = report.k.iter().map(|v| format!("{v:.4}")).collect();
+    format!(
+        "scenario file {} (design refused)\n\n{}gains: K = [{}], F = {:.4}\n\n{}",
+        scenario_path.display(),
+        h_text(report),
+        k.join(" "),
+        report.f,
+        modes_text(report, refused.dt_s)
+    )
+}
+
+/// The design of `scenario` as a readable text.
+pub fn design_text(scenario: &Scenario) -> String {
+    let report = &scenario.design;
+    let mut out = String::new();
+    let topology = &scenario.topology;
+    out.push_str(&format!(
+        "scenario {} ({} agents, {} leader)\n\n",
+        scenario.name,
+        scenario.agent_count(),
+        if topology.leader_is_cooperative() {
+            "cooperative"
+        } else {
+            "non-cooperative"
+        }
+    ));
+    out.push_str(&h_text(report));
     if let Some(poles) = &scenario.design_poles {
         let p: Vec<String> = poles.iter().map(complex_text).collect();
         out.push_str(&format!(
@@ -212,18 +317,14 @@ pub fn design_text(scenario: &Scenario) -> String {
         ));
     }
     out.push_str(&format!(
-        "gains: K = [{:.4} {:.4}], F = {:.4}, G = {:.4}\n\nclosed-loop poles per eigenvalue (Proposition 1, eq. 27):\n",
+        "gains: K = [{:.4} {:.4}], F = {:.4}, G = {:.4}\n\n",
         scenario.gains.k[0], scenario.gains.k[1], scenario.gains.f, scenario.gains.g
     ));
-    for mode in &report.modes {
-        let p: Vec<String> = mode.poles.iter().map(complex_text).collect();
-        out.push_str(&format!(
-            "  lambda = {:>16}: {}\n",
-            complex_text(&mode.eigenvalue),
-            p.join(", ")
-        ));
-    }
-    out.push_str("\nstable: every pole has Re < 0\n");
+    out.push_str(&modes_text(report, scenario.dt_s()));
+    out.push_str(&format!(
+        "\nstable: every pole has Re < 0, and every mode decays from tick to tick at {} Hz\n",
+        1.0 / scenario.dt_s()
+    ));
     out.push_str(&switches_text(scenario));
     out.push_str(&network_text(scenario, &margins(scenario)));
     if let Some(li) = &scenario.li2013 {

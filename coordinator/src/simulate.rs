@@ -16,13 +16,15 @@ pub enum SimulateError {
     Output(#[from] OutputError),
     /// The records up to the tick before are on disk.
     #[error(
-        "agent {agent}'s state became non-finite at tick {tick} (t = {t_s} s): {state}; the \
-         records up to then are kept"
+        "agent {agent}'s state {reason} at tick {tick} (t = {t_s} s): {state}; the records up \
+         to then are kept"
     )]
-    NonFinite {
+    Diverged {
         agent: usize,
         tick: u64,
         t_s: f64,
+        /// "became non-finite", or left the physical envelope.
+        reason: String,
         state: String,
     },
 }
@@ -131,19 +133,33 @@ pub fn simulate(
                 scenario.is_blocked(i, t_s),
             );
             totals[i].add(&report, configs[i].dt_s);
-            if !state.plant.is_finite() || !state.integral.iter().all(|v| v.is_finite()) {
-                writer.flush()?;
-                return Err(SimulateError::NonFinite {
+            let finite = state.plant.is_finite() && state.integral.iter().all(|v| v.is_finite());
+            if !finite || !state.plant.within_envelope() {
+                let error = SimulateError::Diverged {
                     agent: i + 1,
                     tick: tick + 1,
                     t_s: scenario.tick_time_s(tick + 1),
+                    reason: if finite {
+                        format!(
+                            "diverged: it left what a quadrotor can reach ({} km from the \
+                             origin or {} m/s)",
+                            control::plant::ENVELOPE_POSITION_M / 1e3,
+                            control::plant::ENVELOPE_SPEED_M_S
+                        )
+                    } else {
+                        "became non-finite".to_string()
+                    },
                     state: format!(
                         "position {:?} m, attitude {:?} rad, xi {:?}",
                         state.plant.position_m(),
                         state.plant.attitude_rad(),
                         state.integral
                     ),
-                });
+                };
+                // What was recorded stays readable: summary.json says how it ended.
+                writer.set_diverged(error.to_string());
+                writer.finish(None)?;
+                return Err(error);
             }
             next_states[i] = state;
         }
@@ -182,7 +198,7 @@ mod tests {
     use nalgebra::RowVector2;
 
     #[test]
-    fn a_state_gone_non_finite_stops_the_run_naming_agent_and_tick_and_keeps_the_records() {
+    fn a_diverging_state_stops_the_run_naming_agent_and_tick_and_keeps_the_records() {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-case2-cooperative.toml");
         let mut scenario = Scenario::load(&path).expect("shipped scenario");
@@ -195,14 +211,20 @@ mod tests {
         };
         let dir = tempfile::tempdir().expect("temp dir");
         let error = simulate(&scenario, dir.path(), false, |_| {}).expect_err("diverges");
-        let SimulateError::NonFinite { agent, tick, .. } = &error else {
+        let SimulateError::Diverged { agent, tick, .. } = &error else {
             panic!("{error}");
         };
         assert!((1..=5).contains(agent) && *tick > 0, "{error}");
         let text = error.to_string();
-        assert!(text.contains("non-finite at tick"), "{text}");
+        // Caught where it leaves the physical envelope, before it overflows.
+        assert!(
+            text.contains("diverged") && text.contains("at tick"),
+            "{text}"
+        );
         let rows = std::fs::read_to_string(dir.path().join("trajectory.csv")).expect("kept");
         assert!(rows.lines().count() > 1, "the rows before are on disk");
+        let summary = std::fs::read_to_string(dir.path().join("summary.json")).expect("summary");
+        assert!(summary.contains("\"outcome\": \"diverged\""), "{summary}");
     }
 
     #[test]

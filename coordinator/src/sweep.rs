@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use scenario::{Scenario, ScenarioError};
 use serde::Serialize;
 
-use crate::records::plots::{draw_xy_plot, PlotError};
+use crate::records::plots::{clipped, draw_xy_plot, PlotError, PLOT_CLIP};
 use crate::records::summary::Summary;
 use crate::simulate::{simulate, SimulateError};
 
@@ -114,7 +114,7 @@ pub enum SweepError {
     Case {
         key: String,
         value: f64,
-        source: ScenarioError,
+        source: Box<ScenarioError>,
     },
     #[error("{}: {source}", path.display())]
     Write {
@@ -309,7 +309,7 @@ pub fn sweep(
         let scenario = Scenario::load(&case_path).map_err(|source| SweepError::Case {
             key: swept.key.clone(),
             value,
-            source,
+            source: Box::new(source),
         })?;
         let mut interrupted = false;
         let row = match simulate(&scenario, &case_dir, false, |_| {}) {
@@ -320,7 +320,7 @@ pub fn sweep(
             Ok(summary) => SweepRow::from_summary(value, run, &summary, "ok"),
             // The run stopped at the tick its state became non-finite; its records up to
             // then are in the case's directory.
-            Err(SimulateError::NonFinite { .. }) => SweepRow {
+            Err(SimulateError::Diverged { .. }) => SweepRow {
                 value,
                 run,
                 outcome: "diverged",
@@ -418,22 +418,16 @@ fn write_table(out_dir: &Path, table: &SweepTable) -> Result<(), SweepError> {
     write(SWEEP_JSON, &json)
 }
 
-/// Plotted values are clipped to this (a diverged case reaches 1e45 m).
-const PLOT_CLIP: f64 = 1e6;
-
 fn draw_sweep(out_dir: &Path, table: &SweepTable, figure: SweepFigure) -> Result<(), SweepError> {
     let points: Vec<(f64, f64)> = table
         .rows
         .iter()
         .map(|row| {
+            // A diverged case's figure is infinite: drawn at the clip.
             let y = figure.of(row);
             (
                 row.value,
-                if y.is_finite() {
-                    y.min(PLOT_CLIP)
-                } else {
-                    PLOT_CLIP
-                },
+                if y.is_finite() { clipped(y) } else { PLOT_CLIP },
             )
         })
         .collect();

@@ -50,6 +50,16 @@ pub fn install_termination_handler() {
     }
 }
 
+/// Give SIGINT and SIGTERM back their default action (end the process), for work after a run
+/// whose records are on disk that polls no flag, such as drawing plots: Ctrl-C stops it.
+pub fn restore_default_termination() {
+    // SAFETY: resetting a signal's disposition to its default.
+    unsafe {
+        libc::signal(libc::SIGINT, libc::SIG_DFL);
+        libc::signal(libc::SIGTERM, libc::SIG_DFL);
+    }
+}
+
 pub fn termination_requested() -> bool {
     TERMINATION_REQUESTED.load(Ordering::SeqCst)
 }
@@ -315,6 +325,13 @@ pub struct RealtimeGuard {
 /// before starting threads that should not inherit it).
 pub fn apply_realtime(settings: RealtimeSettings) -> RealtimeGuard {
     let mut not_applied = Vec::new();
+    // Memory first: MCL_CURRENT faults in every page mapped so far, work done at the
+    // caller's old policy rather than at the fleet's SCHED_FIFO priority.
+    // SAFETY: mlockall takes flags only.
+    if settings.lock_memory && unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0
+    {
+        not_applied.push(format!("mlockall: {}", std::io::Error::last_os_error()));
+    }
     if let Some(priority) = settings.fifo_priority {
         let param = libc::sched_param {
             sched_priority: priority,
@@ -326,11 +343,6 @@ pub fn apply_realtime(settings: RealtimeSettings) -> RealtimeGuard {
                 std::io::Error::last_os_error()
             ));
         }
-    }
-    // SAFETY: mlockall takes flags only.
-    if settings.lock_memory && unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0
-    {
-        not_applied.push(format!("mlockall: {}", std::io::Error::last_os_error()));
     }
     let cpu_dma_latency = if settings.hold_cpu_dma_latency {
         match hold_cpu_dma_latency() {

@@ -37,7 +37,29 @@ pub enum ScenarioError {
         key: String,
         message: String,
     },
+    /// The gains fail a check of the design; the refusal keeps H, its eigenvalues and the
+    /// poles so that `coordinator design` can show them.
+    #[error("{}{}: `{key}`: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Design {
+        path: PathBuf,
+        line: Option<usize>,
+        key: String,
+        message: String,
+        refused: Box<design::RefusedDesign>,
+    },
 }
+
+/// Why [`Scenario::with_poles`] cannot fly the poles asked for.
+#[derive(Debug, thiserror::Error)]
+pub enum PolesError {
+    #[error(transparent)]
+    Placement(#[from] design::DesignError),
+    #[error("{0}")]
+    Refused(Box<design::RefusedDesign>),
+}
+
+/// Two agents closer than this at the start are taken to be at the same point.
+const SAME_POINT_M: f64 = 1e-3;
 
 /// Which distributed law the fleet flies with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -62,6 +84,7 @@ struct RawScenario {
     #[serde(default = "default_record_rate_hz")]
     record_rate_hz: f64,
     comm_range_m: Option<f64>,
+    ground_z_m: Option<f64>,
     #[serde(default)]
     controller: ControllerKind,
     #[serde(default)]
@@ -319,6 +342,11 @@ pub struct Scenario {
     pub record_rate_hz: f64,
     /// Links between agents further apart than this are lost; `None`: unlimited range.
     pub comm_range_m: Option<f64>,
+    /// The ground plane: no vehicle sinks below this altitude (`None`: no ground).
+    pub ground_z_m: Option<f64>,
+    /// What the file asks for that is allowed but probably not meant (agents that start out of
+    /// range of every neighbour, two at one point), each as `file:line: \`key\`: message`.
+    pub warnings: Vec<String>,
     pub controller: ControllerKind,
     pub vehicle: VehicleParams,
     /// The graph the run starts with (the one the gains are designed on).
@@ -365,15 +393,15 @@ impl Scenario {
 
     /// The same scenario with its consensus gains placed from `poles` (eq. 28) at min
     /// Re(lambda(H)); G follows K_1 as in the paper.
-    pub fn with_poles(&self, poles: &[Complex<f64>]) -> Result<Scenario, design::DesignError> {
+    pub fn with_poles(&self, poles: &[Complex<f64>]) -> Result<Scenario, PolesError> {
         let model = ChannelModel::double_integrator();
         let (k, f) = design::place_poles(&model, self.design.min_re_eigenvalue, poles)?;
-        let design = design::analyse(&self.topology, &model, &k, f)?;
-        design::check_sampled(&design, &model, self.dt_s())?;
+        let design = design::certify(&self.topology, &model, &k, f, self.dt_s())
+            .map_err(PolesError::Refused)?;
         let mut switch_designs = Vec::with_capacity(self.switch_designs.len());
         for ((at_s, _), (_, graph)) in self.switch_designs.iter().zip(&self.graphs.phases()[1..]) {
-            let report = design::analyse(graph, &model, &k, f)?;
-            design::check_sampled(&report, &model, self.dt_s())?;
+            let report =
+                design::certify(graph, &model, &k, f, self.dt_s()).map_err(PolesError::Refused)?;
             switch_designs.push((*at_s, report));
         }
         let mut scenario = self.clone();
@@ -450,6 +478,7 @@ impl Scenario {
     pub fn agent_config(&self, agent: usize) -> AgentConfig {
         let is_leader = agent == LEADER;
         let mut config = AgentConfig::consensus(self.vehicle, self.gains, self.dt_s());
+        config.ground_z_m = self.ground_z_m;
         if let (Some(li), false) = (&self.li2013, is_leader) {
             config.law = AgentLaw::Li2013([li.gains; CHANNELS]);
         }
@@ -483,6 +512,22 @@ impl Checker<'_> {
             line: self.line_of(key),
             key: key_text(key),
             message: message.into(),
+        }
+    }
+
+    /// A design refused at `key`, its message after `prefix`.
+    fn refused(
+        &self,
+        key: &[Seg],
+        prefix: String,
+        refused: Box<design::RefusedDesign>,
+    ) -> ScenarioError {
+        ScenarioError::Design {
+            path: self.path.to_path_buf(),
+            line: self.line_of(key),
+            key: key_text(key),
+            message: format!("{prefix}{refused}"),
+            refused,
         }
     }
 
@@ -642,6 +687,12 @@ impl Checker<'_> {
             return Err(self.error(&[Key("topology")], e.to_string()));
         }
 
+        let ground_z_m = raw
+            .ground_z_m
+            .map(|z| self.finite(&[Key("ground_z_m")], [z]).map(|[z]| z))
+            .transpose()?;
+        let warnings = self.start_checks(&raw, &initial_states, &topology, ground_z_m)?;
+
         let model = ChannelModel::double_integrator();
         let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(&topology));
         let min_re = design::min_real_part(&h_eigenvalues);
@@ -652,10 +703,8 @@ impl Checker<'_> {
             None => k[0],
         };
         let k_row = RowDVector::from_row_slice(&k);
-        let design = design::analyse(&topology, &model, &k_row, f)
-            .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
-        design::check_sampled(&design, &model, 1.0 / loop_rate_hz)
-            .map_err(|e| self.error(&[Key("gains")], e.to_string()))?;
+        let design = design::certify(&topology, &model, &k_row, f, 1.0 / loop_rate_hz)
+            .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?;
 
         let (graphs, switch_designs) = self.switches(
             raw_topology,
@@ -752,6 +801,8 @@ impl Checker<'_> {
             loop_rate_hz,
             record_rate_hz,
             comm_range_m,
+            ground_z_m,
+            warnings,
             controller: raw.controller,
             vehicle,
             topology,
@@ -773,6 +824,90 @@ impl Checker<'_> {
             failover,
             signals_after,
         })
+    }
+
+    /// The start as the file places it: an agent below the ground is refused; two agents at
+    /// one point, and links of the first graph whose agents start beyond `comm_range_m`
+    /// (lost at t = 0), are warnings.
+    fn start_checks(
+        &self,
+        raw: &RawScenario,
+        initial_states: &[PlantState],
+        topology: &Topology,
+        ground_z_m: Option<f64>,
+    ) -> Result<Vec<String>, ScenarioError> {
+        use Seg::{Index, Key};
+        // The file's entry of each agent (entries may be in any order of id).
+        let entry = |agent: usize| {
+            raw.agents
+                .iter()
+                .position(|a| a.id as usize == agent + 1)
+                .unwrap_or(agent)
+        };
+        let position_key = |agent: usize| [Key("agents"), Index(entry(agent)), Key("position_m")];
+        if let Some(ground) = ground_z_m {
+            for (agent, state) in initial_states.iter().enumerate() {
+                let z = state.position_m()[2];
+                if z < ground {
+                    return Err(self.error(
+                        &position_key(agent),
+                        format!(
+                            "agent {} starts at z = {z} m, below the ground at ground_z_m = {ground} m",
+                            agent + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        let warning = |key: &[Seg], message: String| self.error(key, message).to_string();
+        let mut warnings = Vec::new();
+        for a in 0..initial_states.len() {
+            for b in a + 1..initial_states.len() {
+                if initial_states[a].distance_m(&initial_states[b]) < SAME_POINT_M {
+                    warnings.push(warning(
+                        &position_key(b),
+                        format!(
+                            "agents {} and {} start at the same point: the model lets them fly \
+                             through each other",
+                            a + 1,
+                            b + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        if let Some(range) = self.comm_range_m(raw) {
+            let pairs = topology.link_pairs();
+            let links = pairs.len();
+            let mut out_of_range = Vec::new();
+            for (a, b) in pairs {
+                let distance = initial_states[a].distance_m(&initial_states[b]);
+                if distance > range {
+                    out_of_range.push(format!("{}-{} ({distance:.2} m)", a + 1, b + 1));
+                }
+            }
+            if !out_of_range.is_empty() {
+                let how_many = if out_of_range.len() == links {
+                    "every link".to_string()
+                } else {
+                    format!("{} of {links} links", out_of_range.len())
+                };
+                warnings.push(warning(
+                    &[Key("comm_range_m")],
+                    format!(
+                        "{how_many} of the first graph start further apart than comm_range_m = \
+                         {range} m and are lost at t = 0: {}",
+                        out_of_range.join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(warnings)
+    }
+
+    /// `comm_range_m` as read, for the start checks (its own check comes with the run's).
+    fn comm_range_m(&self, raw: &RawScenario) -> Option<f64> {
+        raw.comm_range_m.filter(|r| r.is_finite() && *r > 0.0)
     }
 
     fn soak(&self, raw: &RawSoak) -> Result<SoakSettings, ScenarioError> {
@@ -1026,12 +1161,9 @@ impl Checker<'_> {
             )?;
             previous_leader = leader;
             previous_left = graph.left().to_vec();
-            let report = design::analyse(&graph, model, k, f)
-                .and_then(|report| {
-                    design::check_sampled(&report, model, 1.0 / loop_rate_hz).map(|()| report)
-                })
-                .map_err(|e| {
-                    self.error(&base, format!("with the gains of the first graph: {e}"))
+            let report =
+                design::certify(&graph, model, k, f, 1.0 / loop_rate_hz).map_err(|refused| {
+                    self.refused(&base, "with the gains of the first graph: ".into(), refused)
                 })?;
             switches.push(((at_s * loop_rate_hz).round() as u64, graph));
             designs.push((at_s, report));

@@ -235,8 +235,8 @@ pub struct FleetArgs {
     /// else 10].
     #[arg(long)]
     pub max_restarts: Option<u32>,
-    /// Wait before the first restart, doubled after each (at most 10 s) [default: [soak]
-    /// restart_backoff_s, else 0.5s].
+    /// Wait before the first restart, doubled after each (at most 10 s; a bare number is
+    /// seconds) [default: [soak] restart_backoff_s, else 0.5s].
     #[arg(long, value_parser = parse_duration)]
     pub restart_backoff: Option<std::time::Duration>,
     /// An agent that publishes nothing this long is taken for hung and killed (realtime; a
@@ -506,9 +506,10 @@ pub struct DesignArgs {
     /// gains: comma-separated, e.g. "-0.0785+0.3938i,-0.0785-0.3938i,-0.005".
     #[arg(long, allow_hyphen_values = true)]
     pub poles: Option<String>,
-    /// Print JSON instead of text.
-    #[arg(long)]
-    pub json: bool,
+    /// Print the design as JSON instead of the text: on stdout (`--json`, `--json -`) or into
+    /// FILE (`--json FILE`; put it after the positional arguments).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
 }
 
 /// `coordinator sweep`'s flags.
@@ -526,9 +527,10 @@ pub struct SweepArgs {
     /// The figure plotted against the swept value.
     #[arg(long, value_enum, default_value = "final-spread")]
     pub figure: coordinator::sweep::SweepFigure,
-    /// Print the table as JSON instead of text.
-    #[arg(long)]
-    pub json: bool,
+    /// Print the table as JSON instead of the text: on stdout (`--json`, `--json -`) or into
+    /// FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// Take an --out directory that holds other files: remove its sweep files and case
     /// directories first (an earlier sweep's are always replaced).
     #[arg(long)]
@@ -549,9 +551,10 @@ pub struct SimulateArgs {
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     pub mcap: bool,
-    /// Print summary.json at the end instead of the text.
-    #[arg(long)]
-    pub json: bool,
+    /// Print summary.json at the end instead of the text: on stdout (`--json`, `--json -`) or
+    /// into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// No progress bar and no summary: a plain progress line now and then, and errors.
     #[arg(long)]
     pub quiet: bool,
@@ -575,9 +578,10 @@ pub struct RunArgs {
     pub mode: Mode,
     #[command(flatten)]
     pub fleet: FleetArgs,
-    /// Seconds per interval of the agents' timing/agent-<id>.hlog interval logs.
-    #[arg(long, default_value_t = 10.0)]
-    pub report_interval_s: f64,
+    /// Length of one interval of the agents' timing/agent-<id>.hlog interval logs, e.g. 10s
+    /// or 500ms (a bare number is seconds; at least 1ms).
+    #[arg(long, alias = "report-interval-s", value_parser = parse_report_interval, default_value = "10s")]
+    pub report_interval: std::time::Duration,
     /// What happens to a failed agent process (realtime): `never` flies on without it,
     /// `on-failure` restarts it (see --max-restarts, --restart-backoff).
     #[arg(long, value_enum, default_value_t = RestartArg::Never)]
@@ -585,9 +589,10 @@ pub struct RunArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
-    /// Print summary.json at the end instead of the text.
-    #[arg(long)]
-    pub json: bool,
+    /// Print summary.json at the end instead of the text: on stdout (`--json`, `--json -`) or
+    /// into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// No progress bar and no summary: a plain progress line now and then, and errors.
     #[arg(long)]
     pub quiet: bool,
@@ -598,16 +603,18 @@ pub struct RunArgs {
 pub struct SpinArgs {
     #[arg(long, value_delimiter = ',')]
     pub cores: Vec<usize>,
-    #[arg(long)]
-    pub seconds: f64,
+    /// How long to spin (a bare number is seconds).
+    #[arg(long, alias = "seconds", value_parser = parse_duration)]
+    pub duration: std::time::Duration,
 }
 
 /// `coordinator list`'s flags.
 #[derive(clap::Args)]
 pub struct ListArgs {
-    /// Print JSON instead of a table.
-    #[arg(long)]
-    pub json: bool,
+    /// Print JSON instead of the table: on stdout (`--json`, `--json -`) or into FILE (`--json
+    /// FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
 }
 
 /// `coordinator status`'s flags.
@@ -618,10 +625,11 @@ pub struct StatusArgs {
     /// Print the table once and exit.
     #[arg(long)]
     pub once: bool,
-    /// Print JSON (one document per refresh; with --once, one document).
-    #[arg(long)]
-    pub json: bool,
-    /// Time between two refreshes.
+    /// Stream the table as JSON Lines, one line per refresh (with --once, one line): on stdout
+    /// (`--json`, `--json -`) or into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
+    /// Time between two refreshes (a bare number is seconds).
     #[arg(long, value_parser = parse_duration, default_value = "500ms")]
     pub refresh: std::time::Duration,
 }
@@ -638,9 +646,10 @@ pub struct StopArgs {
 pub struct ReportArgs {
     /// A run directory (written by simulate, run or soak with --out).
     pub run: PathBuf,
-    /// Print summary.json (and the soak report, if any) as one JSON document.
-    #[arg(long)]
-    pub json: bool,
+    /// Print summary.json (and the soak report, if any) as one JSON document: on stdout
+    /// (`--json`, `--json -`) or into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
 }
 
 /// `coordinator plot`'s flags.
@@ -660,9 +669,10 @@ pub struct CompareArgs {
     /// Draw both runs' altitudes into this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Print JSON instead of a table.
-    #[arg(long)]
-    pub json: bool,
+    /// Print JSON instead of the table: on stdout (`--json`, `--json -`) or into FILE (`--json
+    /// FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
 }
 
 /// `coordinator completions`'s flags.
@@ -713,9 +723,10 @@ pub struct BenchTransportArgs {
     /// Do not hold /dev/cpu_dma_latency at 0 during the run.
     #[arg(long)]
     pub no_dma_latency: bool,
-    /// Write every figure as JSON here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
+    /// Every figure as JSON, beside the table: on stdout instead of the table (`--json`,
+    /// `--json -`) or into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// Directory for the .hgrm files and the percentile plot.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -757,12 +768,59 @@ pub struct BenchFleetArgs {
     /// this long in the middle of each case, e.g. 100ms, and report the recovery as --pause.
     #[arg(long, value_parser = parse_disturbance_length)]
     pub cpu_burst: Option<std::time::Duration>,
-    /// Write every figure as JSON here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
+    /// Every figure as JSON, beside the table: on stdout instead of the table (`--json`,
+    /// `--json -`) or into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// Directory for each case's scenario, records and .hgrm files, and the plots.
     #[arg(long, default_value = "runs/bench-fleet")]
     pub out: PathBuf,
+}
+
+/// Where `--json` sends its document: standard output (`--json`, `--json -`) or a file
+/// (`--json FILE`), the same for every command.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum JsonTarget {
+    Stdout,
+    File(PathBuf),
+}
+
+fn parse_json_target(text: &str) -> Result<JsonTarget, String> {
+    Ok(match text {
+        "-" => JsonTarget::Stdout,
+        "" => return Err("give a file name, or - for stdout".to_string()),
+        path => JsonTarget::File(PathBuf::from(path)),
+    })
+}
+
+impl JsonTarget {
+    /// Whether the document goes to stdout (the text output then stays off it).
+    pub fn is_stdout(target: &Option<JsonTarget>) -> bool {
+        matches!(target, Some(JsonTarget::Stdout))
+    }
+
+    /// Write `value` as one pretty-printed document.
+    pub fn write(&self, value: &impl serde::Serialize) -> anyhow::Result<()> {
+        use anyhow::Context;
+        let text = serde_json::to_string_pretty(value)? + "\n";
+        match self {
+            JsonTarget::Stdout => {
+                print!("{text}");
+                Ok(())
+            }
+            JsonTarget::File(path) => std::fs::write(path, text)
+                .with_context(|| format!("writing --json {}", path.display())),
+        }
+    }
+}
+
+/// An interval log's length: at least 1 ms (an agent cannot report more often than that).
+fn parse_report_interval(text: &str) -> Result<std::time::Duration, String> {
+    let length = parse_duration(text).map_err(|e| e.to_string())?;
+    if length < std::time::Duration::from_millis(1) {
+        return Err(format!("`{text}`: give an interval of at least 1ms"));
+    }
+    Ok(length)
 }
 
 /// A disturbance's length: more than zero, at most 10 s (a longer stop outlasts the
@@ -780,7 +838,7 @@ fn parse_disturbance_length(text: &str) -> Result<std::time::Duration, String> {
 pub struct SoakArgs {
     /// Scenario file (TOML).
     pub scenario: PathBuf,
-    /// How long to fly, e.g. 90s, 10m, 1h; the reference repeats (or holds, see the
+    /// How long to fly, e.g. 90s, 10m, 1h (a bare number is seconds); the reference repeats (or holds, see the
     /// scenario's [soak] reference) past the scenario's own duration.
     #[arg(long, value_parser = parse_duration)]
     pub duration: std::time::Duration,
@@ -789,7 +847,7 @@ pub struct SoakArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub fleet: FleetArgs,
-    /// Length of one interval [default: [soak] interval_s, else 10s].
+    /// Length of one interval (a bare number is seconds) [default: [soak] interval_s, else 10s].
     #[arg(long, value_parser = parse_duration)]
     pub interval: Option<std::time::Duration>,
     /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
@@ -816,9 +874,10 @@ pub struct SoakArgs {
     /// in-built spinner).
     #[arg(long)]
     pub load: bool,
-    /// Print the report as JSON at the end instead of the verdict lines.
-    #[arg(long)]
-    pub json: bool,
+    /// Print the report as JSON at the end instead of the verdict lines: on stdout (`--json`,
+    /// `--json -`) or into FILE (`--json FILE`).
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
+    pub json: Option<JsonTarget>,
     /// No interval lines on the terminal (they are still recorded).
     #[arg(long)]
     pub quiet: bool,

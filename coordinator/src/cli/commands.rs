@@ -14,8 +14,8 @@ use coordinator::records::summary::{FaultEvent, Summary};
 
 use super::args::{
     BenchFleetArgs, BenchPeerArgs, BenchTransportArgs, Cli, CompareArgs, CompletionsArgs,
-    DesignArgs, ListArgs, Mode, PlotArgs, ReportArgs, RestartArg, RunArgs, SimulateArgs, SoakArgs,
-    SpinArgs, StatusArgs, StopArgs, SweepArgs, TopologyArg,
+    DesignArgs, JsonTarget, ListArgs, Mode, PlotArgs, ReportArgs, RestartArg, RunArgs,
+    SimulateArgs, SoakArgs, SpinArgs, StatusArgs, StopArgs, SweepArgs, TopologyArg,
 };
 use super::progress::{status_line, Progress};
 
@@ -37,17 +37,50 @@ pub fn error_text(error: &anyhow::Error) -> String {
 
 /// `coordinator design`.
 pub fn design(args: DesignArgs) -> Result<ExitCode> {
-    let mut scenario = Scenario::load(&args.scenario)?;
+    // A refused design shows what was computed (H, eigenvalues, the poles with the failing
+    // ones marked) before the error, which `main` prints with exit status 2.
+    let show_refused = |refused: &control::design::RefusedDesign, message: &str| {
+        if let Some(target) = &args.json {
+            let value = coordinator::design::refused_json(&args.scenario, refused, message);
+            if let Err(error) = target.write(&value) {
+                eprintln!("error: {error:#}");
+            }
+        } else {
+            print!(
+                "{}",
+                coordinator::design::refused_text(&args.scenario, refused)
+            );
+        }
+    };
+    let mut scenario = match Scenario::load(&args.scenario) {
+        Ok(scenario) => {
+            print_scenario_warnings(&scenario);
+            scenario
+        }
+        Err(error) => {
+            if let scenario::ScenarioError::Design { refused, .. } = &error {
+                show_refused(refused, &error.to_string());
+            }
+            return Err(error.into());
+        }
+    };
     if let Some(poles) = args.poles {
         let poles = parse_poles(&poles)?;
-        scenario = scenario
-            .with_poles(&poles)
-            .with_context(|| format!("--poles {}", format_poles(&poles)))?;
+        let context = format!("--poles {}", format_poles(&poles));
+        scenario = match scenario.with_poles(&poles) {
+            Ok(scenario) => scenario,
+            Err(error) => {
+                if let scenario::PolesError::Refused(refused) = &error {
+                    show_refused(refused, &format!("{context}: {error}"));
+                }
+                return Err(anyhow::Error::new(error).context(context));
+            }
+        };
     }
-    if args.json {
-        let report = coordinator::design::design_json(&scenario);
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
+    if let Some(target) = &args.json {
+        target.write(&coordinator::design::design_json(&scenario))?;
+    }
+    if !JsonTarget::is_stdout(&args.json) {
         print!("{}", coordinator::design::design_text(&scenario));
     }
     Ok(ExitCode::SUCCESS)
@@ -55,9 +88,9 @@ pub fn design(args: DesignArgs) -> Result<ExitCode> {
 
 /// `coordinator simulate`.
 pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
-    let quiet = args.quiet || args.json;
+    let quiet = args.quiet || JsonTarget::is_stdout(&args.json);
     let out = &args.out;
-    let scenario = Scenario::load(&args.scenario)?;
+    let scenario = load_scenario(&args.scenario)?;
     coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
     runtime::rt::install_termination_handler();
     let started = std::time::Instant::now();
@@ -67,6 +100,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     });
     progress.finish();
     let summary = summary.with_context(|| format!("writing the run into {}", out.display()))?;
+    print_run_warnings(&summary);
     let elapsed = started.elapsed().as_secs_f64();
     if !quiet {
         println!(
@@ -83,8 +117,8 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     if !quiet {
         println!("records in {}", out.display());
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+    if let Some(target) = &args.json {
+        target.write(&summary)?;
     }
     if summary.interrupted {
         println!(
@@ -101,19 +135,25 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
 pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
     use coordinator::sweep::{prepare_sweep_dir, sweep, SWEEP_CSV, SWEEP_PLOT};
     // Refused before the first case: a scenario that does not load as it is.
-    let base = Scenario::load(&args.scenario)?;
+    let base = load_scenario(&args.scenario)?;
     prepare_sweep_dir(&args.out, args.force)?;
     runtime::rt::install_termination_handler();
     let count = args.swept.values.len();
-    let mut progress = Progress::new("sweep", count as f64, "cases", args.json);
+    let mut progress = Progress::new(
+        "sweep",
+        count as f64,
+        "cases",
+        JsonTarget::is_stdout(&args.json),
+    );
     let table = sweep(&base, &args.swept, &args.out, args.figure, |i, value| {
         progress.set(i as f64, &format!("{} = {value}", args.swept.key));
     });
     progress.finish();
     let table = table?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&table)?);
-    } else {
+    if let Some(target) = &args.json {
+        target.write(&table)?;
+    }
+    if !JsonTarget::is_stdout(&args.json) {
         println!(
             "{:>12}  {:<10} {:>14} {:>14} {:>16} {:>10} {:>14}",
             table.key,
@@ -162,9 +202,9 @@ pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
 
 /// `coordinator run`.
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let quiet = args.quiet || args.json;
+    let quiet = args.quiet || JsonTarget::is_stdout(&args.json);
     let out = &args.out;
-    let scenario = Scenario::load(&args.scenario)?;
+    let scenario = load_scenario(&args.scenario)?;
     let mode = match args.mode {
         Mode::Realtime => ipc_types::RunMode::Realtime,
         Mode::Lockstep => ipc_types::RunMode::Lockstep,
@@ -179,7 +219,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         "the scenario's duration_s over --time-scale",
     )?;
     coordinator::records::prepare_run_dir(out, &scenario.source, args.fleet.force)?;
-    options.report_interval = Duration::from_secs_f64(args.report_interval_s.max(0.001));
+    options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
     let result = coordinator::fleet::run_fleet(&scenario, &options, out, &mut progress);
     progress.finish();
@@ -204,6 +244,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
         print_faults(&result.faults);
     }
+    print_run_warnings(&result.summary);
     if let Some(warning) = result
         .summary
         .timing
@@ -216,35 +257,53 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     if !quiet {
         println!("records in {}", out.display());
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&result.summary)?);
+    if let Some(target) = &args.json {
+        target.write(&result.summary)?;
     }
-    if result.interrupted {
-        return Ok(ExitCode::from(130));
+    let outcome = result.summary.outcome;
+    let failures = coordinator::records::summary::failure_count(&result.faults);
+    use coordinator::records::summary::RunOutcome;
+    match outcome {
+        RunOutcome::Completed | RunOutcome::Interrupted | RunOutcome::Diverged => {}
+        RunOutcome::RecoveredAsPlanned => eprintln!(
+            "recovered as planned: {failures} injected agent failure(s), each recovered (see \
+             `faults` in summary.json)"
+        ),
+        RunOutcome::Recovered => eprintln!(
+            "the run completed and every agent recovered, but not every one of the {failures} \
+             agent failure(s) was injected (see `faults` in summary.json); exit status 3"
+        ),
+        RunOutcome::Failed => eprintln!(
+            "the run completed, but {failures} agent failure(s) happened and agent(s) {} were \
+             down at the end (see `faults` in summary.json)",
+            result
+                .agents_down_at_end
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
     }
-    if !result.agents_down_at_end.is_empty() || !result.faults.is_empty() {
-        eprintln!(
-            "the run completed, but {} agent failure(s) happened (see `faults` in summary.json)",
-            coordinator::records::summary::failure_count(&result.faults)
-        );
-        return Ok(ExitCode::from(1));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(ExitCode::from(outcome.exit_code()))
 }
 
 /// `coordinator spin` (hidden): the in-built competing load of `soak --load`.
 pub fn spin(args: SpinArgs) -> Result<ExitCode> {
     runtime::rt::install_termination_handler();
-    coordinator::soak::spin(&args.cores, args.seconds);
+    coordinator::soak::spin(&args.cores, args.duration.as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }
 
 /// `coordinator list`.
 pub fn list(args: ListArgs) -> Result<ExitCode> {
     let fleets = coordinator::tools::live_fleets();
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&fleets)?);
-    } else if fleets.is_empty() {
+    if let Some(target) = &args.json {
+        target.write(&fleets)?;
+        if target == &JsonTarget::Stdout {
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+    if fleets.is_empty() {
         println!("no fleet is running");
     } else {
         println!(
@@ -272,12 +331,29 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
         watcher.poll()?;
         std::thread::sleep(Duration::from_millis(5));
     }
-    let in_place = std::io::stdout().is_terminal() && !args.json && !args.once;
+    let in_place = std::io::stdout().is_terminal() && args.json.is_none() && !args.once;
+    // JSON Lines: one compact document per refresh, into a file opened once.
+    let mut lines = match &args.json {
+        Some(JsonTarget::File(path)) => Some(
+            std::fs::File::create(path)
+                .with_context(|| format!("creating --json {}", path.display()))?,
+        ),
+        _ => None,
+    };
     loop {
         watcher.poll()?;
         let table = watcher.table();
-        if args.json {
-            println!("{}", serde_json::to_string_pretty(&table)?);
+        if let Some(target) = &args.json {
+            let line = serde_json::to_string(&table)?;
+            match (&mut lines, target) {
+                (Some(file), JsonTarget::File(path)) => {
+                    use std::io::Write;
+                    writeln!(file, "{line}")
+                        .and_then(|()| file.flush())
+                        .with_context(|| format!("writing --json {}", path.display()))?;
+                }
+                _ => println!("{line}"),
+            }
         } else {
             if in_place {
                 // Home and clear: the table is redrawn where it was.
@@ -320,7 +396,7 @@ pub fn clean() -> Result<ExitCode> {
 /// `coordinator report`.
 pub fn report(args: ReportArgs) -> Result<ExitCode> {
     let run = RunDir::open(&args.run)?;
-    if args.json {
+    if let Some(target) = &args.json {
         #[derive(serde::Serialize)]
         struct Report<'a> {
             summary: &'a Summary,
@@ -331,8 +407,9 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
             summary: &run.summary,
             soak: run.soak.as_ref(),
         };
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
+        target.write(&report)?;
+    }
+    if !JsonTarget::is_stdout(&args.json) {
         print!("{}", coordinator::records::report::report_text(&run));
     }
     Ok(ExitCode::SUCCESS)
@@ -355,9 +432,10 @@ pub fn compare(args: CompareArgs) -> Result<ExitCode> {
     use coordinator::records::report::{compare_text, comparison};
     let a = RunDir::open(&args.run_a)?;
     let b = RunDir::open(&args.run_b)?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&comparison(&a, &b))?);
-    } else {
+    if let Some(target) = &args.json {
+        target.write(&comparison(&a, &b))?;
+    }
+    if !JsonTarget::is_stdout(&args.json) {
         print!("{}", compare_text(&a, &b));
     }
     if let Some(path) = args.plot {
@@ -371,7 +449,7 @@ pub fn compare(args: CompareArgs) -> Result<ExitCode> {
             ],
         )
         .with_context(|| format!("drawing {}", path.display()))?;
-        if !args.json {
+        if !JsonTarget::is_stdout(&args.json) {
             println!("plot: {}", path.display());
         }
     }
@@ -429,11 +507,12 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
     let results = transport_bench::run_transport_bench(&bench, &methods, |m| {
         eprintln!("measuring {} ({samples} round trips)", m.name());
     })?;
-    print!("{}", transport_bench::transport_table(&results));
+    if !JsonTarget::is_stdout(&json) {
+        print!("{}", transport_bench::transport_table(&results));
+    }
     let report = transport_bench::transport_json(&bench, &results);
-    if let Some(path) = json {
-        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+    if let Some(target) = &json {
+        target.write(&report)?;
     }
     if let Some(dir) = out {
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -545,9 +624,11 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         );
     }
     progress.finish();
-    print!("{}", bench_fleet::fleet_table(&results));
-    if bench.disturbance.is_some() {
-        print!("{}", bench_fleet::recovery_table(&results));
+    if !JsonTarget::is_stdout(&json) {
+        print!("{}", bench_fleet::fleet_table(&results));
+        if bench.disturbance.is_some() {
+            print!("{}", bench_fleet::recovery_table(&results));
+        }
     }
     let report = bench_fleet::fleet_report(&bench, &results);
     std::fs::write(
@@ -555,9 +636,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         serde_json::to_string_pretty(&report)? + "\n",
     )
     .with_context(|| format!("writing {}", out.join("fleet.json").display()))?;
-    if let Some(path) = json {
-        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+    if let Some(target) = &json {
+        target.write(&report)?;
     }
     if results.len() > 1 {
         if let Err(e) = bench_fleet::draw_sweep_plot(&out.join("sweep-lateness.png"), &results) {
@@ -588,7 +668,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     use coordinator::records::soak_report::Thresholds;
     use coordinator::soak::SoakOptions;
     use scenario::{RestartKind, SignalsAfter};
-    let scenario = Scenario::load(&args.scenario)?;
+    let scenario = load_scenario(&args.scenario)?;
     if args.duration.is_zero() {
         bail!("--duration must be longer than zero");
     }
@@ -635,7 +715,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     let (realtime, _cpu_dma_latency) = start_realtime(
         &args.fleet.process,
         ipc_types::RunMode::Realtime,
-        args.quiet || args.json,
+        args.quiet || JsonTarget::is_stdout(&args.json),
     )?;
     let options = SoakOptions {
         run: args
@@ -655,7 +735,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         bail!("--interval must be at least 100ms");
     }
     coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.fleet.force)?;
-    if !args.quiet && !args.json {
+    if !args.quiet && !JsonTarget::is_stdout(&args.json) {
         println!(
             "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",
             scenario.name,
@@ -669,9 +749,10 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         "soak",
         options.duration.as_secs_f64() * options.run.time_scale,
         "s",
-        args.quiet || args.json,
+        args.quiet || JsonTarget::is_stdout(&args.json),
     )));
-    let printer = (!args.quiet && !args.json).then(|| progress.borrow().printer());
+    let printer =
+        (!args.quiet && !JsonTarget::is_stdout(&args.json)).then(|| progress.borrow().printer());
     let hook = {
         let progress = progress.clone();
         Box::new(move |status: &coordinator::fleet::FleetStatus| {
@@ -682,8 +763,8 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     let report = coordinator::soak::run_soak(&scenario, &options, &args.out, Some(hook), printer)
         .with_context(|| format!("soak of fleet `{}`", options.run.fleet))?;
     progress.borrow().finish();
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+    if let Some(target) = &args.json {
+        target.write(&report)?;
     } else {
         if let Some(load) = &report.load {
             println!("load: {load}");
@@ -754,7 +835,6 @@ fn print_faults(faults: &[FaultEvent]) {
     }
 }
 
-/// The `agent` binary next to this executable.
 /// The fleet's real-time settings (`AgentProcessArgs::realtime`), said in one line unless
 /// `quiet`, with `/dev/cpu_dma_latency` held here for the whole fleet while the guard lives.
 fn start_realtime(
@@ -787,6 +867,26 @@ pub fn agent_binary() -> Result<PathBuf> {
     Ok(dir.join("agent"))
 }
 
+/// Load a scenario that a command is about to fly, saying its warnings (on stderr) first.
+fn load_scenario(path: &Path) -> Result<Scenario> {
+    let scenario = Scenario::load(path)?;
+    print_scenario_warnings(&scenario);
+    Ok(scenario)
+}
+
+fn print_scenario_warnings(scenario: &Scenario) {
+    for warning in &scenario.warnings {
+        eprintln!("warning: {warning}");
+    }
+}
+
+/// The physics warnings of a finished run, on stderr whatever else is printed.
+fn print_run_warnings(summary: &Summary) {
+    for warning in &summary.warnings {
+        eprintln!("warning: {warning}");
+    }
+}
+
 fn print_summary_line(summary: &Summary) {
     match summary.first_link_loss_s {
         Some(t) => println!(
@@ -814,6 +914,8 @@ fn finish_plots(out: &Path, scenario: &Scenario, no_plots: bool, quiet: bool) {
     if no_plots {
         return;
     }
+    // The records are on disk; Ctrl-C while drawing ends the command (`plot` redraws).
+    runtime::rt::restore_default_termination();
     match coordinator::records::plots::draw_run_plots(out, scenario) {
         Ok(files) if !quiet => println!("plots: {}", files.len()),
         Ok(_) => {}

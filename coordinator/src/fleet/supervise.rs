@@ -67,25 +67,17 @@ pub enum ParseError {
     Injection { text: String },
 }
 
-/// "500ms", "30s", "1.5m", "1h", or a plain number of seconds.
+/// Every duration flag's syntax: a number with a unit as humantime reads it ("500ms", "30s",
+/// "1.5m", "1h 30m"), or a bare number, which is seconds everywhere.
 pub fn parse_duration(text: &str) -> Result<Duration, ParseError> {
     let bad = || ParseError::Duration {
         text: text.to_string(),
     };
     let trimmed = text.trim();
-    let split = trimmed
-        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
-        .unwrap_or(trimmed.len());
-    let (number, unit) = trimmed.split_at(split);
-    let value: f64 = number.parse().map_err(|_| bad())?;
-    let seconds = match unit.trim() {
-        "" | "s" => value,
-        "ms" => value / 1e3,
-        "m" | "min" => value * 60.0,
-        "h" => value * 3600.0,
-        _ => return Err(bad()),
-    };
-    Duration::try_from_secs_f64(seconds).map_err(|_| bad())
+    if let Ok(seconds) = trimmed.parse::<f64>() {
+        return Duration::try_from_secs_f64(seconds).map_err(|_| bad());
+    }
+    humantime::parse_duration(trimmed).map_err(|_| bad())
 }
 
 impl Injection {
@@ -182,6 +174,9 @@ mod tests {
         assert_eq!(parse_duration("12"), Ok(Duration::from_secs(12)));
         assert!(parse_duration("10 parsecs").is_err());
         assert!(parse_duration("-3s").is_err());
+        assert!(parse_duration("-3").is_err());
+        assert_eq!(parse_duration("1h 30m"), Ok(Duration::from_secs(5400)));
+        assert_eq!(parse_duration("0.25"), Ok(Duration::from_millis(250)));
     }
 
     #[test]

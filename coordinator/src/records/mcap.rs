@@ -1,6 +1,8 @@
 //! A run as an MCAP file (`run.mcap`), the log format Foxglove and the ROS 2 tools read: one
 //! channel per agent's state, the links, the reference and the timing, each JSON with a JSON
-//! schema, stamped with simulated time so that a run can be scrubbed through.
+//! schema, stamped with simulated time so that a run can be scrubbed through; and the fleet as
+//! a 3-D scene in Foxglove's own schemas (`/tf` frame transforms, `/scene` entities), which its
+//! 3D panel draws.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -21,6 +23,21 @@ pub fn agent_topic(agent_id: usize) -> String {
 pub const LINKS_TOPIC: &str = "/links";
 pub const REFERENCE_TOPIC: &str = "/reference";
 pub const TIMING_TOPIC: &str = "/timing";
+/// `foxglove.FrameTransforms`: each agent's frame in the world frame.
+pub const TF_TOPIC: &str = "/tf";
+/// `foxglove.SceneUpdate`: a body per agent and the links, up and lost.
+pub const SCENE_TOPIC: &str = "/scene";
+pub const WORLD_FRAME: &str = "world";
+
+pub fn agent_frame(agent_id: usize) -> String {
+    format!("agent_{agent_id}")
+}
+
+/// Foxglove's schemas as `@foxglove/schemas` publishes them (see
+/// `coordinator/foxglove-schemas/README.md`).
+pub const FRAME_TRANSFORMS_SCHEMA: &str =
+    include_str!("../../foxglove-schemas/FrameTransforms.json");
+pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../../foxglove-schemas/SceneUpdate.json");
 
 /// Why the MCAP file could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -78,6 +95,16 @@ const TIMING_SCHEMA: &str = r#"{
   "type": "object"
 }"#;
 
+/// The agents' colours in the scene, in turn.
+const AGENT_COLOURS: [[f64; 3]; 6] = [
+    [0.12, 0.47, 0.71],
+    [1.0, 0.5, 0.05],
+    [0.17, 0.63, 0.17],
+    [0.58, 0.4, 0.74],
+    [0.55, 0.34, 0.29],
+    [0.89, 0.47, 0.76],
+];
+
 /// Streams a run into `run.mcap`.
 pub struct McapSink {
     path: PathBuf,
@@ -86,11 +113,63 @@ pub struct McapSink {
     links: u16,
     reference: u16,
     timing: u16,
+    tf: u16,
+    scene: u16,
+    /// The pairs that can be linked (over every graph of the run), and which are lost now.
+    pairs: Vec<(usize, usize)>,
+    lost: Vec<bool>,
     sequence: u32,
 }
 
+/// The rotation of eq. 1-3's Z-Y-X Euler angles (yaw psi, then pitch theta, then roll phi) as
+/// a unit quaternion [x, y, z, w].
+pub fn quaternion_from_euler(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> [f64; 4] {
+    let (sr, cr) = (roll_rad / 2.0).sin_cos();
+    let (sp, cp) = (pitch_rad / 2.0).sin_cos();
+    let (sy, cy) = (yaw_rad / 2.0).sin_cos();
+    [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+}
+
+/// Foxglove's `time`: seconds and nanoseconds.
+fn foxglove_time(t_s: f64) -> Value {
+    let ns = (t_s.max(0.0) * 1e9).round() as u64;
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+/// A `foxglove.SceneEntity` with every list its schema requires, empty but for what is given.
+fn scene_entity(t_s: f64, frame_id: &str, id: &str, mut parts: Value) -> Value {
+    let mut entity = json!({
+        "timestamp": foxglove_time(t_s),
+        "frame_id": frame_id,
+        "id": id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": true,
+        "metadata": [],
+        "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
+        "triangles": [], "texts": [], "models": [],
+    });
+    if let (Some(entity), Some(parts)) = (entity.as_object_mut(), parts.as_object_mut()) {
+        entity.append(parts);
+    }
+    entity
+}
+
+fn identity_pose() -> Value {
+    json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+}
+
 impl McapSink {
-    pub fn create(dir: &Path, agent_count: usize) -> Result<Self, McapError> {
+    /// `pairs`: every pair of agents that some graph of the run links.
+    pub fn create(
+        dir: &Path,
+        agent_count: usize,
+        pairs: Vec<(usize, usize)>,
+    ) -> Result<Self, McapError> {
         let path = dir.join(MCAP_FILE);
         let error = |e: &dyn std::fmt::Display| McapError {
             path: path.clone(),
@@ -124,6 +203,18 @@ impl McapSink {
             REFERENCE_TOPIC,
         )?;
         let timing = channel(&mut writer, "quadfleet.Timing", TIMING_SCHEMA, TIMING_TOPIC)?;
+        let tf = channel(
+            &mut writer,
+            "foxglove.FrameTransforms",
+            FRAME_TRANSFORMS_SCHEMA,
+            TF_TOPIC,
+        )?;
+        let scene = channel(
+            &mut writer,
+            "foxglove.SceneUpdate",
+            SCENE_UPDATE_SCHEMA,
+            SCENE_TOPIC,
+        )?;
         Ok(Self {
             path,
             writer,
@@ -131,6 +222,10 @@ impl McapSink {
             links,
             reference,
             timing,
+            tf,
+            scene,
+            lost: vec![false; pairs.len()],
+            pairs,
             sequence: 0,
         })
     }
@@ -188,7 +283,93 @@ impl McapSink {
             "pitch_rad": reference[2],
             "yaw_rad": reference[3],
         });
-        self.write(self.reference, t_s, &value)
+        self.write(self.reference, t_s, &value)?;
+        self.scene_tick(t_s, rows)
+    }
+
+    /// The fleet at one record tick in Foxglove's schemas: each agent's frame (`/tf`), and a
+    /// body and label per agent with the links between them, green while up and red while
+    /// lost (`/scene`).
+    fn scene_tick(&mut self, t_s: f64, rows: &[RecordRow]) -> Result<(), McapError> {
+        let mut position = vec![None; self.state_channels.len()];
+        let transforms: Vec<Value> = rows
+            .iter()
+            .map(|row| {
+                let s = &row.state.plant.values;
+                if let Some(slot) = position.get_mut(row.agent) {
+                    *slot = Some([s[0], s[1], s[2]]);
+                }
+                let [x, y, z, w] = quaternion_from_euler(s[6], s[7], s[8]);
+                json!({
+                    "timestamp": foxglove_time(t_s),
+                    "parent_frame_id": WORLD_FRAME,
+                    "child_frame_id": agent_frame(row.agent + 1),
+                    "translation": {"x": s[0], "y": s[1], "z": s[2]},
+                    "rotation": {"x": x, "y": y, "z": z, "w": w},
+                })
+            })
+            .collect();
+        self.write(self.tf, t_s, &json!({ "transforms": transforms }))?;
+
+        let mut entities: Vec<Value> = rows
+            .iter()
+            .map(|row| {
+                let id = agent_frame(row.agent + 1);
+                let [r, g, b] = AGENT_COLOURS[row.agent % AGENT_COLOURS.len()];
+                let colour = json!({"r": r, "g": g, "b": b, "a": 1.0});
+                scene_entity(
+                    t_s,
+                    &id,
+                    &id,
+                    json!({
+                        "metadata": [{"key": "agent", "value": (row.agent + 1).to_string()}],
+                        // A quadrotor's size: 0.45 m across, 0.1 m tall.
+                        "cubes": [{"pose": identity_pose(), "size": {"x": 0.45, "y": 0.45, "z": 0.1}, "color": colour}],
+                        "texts": [{
+                            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.35}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                            "billboard": true, "font_size": 14.0, "scale_invariant": true,
+                            "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0},
+                            "text": (row.agent + 1).to_string(),
+                        }],
+                    }),
+                )
+            })
+            .collect();
+        let point = |p: [f64; 3]| json!({"x": p[0], "y": p[1], "z": p[2]});
+        let segments = |lost: bool| -> Vec<Value> {
+            self.pairs
+                .iter()
+                .zip(&self.lost)
+                .filter(|(_, &l)| l == lost)
+                .filter_map(|(&(a, b), _)| {
+                    Some([position.get(a).copied()??, position.get(b).copied()??])
+                })
+                .flat_map(|[a, b]| [point(a), point(b)])
+                .collect()
+        };
+        let line = |points: Vec<Value>, [r, g, b]: [f64; 3]| {
+            json!({
+                "type": 2, // LINE_LIST: one segment per pair of points
+                "pose": identity_pose(), "thickness": 3.0, "scale_invariant": true,
+                "points": points, "color": {"r": r, "g": g, "b": b, "a": 1.0},
+                "colors": [], "indices": [],
+            })
+        };
+        let lines = vec![
+            line(segments(false), [0.1, 0.7, 0.2]),
+            line(segments(true), [0.9, 0.1, 0.1]),
+        ];
+        entities.push(scene_entity(
+            t_s,
+            WORLD_FRAME,
+            "links",
+            json!({ "lines": lines }),
+        ));
+        self.write(
+            self.scene,
+            t_s,
+            &json!({"deletions": [], "entities": entities}),
+        )
     }
 
     pub fn link(
@@ -204,6 +385,10 @@ impl McapSink {
             "agent_b": agent_b,
             "event": if lost { "lost" } else { "restored" },
         });
+        let pair = (agent_a.min(agent_b) - 1, agent_a.max(agent_b) - 1);
+        if let Some(index) = self.pairs.iter().position(|&p| p == pair) {
+            self.lost[index] = lost;
+        }
         self.write(self.links, t_s, &value)
     }
 
@@ -216,5 +401,28 @@ impl McapSink {
             path: self.path.clone(),
             message: e.to_string(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quaternion_from_euler;
+
+    #[test]
+    fn euler_angles_become_the_quaternions_foxglove_expects() {
+        let close = |a: [f64; 4], b: [f64; 4]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(close(
+            quaternion_from_euler(0.0, 0.0, 0.0),
+            [0.0, 0.0, 0.0, 1.0]
+        ));
+        // Foxglove's own example: 90 degrees about z is (0, 0, 0.707, 0.707).
+        let yaw = quaternion_from_euler(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        assert!(close(yaw, [0.0, 0.0, half, half]), "{yaw:?}");
+        let roll = quaternion_from_euler(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
+        assert!(close(roll, [half, 0.0, 0.0, half]), "{roll:?}");
+        let any = quaternion_from_euler(0.3, -0.2, 1.1);
+        let norm: f64 = any.iter().map(|v| v * v).sum();
+        assert!((norm - 1.0).abs() < 1e-12);
     }
 }

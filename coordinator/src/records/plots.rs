@@ -69,10 +69,36 @@ fn register_font() -> Result<(), PlotError> {
     }
 }
 
+/// Values beyond this magnitude are drawn at it, and NaN too: a diverged run reaches 1e45 m,
+/// and a line to such a pixel kept the rasteriser busy for more than ten minutes.
+pub const PLOT_CLIP: f64 = 1e6;
+
+/// A value as the plots draw it (see [`PLOT_CLIP`]).
+pub fn clipped(value: f64) -> f64 {
+    if value.is_nan() {
+        PLOT_CLIP
+    } else {
+        value.clamp(-PLOT_CLIP, PLOT_CLIP)
+    }
+}
+
 /// The columns of `trajectory.csv` the plots use.
 struct Series {
-    /// Per agent: (t_s, [z, phi, theta, psi]).
+    /// Per agent: (t_s, [z, phi, theta, psi]), each value [`clipped`].
     agents: Vec<Vec<(f64, [f64; 4])>>,
+    /// Some value had to be clipped: the captions say so.
+    clipped: bool,
+}
+
+impl Series {
+    /// What a caption adds when values were clipped.
+    fn clip_note(&self) -> String {
+        if self.clipped {
+            format!(" (values beyond +-{PLOT_CLIP:e} or not finite drawn at +-{PLOT_CLIP:e})")
+        } else {
+            String::new()
+        }
+    }
 }
 
 fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
@@ -101,6 +127,7 @@ fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
         column("psi_rad")?,
     ];
     let mut agents: Vec<Vec<(f64, [f64; 4])>> = Vec::new();
+    let mut any_clipped = false;
     for (number, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
         let value = |c: usize| -> Result<f64, PlotError> {
@@ -120,17 +147,20 @@ fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
         if agents.len() < agent {
             agents.resize(agent, Vec::new());
         }
-        agents[agent - 1].push((
-            value(cols[0])?,
-            [
-                value(cols[2])?,
-                value(cols[3])?,
-                value(cols[4])?,
-                value(cols[5])?,
-            ],
-        ));
+        let read = [
+            value(cols[2])?,
+            value(cols[3])?,
+            value(cols[4])?,
+            value(cols[5])?,
+        ];
+        let drawn = read.map(clipped);
+        any_clipped |= read.iter().zip(&drawn).any(|(r, d)| r != d);
+        agents[agent - 1].push((value(cols[0])?, drawn));
     }
-    Ok(Series { agents })
+    Ok(Series {
+        agents,
+        clipped: any_clipped,
+    })
 }
 
 /// (t_s, a, b, lost) from `links.csv`.
@@ -260,7 +290,7 @@ fn draw_channel(
             .map(|(_, v)| v[channel])
             .chain(reference.iter().map(|r| r.1)),
     );
-    let caption = format!("{title}: {}", scenario.name);
+    let caption = format!("{title}: {}{}", scenario.name, series.clip_note());
     let mut chart = time_chart(&root, &caption, 24, t_end, (lo, hi), unit)?;
     for (agent, points) in series.agents.iter().enumerate() {
         let color = Palette99::pick(agent).to_rgba();
@@ -312,7 +342,11 @@ fn draw_snapshots(
     let (lo, hi) = range_of(series.agents.iter().flatten().map(|(_, v)| v[0]));
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("Altitude snapshots, lost links in red: {}", scenario.name),
+            format!(
+                "Altitude snapshots, lost links in red: {}{}",
+                scenario.name,
+                series.clip_note()
+            ),
             ("sans-serif", 24),
         )
         .margin(12)

@@ -93,7 +93,7 @@ pub fn report_text(run: &RunDir) -> String {
         out.push_str(&timing_table(timing));
     }
     if !s.faults.is_empty() {
-        out.push_str("\nfaults:\n");
+        out.push_str(&format!("\noutcome: {}\nfaults:\n", s.outcome.key()));
         for f in &s.faults {
             out.push_str(&format!(
                 "  {:>9} s (t = {} s) agent {}: {}: {}\n",
@@ -247,6 +247,7 @@ pub fn comparison(a: &RunDir, b: &RunDir) -> Comparison {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::records::summary::RunOutcome;
 
     fn summary(first_loss: Option<f64>, links_lost: Vec<[usize; 2]>, rms: [f64; 2]) -> Summary {
         let agent = |id, rms_tracking_error_m| AgentSummary {
@@ -258,6 +259,7 @@ mod tests {
             thrust_saturations: 0,
             min_distance_to_others_m: None,
             final_position_m: [0.0; 3],
+            min_altitude_m: None,
         };
         Summary {
             scenario: "test".to_string(),
@@ -281,6 +283,9 @@ mod tests {
             interrupted: false,
             network: Vec::new(),
             handover: None,
+            outcome: RunOutcome::Completed,
+            scenario_warnings: Vec::new(),
+            warnings: Vec::new(),
         }
     }
 

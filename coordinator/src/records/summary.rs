@@ -57,6 +57,99 @@ pub struct Summary {
     /// A change of leader the fleet made itself (`[failover]`, realtime runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub handover: Option<HandoverSummary>,
+    /// How the run ended, from its faults (see [`RunOutcome`]); the exit status follows it.
+    #[serde(default)]
+    pub outcome: RunOutcome,
+    /// What the scenario file asks for that is allowed but probably not meant (two agents at
+    /// one point, links out of range at t = 0), said when the run started.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scenario_warnings: Vec<String>,
+    /// What the run did that the scenario probably did not mean: an agent that diverged, came
+    /// down on the ground, or fell far below its start with no ground to stop it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+/// How a run ended, judged from its fault record. A failure counts as recovered when the
+/// agent's process was restarted and rejoined, or when it was the leader and its `[failover]`
+/// successor took over; it was planned when `--inject` caused it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RunOutcome {
+    /// No agent failed. Exit status 0.
+    #[default]
+    Completed,
+    /// Every failure was injected and every one recovered. Exit status 0.
+    RecoveredAsPlanned,
+    /// Every failure recovered, but at least one was not injected: an agent crashed or hung
+    /// on its own and the restart policy brought it back. Exit status 3.
+    Recovered,
+    /// An agent was down at the end (no restart, or the restarts ran out) and no successor
+    /// took its place. Exit status 1.
+    Failed,
+    /// Ctrl-C ended the run early. Exit status 130.
+    Interrupted,
+    /// `simulate` stopped where a state became non-finite or left the physical envelope (the
+    /// records up to then are kept). Exit status 2.
+    Diverged,
+}
+
+impl RunOutcome {
+    /// The outcome from the faults of a run that was not interrupted and the agents whose
+    /// process was down at its end.
+    pub fn judge(
+        faults: &[FaultEvent],
+        agents_down_at_end: &[usize],
+        handover: Option<&HandoverSummary>,
+    ) -> RunOutcome {
+        let replaced = |agent: usize| handover.is_some_and(|h| h.from == agent);
+        if agents_down_at_end.iter().any(|&agent| !replaced(agent)) {
+            return RunOutcome::Failed;
+        }
+        if failure_count(faults) == 0 {
+            return RunOutcome::Completed;
+        }
+        // Each failure (an `exited` line) is planned when an injection of the same agent
+        // came after its previous failure.
+        let mut injected = std::collections::HashSet::new();
+        let mut all_planned = true;
+        for fault in faults {
+            match fault.kind {
+                FaultKind::InjectedKill | FaultKind::InjectedHang => {
+                    injected.insert(fault.agent);
+                }
+                FaultKind::Exited => all_planned &= injected.remove(&fault.agent),
+                _ => {}
+            }
+        }
+        if all_planned {
+            RunOutcome::RecoveredAsPlanned
+        } else {
+            RunOutcome::Recovered
+        }
+    }
+
+    /// The key summary.json spells it with (`recovered_as_planned`).
+    pub const fn key(self) -> &'static str {
+        match self {
+            RunOutcome::Completed => "completed",
+            RunOutcome::RecoveredAsPlanned => "recovered_as_planned",
+            RunOutcome::Recovered => "recovered",
+            RunOutcome::Failed => "failed",
+            RunOutcome::Interrupted => "interrupted",
+            RunOutcome::Diverged => "diverged",
+        }
+    }
+
+    pub const fn exit_code(self) -> u8 {
+        match self {
+            RunOutcome::Completed | RunOutcome::RecoveredAsPlanned => 0,
+            RunOutcome::Recovered => 3,
+            RunOutcome::Failed => 1,
+            RunOutcome::Interrupted => 130,
+            RunOutcome::Diverged => 2,
+        }
+    }
 }
 
 /// The successor taking over from a silent leader, as the coordinator saw it.
@@ -132,6 +225,9 @@ pub struct AgentSummary {
     /// Closest approach to any other agent over the record ticks.
     pub min_distance_to_others_m: Option<f64>,
     pub final_position_m: [f64; 3],
+    /// The lowest altitude over the record ticks.
+    #[serde(default)]
+    pub min_altitude_m: Option<f64>,
 }
 
 /// How the fleet's ticks were driven.
@@ -359,4 +455,65 @@ pub struct FaultEvent {
     pub agent: usize,
     pub kind: FaultKind,
     pub detail: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fault(agent: usize, kind: FaultKind) -> FaultEvent {
+        FaultEvent {
+            wall_s: 0.0,
+            sim_t_s: 0.0,
+            agent,
+            kind,
+            detail: String::new(),
+        }
+    }
+
+    fn handover(from: usize) -> HandoverSummary {
+        HandoverSummary {
+            from,
+            to: from + 1,
+            leader_last_state_s: 1.0,
+            taken_over_s: 1.5,
+            detection_latency_ms: 500.0,
+        }
+    }
+
+    #[test]
+    fn outcomes_tell_a_planned_recovery_from_a_failure() {
+        use FaultKind::*;
+        assert_eq!(RunOutcome::judge(&[], &[], None), RunOutcome::Completed);
+        let injected = [
+            fault(3, InjectedKill),
+            fault(3, Exited),
+            fault(3, Restarted),
+            fault(3, Rejoined),
+        ];
+        assert_eq!(
+            RunOutcome::judge(&injected, &[], None),
+            RunOutcome::RecoveredAsPlanned
+        );
+        // The same agent failing again on its own is not planned.
+        let again = [&injected[..], &[fault(3, Exited), fault(3, Restarted)]].concat();
+        assert_eq!(RunOutcome::judge(&again, &[], None), RunOutcome::Recovered);
+        let hung = [
+            fault(2, Hung),
+            fault(2, Exited),
+            fault(2, Restarted),
+            fault(2, Rejoined),
+        ];
+        assert_eq!(RunOutcome::judge(&hung, &[], None), RunOutcome::Recovered);
+        assert_eq!(RunOutcome::judge(&injected, &[3], None), RunOutcome::Failed);
+        // A killed leader whose successor took over is recovered; without one it is a failure.
+        let leader = [fault(1, InjectedKill), fault(1, Exited)];
+        assert_eq!(
+            RunOutcome::judge(&leader, &[1], Some(&handover(1))),
+            RunOutcome::RecoveredAsPlanned
+        );
+        assert_eq!(RunOutcome::judge(&leader, &[1], None), RunOutcome::Failed);
+        assert_eq!(RunOutcome::Recovered.exit_code(), 3);
+        assert_eq!(RunOutcome::Failed.key(), "failed");
+    }
 }

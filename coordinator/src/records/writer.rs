@@ -12,7 +12,8 @@ use scenario::Scenario;
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
 use crate::records::summary::{
-    AgentSummary, FaultEvent, HandoverSummary, LinkNetworkSummary, Summary, TimingReport,
+    AgentSummary, FaultEvent, HandoverSummary, LinkNetworkSummary, RunOutcome, Summary,
+    TimingReport,
 };
 use crate::records::{
     same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
@@ -56,6 +57,81 @@ pub struct RunWriter {
     handover: Option<HandoverSummary>,
     mcap: Option<McapSink>,
     interrupted: bool,
+    /// Per agent: what its altitude and envelope did, for the physics warnings.
+    watch: Vec<PhysicsWatch>,
+    /// Why the run stopped early on a diverged state.
+    diverged: Option<String>,
+}
+
+/// An agent that ends this far below where it started, with no ground to stop it, is warned
+/// of: nothing holds it up (the -76 m of an agent whose only neighbour was killed).
+const FALL_WARNING_M: f64 = 10.0;
+
+/// Above the ground by this much, a vehicle has taken off.
+const AIRBORNE_M: f64 = 0.01;
+
+/// What one agent's records showed that a scenario may not have meant.
+#[derive(Debug, Clone, Copy, Default)]
+struct PhysicsWatch {
+    start_z_m: Option<f64>,
+    /// The lowest altitude and when.
+    lowest: Option<(f64, f64)>,
+    /// It has been above the ground plane (a start on the ground is not a landing).
+    airborne: bool,
+    /// First record back on the ground plane after being airborne.
+    on_ground_s: Option<f64>,
+    /// First record outside the physical envelope.
+    outside_envelope_s: Option<f64>,
+}
+
+impl PhysicsWatch {
+    fn see(&mut self, t_s: f64, plant: &control::plant::PlantState, ground_z_m: Option<f64>) {
+        let z = plant.position_m()[2];
+        self.start_z_m.get_or_insert(z);
+        if self.lowest.is_none_or(|(lowest, _)| z < lowest) {
+            self.lowest = Some((z, t_s));
+        }
+        if let Some(ground) = ground_z_m {
+            if z > ground + AIRBORNE_M {
+                self.airborne = true;
+            } else if z <= ground && self.airborne {
+                self.on_ground_s.get_or_insert(t_s);
+            }
+        }
+        if !plant.within_envelope() {
+            self.outside_envelope_s.get_or_insert(t_s);
+        }
+    }
+
+    /// The warnings of agent `id` (from 1).
+    fn warnings(&self, id: usize, ground_z_m: Option<f64>) -> Vec<String> {
+        let mut out = Vec::new();
+        if let Some(t_s) = self.outside_envelope_s {
+            out.push(format!(
+                "agent {id} diverged: at t = {t_s} s its state was outside what a quadrotor can \
+                 reach ({} km from the origin or {} m/s), the loop is unstable",
+                control::plant::ENVELOPE_POSITION_M / 1e3,
+                control::plant::ENVELOPE_SPEED_M_S
+            ));
+        }
+        if let Some(t_s) = self.on_ground_s {
+            out.push(format!(
+                "agent {id} came down on the ground (ground_z_m = {} m) at t = {t_s} s",
+                ground_z_m.unwrap_or_default()
+            ));
+        }
+        if let (None, Some(start), Some((lowest, t_s))) = (ground_z_m, self.start_z_m, self.lowest)
+        {
+            if start - lowest > FALL_WARNING_M {
+                out.push(format!(
+                    "agent {id} fell to z = {lowest:.1} m at t = {t_s} s, {:.1} m below its \
+                     start, with no ground to stop it (declare one with ground_z_m)",
+                    start - lowest
+                ));
+            }
+        }
+        out
+    }
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
@@ -97,6 +173,8 @@ impl RunWriter {
             handover: None,
             mcap: None,
             interrupted: false,
+            watch: vec![PhysicsWatch::default(); n],
+            diverged: None,
         })
     }
 
@@ -106,7 +184,11 @@ impl RunWriter {
 
     /// Also write the run as `run.mcap`.
     pub fn enable_mcap(&mut self) -> Result<(), OutputError> {
-        self.mcap = Some(McapSink::create(&self.dir, self.scenario.agent_count())?);
+        self.mcap = Some(McapSink::create(
+            &self.dir,
+            self.scenario.agent_count(),
+            self.scenario.graphs.union().link_pairs(),
+        )?);
         Ok(())
     }
 
@@ -131,6 +213,7 @@ impl RunWriter {
             ));
             writeln!(self.trajectory, "{line}").map_err(io_error(&path))?;
             self.squared_error_sum[row.agent] += (s[idx::Z] - reference[0]).powi(2);
+            self.watch[row.agent].see(t_s, &row.state.plant, self.scenario.ground_z_m);
         }
         for (i, a) in rows.iter().enumerate() {
             for b in &rows[i + 1..] {
@@ -173,6 +256,11 @@ impl RunWriter {
     /// Say in the summary that the run was cut short.
     pub fn set_interrupted(&mut self) {
         self.interrupted = true;
+    }
+
+    /// The run stopped because a state diverged: `outcome` says so, `warnings` say how.
+    pub fn set_diverged(&mut self, message: String) {
+        self.diverged = Some(message);
     }
 
     /// The faults to report in summary.json.
@@ -220,6 +308,14 @@ impl RunWriter {
 
     fn summary(&self, timing: Option<TimingReport>) -> Summary {
         let scenario = &self.scenario;
+        let outcome = if self.diverged.is_some() {
+            RunOutcome::Diverged
+        } else if self.interrupted {
+            RunOutcome::Interrupted
+        } else {
+            let down = timing.as_ref().map_or(&[][..], |t| &t.agents_down_at_end);
+            RunOutcome::judge(&self.faults, down, self.handover.as_ref())
+        };
         let final_t_s = self
             .last_rows
             .first()
@@ -244,6 +340,7 @@ impl RunWriter {
                     control_effort: row.totals.control_effort,
                     thrust_saturations: row.totals.thrust_saturations,
                     min_distance_to_others_m: self.min_distance[row.agent],
+                    min_altitude_m: self.watch[row.agent].lowest.map(|(z, _)| z),
                     final_position_m: row.state.plant.position_m(),
                 }
             })
@@ -282,6 +379,19 @@ impl RunWriter {
             interrupted: self.interrupted,
             network: self.network.clone(),
             handover: self.handover.clone(),
+            outcome,
+            scenario_warnings: scenario.warnings.clone(),
+            warnings: self
+                .diverged
+                .iter()
+                .cloned()
+                .chain(
+                    self.watch
+                        .iter()
+                        .enumerate()
+                        .flat_map(|(agent, watch)| watch.warnings(agent + 1, scenario.ground_z_m)),
+                )
+                .collect(),
         }
     }
 }

@@ -466,7 +466,7 @@ impl Load {
                 "spin",
                 "--cores",
                 &list,
-                "--seconds",
+                "--duration",
                 &timeout_s.to_string(),
             ]);
             (command, format!("in-built spinner on cores {list}"))
