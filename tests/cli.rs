@@ -234,8 +234,8 @@ fn simulate_writes_records_summary_and_plots() {
         path.to_str().unwrap(),
         "--out",
         out_dir.to_str().unwrap(),
-        "--quiet",
     ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "{}",
@@ -247,16 +247,21 @@ fn simulate_writes_records_summary_and_plots() {
     assert_eq!(summary["scenario"], "paper-case2-cooperative");
     assert!(summary["first_link_loss_s"].is_null());
     assert_eq!(summary["agents"].as_array().unwrap().len(), 5);
-    for png in [
-        "altitude.png",
-        "roll.png",
-        "pitch.png",
-        "yaw.png",
-        "altitude_snapshots.png",
-    ] {
+    for png in ["altitude.png", "altitude_snapshots.png"] {
         let bytes = std::fs::read(out_dir.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
+    // Case 2 moves the altitude only: the attitude channels stay at 0 and are not drawn as
+    // empty figures, and the user is told so.
+    for png in ["roll.png", "pitch.png", "yaw.png"] {
+        assert!(!out_dir.join(png).exists(), "{png}");
+    }
+    assert!(
+        stdout.contains(
+            "plots: 2 (roll, pitch, yaw stayed at 0 for every agent and the reference: not drawn)"
+        ),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -855,21 +860,27 @@ fn silent_physics_mistakes_are_warned_of_and_a_ground_plane_stops_the_fall() {
 
     // A reference that goes down 0.5 m/s: with nothing under them the agents fall 80 m.
     let falling = case2.replace("slope = 0.5", "slope = -0.5");
-    let path = write_scenario(dir.path(), &falling);
-    let run = dir.path().join("falling");
-    let out = coordinator(&[
-        "simulate",
-        &path,
-        "--out",
-        run.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    // Simulated without plots: its stderr and summary.json.
+    let simulate = |text: &str, name: &str| {
+        let path = write_scenario(dir.path(), text);
+        let run = dir.path().join(name);
+        let out = coordinator(&[
+            "simulate",
+            &path,
+            "--out",
+            run.to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+        ]);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "{stderr}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap())
+                .unwrap();
+        (stderr, summary)
+    };
+    let (stderr, summary) = simulate(&falling, "falling");
     assert!(stderr.contains("agent 1 fell to z = -"), "{stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert!(
         summary["warnings"].as_array().unwrap().len() >= 5,
         "{summary}"
@@ -881,25 +892,12 @@ fn silent_physics_mistakes_are_warned_of_and_a_ground_plane_stops_the_fall() {
         "comm_range_m = 4.0",
         "comm_range_m = 4.0\nground_z_m = -5.0",
     );
-    let path = write_scenario(dir.path(), &grounded);
-    let run = dir.path().join("grounded");
-    let out = coordinator(&[
-        "simulate",
-        &path,
-        "--out",
-        run.to_str().unwrap(),
-        "--no-plots",
-        "--quiet",
-    ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (stderr, summary) = simulate(&grounded, "grounded");
     assert!(!stderr.contains("fell to"), "{stderr}");
     assert!(
         stderr.contains("came down on the ground (ground_z_m = -5 m)"),
         "{stderr}"
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     for agent in summary["agents"].as_array().unwrap() {
         assert!(agent["min_altitude_m"].as_f64().unwrap() >= -5.0, "{agent}");
     }

@@ -312,7 +312,7 @@ fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
     let handover = summary(&out)["handover"].clone();
     assert_eq!(handover["from"], 1, "{context}");
     assert_eq!(handover["to"], 2, "{context}");
-    let latency_ms = handover["detection_latency_ms"].as_f64().unwrap();
+    let latency_ms = handover["detection_latency_ns"].as_u64().unwrap() as f64 / 1e6;
     assert!(latency_ms >= 500.0 && latency_ms.is_finite(), "{handover}");
     let with_errors = final_errors(&out);
     assert!(

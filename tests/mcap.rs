@@ -35,10 +35,8 @@ fn read_mcap(path: &Path) -> (BTreeMap<String, usize>, Encodings) {
     (counts, channels)
 }
 
-#[test]
-fn simulate_writes_every_record_and_link_event_as_mcap() {
-    let dir = temp_dir();
-    let out = dir.path().join("sim");
+/// Case 2 under H_(a) simulated into `out` with `--mcap`.
+fn simulate_noncooperative_with_mcap(out: &Path) {
     run_ok(&[
         "simulate",
         scenario("paper-case2-noncooperative.toml")
@@ -50,6 +48,13 @@ fn simulate_writes_every_record_and_link_event_as_mcap() {
         "--no-plots",
         "--quiet",
     ]);
+}
+
+#[test]
+fn simulate_writes_every_record_and_link_event_as_mcap() {
+    let dir = temp_dir();
+    let out = dir.path().join("sim");
+    simulate_noncooperative_with_mcap(&out);
     let summary = summary(&out);
     let records = summary["record_ticks"].as_u64().unwrap() as usize;
     let link_events = summary["link_events"].as_u64().unwrap() as usize;
@@ -101,17 +106,7 @@ fn a_fleet_run_adds_its_timing_to_the_mcap_file() {
 fn the_mcap_file_holds_the_fleet_as_a_foxglove_scene() {
     let dir = temp_dir();
     let out = dir.path().join("sim");
-    run_ok(&[
-        "simulate",
-        scenario("paper-case2-noncooperative.toml")
-            .to_str()
-            .unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--mcap",
-        "--no-plots",
-        "--quiet",
-    ]);
+    simulate_noncooperative_with_mcap(&out);
     let published = |name: &str| -> serde_json::Value {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("coordinator/foxglove-schemas")

@@ -106,6 +106,11 @@ fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
         "one line for the fleet: {stderr}"
     );
     assert!(!stderr.contains("NOT applied"), "{stderr}");
+    // Turned off is not missing: nothing about cyclictest at all.
+    assert!(!stderr.contains("cyclictest"), "{stderr}");
+    // The table's figures carry their unit in the header.
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("wake lateness p50/p99/max us"), "{stdout}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let case = &report["cases"][0];

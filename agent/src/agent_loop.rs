@@ -8,7 +8,6 @@
 //! 0.10 itself allocates one `Rc` per sample sent).
 
 use std::path::PathBuf;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use control::network::{DelayConvention, LinkInbox, StateHistory};
@@ -128,7 +127,6 @@ struct RealtimeRun {
     schedule: LoopSchedule,
     next_report_ns: u64,
     holding_since_ns: Option<u64>,
-    reporter: Option<JoinHandle<()>>,
 }
 
 /// How the wait before the run ended (once per run: its size does not matter).
@@ -291,7 +289,10 @@ impl AgentLoop {
     }
 
     /// The whole run's timing figures so far.
-    pub fn timings(&self) -> &AgentTimings {
+    /// The run's figures, the reporter's sum of its intervals added in (see
+    /// [`AgentTimings::settle`]): for the end of the run, however it ended.
+    pub fn settled_timings(&mut self) -> &AgentTimings {
+        self.timings.settle(rt::monotonic_ns());
         &self.timings
     }
 
@@ -454,16 +455,13 @@ impl AgentLoop {
                 None => None,
             },
         };
-        let reporter = match prepared {
-            Some(prepared) => {
-                let (handoff, handle) = prepared
-                    .begin(start.start_time_ns)
-                    .map_err(LoopError::IntervalLog)?;
-                self.timings.interval = Some(handoff);
-                Some(handle)
-            }
-            None => None,
-        };
+        if let Some(prepared) = prepared {
+            let (handoff, handle) = prepared
+                .begin(start.start_time_ns)
+                .map_err(LoopError::IntervalLog)?;
+            self.timings.interval = Some(handoff);
+            self.timings.reporter = Some(handle);
+        }
         // Interval boundaries are multiples of the interval from the fleet's start, also for
         // an agent that rejoins later.
         let since_start_ns = rt::monotonic_ns().saturating_sub(start.start_time_ns);
@@ -473,7 +471,6 @@ impl AgentLoop {
             schedule: self.schedule(start),
             next_report_ns,
             holding_since_ns: None,
-            reporter,
         });
         Ok(())
     }
@@ -597,13 +594,8 @@ impl AgentLoop {
     /// Stop: hand over the last, partial interval, then stay until the coordinator has what
     /// it needs and says stop.
     pub fn stop_realtime(&mut self) -> Result<AgentExit, LoopError> {
-        if let Some(interval) = self.timings.interval.take() {
-            interval.finish(rt::monotonic_ns());
-        }
-        // The reporter ends once the handoff is gone.
-        if let Some(handle) = self.realtime.take().and_then(|run| run.reporter) {
-            let _ = handle.join();
-        }
+        self.timings.settle(rt::monotonic_ns());
+        self.realtime = None;
         self.last_command_ns = rt::monotonic_ns();
         loop {
             if rt::termination_requested() {

@@ -130,7 +130,7 @@ pub fn run_agent_with(
         .map_err(|source| AgentError::Loop { agent_id, source });
     // The figures so far are worth keeping however the run ended.
     if let Some(path) = &options.timing_file {
-        let written = agent.timings().total.write_to(path);
+        let written = agent.settled_timings().total.write_to(path);
         let exit = exit?;
         written.map_err(|source| AgentError::Timing { agent_id, source })?;
         return Ok(exit);

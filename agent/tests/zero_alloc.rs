@@ -172,10 +172,11 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         assert_eq!(flow.expect("tick"), Flow::Continue, "tick {tick}");
     }
 
-    let counters = agent.timings().total.counters;
+    let timings = agent.settled_timings();
+    let counters = timings.total.counters;
     assert_eq!(counters.ticks, TICKS, "every tick ran");
     assert_eq!(counters.rejected_messages, 0);
-    let heard = agent.timings().total.histogram(Figure::OneHopLatency).len();
+    let heard = timings.total.histogram(Figure::OneHopLatency).len();
     assert!(heard >= TICKS, "the neighbours' states arrived: {heard}");
     // Each tick publishes its state; every record tick also its record.
     let sends = TICKS + TICKS / scenario.record_every_ticks();

@@ -236,11 +236,16 @@ impl LoopTimings {
     }
 }
 
-/// What the loop records into: the whole run's figures and, when interval reports are on,
-/// the current interval's.
+/// What the loop records into: the current interval's figures when interval reports are on
+/// (the reporter thread adds each interval into the whole run's, off the loop: one histogram
+/// record per figure per tick instead of two, the loop's largest cost at 64 agents), the
+/// whole run's otherwise. [`AgentTimings::settle`] brings the reporter's sum back into
+/// `total` at the end.
 pub struct AgentTimings {
     pub total: LoopTimings,
     pub interval: Option<IntervalHandoff>,
+    /// The reporter thread, which returns the sum of every interval it was handed.
+    pub reporter: Option<std::thread::JoinHandle<LoopTimings>>,
 }
 
 impl AgentTimings {
@@ -248,22 +253,37 @@ impl AgentTimings {
         Self {
             total: LoopTimings::new(),
             interval: None,
+            reporter: None,
         }
     }
 
     #[inline]
     pub fn record(&mut self, figure: Figure, value_ns: u64) {
-        self.total.record(figure, value_ns);
-        if let Some(interval) = &mut self.interval {
-            interval.current().record(figure, value_ns);
+        match &mut self.interval {
+            Some(interval) => interval.current().record(figure, value_ns),
+            None => self.total.record(figure, value_ns),
         }
     }
 
     #[inline]
     pub fn count(&mut self, add: impl Fn(&mut LoopCounters)) {
-        add(&mut self.total.counters);
-        if let Some(interval) = &mut self.interval {
-            add(&mut interval.current().counters);
+        match &mut self.interval {
+            Some(interval) => add(&mut interval.current().counters),
+            None => add(&mut self.total.counters),
+        }
+    }
+
+    /// Off the loop, at the end however the run ended: hand the last, partial interval to the
+    /// reporter, wait for it and add its sum of every interval into `total`. Idempotent.
+    pub fn settle(&mut self, now_ns: u64) {
+        if let Some(interval) = self.interval.take() {
+            interval.finish(now_ns);
+        }
+        // The reporter ends once the handoff is gone.
+        if let Some(handle) = self.reporter.take() {
+            if let Ok(sum) = handle.join() {
+                self.total.merge(&sum);
+            }
         }
     }
 }
@@ -334,7 +354,7 @@ pub struct PreparedReporter {
     handoff: IntervalHandoff,
     begin: crossbeam::channel::Sender<u64>,
     created: crossbeam::channel::Receiver<std::io::Result<()>>,
-    handle: std::thread::JoinHandle<()>,
+    handle: std::thread::JoinHandle<LoopTimings>,
 }
 
 /// Start the reporter thread that will append every interval to `path` as an HdrHistogram
@@ -368,7 +388,9 @@ pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, Timing
             // Deflating four histograms takes milliseconds: at the loop's SCHED_FIFO priority,
             // 64 agents doing it at each interval's end would stall the fleet for tens of them.
             let _ = crate::rt::leave_realtime();
-            let Ok(start_ns) = begun.recv() else { return };
+            let Ok(start_ns) = begun.recv() else {
+                return LoopTimings::new();
+            };
             // Unbuffered: each interval reaches the file as soon as it is written.
             let mut writer = match std::fs::File::create(&file_path) {
                 Ok(file) => {
@@ -377,10 +399,10 @@ pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, Timing
                 }
                 Err(e) => {
                     let _ = report_created.send(Err(e));
-                    return;
+                    return LoopTimings::new();
                 }
             };
-            write_interval_log(&mut writer, start_ns, &from_loop, &to_loop);
+            write_interval_log(&mut writer, start_ns, &from_loop, &to_loop)
         })
         .map_err(|source| TimingFileError::Io {
             path: path.display().to_string(),
@@ -397,11 +419,12 @@ pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, Timing
 
 impl PreparedReporter {
     /// Create the log, its times counted from `start_ns` (the fleet's tick 0), and start the
-    /// first interval now.
+    /// first interval now. The thread returns the sum of every interval (see
+    /// [`AgentTimings::settle`]).
     pub fn begin(
         mut self,
         start_ns: u64,
-    ) -> Result<(IntervalHandoff, std::thread::JoinHandle<()>), TimingFileError> {
+    ) -> Result<(IntervalHandoff, std::thread::JoinHandle<LoopTimings>), TimingFileError> {
         let error = |source| TimingFileError::Io {
             path: self.path.display().to_string(),
             source,
@@ -417,22 +440,30 @@ impl PreparedReporter {
     }
 }
 
-/// The reporter's loop: every interval from the loop appended to `writer`, each set handed
-/// back emptied.
+/// The reporter's loop: every interval from the loop appended to `writer` and added into the
+/// whole run's figures, each set handed back emptied; returns the whole run's figures.
 fn write_interval_log(
     writer: &mut std::fs::File,
     start_ns: u64,
     from_loop: &crossbeam::channel::Receiver<Box<IntervalRecord>>,
     to_loop: &crossbeam::channel::Sender<Box<IntervalRecord>>,
-) {
+) -> LoopTimings {
+    let mut total = LoopTimings::new();
     let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
-    let Ok(mut log) = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
+    // A log that cannot start still sums: the whole run's figures do not depend on the file.
+    let mut log = hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder::new()
         .add_comment("quadfleet agent loop timings, one tagged histogram per figure (ns)")
         .begin_log_with(writer, &mut serializer)
-    else {
-        return;
-    };
+        .ok();
     while let Ok(mut record) = from_loop.recv() {
+        total.merge(&record.timings);
+        let Some(log) = log.as_mut() else {
+            record.timings.reset();
+            if to_loop.send(record).is_err() {
+                break;
+            }
+            continue;
+        };
         let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
         let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
         for (figure, histogram) in record.timings.figures() {
@@ -449,6 +480,7 @@ fn write_interval_log(
             break;
         }
     }
+    total
 }
 
 impl Default for LoopTimings {
@@ -547,6 +579,54 @@ pub fn parse_interval_log(bytes: &[u8]) -> IntervalLogPart {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// With interval reports on, the loop records each value once (into the interval) and the
+    /// whole run's figures still hold every value once the reporter's sum is settled back.
+    #[test]
+    fn the_whole_run_is_the_sum_of_its_intervals_recorded_once() {
+        let dir = std::env::temp_dir().join(format!("qf-intervals-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("agent-1.hlog");
+        let (handoff, handle) = prepare_interval_reporter(&path)
+            .expect("reporter")
+            .begin(0)
+            .expect("log created");
+        let mut timings = AgentTimings::new();
+        timings.interval = Some(handoff);
+        timings.reporter = Some(handle);
+        let mut recorded = 0;
+        for interval in 0..5u64 {
+            for value in 1..=100u64 {
+                timings.record(Figure::WakeLateness, value * 1000);
+                timings.count(|c| c.ticks += 1);
+                recorded += 1;
+            }
+            // The loop's histogram holds this interval only.
+            assert_eq!(timings.total.histogram(Figure::WakeLateness).len(), 0);
+            if let Some(handoff) = &mut timings.interval {
+                handoff.rotate((interval + 1) * 1_000_000_000);
+            }
+            // Give the reporter its turn, as ten seconds of flight would.
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        timings.settle(6_000_000_000);
+        assert_eq!(
+            timings.total.histogram(Figure::WakeLateness).len(),
+            recorded
+        );
+        assert_eq!(timings.total.counters.ticks, recorded);
+        timings.settle(7_000_000_000);
+        assert_eq!(
+            timings.total.counters.ticks, recorded,
+            "settling twice adds nothing"
+        );
+        let part = parse_interval_log(&std::fs::read(&path).expect("log"));
+        assert_eq!(
+            part.timings.counters.ticks, recorded,
+            "the log holds every interval"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn timing_file_round_trips() {

@@ -495,13 +495,13 @@ fn ns_to_us(ns: Option<u64>) -> String {
 /// One table, a row per case: the fleet-wide figures in microseconds.
 pub fn fleet_table(cases: &[CaseResult]) -> String {
     let mut out = format!(
-        "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>16} {:>10} {:>7} {:>7} {:>8} | {:>20} | {:>22}\n",
+        "{:>6} {:>7} | {:>30} | {:>10} {:>10} {:>11} | {:>8} {:>16} {:>10} {:>7} {:>7} {:>8} | {:>20} | {:>22}\n",
         "agents",
         "rate Hz",
-        "wake lateness p50/p99/max",
-        "hop p99",
-        "age p99",
-        "comp p99",
+        "wake lateness p50/p99/max us",
+        "hop p99 us",
+        "age p99 us",
+        "comp p99 us",
         "overruns",
         "% fleet / probe",
         "overwritten",
@@ -535,7 +535,7 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             .agents_peak_rss_kib_max
             .map_or("-".to_string(), |kib| kib.to_string());
         out.push_str(&format!(
-            "{:>6} {:>7} | {:>27} | {:>9} {:>9} {:>9} | {:>8} {:>16} {:>10} {:>7.1} {:>7.1} {:>8} | {:>20} | {:>22}\n",
+            "{:>6} {:>7} | {:>30} | {:>10} {:>10} {:>11} | {:>8} {:>16} {:>10} {:>7.1} {:>7.1} {:>8} | {:>20} | {:>22}\n",
             case.case.agents,
             case.case.rate_hz,
             format!("{}/{}/{}", ns_to_us(lateness.p50), ns_to_us(lateness.p99), ns_to_us(lateness.max)),

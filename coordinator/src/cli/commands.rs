@@ -419,10 +419,13 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     let run = RunDir::open(&args.run)?;
     let scenario = run.scenario()?;
-    let files = coordinator::records::plots::draw_run_plots(&args.run, &scenario)
+    let plots = coordinator::records::plots::draw_run_plots(&args.run, &scenario)
         .with_context(|| format!("drawing the plots of {}", args.run.display()))?;
-    for file in files {
+    for file in &plots.files {
         println!("{}", file.display());
+    }
+    if !plots.flat_channels.is_empty() {
+        println!("{}", flat_text(&plots));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -572,7 +575,12 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
     let cyclictest = !no_cyclictest && bench_fleet::cyclictest_available();
-    if !no_cyclictest && !cyclictest {
+    if cyclictest {
+        eprintln!(
+            "cyclictest runs after each case with its threads, period, cores and priority (it \
+             about doubles the wall time; --no-cyclictest skips it)"
+        );
+    } else if !no_cyclictest {
         eprintln!(
             "cyclictest not found (Debian package rt-tests): the kernel's own figure is not shown"
         );
@@ -678,11 +686,13 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         Some(RestartKind::OnFailure) | None => RestartArg::OnFailure,
     });
     let defaults = Thresholds::default();
+    // The flag and the [soak] key are in microseconds, the report in nanoseconds.
+    let max_lateness_p99_us = args
+        .max_lateness_p99_us
+        .or(settings.max_lateness_p99_us)
+        .unwrap_or(defaults.max_lateness_p99_ns as f64 / 1e3);
     let thresholds = Thresholds {
-        max_lateness_p99_us: args
-            .max_lateness_p99_us
-            .or(settings.max_lateness_p99_us)
-            .unwrap_or(defaults.max_lateness_p99_us),
+        max_lateness_p99_ns: (max_lateness_p99_us.max(0.0) * 1e3).round() as u64,
         max_overrun_rate: args
             .max_overrun_rate
             .or(settings.max_overrun_rate)
@@ -703,7 +713,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         );
     }
     for (flag, value) in [
-        ("--max-lateness-p99-us", thresholds.max_lateness_p99_us),
+        ("--max-lateness-p99-us", max_lateness_p99_us),
         ("--max-overrun-rate", thresholds.max_overrun_rate),
         ("--max-rss-growth-kib", thresholds.max_rss_growth_kib),
     ] {
@@ -774,19 +784,20 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             report.ticks,
             report.deadline_overruns,
             report.overrun_rate,
-            report.worst_interval_lateness_p99_us,
-            report.max_lateness_us,
-            report.worst_interval_one_hop_p99_us,
+            report.worst_interval_lateness_p99_ns as f64 / 1e3,
+            report.max_lateness_ns as f64 / 1e3,
+            report.worst_interval_one_hop_p99_ns as f64 / 1e3,
             report.samples_lost,
             report.rejected_messages,
             report.rss_growth_kib,
             report.shm_files_before,
             report.shm_files_after,
         );
-        if let Some(probe_p99_us) = report.probe_worst_interval_p99_us {
+        if let Some(probe_p99_ns) = report.probe_worst_interval_p99_ns {
             let stalls = &report.host_stall_intervals_s;
             println!(
-                "host probe: worst interval p99 {probe_p99_us:.1} us; the host itself stalled in {} interval(s){}",
+                "host probe: worst interval p99 {:.1} us; the host itself stalled in {} interval(s){}",
+                probe_p99_ns as f64 / 1e3,
                 stalls.len(),
                 if stalls.is_empty() {
                     String::new()
@@ -917,10 +928,25 @@ fn finish_plots(out: &Path, scenario: &Scenario, no_plots: bool, quiet: bool) {
     // The records are on disk; Ctrl-C while drawing ends the command (`plot` redraws).
     runtime::rt::restore_default_termination();
     match coordinator::records::plots::draw_run_plots(out, scenario) {
-        Ok(files) if !quiet => println!("plots: {}", files.len()),
+        Ok(plots) if !quiet => println!("plots: {}", plots_text(&plots)),
         Ok(_) => {}
         Err(e) => eprintln!("warning: plots not drawn: {e}"),
     }
+}
+
+fn plots_text(plots: &coordinator::records::plots::RunPlots) -> String {
+    if plots.flat_channels.is_empty() {
+        plots.files.len().to_string()
+    } else {
+        format!("{} ({})", plots.files.len(), flat_text(plots))
+    }
+}
+
+fn flat_text(plots: &coordinator::records::plots::RunPlots) -> String {
+    format!(
+        "{} stayed at 0 for every agent and the reference: not drawn",
+        plots.flat_channels.join(", ")
+    )
 }
 
 /// "-0.0785+0.3938i,-0.0785-0.3938i,-0.005" → poles.

@@ -141,9 +141,8 @@ impl ModeLoop<'_> {
             to: failover.successor + 1,
             leader_last_state_s: last.map_or(0.0, |m| self.scenario.tick_time_s(m.tick)),
             taken_over_s: self.scenario.tick_time_s(successor.tick),
-            detection_latency_ms: last.map_or(f64::NAN, |m| {
-                successor.send_time_ns.saturating_sub(m.send_time_ns) as f64 / 1e6
-            }),
+            detection_latency_ns: last
+                .map(|m| successor.send_time_ns.saturating_sub(m.send_time_ns)),
         });
     }
 

@@ -8,7 +8,8 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use scenario::Scenario;
 
-use crate::records::{LINKS_FILE, TRAJECTORY_FILE};
+use crate::records::summary::{FaultKind, Summary};
+use crate::records::{LINKS_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
 
 /// Why the plots of a run could not be drawn.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +41,101 @@ impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawE
     fn from(error: DrawingAreaErrorKind<E>) -> Self {
         DrawError(error.to_string())
     }
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// Every chart is this size, its legend in a column of [`LEGEND_WIDTH`] right of the data, so
+/// that no legend covers a curve.
+const CHART_SIZE: (u32, u32) = (1200, 600);
+const LEGEND_WIDTH: u32 = 220;
+/// Legend lines that fit beside a chart; the rest are summed up in one line.
+const LEGEND_LINES: usize = 22;
+
+/// One line of a legend: a label and its colour, drawn as a line, a dot or a dashed line.
+struct LegendEntry {
+    label: String,
+    color: RGBAColor,
+    mark: Mark,
+}
+
+#[derive(Clone, Copy)]
+enum Mark {
+    Line,
+    Dot,
+    Dashed,
+}
+
+impl LegendEntry {
+    fn new(label: impl Into<String>, color: RGBAColor, mark: Mark) -> Self {
+        Self {
+            label: label.into(),
+            color,
+            mark,
+        }
+    }
+}
+
+fn split_legend<'a>(root: &Area<'a>) -> (Area<'a>, Area<'a>) {
+    let (width, _) = root.dim_in_pixel();
+    root.split_horizontally(width.saturating_sub(LEGEND_WIDTH))
+}
+
+fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Result<(), DrawError> {
+    let shown = if entries.len() > LEGEND_LINES {
+        LEGEND_LINES - 1
+    } else {
+        entries.len()
+    };
+    for (i, entry) in entries.iter().take(shown).enumerate() {
+        let y = 50 + 24 * i as i32;
+        match entry.mark {
+            Mark::Line => area.draw(&PathElement::new(
+                vec![(8, y), (34, y)],
+                entry.color.stroke_width(2),
+            ))?,
+            Mark::Dot => area.draw(&Circle::new((21, y), 4, entry.color.filled()))?,
+            Mark::Dashed => {
+                for x in [8, 20, 32] {
+                    area.draw(&PathElement::new(
+                        vec![(x, y), (x + 7, y)],
+                        entry.color.stroke_width(2),
+                    ))?;
+                }
+            }
+        }
+        area.draw(&Text::new(
+            entry.label.clone(),
+            (42, y - 9),
+            ("sans-serif", 16),
+        ))?;
+    }
+    if shown < entries.len() {
+        let y = 50 + 24 * shown as i32;
+        area.draw(&Text::new(
+            format!("... and {} more", entries.len() - shown),
+            (42, y - 9),
+            ("sans-serif", 16),
+        ))?;
+    }
+    Ok(())
+}
+
+/// A tick label without float noise: integers as integers, others to three significant digits.
+fn tick_text(value: f64) -> String {
+    if value == value.round() && value.abs() < 1e15 {
+        format!("{}", value as i64)
+    } else {
+        let digits = (2 - value.abs().log10().floor() as i32).clamp(0, 6) as usize;
+        format!("{value:.digits$}")
+    }
+}
+
+/// "nines" (1 = p90, 2 = p99, 3 = p99.9) as the percentile it stands for.
+fn percentile_text(nines: f64) -> String {
+    let percent = 100.0 * (1.0 - 10f64.powf(-nines));
+    let decimals = (nines.ceil() as i64 - 2).clamp(0, 6) as usize;
+    format!("{percent:.decimals$} %")
 }
 
 const FONT_CANDIDATES: [&str; 3] = [
@@ -203,21 +299,83 @@ const CHANNEL_PLOTS: [(&str, &str, &str); 4] = [
     ("yaw.png", "Yaw psi", "psi (rad)"),
 ];
 
-/// Draw every plot of the run in `dir`; returns the files written.
-pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<Vec<PathBuf>, PlotError> {
+/// Draw every plot of the run in `dir`; returns the files written. A channel that stayed at
+/// zero for every agent (and in the reference) is not drawn: an empty figure says nothing.
+pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotError> {
     register_font()?;
     let series = read_trajectory(&dir.join(TRAJECTORY_FILE))?;
     let links = read_links(&dir.join(LINKS_FILE))?;
-    let mut written = Vec::new();
+    let notes = read_run_notes(&dir.join(SUMMARY_FILE));
+    let mut plots = RunPlots::default();
     for (channel, (file, title, unit)) in CHANNEL_PLOTS.iter().enumerate() {
         let path = dir.join(file);
-        draw_channel(&path, scenario, &series, channel, title, unit).map_err(draw_error(&path))?;
-        written.push(path);
+        if stayed_at_zero(scenario, &series, channel) {
+            plots.flat_channels.push(CHANNEL_NAMES[channel]);
+            continue;
+        }
+        draw_channel(&path, scenario, &series, channel, (title, unit), &notes)
+            .map_err(draw_error(&path))?;
+        plots.files.push(path);
     }
     let path = dir.join("altitude_snapshots.png");
-    draw_snapshots(&path, scenario, &series, &links).map_err(draw_error(&path))?;
-    written.push(path);
-    Ok(written)
+    draw_snapshots(&path, scenario, &series, &links, &notes).map_err(draw_error(&path))?;
+    plots.files.push(path);
+    Ok(plots)
+}
+
+/// What [`draw_run_plots`] drew, and the channels it left out because they stayed at zero.
+#[derive(Debug, Default)]
+pub struct RunPlots {
+    pub files: Vec<PathBuf>,
+    pub flat_channels: Vec<&'static str>,
+}
+
+const CHANNEL_NAMES: [&str; 4] = ["altitude", "roll", "pitch", "yaw"];
+
+/// What the run's summary.json adds to its plots.
+#[derive(Default)]
+struct RunNotes {
+    /// The simulated times at which an agent process failed (`exited`) and its number, marked
+    /// on the channel plots.
+    failures: Vec<(f64, usize)>,
+    /// " (interrupted at t = ... s)" in every caption of a run Ctrl-C cut short.
+    interrupted: String,
+}
+
+/// Nothing for a run without a summary.json (its plots are drawn as they are).
+fn read_run_notes(path: &Path) -> RunNotes {
+    let Some(summary) = std::fs::read_to_string(path)
+        .ok()
+        .and_then(|text| serde_json::from_str::<Summary>(&text).ok())
+    else {
+        return RunNotes::default();
+    };
+    RunNotes {
+        failures: summary
+            .faults
+            .iter()
+            .filter(|f| f.kind == FaultKind::Exited)
+            .map(|f| (f.sim_t_s, f.agent))
+            .collect(),
+        interrupted: if summary.interrupted {
+            format!(
+                " (interrupted at t = {:.1} s of {} s)",
+                summary.flown_s(),
+                summary.duration_s
+            )
+        } else {
+            String::new()
+        },
+    }
+}
+
+fn stayed_at_zero(scenario: &Scenario, series: &Series, channel: usize) -> bool {
+    let tiny = |v: f64| v.abs() < 1e-12;
+    series
+        .agents
+        .iter()
+        .flatten()
+        .all(|(t, v)| tiny(v[channel]) && tiny(scenario.reference_at(*t)[channel]))
 }
 
 fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -256,6 +414,8 @@ fn time_chart<'a, 'b>(
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_desc)
+        .x_label_formatter(&|x| tick_text(*x))
+        .y_label_formatter(&|y| tick_text(*y))
         .draw()?;
     Ok(chart)
 }
@@ -265,11 +425,13 @@ fn draw_channel(
     scenario: &Scenario,
     series: &Series,
     channel: usize,
-    title: &str,
-    unit: &str,
+    (title, unit): (&str, &str),
+    notes: &RunNotes,
 ) -> Result<(), DrawError> {
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    let failures = &notes.failures;
+    let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
     root.fill(&WHITE)?;
+    let (data_area, legend_area) = split_legend(&root);
     let samples = series.agents.iter().flatten();
     let t_end = samples
         .clone()
@@ -290,48 +452,111 @@ fn draw_channel(
             .map(|(_, v)| v[channel])
             .chain(reference.iter().map(|r| r.1)),
     );
-    let caption = format!("{title}: {}{}", scenario.name, series.clip_note());
-    let mut chart = time_chart(&root, &caption, 24, t_end, (lo, hi), unit)?;
+    let caption = format!(
+        "{title}: {}{}{}",
+        scenario.name,
+        notes.interrupted,
+        series.clip_note()
+    );
+    let mut chart = time_chart(&data_area, &caption, 24, t_end, (lo, hi), unit)?;
+    let mut legend = Vec::new();
     for (agent, points) in series.agents.iter().enumerate() {
         let color = Palette99::pick(agent).to_rgba();
-        chart
-            .draw_series(LineSeries::new(
-                points.iter().map(|(t, v)| (*t, v[channel])),
-                color.stroke_width(2),
-            ))?
-            .label(format!("agent {}", agent + 1))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+        chart.draw_series(LineSeries::new(
+            points.iter().map(|(t, v)| (*t, v[channel])),
+            color.stroke_width(2),
+        ))?;
+        legend.push(LegendEntry::new(
+            format!("agent {}", agent + 1),
+            color,
+            Mark::Line,
+        ));
     }
-    chart
-        .draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))?
-        .label("reference r(t)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+    chart.draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))?;
+    legend.push(LegendEntry::new(
+        "reference r(t)",
+        BLACK.to_rgba(),
+        Mark::Line,
+    ));
+    // Where an agent process failed: a dashed grey line across the chart.
+    let grey = RGBColor(110, 110, 110).to_rgba();
+    for &(t_s, _) in failures.iter() {
+        chart.draw_series(DashedLineSeries::new(
+            [(t_s, lo), (t_s, hi)],
+            6,
+            4,
+            grey.stroke_width(1),
+        ))?;
+    }
+    if !failures.is_empty() {
+        let agents: Vec<String> = failures.iter().map(|(_, a)| a.to_string()).collect();
+        legend.push(LegendEntry::new(
+            format!("failure of agent {}", agents.join(", ")),
+            grey,
+            Mark::Dashed,
+        ));
+    }
+    draw_legend(&legend_area, &legend)?;
     root.present()?;
     Ok(())
 }
 
-/// Altitude of every agent at nine evenly spaced times (the paper's t = 0, 20, ..., 160 s),
-/// lost links drawn in red.
+/// The snapshot times: nine evenly spaced across the run (the paper's t = 0, 20, ..., 160 s),
+/// and the first record after each link's first loss, so that every loss shows (the paper's
+/// Figure 9 point, the 4-5 loss at 80.4 s, falls between 80 s and 100 s).
+fn snapshot_times(
+    duration_s: f64,
+    record_times: &[f64],
+    links: &[(f64, usize, usize, bool)],
+) -> Vec<(f64, String)> {
+    const EVEN: usize = 9;
+    const MOST: usize = 16;
+    let mut times: Vec<(f64, String)> = (0..EVEN)
+        .map(|k| (duration_s * k as f64 / (EVEN - 1) as f64, String::new()))
+        .collect();
+    let mut first_losses: Vec<(f64, usize, usize)> = Vec::new();
+    for &(t, a, b, lost) in links {
+        if lost && !first_losses.iter().any(|&(_, x, y)| (x, y) == (a, b)) {
+            first_losses.push((t, a, b));
+        }
+    }
+    for (t_loss, a, b) in first_losses {
+        if times.len() >= MOST {
+            break;
+        }
+        if let Some(&t) = record_times.iter().find(|&&t| t >= t_loss) {
+            times.push((t, format!(" ({a}-{b} lost)")));
+        }
+    }
+    times.sort_by(|x, y| x.0.total_cmp(&y.0));
+    times.dedup_by(|later, earlier| {
+        let same = (later.0 - earlier.0).abs() < 1e-9;
+        if same {
+            earlier.1.push_str(&later.1);
+        }
+        same
+    });
+    times
+}
+
+/// Altitude of every agent at the snapshot times, the links lost at each drawn dashed red.
 fn draw_snapshots(
     path: &Path,
     scenario: &Scenario,
     series: &Series,
     links: &[(f64, usize, usize, bool)],
+    notes: &RunNotes,
 ) -> Result<(), DrawError> {
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
     root.fill(&WHITE)?;
+    let (data_area, legend_area) = split_legend(&root);
     let n = series.agents.len();
-    let snapshot_count = 9;
-    let times: Vec<f64> = (0..snapshot_count)
-        .map(|k| scenario.duration_s * k as f64 / (snapshot_count - 1) as f64)
-        .collect();
+    let record_times: Vec<f64> = series
+        .agents
+        .first()
+        .map(|a| a.iter().map(|p| p.0).collect())
+        .unwrap_or_default();
+    let times = snapshot_times(scenario.duration_s, &record_times, links);
     let altitude_at = |agent: usize, t: f64| -> Option<f64> {
         let points = &series.agents[agent];
         points
@@ -340,11 +565,12 @@ fn draw_snapshots(
             .map(|p| p.1[0])
     };
     let (lo, hi) = range_of(series.agents.iter().flatten().map(|(_, v)| v[0]));
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&data_area)
         .caption(
             format!(
-                "Altitude snapshots, lost links in red: {}{}",
+                "Altitude snapshots, lost links dashed red: {}{}{}",
                 scenario.name,
+                notes.interrupted,
                 series.clip_note()
             ),
             ("sans-serif", 24),
@@ -357,41 +583,52 @@ fn draw_snapshots(
         .configure_mesh()
         .x_desc("agent")
         .y_desc("z (m)")
-        .x_labels(n.min(20))
+        .y_label_formatter(&|y| tick_text(*y))
+        .x_labels((n + 1).min(21))
+        // Agents are whole numbers: no tick between two of them.
+        .x_label_formatter(&|x| {
+            if (x - x.round()).abs() < 1e-6 {
+                format!("{}", x.round() as i64)
+            } else {
+                String::new()
+            }
+        })
         .draw()?;
-    for (k, &t) in times.iter().enumerate() {
+    let mut legend = Vec::new();
+    for (k, (t, note)) in times.iter().enumerate() {
+        let t = *t;
         let color = Palette99::pick(k).to_rgba();
         let points: Vec<(f64, f64)> = (0..n)
             .filter_map(|a| altitude_at(a, t).map(|z| ((a + 1) as f64, z)))
             .collect();
-        chart
-            .draw_series(LineSeries::new(points.clone(), color.stroke_width(1)))?
-            .label(format!("t = {t:.0} s"))
-            .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        chart.draw_series(LineSeries::new(points.clone(), color.stroke_width(1)))?;
         chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
+        legend.push(LegendEntry::new(
+            format!("t = {} s{note}", tick_text((t * 10.0).round() / 10.0)),
+            color,
+            Mark::Dot,
+        ));
         // A link is down at t if its last event at or before t was a loss.
         let mut down: Vec<(usize, usize)> = Vec::new();
-        for &(event_t, a, b, lost) in links.iter().filter(|e| e.0 <= t) {
+        for &(_, a, b, lost) in links.iter().filter(|e| e.0 <= t) {
             down.retain(|&pair| pair != (a, b));
             if lost {
                 down.push((a, b));
             }
-            let _ = event_t;
         }
         for (a, b) in down {
             if let (Some(za), Some(zb)) = (altitude_at(a - 1, t), altitude_at(b - 1, t)) {
-                chart.draw_series(std::iter::once(PathElement::new(
-                    vec![(a as f64, za), (b as f64, zb)],
-                    RED.stroke_width(4),
-                )))?;
+                chart.draw_series(DashedLineSeries::new(
+                    [(a as f64, za), (b as f64, zb)],
+                    8,
+                    5,
+                    RED.stroke_width(2),
+                ))?;
             }
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+    legend.push(LegendEntry::new("link lost", RED.to_rgba(), Mark::Dashed));
+    draw_legend(&legend_area, &legend)?;
     root.present()?;
     Ok(())
 }
@@ -405,8 +642,9 @@ pub fn draw_percentile_plot(
 ) -> Result<(), PlotError> {
     register_font()?;
     let draw = || -> Result<(), DrawError> {
-        let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+        let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
         root.fill(&WHITE)?;
+        let (data_area, legend_area) = split_legend(&root);
         let curves: Vec<Vec<(f64, f64)>> = series
             .iter()
             .map(|(_, h)| {
@@ -432,32 +670,41 @@ pub fn draw_percentile_plot(
         } else {
             (0.01, 1.0)
         };
-        let mut chart = ChartBuilder::on(&root)
+        // Cut at the data: n samples resolve percentiles up to log10(n) nines; past that a
+        // curve is only its maximum, drawn at the cut.
+        let fewest = series
+            .iter()
+            .map(|(_, h)| h.len())
+            .min()
+            .unwrap_or(10)
+            .max(10);
+        let nines = (fewest as f64).log10().ceil().clamp(1.0, 6.0);
+        let curves: Vec<Vec<(f64, f64)>> = curves
+            .into_iter()
+            .map(|curve| curve.into_iter().map(|(x, y)| (x.min(nines), y)).collect())
+            .collect();
+        let mut chart = ChartBuilder::on(&data_area)
             .caption(title, ("sans-serif", 24))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..6.0, (lo..hi).log_scale())?;
+            .build_cartesian_2d(0.0..nines, (lo..hi).log_scale())?;
         chart
             .configure_mesh()
-            .x_desc("percentile (nines: 1 = p90, 2 = p99, 3 = p99.9, 4 = p99.99)")
-            .y_desc("microseconds")
+            .x_desc("percentile")
+            .x_labels(nines as usize + 1)
+            .x_label_formatter(&|n| percentile_text(*n))
+            .y_desc("round trip (us)")
+            .y_labels(12)
+            .y_label_formatter(&|v| tick_text(*v))
             .draw()?;
+        let mut legend = Vec::new();
         for (i, ((name, _), curve)) in series.iter().zip(curves).enumerate() {
             let color = Palette99::pick(i).to_rgba();
-            chart
-                .draw_series(LineSeries::new(curve, color.stroke_width(2)))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+            chart.draw_series(LineSeries::new(curve, color.stroke_width(2)))?;
+            legend.push(LegendEntry::new(name.clone(), color, Mark::Line));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&legend_area, &legend)?;
         root.present()?;
         Ok(())
     };
@@ -476,8 +723,9 @@ pub fn draw_xy_plot(
 ) -> Result<(), PlotError> {
     register_font()?;
     let draw = || -> Result<(), DrawError> {
-        let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+        let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
         root.fill(&WHITE)?;
+        let (data_area, legend_area) = split_legend(&root);
         let points = series.iter().flat_map(|(_, p)| p.iter());
         let x_max = points
             .clone()
@@ -491,7 +739,7 @@ pub fn draw_xy_plot(
             .fold(f64::INFINITY, f64::min)
             .clamp(0.01, y_max)
             * 0.7;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(&data_area)
             .caption(title, ("sans-serif", 24))
             .margin(12)
             .x_label_area_size(40)
@@ -501,38 +749,30 @@ pub fn draw_xy_plot(
             .configure_mesh()
             .x_desc(x_desc)
             .y_desc(y_desc)
+            .x_label_formatter(&|x| tick_text(*x))
+            // A log axis within one decade gets one label unless asked for more.
+            .y_labels(12)
+            .y_label_formatter(&|v| tick_text(*v))
             .draw()?;
+        let mut legend = Vec::new();
         for (i, (name, points)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
-            chart
-                .draw_series(LineSeries::new(
-                    points.iter().copied(),
-                    color.stroke_width(2),
-                ))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+            chart.draw_series(LineSeries::new(
+                points.iter().copied(),
+                color.stroke_width(2),
+            ))?;
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
+            legend.push(LegendEntry::new(name.clone(), color, Mark::Line));
         }
         for (x, label) in markers {
             let x = *x;
-            chart
-                .draw_series(LineSeries::new(
-                    [(x, y_min), (x, y_max)],
-                    BLACK.stroke_width(2),
-                ))?
-                .label(label.clone())
-                .legend(move |(lx, ly)| {
-                    PathElement::new(vec![(lx, ly), (lx + 20, ly)], BLACK.stroke_width(2))
-                });
+            chart.draw_series(LineSeries::new(
+                [(x, y_min), (x, y_max)],
+                BLACK.stroke_width(2),
+            ))?;
+            legend.push(LegendEntry::new(label.clone(), BLACK.to_rgba(), Mark::Line));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&legend_area, &legend)?;
         root.present()?;
         Ok(())
     };
@@ -558,8 +798,9 @@ fn draw_compare(
     runs: &[(&Path, &str, &Scenario); 2],
     series: &[Series],
 ) -> Result<(), DrawError> {
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
     root.fill(&WHITE)?;
+    let (data_area, legend_area) = split_legend(&root);
     let samples = series.iter().flat_map(|s| s.agents.iter().flatten());
     let t_end = samples
         .clone()
@@ -586,7 +827,8 @@ fn draw_compare(
             .chain(references.iter().flatten().map(|r| r.1)),
     );
     let caption = format!("altitude: {} (blue) vs {} (red)", runs[0].1, runs[1].1);
-    let mut chart = time_chart(&root, &caption, 22, t_end, (lo, hi), "z (m)")?;
+    let mut chart = time_chart(&data_area, &caption, 22, t_end, (lo, hi), "z (m)")?;
+    let mut legend = Vec::new();
     for (run, (s, (_, label, _))) in series.iter().zip(runs).enumerate() {
         let agents = s.agents.len().max(1);
         for (agent, points) in s.agents.iter().enumerate() {
@@ -597,16 +839,16 @@ fn draw_compare(
             } else {
                 RGBColor(255 - shade / 3, shade / 3, 0)
             };
-            let series = chart.draw_series(LineSeries::new(
+            chart.draw_series(LineSeries::new(
                 points.iter().map(|(t, v)| (*t, v[0])),
                 color.stroke_width(2),
             ))?;
             if agent == 0 {
-                series
-                    .label(format!("{label}: agents 1-{}", s.agents.len()))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
+                legend.push(LegendEntry::new(
+                    format!("{label}: agents 1-{}", s.agents.len()),
+                    color.to_rgba(),
+                    Mark::Line,
+                ));
             }
         }
     }
@@ -616,16 +858,43 @@ fn draw_compare(
         } else {
             RGBColor(120, 120, 120)
         };
-        chart
-            .draw_series(LineSeries::new(reference, color.stroke_width(1)))?
-            .label(format!("reference of {}", runs[run].1))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        chart.draw_series(LineSeries::new(reference, color.stroke_width(1)))?;
+        legend.push(LegendEntry::new(
+            format!("reference of {}", runs[run].1),
+            color.to_rgba(),
+            Mark::Line,
+        ));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+    draw_legend(&legend_area, &legend)?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_carry_no_float_noise() {
+        assert_eq!(tick_text(80.0), "80");
+        assert_eq!(tick_text(0.1 + 0.2), "0.300");
+        assert_eq!(tick_text(250.0), "250");
+        assert_eq!(percentile_text(2.0), "99 %");
+        assert_eq!(percentile_text(3.0), "99.9 %");
+    }
+
+    #[test]
+    fn snapshots_include_the_first_record_after_each_first_loss() {
+        let records: Vec<f64> = (0..=1600).map(|k| k as f64 / 10.0).collect();
+        let links = [
+            (80.441, 4, 5, true),
+            (92.5, 4, 5, false),
+            (95.0, 4, 5, true),
+        ];
+        let times = snapshot_times(160.0, &records, &links);
+        let values: Vec<f64> = times.iter().map(|t| t.0).collect();
+        assert_eq!(values.len(), 10, "{values:?}");
+        assert!(values.contains(&80.5) && values.contains(&80.0) && values.contains(&100.0));
+        assert!(times.iter().any(|t| t.1 == " (4-5 lost)"));
+    }
 }

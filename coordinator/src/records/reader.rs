@@ -80,10 +80,17 @@ impl RunDir {
         })
     }
 
+    /// The run's directory name, with "(interrupted)" for a run Ctrl-C cut short: plot legends
+    /// and titles must not pass it off as a whole run.
     pub fn label(&self) -> String {
-        self.dir.file_name().map_or_else(
+        let name = self.dir.file_name().map_or_else(
             || self.dir.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
-        )
+        );
+        if self.summary.interrupted {
+            format!("{name} (interrupted)")
+        } else {
+            name
+        }
     }
 }

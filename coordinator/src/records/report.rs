@@ -46,7 +46,12 @@ pub fn report_text(run: &RunDir) -> String {
         out.push_str(&format!(
             "change of leader: agent {} took over from agent {} at t = {:.3} s (the leader's last \
              state at t = {:.3} s; detected {:.1} ms after it, wall time)\n",
-            h.to, h.from, h.taken_over_s, h.leader_last_state_s, h.detection_latency_ms
+            h.to,
+            h.from,
+            h.taken_over_s,
+            h.leader_last_state_s,
+            h.detection_latency_ns
+                .map_or(f64::NAN, |ns| ns as f64 / 1e6)
         ));
     }
     if !s.network.is_empty() {
@@ -110,7 +115,7 @@ pub fn report_text(run: &RunDir) -> String {
         out.push_str(&format!(
             "\nsoak: {verdict} after {} s; worst interval lateness p99 {} us, overrun rate {}, rss growth {} KiB\n",
             number(Some(soak.wall_s), 0),
-            number(Some(soak.worst_interval_lateness_p99_us), 1),
+            number(Some(soak.worst_interval_lateness_p99_ns as f64 / 1e3), 1),
             number(Some(soak.overrun_rate), 5),
             number(Some(soak.rss_growth_kib), 0),
         ));

@@ -12,8 +12,8 @@ use crate::records::summary::{FaultEvent, Summary, DEFAULT_MAX_OVERRUN_RATE};
 /// What a soak must stay within.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Thresholds {
-    /// Worst interval's wake-up lateness p99, over every agent.
-    pub max_lateness_p99_us: f64,
+    /// Worst interval's wake-up lateness p99, over every agent (`--max-lateness-p99-us`).
+    pub max_lateness_p99_ns: u64,
     /// Deadline overruns per tick over the whole soak.
     pub max_overrun_rate: f64,
     /// Growth of any agent process's resident memory from its first interval to its last.
@@ -27,7 +27,7 @@ impl Default for Thresholds {
     fn default() -> Self {
         Self {
             // One period at 1 kHz.
-            max_lateness_p99_us: 1000.0,
+            max_lateness_p99_ns: 1_000_000,
             max_overrun_rate: DEFAULT_MAX_OVERRUN_RATE,
             max_rss_growth_kib: 1024.0,
             max_lateness_vs_probe: 1.5,
@@ -41,17 +41,17 @@ pub struct IntervalLine {
     /// Wall seconds from the start of the soak to the end of the interval.
     pub t_s: f64,
     /// The worst agent's wake-up lateness p99 in this interval, and the largest.
-    pub lateness_p99_us: f64,
-    pub lateness_max_us: f64,
+    pub lateness_p99_ns: u64,
+    pub lateness_max_ns: u64,
     /// The process with that p99 ("agent-3", "agent-3.r1").
     #[serde(default)]
     pub worst_agent: Option<String>,
     /// The host probe's wake-up lateness in this interval: threads with the fleet's period,
     /// priority and cores that do nothing else (none when the probe is off).
     #[serde(default)]
-    pub probe_lateness_p99_us: Option<f64>,
+    pub probe_lateness_p99_ns: Option<u64>,
     #[serde(default)]
-    pub probe_lateness_max_us: Option<f64>,
+    pub probe_lateness_max_ns: Option<u64>,
     /// The host itself stalled: the probe's p99 broke the lateness limit too, so the absolute
     /// limit does not judge the fleet in this interval (the probe comparison still does).
     #[serde(default)]
@@ -59,7 +59,7 @@ pub struct IntervalLine {
     pub ticks: u64,
     pub deadline_overruns: u64,
     /// The worst agent's one-hop latency p99.
-    pub one_hop_p99_us: f64,
+    pub one_hop_p99_ns: u64,
     /// Neighbour samples replaced before they were read (sequence gaps).
     pub samples_lost: u64,
     /// Neighbour messages refused as invalid.
@@ -91,15 +91,15 @@ pub struct SoakReport {
     pub ticks: u64,
     pub deadline_overruns: u64,
     pub overrun_rate: f64,
-    pub worst_interval_lateness_p99_us: f64,
+    pub worst_interval_lateness_p99_ns: u64,
     /// The host probe's worst interval p99 (none without the probe).
     #[serde(default)]
-    pub probe_worst_interval_p99_us: Option<f64>,
+    pub probe_worst_interval_p99_ns: Option<u64>,
     /// When (`t_s` of the interval) the host itself stalled.
     #[serde(default)]
     pub host_stall_intervals_s: Vec<f64>,
-    pub max_lateness_us: f64,
-    pub worst_interval_one_hop_p99_us: f64,
+    pub max_lateness_ns: u64,
+    pub worst_interval_one_hop_p99_ns: u64,
     pub samples_lost: u64,
     pub rejected_messages: u64,
     /// The largest growth of an agent process's resident memory (what the threshold judges).

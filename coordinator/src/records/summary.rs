@@ -165,7 +165,8 @@ pub struct HandoverSummary {
     pub taken_over_s: f64,
     /// Wall time from the leader's last state to the successor's first state as the leader
     /// (both send times): the silence limit plus the detection's own delay.
-    pub detection_latency_ms: f64,
+    /// None when the leader had sent nothing.
+    pub detection_latency_ns: Option<u64>,
 }
 
 /// One directed link of the emulated network over a run.
@@ -477,7 +478,7 @@ mod tests {
             to: from + 1,
             leader_last_state_s: 1.0,
             taken_over_s: 1.5,
-            detection_latency_ms: 500.0,
+            detection_latency_ns: Some(500_000_000),
         }
     }
 

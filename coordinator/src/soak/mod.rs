@@ -205,9 +205,14 @@ struct Monitor {
     /// The host's own lateness, beside the fleet.
     probe: Option<Probe>,
     /// An interval whose probe p99 is over this is the host's stall.
-    host_stall_p99_us: f64,
+    host_stall_p99_ns: u64,
     /// When the next interval line is read.
     next_line: Instant,
+}
+
+/// Nanoseconds (the files' unit) as microseconds (the lines' and messages' unit).
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
 }
 
 /// How long after an interval's end its line is read: the agents' reporters have written it.
@@ -325,15 +330,15 @@ impl Monitor {
         if only_if_new && line.agents_reporting == 0 {
             return;
         }
-        line.lateness_p99_us = lateness_p99_ns as f64 / 1e3;
-        line.lateness_max_us = lateness_max_ns as f64 / 1e3;
+        line.lateness_p99_ns = lateness_p99_ns;
+        line.lateness_max_ns = lateness_max_ns;
         if let Some(probe) = self.probe.as_ref().and_then(Probe::take) {
-            let p99_us = probe.value_at_quantile(0.99) as f64 / 1e3;
-            line.probe_lateness_p99_us = Some(p99_us);
-            line.probe_lateness_max_us = Some(probe.max() as f64 / 1e3);
-            line.host_stall = p99_us > self.host_stall_p99_us;
+            let p99_ns = probe.value_at_quantile(0.99);
+            line.probe_lateness_p99_ns = Some(p99_ns);
+            line.probe_lateness_max_ns = Some(probe.max());
+            line.host_stall = p99_ns > self.host_stall_p99_ns;
         }
-        line.one_hop_p99_us = one_hop_p99_ns as f64 / 1e3;
+        line.one_hop_p99_ns = one_hop_p99_ns;
         // Once the flight is over the agents are leaving and the coordinator is merging their
         // figures and writing its report (5 MiB more resident memory in a 1 h soak): no process
         // figures then, so that the growth is the flight's.
@@ -398,9 +403,11 @@ pub fn interval_text(line: &IntervalLine) -> String {
         let max = values.values().max().copied().unwrap_or(0) as f64 / 1024.0;
         format!("{min:.1}-{max:.1}")
     };
-    let probe = match (line.probe_lateness_p99_us, line.probe_lateness_max_us) {
+    let probe = match (line.probe_lateness_p99_ns, line.probe_lateness_max_ns) {
         (Some(p99), Some(max)) => format!(
-            " | host probe p99 {p99:>7.1} us max {max:>8.1} us{}",
+            " | host probe p99 {:>7.1} us max {:>8.1} us{}",
+            us(p99),
+            us(max),
             if line.host_stall { " HOST STALL" } else { "" }
         ),
         _ => String::new(),
@@ -408,11 +415,11 @@ pub fn interval_text(line: &IntervalLine) -> String {
     format!(
         "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
         line.t_s,
-        line.lateness_p99_us,
-        line.lateness_max_us,
+        us(line.lateness_p99_ns),
+        us(line.lateness_max_ns),
         line.deadline_overruns,
         line.ticks,
-        line.one_hop_p99_us,
+        us(line.one_hop_p99_ns),
         line.samples_lost,
         line.rejected_messages,
         rss_mib(&line.rss_kib),
@@ -574,7 +581,7 @@ pub fn run_soak(
         started: Instant::now(),
         flight: options.duration,
         probe,
-        host_stall_p99_us: options.thresholds.max_lateness_p99_us,
+        host_stall_p99_ns: options.thresholds.max_lateness_p99_ns,
         next_line: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
@@ -617,30 +624,31 @@ pub fn run_soak(
         .as_ref()
         .and_then(TimingReport::overrun_rate)
         .unwrap_or(0.0);
-    let worst = |f: fn(&IntervalLine) -> f64| monitor.lines.iter().map(f).fold(0.0, f64::max);
+    let worst = |f: fn(&IntervalLine) -> u64| monitor.lines.iter().map(f).max().unwrap_or(0);
     // A soak shorter than one interval has no interval line: judge the whole run instead.
-    let whole_run_p99_us = fleet.wake_lateness_ns.p99.unwrap_or(0) as f64 / 1e3;
+    let whole_run_p99_ns = fleet.wake_lateness_ns.p99.unwrap_or(0);
     let has_intervals = monitor.lines.iter().any(|l| l.ticks > 0);
-    let worst_p99_us = |counted: fn(&IntervalLine) -> bool| {
+    let worst_p99_ns = |counted: fn(&IntervalLine) -> bool| {
         if has_intervals {
             monitor
                 .lines
                 .iter()
                 .filter(|l| counted(l))
-                .map(|l| l.lateness_p99_us)
-                .fold(0.0, f64::max)
+                .map(|l| l.lateness_p99_ns)
+                .max()
+                .unwrap_or(0)
         } else {
-            whole_run_p99_us
+            whole_run_p99_ns
         }
     };
-    let worst_interval_lateness_p99_us = worst_p99_us(|_| true);
+    let worst_interval_lateness_p99_ns = worst_p99_ns(|_| true);
     // The absolute limit judges the intervals in which the host kept it for a bare thread.
-    let worst_judged_p99_us = worst_p99_us(|l| !l.host_stall);
-    let probe_worst_interval_p99_us = monitor
+    let worst_judged_p99_ns = worst_p99_ns(|l| !l.host_stall);
+    let probe_worst_interval_p99_ns = monitor
         .lines
         .iter()
-        .filter_map(|l| l.probe_lateness_p99_us)
-        .reduce(f64::max);
+        .filter_map(|l| l.probe_lateness_p99_ns)
+        .max();
     let host_stall_intervals_s: Vec<f64> = monitor
         .lines
         .iter()
@@ -648,7 +656,7 @@ pub fn run_soak(
         .map(|l| l.t_s)
         .collect();
     let period_us = schedule.period_ns as f64 / 1e3;
-    let max_lateness_us = fleet.wake_lateness_ns.max.unwrap_or(0) as f64 / 1e3;
+    let max_lateness_ns = fleet.wake_lateness_ns.max.unwrap_or(0);
     // The threshold is for the flying processes: the coordinator keeps every interval line
     // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
     let growth = monitor.rss_growth_kib();
@@ -668,26 +676,32 @@ pub fn run_soak(
     if result.interrupted {
         failures.push("interrupted before the end".to_string());
     }
-    if worst_judged_p99_us > thresholds.max_lateness_p99_us {
+    if worst_judged_p99_ns > thresholds.max_lateness_p99_ns {
         failures.push(format!(
-            "wake-up lateness p99 reached {worst_judged_p99_us:.1} us in an interval (limit {:.1} us){}",
-            thresholds.max_lateness_p99_us,
-            if options.probe { ", where the host probe stayed within the limit" } else { "" }
+            "wake-up lateness p99 reached {:.1} us in an interval (limit {:.1} us){}",
+            us(worst_judged_p99_ns),
+            us(thresholds.max_lateness_p99_ns),
+            if options.probe {
+                ", where the host probe stayed within the limit"
+            } else {
+                ""
+            }
         ));
     }
     for line in &monitor.lines {
-        let Some(probe_p99_us) = line.probe_lateness_p99_us else {
+        let Some(probe_p99_ns) = line.probe_lateness_p99_ns else {
             continue;
         };
+        let probe_p99_us = us(probe_p99_ns);
         let allowed_us = thresholds.max_lateness_vs_probe * probe_p99_us + period_us;
-        if line.agents_reporting > 0 && line.lateness_p99_us > allowed_us {
+        if line.agents_reporting > 0 && us(line.lateness_p99_ns) > allowed_us {
             failures.push(format!(
                 "interval ending at {:.1} s: {} woke {:.1} us late (p99), more than {} x the host \
                  probe's {probe_p99_us:.1} us + one period ({period_us:.0} us): the fleet fell \
                  behind where the host did not",
                 line.t_s,
                 line.worst_agent.as_deref().unwrap_or("an agent"),
-                line.lateness_p99_us,
+                us(line.lateness_p99_ns),
                 thresholds.max_lateness_vs_probe,
             ));
         }
@@ -731,11 +745,11 @@ pub fn run_soak(
         ticks,
         deadline_overruns,
         overrun_rate,
-        worst_interval_lateness_p99_us,
-        probe_worst_interval_p99_us,
+        worst_interval_lateness_p99_ns,
+        probe_worst_interval_p99_ns,
         host_stall_intervals_s,
-        max_lateness_us,
-        worst_interval_one_hop_p99_us: worst(|l| l.one_hop_p99_us),
+        max_lateness_ns,
+        worst_interval_one_hop_p99_ns: worst(|l| l.one_hop_p99_ns),
         samples_lost: monitor.lines.iter().map(|l| l.samples_lost).sum(),
         rejected_messages: fleet.rejected_messages,
         rss_growth_kib,

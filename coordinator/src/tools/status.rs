@@ -45,11 +45,11 @@ pub struct AgentStatus {
     pub links_up: usize,
     pub links_total: usize,
     /// The newest state's age (now - its send time).
-    pub last_sample_age_ms: Option<f64>,
-    /// p99 of (time between two states - the loop period) over the last seconds seen here.
-    pub period_jitter_p99_us: Option<f64>,
+    pub last_sample_age_ns: Option<u64>,
+    /// p99 of |time between two states - the loop period| over the last seconds seen here.
+    pub period_jitter_p99_ns: Option<u64>,
     /// Wake-up lateness p99 of the agent's newest interval (from its interval log).
-    pub lateness_p99_us: Option<f64>,
+    pub lateness_p99_ns: Option<u64>,
 }
 
 /// The whole table.
@@ -84,7 +84,7 @@ pub struct StatusWatcher {
     /// Which process of each agent `logs` follows (0, then one per restart).
     incarnations: Vec<u32>,
     timing_dir: PathBuf,
-    lateness_p99_us: Vec<Option<f64>>,
+    lateness_p99_ns: Vec<Option<u64>>,
     // Kept alive: the ports belong to it.
     _node: iceoryx2::prelude::Node<transport::Ipc>,
 }
@@ -155,7 +155,7 @@ impl StatusWatcher {
             logs,
             incarnations: vec![0; n],
             timing_dir: run_dir.join("timing"),
-            lateness_p99_us: vec![None; n],
+            lateness_p99_ns: vec![None; n],
             _node: node,
         })
     }
@@ -198,7 +198,7 @@ impl StatusWatcher {
                     .timings
                     .histogram(runtime::timing::Figure::WakeLateness)
                     .value_at_quantile(0.99);
-                self.lateness_p99_us[i] = Some(p99 as f64 / 1e3);
+                self.lateness_p99_ns[i] = Some(p99);
             }
         }
         Ok(())
@@ -227,7 +227,8 @@ impl StatusWatcher {
                     .collect();
                 jitter.sort_by(f64::total_cmp);
                 let p99 = (!jitter.is_empty()).then(|| {
-                    jitter[((jitter.len() as f64 * 0.99) as usize).min(jitter.len() - 1)] / 1e3
+                    jitter[((jitter.len() as f64 * 0.99) as usize).min(jitter.len() - 1)].round()
+                        as u64
                 });
                 AgentStatus {
                     id: i + 1,
@@ -239,10 +240,9 @@ impl StatusWatcher {
                     }),
                     links_up,
                     links_total: neighbours.len(),
-                    last_sample_age_ms: latest
-                        .map(|s| now_ns.saturating_sub(s.send_time_ns) as f64 / 1e6),
-                    period_jitter_p99_us: p99,
-                    lateness_p99_us: self.lateness_p99_us[i],
+                    last_sample_age_ns: latest.map(|s| now_ns.saturating_sub(s.send_time_ns)),
+                    period_jitter_p99_ns: p99,
+                    lateness_p99_ns: self.lateness_p99_ns[i],
                 }
             })
             .collect();
@@ -298,9 +298,9 @@ pub fn table_text(table: &FleetStatusTable) -> String {
             opt(a.position_m.map(|p| p[2]), 3),
             attitude,
             format!("{}/{}", a.links_up, a.links_total),
-            opt(a.last_sample_age_ms, 1),
-            opt(a.period_jitter_p99_us, 1),
-            opt(a.lateness_p99_us, 1),
+            opt(a.last_sample_age_ns.map(|ns| ns as f64 / 1e6), 1),
+            opt(a.period_jitter_p99_ns.map(|ns| ns as f64 / 1e3), 1),
+            opt(a.lateness_p99_ns.map(|ns| ns as f64 / 1e3), 1),
         ));
     }
     out
