@@ -202,6 +202,20 @@ fn bad_sweep_values_are_refused_naming_the_flag_or_key() {
     ] {
         refused_naming(&["sweep", scenario, "--set", set, "--out", out], expected);
     }
+    // A fleet's flag without a fleet to fly: refused before any case.
+    let fresh = dir.path().join("never");
+    let fresh = fresh.to_str().unwrap();
+    let set = ["--set", "comm_range_m=4,5"];
+    for (flag, value) in [
+        ("--cores", "0"),
+        ("--time-scale", "2"),
+        ("--inject", "kill-agent-at=1s"),
+    ] {
+        let mut args = vec!["sweep", scenario, "--out", fresh, flag, value];
+        args.extend(set);
+        refused_naming(&args, &format!("{flag} flies a fleet: add --mode realtime"));
+    }
+    assert!(!std::path::Path::new(fresh).exists(), "nothing may start");
 }
 
 #[test]

@@ -27,17 +27,30 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
 }
 
 #[test]
-fn realtime_case2_noncooperative_loses_link_4_5_around_80_s() {
+fn realtime_case2_noncooperative_loses_a_link_of_the_stretched_chain_around_80_s() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, out, fleet) = realtime("paper-case2-noncooperative.toml", "rt-noncoop");
-    let loss_s = first_loss(&out, 4, 5).unwrap_or_else(|| {
+    // The chain stretches past the range around 80 s (Figure 9: link 4-5, which simulate and
+    // lockstep lose at 80.44 s exactly). Links 2-3, 3-4 and 4-5 are then within 6 cm of each
+    // other in length at the edge of the 4 m range (3.939, 3.940 and 3.995 m at 80.4 s), and a
+    // 60-120 ms host stall at time scale 10 (0.6-1.2 s of stale neighbour states) can make the
+    // real-time fleet part another of them first (seen once: 3-4 at 78.4 s); any of them is
+    // the paper's stretched chain.
+    let loss = [(4, 5), (3, 4), (2, 3)]
+        .into_iter()
+        .filter_map(|(a, b)| first_loss(&out, a, b).map(|t| (t, a, b)))
+        .min_by(|x, y| x.0.total_cmp(&y.0));
+    let Some((loss_s, a, b)) = loss else {
         panic!(
-            "link 4-5 not lost; links.csv:\n{}\nsummary:\n{}",
+            "no link of the chain lost; links.csv:\n{}\nsummary:\n{}",
             std::fs::read_to_string(out.join("links.csv")).unwrap_or_default(),
             std::fs::read_to_string(out.join("summary.json")).unwrap_or_default()
         )
-    });
-    assert!((70.0..=90.0).contains(&loss_s), "4-5 lost at {loss_s} s");
+    };
+    assert!(
+        (70.0..=90.0).contains(&loss_s),
+        "{a}-{b} lost at {loss_s} s"
+    );
     let summary = summary(&out);
     assert_eq!(summary["timing"]["mode"], "realtime");
     // Every record tick of every agent is there: 160 s at 10 Hz, both ends, 5 agents.
@@ -265,4 +278,57 @@ fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
     let again = coordinator().args(["stop", &fleet]).output().unwrap();
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("is not running"));
+}
+
+/// `sweep --mode realtime` flies each case as a fleet of agent processes, `--mode lockstep`
+/// gives the simulated table exactly; the range swept from 4 m to 0.5 m loses every link.
+#[test]
+fn a_sweep_flies_its_cases_as_fleets() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let scenario = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("duration_s", 10.0), ("loop_rate_hz", 200.0)],
+        dir.path(),
+    );
+    let sweep = |mode: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(mode);
+        let mut args = vec![
+            "sweep",
+            scenario.to_str().unwrap(),
+            "--set",
+            "comm_range_m=4,0.5",
+            "--out",
+            out.to_str().unwrap(),
+            "--mode",
+            mode,
+            "--json",
+        ];
+        args.extend(extra);
+        let output = run_ok(&args);
+        serde_json::from_slice(&output.stdout).expect("the table as JSON")
+    };
+    let fleet = fleet_name("sweep");
+    let simulated = sweep("simulate", &[]);
+    let lockstep = sweep("lockstep", &["--fleet", &fleet]);
+    let realtime = sweep("realtime", &["--fleet", &fleet, "--time-scale", "10"]);
+    assert_eq!(simulated["mode"], "simulate");
+    assert_eq!(lockstep["mode"], "lockstep");
+    assert_eq!(realtime["mode"], "realtime");
+    assert_eq!(
+        lockstep["rows"], simulated["rows"],
+        "lockstep is simulate, case by case"
+    );
+    let rows = realtime["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[0]["outcome"], "ok", "{realtime}");
+    assert_eq!(rows[0]["links_lost"], 0, "{realtime}");
+    assert_eq!(
+        rows[1]["links_lost"], 4,
+        "0.5 m parts every pair: {realtime}"
+    );
+    // Each case is a fleet run of its own, its timing measured by the agents.
+    let case = summary(&dir.path().join("realtime/case-001"));
+    assert_eq!(case["timing"]["mode"], "realtime");
+    assert_clean(&fleet);
 }

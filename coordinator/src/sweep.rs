@@ -9,8 +9,51 @@ use scenario::{Scenario, ScenarioError};
 use serde::Serialize;
 
 use crate::records::plots::{clipped, draw_xy_plot, PlotError, PLOT_CLIP};
-use crate::records::summary::Summary;
+use crate::records::summary::{RunOutcome, Summary};
 use crate::simulate::{simulate, SimulateError};
+
+/// What flying one case gave.
+pub enum CaseFlight {
+    /// The run's summary (it says whether Ctrl-C cut it short).
+    Flown(Box<Summary>),
+    /// A state diverged and `simulate` stopped there (the records up to then are kept).
+    Diverged,
+}
+
+/// Why a case could not be flown.
+#[derive(Debug, thiserror::Error)]
+pub enum CaseError {
+    #[error(transparent)]
+    Output(#[from] crate::records::writer::OutputError),
+    #[error(transparent)]
+    Fleet(#[from] crate::fleet::RunError),
+}
+
+/// Flies one case's scenario into its directory.
+pub type FlyCase<'a> = dyn FnMut(&Scenario, &Path) -> Result<CaseFlight, CaseError> + 'a;
+
+/// How a sweep flies its cases.
+pub struct Flier<'a> {
+    /// `simulate`, `realtime` or `lockstep`, for the table.
+    pub mode: &'static str,
+    pub fly: Box<FlyCase<'a>>,
+}
+
+impl Flier<'_> {
+    /// Every case simulated (the default).
+    pub fn simulate() -> Flier<'static> {
+        Flier {
+            mode: "simulate",
+            fly: Box::new(
+                |scenario, dir| match simulate(scenario, dir, false, |_| {}) {
+                    Ok(summary) => Ok(CaseFlight::Flown(Box::new(summary))),
+                    Err(SimulateError::Diverged { .. }) => Ok(CaseFlight::Diverged),
+                    Err(SimulateError::Output(e)) => Err(e.into()),
+                },
+            ),
+        }
+    }
+}
 
 /// The swept file name of the table, as CSV and JSON, and of the plot.
 pub const SWEEP_CSV: &str = "sweep.csv";
@@ -122,10 +165,10 @@ pub enum SweepError {
         source: std::io::Error,
     },
     #[error("case {key} = {value}: {source}")]
-    Output {
+    Flight {
         key: String,
         value: f64,
-        source: crate::records::writer::OutputError,
+        source: CaseError,
     },
     #[error(transparent)]
     Plot(#[from] PlotError),
@@ -137,8 +180,9 @@ pub struct SweepRow {
     pub value: f64,
     /// The case's run directory, relative to the sweep's.
     pub run: String,
-    /// `ok`, `interrupted` (Ctrl-C; the last row), or `diverged` when a state became non-finite (the figures are then infinite:
-    /// null in JSON).
+    /// `ok`, `interrupted` (Ctrl-C; the last row), `diverged` when a state became non-finite
+    /// or left the physical envelope (the figures are then infinite: null in JSON); a fleet
+    /// case also `recovered_as_planned`, `recovered` or `failed` (summary.json's `outcome`).
     pub outcome: &'static str,
     pub final_spread_m: f64,
     pub peak_spread_m: f64,
@@ -171,6 +215,8 @@ impl SweepRow {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SweepTable {
     pub scenario: String,
+    /// How the cases flew: `simulate`, `realtime` or `lockstep`.
+    pub mode: &'static str,
     pub key: String,
     /// What `design` predicts for the swept key, when it predicts one: the sampled delay
     /// margin of the scenario's convention, in the key's unit.
@@ -281,6 +327,7 @@ pub fn sweep(
     out_dir: &Path,
     figure: SweepFigure,
     mut on_case: impl FnMut(usize, f64),
+    flier: &mut Flier<'_>,
 ) -> Result<SweepTable, SweepError> {
     let path = base.source.as_path();
     let text = std::fs::read_to_string(path).map_err(|source| SweepError::Read {
@@ -312,15 +359,23 @@ pub fn sweep(
             source: Box::new(source),
         })?;
         let mut interrupted = false;
-        let row = match simulate(&scenario, &case_dir, false, |_| {}) {
-            Ok(summary) if summary.interrupted => {
-                interrupted = true;
-                SweepRow::from_summary(value, run, &summary, "interrupted")
+        let flight = (flier.fly)(&scenario, &case_dir).map_err(|source| SweepError::Flight {
+            key: swept.key.clone(),
+            value,
+            source,
+        })?;
+        let row = match flight {
+            CaseFlight::Flown(summary) => {
+                interrupted = summary.interrupted;
+                let outcome = match summary.outcome {
+                    RunOutcome::Completed => "ok",
+                    other => other.key(),
+                };
+                SweepRow::from_summary(value, run, &summary, outcome)
             }
-            Ok(summary) => SweepRow::from_summary(value, run, &summary, "ok"),
-            // The run stopped at the tick its state became non-finite; its records up to
-            // then are in the case's directory.
-            Err(SimulateError::Diverged { .. }) => SweepRow {
+            // The run stopped at the tick its state diverged; its records up to then are in
+            // the case's directory.
+            CaseFlight::Diverged => SweepRow {
                 value,
                 run,
                 outcome: "diverged",
@@ -330,13 +385,6 @@ pub fn sweep(
                 links_lost: 0,
                 first_link_loss_s: None,
             },
-            Err(SimulateError::Output(source)) => {
-                return Err(SweepError::Output {
-                    key: swept.key.clone(),
-                    value,
-                    source,
-                })
-            }
         };
         rows.push(row);
         // Ctrl-C: the table holds the cases run so far.
@@ -346,6 +394,7 @@ pub fn sweep(
     }
     let table = SweepTable {
         scenario: base.name.clone(),
+        mode: flier.mode,
         key: swept.key.clone(),
         predicted_limit: predicted_limit(base, &swept.key),
         rows,

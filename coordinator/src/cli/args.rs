@@ -215,10 +215,6 @@ impl AgentProcessArgs {
 /// How the fleet's processes run: shared by `run` and `soak`.
 #[derive(clap::Args)]
 pub struct FleetArgs {
-    /// Take an --out directory that holds files but no finished run: remove the run files
-    /// there first (a directory holding an earlier run is always emptied of its files).
-    #[arg(long)]
-    pub force: bool,
     /// Simulated seconds per wall second (realtime).
     #[arg(long, default_value_t = 1.0)]
     pub time_scale: f64,
@@ -497,6 +493,13 @@ pub enum Mode {
     Lockstep,
 }
 
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SweepMode {
+    Simulate,
+    Realtime,
+    Lockstep,
+}
+
 /// `coordinator design`'s flags.
 #[derive(clap::Args)]
 pub struct DesignArgs {
@@ -527,6 +530,16 @@ pub struct SweepArgs {
     /// The figure plotted against the swept value.
     #[arg(long, value_enum, default_value = "final-spread")]
     pub figure: coordinator::sweep::SweepFigure,
+    /// How each case flies: `simulate` (one process, fastest), `realtime` (a fleet of agent
+    /// processes on their own clocks, as `run`) or `lockstep` (a fleet, byte-equal to
+    /// simulate). The fleet flags below apply to realtime and lockstep only.
+    #[arg(long, value_enum, default_value_t = SweepMode::Simulate)]
+    pub mode: SweepMode,
+    /// What happens to a failed agent process in a realtime case (as `run --restart`).
+    #[arg(long, value_enum, default_value_t = RestartArg::Never)]
+    pub restart: RestartArg,
+    #[command(flatten)]
+    pub fleet: FleetArgs,
     /// Print the table as JSON instead of the text: on stdout (`--json`, `--json -`) or into
     /// FILE (`--json FILE`).
     #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
@@ -578,6 +591,10 @@ pub struct RunArgs {
     pub mode: Mode,
     #[command(flatten)]
     pub fleet: FleetArgs,
+    /// Take an --out directory that holds files but no finished run: remove the run files
+    /// there first (a directory holding an earlier run is always emptied of its files).
+    #[arg(long)]
+    pub force: bool,
     /// Length of one interval of the agents' timing/agent-<id>.hlog interval logs, e.g. 10s
     /// or 500ms (a bare number is seconds; at least 1ms).
     #[arg(long, alias = "report-interval-s", value_parser = parse_report_interval, default_value = "10s")]
@@ -847,6 +864,10 @@ pub struct SoakArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub fleet: FleetArgs,
+    /// Take an --out directory that holds files but no finished run: remove the run files
+    /// there first (a directory holding an earlier run is always emptied of its files).
+    #[arg(long)]
+    pub force: bool,
     /// Length of one interval (a bare number is seconds) [default: [soak] interval_s, else 10s].
     #[arg(long, value_parser = parse_duration)]
     pub interval: Option<std::time::Duration>,

@@ -15,7 +15,7 @@ use coordinator::records::summary::{FaultEvent, Summary};
 use super::args::{
     BenchFleetArgs, BenchPeerArgs, BenchTransportArgs, Cli, CompareArgs, CompletionsArgs,
     DesignArgs, JsonTarget, ListArgs, Mode, PlotArgs, ReportArgs, RestartArg, RunArgs,
-    SimulateArgs, SoakArgs, SpinArgs, StatusArgs, StopArgs, SweepArgs, TopologyArg,
+    SimulateArgs, SoakArgs, SpinArgs, StatusArgs, StopArgs, SweepArgs, SweepMode, TopologyArg,
 };
 use super::progress::{status_line, Progress};
 
@@ -145,9 +145,23 @@ pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
         "cases",
         JsonTarget::is_stdout(&args.json),
     );
-    let table = sweep(&base, &args.swept, &args.out, args.figure, |i, value| {
-        progress.set(i as f64, &format!("{} = {value}", args.swept.key));
-    });
+    let mut flier = match args.mode {
+        SweepMode::Simulate => {
+            refuse_fleet_flags_in_simulate(&args.fleet)?;
+            coordinator::sweep::Flier::simulate()
+        }
+        SweepMode::Realtime | SweepMode::Lockstep => fleet_flier(&args, &base)?,
+    };
+    let table = sweep(
+        &base,
+        &args.swept,
+        &args.out,
+        args.figure,
+        |i, value| {
+            progress.set(i as f64, &format!("{} = {value}", args.swept.key));
+        },
+        &mut flier,
+    );
     progress.finish();
     let table = table?;
     if let Some(target) = &args.json {
@@ -200,6 +214,49 @@ pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A sweep that flies each case as a fleet (`--mode realtime` or `lockstep`): the fleet's
+/// flags checked once against the base scenario before the first case.
+fn fleet_flier<'a>(args: &'a SweepArgs, base: &Scenario) -> Result<coordinator::sweep::Flier<'a>> {
+    use coordinator::sweep::{CaseFlight, Flier};
+    let (mode, name) = match args.mode {
+        SweepMode::Lockstep => (ipc_types::RunMode::Lockstep, "lockstep"),
+        _ => (ipc_types::RunMode::Realtime, "realtime"),
+    };
+    let quiet = JsonTarget::is_stdout(&args.json);
+    let (realtime, cpu_dma_latency) = start_realtime(&args.fleet.process, mode, quiet)?;
+    let options = args.fleet.options(base, mode, args.restart, realtime)?;
+    super::args::check_injections(
+        &options.injections,
+        std::time::Duration::from_secs_f64(base.duration_s / options.time_scale),
+        "the scenario's duration_s over --time-scale",
+    )?;
+    Ok(Flier {
+        mode: name,
+        fly: Box::new(move |scenario, dir| {
+            // Held for the whole sweep.
+            let _ = &cpu_dma_latency;
+            let result = coordinator::fleet::run_fleet(scenario, &options, dir, &mut ())?;
+            Ok(CaseFlight::Flown(Box::new(result.summary)))
+        }),
+    })
+}
+
+/// `sweep --mode simulate` (the default) has no processes: a fleet flag is a mistake.
+fn refuse_fleet_flags_in_simulate(fleet: &super::args::FleetArgs) -> Result<()> {
+    let given = [
+        ("--time-scale", fleet.time_scale != 1.0),
+        ("--fleet", fleet.fleet.is_some()),
+        ("--inject", !fleet.inject.is_empty()),
+        ("--agent-program", !fleet.agent_program.is_empty()),
+        ("--cores", fleet.process.cores.is_some()),
+        ("--mcap", fleet.mcap),
+    ];
+    if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
+        bail!("{flag} flies a fleet: add --mode realtime or --mode lockstep to `sweep`");
+    }
+    Ok(())
+}
+
 /// `coordinator run`.
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let quiet = args.quiet || JsonTarget::is_stdout(&args.json);
@@ -218,7 +275,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
         "the scenario's duration_s over --time-scale",
     )?;
-    coordinator::records::prepare_run_dir(out, &scenario.source, args.fleet.force)?;
+    coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
     options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
     let result = coordinator::fleet::run_fleet(&scenario, &options, out, &mut progress);
@@ -744,7 +801,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     if options.interval < std::time::Duration::from_millis(100) {
         bail!("--interval must be at least 100ms");
     }
-    coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.fleet.force)?;
+    coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
     if !args.quiet && !JsonTarget::is_stdout(&args.json) {
         println!(
             "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",

@@ -210,6 +210,14 @@ struct Monitor {
     next_line: Instant,
 }
 
+/// The probe p99 above which an interval is the host's stall: the limit over
+/// `max_lateness_vs_probe`, where a fleet as late as the probe comparison allows would break
+/// the absolute limit by the host's doing (a 50 ms stall with the probe at 49.6 ms and the
+/// fleet at 57.7 ms failed the suite's soak when only a probe over the limit itself counted).
+fn host_stall_p99_ns(thresholds: &Thresholds) -> u64 {
+    (thresholds.max_lateness_p99_ns as f64 / thresholds.max_lateness_vs_probe.max(1.0)) as u64
+}
+
 /// Nanoseconds (the files' unit) as microseconds (the lines' and messages' unit).
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
@@ -581,7 +589,7 @@ pub fn run_soak(
         started: Instant::now(),
         flight: options.duration,
         probe,
-        host_stall_p99_ns: options.thresholds.max_lateness_p99_ns,
+        host_stall_p99_ns: host_stall_p99_ns(&options.thresholds),
         next_line: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
@@ -775,6 +783,19 @@ pub fn run_soak(
 mod tests {
     use super::*;
     use std::fs::File;
+
+    #[test]
+    fn a_probe_that_used_up_the_limit_over_the_ratio_marks_the_hosts_stall() {
+        let defaults = Thresholds::default();
+        assert_eq!(host_stall_p99_ns(&defaults), 666_666);
+        // The suite's soak: a 50 ms limit; the probe at 49.6 ms is the host's stall.
+        let suite = Thresholds {
+            max_lateness_p99_ns: 50_000_000,
+            ..defaults
+        };
+        assert!(host_stall_p99_ns(&suite) < 49_600_000);
+        assert!(host_stall_p99_ns(&suite) > 30_000_000);
+    }
 
     #[test]
     fn counters_and_histograms_are_read_from_new_log_lines() {
