@@ -489,11 +489,20 @@ fn draw_channel(
         ))?;
     }
     if !failures.is_empty() {
-        let agents: Vec<String> = failures.iter().map(|(_, a)| a.to_string()).collect();
+        let mut agents: Vec<usize> = failures.iter().map(|&(_, a)| a).collect();
+        agents.sort_unstable();
+        agents.dedup();
+        let agents: Vec<String> = agents.iter().map(ToString::to_string).collect();
         legend.push(LegendEntry::new(
-            format!("failure of agent {}", agents.join(", ")),
+            format!("{} failure(s)", failures.len()),
             grey,
             Mark::Dashed,
+        ));
+        // The agents on a line of their own: a long soak fails many times.
+        legend.push(LegendEntry::new(
+            format!("of agent {}", agents.join(", ")),
+            WHITE.to_rgba(),
+            Mark::Line,
         ));
     }
     draw_legend(&legend_area, &legend)?;
