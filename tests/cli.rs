@@ -489,6 +489,19 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
 
+/// `coordinator plot` succeeded and drew the run's altitude as a PNG.
+fn assert_plotted(output: &std::process::Output, run: &std::path::Path) {
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        &std::fs::read(run.join("altitude.png")).unwrap()[1..4],
+        b"PNG"
+    );
+}
+
 #[test]
 fn report_plot_and_compare_read_finished_runs() {
     let dir = tempfile::tempdir().unwrap();
@@ -507,16 +520,7 @@ fn report_plot_and_compare_read_finished_runs() {
 
     // The plots are drawn again from the records and the run's copy of its scenario.
     assert!(!b.join("altitude.png").exists());
-    let plot = coordinator(&["plot", b_arg]);
-    assert!(
-        plot.status.success(),
-        "{}",
-        String::from_utf8_lossy(&plot.stderr)
-    );
-    assert_eq!(
-        &std::fs::read(b.join("altitude.png")).unwrap()[1..4],
-        b"PNG"
-    );
+    assert_plotted(&coordinator(&["plot", b_arg]), &b);
 
     let png = dir.path().join("compare.png");
     let compare = coordinator(&[
@@ -723,12 +727,9 @@ fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
 }
 
-/// Gains that Proposition 1 accepts in continuous time but that the fleet's sampled loop cannot
-/// fly (poles far beyond the loop rate) are refused before anything runs, naming the rate.
-#[test]
-fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
-    // Case 2 with the issue's poles at 500 Hz: on H_(b) (eigenvalues up to 3.6) the closed-loop
-    // poles reach -7046 rad/s, which a 2 ms tick cannot fly.
+/// Case 2 with the issue's poles at 500 Hz: on H_(b) (eigenvalues up to 3.6) the closed-loop
+/// poles reach -7046 rad/s, which a 2 ms tick cannot fly.
+fn case2_with_the_issues_exploding_poles() -> String {
     let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
     let text = case2
         .replace(
@@ -737,6 +738,14 @@ fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
         )
         .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 500.0");
     assert!(text.contains("poles =") && text.contains("500.0"));
+    text
+}
+
+/// Gains that Proposition 1 accepts in continuous time but that the fleet's sampled loop cannot
+/// fly (poles far beyond the loop rate) are refused before anything runs, naming the rate.
+#[test]
+fn gains_stable_on_paper_but_not_at_the_loop_rate_are_refused() {
+    let text = case2_with_the_issues_exploding_poles();
     fails_with(
         &text,
         &["`gains`", "sampled closed loop is unstable at 500 Hz"],
@@ -766,12 +775,7 @@ fn design_shows_h_and_the_marked_poles_of_a_refused_design() {
     let case2 = std::fs::read_to_string(paths::scenario("paper-case2-cooperative.toml")).unwrap();
     let dir = tempfile::tempdir().unwrap();
     // Sampled loop refused: the issue's poles at 500 Hz.
-    let exploding = case2
-        .replace(
-            "k = [2.0, 2.0]\nf = 0.01\ng = 2.0",
-            "poles = [[-200.0, 0.0], [-300.0, 0.0], [-400.0, 0.0]]",
-        )
-        .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 500.0");
+    let exploding = case2_with_the_issues_exploding_poles();
     let path = write_scenario(dir.path(), &exploding);
     let out = coordinator(&["design", &path]);
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -993,16 +997,7 @@ fn plots_of_huge_and_non_finite_values_are_clipped_and_finish() {
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let output = plot.wait_with_output().unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(
-        &std::fs::read(run.join("altitude.png")).unwrap()[1..4],
-        b"PNG"
-    );
+    assert_plotted(&plot.wait_with_output().unwrap(), &run);
 }
 
 /// `--json` means the same for every command: alone or with `-` the document goes to stdout

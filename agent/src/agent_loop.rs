@@ -308,11 +308,9 @@ impl AgentLoop {
 
     /// The run, from the first command to the last: wait for Start (or Rejoin), fly, stop.
     /// `after_tick` is called after each realtime tick (the fault agents add their fault
-    /// there; the agent passes a no-op).
+    /// there; the agent passes a no-op). [`AgentLoop::prepare`] comes first; without it the
+    /// interval reporter is made at Start ([`AgentLoop::start_realtime`]).
     pub fn run(&mut self, mut after_tick: impl FnMut(u64)) -> Result<AgentExit, LoopError> {
-        if self.prepared_reporter.is_none() {
-            self.prepare()?;
-        }
         let begin = if self.rejoining {
             self.wait_for_rejoin()?
         } else {

@@ -117,10 +117,9 @@ pub fn run_agent_with(
         .prepare()
         .map_err(|source| AgentError::Loop { agent_id, source })?;
     // Real time only now that everything is mapped and allocated: mlockall faults it all in
-    // at SCHED_OTHER, where the fleet's SCHED_FIFO agents preempt it (a restarted agent did
-    // this at the fleet's priority while it flew, and its core-mates woke 2-5 ms late), and
-    // the helper threads made above stay SCHED_OTHER. The coordinator asks only for what it
-    // found permitted, so a line here is news.
+    // at SCHED_OTHER, where the fleet's SCHED_FIFO agents preempt it (a restarted agent joins
+    // a fleet that is flying), and the helper threads made above stay SCHED_OTHER. The
+    // coordinator asks only for what it found permitted, so a line here is news.
     let _realtime = rt::apply_realtime(options.realtime);
     for line in &_realtime.not_applied {
         report(&format!("agent {agent_id}: NOT applied: {line}"));

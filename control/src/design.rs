@@ -204,15 +204,28 @@ pub fn largest_multiplier(
     dt_s: f64,
 ) -> Complex<f64> {
     let matrix = sampled_mode_matrix(model, k, f, lambda, dt_s);
-    complex_matrix_eigenvalues(&matrix)
-        .into_iter()
-        .fold(Complex::new(0.0, 0.0), |a, b| {
-            if b.norm() > a.norm() {
-                b
-            } else {
-                a
-            }
-        })
+    largest_by_modulus(complex_matrix_eigenvalues(&matrix))
+}
+
+/// The value of largest modulus (zero for none).
+fn largest_by_modulus(values: impl IntoIterator<Item = Complex<f64>>) -> Complex<f64> {
+    values.into_iter().fold(Complex::new(0.0, 0.0), |a, b| {
+        if b.norm() > a.norm() {
+            b
+        } else {
+            a
+        }
+    })
+}
+
+/// Proposition 1's condition on one closed-loop pole: it must lie in the open left half-plane.
+pub fn pole_is_unstable(pole: &Complex<f64>) -> bool {
+    pole.re >= 0.0
+}
+
+/// The sampled loop's condition on one mode's largest tick-to-tick multiplier: below 1.
+pub fn multiplier_grows(multiplier: &Complex<f64>) -> bool {
+    multiplier.norm() >= 1.0
 }
 
 /// The sampled loop at `dt_s`: refuse gains whose modes are stable in continuous time
@@ -224,18 +237,8 @@ pub fn check_sampled(
 ) -> Result<(), DesignError> {
     for mode in &report.modes {
         let multiplier = largest_multiplier(model, &report.k, report.f, mode.eigenvalue, dt_s);
-        if multiplier.norm() >= 1.0 {
-            let fastest_pole = mode
-                .poles
-                .iter()
-                .copied()
-                .fold(Complex::new(0.0, 0.0), |a, b| {
-                    if b.norm() > a.norm() {
-                        b
-                    } else {
-                        a
-                    }
-                });
+        if multiplier_grows(&multiplier) {
+            let fastest_pole = largest_by_modulus(mode.poles.iter().copied());
             return Err(DesignError::SampledUnstable {
                 eigenvalue: mode.eigenvalue,
                 multiplier,
@@ -376,7 +379,7 @@ pub fn survey(
 /// Proposition 1: every closed-loop pole of every mode has Re < 0.
 pub fn check_stable(report: &DesignReport) -> Result<(), DesignError> {
     for mode in &report.modes {
-        if let Some(&pole) = mode.poles.iter().find(|p| p.re >= 0.0) {
+        if let Some(&pole) = mode.poles.iter().find(|p| pole_is_unstable(p)) {
             return Err(DesignError::Unstable {
                 eigenvalue: mode.eigenvalue,
                 pole,

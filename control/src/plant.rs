@@ -33,6 +33,15 @@ pub const ENVELOPE_POSITION_M: f64 = 1e5;
 /// ... and 1 km/s (three times the speed of sound).
 pub const ENVELOPE_SPEED_M_S: f64 = 1e3;
 
+/// The envelope as messages say it: "100 km from the origin or 1000 m/s".
+pub fn envelope_text() -> String {
+    format!(
+        "{} km from the origin or {} m/s",
+        ENVELOPE_POSITION_M / 1e3,
+        ENVELOPE_SPEED_M_S
+    )
+}
+
 /// Index of each of the 12 states in [`PlantState::values`].
 pub mod idx {
     pub const X: usize = 0;

@@ -3,7 +3,8 @@
 
 use control::delay_margin::{delay_margin, Crossing, DelayMargin, MAX_AGENTS_FOR_MARGIN};
 use control::design::{
-    complex_text, largest_multiplier, ChannelModel, DesignReport, RefusedDesign,
+    complex_text, largest_multiplier, multiplier_grows, pole_is_unstable, ChannelModel,
+    DesignReport, RefusedDesign,
 };
 use control::network::{DelayConvention, LinkSettings, Loss, OnLoss};
 use nalgebra::Complex;
@@ -188,9 +189,9 @@ fn modes_json(report: &DesignReport, dt_s: f64) -> Vec<Value> {
             json!({
                 "eigenvalue": complex_json(&mode.eigenvalue),
                 "poles": mode.poles.iter().map(complex_json).collect::<Vec<_>>(),
-                "stable_continuous": mode.poles.iter().all(|p| p.re < 0.0),
+                "stable_continuous": !mode.poles.iter().any(pole_is_unstable),
                 "largest_multiplier_abs": multiplier.norm(),
-                "stable_sampled": multiplier.norm() < 1.0,
+                "stable_sampled": !multiplier_grows(&multiplier),
             })
         })
         .collect()
@@ -245,7 +246,7 @@ fn modes_text(report: &DesignReport, dt_s: f64) -> String {
             .poles
             .iter()
             .map(|p| {
-                if p.re >= 0.0 {
+                if pole_is_unstable(p) {
                     format!("{} <- Re >= 0", complex_text(p))
                 } else {
                     complex_text(p)
@@ -258,7 +259,7 @@ fn modes_text(report: &DesignReport, dt_s: f64) -> String {
             complex_text(&mode.eigenvalue),
             poles.join(", "),
             modulus_text(multiplier.norm()),
-            if multiplier.norm() >= 1.0 {
+            if multiplier_grows(&multiplier) {
                 format!(" <- grows from tick to tick at {rate_hz} Hz")
             } else {
                 String::new()

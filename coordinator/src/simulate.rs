@@ -141,10 +141,8 @@ pub fn simulate(
                     t_s: scenario.tick_time_s(tick + 1),
                     reason: if finite {
                         format!(
-                            "diverged: it left what a quadrotor can reach ({} km from the \
-                             origin or {} m/s)",
-                            control::plant::ENVELOPE_POSITION_M / 1e3,
-                            control::plant::ENVELOPE_SPEED_M_S
+                            "diverged: it left what a quadrotor can reach ({})",
+                            control::plant::envelope_text()
                         )
                     } else {
                         "became non-finite".to_string()

@@ -457,24 +457,19 @@ fn write_interval_log(
         .ok();
     while let Ok(mut record) = from_loop.recv() {
         total.merge(&record.timings);
-        let Some(log) = log.as_mut() else {
-            record.timings.reset();
-            if to_loop.send(record).is_err() {
-                break;
+        if let Some(log) = log.as_mut() {
+            let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
+            let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
+            for (figure, histogram) in record.timings.figures() {
+                let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
+                let _ = log.write_histogram(histogram, start, length, tag);
             }
-            continue;
-        };
-        let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
-        let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
-        for (figure, histogram) in record.timings.figures() {
-            let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
-            let _ = log.write_histogram(histogram, start, length, tag);
+            let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
+            for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
+                comment.push_str(&format!(" {name}={value}"));
+            }
+            let _ = log.write_comment(&comment);
         }
-        let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
-        for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
-            comment.push_str(&format!(" {name}={value}"));
-        }
-        let _ = log.write_comment(&comment);
         record.timings.reset();
         if to_loop.send(record).is_err() {
             break;

@@ -691,7 +691,8 @@ impl Checker<'_> {
             .ground_z_m
             .map(|z| self.finite(&[Key("ground_z_m")], [z]).map(|[z]| z))
             .transpose()?;
-        let warnings = self.start_checks(&raw, &initial_states, &topology, ground_z_m)?;
+        let warnings =
+            self.start_checks(&raw, &initial_states, &topology, comm_range_m, ground_z_m)?;
 
         let model = ChannelModel::double_integrator();
         let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(&topology));
@@ -834,6 +835,7 @@ impl Checker<'_> {
         raw: &RawScenario,
         initial_states: &[PlantState],
         topology: &Topology,
+        comm_range_m: Option<f64>,
         ground_z_m: Option<f64>,
     ) -> Result<Vec<String>, ScenarioError> {
         use Seg::{Index, Key};
@@ -876,7 +878,7 @@ impl Checker<'_> {
                 }
             }
         }
-        if let Some(range) = self.comm_range_m(raw) {
+        if let Some(range) = comm_range_m {
             let pairs = topology.link_pairs();
             let links = pairs.len();
             let mut out_of_range = Vec::new();
@@ -903,11 +905,6 @@ impl Checker<'_> {
             }
         }
         Ok(warnings)
-    }
-
-    /// `comm_range_m` as read, for the start checks (its own check comes with the run's).
-    fn comm_range_m(&self, raw: &RawScenario) -> Option<f64> {
-        raw.comm_range_m.filter(|r| r.is_finite() && *r > 0.0)
     }
 
     fn soak(&self, raw: &RawSoak) -> Result<SoakSettings, ScenarioError> {

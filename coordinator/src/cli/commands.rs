@@ -223,13 +223,7 @@ fn fleet_flier<'a>(args: &'a SweepArgs, base: &Scenario) -> Result<coordinator::
         _ => (ipc_types::RunMode::Realtime, "realtime"),
     };
     let quiet = JsonTarget::is_stdout(&args.json);
-    let (realtime, cpu_dma_latency) = start_realtime(&args.fleet.process, mode, quiet)?;
-    let options = args.fleet.options(base, mode, args.restart, realtime)?;
-    super::args::check_injections(
-        &options.injections,
-        std::time::Duration::from_secs_f64(base.duration_s / options.time_scale),
-        "the scenario's duration_s over --time-scale",
-    )?;
+    let (options, cpu_dma_latency) = fleet_options(&args.fleet, base, mode, args.restart, quiet)?;
     Ok(Flier {
         mode: name,
         fly: Box::new(move |scenario, dir| {
@@ -239,6 +233,26 @@ fn fleet_flier<'a>(args: &'a SweepArgs, base: &Scenario) -> Result<coordinator::
             Ok(CaseFlight::Flown(Box::new(result.summary)))
         }),
     })
+}
+
+/// A fleet's run options from its flags, with the real-time settings taken (said in one line
+/// unless `quiet`; the guard holds cpu_dma_latency) and the injections checked against the
+/// scenario's wall duration: `run` and `sweep --mode realtime|lockstep`.
+fn fleet_options(
+    fleet: &super::args::FleetArgs,
+    scenario: &Scenario,
+    mode: ipc_types::RunMode,
+    restart: RestartArg,
+    quiet: bool,
+) -> Result<(coordinator::fleet::RunOptions, runtime::rt::RealtimeGuard)> {
+    let (realtime, cpu_dma_latency) = start_realtime(&fleet.process, mode, quiet)?;
+    let options = fleet.options(scenario, mode, restart, realtime)?;
+    super::args::check_injections(
+        &options.injections,
+        std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
+        "the scenario's duration_s over --time-scale",
+    )?;
+    Ok((options, cpu_dma_latency))
 }
 
 /// `sweep --mode simulate` (the default) has no processes: a fleet flag is a mistake.
@@ -266,15 +280,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         Mode::Realtime => ipc_types::RunMode::Realtime,
         Mode::Lockstep => ipc_types::RunMode::Lockstep,
     };
-    let (realtime, _cpu_dma_latency) = start_realtime(&args.fleet.process, mode, quiet)?;
-    let mut options = args
-        .fleet
-        .options(&scenario, mode, args.restart, realtime)?;
-    super::args::check_injections(
-        &options.injections,
-        std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
-        "the scenario's duration_s over --time-scale",
-    )?;
+    let (mut options, _cpu_dma_latency) =
+        fleet_options(&args.fleet, &scenario, mode, args.restart, quiet)?;
     coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
     options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);

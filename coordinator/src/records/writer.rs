@@ -109,9 +109,8 @@ impl PhysicsWatch {
         if let Some(t_s) = self.outside_envelope_s {
             out.push(format!(
                 "agent {id} diverged: at t = {t_s} s its state was outside what a quadrotor can \
-                 reach ({} km from the origin or {} m/s), the loop is unstable",
-                control::plant::ENVELOPE_POSITION_M / 1e3,
-                control::plant::ENVELOPE_SPEED_M_S
+                 reach ({}), the loop is unstable",
+                control::plant::envelope_text()
             ));
         }
         if let Some(t_s) = self.on_ground_s {
