@@ -88,8 +88,8 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
 }
 
 /// An agent whose ticks outgrow their period (50 ms of work after each, from 4 s on) makes the
-/// soak fail, and the report blames that agent: the host probe beside the fleet, with the same
-/// period, priority and cores, kept its deadlines far better.
+/// soak fail, and the report blames that agent: the host probe thread on its core, with the same
+/// period and priority, kept its deadlines far better.
 #[test]
 fn a_soak_with_a_slow_agent_fails_and_blames_that_agent_not_the_host() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -131,11 +131,12 @@ fn a_soak_with_a_slow_agent_fails_and_blames_that_agent_not_the_host() {
     assert!(
         failures
             .iter()
-            .any(|f| f.contains("agent-3 woke") && f.contains("where the host did not")),
+            // Agents spread round robin over `--cores 0,1`: agent 3 flies on core 0.
+            .any(|f| f.contains(": agent-3 on core 0 woke") && f.contains("where the host did not")),
         "{context}"
     );
     assert!(
-        !failures.iter().any(|f| f.contains("agent-1 woke")),
+        !failures.iter().any(|f| f.contains(": agent-1 ")),
         "only the slow agent is blamed: {context}"
     );
     assert_clean(&fleet);

@@ -46,6 +46,8 @@ pub fn priority_beside(fleet_priority: Option<i32>) -> Option<i32> {
 
 /// One probe thread's wake-up lateness over one report interval (ns).
 pub struct ProbeInterval {
+    /// The thread's index: its core is slot `thread` of the fleet's cores.
+    pub thread: usize,
     pub lateness_ns: Histogram<u64>,
 }
 
@@ -78,12 +80,12 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
     let (to_probe, not_applied_rx) = crossbeam::channel::unbounded::<String>();
     let mut threads = Vec::with_capacity(settings.threads);
     for index in 0..settings.threads.max(1) {
-        let core =
-            (!settings.cores.is_empty()).then(|| settings.cores[index % settings.cores.len()]);
+        let core = rt::core_slot(&settings.cores, index).map(|slot| settings.cores[slot]);
         let histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)?;
         let thread = ProbeThread {
             period_ns: settings.period_ns.max(1),
             report_ns: settings.report_interval.as_nanos().max(1) as u64,
+            thread: index,
             core,
             realtime_priority: settings.realtime_priority,
             stop: stop.clone(),
@@ -127,19 +129,40 @@ impl Probe {
         let _ = self.take();
     }
 
-    /// Every interval handed over since the last call, merged.
-    pub fn take(&self) -> Option<Histogram<u64>> {
-        let mut merged: Option<Histogram<u64>> = None;
+    /// Every interval handed over since the last call, merged per thread (index = thread,
+    /// None for a thread that handed nothing over). Kept apart because one core's stall hits
+    /// only that core's agents: merged over two threads, a 100 ms stall of one core weighed
+    /// half as much in the probe's p99 as in the p99 of an agent on that core (probe 98 us
+    /// where the agent had 4.4 ms, and the soak blamed the fleet).
+    pub fn take_per_thread(&self) -> Vec<Option<Histogram<u64>>> {
+        let mut per_thread: Vec<Option<Histogram<u64>>> = Vec::new();
+        per_thread.resize_with(self.threads.len(), || None);
         for interval in self.intervals.try_iter() {
-            match &mut merged {
-                // Same bounds on every thread: adding cannot fail.
-                Some(all) => {
-                    let _ = all.add(&interval.lateness_ns);
-                }
-                None => merged = Some(interval.lateness_ns),
+            if interval.thread >= per_thread.len() {
+                per_thread.resize_with(interval.thread + 1, || None);
             }
+            merge_into(&mut per_thread[interval.thread], interval.lateness_ns);
+        }
+        per_thread
+    }
+
+    /// Every interval handed over since the last call, all threads merged.
+    pub fn take(&self) -> Option<Histogram<u64>> {
+        let mut merged = None;
+        for histogram in self.take_per_thread().into_iter().flatten() {
+            merge_into(&mut merged, histogram);
         }
         merged
+    }
+}
+
+fn merge_into(all: &mut Option<Histogram<u64>>, more: Histogram<u64>) {
+    match all {
+        // Same bounds on every thread: adding cannot fail.
+        Some(all) => {
+            let _ = all.add(&more);
+        }
+        None => *all = Some(more),
     }
 }
 
@@ -165,6 +188,7 @@ impl Drop for Probe {
 }
 
 struct ProbeThread {
+    thread: usize,
     period_ns: u64,
     report_ns: u64,
     core: Option<usize>,
@@ -218,7 +242,10 @@ impl ProbeThread {
                 self.histogram.reset();
                 if self
                     .to_reader
-                    .send(ProbeInterval { lateness_ns: full })
+                    .send(ProbeInterval {
+                        thread: self.thread,
+                        lateness_ns: full,
+                    })
                     .is_err()
                 {
                     return;
@@ -227,6 +254,7 @@ impl ProbeThread {
             }
         }
         let _ = self.to_reader.send(ProbeInterval {
+            thread: self.thread,
             lateness_ns: self.histogram,
         });
     }

@@ -176,6 +176,13 @@ pub fn minimise_timer_slack() -> Result<(), SettingError> {
     }
 }
 
+/// The slot of `cores` that the `index`-th agent or probe thread runs on: they are spread
+/// round robin, so the probe thread of slot k shares its core with the agents of slot k.
+/// None when nothing is pinned.
+pub fn core_slot(cores: &[usize], index: usize) -> Option<usize> {
+    (!cores.is_empty()).then(|| index % cores.len())
+}
+
 /// Pin the calling thread to `core`. The `CoreId` is built from the number because a child
 /// of a pinned parent cannot list the other cores.
 pub fn pin_to_core(core: usize) -> Result<(), SettingError> {

@@ -176,10 +176,8 @@ pub(super) fn spawn_agent(
     if incarnation > 0 {
         command.arg("--rejoin");
     }
-    if !options.cores.is_empty() {
-        command
-            .arg("--core")
-            .arg(options.cores[(agent_id - 1) % options.cores.len()].to_string());
+    if let Some(slot) = runtime::rt::core_slot(&options.cores, agent_id - 1) {
+        command.arg("--core").arg(options.cores[slot].to_string());
     }
     if let Some(priority) = options.realtime.fifo_priority {
         command.arg("--rt-priority").arg(priority.to_string());

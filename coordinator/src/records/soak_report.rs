@@ -47,15 +47,21 @@ pub struct IntervalLine {
     #[serde(default)]
     pub worst_agent: Option<String>,
     /// The host probe's wake-up lateness in this interval: threads with the fleet's period,
-    /// priority and cores that do nothing else (none when the probe is off).
+    /// priority and cores that do nothing else, one per core (none when the probe is off).
+    /// The p99 is the worst core's, the max the largest of any.
     #[serde(default)]
     pub probe_lateness_p99_ns: Option<u64>,
     #[serde(default)]
     pub probe_lateness_max_ns: Option<u64>,
-    /// The host itself stalled: the probe's p99 broke the lateness limit too, so the absolute
-    /// limit does not judge the fleet in this interval (the probe comparison still does).
+    /// The host itself stalled: the probe's p99 on some core broke the lateness limit too, so
+    /// the absolute limit does not judge the fleet in this interval (the probe comparison
+    /// still does).
     #[serde(default)]
     pub host_stall: bool,
+    /// The same figures per core of the fleet: each core's agents beside the probe thread on
+    /// that core, which is what the probe comparison judges (one entry when nothing is pinned).
+    #[serde(default)]
+    pub cores: Vec<CoreInterval>,
     pub ticks: u64,
     pub deadline_overruns: u64,
     /// The worst agent's one-hop latency p99.
@@ -73,6 +79,20 @@ pub struct IntervalLine {
     /// Files in /dev/shm that belong to iceoryx2.
     pub shm_files: usize,
     pub faults_so_far: usize,
+}
+
+/// One core's part of a soak interval: the agents pinned to it and the probe thread beside
+/// them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CoreInterval {
+    /// The CPU (none when the fleet is not pinned).
+    pub core: Option<usize>,
+    /// The worst wake-up lateness p99 of this core's agents, and which agent had it.
+    pub lateness_p99_ns: u64,
+    pub worst_agent: Option<String>,
+    /// The probe thread on this core (none when the probe is off or handed nothing over).
+    pub probe_lateness_p99_ns: Option<u64>,
+    pub probe_lateness_max_ns: Option<u64>,
 }
 
 /// A finished soak: its verdict and figures (`soak-report.json`).

@@ -18,7 +18,7 @@ use runtime::timing::{Figure, IntervalLogFollower};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use crate::fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
-use crate::records::soak_report::{IntervalLine, SoakReport, Thresholds};
+use crate::records::soak_report::{CoreInterval, IntervalLine, SoakReport, Thresholds};
 use crate::records::summary::{FaultEvent, FaultKind, TimingReport};
 use crate::records::timing_path;
 
@@ -196,7 +196,10 @@ struct Monitor {
     print: Option<Printer>,
     lines_path: PathBuf,
     processes: BTreeMap<String, u32>,
-    cursors: BTreeMap<String, IntervalLogFollower>,
+    /// Each process's agent and where its interval log is read up to.
+    cursors: BTreeMap<String, (usize, IntervalLogFollower)>,
+    /// The fleet's cores: agents and probe threads are spread over them alike.
+    cores: Vec<usize>,
     faults: Vec<FaultEvent>,
     lines: Vec<IntervalLine>,
     started: Instant,
@@ -244,15 +247,13 @@ impl Monitor {
             } => {
                 let key = process_key(agent_id, incarnation);
                 self.processes.insert(key.clone(), pid);
-                self.cursors.insert(
-                    key,
-                    IntervalLogFollower::new(timing_path(
-                        &self.timing_dir,
-                        agent_id,
-                        incarnation,
-                        "hlog",
-                    )),
-                );
+                let follower = IntervalLogFollower::new(timing_path(
+                    &self.timing_dir,
+                    agent_id,
+                    incarnation,
+                    "hlog",
+                ));
+                self.cursors.insert(key, (agent_id, follower));
             }
             MonitorMsg::FleetStarted { start_ns } => {
                 if let Some(probe) = &self.probe {
@@ -311,10 +312,15 @@ impl Monitor {
             shm_files: iceoryx2_shm_files(),
             ..IntervalLine::default()
         };
+        let mut per_core: Vec<CoreInterval> = (0..self.cores.len().max(1))
+            .map(|slot| CoreInterval {
+                core: self.cores.get(slot).copied(),
+                ..CoreInterval::default()
+            })
+            .collect();
         let mut lateness_max_ns = 0u64;
-        let mut lateness_p99_ns = 0u64;
         let mut one_hop_p99_ns = 0u64;
-        for (key, cursor) in &mut self.cursors {
+        for (key, (agent_id, cursor)) in &mut self.cursors {
             let part = cursor.read_new();
             if part.intervals == 0 {
                 continue;
@@ -323,10 +329,12 @@ impl Monitor {
             let lateness = part.timings.histogram(Figure::WakeLateness);
             let one_hop = part.timings.histogram(Figure::OneHopLatency);
             let p99_ns = lateness.value_at_quantile(0.99);
-            if line.worst_agent.is_none() || p99_ns > lateness_p99_ns {
-                line.worst_agent = Some(key.clone());
+            let slot = runtime::rt::core_slot(&self.cores, *agent_id - 1).unwrap_or(0);
+            let core = &mut per_core[slot];
+            if core.worst_agent.is_none() || p99_ns > core.lateness_p99_ns {
+                core.worst_agent = Some(key.clone());
+                core.lateness_p99_ns = p99_ns;
             }
-            lateness_p99_ns = lateness_p99_ns.max(p99_ns);
             lateness_max_ns = lateness_max_ns.max(lateness.max());
             one_hop_p99_ns = one_hop_p99_ns.max(one_hop.value_at_quantile(0.99));
             let c = part.timings.counters;
@@ -338,14 +346,35 @@ impl Monitor {
         if only_if_new && line.agents_reporting == 0 {
             return;
         }
-        line.lateness_p99_ns = lateness_p99_ns;
-        line.lateness_max_ns = lateness_max_ns;
-        if let Some(probe) = self.probe.as_ref().and_then(Probe::take) {
-            let p99_ns = probe.value_at_quantile(0.99);
-            line.probe_lateness_p99_ns = Some(p99_ns);
-            line.probe_lateness_max_ns = Some(probe.max());
-            line.host_stall = p99_ns > self.host_stall_p99_ns;
+        if let Some(worst) = per_core
+            .iter()
+            .filter(|c| c.worst_agent.is_some())
+            .max_by_key(|c| c.lateness_p99_ns)
+        {
+            line.lateness_p99_ns = worst.lateness_p99_ns;
+            line.worst_agent = worst.worst_agent.clone();
         }
+        line.lateness_max_ns = lateness_max_ns;
+        if let Some(probe) = &self.probe {
+            for (slot, histogram) in probe.take_per_thread().into_iter().enumerate() {
+                if let (Some(core), Some(histogram)) = (per_core.get_mut(slot), histogram) {
+                    core.probe_lateness_p99_ns = Some(histogram.value_at_quantile(0.99));
+                    core.probe_lateness_max_ns = Some(histogram.max());
+                }
+            }
+            line.probe_lateness_p99_ns = per_core
+                .iter()
+                .filter_map(|c| c.probe_lateness_p99_ns)
+                .max();
+            line.probe_lateness_max_ns = per_core
+                .iter()
+                .filter_map(|c| c.probe_lateness_max_ns)
+                .max();
+            line.host_stall = line
+                .probe_lateness_p99_ns
+                .is_some_and(|p99_ns| p99_ns > self.host_stall_p99_ns);
+        }
+        line.cores = per_core;
         line.one_hop_p99_ns = one_hop_p99_ns;
         // Once the flight is over the agents are leaving and the coordinator is merging their
         // figures and writing its report (5 MiB more resident memory in a 1 h soak): no process
@@ -397,6 +426,42 @@ impl Monitor {
             .map(|(key, (first, last))| (key.to_string(), last as f64 - first as f64))
             .collect()
     }
+}
+
+/// Each interval's agents against the probe thread on their own core: a stall of one core
+/// weighs the same in both, and an agent late where its core's probe was not is the fleet's
+/// fault.
+fn probe_comparison_failures(
+    lines: &[IntervalLine],
+    thresholds: &Thresholds,
+    period_us: f64,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    for line in lines {
+        for core in &line.cores {
+            let (Some(agent), Some(probe_p99_ns)) = (&core.worst_agent, core.probe_lateness_p99_ns)
+            else {
+                continue;
+            };
+            let probe_p99_us = us(probe_p99_ns);
+            let allowed_us = thresholds.max_lateness_vs_probe * probe_p99_us + period_us;
+            if us(core.lateness_p99_ns) > allowed_us {
+                let on_core = core
+                    .core
+                    .map(|c| format!(" on core {c}"))
+                    .unwrap_or_default();
+                failures.push(format!(
+                    "interval ending at {:.1} s: {agent}{on_core} woke {:.1} us late (p99), more \
+                     than {} x the host probe's {probe_p99_us:.1} us there + one period \
+                     ({period_us:.0} us): the fleet fell behind where the host did not",
+                    line.t_s,
+                    us(core.lateness_p99_ns),
+                    thresholds.max_lateness_vs_probe,
+                ));
+            }
+        }
+    }
+    failures
 }
 
 /// One interval as a line for people.
@@ -588,6 +653,7 @@ pub fn run_soak(
         lines: Vec::new(),
         started: Instant::now(),
         flight: options.duration,
+        cores: options.run.cores.clone(),
         probe,
         host_stall_p99_ns: host_stall_p99_ns(&options.thresholds),
         next_line: Instant::now(),
@@ -696,24 +762,11 @@ pub fn run_soak(
             }
         ));
     }
-    for line in &monitor.lines {
-        let Some(probe_p99_ns) = line.probe_lateness_p99_ns else {
-            continue;
-        };
-        let probe_p99_us = us(probe_p99_ns);
-        let allowed_us = thresholds.max_lateness_vs_probe * probe_p99_us + period_us;
-        if line.agents_reporting > 0 && us(line.lateness_p99_ns) > allowed_us {
-            failures.push(format!(
-                "interval ending at {:.1} s: {} woke {:.1} us late (p99), more than {} x the host \
-                 probe's {probe_p99_us:.1} us + one period ({period_us:.0} us): the fleet fell \
-                 behind where the host did not",
-                line.t_s,
-                line.worst_agent.as_deref().unwrap_or("an agent"),
-                us(line.lateness_p99_ns),
-                thresholds.max_lateness_vs_probe,
-            ));
-        }
-    }
+    failures.extend(probe_comparison_failures(
+        &monitor.lines,
+        &thresholds,
+        period_us,
+    ));
     if overrun_rate > thresholds.max_overrun_rate {
         failures.push(format!(
             "{deadline_overruns} deadline overruns in {ticks} ticks: rate {overrun_rate:.5} (limit {})",
@@ -783,6 +836,38 @@ pub fn run_soak(
 mod tests {
     use super::*;
     use std::fs::File;
+
+    #[test]
+    fn an_agent_is_judged_against_the_probe_on_its_own_core() {
+        let core = |core, agent: &str, agent_us: u64, probe_us: u64| CoreInterval {
+            core: Some(core),
+            lateness_p99_ns: agent_us * 1000,
+            worst_agent: Some(agent.to_string()),
+            probe_lateness_p99_ns: Some(probe_us * 1000),
+            probe_lateness_max_ns: Some(probe_us * 1000),
+        };
+        // Core 0 stalled for its agent and its probe alike (the CI run where the probes merged
+        // over both cores read 98 us): not the fleet's fault.
+        let stalled_core = IntervalLine {
+            t_s: 30.5,
+            cores: vec![core(0, "agent-5", 4407, 4100), core(1, "agent-4", 60, 55)],
+            ..IntervalLine::default()
+        };
+        let thresholds = Thresholds::default();
+        assert!(probe_comparison_failures(&[stalled_core], &thresholds, 1000.0).is_empty());
+        // The same lateness on the core whose probe kept its deadlines is the fleet's.
+        let late_alone = IntervalLine {
+            t_s: 40.5,
+            cores: vec![core(0, "agent-5", 70, 4100), core(1, "agent-4", 4407, 55)],
+            ..IntervalLine::default()
+        };
+        let failures = probe_comparison_failures(&[late_alone], &thresholds, 1000.0);
+        assert_eq!(failures.len(), 1, "{failures:?}");
+        assert!(
+            failures[0].starts_with("interval ending at 40.5 s: agent-4 on core 1 woke 4407.0 us"),
+            "{failures:?}"
+        );
+    }
 
     #[test]
     fn a_probe_that_used_up_the_limit_over_the_ratio_marks_the_hosts_stall() {
