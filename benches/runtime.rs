@@ -1,8 +1,9 @@
 //! Criterion benches of the runtime's pieces: one publish plus receive of an agent state
 //! through iceoryx2, and the link-mask update for 64 agents.
 
+use control::network::NetworkModel;
 use control::plant::PlantState;
-use control::topology::{Preset, Topology};
+use control::topology::{Preset, Topology, TopologySchedule};
 use coordinator::range::LinkTracker;
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
@@ -44,8 +45,8 @@ fn publish_and_receive(c: &mut Criterion) {
 }
 
 fn link_mask_update_64_agents(c: &mut Criterion) {
-    let topology = Topology::from_preset(Preset::Path, 64, true);
-    let mut tracker = LinkTracker::new(&topology, Some(4.0));
+    let topology = TopologySchedule::fixed(Topology::from_preset(Preset::Path, 64, true));
+    let mut tracker = LinkTracker::new(&topology, Some(4.0), &NetworkModel::ideal());
     let mut mask = Box::new(LinkMaskMsg::all_up(0));
     // Every other gap just beyond the range, so that links flip on alternate calls.
     let near: Vec<PlantState> = (0..64)

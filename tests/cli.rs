@@ -362,9 +362,6 @@ fn every_duration_flag_says_a_bare_number_is_seconds() {
 fn bad_fleet_flags_are_refused_with_what_is_wrong() {
     let path = paths::scenario("paper-case2-cooperative.toml");
     let scenario = path.to_str().unwrap();
-    let failover = paths::scenario("paper-case2-failover.toml")
-        .display()
-        .to_string();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("never-written");
     let out = out.to_str().unwrap();
@@ -459,17 +456,6 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
                 "kill-agent-every=30s",
             ],
             "falls after the run's end at 20.000 s",
-        ),
-        (
-            vec![
-                "run",
-                failover.as_str(),
-                "--out",
-                out,
-                "--restart",
-                "on-failure",
-            ],
-            "use --restart never",
         ),
         (
             vec![

@@ -100,16 +100,16 @@ fn describe(output: &Output, out: &Path) -> String {
     )
 }
 
-/// Agent 3's links (2-3 and 3-4) were lost and later restored.
+/// Agent 3's links (2-3 and 3-4) were lost for its process being down and later restored.
 fn links_of_three_lost_and_restored(out: &Path) -> bool {
     let events = link_events(out);
     [(2, 3), (3, 4)].iter().all(|&(a, b)| {
         let lost = events
             .iter()
-            .position(|e| (e.1, e.2) == (a, b) && e.3 == "lost");
+            .position(|e| (e.1, e.2) == (a, b) && e.3 == "lost" && e.4 == "agent_down");
         let restored = events
             .iter()
-            .rposition(|e| (e.1, e.2) == (a, b) && e.3 == "restored");
+            .rposition(|e| (e.1, e.2) == (a, b) && e.3 == "restored" && e.4 == "agent_down");
         matches!((lost, restored), (Some(l), Some(r)) if l < r)
     })
 }
@@ -338,6 +338,46 @@ fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
         errors.iter().all(|(_, e)| *e > 1.5 * worst_with),
         "without a successor: {errors:?}, with one: {with_errors:?}"
     );
+    assert_clean(&fleet);
+}
+
+/// `[failover]` with restarts: the killed leader comes back after its successor took over,
+/// sees that the successor leads and steps down to follow it; one leader, every agent up and
+/// tracking at the end.
+#[test]
+fn a_restarted_leader_steps_down_for_the_successor_that_took_over() {
+    let dir = temp_dir();
+    let with = shortened("paper-case2-failover.toml", 16.0, dir.path());
+    let fleet = fleet_name("failback");
+    let out = dir.path().join("run");
+    // Back after 1 s, past the 500 ms of silence after which agent 2 takes over.
+    let output = FleetRun::run(&with, &fleet, &out)
+        .args(["--inject", "kill-leader-at=4s", "--restart", "on-failure"])
+        .args(["--restart-backoff", "1s", "--hang-timeout", "3s"])
+        .output();
+    let context = describe(&output, &out);
+    assert_eq!(output.status.code(), Some(0), "{context}");
+    let summary = summary(&out);
+    assert_eq!(summary["outcome"], "recovered_as_planned", "{context}");
+    assert_eq!(
+        fault_kinds(&summary, 1),
+        ["injected_kill", "exited", "restarted", "rejoined"],
+        "{context}"
+    );
+    let handover = &summary["handover"];
+    assert_eq!(
+        (handover["from"].as_u64(), handover["to"].as_u64()),
+        (Some(1), Some(2)),
+        "{context}"
+    );
+    let taken_over_s = handover["taken_over_s"].as_f64().unwrap();
+    let stepped_down_s = handover["old_leader_stepped_down_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("the old leader never stepped down: {context}"));
+    assert!(stepped_down_s > taken_over_s, "{handover}");
+    assert_eq!(agents_in_last_record(&out), [1, 2, 3, 4, 5], "{context}");
+    let errors = final_errors(&out);
+    assert!(errors.iter().all(|(_, e)| *e < 2.0), "{errors:?}");
     assert_clean(&fleet);
 }
 

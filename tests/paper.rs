@@ -57,6 +57,12 @@ fn case2_non_cooperative_loses_link_4_5_around_80_s() {
     let (summary, dir) = simulate("paper-case2-noncooperative.toml");
     // As in the paper, the 4-5 link is the one that breaks.
     assert_eq!(summary.links_lost, vec![[4, 5]]);
+    let causes: Vec<&str> = summary
+        .link_losses
+        .iter()
+        .map(|l| l.cause.as_str())
+        .collect();
+    assert_eq!(causes, ["range"], "{:?}", summary.link_losses);
     let loss_4_5_s = first_loss(dir.path(), 4, 5).expect("4-5 lost");
     assert!(
         (70.0..=90.0).contains(&loss_4_5_s),

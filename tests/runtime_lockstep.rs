@@ -52,6 +52,17 @@ fn lockstep_equals_simulate_with_delay_jitter_and_burst_loss() {
     let dir = temp_dir();
     let bursts = shortened("paper-case2-cooperative-bursts.toml", 30.0, dir.path());
     lockstep_equals_simulate_of(&bursts, "ls-bursts", &dir);
+    // The equal links.csv holds links cut by bursts longer than the hold, named for it.
+    let run = dir.path().join("run");
+    let events = link_events(&run);
+    assert!(
+        events.iter().any(|e| e.3 == "lost" && e.4 == "loss"),
+        "{events:?}"
+    );
+    // The agents' own counts of each link, merged by the coordinator, are simulate's.
+    let network = &summary(&run)["network"];
+    assert_eq!(network.as_array().map(Vec::len), Some(8), "{network}");
+    assert_eq!(*network, summary(&dir.path().join("sim"))["network"]);
 }
 
 /// The neighbour convention, a long delay and Bernoulli loss with dropped terms.
@@ -101,6 +112,16 @@ fn lockstep_equals_simulate_across_a_change_of_leader() {
     let path = dir.path().join("leader-change.toml");
     std::fs::write(&path, text).unwrap();
     lockstep_equals_simulate_of(&path, "ls-leader", &dir);
+    // Agent 1 left: its link is lost for the topology, not the range.
+    let events = link_events(&dir.path().join("run"));
+    assert_eq!(
+        events
+            .iter()
+            .map(|e| (e.0, e.1, e.2, e.3.as_str(), e.4.as_str()))
+            .collect::<Vec<_>>(),
+        [(12.5, 1, 2, "lost", "topology")],
+        "{events:?}"
+    );
 }
 
 /// Two fleets at once, different names: each still equals its own simulation.

@@ -87,6 +87,42 @@ fn realtime_case2_cooperative_keeps_every_link() {
     assert_clean(&fleet);
 }
 
+/// A realtime fleet over the lossy network: each agent leaves its links' counts, and the
+/// packets lost are the very ones `simulate` loses (the same seeded decisions), whatever the
+/// transport did to the timing.
+#[test]
+fn a_realtime_fleet_loses_the_packets_simulate_loses_and_counts_them() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, out, fleet) = realtime("paper-case2-cooperative-bursts.toml", "rt-bursts");
+    let sim = dir.path().join("sim");
+    simulate(
+        &with_settings(
+            "paper-case2-cooperative-bursts.toml",
+            &[("loop_rate_hz", 200.0)],
+            dir.path(),
+        ),
+        &sim,
+    );
+    let (flown, simulated) = (summary(&out), summary(&sim));
+    let links = |s: &serde_json::Value| -> Vec<(u64, u64, u64)> {
+        s["network"]
+            .as_array()
+            .expect("a network section")
+            .iter()
+            .map(|l| {
+                let n = |key: &str| l[key].as_u64().unwrap();
+                (n("from"), n("to"), n("lost_packets"))
+            })
+            .collect()
+    };
+    assert_eq!(links(&flown).len(), 8, "{}", flown["network"]);
+    assert_eq!(links(&flown), links(&simulated));
+    for link in flown["network"].as_array().unwrap() {
+        assert!(link["used_ticks"].as_u64().unwrap() > 20_000, "{link}");
+    }
+    assert_clean(&fleet);
+}
+
 /// The whole fleet stopped (SIGSTOP) for 200 ms in the middle of a `bench fleet` case: every
 /// agent catches up on the ticks it missed in one go and is back on its deadlines within the
 /// case; the real-time settings are said in one line for the fleet, not per agent.

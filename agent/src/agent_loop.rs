@@ -13,7 +13,7 @@ use std::time::Duration;
 use control::network::{DelayConvention, LinkInbox, StateHistory};
 use control::plant::PlantState;
 use control::topology::TopologySchedule;
-use control::vehicle::{step_agent, take_over, AgentConfig, AgentState, TickTotals};
+use control::vehicle::{step_agent, step_down, take_over, AgentConfig, AgentState, TickTotals};
 use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
@@ -171,6 +171,12 @@ pub struct AgentLoop {
     failover: Option<(usize, u64)>,
     /// The tick this agent took over from a silent leader.
     took_over_at: Option<u64>,
+    /// Set when this agent is the leader a `[failover]` successor may replace: the successor,
+    /// whose states it watches (a port of its own when the graph does not have it hear it).
+    successor: Option<usize>,
+    /// The tick this agent stopped leading because its successor leads (it came back after
+    /// the handover: restarted, or only late).
+    stepped_down_at: Option<u64>,
     /// Only the leader hears the reference (Q = diag(1, 0, ..., 0)).
     reference_in: Option<Inbox<ReferenceMsg>>,
     links_in: Inbox<LinkMaskMsg>,
@@ -225,6 +231,26 @@ impl AgentLoop {
                 inbox: LinkInbox::new(&scenario.network.model, index, j),
             });
         }
+        // The leader watches its successor's states, to step down once it leads.
+        let watched_successor = scenario
+            .failover
+            .map(|f| f.successor)
+            .filter(|_| scenario.graphs.leader_at(0) == index);
+        if let Some(successor) = watched_successor {
+            if !neighbours.iter().any(|n| n.index == successor) {
+                let service = names::agent_state(fleet, successor + 1);
+                let subscriber =
+                    transport::subscriber(&services.agent_state(successor + 1)?, &service, 4)?;
+                neighbours.push(NeighbourPort {
+                    index: successor,
+                    subscriber,
+                    service,
+                    last: None,
+                    ahead: None,
+                    inbox: LinkInbox::new(&scenario.network.model, index, successor),
+                });
+            }
+        }
         let config = scenario.agent_config(index);
         let successor = scenario.failover.is_some_and(|f| f.successor == index);
         let reference_in = if scenario.graphs.ever_leads(index) || successor {
@@ -271,6 +297,8 @@ impl AgentLoop {
                 .filter(|f| f.successor == index)
                 .map(|f| (scenario.graphs.leader_at(0), f.silence_ticks)),
             took_over_at: None,
+            successor: watched_successor,
+            stepped_down_at: None,
             reference_in,
             links_in,
             commands_in,
@@ -294,6 +322,17 @@ impl AgentLoop {
     pub fn settled_timings(&mut self) -> &AgentTimings {
         self.timings.settle(rt::monotonic_ns());
         &self.timings
+    }
+
+    /// What the emulated network did on each link this agent hears: (receiver, sender,
+    /// counts), this agent the receiver.
+    pub fn link_counts(&self) -> Vec<runtime::link_counts::LinkCountsRow> {
+        let heard = self.graphs.union().hears(self.index);
+        self.neighbours
+            .iter()
+            .filter(|n| heard.contains(&n.index))
+            .map(|n| (self.index, n.index, n.inbox.counts()))
+            .collect()
     }
 
     /// What the run allocates before it flies: the interval reporter's thread and histograms.
@@ -607,8 +646,36 @@ impl AgentLoop {
         }
     }
 
+    /// Whether the reference's terms act on this agent at `tick`: it leads by the graph and
+    /// has not stepped down, or it took over.
+    fn leads(&self, tick: u64) -> bool {
+        self.took_over_at.is_some()
+            || (self.graphs.leader_at(tick) == self.index && self.stepped_down_at.is_none())
+    }
+
+    /// The leader whose successor now leads (its states say so) steps down at `tick`, without
+    /// a jump in its input, and follows from then on: a fleet has one leader.
+    fn step_down_for_successor(&mut self, tick: u64) {
+        let Some(successor) = self.successor else {
+            return;
+        };
+        if !self.leads(tick) || self.took_over_at.is_some() {
+            return;
+        }
+        let successor_leads = self
+            .neighbours
+            .iter()
+            .find(|n| n.index == successor)
+            .and_then(|n| n.last)
+            .is_some_and(|last| last.flags & AgentStateMsg::FLAG_LEADER != 0);
+        if successor_leads {
+            step_down(&self.config, &mut self.state, &self.reference);
+            self.stepped_down_at = Some(tick);
+        }
+    }
+
     fn message(&self, tick: u64, sequence: u64) -> AgentStateMsg {
-        let leads = self.took_over_at.is_some() || self.graphs.leader_at(tick) == self.index;
+        let leads = self.leads(tick);
         AgentStateMsg {
             agent_id: self.agent_id as u32,
             flags: if leads { AgentStateMsg::FLAG_LEADER } else { 0 },
@@ -744,6 +811,7 @@ impl AgentLoop {
     /// `in_time(received, sent_tick)` says whether the transport delivered a neighbour's
     /// state in time to be used; one that was not counts as a lost link.
     fn step(&mut self, tick: u64, now_ns: u64, in_time: impl Fn(u64, u64) -> bool) {
+        self.step_down_for_successor(tick);
         let index = self.index;
         let links = &self.links;
         let mut stale = 0;
@@ -778,7 +846,8 @@ impl AgentLoop {
             timings.record(Figure::DataAge, now_ns.saturating_sub(send_time_ns));
             convention.term(history, received.sent_tick, received.plant)
         });
-        let leads = graph.leader() == index || self.took_over_at.is_some();
+        let leads = (graph.leader() == index && self.stepped_down_at.is_none())
+            || self.took_over_at.is_some();
         if self.graphs.takes_over_at(index, tick) || self.took_over_at == Some(tick) {
             take_over(&self.config, &mut self.state, &self.reference);
         }

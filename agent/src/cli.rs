@@ -39,6 +39,10 @@ pub struct AgentCli {
     /// Write the loop's timing histograms here at the end.
     #[arg(long)]
     pub timing_file: Option<PathBuf>,
+    /// Write what the emulated network did on each link this agent hears here at the end
+    /// (only when the scenario's `[network]` delays or loses anything).
+    #[arg(long)]
+    pub link_counts_file: Option<PathBuf>,
     /// Give up when the coordinator is silent this many seconds (before start, in lockstep,
     /// and after the last tick).
     #[arg(long, default_value_t = 30.0)]
@@ -83,6 +87,7 @@ impl AgentCli {
                 hold_cpu_dma_latency: self.cpu_dma_latency,
             },
             timing_file: self.timing_file,
+            link_counts_file: self.link_counts_file,
             coordinator_timeout: Duration::from_secs_f64(self.coordinator_timeout_s.max(0.0)),
             interval_log: self.interval_log,
             report_interval: Duration::from_secs_f64(self.report_interval_s.max(0.001)),

@@ -24,6 +24,9 @@ pub struct AgentOptions {
     pub realtime: rt::RealtimeSettings,
     /// Where to leave the timing histograms at the end.
     pub timing_file: Option<PathBuf>,
+    /// Where to leave the emulated network's counts per link at the end (a non-ideal
+    /// `[network]` only).
+    pub link_counts_file: Option<PathBuf>,
     /// Give up when the coordinator says nothing for this long.
     pub coordinator_timeout: Duration,
     /// Append every interval's histograms here (HdrHistogram interval log), realtime.
@@ -43,6 +46,12 @@ pub struct AgentOptions {
 pub enum AgentError {
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
+    #[error("agent {agent_id}: cannot leave the network's counts: {source}")]
+    LinkCounts {
+        agent_id: usize,
+        #[source]
+        source: runtime::link_counts::LinkCountsError,
+    },
     #[error("agent {agent_id} is not in the scenario, which has agents 1 to {agent_count}")]
     UnknownAgent { agent_id: usize, agent_count: usize },
     #[error("invalid fleet name `{0}`: use 1 to 64 letters, digits, `_` or `-`")]
@@ -128,13 +137,23 @@ pub fn run_agent_with(
         .run(after_tick)
         .map_err(|source| AgentError::Loop { agent_id, source });
     // The figures so far are worth keeping however the run ended.
+    let counts_written = match &options.link_counts_file {
+        Some(path) if !scenario.network.model.is_ideal() => {
+            runtime::link_counts::write_link_counts(path, &agent.link_counts())
+                .map_err(|source| AgentError::LinkCounts { agent_id, source })
+        }
+        _ => Ok(()),
+    };
     if let Some(path) = &options.timing_file {
         let written = agent.settled_timings().total.write_to(path);
         let exit = exit?;
         written.map_err(|source| AgentError::Timing { agent_id, source })?;
+        counts_written?;
         return Ok(exit);
     }
-    exit
+    let exit = exit?;
+    counts_written?;
+    Ok(exit)
 }
 
 /// How often the watchdog looks for the coordinator's iceoryx2 node (a scan costs well under

@@ -92,6 +92,7 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         core: None,
         realtime: runtime::rt::RealtimeSettings::default(),
         timing_file: None,
+        link_counts_file: None,
         coordinator_timeout: Duration::from_secs(30),
         interval_log: Some(dir.path().join("agent-2.hlog")),
         // Many intervals within the run: the handoff to the reporter is exercised too.

@@ -166,6 +166,39 @@ pub struct LinkCounts {
     pub used_ticks: u64,
 }
 
+impl LinkCounts {
+    /// The counts as one row of numbers, in the order of the fields (for files).
+    pub fn to_array(&self) -> [u64; 5] {
+        [
+            self.lost_packets,
+            self.held_ticks,
+            self.missing_ticks,
+            self.age_ticks_sum,
+            self.used_ticks,
+        ]
+    }
+
+    pub fn from_array(values: [u64; 5]) -> Self {
+        let [lost_packets, held_ticks, missing_ticks, age_ticks_sum, used_ticks] = values;
+        Self {
+            lost_packets,
+            held_ticks,
+            missing_ticks,
+            age_ticks_sum,
+            used_ticks,
+        }
+    }
+
+    /// Add another process's counts of the same link (a restarted agent's).
+    pub fn add(&mut self, other: &LinkCounts) {
+        self.lost_packets += other.lost_packets;
+        self.held_ticks += other.held_ticks;
+        self.missing_ticks += other.missing_ticks;
+        self.age_ticks_sum += other.age_ticks_sum;
+        self.used_ticks += other.used_ticks;
+    }
+}
+
 /// A packet kept by the receiver: the sender's state at the start of `tick`, and what the
 /// transport says about it (`M`: a realtime agent keeps the send time).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -280,6 +313,18 @@ impl<M: Copy> LinkInbox<M> {
             self.counts.lost_packets += u64::from(lost);
             self.next_loss_tick += 1;
         }
+    }
+
+    /// Whether the newest state this link delivered by `tick` (counted from tick 0 before the
+    /// first one) is older than the staleness rule allows: `hold_max_ticks`, and never less
+    /// than the link's own largest delay. Call after [`LinkInbox::take`] for `tick`. A link
+    /// starved this way counts as lost for loss in `links.csv`, whatever `on_loss` says.
+    pub fn starved(&self, tick: u64) -> bool {
+        let newest = self.held.as_ref().map_or(0, |packet| packet.tick);
+        let allowed = self
+            .hold_max_ticks
+            .max(u64::from(self.settings.max_delay_ticks()));
+        tick.saturating_sub(newest) > allowed
     }
 
     /// The neighbour's state the law may use at `tick`, with the tick it was sent at and its

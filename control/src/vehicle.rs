@@ -191,16 +191,34 @@ pub fn step_agent<'a>(
 /// change, a neighbour term lost with a leader that left, is not compensated). The integral
 /// then follows eq. 21 with the leader's term from the next tick.
 pub fn take_over(config: &AgentConfig, state: &mut AgentState, reference: &[f64; CHANNELS]) {
+    transfer_leader_terms(config, state, reference, -1.0);
+}
+
+/// The leader steps down to a follower (a deposed leader that came back after its successor
+/// took over): the reference terms G r - K x_i of eq. 20 stop acting on it, and its integral
+/// state takes over what they gave, xi_i += (G r - K x_i) / F, so that its input does not jump
+/// ([`take_over`] in reverse).
+pub fn step_down(config: &AgentConfig, state: &mut AgentState, reference: &[f64; CHANNELS]) {
+    transfer_leader_terms(config, state, reference, 1.0);
+}
+
+/// Move the leader's terms of eq. 20 into (`sign` = 1) or out of (-1) F xi_i, per channel.
+fn transfer_leader_terms(
+    config: &AgentConfig,
+    state: &mut AgentState,
+    reference: &[f64; CHANNELS],
+    sign: f64,
+) {
     let AgentLaw::Consensus(laws) = &config.law else {
         return;
     };
     for (c, law) in laws.iter().enumerate() {
         let own = channel_state(&state.plant, c);
         let zero = ChannelState::<2>::zeros();
-        let added =
+        let leader_terms =
             law.input(&own, &zero, 0.0, Some(reference[c])) - law.input(&own, &zero, 0.0, None);
         if law.gains.f != 0.0 {
-            state.integral[c] -= added / law.gains.f;
+            state.integral[c] += sign * leader_terms / law.gains.f;
         }
     }
 }
@@ -270,6 +288,41 @@ mod tests {
         // Without the transfer it would have jumped by G r - K x = 8 - 3.6.
         assert!(
             (state.integral[0] - (3.0 - 4.4 / 0.01)).abs() < 1e-9,
+            "{:?}",
+            state.integral
+        );
+    }
+
+    #[test]
+    fn a_leader_stepping_down_keeps_its_input() {
+        let config = paper_config();
+        let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0, 0.0, 0.4], [0.0; 3], [0.0; 3]);
+        let mut state = AgentState {
+            plant: PlantState::new([0.0, 0.0, 1.5], [0.0, 0.0, 0.3], [0.0; 3], [0.0; 3]),
+            integral: [3.0, 0.0, 0.0, 0.0],
+        };
+        let reference = [4.0, 0.0, 0.0, 0.0];
+        let as_leader = step_agent(
+            &config,
+            &mut state.clone(),
+            [Term::now(&neighbour)],
+            Some(&reference),
+            false,
+        );
+        step_down(&config, &mut state, &reference);
+        let as_follower = step_agent(
+            &config,
+            &mut state.clone(),
+            [Term::now(&neighbour)],
+            None,
+            false,
+        );
+        let jump = (as_follower.virtual_input[0] - as_leader.virtual_input[0]).abs();
+        assert!(jump < 1e-9, "input jumps by {jump}");
+        // Taking over again undoes it.
+        take_over(&config, &mut state, &reference);
+        assert!(
+            (state.integral[0] - 3.0).abs() < 1e-9,
             "{:?}",
             state.integral
         );

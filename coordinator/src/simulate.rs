@@ -52,7 +52,11 @@ pub fn simulate(
         .collect();
     let mut next_states = states.clone();
     let mut totals = vec![TickTotals::default(); n];
-    let mut links = LinkTracker::new(scenario.graphs.union(), scenario.comm_range_m);
+    let mut links = LinkTracker::new(
+        &scenario.graphs,
+        scenario.comm_range_m,
+        &scenario.network.model,
+    );
     // What each agent hears from each of its neighbours, through the emulated network.
     let network = &scenario.network.model;
     let mut inboxes: Vec<Vec<LinkInbox>> = (0..n)
@@ -174,16 +178,11 @@ fn network_counts(inboxes: &[Vec<LinkInbox>]) -> Vec<LinkNetworkSummary> {
     let mut links = Vec::new();
     for (receiver, of_receiver) in inboxes.iter().enumerate() {
         for inbox in of_receiver {
-            let counts = inbox.counts();
-            links.push(LinkNetworkSummary {
-                from: inbox.sender() + 1,
-                to: receiver + 1,
-                lost_packets: counts.lost_packets,
-                used_ticks: counts.used_ticks,
-                held_ticks: counts.held_ticks,
-                missing_ticks: counts.missing_ticks,
-                mean_age_ticks: counts.age_ticks_sum as f64 / counts.used_ticks.max(1) as f64,
-            });
+            links.push(LinkNetworkSummary::from_counts(
+                receiver,
+                inbox.sender(),
+                &inbox.counts(),
+            ));
         }
     }
     links

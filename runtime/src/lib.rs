@@ -1,10 +1,12 @@
 //! The runtime both processes of a fleet share: the iceoryx2 configuration, services and ports
 //! ([`transport`]), the fleet clock ([`schedule`]), the process's clock, signals and real-time
-//! settings ([`rt`]), the loop's timing histograms and interval logs ([`timing`]), and a probe
-//! of the host's own wake-up lateness beside a fleet ([`probe`]).
+//! settings ([`rt`]), the loop's timing histograms and interval logs ([`timing`]), the counts
+//! of the emulated network an agent leaves behind ([`link_counts`]), and a probe of the host's
+//! own wake-up lateness beside a fleet ([`probe`]).
 //!
 //! The agent and the coordinator binaries both build on this crate and never on each other.
 
+pub mod link_counts;
 pub mod probe;
 pub mod rt;
 pub mod schedule;

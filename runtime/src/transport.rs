@@ -158,6 +158,18 @@ impl FleetSizing {
                 listeners[j] += 1;
             }
         }
+        // A `[failover]` leader watches its successor, whether or not it hears it.
+        if let Some(failover) = scenario.failover {
+            let leader = scenario.graphs.leader_at(0);
+            if !scenario
+                .graphs
+                .union()
+                .hears(leader)
+                .contains(&failover.successor)
+            {
+                listeners[failover.successor] += 1;
+            }
+        }
         Self {
             agent_count: n,
             max_listeners_per_agent: listeners.into_iter().max().unwrap_or(0),

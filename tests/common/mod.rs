@@ -138,7 +138,8 @@ pub fn summary(dir: &Path) -> serde_json::Value {
 }
 
 /// (t_s, a, b, event) rows of links.csv.
-pub fn link_events(dir: &Path) -> Vec<(f64, usize, usize, String)> {
+/// (t_s, a, b, event, cause) per line of links.csv.
+pub fn link_events(dir: &Path) -> Vec<(f64, usize, usize, String, String)> {
     let text = std::fs::read_to_string(dir.join("links.csv")).expect("links.csv");
     text.lines()
         .skip(1)
@@ -149,6 +150,7 @@ pub fn link_events(dir: &Path) -> Vec<(f64, usize, usize, String)> {
                 f[1].parse().unwrap(),
                 f[2].parse().unwrap(),
                 f[3].to_string(),
+                f[4].to_string(),
             )
         })
         .collect()

@@ -408,13 +408,6 @@ impl FleetArgs {
         {
             bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
         }
-        if scenario.failover.is_some() && restart == RestartArg::OnFailure {
-            bail!(
-                "--restart on-failure with the [failover] of {}: a restarted leader would lead \
-                 beside its successor; use --restart never",
-                scenario.source.display()
-            );
-        }
         if let Some(fleet) = &self.fleet {
             if !ipc_types::names::is_valid_fleet_name(fleet) {
                 bail!("--fleet `{fleet}`: use 1 to 64 letters, digits, `_` or `-`");

@@ -167,6 +167,13 @@ pub(super) fn spawn_agent(
         .arg(&scenario.source)
         .arg("--timing-file")
         .arg(timing_path(timing_dir, agent_id, incarnation, "timing"))
+        .arg("--link-counts-file")
+        .arg(timing_path(
+            timing_dir,
+            agent_id,
+            incarnation,
+            "network.csv",
+        ))
         .arg("--interval-log")
         .arg(timing_path(timing_dir, agent_id, incarnation, "hlog"))
         .arg("--report-interval-s")

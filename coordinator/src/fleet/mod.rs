@@ -29,8 +29,10 @@ use scenario::Scenario;
 
 use crate::fleet::supervise::{FaultEvent, Injection, InjectionSchedule, RestartPolicy};
 use crate::range::LinkTracker;
-use crate::records::summary::Summary;
+use crate::records::summary::{LinkNetworkSummary, Summary};
+use crate::records::timing_path;
 use crate::records::writer::{OutputError, RunWriter};
+use control::network::LinkCounts;
 
 /// How to run a fleet.
 #[derive(Debug, Clone)]
@@ -272,7 +274,11 @@ pub fn run_fleet(
         scenario,
         (options.mode == RunMode::Realtime).then_some(RECORD_WAIT),
     );
-    let mut links = LinkTracker::new(scenario.graphs.union(), scenario.comm_range_m);
+    let mut links = LinkTracker::new(
+        &scenario.graphs,
+        scenario.comm_range_m,
+        &scenario.network.model,
+    );
     let mut mask = Box::new(LinkMaskMsg::all_up(0));
     let mut blocked = vec![false; n];
     let mut run = ModeLoop {
@@ -347,6 +353,9 @@ pub fn run_fleet(
     timing.rejected_states_at_coordinator = rejected_states;
     timing.missing_record_rows = collector.missing_rows;
     timing.agents_down_at_end = agents_down_at_end.clone();
+    if !scenario.network.model.is_ideal() {
+        writer.set_network(network_counts(&timing_dir, &incarnations));
+    }
     let summary = writer.finish(Some(timing))?;
     hgrm_written?;
     Ok(RunResult {
@@ -355,4 +364,32 @@ pub fn run_fleet(
         faults,
         agents_down_at_end,
     })
+}
+
+/// The network's counts per link, summed over every process each agent had, in the order
+/// `simulate` writes them (by receiver, then sender). A process killed before it left took its
+/// counts with it: its links count less than the run had.
+fn network_counts(timing_dir: &Path, incarnations: &[u32]) -> Vec<LinkNetworkSummary> {
+    let mut links: Vec<(usize, usize, LinkCounts)> = Vec::new();
+    for (index, &last) in incarnations.iter().enumerate() {
+        for incarnation in 0..=last {
+            let path = timing_path(timing_dir, index + 1, incarnation, "network.csv");
+            let Ok(rows) = runtime::link_counts::read_link_counts(&path) else {
+                continue;
+            };
+            for (receiver, sender, counts) in rows {
+                match links.iter_mut().find(|l| (l.0, l.1) == (receiver, sender)) {
+                    Some(link) => link.2.add(&counts),
+                    None => links.push((receiver, sender, counts)),
+                }
+            }
+        }
+    }
+    links.sort_by_key(|l| (l.0, l.1));
+    links
+        .iter()
+        .map(|(receiver, sender, counts)| {
+            LinkNetworkSummary::from_counts(*receiver, *sender, counts)
+        })
+        .collect()
 }

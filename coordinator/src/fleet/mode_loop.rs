@@ -56,11 +56,20 @@ pub(super) fn update_links(
     let mut events = Vec::new();
     links.update(tick, |i| plants[i], |e| events.push(e));
     for event in &events {
-        mask.set(event.agent_a, event.agent_b, !event.lost);
         writer.link_event(*event)?;
     }
+    // The mask is the range's and the processes' (the agents apply loss and the graph
+    // themselves), which a link down for another cause can change without an event.
+    let mut changed = false;
+    for &(a, b) in links.pairs() {
+        let up = links.is_up(a, b);
+        if mask.is_up(a, b) != up {
+            mask.set(a, b, up);
+            changed = true;
+        }
+    }
     mask.tick = tick;
-    Ok(!events.is_empty())
+    Ok(changed)
 }
 
 /// The coordinator's own period in realtime mode (wall clock).
@@ -122,10 +131,20 @@ impl ModeLoop<'_> {
         let Some(failover) = self.scenario.failover else {
             return;
         };
-        if self.handover.is_some() {
+        let leader = self.scenario.graphs.leader_at(0);
+        if let Some(handover) = &mut self.handover {
+            // The old leader back as a follower: its first state without the flag.
+            if handover.old_leader_stepped_down_s.is_none() {
+                if let Some(msg) = self.latest[leader] {
+                    let after = self.scenario.tick_time_s(msg.tick) > handover.taken_over_s;
+                    if after && msg.flags & AgentStateMsg::FLAG_LEADER == 0 {
+                        handover.old_leader_stepped_down_s =
+                            Some(self.scenario.tick_time_s(msg.tick));
+                    }
+                }
+            }
             return;
         }
-        let leader = self.scenario.graphs.leader_at(0);
         if let Some(msg) = self.latest[leader] {
             self.leader_last = Some(msg);
         }
@@ -143,6 +162,7 @@ impl ModeLoop<'_> {
             taken_over_s: self.scenario.tick_time_s(successor.tick),
             detection_latency_ns: last
                 .map(|m| successor.send_time_ns.saturating_sub(m.send_time_ns)),
+            old_leader_stepped_down_s: None,
         });
     }
 

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
+use crate::range::LinkEvent;
 use crate::records::summary::TimingReport;
 use crate::records::RecordRow;
 
@@ -66,13 +67,14 @@ const STATE_SCHEMA: &str = r#"{
 
 const LINK_SCHEMA: &str = r#"{
   "title": "quadfleet.LinkEvent",
-  "description": "A link lost beyond the communication range (or with a failed agent) or restored",
+  "description": "A link lost or restored, and why it was lost (the cause column of links.csv)",
   "type": "object",
   "properties": {
     "t_s": {"type": "number"},
     "agent_a": {"type": "integer"},
     "agent_b": {"type": "integer"},
-    "event": {"type": "string", "enum": ["lost", "restored"]}
+    "event": {"type": "string", "enum": ["lost", "restored"]},
+    "cause": {"type": "string", "enum": ["range", "loss", "topology", "agent_down"]}
   }
 }"#;
 
@@ -372,22 +374,17 @@ impl McapSink {
         )
     }
 
-    pub fn link(
-        &mut self,
-        t_s: f64,
-        agent_a: usize,
-        agent_b: usize,
-        lost: bool,
-    ) -> Result<(), McapError> {
+    pub fn link(&mut self, t_s: f64, event: &LinkEvent) -> Result<(), McapError> {
         let value = json!({
             "t_s": t_s,
-            "agent_a": agent_a,
-            "agent_b": agent_b,
-            "event": if lost { "lost" } else { "restored" },
+            "agent_a": event.agent_a + 1,
+            "agent_b": event.agent_b + 1,
+            "event": if event.lost { "lost" } else { "restored" },
+            "cause": event.cause.key(),
         });
-        let pair = (agent_a.min(agent_b) - 1, agent_a.max(agent_b) - 1);
+        let pair = (event.agent_a, event.agent_b);
         if let Some(index) = self.pairs.iter().position(|&p| p == pair) {
-            self.lost[index] = lost;
+            self.lost[index] = event.lost;
         }
         self.write(self.links, t_s, &value)
     }

@@ -29,10 +29,27 @@ pub fn report_text(run: &RunDir) -> String {
     }
     match s.first_link_loss_s {
         Some(t) => {
+            // Each pair with its causes; a summary written before causes were recorded has
+            // only the pairs.
             let lost: Vec<String> = s
                 .links_lost
                 .iter()
-                .map(|[a, b]| format!("{a}-{b}"))
+                .map(|&[a, b]| {
+                    let causes: Vec<String> = s
+                        .link_losses
+                        .iter()
+                        .filter(|l| l.agents == [a, b])
+                        .map(|l| match l.times {
+                            1 => l.cause.clone(),
+                            n => format!("{} x{n}", l.cause),
+                        })
+                        .collect();
+                    if causes.is_empty() {
+                        format!("{a}-{b}")
+                    } else {
+                        format!("{a}-{b} ({})", causes.join(", "))
+                    }
+                })
                 .collect();
             out.push_str(&format!(
                 "links: first lost at t = {t} s; lost at least once: {} ({} events)\n",
@@ -53,6 +70,12 @@ pub fn report_text(run: &RunDir) -> String {
             h.detection_latency_ns
                 .map_or(f64::NAN, |ns| ns as f64 / 1e6)
         ));
+        if let Some(t_s) = h.old_leader_stepped_down_s {
+            out.push_str(&format!(
+                "  agent {} came back and stepped down at t = {t_s:.3} s: it follows\n",
+                h.from
+            ));
+        }
     }
     if !s.network.is_empty() {
         out.push_str(&format!(
@@ -150,6 +173,16 @@ fn mean_over_agents(summary: &Summary, value: fn(&AgentSummary) -> f64) -> Optio
     (!agents.is_empty()).then(|| agents.iter().map(value).sum::<f64>() / agents.len() as f64)
 }
 
+/// How many losses of `cause` the run had (none known for a summary without causes that lost
+/// links).
+fn losses_for(summary: &Summary, cause: &str) -> Option<f64> {
+    if summary.link_losses.is_empty() && !summary.links_lost.is_empty() {
+        return None;
+    }
+    let times = summary.link_losses.iter().filter(|l| l.cause == cause);
+    Some(times.map(|l| l.times).sum::<usize>() as f64)
+}
+
 fn compared_figures(a: &Summary, b: &Summary) -> Vec<ComparedFigure> {
     let both = |figure, digits, value: &dyn Fn(&Summary) -> Option<f64>| {
         let (a, b) = (value(a), value(b));
@@ -167,6 +200,12 @@ fn compared_figures(a: &Summary, b: &Summary) -> Vec<ComparedFigure> {
             Some(s.links_lost.len() as f64)
         }),
         both("link events", 0, &|s| Some(s.link_events as f64)),
+        both("links lost for range", 0, &|s| losses_for(s, "range")),
+        both("links lost for loss", 0, &|s| losses_for(s, "loss")),
+        both("links lost for topology", 0, &|s| losses_for(s, "topology")),
+        both("links lost for a down agent", 0, &|s| {
+            losses_for(s, "agent_down")
+        }),
         both("closest approach (m)", 3, &|s| s.min_pairwise_distance_m),
         both("max altitude spread (m)", 3, &|s| {
             Some(s.max_consensus_disagreement_m)
@@ -279,6 +318,7 @@ mod tests {
             first_link_loss_s: first_loss,
             link_events: links_lost.len() * 2,
             links_lost,
+            link_losses: Vec::new(),
             min_pairwise_distance_m: None,
             final_consensus_disagreement_m: 0.0,
             max_consensus_disagreement_m: 0.0,

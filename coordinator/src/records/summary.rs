@@ -30,8 +30,12 @@ pub struct Summary {
     /// Record ticks written to `trajectory.csv`.
     pub record_ticks: u64,
     pub first_link_loss_s: Option<f64>,
-    /// Pairs [a, b], a < b, numbered from 1, that were lost at least once.
+    /// Pairs [a, b], a < b, numbered from 1, that were lost at least once, for any cause.
     pub links_lost: Vec<[usize; 2]>,
+    /// Each pair's losses by cause (`range`, `loss`, `topology`, `agent_down`): how often and
+    /// when first. A pair the starting graph does not link is not counted as lost.
+    #[serde(default)]
+    pub link_losses: Vec<LinkLossSummary>,
     /// Lines of `links.csv`: every loss and every restoration.
     pub link_events: usize,
     /// Over the record ticks, the closest two agents came (3D).
@@ -50,8 +54,9 @@ pub struct Summary {
     /// Ctrl-C ended the run early; the records up to then are complete.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
-    /// What the emulated network did on each directed link (`simulate` of a scenario with a
-    /// non-ideal `[network]`; fleet runs do not report it yet).
+    /// What the emulated network did on each directed link (a scenario with a non-ideal
+    /// `[network]`, every mode; in a fleet run each agent's own counts, summed over its
+    /// processes: a process killed before it left took its counts with it).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub network: Vec<LinkNetworkSummary>,
     /// A change of leader the fleet made itself (`[failover]`, realtime runs).
@@ -167,6 +172,10 @@ pub struct HandoverSummary {
     /// (both send times): the silence limit plus the detection's own delay.
     /// None when the leader had sent nothing.
     pub detection_latency_ns: Option<u64>,
+    /// Simulated time of the old leader's first state as a follower, when it came back
+    /// (restarted, or only late) and stepped down for its successor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub old_leader_stepped_down_s: Option<f64>,
 }
 
 /// One directed link of the emulated network over a run.
@@ -186,6 +195,36 @@ pub struct LinkNetworkSummary {
     pub missing_ticks: u64,
     /// Mean age of the states used, in ticks (the delay the law saw).
     pub mean_age_ticks: f64,
+}
+
+/// One pair's losses for one cause.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LinkLossSummary {
+    /// [a, b], a < b, numbered from 1.
+    pub agents: [usize; 2],
+    /// `range`, `loss`, `topology` or `agent_down` (the `cause` column of `links.csv`).
+    pub cause: String,
+    pub times: usize,
+    pub first_s: f64,
+}
+
+impl LinkNetworkSummary {
+    /// The counts of the link over which agent index `receiver` hears `sender`.
+    pub fn from_counts(
+        receiver: usize,
+        sender: usize,
+        counts: &control::network::LinkCounts,
+    ) -> Self {
+        Self {
+            from: sender + 1,
+            to: receiver + 1,
+            lost_packets: counts.lost_packets,
+            used_ticks: counts.used_ticks,
+            held_ticks: counts.held_ticks,
+            missing_ticks: counts.missing_ticks,
+            mean_age_ticks: counts.age_ticks_sum as f64 / counts.used_ticks.max(1) as f64,
+        }
+    }
 }
 
 impl Summary {
@@ -479,6 +518,7 @@ mod tests {
             leader_last_state_s: 1.0,
             taken_over_s: 1.5,
             detection_latency_ns: Some(500_000_000),
+            old_leader_stepped_down_s: None,
         }
     }
 

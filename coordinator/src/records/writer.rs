@@ -12,8 +12,8 @@ use scenario::Scenario;
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
 use crate::records::summary::{
-    AgentSummary, FaultEvent, HandoverSummary, LinkNetworkSummary, RunOutcome, Summary,
-    TimingReport,
+    AgentSummary, FaultEvent, HandoverSummary, LinkLossSummary, LinkNetworkSummary, RunOutcome,
+    Summary, TimingReport,
 };
 use crate::records::{
     same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
@@ -160,7 +160,7 @@ impl RunWriter {
             dir: dir.to_path_buf(),
             scenario: scenario.clone(),
             trajectory: open(TRAJECTORY_FILE, TRAJECTORY_HEADER)?,
-            links: open(LINKS_FILE, "t_s,agent_a,agent_b,event")?,
+            links: open(LINKS_FILE, "t_s,agent_a,agent_b,event,cause")?,
             record_ticks: 0,
             squared_error_sum: vec![0.0; n],
             last_rows: Vec::with_capacity(n),
@@ -237,16 +237,17 @@ impl RunWriter {
         let path = self.dir.join(LINKS_FILE);
         writeln!(
             self.links,
-            "{},{},{},{}",
+            "{},{},{},{},{}",
             self.scenario.tick_time_s(event.tick),
             event.agent_a + 1,
             event.agent_b + 1,
-            if event.lost { "lost" } else { "restored" }
+            if event.lost { "lost" } else { "restored" },
+            event.cause.key()
         )
         .map_err(io_error(&path))?;
         if let Some(mcap) = &mut self.mcap {
             let t_s = self.scenario.tick_time_s(event.tick);
-            mcap.link(t_s, event.agent_a + 1, event.agent_b + 1, event.lost)?;
+            mcap.link(t_s, &event)?;
         }
         self.link_events.push(event);
         Ok(())
@@ -352,6 +353,24 @@ impl RunWriter {
             }
         }
         links_lost.sort_unstable();
+        let mut link_losses: Vec<LinkLossSummary> = Vec::new();
+        for event in self.link_events.iter().filter(|e| e.lost) {
+            let agents = [event.agent_a + 1, event.agent_b + 1];
+            let cause = event.cause.key();
+            match link_losses
+                .iter_mut()
+                .find(|l| l.agents == agents && l.cause == cause)
+            {
+                Some(loss) => loss.times += 1,
+                None => link_losses.push(LinkLossSummary {
+                    agents,
+                    cause: cause.to_string(),
+                    times: 1,
+                    first_s: scenario.tick_time_s(event.tick),
+                }),
+            }
+        }
+        link_losses.sort_by(|a, b| a.agents.cmp(&b.agents).then(a.cause.cmp(&b.cause)));
         Summary {
             scenario: scenario.name.clone(),
             source: scenario.source.display().to_string(),
@@ -368,6 +387,7 @@ impl RunWriter {
                 .find(|e| e.lost)
                 .map(|e| scenario.tick_time_s(e.tick)),
             links_lost,
+            link_losses,
             link_events: self.link_events.len(),
             min_pairwise_distance_m: self.min_distance.iter().flatten().copied().reduce(f64::min),
             final_consensus_disagreement_m: altitude_spread(&self.last_rows),
