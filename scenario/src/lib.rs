@@ -1448,6 +1448,25 @@ position_m = [1.0, 0.0, 0.0]
     }
 
     #[test]
+    fn bursts_are_the_chain_with_that_loss_rate_and_mean_burst() {
+        let text = format!(
+            "{MINIMAL}\n[network]\nloss = {{ kind = \"bursts\", loss_rate = 0.09, mean_burst_ms = 20.0 }}\n"
+        );
+        let loss = load(&text).expect("loads").network.model.default_link.loss;
+        let dt_ms = 1e3 / load(MINIMAL).expect("loads").loop_rate_hz;
+        let control::network::Loss::GilbertElliott {
+            good_to_bad,
+            bad_to_good,
+        } = loss
+        else {
+            panic!("{loss:?}");
+        };
+        assert!((1.0 / bad_to_good * dt_ms - 20.0).abs() < 1e-9, "{loss:?}");
+        assert!((loss.loss_rate() - 0.09).abs() < 1e-12, "{loss:?}");
+        assert!(good_to_bad < bad_to_good);
+    }
+
+    #[test]
     fn bad_network_values_name_their_key_and_line() {
         let cases = [
             ("delay_ms = -1.0", "network.delay_ms", ":14:"),
@@ -1458,6 +1477,16 @@ position_m = [1.0, 0.0, 0.0]
             ),
             (
                 "loss = { kind = \"gilbert-elliott\", good_to_bad = 0.1, bad_to_good = 0.0 }",
+                "network.loss",
+                ":14:",
+            ),
+            (
+                "loss = { kind = \"bursts\", loss_rate = 1.0, mean_burst_ms = 20.0 }",
+                "network.loss",
+                ":14:",
+            ),
+            (
+                "loss = { kind = \"bursts\", loss_rate = 0.1, mean_burst_ms = 0.1 }",
                 "network.loss",
                 ":14:",
             ),

@@ -54,8 +54,19 @@ enum RawOnLoss {
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 enum RawLoss {
     None,
-    Bernoulli { p: f64 },
-    GilbertElliott { good_to_bad: f64, bad_to_good: f64 },
+    Bernoulli {
+        p: f64,
+    },
+    GilbertElliott {
+        good_to_bad: f64,
+        bad_to_good: f64,
+    },
+    /// The Gilbert-Elliott chain given by what it does: its long-run loss rate and its mean
+    /// burst length, so that a sweep can change one and keep the other.
+    Bursts {
+        loss_rate: f64,
+        mean_burst_ms: f64,
+    },
 }
 
 /// `[[network.links]]`: one directed link that differs from the default.
@@ -112,7 +123,7 @@ impl Checker<'_> {
         let default_link = LinkSettings {
             delay_ticks: ticks(&[Key("network"), Key("delay_ms")], raw.delay_ms)?,
             jitter_ticks: ticks(&[Key("network"), Key("jitter_ms")], raw.jitter_ms)?,
-            loss: self.loss(&[Key("network"), Key("loss")], raw.loss)?,
+            loss: self.loss(&[Key("network"), Key("loss")], raw.loss, loop_rate_hz)?,
         };
         let hold_max_ticks = ticks(
             &[Key("network"), Key("hold_max_ms")],
@@ -160,7 +171,7 @@ impl Checker<'_> {
                     None => default_link.jitter_ticks,
                 },
                 loss: match link.loss {
-                    Some(loss) => self.loss(&key("loss"), Some(loss))?,
+                    Some(loss) => self.loss(&key("loss"), Some(loss), loop_rate_hz)?,
                     None => default_link.loss,
                 },
             };
@@ -186,7 +197,12 @@ impl Checker<'_> {
         })
     }
 
-    fn loss(&self, key: &[Seg], raw: Option<RawLoss>) -> Result<Loss, ScenarioError> {
+    fn loss(
+        &self,
+        key: &[Seg],
+        raw: Option<RawLoss>,
+        loop_rate_hz: f64,
+    ) -> Result<Loss, ScenarioError> {
         let probability = |name: &str, p: f64, zero_ok: bool| {
             let ok = p.is_finite() && p <= 1.0 && if zero_ok { p >= 0.0 } else { p > 0.0 };
             if ok {
@@ -216,6 +232,54 @@ impl Checker<'_> {
                 // Zero would be a burst that never ends.
                 bad_to_good: probability("bad_to_good", bad_to_good, false)?,
             },
+            Some(RawLoss::Bursts {
+                loss_rate,
+                mean_burst_ms,
+            }) => self.bursts(key, loss_rate, mean_burst_ms, loop_rate_hz)?,
+        })
+    }
+
+    /// `kind = "bursts"`: the chain whose bursts last `mean_burst_ms` on average (1 /
+    /// bad_to_good ticks) and whose long-run loss is `loss_rate` (good_to_bad / (good_to_bad +
+    /// bad_to_good)).
+    fn bursts(
+        &self,
+        key: &[Seg],
+        loss_rate: f64,
+        mean_burst_ms: f64,
+        loop_rate_hz: f64,
+    ) -> Result<Loss, ScenarioError> {
+        if !(loss_rate.is_finite() && (0.0..1.0).contains(&loss_rate)) {
+            return Err(self.error(
+                key,
+                format!("`loss_rate` must be at least 0 and below 1, got {loss_rate}"),
+            ));
+        }
+        let tick_ms = 1e3 / loop_rate_hz;
+        let burst_ticks = mean_burst_ms / tick_ms;
+        if !(burst_ticks.is_finite() && burst_ticks >= 1.0) {
+            return Err(self.error(
+                key,
+                format!(
+                    "`mean_burst_ms` must be at least one tick ({tick_ms} ms at {loop_rate_hz} \
+                     Hz), got {mean_burst_ms}"
+                ),
+            ));
+        }
+        let bad_to_good = 1.0 / burst_ticks;
+        let good_to_bad = loss_rate * bad_to_good / (1.0 - loss_rate);
+        if good_to_bad > 1.0 {
+            return Err(self.error(
+                key,
+                format!(
+                    "a loss rate of {loss_rate} in bursts of {mean_burst_ms} ms needs gaps \
+                     shorter than a tick between bursts: longer bursts or a lower rate"
+                ),
+            ));
+        }
+        Ok(Loss::GilbertElliott {
+            good_to_bad,
+            bad_to_good,
         })
     }
 }
