@@ -9,7 +9,8 @@
 //! [`channel::ConsensusLaw::integral_rate`] (eq. 20, 21), [`design::cooperative_leader_matrix`]
 //! (eq. 18-19), [`design::mode_matrix`] (eq. 27), [`design::analyse`] (eq. 24),
 //! [`design::place_poles`] (eq. 28); [`vehicle::step_agent`] steps one agent by one tick.
-//! [`network`] emulates the delays and losses the paper leaves to future work (section 6).
+//! [`network`] emulates the delays and losses the paper leaves to future work (section 6);
+//! [`position`] holds the first pieces of formation flight (x and y through the attitude).
 //!
 //! # Example: the paper's Case 2 with a cooperative leader
 //!
@@ -61,6 +62,7 @@ pub mod design;
 pub mod linearization;
 pub mod network;
 pub mod plant;
+pub mod position;
 pub mod reference;
 pub mod topology;
 pub mod vehicle;
