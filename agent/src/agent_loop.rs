@@ -653,6 +653,14 @@ impl AgentLoop {
             || (self.graphs.leader_at(tick) == self.index && self.stepped_down_at.is_none())
     }
 
+    /// The newest state accepted from agent index `agent`, if this agent listens to it.
+    fn last_state_of(&self, agent: usize) -> Option<AgentStateMsg> {
+        self.neighbours
+            .iter()
+            .find(|n| n.index == agent)
+            .and_then(|n| n.last)
+    }
+
     /// The leader whose successor now leads (its states say so) steps down at `tick`, without
     /// a jump in its input, and follows from then on: a fleet has one leader.
     fn step_down_for_successor(&mut self, tick: u64) {
@@ -663,10 +671,7 @@ impl AgentLoop {
             return;
         }
         let successor_leads = self
-            .neighbours
-            .iter()
-            .find(|n| n.index == successor)
-            .and_then(|n| n.last)
+            .last_state_of(successor)
             .is_some_and(|last| last.flags & AgentStateMsg::FLAG_LEADER != 0);
         if successor_leads {
             step_down(&self.config, &mut self.state, &self.reference);
@@ -885,14 +890,9 @@ impl AgentLoop {
         if self.took_over_at.is_some() {
             return;
         }
-        let silent = self
-            .neighbours
-            .iter()
-            .find(|n| n.index == leader)
-            .and_then(|n| n.last)
-            .is_some_and(|last| {
-                wake_ns.saturating_sub(last.send_time_ns) > silence_ticks * period_ns
-            });
+        let silent = self.last_state_of(leader).is_some_and(|last| {
+            wake_ns.saturating_sub(last.send_time_ns) > silence_ticks * period_ns
+        });
         if silent {
             self.took_over_at = Some(tick);
         }

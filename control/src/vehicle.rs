@@ -259,31 +259,36 @@ mod tests {
         assert!(state.integral[0] > 0.0);
     }
 
-    #[test]
-    fn a_follower_taking_over_keeps_its_input_and_then_tracks() {
-        let config = paper_config();
+    /// A follower at 1.5 m climbing behind its neighbour at 2 m, with some integral state,
+    /// and the reference it would lead with.
+    fn handover_case() -> (PlantState, AgentState, [f64; CHANNELS]) {
         let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0, 0.0, 0.4], [0.0; 3], [0.0; 3]);
-        let mut state = AgentState {
+        let state = AgentState {
             plant: PlantState::new([0.0, 0.0, 1.5], [0.0, 0.0, 0.3], [0.0; 3], [0.0; 3]),
             integral: [3.0, 0.0, 0.0, 0.0],
         };
-        let reference = [4.0, 0.0, 0.0, 0.0];
-        let before = step_agent(
-            &config,
-            &mut state.clone(),
-            [Term::now(&neighbour)],
-            None,
-            false,
-        );
+        (neighbour, state, [4.0, 0.0, 0.0, 0.0])
+    }
+
+    /// The altitude input of the next tick from `state`, leading with `reference` or not.
+    fn altitude_input(
+        config: &AgentConfig,
+        state: &AgentState,
+        neighbour: &PlantState,
+        reference: Option<&[f64; CHANNELS]>,
+    ) -> f64 {
+        let terms = [Term::now(neighbour)];
+        step_agent(config, &mut state.clone(), terms, reference, false).virtual_input[0]
+    }
+
+    #[test]
+    fn a_follower_taking_over_keeps_its_input_and_then_tracks() {
+        let config = paper_config();
+        let (neighbour, mut state, reference) = handover_case();
+        let before = altitude_input(&config, &state, &neighbour, None);
         take_over(&config, &mut state, &reference);
-        let after = step_agent(
-            &config,
-            &mut state.clone(),
-            [Term::now(&neighbour)],
-            Some(&reference),
-            false,
-        );
-        let jump = (after.virtual_input[0] - before.virtual_input[0]).abs();
+        let after = altitude_input(&config, &state, &neighbour, Some(&reference));
+        let jump = (after - before).abs();
         assert!(jump < 1e-9, "input jumps by {jump}");
         // Without the transfer it would have jumped by G r - K x = 8 - 3.6.
         assert!(
@@ -296,28 +301,11 @@ mod tests {
     #[test]
     fn a_leader_stepping_down_keeps_its_input() {
         let config = paper_config();
-        let neighbour = PlantState::new([0.0, 0.0, 2.0], [0.0, 0.0, 0.4], [0.0; 3], [0.0; 3]);
-        let mut state = AgentState {
-            plant: PlantState::new([0.0, 0.0, 1.5], [0.0, 0.0, 0.3], [0.0; 3], [0.0; 3]),
-            integral: [3.0, 0.0, 0.0, 0.0],
-        };
-        let reference = [4.0, 0.0, 0.0, 0.0];
-        let as_leader = step_agent(
-            &config,
-            &mut state.clone(),
-            [Term::now(&neighbour)],
-            Some(&reference),
-            false,
-        );
+        let (neighbour, mut state, reference) = handover_case();
+        let as_leader = altitude_input(&config, &state, &neighbour, Some(&reference));
         step_down(&config, &mut state, &reference);
-        let as_follower = step_agent(
-            &config,
-            &mut state.clone(),
-            [Term::now(&neighbour)],
-            None,
-            false,
-        );
-        let jump = (as_follower.virtual_input[0] - as_leader.virtual_input[0]).abs();
+        let as_follower = altitude_input(&config, &state, &neighbour, None);
+        let jump = (as_follower - as_leader).abs();
         assert!(jump < 1e-9, "input jumps by {jump}");
         // Taking over again undoes it.
         take_over(&config, &mut state, &reference);
