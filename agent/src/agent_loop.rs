@@ -218,7 +218,7 @@ impl AgentLoop {
         )?;
         let record_out = Outbox::open(&services.records()?, names::records(fleet))?;
         let mut neighbours = Vec::new();
-        for &j in scenario.graphs.union().hears(index) {
+        for j in scenario.listened_agents(index) {
             let service = names::agent_state(fleet, j + 1);
             // Room for one state ahead in lockstep, and some slack.
             let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
@@ -236,21 +236,6 @@ impl AgentLoop {
             .failover
             .map(|f| f.successor)
             .filter(|_| scenario.graphs.leader_at(0) == index);
-        if let Some(successor) = watched_successor {
-            if !neighbours.iter().any(|n| n.index == successor) {
-                let service = names::agent_state(fleet, successor + 1);
-                let subscriber =
-                    transport::subscriber(&services.agent_state(successor + 1)?, &service, 4)?;
-                neighbours.push(NeighbourPort {
-                    index: successor,
-                    subscriber,
-                    service,
-                    last: None,
-                    ahead: None,
-                    inbox: LinkInbox::new(&scenario.network.model, index, successor),
-                });
-            }
-        }
         let config = scenario.agent_config(index);
         let successor = scenario.failover.is_some_and(|f| f.successor == index);
         let reference_in = if scenario.graphs.ever_leads(index) || successor {

@@ -47,6 +47,17 @@ pub struct LinkEvent {
     pub cause: LinkCause,
 }
 
+impl LinkEvent {
+    /// The event's name in `links.csv` and MCAP.
+    pub fn event_key(&self) -> &'static str {
+        if self.lost {
+            "lost"
+        } else {
+            "restored"
+        }
+    }
+}
+
 /// The packets of one pair's two directions as the network model decides them, without the
 /// states: the same decisions as the receivers' own inboxes (a function of seed, link and
 /// tick), to tell when the pair is starved.
@@ -185,24 +196,19 @@ impl LinkTracker {
                 None
             };
             let mut change_to = |down: &mut Option<LinkCause>, at: u64, now: Option<LinkCause>| {
-                match (*down, now) {
-                    (None, Some(cause)) => on_event(LinkEvent {
-                        tick: at,
-                        agent_a: a,
-                        agent_b: b,
-                        lost: true,
-                        cause,
-                    }),
-                    (Some(cause), None) => on_event(LinkEvent {
-                        tick: at,
-                        agent_a: a,
-                        agent_b: b,
-                        lost: false,
-                        cause,
-                    }),
+                let (lost, cause) = match (*down, now) {
+                    (None, Some(cause)) => (true, cause),
+                    (Some(cause), None) => (false, cause),
                     // Down already: it stays down under the cause it was lost for.
                     (Some(_), Some(_)) | (None, None) => return,
-                }
+                };
+                on_event(LinkEvent {
+                    tick: at,
+                    agent_a: a,
+                    agent_b: b,
+                    lost,
+                    cause,
+                });
                 *down = now;
             };
             let down = &mut self.down[index];

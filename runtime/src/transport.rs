@@ -154,20 +154,8 @@ impl FleetSizing {
         let n = scenario.agent_count();
         let mut listeners = vec![0usize; n];
         for i in 0..n {
-            for &j in scenario.graphs.union().hears(i) {
+            for j in scenario.listened_agents(i) {
                 listeners[j] += 1;
-            }
-        }
-        // A `[failover]` leader watches its successor, whether or not it hears it.
-        if let Some(failover) = scenario.failover {
-            let leader = scenario.graphs.leader_at(0);
-            if !scenario
-                .graphs
-                .union()
-                .hears(leader)
-                .contains(&failover.successor)
-            {
-                listeners[failover.successor] += 1;
             }
         }
         Self {

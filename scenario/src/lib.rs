@@ -474,6 +474,20 @@ impl Scenario {
             .any(|b| b.agent == agent && t_s >= b.start_s && t_s < b.end_s)
     }
 
+    /// The agents whose states agent `agent` subscribes to (0-based, sorted): those it hears
+    /// in any graph of the run and, for the leader a `[failover]` successor may replace, that
+    /// successor (it steps down once the successor's states say it leads).
+    pub fn listened_agents(&self, agent: usize) -> Vec<usize> {
+        let mut listened = self.graphs.union().hears(agent).to_vec();
+        if let Some(failover) = self.failover {
+            if self.graphs.leader_at(0) == agent && !listened.contains(&failover.successor) {
+                listened.push(failover.successor);
+                listened.sort_unstable();
+            }
+        }
+        listened
+    }
+
     /// The fixed configuration of agent `agent` (0-based).
     pub fn agent_config(&self, agent: usize) -> AgentConfig {
         let is_leader = agent == LEADER;

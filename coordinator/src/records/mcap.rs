@@ -379,7 +379,7 @@ impl McapSink {
             "t_s": t_s,
             "agent_a": event.agent_a + 1,
             "agent_b": event.agent_b + 1,
-            "event": if event.lost { "lost" } else { "restored" },
+            "event": event.event_key(),
             "cause": event.cause.key(),
         });
         let pair = (event.agent_a, event.agent_b);

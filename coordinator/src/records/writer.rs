@@ -241,7 +241,7 @@ impl RunWriter {
             self.scenario.tick_time_s(event.tick),
             event.agent_a + 1,
             event.agent_b + 1,
-            if event.lost { "lost" } else { "restored" },
+            event.event_key(),
             event.cause.key()
         )
         .map_err(io_error(&path))?;
@@ -345,14 +345,6 @@ impl RunWriter {
                 }
             })
             .collect();
-        let mut links_lost: Vec<[usize; 2]> = Vec::new();
-        for event in self.link_events.iter().filter(|e| e.lost) {
-            let pair = [event.agent_a + 1, event.agent_b + 1];
-            if !links_lost.contains(&pair) {
-                links_lost.push(pair);
-            }
-        }
-        links_lost.sort_unstable();
         let mut link_losses: Vec<LinkLossSummary> = Vec::new();
         for event in self.link_events.iter().filter(|e| e.lost) {
             let agents = [event.agent_a + 1, event.agent_b + 1];
@@ -371,6 +363,9 @@ impl RunWriter {
             }
         }
         link_losses.sort_by(|a, b| a.agents.cmp(&b.agents).then(a.cause.cmp(&b.cause)));
+        // Sorted by pair: each pair lost at least once, once.
+        let mut links_lost: Vec<[usize; 2]> = link_losses.iter().map(|l| l.agents).collect();
+        links_lost.dedup();
         Summary {
             scenario: scenario.name.clone(),
             source: scenario.source.display().to_string(),
