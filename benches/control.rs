@@ -1,7 +1,7 @@
 //! Criterion benches of the control core: one agent tick, and a whole Case 2 simulation.
 
 use control::plant::PlantState;
-use control::vehicle::{step_agent, AgentState, Term};
+use control::vehicle::{step_agent, AgentState, Term, TickInput};
 use criterion::{criterion_group, criterion_main, Criterion};
 use quadfleet::paths;
 use scenario::Scenario;
@@ -16,19 +16,20 @@ fn one_agent_tick(c: &mut Criterion) {
         PlantState::new([0.0, 0.0, 1.0], [0.0, 0.0, 0.5], [0.01, 0.0, 0.0], [0.0; 3]),
         PlantState::new([2.0, 0.0, 0.8], [0.0, 0.0, 0.4], [0.0, 0.01, 0.0], [0.0; 3]),
     ];
-    let mut state = AgentState {
-        plant: PlantState::new([1.0, 0.0, 0.9], [0.0; 3], [0.0; 3], [0.0; 3]),
-        integral: [0.0; 4],
-    };
-    let reference = [1.0, 0.0, 0.0, 0.0];
+    let mut state = AgentState::at(PlantState::new(
+        [1.0, 0.0, 0.9],
+        [0.0; 3],
+        [0.0; 3],
+        [0.0; 3],
+    ));
+    let reference = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     c.bench_function("agent_tick_4_channels_2_neighbours_rk4", |b| {
         b.iter(|| {
             black_box(step_agent(
                 &config,
                 black_box(&mut state),
                 black_box(&neighbours).iter().map(Term::now),
-                Some(&reference),
-                false,
+                TickInput::new(Some(&reference), false),
             ))
         })
     });

@@ -32,7 +32,7 @@ fn publish_and_receive(c: &mut Criterion) {
         tick: 0,
         send_time_ns: 0,
         plant: [0.5; 12],
-        integral: [0.0; 4],
+        integral: [0.0; ipc_types::CHANNELS],
         control_effort: 0.0,
         thrust_saturations: 0,
     };

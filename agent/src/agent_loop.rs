@@ -12,8 +12,11 @@ use std::time::Duration;
 
 use control::network::{DelayConvention, LinkInbox, StateHistory};
 use control::plant::PlantState;
+use control::position::FormationSchedule;
 use control::topology::TopologySchedule;
-use control::vehicle::{step_agent, step_down, take_over, AgentConfig, AgentState, TickTotals};
+use control::vehicle::{
+    step_agent, step_down, take_over, AgentConfig, AgentState, TickInput, TickTotals, CHANNELS,
+};
 use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{
     names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, ReferenceMsg, RunMode,
@@ -181,7 +184,9 @@ pub struct AgentLoop {
     reference_in: Option<Inbox<ReferenceMsg>>,
     links_in: Inbox<LinkMaskMsg>,
     commands_in: Inbox<CommandMsg>,
-    reference: [f64; 4],
+    reference: [f64; CHANNELS],
+    /// Every agent's formation offset over the run (empty outside formation flight).
+    formation: FormationSchedule,
     /// 8 KiB: boxed once here, read in place.
     links: Box<LinkMaskMsg>,
     blocked: bool,
@@ -264,10 +269,7 @@ impl AgentLoop {
             scenario_ticks: scenario.tick_count(),
             record_every: scenario.record_every_ticks(),
             agent_count: scenario.agent_count(),
-            state: AgentState {
-                plant: scenario.initial_states[index],
-                integral: [0.0; 4],
-            },
+            state: AgentState::at(scenario.initial_states[index]),
             totals: TickTotals::default(),
             sequence: 0,
             record_sequence: 0,
@@ -287,7 +289,12 @@ impl AgentLoop {
             reference_in,
             links_in,
             commands_in,
-            reference: [0.0; 4],
+            reference: [0.0; CHANNELS],
+            formation: scenario
+                .formation
+                .as_ref()
+                .map(|f| f.schedule.clone())
+                .unwrap_or_default(),
             links: Box::new(LinkMaskMsg::all_up(0)),
             blocked: false,
             timings: AgentTimings::new(),
@@ -659,7 +666,8 @@ impl AgentLoop {
             .last_state_of(successor)
             .is_some_and(|last| last.flags & AgentStateMsg::FLAG_LEADER != 0);
         if successor_leads {
-            step_down(&self.config, &mut self.state, &self.reference);
+            let offset_m = self.formation.offset_at(self.index, tick);
+            step_down(&self.config, &mut self.state, &self.reference, &offset_m);
             self.stepped_down_at = Some(tick);
         }
     }
@@ -810,6 +818,7 @@ impl AgentLoop {
         let history = &self.history;
         let convention = self.convention;
         let graph = self.graphs.at(tick);
+        let formation = &self.formation;
         // A leader this agent took over from is gone: its term with it.
         let gone = self
             .took_over_at
@@ -834,20 +843,20 @@ impl AgentLoop {
                 return None;
             }
             timings.record(Figure::DataAge, now_ns.saturating_sub(send_time_ns));
-            convention.term(history, received.sent_tick, received.plant)
+            let offset_m = formation.offset_at(n.index, tick);
+            convention
+                .term(history, received.sent_tick, received.plant)
+                .map(|term| term.with_offset(offset_m))
         });
         let leads = (graph.leader() == index && self.stepped_down_at.is_none())
             || self.took_over_at.is_some();
+        let offset_m = self.formation.offset_at(index, tick);
         if self.graphs.takes_over_at(index, tick) || self.took_over_at == Some(tick) {
-            take_over(&self.config, &mut self.state, &self.reference);
+            take_over(&self.config, &mut self.state, &self.reference, &offset_m);
         }
-        let report = step_agent(
-            &self.config,
-            &mut self.state,
-            terms,
-            leads.then_some(&self.reference),
-            self.blocked,
-        );
+        let mut input = TickInput::new(leads.then_some(&self.reference), self.blocked);
+        input.offset_m = offset_m;
+        let report = step_agent(&self.config, &mut self.state, terms, input);
         self.timings.count(|c| c.stale_neighbour_uses += stale);
         self.totals.add(&report, self.config.dt_s);
         self.timings.count(|c| c.ticks += 1);

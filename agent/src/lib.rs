@@ -5,3 +5,7 @@
 pub mod agent_loop;
 pub mod cli;
 pub mod process;
+
+// The messages carry one value per channel of the control: the two counts are one contract.
+const _: () = assert!(ipc_types::CHANNELS == control::vehicle::CHANNELS);
+const _: () = assert!(ipc_types::PLANT_STATES == control::plant::PLANT_STATES);

@@ -68,14 +68,26 @@ cooperative_leader = true
 [gains]
 k = [2.0, 2.0]
 f = 0.01
+# Formation flight on, with a shape change inside the counted ticks: the position loop and the
+# neighbours' offsets are looked up tick by tick.
+[formation]
+attitude_poles = [[-30.0, 20.0], [-30.0, -20.0]]
+[[formation.shape]]
+at_s = 5.0
+offsets_m = [[0.0, 0.0, 0.0], [-1.0, 1.0, 0.0], [-1.0, -1.0, 0.0]]
+[[reference.x]]
+kind = "ramp"
+slope = 0.2
 [[agents]]
 id = 1
 [[agents]]
 id = 2
 position_m = [1.0, 0.0, 0.0]
+formation_offset_m = [1.0, 0.0, 0.0]
 [[agents]]
 id = 3
 position_m = [2.0, 0.0, 0.0]
+formation_offset_m = [2.0, 0.0, 0.0]
 "#;
 
 #[test]

@@ -63,7 +63,8 @@ impl DelayLoop {
         let m = DMatrix::<Complex<f64>>::identity(n, n) * point - &self.undelayed;
         let solved = m.lu().solve(&self.gamma)?;
         let small = &self.w * solved;
-        Some(small.schur().eigenvalues()?.iter().copied().collect())
+        let schur = small.try_schur(f64::EPSILON, crate::design::SCHUR_MAX_ITERATIONS)?;
+        Some(schur.eigenvalues()?.iter().copied().collect())
     }
 
     fn outside(&self, base: TimeBase, frequency_rad_s: f64) -> Option<usize> {
@@ -441,5 +442,23 @@ mod tests {
                 "{convention:?}: unstable one tick past: {past_it}"
             );
         }
+    }
+
+    /// A star whose leader hears nobody: every eigenvalue of H is 1 and the delayed loop's
+    /// matrix is defective, on which an unbounded Schur iteration cycled for ever. Followers
+    /// that only hear the leader late are stable at any delay (nothing feeds back through the
+    /// delay) when they compare their own state now.
+    #[test]
+    fn a_star_whose_leader_hears_nobody_has_its_margins_computed() {
+        let topology = Topology::from_preset(Preset::Star, 5, false);
+        let model = ChannelModel::double_integrator();
+        let k = RowDVector::from_row_slice(&[3.52, 3.0]);
+        let report = analyse(&topology, &model, &k, 1.248).expect("stable");
+        let dt_s = 0.001;
+        let relative = delay_margin(&topology, &model, &report, DelayConvention::Relative, dt_s);
+        let ticks = relative.sampled_ticks.expect("a margin");
+        assert!((300..500).contains(&ticks), "{relative:?}");
+        let neighbour = delay_margin(&topology, &model, &report, DelayConvention::Neighbour, dt_s);
+        assert_eq!(neighbour.sampled_ticks, None, "{neighbour:?}");
     }
 }

@@ -284,11 +284,17 @@ pub fn certify(
     }
 }
 
+/// Iterations a complex Schur decomposition may take before it is given up. nalgebra's own
+/// `schur()` iterates without bound, and a defective matrix (the W M^-1 Gamma of a star whose
+/// leader hears nobody, every eigenvalue of H at 1) made it cycle for ever.
+pub const SCHUR_MAX_ITERATIONS: usize = 10_000;
+
 /// Eigenvalues of a complex square matrix.
 fn complex_matrix_eigenvalues(m: &DMatrix<Complex<f64>>) -> Vec<Complex<f64>> {
     // The complex Schur form is triangular, so this succeeds; the real embedding
     // [Re -Im; Im Re] (whose spectrum is the eigenvalues and their conjugates) is the fallback.
-    if let Some(values) = m.clone().schur().eigenvalues() {
+    let schur = m.clone().try_schur(f64::EPSILON, SCHUR_MAX_ITERATIONS);
+    if let Some(values) = schur.and_then(|s| s.eigenvalues()) {
         let mut values: Vec<_> = values.iter().copied().collect();
         sort_complex(&mut values);
         return values;
@@ -322,6 +328,20 @@ pub struct DesignReport {
     pub k: RowDVector<f64>,
     pub f: f64,
     pub modes: Vec<ModePoles>,
+}
+
+impl DesignReport {
+    /// Every closed-loop pole, over all modes.
+    pub fn poles(&self) -> impl Iterator<Item = Complex<f64>> + '_ {
+        self.modes.iter().flat_map(|m| m.poles.iter().copied())
+    }
+
+    /// The 2 % settling time the poles predict, 4 / |Re| of the slowest (the usual estimate
+    /// for a dominant pole; `None` if a pole is not in the left half-plane).
+    pub fn settling_time_s(&self) -> Option<f64> {
+        let slowest = self.poles().map(|p| p.re).reduce(f64::max)?;
+        (slowest < 0.0).then(|| 4.0 / -slowest)
+    }
 }
 
 /// Lemma 2: refuse a graph whose agents the reference cannot all reach.

@@ -10,7 +10,7 @@
 //! (eq. 18-19), [`design::mode_matrix`] (eq. 27), [`design::analyse`] (eq. 24),
 //! [`design::place_poles`] (eq. 28); [`vehicle::step_agent`] steps one agent by one tick.
 //! [`network`] emulates the delays and losses the paper leaves to future work (section 6);
-//! [`position`] holds the first pieces of formation flight (x and y through the attitude).
+//! [`position`] is formation flight's outer loop (x and y through the attitude).
 //!
 //! # Example: the paper's Case 2 with a cooperative leader
 //!
@@ -21,7 +21,7 @@
 //! use control::design::{analyse, place_poles, ChannelModel};
 //! use control::plant::{PlantState, VehicleParams};
 //! use control::topology::{Preset, Topology};
-//! use control::vehicle::{step_agent, AgentConfig, AgentState, Term};
+//! use control::vehicle::{step_agent, AgentConfig, AgentState, Term, TickInput};
 //! use control::channel::ConsensusGains;
 //! use nalgebra::{Complex, RowVector2};
 //!
@@ -39,15 +39,15 @@
 //!     .map(|_| AgentConfig::consensus(VehicleParams::default(), gains, dt_s))
 //!     .collect();
 //! let mut states: Vec<AgentState> = (0..5)
-//!     .map(|i| AgentState { plant: PlantState::new([i as f64, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]), integral: [0.0; 4] })
+//!     .map(|i| AgentState::at(PlantState::new([i as f64, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3])))
 //!     .collect();
 //! for tick in 0..20_000 {
-//!     let reference = [0.5 * tick as f64 * dt_s, 0.0, 0.0, 0.0]; // r_z = 0.5 t
+//!     let reference = [0.5 * tick as f64 * dt_s, 0.0, 0.0, 0.0, 0.0, 0.0]; // r_z = 0.5 t
 //!     let before = states.clone();
 //!     for (i, state) in states.iter_mut().enumerate() {
 //!         let neighbours = topology.hears(i).iter().map(|&j| Term::now(&before[j].plant));
 //!         let leader_reference = (i == topology.leader()).then_some(&reference);
-//!         step_agent(&configs[i], state, neighbours, leader_reference, false);
+//!         step_agent(&configs[i], state, neighbours, TickInput::new(leader_reference, false));
 //!     }
 //! }
 //! let altitudes: Vec<f64> = states.iter().map(|s| s.plant.position_m()[2]).collect();

@@ -104,8 +104,8 @@ impl DelayConvention {
         match self {
             DelayConvention::Neighbour => Some(Term::now(neighbour)),
             DelayConvention::Relative => history.at(sent_tick).map(|own| Term {
-                neighbour,
                 own_then: Some(own),
+                ..Term::now(neighbour)
             }),
         }
     }

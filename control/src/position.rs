@@ -1,14 +1,55 @@
-//! Formation flight's outer loop (issue 15), the first step: x and y reached through the
-//! attitude. The consensus law on a position channel gives a desired horizontal acceleration;
-//! [`attitude_for_acceleration`] inverts eq. 1-2 for the roll and pitch that produce it, and
-//! [`AttitudeTracking`] makes the roll and pitch channels of eq. 13-14 follow those angles. The
-//! inner (attitude) loop must be faster than the outer (position) one: [`bandwidth_ratio`] says
-//! by how much.
-//!
-//! Not yet wired into [`crate::vehicle::step_agent`], the scenario file or the runtime: these
-//! are the pieces those steps build on.
+//! Formation flight's outer loop: x and y reached through the attitude. The consensus law on a
+//! position channel gives a desired horizontal acceleration; [`attitude_for_acceleration`]
+//! inverts eq. 1-2 for the roll and pitch that produce it, and [`AttitudeTracking`] makes the
+//! roll and pitch channels of eq. 13-14 follow those angles ([`crate::vehicle::step_agent`]
+//! puts them together). The inner (attitude) loop must be faster than the outer (position)
+//! one: [`bandwidth_ratio`] says by how much. [`FormationSchedule`] says where in the shape
+//! each agent flies, and when the shape changes.
 
 use nalgebra::Complex;
+
+/// The position loop of one agent in formation flight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionLoop {
+    /// The inner loop on roll and pitch.
+    pub attitude: AttitudeTracking,
+    /// The most the thrust may tilt from the vertical.
+    pub max_tilt_rad: f64,
+}
+
+/// Every agent's formation offset [dx, dy, dz] over the run: the first shape from tick 0, each
+/// later one from its start tick on. Every agent holds the whole schedule, so that it knows
+/// its neighbours' offsets without their saying them.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FormationSchedule {
+    /// (start tick, offset per agent), by start tick; the first starts at tick 0.
+    shapes: Vec<(u64, Vec<[f64; 3]>)>,
+}
+
+impl FormationSchedule {
+    /// `initial` from tick 0, then each of `changes` (start tick, offsets), which must come
+    /// in order of start tick and give one offset per agent.
+    pub fn new(initial: Vec<[f64; 3]>, changes: Vec<(u64, Vec<[f64; 3]>)>) -> Self {
+        let mut shapes = vec![(0, initial)];
+        shapes.extend(changes);
+        Self { shapes }
+    }
+
+    /// Agent `agent`'s offset at `tick` (zero for an agent the schedule does not know).
+    pub fn offset_at(&self, agent: usize, tick: u64) -> [f64; 3] {
+        self.shapes
+            .iter()
+            .rev()
+            .find(|(start, _)| *start <= tick)
+            .and_then(|(_, offsets)| offsets.get(agent).copied())
+            .unwrap_or([0.0; 3])
+    }
+
+    /// The shapes with their start ticks.
+    pub fn shapes(&self) -> &[(u64, Vec<[f64; 3]>)] {
+        &self.shapes
+    }
+}
 
 /// Roll and pitch references for the inner loop.
 #[derive(Debug, Clone, Copy, PartialEq)]

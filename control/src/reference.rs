@@ -1,6 +1,10 @@
 //! Reference signals r(t) per channel. A channel's reference is the sum of its components;
 //! each component is zero before its start time.
 
+use crate::vehicle::CHANNELS;
+#[cfg(doc)]
+use crate::vehicle::CHANNEL_NAMES;
+
 /// One component of a reference signal.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Signal {
@@ -68,16 +72,17 @@ fn interpolate(points: &[[f64; 2]], t_s: f64) -> f64 {
     points.last().map_or(0.0, |last| last[1])
 }
 
-/// References of the four channels, in channel order (altitude, roll, pitch, yaw).
+/// References of every channel, in channel order ([`CHANNEL_NAMES`]: altitude, roll, pitch,
+/// yaw, x, y).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct References {
-    pub channels: [Vec<Signal>; 4],
+    pub channels: [Vec<Signal>; CHANNELS],
 }
 
 impl References {
     /// r(t) of every channel at `t_s`.
-    pub fn sample(&self, t_s: f64) -> [f64; 4] {
-        let mut sample = [0.0; 4];
+    pub fn sample(&self, t_s: f64) -> [f64; CHANNELS] {
+        let mut sample = [0.0; CHANNELS];
         for (value, components) in sample.iter_mut().zip(&self.channels) {
             *value = components.iter().map(|c| c.value_at(t_s)).sum();
         }
@@ -135,6 +140,6 @@ mod tests {
         ];
         let r = references.sample(1.0);
         assert!((r[0] - 3.0).abs() < 1e-12);
-        assert_eq!(r[1..], [0.0; 3]);
+        assert_eq!(r[1..], [0.0; CHANNELS - 1]);
     }
 }

@@ -8,7 +8,7 @@ use control::design::{
 };
 use control::network::{DelayConvention, LinkSettings, Loss, OnLoss};
 use nalgebra::Complex;
-use scenario::Scenario;
+use scenario::{Formation, Scenario, MIN_COMFORTABLE_BANDWIDTH_RATIO};
 use serde_json::{json, Value};
 
 fn complex_json(z: &Complex<f64>) -> Value {
@@ -156,6 +156,9 @@ pub fn design_json(scenario: &Scenario) -> Value {
         .graphs
         .min_dwell_ticks(scenario.tick_count())
         .map(|ticks| ticks as f64 * scenario.dt_s()));
+    if let Some(formation) = &scenario.formation {
+        value["formation"] = formation_json(scenario, formation);
+    }
     if let Some(li) = &scenario.li2013 {
         value["li2013"] = json!({
             "k": [li.gains.k[0], li.gains.k[1]],
@@ -166,6 +169,103 @@ pub fn design_json(scenario: &Scenario) -> Value {
         });
     }
     value
+}
+
+/// The position loop of formation flight: its gains, Proposition 1 for them, the inner loop
+/// and how much faster it is.
+fn formation_json(scenario: &Scenario, formation: &Formation) -> Value {
+    json!({
+        "max_tilt_deg": formation.position_loop.max_tilt_rad.to_degrees(),
+        "attitude_poles": formation.attitude_poles.iter().map(complex_json).collect::<Vec<_>>(),
+        "attitude_gains": {
+            "k_p": formation.position_loop.attitude.k_p,
+            "k_d": formation.position_loop.attitude.k_d,
+        },
+        "gains": {
+            "k": [formation.gains.k[0], formation.gains.k[1]],
+            "f": formation.gains.f,
+            "g": formation.gains.g,
+        },
+        "designed_from_poles": formation.design_poles.as_ref()
+            .map(|p| p.iter().map(complex_json).collect::<Vec<_>>()),
+        "modes": modes_json(&formation.design, scenario.dt_s()),
+        "switches": formation.switch_designs.iter().map(|(at_s, report)| json!({
+            "at_s": at_s,
+            "slowest_pole": complex_json(&slowest_pole(report)),
+            "stable": true,
+        })).collect::<Vec<_>>(),
+        "predicted_settling_s": formation.design.settling_time_s(),
+        "bandwidth_ratio": formation.bandwidth_ratio,
+        "bandwidth_ratio_wanted": MIN_COMFORTABLE_BANDWIDTH_RATIO,
+        "shapes": formation.schedule.shapes().iter().map(|(tick, offsets)| json!({
+            "at_s": scenario.tick_time_s(*tick),
+            "offsets_m": offsets,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn formation_text(scenario: &Scenario, formation: &Formation) -> String {
+    let attitude = &formation.position_loop.attitude;
+    let poles: Vec<String> = formation.attitude_poles.iter().map(complex_text).collect();
+    let mut out = format!(
+        "\nformation flight: x and y through roll and pitch (tilt at most {:.1} deg)\n",
+        formation.position_loop.max_tilt_rad.to_degrees()
+    );
+    match &formation.design_poles {
+        Some(p) => {
+            let p: Vec<String> = p.iter().map(complex_text).collect();
+            out.push_str(&format!(
+                "  x and y gains placed (eq. 28) from poles {}\n",
+                p.join(", ")
+            ));
+        }
+        None => out.push_str("  x and y gains: those of [gains]\n"),
+    }
+    out.push_str(&format!(
+        "  x and y gains: K = [{:.4} {:.4}], F = {:.4}, G = {:.4}; Proposition 1 for them:\n",
+        formation.gains.k[0], formation.gains.k[1], formation.gains.f, formation.gains.g
+    ));
+    for line in modes_text(&formation.design, scenario.dt_s()).lines() {
+        out.push_str(&format!("  {line}\n"));
+    }
+    for (at_s, report) in &formation.switch_designs {
+        out.push_str(&format!(
+            "  on the graph from {at_s} s: stable, slowest pole {}\n",
+            complex_text(&slowest_pole(report))
+        ));
+    }
+    if let Some(settling_s) = formation.design.settling_time_s() {
+        out.push_str(&format!(
+            "  predicted settling (2 %, 4 / |Re| of the slowest pole; longer than seen when that pole weighs little, as an integral pole does): {settling_s:.1} s\n"
+        ));
+    }
+    let verdict = if formation.bandwidth_ratio >= MIN_COMFORTABLE_BANDWIDTH_RATIO {
+        "enough"
+    } else {
+        "LOW: the position loop will see the attitude lag"
+    };
+    out.push_str(&format!(
+        "  attitude loop: poles {} (k_p = {:.2}, k_d = {:.2}); bandwidth ratio {:.2} (its slowest \
+         pole over the position loop's fastest; a cascade wants {MIN_COMFORTABLE_BANDWIDTH_RATIO} \
+         or more): {verdict}\n",
+        poles.join(", "),
+        attitude.k_p,
+        attitude.k_d,
+        formation.bandwidth_ratio,
+    ));
+    for (tick, offsets) in formation.schedule.shapes() {
+        let places: Vec<String> = offsets
+            .iter()
+            .enumerate()
+            .map(|(i, d)| format!("{}: [{}, {}, {}]", i + 1, d[0], d[1], d[2]))
+            .collect();
+        out.push_str(&format!(
+            "  shape from {} s: {}\n",
+            scenario.tick_time_s(*tick),
+            places.join(", ")
+        ));
+    }
+    out
 }
 
 fn h_json(report: &DesignReport) -> Value {
@@ -327,6 +427,9 @@ pub fn design_text(scenario: &Scenario) -> String {
         1.0 / scenario.dt_s()
     ));
     out.push_str(&switches_text(scenario));
+    if let Some(formation) = &scenario.formation {
+        out.push_str(&formation_text(scenario, formation));
+    }
     out.push_str(&network_text(scenario, &margins(scenario)));
     if let Some(li) = &scenario.li2013 {
         out.push_str(&format!(

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use control::network::{LinkInbox, StateHistory};
-use control::vehicle::{step_agent, take_over, AgentState, TickTotals};
+use control::vehicle::{step_agent, take_over, AgentState, TickInput, TickTotals};
 use scenario::Scenario;
 
 use crate::range::LinkTracker;
@@ -45,10 +45,7 @@ pub fn simulate(
     let mut states: Vec<AgentState> = scenario
         .initial_states
         .iter()
-        .map(|&plant| AgentState {
-            plant,
-            integral: [0.0; 4],
-        })
+        .map(|&plant| AgentState::at(plant))
         .collect();
     let mut next_states = states.clone();
     let mut totals = vec![TickTotals::default(); n];
@@ -119,23 +116,23 @@ pub fn simulate(
                 .filter(|inbox| graph.hears(i).contains(&inbox.sender()))
                 .filter(|inbox| links.is_up(i, inbox.sender()))
                 .filter_map(|inbox| {
+                    let offset_m = scenario.formation_offset(inbox.sender(), tick);
                     let received = inbox.take(tick)?;
                     network
                         .convention
                         .term(history, received.sent_tick, received.plant)
+                        .map(|term| term.with_offset(offset_m))
                 });
             let mut state = states[i];
+            let offset_m = scenario.formation_offset(i, tick);
             if scenario.graphs.takes_over_at(i, tick) {
-                take_over(&configs[i], &mut state, &reference);
+                take_over(&configs[i], &mut state, &reference, &offset_m);
             }
             let leads = graph.leader() == i;
-            let report = step_agent(
-                &configs[i],
-                &mut state,
-                terms,
-                leads.then_some(&reference),
-                scenario.is_blocked(i, t_s),
-            );
+            let mut input =
+                TickInput::new(leads.then_some(&reference), scenario.is_blocked(i, t_s));
+            input.offset_m = offset_m;
+            let report = step_agent(&configs[i], &mut state, terms, input);
             totals[i].add(&report, configs[i].dt_s);
             let finite = state.plant.is_finite() && state.integral.iter().all(|v| v.is_finite());
             if !finite || !state.plant.within_envelope() {

@@ -11,8 +11,8 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_AGENTS: usize = 256;
 /// Plant states per agent: position, velocity, attitude, attitude rates.
 pub const PLANT_STATES: usize = 12;
-/// Controlled channels per agent: altitude, roll, pitch, yaw.
-pub const CHANNELS: usize = 4;
+/// Tracked channels per agent: altitude, roll, pitch, yaw, then x and y (formation flight).
+pub const CHANNELS: usize = 6;
 /// Words of an agent bitset.
 pub const AGENT_WORDS: usize = MAX_AGENTS / 64;
 
@@ -20,7 +20,7 @@ pub const AGENT_WORDS: usize = MAX_AGENTS / 64;
 /// at record ticks, on the fleet's record service.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.AgentState.v1")]
+#[type_name("quadfleet.AgentState.v2")]
 pub struct AgentStateMsg {
     /// Agent number, from 1.
     pub agent_id: u32,
@@ -34,7 +34,7 @@ pub struct AgentStateMsg {
     pub send_time_ns: u64,
     /// [x, y, z, x', y', z', phi, theta, psi, phi', theta', psi'].
     pub plant: [f64; PLANT_STATES],
-    /// The controller's integral states xi, per channel.
+    /// The controller's integral states xi, per channel (v2: x and y added).
     pub integral: [f64; CHANNELS],
     /// Running integral of the squared virtual inputs.
     pub control_effort: f64,
@@ -69,10 +69,11 @@ impl AgentStateMsg {
 /// r(t) per channel, published by the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Reference.v1")]
+#[type_name("quadfleet.Reference.v2")]
 pub struct ReferenceMsg {
     /// The tick whose time the sample belongs to.
     pub tick: u64,
+    /// Per channel (v2: x and y added).
     pub values: [f64; CHANNELS],
 }
 
@@ -144,7 +145,7 @@ pub enum RunMode {
 /// A run command from the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Command.v3")]
+#[type_name("quadfleet.Command.v4")]
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,
@@ -162,7 +163,7 @@ pub struct CommandMsg {
     pub time_scale: f64,
     /// Bitset of agent indices: the blocked ones (SetBlocked), the rejoining ones (Rejoin).
     pub agents: [u64; AGENT_WORDS],
-    /// Rejoin: the state to resume from.
+    /// Rejoin: the state to resume from (v4: an `AgentState.v2`).
     pub resume: AgentStateMsg,
 }
 

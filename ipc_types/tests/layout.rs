@@ -36,8 +36,8 @@ fn layout_of<T: ZeroCopySend>(fields: Vec<(&'static str, usize)>) -> Layout {
 fn released() -> Vec<Layout> {
     vec![
         Layout {
-            type_name: "quadfleet.AgentState.v1",
-            size: 176,
+            type_name: "quadfleet.AgentState.v2",
+            size: 192,
             align: 8,
             fields: vec![
                 ("agent_id", 0),
@@ -47,13 +47,13 @@ fn released() -> Vec<Layout> {
                 ("send_time_ns", 24),
                 ("plant", 32),
                 ("integral", 128),
-                ("control_effort", 160),
-                ("thrust_saturations", 168),
+                ("control_effort", 176),
+                ("thrust_saturations", 184),
             ],
         },
         Layout {
-            type_name: "quadfleet.Reference.v1",
-            size: 40,
+            type_name: "quadfleet.Reference.v2",
+            size: 56,
             align: 8,
             fields: vec![("tick", 0), ("values", 8)],
         },
@@ -76,8 +76,8 @@ fn released() -> Vec<Layout> {
             fields: vec![],
         },
         Layout {
-            type_name: "quadfleet.Command.v3",
-            size: 256,
+            type_name: "quadfleet.Command.v4",
+            size: 272,
             align: 8,
             fields: vec![
                 ("kind", 0),

@@ -14,10 +14,12 @@ use control::plant::{PlantState, VehicleParams};
 use control::reference::{References, Signal};
 
 mod file;
+mod formation;
 mod network;
 use control::topology::{Preset, Topology, TopologySchedule, LEADER};
-use control::vehicle::{AgentConfig, AgentLaw, CHANNELS};
+use control::vehicle::{channel_index, consensus_law, AgentConfig, AgentLaw, CHANNELS};
 use file::{RawPreset, RawSignal};
+pub use formation::{Formation, MIN_COMFORTABLE_BANDWIDTH_RATIO};
 pub use network::NetworkSettings;
 
 /// Why a scenario could not be loaded.
@@ -104,6 +106,8 @@ struct RawScenario {
     network: network::RawNetwork,
     failover: Option<RawFailover>,
     signals_after: Option<RawSignalsAfter>,
+    formation: Option<formation::RawFormation>,
+    min_separation_m: Option<f64>,
 }
 
 /// `[soak]`: how `coordinator soak` runs this scenario and judges it. Flags override.
@@ -259,7 +263,7 @@ struct RawSwitch {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawGains {
+pub(crate) struct RawGains {
     k: Option<[f64; 2]>,
     f: Option<f64>,
     g: Option<f64>,
@@ -287,6 +291,10 @@ struct RawReferences {
     theta: Vec<RawSignal>,
     #[serde(default)]
     psi: Vec<RawSignal>,
+    #[serde(default)]
+    x: Vec<RawSignal>,
+    #[serde(default)]
+    y: Vec<RawSignal>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -301,6 +309,8 @@ struct RawAgent {
     attitude_rad: [f64; 3],
     #[serde(default)]
     attitude_rate_rad_s: [f64; 3],
+    /// Where in the formation this agent flies: [dx, dy, dz] from r(t) (`[formation]`).
+    formation_offset_m: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -372,6 +382,10 @@ pub struct Scenario {
     pub failover: Option<Failover>,
     /// Past this time, the reference and the events repeat or hold.
     pub signals_after: Option<(f64, SignalsAfter)>,
+    /// Formation flight (`[formation]`): x and y tracked through the attitude, offsets.
+    pub formation: Option<Formation>,
+    /// Agents closer than this are a breach, counted in the summary (`None`: not checked).
+    pub min_separation_m: Option<f64>,
 }
 
 impl Scenario {
@@ -450,13 +464,13 @@ impl Scenario {
     }
 
     /// r(t) per channel at run time `t_s`.
-    pub fn reference_at(&self, t_s: f64) -> [f64; 4] {
+    pub fn reference_at(&self, t_s: f64) -> [f64; CHANNELS] {
         self.references.sample(self.signal_time_s(t_s))
     }
 
     /// The reference the leader uses at `tick`: r(t) as it arrives over the network (late by
     /// `[network] reference_delay_ms`, r(0) before it first arrives).
-    pub fn reference_for_tick(&self, tick: u64) -> [f64; 4] {
+    pub fn reference_for_tick(&self, tick: u64) -> [f64; CHANNELS] {
         let sent = tick.saturating_sub(u64::from(self.network.model.reference_delay_ticks));
         self.reference_at(self.tick_time_s(sent))
     }
@@ -496,7 +510,20 @@ impl Scenario {
         if let (Some(li), false) = (&self.li2013, is_leader) {
             config.law = AgentLaw::Li2013([li.gains; CHANNELS]);
         }
+        if let (Some(formation), AgentLaw::Consensus(laws)) = (&self.formation, &mut config.law) {
+            for c in [channel_index::X, channel_index::Y] {
+                laws[c] = consensus_law(formation.gains);
+            }
+            config.position = Some(formation.position_loop);
+        }
         config
+    }
+
+    /// Agent `agent`'s formation offset [dx, dy, dz] at `tick` (zero without `[formation]`).
+    pub fn formation_offset(&self, agent: usize, tick: u64) -> [f64; 3] {
+        self.formation
+            .as_ref()
+            .map_or([0.0; 3], |f| f.schedule.offset_at(agent, tick))
     }
 }
 
@@ -705,13 +732,13 @@ impl Checker<'_> {
             .ground_z_m
             .map(|z| self.finite(&[Key("ground_z_m")], [z]).map(|[z]| z))
             .transpose()?;
-        let warnings =
+        let mut warnings =
             self.start_checks(&raw, &initial_states, &topology, comm_range_m, ground_z_m)?;
 
         let model = ChannelModel::double_integrator();
         let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(&topology));
         let min_re = design::min_real_part(&h_eigenvalues);
-        let (k, f, design_poles) = self.gains(&raw.gains, &model, min_re)?;
+        let (k, f, design_poles) = self.gains(&[Key("gains")], &raw.gains, &model, min_re)?;
         let g = match raw.gains.g {
             Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
             // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
@@ -748,8 +775,52 @@ impl Checker<'_> {
                 self.signals("phi", raw.reference.phi)?,
                 self.signals("theta", raw.reference.theta)?,
                 self.signals("psi", raw.reference.psi)?,
+                self.signals("x", raw.reference.x)?,
+                self.signals("y", raw.reference.y)?,
             ],
         };
+        let gains = ConsensusGains {
+            k: RowVector2::new(k[0], k[1]),
+            f,
+            g,
+        };
+        let formation = match &raw.formation {
+            None => {
+                self.no_formation_keys(&raw.agents, &references)?;
+                None
+            }
+            Some(raw_formation) => {
+                self.formation_references(&references)?;
+                if raw.controller == ControllerKind::Li2013 {
+                    return Err(self.error(
+                        &[Key("formation")],
+                        "is built for the consensus controller only",
+                    ));
+                }
+                let mut initial_offsets = vec![[0.0; 3]; agent_count];
+                for (i, agent) in raw.agents.iter().enumerate() {
+                    if let Some(offset) = agent.formation_offset_m {
+                        let key = [Key("agents"), Index(i), Key("formation_offset_m")];
+                        initial_offsets[agent.id as usize - 1] = self.finite(&key, offset)?;
+                    }
+                }
+                let context = formation::FormationContext {
+                    graphs: &graphs,
+                    topology: &topology,
+                    gains,
+                    gains_poles: design_poles.clone(),
+                    initial_offsets,
+                    duration_s,
+                    loop_rate_hz,
+                    max_tilt_from_vehicle_rad: vehicle.min_tilt_cos.acos(),
+                };
+                Some(self.formation(raw_formation, context, &mut warnings)?)
+            }
+        };
+        let min_separation_m = raw
+            .min_separation_m
+            .map(|m| self.positive(&[Key("min_separation_m")], m))
+            .transpose()?;
 
         let mut blocks = Vec::with_capacity(raw.events.len());
         for (i, event) in raw.events.iter().enumerate() {
@@ -823,11 +894,7 @@ impl Checker<'_> {
             topology,
             graphs,
             switch_designs,
-            gains: ConsensusGains {
-                k: RowVector2::new(k[0], k[1]),
-                f,
-                g,
-            },
+            gains,
             li2013,
             references,
             initial_states,
@@ -838,7 +905,49 @@ impl Checker<'_> {
             network,
             failover,
             signals_after,
+            formation,
+            min_separation_m,
         })
+    }
+
+    /// Without `[formation]` nothing controls x and y: refuse their references and offsets.
+    fn no_formation_keys(
+        &self,
+        agents: &[RawAgent],
+        references: &References,
+    ) -> Result<(), ScenarioError> {
+        use Seg::{Index, Key};
+        for (channel, name) in [(channel_index::X, "x"), (channel_index::Y, "y")] {
+            if !references.channels[channel].is_empty() {
+                return Err(self.error(
+                    &[Key("reference"), Key(name)],
+                    "needs a [formation] table: without it nothing controls x and y (they \
+                     follow whatever the attitude does)",
+                ));
+            }
+        }
+        if let Some(i) = agents.iter().position(|a| a.formation_offset_m.is_some()) {
+            return Err(self.error(
+                &[Key("agents"), Index(i), Key("formation_offset_m")],
+                "needs a [formation] table to fly in",
+            ));
+        }
+        Ok(())
+    }
+
+    /// In formation flight roll and pitch follow the position loop: refuse their references.
+    fn formation_references(&self, references: &References) -> Result<(), ScenarioError> {
+        use Seg::Key;
+        for (channel, name) in [(channel_index::PHI, "phi"), (channel_index::THETA, "theta")] {
+            if !references.channels[channel].is_empty() {
+                return Err(self.error(
+                    &[Key("reference"), Key(name)],
+                    "in formation flight roll and pitch follow the position loop: give \
+                     [[reference.x]] and [[reference.y]] instead",
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The start as the file places it: an agent below the ground is refused; two agents at
@@ -1186,16 +1295,18 @@ impl Checker<'_> {
     }
 
     #[allow(clippy::type_complexity)]
+    /// The gains of the table at `table` (`[gains]` or `[formation.gains]`).
     fn gains(
         &self,
+        table: &[Seg],
         raw: &RawGains,
         model: &ChannelModel,
         min_re: f64,
     ) -> Result<([f64; 2], f64, Option<Vec<Complex<f64>>>), ScenarioError> {
-        use Seg::Key;
+        let key = |name| [table, &[Seg::Key(name)]].concat();
         match (&raw.poles, raw.k, raw.f) {
             (Some(_), Some(_), _) | (Some(_), _, Some(_)) => Err(self.error(
-                &[Key("gains"), Key("poles")],
+                &key("poles"),
                 "give either `poles` or `k` and `f`, not both",
             )),
             (Some(poles), None, None) => {
@@ -1204,16 +1315,16 @@ impl Checker<'_> {
                     .map(|[re, im]| Complex::new(*re, *im))
                     .collect();
                 let (k, f) = design::place_poles(model, min_re, &poles)
-                    .map_err(|e| self.error(&[Key("gains"), Key("poles")], e.to_string()))?;
+                    .map_err(|e| self.error(&key("poles"), e.to_string()))?;
                 Ok(([k[0], k[1]], f, Some(poles)))
             }
             (None, Some(k), Some(f)) => {
-                let k = self.finite(&[Key("gains"), Key("k")], k)?;
-                let [f] = self.finite(&[Key("gains"), Key("f")], [f])?;
+                let k = self.finite(&key("k"), k)?;
+                let [f] = self.finite(&key("f"), [f])?;
                 Ok((k, f, None))
             }
             (None, _, _) => Err(self.error(
-                &[Key("gains")],
+                table,
                 "needs `k` and `f` (and optionally `g`), or `poles` to design them from",
             )),
         }

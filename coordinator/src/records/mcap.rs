@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
+use control::vehicle::CHANNELS;
+
 use crate::range::LinkEvent;
 use crate::records::summary::TimingReport;
 use crate::records::RecordRow;
@@ -59,7 +61,7 @@ const STATE_SCHEMA: &str = r#"{
     "velocity_m_s": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
     "attitude_rad": {"type": "object", "properties": {"roll": {"type": "number"}, "pitch": {"type": "number"}, "yaw": {"type": "number"}}},
     "attitude_rate_rad_s": {"type": "object", "properties": {"roll": {"type": "number"}, "pitch": {"type": "number"}, "yaw": {"type": "number"}}},
-    "integral": {"type": "array", "items": {"type": "number"}},
+    "integral": {"type": "array", "description": "xi per channel: z, roll, pitch, yaw, x, y", "items": {"type": "number"}},
     "control_effort": {"type": "number"},
     "thrust_saturations": {"type": "integer"}
   }
@@ -87,7 +89,9 @@ const REFERENCE_SCHEMA: &str = r#"{
     "z_m": {"type": "number"},
     "roll_rad": {"type": "number"},
     "pitch_rad": {"type": "number"},
-    "yaw_rad": {"type": "number"}
+    "yaw_rad": {"type": "number"},
+    "x_m": {"type": "number"},
+    "y_m": {"type": "number"}
   }
 }"#;
 
@@ -258,7 +262,7 @@ impl McapSink {
         &mut self,
         t_s: f64,
         rows: &[RecordRow],
-        reference: [f64; 4],
+        reference: [f64; CHANNELS],
     ) -> Result<(), McapError> {
         for row in rows {
             let s = &row.state.plant.values;
@@ -284,6 +288,8 @@ impl McapSink {
             "roll_rad": reference[1],
             "pitch_rad": reference[2],
             "yaw_rad": reference[3],
+            "x_m": reference[4],
+            "y_m": reference[5],
         });
         self.write(self.reference, t_s, &value)?;
         self.scene_tick(t_s, rows)

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use control::vehicle::{channel_index, CHANNELS};
 use plotters::prelude::*;
 use scenario::Scenario;
 
@@ -180,8 +181,8 @@ pub fn clipped(value: f64) -> f64 {
 
 /// The columns of `trajectory.csv` the plots use.
 struct Series {
-    /// Per agent: (t_s, [z, phi, theta, psi]), each value [`clipped`].
-    agents: Vec<Vec<(f64, [f64; 4])>>,
+    /// Per agent: (t_s, [z, phi, theta, psi, x, y]) in channel order, each value [`clipped`].
+    agents: Vec<Vec<(f64, [f64; CHANNELS])>>,
     /// Some value had to be clipped: the captions say so.
     clipped: bool,
 }
@@ -221,8 +222,10 @@ fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
         column("phi_rad")?,
         column("theta_rad")?,
         column("psi_rad")?,
+        column("x_m")?,
+        column("y_m")?,
     ];
-    let mut agents: Vec<Vec<(f64, [f64; 4])>> = Vec::new();
+    let mut agents: Vec<Vec<(f64, [f64; CHANNELS])>> = Vec::new();
     let mut any_clipped = false;
     for (number, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
@@ -248,6 +251,8 @@ fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
             value(cols[3])?,
             value(cols[4])?,
             value(cols[5])?,
+            value(cols[6])?,
+            value(cols[7])?,
         ];
         let drawn = read.map(clipped);
         any_clipped |= read.iter().zip(&drawn).any(|(r, d)| r != d);
@@ -292,11 +297,14 @@ fn draw_error(path: &Path) -> impl Fn(DrawError) -> PlotError + '_ {
     }
 }
 
-const CHANNEL_PLOTS: [(&str, &str, &str); 4] = [
+/// In channel order ([`CHANNEL_NAMES`](control::vehicle::CHANNEL_NAMES)).
+const CHANNEL_PLOTS: [(&str, &str, &str); CHANNELS] = [
     ("altitude.png", "Altitude p_z", "z (m)"),
     ("roll.png", "Roll phi", "phi (rad)"),
     ("pitch.png", "Pitch theta", "theta (rad)"),
     ("yaw.png", "Yaw psi", "psi (rad)"),
+    ("position_x.png", "Position p_x", "x (m)"),
+    ("position_y.png", "Position p_y", "y (m)"),
 ];
 
 /// Draw every plot of the run in `dir`; returns the files written. A channel that stayed at
@@ -309,6 +317,12 @@ pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotE
     let mut plots = RunPlots::default();
     for (channel, (file, title, unit)) in CHANNEL_PLOTS.iter().enumerate() {
         let path = dir.join(file);
+        // x and y are channels only in formation flight; otherwise they drift with the
+        // attitude and the top view has nothing to say either.
+        let position = [channel_index::X, channel_index::Y].contains(&channel);
+        if position && scenario.formation.is_none() {
+            continue;
+        }
         if stayed_at_zero(scenario, &series, channel) {
             plots.flat_channels.push(CHANNEL_NAMES[channel]);
             continue;
@@ -320,6 +334,11 @@ pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotE
     let path = dir.join("altitude_snapshots.png");
     draw_snapshots(&path, scenario, &series, &links, &notes).map_err(draw_error(&path))?;
     plots.files.push(path);
+    if scenario.formation.is_some() {
+        let path = dir.join("top_view.png");
+        draw_top_view(&path, scenario, &series, &links, &notes).map_err(draw_error(&path))?;
+        plots.files.push(path);
+    }
     Ok(plots)
 }
 
@@ -330,7 +349,7 @@ pub struct RunPlots {
     pub flat_channels: Vec<&'static str>,
 }
 
-const CHANNEL_NAMES: [&str; 4] = ["altitude", "roll", "pitch", "yaw"];
+const CHANNEL_NAMES: [&str; CHANNELS] = ["altitude", "roll", "pitch", "yaw", "x", "y"];
 
 /// What the run's summary.json adds to its plots.
 #[derive(Default)]
@@ -636,6 +655,192 @@ fn draw_snapshots(
             }
         }
     }
+    legend.push(LegendEntry::new("link lost", RED.to_rgba(), Mark::Dashed));
+    draw_legend(&legend_area, &legend)?;
+    root.present()?;
+    Ok(())
+}
+
+/// The times the top view draws the formation at: the start, a second before and a few
+/// seconds after each shape change, the first record after each link's first loss, and the end.
+fn formation_times(
+    scenario: &Scenario,
+    record_times: &[f64],
+    links: &[(f64, usize, usize, bool)],
+) -> Vec<(f64, String)> {
+    let end = record_times.last().copied().unwrap_or(0.0);
+    let mut wanted: Vec<(f64, String)> = vec![(0.0, " (start)".to_string()), (end, String::new())];
+    let changes = scenario
+        .formation
+        .iter()
+        .flat_map(|f| f.schedule.shapes()[1..].iter())
+        .map(|(tick, _)| scenario.tick_time_s(*tick));
+    for (k, t) in changes.enumerate() {
+        let shape = k + 2;
+        wanted.push((t - 1.0, format!(" (shape {shape} next)")));
+        wanted.push((t + 10.0, format!(" (shape {shape}, 10 s on)")));
+    }
+    if scenario
+        .formation
+        .iter()
+        .all(|f| f.schedule.shapes().len() == 1)
+    {
+        for k in 1..4 {
+            wanted.push((end * k as f64 / 4.0, String::new()));
+        }
+    }
+    // Each link's first loss, those of one instant on one line.
+    let mut losses: Vec<(f64, Vec<String>)> = Vec::new();
+    let mut seen: Vec<(usize, usize)> = Vec::new();
+    for &(t, a, b, lost) in links {
+        if !lost || seen.contains(&(a, b)) {
+            continue;
+        }
+        seen.push((a, b));
+        match losses.iter_mut().find(|(at, _)| (*at - t).abs() < 1e-9) {
+            Some((_, pairs)) => pairs.push(format!("{a}-{b}")),
+            None => losses.push((t, vec![format!("{a}-{b}")])),
+        }
+    }
+    for (t, pairs) in losses {
+        wanted.push((t, format!(" ({} lost)", pairs.join(", "))));
+    }
+    let mut times: Vec<(f64, String)> = wanted
+        .into_iter()
+        .filter_map(|(t, note)| {
+            let at = record_times
+                .iter()
+                .copied()
+                .find(|&r| r >= t.clamp(0.0, end))?;
+            Some((at, note))
+        })
+        .collect();
+    times.sort_by(|x, y| x.0.total_cmp(&y.0));
+    times.dedup_by(|later, earlier| {
+        let same = (later.0 - earlier.0).abs() < 1e-9;
+        if same {
+            earlier.1.push_str(&later.1);
+        }
+        same
+    });
+    times
+}
+
+/// Formation flight seen from above: every agent's path in x-y, and the formation at chosen
+/// times (each agent a dot, the graph's links joining them, lost ones dashed red), on axes of
+/// one scale so that the shape is not distorted.
+fn draw_top_view(
+    path: &Path,
+    scenario: &Scenario,
+    series: &Series,
+    links: &[(f64, usize, usize, bool)],
+    notes: &RunNotes,
+) -> Result<(), DrawError> {
+    let root = BitMapBackend::new(path, CHART_SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (data_area, legend_area) = split_legend(&root);
+    let (x, y) = (channel_index::X, channel_index::Y);
+    let (x_lo, x_hi) = range_of(series.agents.iter().flatten().map(|(_, v)| v[x]));
+    let (y_lo, y_hi) = range_of(series.agents.iter().flatten().map(|(_, v)| v[y]));
+    // One metre is as long on both axes: widen the narrower range to the area's aspect.
+    let (width, height) = data_area.dim_in_pixel();
+    let aspect =
+        f64::from(width.saturating_sub(80).max(1)) / f64::from(height.saturating_sub(90).max(1));
+    let (x_span, y_span) = (x_hi - x_lo, y_hi - y_lo);
+    let (x_lo, x_hi, y_lo, y_hi) = if x_span / y_span < aspect {
+        let grow = (y_span * aspect - x_span) / 2.0;
+        (x_lo - grow, x_hi + grow, y_lo, y_hi)
+    } else {
+        let grow = (x_span / aspect - y_span) / 2.0;
+        (x_lo, x_hi, y_lo - grow, y_hi + grow)
+    };
+    let mut chart = ChartBuilder::on(&data_area)
+        .caption(
+            format!(
+                "Top view, the formation at chosen times: {}{}{}",
+                scenario.name,
+                notes.interrupted,
+                series.clip_note()
+            ),
+            ("sans-serif", 24),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .x_label_formatter(&|v| tick_text(*v))
+        .y_label_formatter(&|v| tick_text(*v))
+        .draw()?;
+    let mut legend = Vec::new();
+    for (agent, points) in series.agents.iter().enumerate() {
+        let color = Palette99::pick(agent).to_rgba();
+        chart.draw_series(LineSeries::new(
+            points.iter().map(|(_, v)| (v[x], v[y])),
+            color.mix(0.5).stroke_width(1),
+        ))?;
+        legend.push(LegendEntry::new(
+            format!("agent {} path", agent + 1),
+            color,
+            Mark::Line,
+        ));
+    }
+    let record_times: Vec<f64> = series
+        .agents
+        .first()
+        .map(|a| a.iter().map(|p| p.0).collect())
+        .unwrap_or_default();
+    let position_at = |agent: usize, t: f64| -> Option<(f64, f64)> {
+        series.agents[agent]
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .map(|p| (p.1[x], p.1[y]))
+    };
+    let grey = RGBColor(90, 90, 90).to_rgba();
+    for (t, note) in formation_times(scenario, &record_times, links) {
+        let tick = (t * scenario.loop_rate_hz).round() as u64;
+        let graph = scenario.graphs.at(tick);
+        let mut down: Vec<(usize, usize)> = Vec::new();
+        for &(_, a, b, lost) in links.iter().filter(|e| e.0 <= t) {
+            down.retain(|&pair| pair != (a, b));
+            if lost {
+                down.push((a, b));
+            }
+        }
+        for (a, b) in graph.link_pairs() {
+            let (Some(pa), Some(pb)) = (position_at(a, t), position_at(b, t)) else {
+                continue;
+            };
+            if down.contains(&(a + 1, b + 1)) {
+                chart.draw_series(DashedLineSeries::new([pa, pb], 6, 4, RED.stroke_width(2)))?;
+            } else {
+                chart.draw_series(LineSeries::new([pa, pb], grey.stroke_width(1)))?;
+            }
+        }
+        let dots: Vec<(usize, (f64, f64))> = (0..series.agents.len())
+            .filter_map(|a| position_at(a, t).map(|p| (a, p)))
+            .collect();
+        chart.draw_series(
+            dots.iter()
+                .map(|&(a, p)| Circle::new(p, 4, Palette99::pick(a).to_rgba().filled())),
+        )?;
+        if let Some(&(_, p)) = dots.first() {
+            chart.draw_series(std::iter::once(Text::new(
+                format!("{} s", tick_text((t * 10.0).round() / 10.0)),
+                p,
+                ("sans-serif", 14),
+            )))?;
+        }
+        legend.push(LegendEntry::new(
+            format!("t = {} s{note}", tick_text((t * 10.0).round() / 10.0)),
+            grey,
+            Mark::Dot,
+        ));
+    }
+    legend.push(LegendEntry::new("link up", grey, Mark::Line));
     legend.push(LegendEntry::new("link lost", RED.to_rgba(), Mark::Dashed));
     draw_legend(&legend_area, &legend)?;
     root.present()?;

@@ -96,12 +96,42 @@ pub fn report_text(run: &RunDir) -> String {
         }
     }
     out.push_str(&format!(
-        "closest approach {} m; altitude spread max {} m, final {} m; {} record ticks\n\n",
+        "closest approach {} m; altitude spread max {} m, final {} m; {} record ticks\n",
         number(s.min_pairwise_distance_m, 3),
         number(Some(s.max_consensus_disagreement_m), 3),
         number(Some(s.final_consensus_disagreement_m), 4),
         s.record_ticks,
     ));
+    if let Some(f) = &s.formation {
+        let changes: Vec<String> = f.shape_changes_s.iter().map(|t| format!("{t} s")).collect();
+        out.push_str(&format!(
+            "formation error (from each agent's place in the shape): max {} m, rms {} m, final {} m{}\n",
+            number(Some(f.max_formation_error_m), 3),
+            number(Some(f.rms_formation_error_m), 3),
+            number(Some(f.final_formation_error_m), 3),
+            if changes.is_empty() {
+                String::new()
+            } else {
+                format!("; shape changed at {}", changes.join(", "))
+            }
+        ));
+    }
+    if let Some(sep) = &s.separation {
+        let pairs: Vec<String> = sep.pairs.iter().map(|[a, b]| format!("{a}-{b}")).collect();
+        out.push_str(&match sep.first_breach_s {
+            None => format!(
+                "separation: no pair closer than {} m\n",
+                sep.min_separation_m
+            ),
+            Some(t) => format!(
+                "separation: {} breaches of {} m (pairs {}), the first at t = {t} s\n",
+                sep.breaches,
+                sep.min_separation_m,
+                pairs.join(", ")
+            ),
+        });
+    }
+    out.push('\n');
     out.push_str(&format!(
         "{:<6} {:>16} {:>14} {:>15} {:>11} {:>15}\n",
         "agent", "final error m", "rms error m", "control effort", "thrust sat", "min distance m"
@@ -207,6 +237,15 @@ fn compared_figures(a: &Summary, b: &Summary) -> Vec<ComparedFigure> {
             losses_for(s, "agent_down")
         }),
         both("closest approach (m)", 3, &|s| s.min_pairwise_distance_m),
+        both("separation breaches", 0, &|s| {
+            s.separation.as_ref().map(|sep| sep.breaches as f64)
+        }),
+        both("max formation error (m)", 3, &|s| {
+            s.formation.as_ref().map(|f| f.max_formation_error_m)
+        }),
+        both("rms formation error (m)", 3, &|s| {
+            s.formation.as_ref().map(|f| f.rms_formation_error_m)
+        }),
         both("max altitude spread (m)", 3, &|s| {
             Some(s.max_consensus_disagreement_m)
         }),
@@ -331,6 +370,8 @@ mod tests {
             outcome: RunOutcome::Completed,
             scenario_warnings: Vec::new(),
             warnings: Vec::new(),
+            formation: None,
+            separation: None,
         }
     }
 

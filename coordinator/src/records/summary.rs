@@ -73,6 +73,51 @@ pub struct Summary {
     /// down on the ground, or fell far below its start with no ground to stop it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// Formation flight (`[formation]`): how well the fleet held its shape.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub formation: Option<FormationSummary>,
+    /// The separation the scenario asks for (`min_separation_m`) and its breaches.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub separation: Option<SeparationSummary>,
+}
+
+/// `summary.json`'s `formation`. An agent's formation error at a record tick is the distance
+/// (3D) from its position less its offset to the fleet's mean of the same: how far it is from
+/// its place in the shape, wherever the shape itself is (its lag behind r(t) is the tracking
+/// error).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FormationSummary {
+    /// The largest formation error of any agent at any record tick.
+    pub max_formation_error_m: f64,
+    /// RMS over agents and record ticks.
+    pub rms_formation_error_m: f64,
+    /// The largest formation error of any agent at the last record.
+    pub final_formation_error_m: f64,
+    /// Shape changes (`[[formation.shape]]`), in seconds.
+    pub shape_changes_s: Vec<f64>,
+    pub agents: Vec<AgentFormationSummary>,
+}
+
+/// One agent's formation error (see [`FormationSummary`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct AgentFormationSummary {
+    /// Agent number, from 1.
+    pub id: usize,
+    pub max_formation_error_m: f64,
+    pub rms_formation_error_m: f64,
+    pub final_formation_error_m: f64,
+}
+
+/// `summary.json`'s `separation`: pairs of agents closer than the scenario's
+/// `min_separation_m`, checked at every record tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SeparationSummary {
+    pub min_separation_m: f64,
+    /// Times a pair came closer than `min_separation_m` (each entry into a breach counts once).
+    pub breaches: u64,
+    /// Pairs [a, b], a < b, that breached at least once.
+    pub pairs: Vec<[usize; 2]>,
+    pub first_breach_s: Option<f64>,
 }
 
 /// How a run ended, judged from its fault record. A failure counts as recovered when the

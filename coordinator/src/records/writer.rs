@@ -12,8 +12,8 @@ use scenario::Scenario;
 use crate::range::LinkEvent;
 use crate::records::mcap::{McapError, McapSink};
 use crate::records::summary::{
-    AgentSummary, FaultEvent, HandoverSummary, LinkLossSummary, LinkNetworkSummary, RunOutcome,
-    Summary, TimingReport,
+    AgentFormationSummary, AgentSummary, FaultEvent, FormationSummary, HandoverSummary,
+    LinkLossSummary, LinkNetworkSummary, RunOutcome, SeparationSummary, Summary, TimingReport,
 };
 use crate::records::{
     same_file, RecordRow, LINKS_FILE, SCENARIO_FILE, SUMMARY_FILE, TRAJECTORY_FILE,
@@ -38,7 +38,7 @@ pub enum OutputError {
 
 /// Header of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "t_s,agent,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,phi_rad,theta_rad,psi_rad,\
-phi_rate_rad_s,theta_rate_rad_s,psi_rate_rad_s,xi_z,xi_phi,xi_theta,xi_psi,control_effort,thrust_saturations";
+phi_rate_rad_s,theta_rate_rad_s,psi_rate_rad_s,xi_z,xi_phi,xi_theta,xi_psi,xi_x,xi_y,control_effort,thrust_saturations";
 
 /// Streams a run's records to its directory and keeps the running figures of its summary.
 pub struct RunWriter {
@@ -61,6 +61,134 @@ pub struct RunWriter {
     watch: Vec<PhysicsWatch>,
     /// Why the run stopped early on a diverged state.
     diverged: Option<String>,
+    /// Formation error per agent (formation flight only).
+    formation: Option<FormationWatch>,
+    /// Breaches of `min_separation_m` (when the scenario sets one).
+    separation: Option<SeparationWatch>,
+}
+
+/// Running formation errors, per agent (see [`FormationSummary`]).
+#[derive(Debug, Clone)]
+struct FormationWatch {
+    squared_sum: Vec<f64>,
+    max: Vec<f64>,
+    last: Vec<f64>,
+    ticks: u64,
+}
+
+impl FormationWatch {
+    fn new(agents: usize) -> Self {
+        Self {
+            squared_sum: vec![0.0; agents],
+            max: vec![0.0; agents],
+            last: vec![0.0; agents],
+            ticks: 0,
+        }
+    }
+
+    /// One record tick: each agent's position less its offset, against the fleet's mean.
+    fn see(&mut self, scenario: &Scenario, rows: &[RecordRow]) {
+        let place = |row: &RecordRow| {
+            let p = row.state.plant.position_m();
+            let d = scenario.formation_offset(row.agent, row.tick);
+            [p[0] - d[0], p[1] - d[1], p[2] - d[2]]
+        };
+        let mut mean = [0.0; 3];
+        for row in rows {
+            for (m, v) in mean.iter_mut().zip(place(row)) {
+                *m += v / rows.len() as f64;
+            }
+        }
+        for row in rows {
+            let q = place(row);
+            let error =
+                ((q[0] - mean[0]).powi(2) + (q[1] - mean[1]).powi(2) + (q[2] - mean[2]).powi(2))
+                    .sqrt();
+            let Some(last) = self.last.get_mut(row.agent) else {
+                continue;
+            };
+            *last = error;
+            self.squared_sum[row.agent] += error * error;
+            self.max[row.agent] = self.max[row.agent].max(error);
+        }
+        self.ticks += 1;
+    }
+
+    fn summary(&self, scenario: &Scenario) -> FormationSummary {
+        let ticks = self.ticks.max(1) as f64;
+        let agents: Vec<AgentFormationSummary> = (0..self.last.len())
+            .map(|agent| AgentFormationSummary {
+                id: agent + 1,
+                max_formation_error_m: self.max[agent],
+                rms_formation_error_m: (self.squared_sum[agent] / ticks).sqrt(),
+                final_formation_error_m: self.last[agent],
+            })
+            .collect();
+        let all = self.squared_sum.iter().sum::<f64>() / (ticks * self.last.len().max(1) as f64);
+        FormationSummary {
+            max_formation_error_m: self.max.iter().copied().fold(0.0, f64::max),
+            rms_formation_error_m: all.sqrt(),
+            final_formation_error_m: self.last.iter().copied().fold(0.0, f64::max),
+            shape_changes_s: scenario
+                .formation
+                .iter()
+                .flat_map(|f| f.schedule.shapes()[1..].iter())
+                .map(|(tick, _)| scenario.tick_time_s(*tick))
+                .collect(),
+            agents,
+        }
+    }
+}
+
+/// Pairs closer than `min_separation_m`, entered and left.
+#[derive(Debug, Clone)]
+struct SeparationWatch {
+    min_separation_m: f64,
+    /// Per pair (a * agents + b, a < b): closer than the limit at the last record tick.
+    breached_now: Vec<bool>,
+    breaches: u64,
+    pairs: Vec<[usize; 2]>,
+    first_breach_s: Option<f64>,
+}
+
+impl SeparationWatch {
+    fn new(min_separation_m: f64, agents: usize) -> Self {
+        Self {
+            min_separation_m,
+            breached_now: vec![false; agents * agents],
+            breaches: 0,
+            pairs: Vec::new(),
+            first_breach_s: None,
+        }
+    }
+
+    /// The pair `a` < `b` at `distance_m` at time `t_s`.
+    fn see(&mut self, t_s: f64, a: usize, b: usize, distance_m: f64, agents: usize) {
+        let Some(now) = self.breached_now.get_mut(a * agents + b) else {
+            return;
+        };
+        let breached = distance_m < self.min_separation_m;
+        if breached && !*now {
+            self.breaches += 1;
+            self.first_breach_s.get_or_insert(t_s);
+            let pair = [a.min(b) + 1, a.max(b) + 1];
+            if !self.pairs.contains(&pair) {
+                self.pairs.push(pair);
+            }
+        }
+        *now = breached;
+    }
+
+    fn summary(&self) -> SeparationSummary {
+        let mut pairs = self.pairs.clone();
+        pairs.sort_unstable();
+        SeparationSummary {
+            min_separation_m: self.min_separation_m,
+            breaches: self.breaches,
+            pairs,
+            first_breach_s: self.first_breach_s,
+        }
+    }
 }
 
 /// An agent that ends this far below where it started, with no ground to stop it, is warned
@@ -174,6 +302,10 @@ impl RunWriter {
             interrupted: false,
             watch: vec![PhysicsWatch::default(); n],
             diverged: None,
+            formation: scenario.formation.as_ref().map(|_| FormationWatch::new(n)),
+            separation: scenario
+                .min_separation_m
+                .map(|limit| SeparationWatch::new(limit, n)),
         })
     }
 
@@ -211,7 +343,8 @@ impl RunWriter {
                 row.totals.control_effort, row.totals.thrust_saturations
             ));
             writeln!(self.trajectory, "{line}").map_err(io_error(&path))?;
-            self.squared_error_sum[row.agent] += (s[idx::Z] - reference[0]).powi(2);
+            let dz = self.scenario.formation_offset(row.agent, row.tick)[2];
+            self.squared_error_sum[row.agent] += (s[idx::Z] - dz - reference[0]).powi(2);
             self.watch[row.agent].see(t_s, &row.state.plant, self.scenario.ground_z_m);
         }
         for (i, a) in rows.iter().enumerate() {
@@ -221,7 +354,14 @@ impl RunWriter {
                     let slot = &mut self.min_distance[agent];
                     *slot = Some(slot.map_or(d, |m: f64| m.min(d)));
                 }
+                if let Some(separation) = &mut self.separation {
+                    let agents = self.min_distance.len();
+                    separation.see(t_s, a.agent, b.agent, d, agents);
+                }
             }
+        }
+        if let Some(formation) = &mut self.formation {
+            formation.see(&self.scenario, rows);
         }
         self.max_disagreement_m = self.max_disagreement_m.max(altitude_spread(rows));
         if let Some(mcap) = &mut self.mcap {
@@ -326,9 +466,10 @@ impl RunWriter {
             .iter()
             .map(|row| {
                 let s = &row.state.plant.values;
+                let dz = scenario.formation_offset(row.agent, row.tick)[2];
                 AgentSummary {
                     id: row.agent + 1,
-                    final_tracking_error_m: (s[idx::Z] - reference[0]).abs(),
+                    final_tracking_error_m: (s[idx::Z] - dz - reference[0]).abs(),
                     rms_tracking_error_m: (self.squared_error_sum[row.agent]
                         / self.record_ticks.max(1) as f64)
                         .sqrt(),
@@ -406,6 +547,8 @@ impl RunWriter {
                         .flat_map(|(agent, watch)| watch.warnings(agent + 1, scenario.ground_z_m)),
                 )
                 .collect(),
+            formation: self.formation.as_ref().map(|f| f.summary(scenario)),
+            separation: self.separation.as_ref().map(SeparationWatch::summary),
         }
     }
 }
