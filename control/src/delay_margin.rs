@@ -406,8 +406,7 @@ mod tests {
                 lifted[(b * size + r, (b - 1) * size + r)] = 1.0;
             }
         }
-        lifted
-            .complex_eigenvalues()
+        crate::design::eigenvalues(&lifted)
             .iter()
             .map(|z| z.norm())
             .fold(0.0, f64::max)

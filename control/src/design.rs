@@ -121,10 +121,48 @@ pub fn cooperative_leader_matrix(topology: &Topology) -> DMatrix<f64> {
 
 /// Eigenvalues of a real matrix, complex in general (the graph may be directed), sorted by
 /// real then imaginary part.
+/// Bounded in time whatever the matrix: nalgebra's own `complex_eigenvalues` iterates without
+/// bound, and the H of a 256-agent complete graph (one eigenvalue repeated 255 times) made it
+/// cycle for ever.
 pub fn eigenvalues(matrix: &DMatrix<f64>) -> Vec<Complex<f64>> {
-    let mut values: Vec<Complex<f64>> = matrix.complex_eigenvalues().iter().copied().collect();
+    let mut values: Vec<Complex<f64>> = if is_symmetric(matrix) {
+        // The symmetric QR iteration (an undirected graph's H) always converges.
+        matrix
+            .clone()
+            .symmetric_eigenvalues()
+            .iter()
+            .map(|&re| Complex::new(re, 0.0))
+            .collect()
+    } else {
+        general_eigenvalues(matrix)
+    };
     sort_complex(&mut values);
     values
+}
+
+fn is_symmetric(matrix: &DMatrix<f64>) -> bool {
+    matrix.is_square()
+        && (0..matrix.nrows()).all(|r| (0..r).all(|c| matrix[(r, c)] == matrix[(c, r)]))
+}
+
+/// Real Schur form, bounded; else the complex Schur form of the matrix moved off the real axis
+/// (an exact shift of every eigenvalue by the same imaginary amount, which breaks the conjugate
+/// symmetry that stalls the real iteration); NaN where both give up, which every check treats
+/// as unstable.
+fn general_eigenvalues(matrix: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    if let Some(schur) = matrix.clone().try_schur(f64::EPSILON, SCHUR_MAX_ITERATIONS) {
+        return schur.complex_eigenvalues().iter().copied().collect();
+    }
+    let n = matrix.nrows();
+    let shift = Complex::new(0.0, 1.0 + matrix.norm());
+    let shifted = matrix.map(|x| Complex::new(x, 0.0)) + DMatrix::identity(n, n) * shift;
+    match shifted
+        .try_schur(f64::EPSILON, SCHUR_MAX_ITERATIONS)
+        .and_then(|schur| schur.eigenvalues())
+    {
+        Some(values) => values.iter().map(|z| z - shift).collect(),
+        None => vec![Complex::new(f64::NAN, f64::NAN); n],
+    }
 }
 
 fn sort_complex(values: &mut [Complex<f64>]) {
@@ -210,7 +248,8 @@ pub fn largest_multiplier(
 /// The value of largest modulus (zero for none).
 fn largest_by_modulus(values: impl IntoIterator<Item = Complex<f64>>) -> Complex<f64> {
     values.into_iter().fold(Complex::new(0.0, 0.0), |a, b| {
-        if b.norm() > a.norm() {
+        // A NaN (a value that did not converge) wins, so that no check passes on it.
+        if b.norm().is_nan() || b.norm() > a.norm() {
             b
         } else {
             a
@@ -220,12 +259,12 @@ fn largest_by_modulus(values: impl IntoIterator<Item = Complex<f64>>) -> Complex
 
 /// Proposition 1's condition on one closed-loop pole: it must lie in the open left half-plane.
 pub fn pole_is_unstable(pole: &Complex<f64>) -> bool {
-    pole.re >= 0.0
+    pole.re >= 0.0 || pole.re.is_nan()
 }
 
 /// The sampled loop's condition on one mode's largest tick-to-tick multiplier: below 1.
 pub fn multiplier_grows(multiplier: &Complex<f64>) -> bool {
-    multiplier.norm() >= 1.0
+    multiplier.norm() >= 1.0 || multiplier.norm().is_nan()
 }
 
 /// The sampled loop at `dt_s`: refuse gains whose modes are stable in continuous time
@@ -409,8 +448,19 @@ pub fn check_stable(report: &DesignReport) -> Result<(), DesignError> {
     Ok(())
 }
 
+/// NaN when any value is NaN (an eigenvalue that did not converge), so that no check passes
+/// on it.
 pub fn min_real_part(values: &[Complex<f64>]) -> f64 {
-    values.iter().map(|z| z.re).fold(f64::INFINITY, f64::min)
+    values
+        .iter()
+        .map(|z| z.re)
+        .fold(f64::INFINITY, |lowest, re| {
+            if lowest.is_nan() || re.is_nan() {
+                f64::NAN
+            } else {
+                lowest.min(re)
+            }
+        })
 }
 
 /// Eq. 28 (with the sign of the lower-left block corrected to -min Re(lambda) C): the gains K
@@ -650,6 +700,35 @@ mod tests {
                 assert!(residual.norm() < 1e-9, "{residual}");
             }
         }
+    }
+
+    /// The H of a large complete graph has one eigenvalue repeated n - 1 times, on which
+    /// nalgebra's unbounded real Schur iteration cycled for ever.
+    #[test]
+    fn a_large_complete_graph_has_its_eigenvalues() {
+        let agents = 256;
+        let edges: Vec<_> = (0..agents)
+            .flat_map(|i| (0..agents).filter(move |&j| j != i).map(move |j| (i, j)))
+            .collect();
+        let h = cooperative_leader_matrix(&Topology::from_edges(agents, &edges));
+        let values = eigenvalues(&h);
+        assert_eq!(values.len(), agents);
+        // Interlacing: H = L + e e^T with L's spectrum {0, n, ..., n} puts one eigenvalue in
+        // (0, n), n - 2 at n and the last in (n, n + 1).
+        assert!(values[0].re > 0.0 && values[0].re < 1.0, "{}", values[0]);
+        assert!(values[1..agents - 1]
+            .iter()
+            .all(|z| (z.re - 256.0).abs() < 1e-9));
+        assert!(values[agents - 1].re > 256.0 && values[agents - 1].re < 257.0);
+        assert!(values.iter().all(|z| z.im == 0.0));
+    }
+
+    #[test]
+    fn a_non_finite_value_fails_every_check() {
+        let values = [Complex::new(-1.0, 0.0), Complex::new(f64::NAN, 0.0)];
+        assert!(min_real_part(&values).is_nan());
+        assert!(pole_is_unstable(&Complex::new(f64::NAN, 0.0)));
+        assert!(multiplier_grows(&largest_by_modulus(values)));
     }
 
     #[test]

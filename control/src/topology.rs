@@ -18,6 +18,18 @@ pub enum Preset {
     Complete,
 }
 
+impl Preset {
+    /// The name a scenario file gives it.
+    pub fn key(self) -> &'static str {
+        match self {
+            Preset::Path => "path",
+            Preset::Ring => "ring",
+            Preset::Star => "star",
+            Preset::Complete => "complete",
+        }
+    }
+}
+
 /// The directed interaction graph: `hears[i]` lists the agents whose state agent i receives
 /// (a_ij = 1), and the leader, the one agent the reference reaches (q_leader = 1).
 #[derive(Debug, Clone, PartialEq, Eq)]
