@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use control::topology::Preset;
 use nalgebra::Complex;
 use scenario::Scenario;
 
@@ -651,12 +652,11 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     }
     let bench = FleetBench {
         topology: match topology {
-            TopologyArg::Path => "path",
-            TopologyArg::Ring => "ring",
-            TopologyArg::Star => "star",
-            TopologyArg::Complete => "complete",
-        }
-        .to_string(),
+            TopologyArg::Path => Preset::Path,
+            TopologyArg::Ring => Preset::Ring,
+            TopologyArg::Star => Preset::Star,
+            TopologyArg::Complete => Preset::Complete,
+        },
         duration_s: duration,
         cores: process.cores.clone().unwrap_or_default().0,
         realtime,
