@@ -719,6 +719,8 @@ impl AgentLoop {
             let command = *sample.payload();
             self.last_command_ns = rt::monotonic_ns();
             match command.kind {
+                // Only a sign of life (above).
+                CommandKind::Wait => {}
                 CommandKind::SetBlocked => self.blocked = command.agent_flag(self.index),
                 CommandKind::Stop => return Ok(Pending::Stop),
                 CommandKind::Start => return Ok(Pending::Start(command)),

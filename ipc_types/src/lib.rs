@@ -115,7 +115,7 @@ impl LinkMaskMsg {
 /// What a [`CommandMsg`] asks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.CommandKind.v2")]
+#[type_name("quadfleet.CommandKind.v3")]
 pub enum CommandKind {
     /// Begin the run: realtime agents start their clocks at `start_time_ns`.
     Start,
@@ -129,6 +129,9 @@ pub enum CommandKind {
     /// by `start_time_ns`, `time_scale` and `phase_groups`, from the state in `resume`
     /// (their predecessor's last published state; their sequence continues after it).
     Rejoin,
+    /// Nothing yet: the coordinator is still bringing the fleet up. Sent every second until
+    /// Start, so that the first agents up know it is alive while a large fleet starts.
+    Wait,
 }
 
 /// How the run is paced.
@@ -145,7 +148,7 @@ pub enum RunMode {
 /// A run command from the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Command.v4")]
+#[type_name("quadfleet.Command.v5")]
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,

@@ -64,7 +64,7 @@ fn released() -> Vec<Layout> {
             fields: vec![("tick", 0), ("rows", 8)],
         },
         Layout {
-            type_name: "quadfleet.CommandKind.v2",
+            type_name: "quadfleet.CommandKind.v3",
             size: 4,
             align: 4,
             fields: vec![],
@@ -76,7 +76,7 @@ fn released() -> Vec<Layout> {
             fields: vec![],
         },
         Layout {
-            type_name: "quadfleet.Command.v4",
+            type_name: "quadfleet.Command.v5",
             size: 272,
             align: 8,
             fields: vec![

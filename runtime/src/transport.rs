@@ -146,8 +146,11 @@ pub struct FleetSizing {
 /// Spare ports per service: a restarted process may overlap its dead predecessor, and tools
 /// (`iox2`, `coordinator status`) may attach.
 const SPARE_PORTS: usize = 4;
-/// Record samples buffered for the coordinator per agent.
-const RECORD_BUFFER_PER_AGENT: usize = 256;
+/// Record samples buffered for the coordinator per agent. A subscriber's buffer is per
+/// publisher (one queue per connection), and each publisher's segment holds max_subscribers
+/// times it: sized n x 256 as it once was, 256 agents mapped 63 MB each, 16 GB in all, which
+/// `mlockall` then faulted in for most of a minute before the fleet could start.
+pub const RECORD_BUFFER_PER_AGENT: usize = 256;
 
 impl FleetSizing {
     pub fn from_scenario(scenario: &Scenario) -> Self {
@@ -222,7 +225,7 @@ impl FleetServices<'_> {
             &names::records(self.fleet),
             n + SPARE_PORTS,
             1 + SPARE_PORTS,
-            n * RECORD_BUFFER_PER_AGENT,
+            RECORD_BUFFER_PER_AGENT,
             0,
         )
     }

@@ -167,6 +167,9 @@ pub struct RunResult {
     pub agents_down_at_end: Vec<usize>,
 }
 
+/// How often the coordinator says it is alive while the fleet comes up.
+const WAIT_WORD_INTERVAL: Duration = Duration::from_secs(1);
+
 /// How long a realtime record tick waits for a missing agent before it is written without it.
 const RECORD_WAIT: Duration = Duration::from_secs(2);
 
@@ -205,7 +208,11 @@ pub fn run_fleet(
     let mut ports = {
         Ports {
             states: services.state_subscribers(n)?,
-            records: transport::subscriber(&services.records()?, &names::records(fleet), n * 256)?,
+            records: transport::subscriber(
+                &services.records()?,
+                &names::records(fleet),
+                transport::RECORD_BUFFER_PER_AGENT,
+            )?,
             reference: transport::publisher(&services.reference()?, &names::reference(fleet))?,
             links: transport::publisher(&services.links()?, &names::links(fleet))?,
             commands: transport::publisher(&services.commands()?, &names::commands(fleet))?,
@@ -238,10 +245,17 @@ pub fn run_fleet(
         s.is_some_and(|s| s.tick == 0 && s.flags & AgentStateMsg::FLAG_READY != 0)
     };
     let mut rejected_states = 0;
+    let mut last_word = Instant::now();
     loop {
         rejected_states += poll_states(&ports, &mut latest)?;
         if latest.iter().all(is_ready) {
             break;
+        }
+        // The first agents up wait for the last (256 take tens of seconds): tell them the
+        // coordinator is alive, within their silence timeout.
+        if last_word.elapsed() >= WAIT_WORD_INTERVAL {
+            ports.command(CommandKind::Wait, 0, |_| {})?;
+            last_word = Instant::now();
         }
         if let Some((agent_id, status)) = children.exited() {
             return Err(RunError::AgentDied { agent_id, status });
