@@ -277,10 +277,10 @@ pub fn table_text(table: &FleetStatusTable) -> String {
         table.run_dir
     );
     out.push_str(&format!(
-        "{:<6} {:>9} {:>9} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+        "{:<6} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
         "agent",
         "tick",
-        "z m",
+        "x/y/z m",
         "roll/pitch/yaw deg",
         "links",
         "sample age ms",
@@ -291,11 +291,14 @@ pub fn table_text(table: &FleetStatusTable) -> String {
         let attitude = a
             .attitude_deg
             .map_or("-".to_string(), |[r, p, y]| format!("{r:.2}/{p:.2}/{y:.2}"));
+        let position = a
+            .position_m
+            .map_or("-".to_string(), |[x, y, z]| format!("{x:.2}/{y:.2}/{z:.2}"));
         out.push_str(&format!(
-            "{:<6} {:>9} {:>9} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+            "{:<6} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
             a.id,
             a.tick.map_or("-".to_string(), |t| t.to_string()),
-            opt(a.position_m.map(|p| p[2]), 3),
+            position,
             attitude,
             format!("{}/{}", a.links_up, a.links_total),
             opt(a.last_sample_age_ns.map(|ns| ns as f64 / 1e6), 1),
