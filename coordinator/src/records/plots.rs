@@ -556,6 +556,12 @@ fn snapshot_times(
             times.push((t, format!(" ({a}-{b} lost)")));
         }
     }
+    merge_same_times(&mut times);
+    times
+}
+
+/// Sort snapshot times and join the notes of those that fall on the same record.
+fn merge_same_times(times: &mut Vec<(f64, String)>) {
     times.sort_by(|x, y| x.0.total_cmp(&y.0));
     times.dedup_by(|later, earlier| {
         let same = (later.0 - earlier.0).abs() < 1e-9;
@@ -564,7 +570,6 @@ fn snapshot_times(
         }
         same
     });
-    times
 }
 
 /// Altitude of every agent at the snapshot times, the links lost at each drawn dashed red.
@@ -715,14 +720,7 @@ fn formation_times(
             Some((at, note))
         })
         .collect();
-    times.sort_by(|x, y| x.0.total_cmp(&y.0));
-    times.dedup_by(|later, earlier| {
-        let same = (later.0 - earlier.0).abs() < 1e-9;
-        if same {
-            earlier.1.push_str(&later.1);
-        }
-        same
-    });
+    merge_same_times(&mut times);
     times
 }
 
