@@ -20,8 +20,11 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
     let out = dir.path().join("run");
     let fleet = fleet_name(label);
     let scenario = with_settings(name, &[("loop_rate_hz", 200.0)], dir.path());
+    // These tests judge links and tracking, not hang detection (tests/faults.rs does): a host
+    // stall must not get an agent killed as hung. A fresh-clone CI run (stop 20) saw three
+    // agents' states stop reaching the coordinator for 615 ms, past the 500 ms default.
     FleetRun::run(&scenario, &fleet, &out)
-        .args(["--time-scale", "10"])
+        .args(["--time-scale", "10", "--hang-timeout", "5s"])
         .run_ok();
     (dir, out, fleet)
 }
@@ -241,6 +244,7 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     let fleet = fleet_name("hlog");
     FleetRun::run(&scenario, &fleet, &out)
         .args(["--time-scale", "10", "--report-interval", "500ms"])
+        .args(["--hang-timeout", "5s"])
         .run_ok();
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
@@ -347,7 +351,17 @@ fn a_sweep_flies_its_cases_as_fleets() {
     let fleet = fleet_name("sweep");
     let simulated = sweep("simulate", &[]);
     let lockstep = sweep("lockstep", &["--fleet", &fleet]);
-    let realtime = sweep("realtime", &["--fleet", &fleet, "--time-scale", "10"]);
+    let realtime = sweep(
+        "realtime",
+        &[
+            "--fleet",
+            &fleet,
+            "--time-scale",
+            "10",
+            "--hang-timeout",
+            "5s",
+        ],
+    );
     assert_eq!(simulated["mode"], "simulate");
     assert_eq!(lockstep["mode"], "lockstep");
     assert_eq!(realtime["mode"], "realtime");
