@@ -72,6 +72,8 @@ pub struct Formation {
 pub(crate) struct FormationContext<'a> {
     pub graphs: &'a TopologySchedule,
     pub topology: &'a Topology,
+    /// min Re(lambda(H)) of `topology`, as the rest of the file found it.
+    pub min_re_eigenvalue: f64,
     /// The scenario's `[gains]`, the x and y channels' when `[formation.gains]` is absent.
     pub gains: ConsensusGains<2>,
     pub gains_poles: Option<Vec<Complex<f64>>>,
@@ -114,7 +116,7 @@ impl Checker<'_> {
         let (gains, design_poles) = match &raw.gains {
             Some(raw_gains) => {
                 let (k, f, poles) =
-                    self.gains(&gains_table, raw_gains, &model, context.topology_min_re())?;
+                    self.gains(&gains_table, raw_gains, &model, context.min_re_eigenvalue)?;
                 let g = match raw_gains.g {
                     Some(g) => self.finite(&[Key("formation"), Key("gains"), Key("g")], [g])?[0],
                     None => k[0],
@@ -293,14 +295,6 @@ impl Checker<'_> {
             ));
         }
         Ok(())
-    }
-}
-
-impl FormationContext<'_> {
-    fn topology_min_re(&self) -> f64 {
-        design::min_real_part(&design::eigenvalues(&design::cooperative_leader_matrix(
-            self.topology,
-        )))
     }
 }
 

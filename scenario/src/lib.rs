@@ -807,6 +807,7 @@ impl Checker<'_> {
                 let context = formation::FormationContext {
                     graphs: &graphs,
                     topology: &topology,
+                    min_re_eigenvalue: min_re,
                     gains,
                     gains_poles: design_poles.clone(),
                     initial_offsets,
