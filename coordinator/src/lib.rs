@@ -13,6 +13,7 @@
 pub mod bench;
 pub mod design;
 pub mod fleet;
+pub mod hosts;
 pub mod range;
 pub mod records;
 pub mod simulate;

@@ -44,6 +44,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Design(args) => commands::design(args),
         Command::Simulate(args) => commands::simulate(args),
         Command::Sweep(args) => commands::sweep(args),
+        Command::Host(args) => commands::host(args),
         Command::Run(args) => commands::run(args),
         Command::Soak(args) => commands::soak(args),
         Command::Spin(args) => commands::spin(args),

@@ -309,6 +309,16 @@ pub mod names {
         format!("{PREFIX}{fleet}/coordinator")
     }
 
+    /// The `coordinator host` process of host `host`, flying some of the fleet's agents.
+    pub fn host_node(fleet: &str, host: &str) -> String {
+        format!("{PREFIX}{fleet}/host/{host}")
+    }
+
+    /// The link carrying the fleet's services to and from the other hosts, on host `host`.
+    pub fn link_node(fleet: &str, host: &str) -> String {
+        format!("{PREFIX}{fleet}/link/{host}")
+    }
+
     /// The fleet a node or service name belongs to, if it is one of ours.
     pub fn fleet_of(name: &str) -> Option<&str> {
         name.strip_prefix(PREFIX)?.split('/').next()

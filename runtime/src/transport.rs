@@ -91,9 +91,41 @@ fn service_error_text(error: &PublishSubscribeOpenOrCreateError) -> String {
     }
 }
 
+/// The environment variable naming the iceoryx2 domain a process belongs to (unset: the
+/// default one). Processes of different domains on one machine share nothing, not even
+/// `/dev/shm` names: a fleet across hosts is tested on one machine with one domain per host, so
+/// that only the link between the hosts joins them.
+pub const DOMAIN_VARIABLE: &str = "QUADFLEET_DOMAIN";
+
+/// Whether `domain` can name an iceoryx2 domain: the rule of a host's name (a host's domain is
+/// named after it in the tests).
+pub fn is_valid_domain(domain: &str) -> bool {
+    scenario::hosts::is_host_name(domain)
+}
+
+/// This process's domain, from [`DOMAIN_VARIABLE`]; `None` for the default domain (an unset,
+/// empty or invalid value: the coordinator and `coordinator host` refuse an invalid one before
+/// anything starts).
+pub fn domain() -> Option<String> {
+    std::env::var(DOMAIN_VARIABLE)
+        .ok()
+        .filter(|domain| is_valid_domain(domain))
+}
+
 /// The iceoryx2 configuration every process of a fleet uses, set in code.
 pub fn fleet_config() -> Config {
     let mut config = Config::default();
+    if let Some(domain) = domain() {
+        // Both the file prefix and the root path: shared memory, sockets and the service and
+        // node directories all move.
+        if let (Ok(prefix), Ok(root)) = (
+            FileName::new(format!("iox2_{domain}_").as_bytes()),
+            iceoryx2::prelude::Path::new(format!("/tmp/iceoryx2/{domain}/").as_bytes()),
+        ) {
+            config.global.prefix = prefix;
+            config.global.set_root_path(&root);
+        }
+    }
     // Clean what crashed processes left whenever a node or port is created or opened.
     config.global.node.cleanup_dead_nodes_on_creation = true;
     config.global.node.cleanup_dead_nodes_on_destruction = true;

@@ -15,6 +15,7 @@ use control::reference::{References, Signal};
 
 mod file;
 mod formation;
+pub mod hosts;
 mod network;
 use control::topology::{Preset, Topology, TopologySchedule, LEADER};
 use control::vehicle::{channel_index, consensus_law, AgentConfig, AgentLaw, CHANNELS};

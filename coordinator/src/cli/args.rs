@@ -37,6 +37,16 @@ pub enum Command {
     /// loss) and sweep.png. Exit status: 0 when every case ran (a case whose state became
     /// non-finite is a row marked `diverged`), 2 for bad input, 130 after Ctrl-C.
     Sweep(SweepArgs),
+    /// Answer a coordinator on another host: fly the agents a `run --hosts` places here
+    /// (feature `cross-host`).
+    ///
+    /// Example: coordinator host --name b --listen tcp/10.77.0.2:7447
+    ///
+    /// Runs until Ctrl-C or SIGTERM, one fleet at a time: for each it creates the fleet's
+    /// services in this host's iceoryx2 domain (QUADFLEET_DOMAIN, default the machine's),
+    /// opens iceoryx2's link to the other hosts over Zenoh, starts the agents it was given and,
+    /// when the coordinator stops them, sends their timing files back.
+    Host(HostArgs),
     /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
     ///
     /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 2
@@ -596,6 +606,10 @@ pub struct RunArgs {
     /// `on-failure` restarts it (see --max-restarts, --restart-backoff).
     #[arg(long, value_enum, default_value_t = RestartArg::Never)]
     pub restart: RestartArg,
+    /// Fly the agents a hosts file places on other hosts there (each runs `coordinator host`);
+    /// the rest fly here (feature `cross-host`; see docs/hosts.md).
+    #[arg(long, value_name = "HOSTS_FILE")]
+    pub hosts: Option<PathBuf>,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -606,6 +620,23 @@ pub struct RunArgs {
     /// No progress bar and no summary: a plain progress line now and then, and errors.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// `coordinator host`'s flags.
+#[derive(clap::Args)]
+pub struct HostArgs {
+    /// This host's name, as the coordinator's hosts file gives it: 1 to 32 of a-z, 0-9, `_`
+    /// or `-`.
+    #[arg(long)]
+    pub name: String,
+    /// Where this host's Zenoh session listens, e.g. tcp/10.77.0.2:7447 (repeatable): the
+    /// hosts file's `endpoint` for this host.
+    #[arg(long, required = true)]
+    pub listen: Vec<String>,
+    /// Where each fleet's copy of its scenario and its agents' files are kept while it flies
+    /// [default: the system's temporary directory, quadfleet-host-NAME].
+    #[arg(long)]
+    pub work_dir: Option<PathBuf>,
 }
 
 /// `coordinator spin`'s flags.

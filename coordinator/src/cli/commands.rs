@@ -283,6 +283,20 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let (mut options, _cpu_dma_latency) =
         fleet_options(&args.fleet, &scenario, mode, args.restart, quiet)?;
+    if let Some(hosts) = &args.hosts {
+        let plan = scenario::hosts::HostsPlan::load(hosts, scenario.agent_count())?;
+        if !cfg!(feature = "cross-host") {
+            bail!(
+                "--hosts {}: {}",
+                hosts.display(),
+                coordinator::hosts::NOT_BUILT
+            );
+        }
+        if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
+            bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");
+        }
+        options.hosts = Some(plan);
+    }
     coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
     options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
@@ -308,6 +322,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             print!("{}", coordinator::records::tables::timing_table(timing));
         }
         print_faults(&result.faults);
+    }
+    for problem in &result.host_problems {
+        eprintln!("warning: {problem}");
     }
     print_run_warnings(&result.summary);
     if let Some(warning) = result
@@ -350,6 +367,29 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         ),
     }
     Ok(ExitCode::from(outcome.exit_code()))
+}
+
+/// `coordinator host`.
+pub fn host(args: super::args::HostArgs) -> Result<ExitCode> {
+    #[cfg(feature = "cross-host")]
+    {
+        let work_dir = args
+            .work_dir
+            .unwrap_or_else(|| std::env::temp_dir().join(format!("quadfleet-host-{}", args.name)));
+        let options = coordinator::hosts::serve::HostOptions {
+            name: args.name,
+            listen: args.listen,
+            agent_binary: agent_binary()?,
+            work_dir,
+        };
+        coordinator::hosts::serve::serve(&options)?;
+        Ok(ExitCode::SUCCESS)
+    }
+    #[cfg(not(feature = "cross-host"))]
+    {
+        let _ = args;
+        bail!("{}", coordinator::hosts::NOT_BUILT)
+    }
 }
 
 /// `coordinator spin` (hidden): the in-built competing load of `soak --load`.

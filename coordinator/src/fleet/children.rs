@@ -123,12 +123,26 @@ pub(super) fn spawn_agents(
     scenario: &Scenario,
     options: &RunOptions,
     timing_dir: &Path,
+    elsewhere: impl Fn(usize) -> bool,
     observer: &mut dyn FleetObserver,
 ) -> Result<Children, RunError> {
     let mut children = Children {
         children: Vec::new(),
     };
     for agent_id in 1..=scenario.agent_count() {
+        if elsewhere(agent_id) {
+            // Its host process starts and watches it; here it is only its states.
+            children.children.push(AgentProcess {
+                agent_id,
+                child: None,
+                incarnation: 0,
+                restarts: 0,
+                phase: Phase::Up,
+                faulted_at: None,
+                kill_sent: false,
+            });
+            continue;
+        }
         let child = spawn_agent(scenario, options, timing_dir, agent_id, 0)
             .map_err(|source| RunError::Spawn { agent_id, source })?;
         observer.agent_started(agent_id, 0, child.id());
@@ -145,8 +159,9 @@ pub(super) fn spawn_agents(
     Ok(children)
 }
 
-/// Start process number `incarnation` of agent `agent_id` (from 1 on, it rejoins).
-pub(super) fn spawn_agent(
+/// Start process number `incarnation` of agent `agent_id` (from 1 on, it rejoins), its files
+/// in `timing_dir`. `coordinator host` starts its agents with this too.
+pub fn spawn_agent(
     scenario: &Scenario,
     options: &RunOptions,
     timing_dir: &Path,

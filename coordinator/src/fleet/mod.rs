@@ -12,6 +12,7 @@ mod ports;
 pub mod supervise;
 mod timing;
 
+pub use children::spawn_agent;
 use children::*;
 use collector::*;
 use mode_loop::*;
@@ -65,6 +66,8 @@ pub struct RunOptions {
     pub agent_programs: BTreeMap<usize, PathBuf>,
     /// Also write the run as `run.mcap`.
     pub mcap: bool,
+    /// Agents that fly on other hosts (`run --hosts`); `None`: every agent flies here.
+    pub hosts: Option<scenario::hosts::HostsPlan>,
 }
 
 impl RunOptions {
@@ -85,6 +88,7 @@ impl RunOptions {
             injections: Vec::new(),
             agent_programs: BTreeMap::new(),
             mcap: false,
+            hosts: None,
         }
     }
 }
@@ -149,6 +153,14 @@ pub enum RunError {
     StartupTimeout { missing: Vec<usize>, seconds: f64 },
     #[error("the fleet fell behind: the last record tick had not arrived {seconds:.1} s after the scenario's end")]
     FellBehind { seconds: f64 },
+    #[error("host `{host}`{}: {message}", if endpoint.is_empty() { String::new() } else { format!(" ({endpoint})") })]
+    Host {
+        host: String,
+        endpoint: String,
+        message: String,
+    },
+    #[error("{}", crate::hosts::NOT_BUILT)]
+    NoCrossHost,
     #[error(transparent)]
     Transport(#[from] TransportError),
     #[error(transparent)]
@@ -165,6 +177,8 @@ pub struct RunResult {
     pub faults: Vec<FaultEvent>,
     /// Agents whose process was down when the run ended.
     pub agents_down_at_end: Vec<usize>,
+    /// What went wrong bringing the other hosts' agents home (their timing files lost, say).
+    pub host_problems: Vec<String>,
 }
 
 /// How often the coordinator says it is alive while the fleet comes up.
@@ -236,7 +250,14 @@ pub fn run_fleet(
         path: timing_dir.clone(),
         source,
     })?;
-    let mut children = spawn_agents(scenario, options, &timing_dir, observer)?;
+    let mut hosts = crate::hosts::Hosts::launch(scenario, options)?;
+    let mut children = spawn_agents(
+        scenario,
+        options,
+        &timing_dir,
+        |agent_id| hosts.host_of(agent_id).is_some(),
+        observer,
+    )?;
 
     // Up: every agent has published its tick-0 state and holds its neighbours' (ready).
     let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
@@ -277,6 +298,7 @@ pub fn run_fleet(
                 interrupted: true,
                 faults: Vec::new(),
                 agents_down_at_end: Vec::new(),
+                host_problems: hosts.stop(&timing_dir),
             });
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -302,6 +324,7 @@ pub fn run_fleet(
         latest: &mut latest,
         ports: &mut ports,
         children: &mut children,
+        hosts: &mut hosts,
         writer: &mut writer,
         collector: &mut collector,
         links: &mut links,
@@ -337,6 +360,7 @@ pub fn run_fleet(
     // Whatever happened, stop the fleet and reap it, then keep what was recorded.
     let _ = ports.command(CommandKind::Stop, 0, |_| {});
     children.reap(Duration::from_secs(5));
+    let host_problems = hosts.stop(&timing_dir);
     let _ = collector.drain(&ports.records, &mut writer);
     transport::clean_stale_resources();
     writer.set_faults(&faults);
@@ -377,6 +401,7 @@ pub fn run_fleet(
         interrupted,
         faults,
         agents_down_at_end,
+        host_problems,
     })
 }
 

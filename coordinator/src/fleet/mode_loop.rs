@@ -92,6 +92,7 @@ pub(super) struct ModeLoop<'a> {
     pub(super) latest: &'a mut [Option<AgentStateMsg>],
     pub(super) ports: &'a mut Ports,
     pub(super) children: &'a mut Children,
+    pub(super) hosts: &'a mut crate::hosts::Hosts,
     pub(super) writer: &'a mut RunWriter,
     pub(super) collector: &'a mut RecordCollector,
     pub(super) links: &'a mut LinkTracker,
@@ -425,6 +426,23 @@ impl ModeLoop<'_> {
         now_ns: u64,
     ) -> Result<(), RunError> {
         let ticks = self.scenario.tick_count();
+        // A host process that went took its agents with it.
+        for (host, agents) in self.hosts.hosts_gone() {
+            for agent_id in agents {
+                let process = self.children.get(agent_id);
+                if matches!(process.phase, Phase::Down { .. }) {
+                    continue;
+                }
+                process.phase = Phase::Down { restart_at: None };
+                self.links.set_agent_down(agent_id - 1, true);
+                self.fault(
+                    agent_id,
+                    tick,
+                    FaultKind::Exited,
+                    format!("host `{host}` is gone (its host process ended or cannot be reached)"),
+                );
+            }
+        }
         // Hung: up, not finished, and silent for longer than the timeout.
         let hang_ns = self.options.hang_timeout.as_nanos() as u64;
         for index in 0..self.scenario.agent_count() {

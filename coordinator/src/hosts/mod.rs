@@ -1,0 +1,106 @@
+//! A fleet across hosts (issue 13): the coordinator's side ([`remote`]) and the host process
+//! (`coordinator host`, [`serve`]). Both need the feature `cross-host`; without it a hosts
+//! file is still read and checked, and refused with [`NOT_BUILT`].
+
+#[cfg(feature = "cross-host")]
+pub mod remote;
+#[cfg(feature = "cross-host")]
+pub mod serve;
+
+/// What a coordinator built without the feature says when asked to fly across hosts.
+pub const NOT_BUILT: &str = "this coordinator was built without fleets across hosts: build it \
+     with `cargo build --release --workspace --features cross-host`";
+
+/// The link thread's SCHED_FIFO priority for agents at `agent_priority`: two above them (the
+/// host probe runs one above), so that a core busy with agents never holds a sample back.
+pub fn link_priority(agent_priority: Option<i32>) -> Option<i32> {
+    agent_priority.map(|p| (p + 2).min(99))
+}
+
+/// The wall period the link between hosts wakes at, at least: one tick of the fleet, and never
+/// more than a millisecond (lockstep has no clock of its own).
+pub fn link_period(scenario: &scenario::Scenario, time_scale: f64) -> std::time::Duration {
+    let tick_s = scenario.dt_s() / time_scale.max(1e-9);
+    std::time::Duration::from_secs_f64(tick_s.clamp(50e-6, 1e-3))
+}
+
+use crate::fleet::{RunError, RunOptions};
+
+/// The other hosts of a run, if it has any (a run without `--hosts` has none).
+pub struct Hosts {
+    #[cfg(feature = "cross-host")]
+    remote: Option<remote::RemoteFleet>,
+}
+
+impl Hosts {
+    /// Reach the hosts of `options.hosts` and have them start their agents (nothing to do
+    /// without a hosts plan). The fleet's services must exist here already.
+    pub fn launch(scenario: &scenario::Scenario, options: &RunOptions) -> Result<Hosts, RunError> {
+        #[cfg(feature = "cross-host")]
+        {
+            let remote = match &options.hosts {
+                Some(plan) => Some(remote::RemoteFleet::launch(
+                    plan,
+                    scenario,
+                    options,
+                    options.startup_timeout,
+                )?),
+                None => None,
+            };
+            Ok(Hosts { remote })
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = scenario;
+            match options.hosts {
+                Some(_) => Err(RunError::NoCrossHost),
+                None => Ok(Hosts {}),
+            }
+        }
+    }
+
+    /// The host agent `agent_id` flies on, when not this one.
+    pub fn host_of(&self, agent_id: usize) -> Option<&str> {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote.as_ref()?.host_of(agent_id)
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = agent_id;
+            None
+        }
+    }
+
+    /// Host processes that went since the last call, with their agents.
+    pub fn hosts_gone(&mut self) -> Vec<(String, Vec<usize>)> {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote
+                .as_mut()
+                .map(remote::RemoteFleet::hosts_gone)
+                .unwrap_or_default()
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            Vec::new()
+        }
+    }
+
+    /// Stop the other hosts' agents and bring their files into `timing_dir`; one line per
+    /// problem.
+    pub fn stop(&mut self, timing_dir: &std::path::Path) -> Vec<String> {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote
+                .take()
+                .map(|remote| remote.stop(timing_dir))
+                .unwrap_or_default()
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = timing_dir;
+            Vec::new()
+        }
+    }
+}

@@ -1,0 +1,257 @@
+//! The coordinator's side of a fleet across hosts: reach every host, open the link, have each
+//! host start its agents, and at the end stop them and bring their timing files home.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crosshost::control::{self, HostChange, HostReply, HostRequest, HostWatch, LaunchRequest};
+use crosshost::link::FleetLink;
+use crosshost::session::{self, Endpoints};
+use scenario::hosts::{Host, HostsPlan};
+use scenario::Scenario;
+
+use crate::fleet::{RunError, RunOptions};
+
+/// How long a host has to answer a request once it is reached.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a host has to stop its agents and send their files.
+const STOP_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// The hosts of a running fleet and the link to them.
+pub struct RemoteFleet {
+    session: session::Session,
+    link: Option<FleetLink>,
+    hosts: Vec<Host>,
+    fleet: String,
+    watch: HostWatch,
+    /// Hosts whose process went during the run.
+    gone: Vec<String>,
+}
+
+fn host_error(host: &Host, message: impl Into<String>) -> RunError {
+    RunError::Host {
+        host: host.name.clone(),
+        endpoint: host.endpoint.clone(),
+        message: message.into(),
+    }
+}
+
+impl RemoteFleet {
+    /// Reach every host of `plan` within `reach_timeout` (refusing to start, naming the host,
+    /// when one does not answer or is busy), open the link, and have each host start its
+    /// agents. The fleet's services must exist here already (the link exports what it finds).
+    pub fn launch(
+        plan: &HostsPlan,
+        scenario: &Scenario,
+        options: &RunOptions,
+        reach_timeout: Duration,
+    ) -> Result<RemoteFleet, RunError> {
+        let endpoints = Endpoints {
+            listen: plan.listen.clone(),
+            connect: plan.hosts.iter().map(|h| h.endpoint.clone()).collect(),
+            router: true,
+        };
+        let session = session::open(&endpoints).map_err(|error| RunError::Host {
+            host: "this host".to_string(),
+            endpoint: plan.listen.join(", "),
+            message: error.to_string(),
+        })?;
+        let watch = HostWatch::declare(&session).map_err(|error| RunError::Host {
+            host: "*".to_string(),
+            endpoint: String::new(),
+            message: error.to_string(),
+        })?;
+        for host in &plan.hosts {
+            reach(&session, host, reach_timeout)?;
+        }
+        let link = FleetLink::start(
+            session.clone(),
+            &options.fleet,
+            "coordinator",
+            super::link_period(scenario, options.time_scale),
+            super::link_priority(options.realtime.fifo_priority),
+        )
+        .map_err(|error| RunError::Host {
+            host: "this host".to_string(),
+            endpoint: String::new(),
+            message: error.to_string(),
+        })?;
+        let scenario_toml =
+            std::fs::read_to_string(&scenario.source).map_err(|source| RunError::Host {
+                host: "this host".to_string(),
+                endpoint: String::new(),
+                message: format!("cannot read {}: {source}", scenario.source.display()),
+            })?;
+        let scenario_file_name = scenario
+            .source
+            .file_name()
+            .map_or("scenario.toml".into(), |n| n.to_string_lossy().into_owned());
+        let mut remote = RemoteFleet {
+            session,
+            link: Some(link),
+            hosts: plan.hosts.clone(),
+            fleet: options.fleet.clone(),
+            watch,
+            gone: Vec::new(),
+        };
+        for host in &plan.hosts {
+            let request = HostRequest::Launch(LaunchRequest {
+                fleet: options.fleet.clone(),
+                scenario_file_name: scenario_file_name.clone(),
+                scenario_toml: scenario_toml.clone(),
+                agents: host.agents.clone(),
+                report_interval_s: options.report_interval.as_secs_f64(),
+                time_scale: options.time_scale,
+                cores: host.cores.clone(),
+                fifo_priority: options.realtime.fifo_priority,
+                lock_memory: options.realtime.lock_memory,
+            });
+            match control::ask(&remote.session, &host.name, &request, ANSWER_TIMEOUT) {
+                Ok(HostReply::Launched { .. }) => {}
+                Ok(HostReply::Refused { reason }) => {
+                    remote.stop_quietly();
+                    return Err(host_error(
+                        host,
+                        format!("refused to start agents: {reason}"),
+                    ));
+                }
+                Ok(other) => {
+                    remote.stop_quietly();
+                    return Err(host_error(host, format!("answered {other:?} to a launch")));
+                }
+                Err(error) => {
+                    remote.stop_quietly();
+                    return Err(host_error(host, error.to_string()));
+                }
+            }
+        }
+        Ok(remote)
+    }
+
+    /// The host agent `agent_id` flies on (`None`: this one).
+    pub fn host_of(&self, agent_id: usize) -> Option<&str> {
+        self.hosts
+            .iter()
+            .find(|h| h.agents.contains(&agent_id))
+            .map(|h| h.name.as_str())
+    }
+
+    /// Host processes that went since the last call, each with its agents (reported once).
+    pub fn hosts_gone(&mut self) -> Vec<(String, Vec<usize>)> {
+        let mut gone = Vec::new();
+        for change in self.watch.changes() {
+            if let HostChange::Gone(name) = change {
+                if let Some(host) = self.hosts.iter().find(|h| h.name == name) {
+                    if !self.gone.contains(&name) {
+                        self.gone.push(name.clone());
+                        gone.push((name, host.agents.clone()));
+                    }
+                }
+            }
+        }
+        gone
+    }
+
+    /// Stop every host's agents and write the files they left into `timing_dir`. Returns one
+    /// line per host that could not do it (the run's records are kept either way).
+    pub fn stop(mut self, timing_dir: &Path) -> Vec<String> {
+        let mut problems = Vec::new();
+        for host in &self.hosts {
+            if self.gone.contains(&host.name) {
+                problems.push(format!(
+                    "host `{}` was gone at the end: its agents' timing files are lost",
+                    host.name
+                ));
+                continue;
+            }
+            let request = HostRequest::Stop {
+                fleet: self.fleet.clone(),
+            };
+            match control::ask(&self.session, &host.name, &request, STOP_TIMEOUT) {
+                Ok(HostReply::Stopped { files, .. }) => {
+                    for file in files {
+                        // A name with a path in it is not one of ours.
+                        if file.name.contains('/') || file.name.starts_with('.') {
+                            continue;
+                        }
+                        if let Err(error) = std::fs::write(timing_dir.join(&file.name), &file.bytes)
+                        {
+                            problems.push(format!(
+                                "host `{}`: cannot write {}: {error}",
+                                host.name, file.name
+                            ));
+                        }
+                    }
+                }
+                Ok(other) => {
+                    problems.push(format!("host `{}` answered {other:?} to stop", host.name))
+                }
+                Err(error) => problems.push(error.to_string()),
+            }
+        }
+        // What the hosts' agents published last is on its way over the link.
+        let settle = Instant::now() + Duration::from_millis(300);
+        while Instant::now() < settle {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.link.take();
+        problems
+    }
+
+    /// Stop whatever was started, on the way out of a failed launch.
+    fn stop_quietly(&mut self) {
+        for host in &self.hosts {
+            let request = HostRequest::Stop {
+                fleet: self.fleet.clone(),
+            };
+            let _ = control::ask(&self.session, &host.name, &request, Duration::from_secs(2));
+        }
+        self.link.take();
+    }
+}
+
+impl Drop for RemoteFleet {
+    /// A run that failed on its way (an agent that never came up, say) still stops the other
+    /// hosts' agents.
+    fn drop(&mut self) {
+        if self.link.is_some() {
+            self.stop_quietly();
+        }
+    }
+}
+
+/// Wait until `host` answers Hello, free.
+fn reach(session: &session::Session, host: &Host, timeout: Duration) -> Result<(), RunError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let ask = left
+            .min(Duration::from_secs(1))
+            .max(Duration::from_millis(100));
+        match control::ask(session, &host.name, &HostRequest::Hello, ask) {
+            Ok(HostReply::Here {
+                busy_with: Some(fleet),
+                ..
+            }) => {
+                return Err(host_error(
+                    host,
+                    format!("is flying fleet `{fleet}`: stop it first, or start another `coordinator host`"),
+                ))
+            }
+            Ok(HostReply::Here { .. }) => return Ok(()),
+            Ok(other) => return Err(host_error(host, format!("answered {other:?} to hello"))),
+            Err(_) if Instant::now() < deadline => {}
+            Err(_) => {
+                return Err(host_error(
+                    host,
+                    format!(
+                        "did not answer within {:.0} s: is `coordinator host --name {} --listen {}` running there, and can this machine reach it?",
+                        timeout.as_secs_f64(),
+                        host.name,
+                        host.endpoint
+                    ),
+                ))
+            }
+        }
+    }
+}

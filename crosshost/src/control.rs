@@ -1,0 +1,287 @@
+//! The host control words: what the coordinator asks of a `coordinator host` process, and how
+//! it learns that the host process is there.
+//!
+//! Requests are Zenoh queries on `quadfleet-host/<host>/request` carrying JSON, answered by one
+//! reply; the host process holds a liveliness token `quadfleet-host/<host>/alive` for as long as
+//! it lives, so that the coordinator sees a host process that died. These keys are not iceoryx2
+//! services: the link never carries them, and they exist before any fleet does.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::SampleKind;
+use zenoh::{Session, Wait};
+
+fn request_key(host: &str) -> String {
+    format!("quadfleet-host/{host}/request")
+}
+
+fn alive_key(host: &str) -> String {
+    format!("quadfleet-host/{host}/alive")
+}
+
+/// Start these agents of a fleet on the host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LaunchRequest {
+    pub fleet: String,
+    /// The scenario's file name, for the host's copy of it.
+    pub scenario_file_name: String,
+    /// The scenario file's text: the host flies the very file the coordinator read.
+    pub scenario_toml: String,
+    /// The agents to start there (ids from 1).
+    pub agents: Vec<usize>,
+    /// How the coordinator starts its own agents: interval log period, cores (round robin by
+    /// agent id, the host's own cores), real-time settings.
+    pub report_interval_s: f64,
+    /// Simulated seconds per wall second: the link wakes once a wall tick.
+    pub time_scale: f64,
+    pub cores: Vec<usize>,
+    pub fifo_priority: Option<i32>,
+    pub lock_memory: bool,
+}
+
+/// What the coordinator asks of a host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HostRequest {
+    /// Are you there, and are you free?
+    Hello,
+    Launch(LaunchRequest),
+    /// Stop the fleet's agents, reap them and send back their timing files.
+    Stop {
+        fleet: String,
+    },
+}
+
+/// A file an agent wrote on the host (its timing histograms, interval log, link counts).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostFile {
+    pub name: String,
+    pub bytes: Vec<u8>,
+}
+
+/// A host's answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HostReply {
+    /// Hello: the host's iceoryx2 domain and the fleet it flies now, if any.
+    Here {
+        domain: Option<String>,
+        busy_with: Option<String>,
+    },
+    /// The agents were started, with their process ids.
+    Launched { pids: Vec<(usize, u32)> },
+    /// The agents were stopped and reaped: how each ended, and the files they left.
+    Stopped {
+        exits: Vec<(usize, String)>,
+        files: Vec<HostFile>,
+    },
+    /// The host would not or could not do it.
+    Refused { reason: String },
+}
+
+/// Why the coordinator got no usable answer from a host.
+#[derive(Debug, thiserror::Error)]
+pub enum AskError {
+    #[error("host `{host}` did not answer within {seconds:.0} s (is `coordinator host --name {host}` running there, and can this machine reach its endpoint?)")]
+    NoAnswer { host: String, seconds: f64 },
+    #[error("host `{host}`: Zenoh: {reason}")]
+    Zenoh { host: String, reason: String },
+    #[error("host `{host}` answered something this build cannot read ({reason}): is it the same version?")]
+    Decode { host: String, reason: String },
+}
+
+/// Ask `host` one thing and wait up to `timeout` for its answer.
+pub fn ask(
+    session: &Session,
+    host: &str,
+    request: &HostRequest,
+    timeout: Duration,
+) -> Result<HostReply, AskError> {
+    let zenoh_error = |reason: String| AskError::Zenoh {
+        host: host.to_string(),
+        reason,
+    };
+    let payload = serde_json::to_vec(request).map_err(|e| zenoh_error(e.to_string()))?;
+    let replies = session
+        .get(request_key(host))
+        .payload(payload)
+        .timeout(timeout)
+        .wait()
+        .map_err(|e| zenoh_error(e.to_string()))?;
+    match replies.recv_timeout(timeout) {
+        Ok(Some(reply)) => match reply.into_result() {
+            Ok(sample) => {
+                serde_json::from_slice(&sample.payload().to_bytes()).map_err(|e| AskError::Decode {
+                    host: host.to_string(),
+                    reason: e.to_string(),
+                })
+            }
+            Err(error) => Err(zenoh_error(
+                String::from_utf8_lossy(&error.payload().to_bytes()).into_owned(),
+            )),
+        },
+        // The reply channel closes empty when the query timed out.
+        Ok(None) | Err(_) => Err(AskError::NoAnswer {
+            host: host.to_string(),
+            seconds: timeout.as_secs_f64(),
+        }),
+    }
+}
+
+/// Why a host process could not take its place.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("`{0}` cannot name a host: use 1 to 32 of a-z, 0-9, `_` or `-`")]
+    HostName(String),
+    #[error("a host called `{0}` already answers on this network")]
+    Taken(String),
+    #[error("Zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// A host process's side: its request queue and its liveliness token.
+pub struct HostServer {
+    queryable: Queryable<FifoChannelHandler<Query>>,
+    _alive: LivelinessToken,
+}
+
+impl HostServer {
+    /// Answer as `host` on `session`.
+    pub fn declare(session: &Session, host: &str) -> Result<HostServer, ServeError> {
+        if !scenario::hosts::is_host_name(host) {
+            return Err(ServeError::HostName(host.to_string()));
+        }
+        let zenoh = |e: zenoh::Error| ServeError::Zenoh(e.to_string());
+        let others = session
+            .liveliness()
+            .get(alive_key(host))
+            .timeout(Duration::from_millis(500))
+            .wait()
+            .map_err(zenoh)?;
+        if let Ok(Some(reply)) = others.recv_timeout(Duration::from_millis(500)) {
+            if reply.result().is_ok() {
+                return Err(ServeError::Taken(host.to_string()));
+            }
+        }
+        let queryable = session
+            .declare_queryable(request_key(host))
+            .wait()
+            .map_err(zenoh)?;
+        let alive = session
+            .liveliness()
+            .declare_token(alive_key(host))
+            .wait()
+            .map_err(zenoh)?;
+        Ok(HostServer {
+            queryable,
+            _alive: alive,
+        })
+    }
+
+    /// The next request, waiting up to `timeout`; a request that cannot be read is answered
+    /// with a refusal here.
+    pub fn next(&self, timeout: Duration) -> Option<(Query, HostRequest)> {
+        let query = self.queryable.recv_timeout(timeout).ok()??;
+        let bytes = query.payload().map(|p| p.to_bytes().into_owned());
+        match bytes.as_deref().map(serde_json::from_slice::<HostRequest>) {
+            Some(Ok(request)) => Some((query, request)),
+            Some(Err(error)) => {
+                answer(
+                    &query,
+                    &HostReply::Refused {
+                        reason: format!("cannot read the request: {error}"),
+                    },
+                );
+                None
+            }
+            None => {
+                answer(
+                    &query,
+                    &HostReply::Refused {
+                        reason: "an empty request".to_string(),
+                    },
+                );
+                None
+            }
+        }
+    }
+}
+
+/// Answer `query` (a failure to answer shows at the asker as no answer).
+pub fn answer(query: &Query, reply: &HostReply) {
+    if let Ok(bytes) = serde_json::to_vec(reply) {
+        let _ = query.reply(query.key_expr().clone(), bytes).wait();
+    }
+}
+
+/// The coordinator's watch on the hosts' liveliness tokens.
+pub struct HostWatch {
+    subscriber: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+/// A host process that appeared or went.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum HostChange {
+    Up(String),
+    Gone(String),
+}
+
+impl HostWatch {
+    pub fn declare(session: &Session) -> Result<HostWatch, AskError> {
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber("quadfleet-host/*/alive")
+            .wait()
+            .map_err(|e| AskError::Zenoh {
+                host: "*".to_string(),
+                reason: e.to_string(),
+            })?;
+        Ok(HostWatch { subscriber })
+    }
+
+    /// The changes since the last call.
+    pub fn changes(&self) -> Vec<HostChange> {
+        let mut changes = Vec::new();
+        while let Ok(Some(sample)) = self.subscriber.try_recv() {
+            let key = sample.key_expr().as_str();
+            let Some(host) = key
+                .strip_prefix("quadfleet-host/")
+                .and_then(|rest| rest.strip_suffix("/alive"))
+            else {
+                continue;
+            };
+            changes.push(match sample.kind() {
+                SampleKind::Put => HostChange::Up(host.to_string()),
+                SampleKind::Delete => HostChange::Gone(host.to_string()),
+            });
+        }
+        changes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_and_replies_read_back() {
+        let request = HostRequest::Launch(LaunchRequest {
+            fleet: "case2".to_string(),
+            scenario_file_name: "case2.toml".to_string(),
+            scenario_toml: "name = \"x\"".to_string(),
+            agents: vec![4, 5],
+            report_interval_s: 10.0,
+            time_scale: 1.0,
+            cores: vec![0, 1],
+            fifo_priority: Some(80),
+            lock_memory: true,
+        });
+        let bytes = serde_json::to_vec(&request).expect("serialises");
+        assert_eq!(
+            serde_json::from_slice::<HostRequest>(&bytes).expect("reads back"),
+            request
+        );
+    }
+}

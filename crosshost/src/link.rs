@@ -1,0 +1,217 @@
+//! The fleet's services carried to the other hosts: iceoryx2's link, run on a thread of its
+//! own.
+//!
+//! The link (`iceoryx2-link`) finds the services of this iceoryx2 system and those the other
+//! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
+//! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
+//! soon as the carrier has data from another host (the link is reactive) and at least once a
+//! `period` (the fleet's tick) to send what this host's processes published, so that a state
+//! waits at most one tick before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
+//! it lists every local service.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::ServiceName;
+use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
+use iceoryx2_link::Link;
+use iceoryx2_link_tunnel::Tunnel;
+use ipc_types::names;
+use runtime::transport::{self, Ipc};
+
+/// How often the link looks for services that appeared or went. A discovery round lists every
+/// service of the iceoryx2 system and took 2-10 ms here, during which nothing crosses: at every
+/// 50 ms it set the cross-host one-hop latency's p99 at 5.5 ms. A fleet's services all exist
+/// before its link starts (the coordinator and each host process create them), so discovery
+/// after the first round only tidies up.
+pub const DISCOVERY_PERIOD: Duration = Duration::from_secs(1);
+
+/// Why the link could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkStartError {
+    #[error("cannot create the link's iceoryx2 node: {0}")]
+    Node(#[from] transport::TransportError),
+    #[error("cannot put the Zenoh carrier on the session: {0}")]
+    Carrier(String),
+    #[error("cannot create the link's wake-up service: {0}")]
+    Wake(String),
+    #[error("the link's thread could not start: {0}")]
+    Thread(std::io::Error),
+    #[error("the link's thread ended before it reported")]
+    Vanished,
+}
+
+/// What the link did so far (read at any time from another thread).
+#[derive(Debug, Default)]
+pub struct LinkCounters {
+    /// Propagation rounds.
+    pub rounds: AtomicU64,
+    /// Rounds in which a bridge failed.
+    pub failed_rounds: AtomicU64,
+    /// Discovery rounds that failed.
+    pub failed_discoveries: AtomicU64,
+    /// Rounds woken by the carrier rather than by the period.
+    pub woken_by_carrier: AtomicU64,
+}
+
+/// The fleet's link to the other hosts, running until dropped.
+pub struct FleetLink {
+    stop: Arc<AtomicBool>,
+    counters: Arc<LinkCounters>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// Whether `service` is one of `fleet`'s: only those cross (issue 13's allow pattern
+/// `quadfleet/<fleet>/*`).
+pub fn is_fleet_service(fleet: &str, service: &str) -> bool {
+    names::fleet_of(service) == Some(fleet)
+}
+
+impl FleetLink {
+    /// Start the link of `fleet` on `session` in this process's iceoryx2 domain, waking at least
+    /// once a `period`, its thread at SCHED_FIFO `fifo_priority` when given and permitted.
+    /// `host` names the link's node (`quadfleet/<fleet>/link/<host>`).
+    pub fn start(
+        session: zenoh::Session,
+        fleet: &str,
+        host: &str,
+        period: Duration,
+        fifo_priority: Option<i32>,
+    ) -> Result<FleetLink, LinkStartError> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(LinkCounters::default());
+        let (report, started) = std::sync::mpsc::channel();
+        let node_name = names::link_node(fleet, host);
+        let fleet = fleet.to_string();
+        let thread = std::thread::Builder::new()
+            .name("fleet-link".to_string())
+            .spawn({
+                let stop = stop.clone();
+                let counters = counters.clone();
+                move || {
+                    // Above the agents: a sample waits for this thread, and a busy core of
+                    // agents must not hold it (lockstep across hosts ran 25 % faster so).
+                    // Without permission it runs as it is.
+                    if let Some(priority) = fifo_priority {
+                        let _ = runtime::rt::set_fifo_priority(priority);
+                    }
+                    // The node and the link live on this thread (an ipc node is not Send).
+                    let link = open_link(session, &node_name, fleet);
+                    let (mut link, listener) = match link {
+                        Ok(opened) => opened,
+                        Err(error) => {
+                            let _ = report.send(Err(error));
+                            return;
+                        }
+                    };
+                    // Report once the fleet's services are bridged: a sample published before
+                    // its bridge exists (an agent's tick-0 record, which has no history) would
+                    // never cross.
+                    if link.discover().is_err() {
+                        counters.failed_discoveries.fetch_add(1, Ordering::Relaxed);
+                    }
+                    let _ = report.send(Ok(()));
+                    drive(&mut link, &listener, period, &stop, &counters);
+                }
+            })
+            .map_err(LinkStartError::Thread)?;
+        match started.recv() {
+            Ok(Ok(())) => Ok(FleetLink {
+                stop,
+                counters,
+                thread: Some(thread),
+            }),
+            Ok(Err(error)) => {
+                let _ = thread.join();
+                Err(error)
+            }
+            Err(_) => Err(LinkStartError::Vanished),
+        }
+    }
+
+    pub fn counters(&self) -> &LinkCounters {
+        &self.counters
+    }
+}
+
+impl Drop for FleetLink {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+type FleetTunnel = Link<Ipc, Tunnel<ZenohCarrier>>;
+
+fn open_link(
+    session: zenoh::Session,
+    node_name: &str,
+    fleet: String,
+) -> Result<(FleetTunnel, impl WakeListener), LinkStartError> {
+    let node = transport::create_node(node_name)?;
+    let config = transport::fleet_config();
+    let carrier =
+        ZenohCarrier::open(session).map_err(|error| LinkStartError::Carrier(error.to_string()))?;
+    let mut link = Link::new(node, Tunnel::new(carrier, &config))
+        .with_filter(move |name: &ServiceName| is_fleet_service(&fleet, name.as_str()));
+    let listener = link
+        .listener()
+        .map_err(|error| LinkStartError::Wake(error.to_string()))?;
+    Ok((link, listener))
+}
+
+/// The one thing the drive loop needs of the link's wake-up listener.
+trait WakeListener {
+    /// Wait for a wake-up or `timeout`; true when woken.
+    fn wait(&self, timeout: Duration) -> bool;
+}
+
+impl<S: iceoryx2::service::Service> WakeListener for iceoryx2::port::listener::Listener<S> {
+    fn wait(&self, timeout: Duration) -> bool {
+        self.timed_wait(|_| {}, timeout)
+            .is_ok_and(|count| count > 0)
+    }
+}
+
+fn drive(
+    link: &mut FleetTunnel,
+    listener: &impl WakeListener,
+    period: Duration,
+    stop: &AtomicBool,
+    counters: &LinkCounters,
+) {
+    let mut last_discovery = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        if last_discovery.elapsed() >= DISCOVERY_PERIOD {
+            if link.discover().is_err() {
+                counters.failed_discoveries.fetch_add(1, Ordering::Relaxed);
+            }
+            last_discovery = Instant::now();
+        }
+        if link.propagate().is_err() {
+            counters.failed_rounds.fetch_add(1, Ordering::Relaxed);
+        }
+        counters.rounds.fetch_add(1, Ordering::Relaxed);
+        if listener.wait(period) {
+            counters.woken_by_carrier.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_fleets_own_services_cross() {
+        assert!(is_fleet_service("case2", "quadfleet/case2/agent/3/state"));
+        assert!(is_fleet_service("case2", "quadfleet/case2/commands"));
+        assert!(!is_fleet_service("case2", "quadfleet/case2b/commands"));
+        assert!(!is_fleet_service("case2", "link/wake/123"));
+        assert!(!is_fleet_service("case2", "other/case2/commands"));
+    }
+}

@@ -1,0 +1,426 @@
+//! A fleet across hosts (issue 13): two hosts as network namespaces joined by a veth pair, each
+//! its own iceoryx2 domain, so that only the link over Zenoh joins them. The set-up needs root
+//! (`ip netns add`); elsewhere those tests say so and pass without flying.
+//!
+//! Built with the feature `cross-host` only (`cargo test --workspace --features cross-host`).
+#![cfg(feature = "cross-host")]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Fleets across hosts are timing-sensitive: one at a time in this binary.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// Two network namespaces `a` (the coordinator's) and `b`, joined by a veth pair; removed on
+/// drop.
+struct TwoHosts {
+    namespaces: [String; 2],
+    addresses: [String; 2],
+}
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+impl TwoHosts {
+    /// Make them, or say why not (`None`: the caller skips).
+    fn new(subnet: u8) -> Option<TwoHosts> {
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
+            eprintln!("SKIPPED: network namespaces need root (CI runs as root)");
+            return None;
+        }
+        let tag = format!("qf{}s{subnet}", std::process::id() % 100_000);
+        let namespaces = [format!("{tag}a"), format!("{tag}b")];
+        let veth = [format!("{tag}va"), format!("{tag}vb")];
+        let octet = 100 + (std::process::id() % 100) as u8;
+        let addresses = [
+            format!("10.{octet}.{subnet}.1"),
+            format!("10.{octet}.{subnet}.2"),
+        ];
+        let hosts = TwoHosts {
+            namespaces: namespaces.clone(),
+            addresses: addresses.clone(),
+        };
+        let made = ip(&["netns", "add", &namespaces[0]])
+            && ip(&["netns", "add", &namespaces[1]])
+            && ip(&[
+                "link",
+                "add",
+                &veth[0],
+                "netns",
+                &namespaces[0],
+                "type",
+                "veth",
+                "peer",
+                "name",
+                &veth[1],
+                "netns",
+                &namespaces[1],
+            ]);
+        if !made {
+            eprintln!("SKIPPED: `ip netns add` or the veth pair failed here");
+            return None;
+        }
+        for side in 0..2 {
+            let ns = &namespaces[side];
+            let up = ip(&[
+                "-n",
+                ns,
+                "addr",
+                "add",
+                &format!("{}/24", addresses[side]),
+                "dev",
+                &veth[side],
+            ]) && ip(&["-n", ns, "link", "set", &veth[side], "up"])
+                && ip(&["-n", ns, "link", "set", "lo", "up"]);
+            assert!(up, "configuring {ns}");
+        }
+        Some(hosts)
+    }
+
+    fn endpoint(&self, side: usize) -> String {
+        format!("tcp/{}:7447", self.addresses[side])
+    }
+
+    /// `coordinator ARGS` inside namespace `side`, in iceoryx2 domain `domain`.
+    fn coordinator(&self, side: usize, domain: &str) -> Command {
+        let mut command = Command::new("ip");
+        command
+            .args(["netns", "exec", &self.namespaces[side], "env"])
+            .arg(format!("QUADFLEET_DOMAIN={domain}"))
+            .arg(quadfleet::paths::binary("coordinator"));
+        command
+    }
+
+    /// Start `coordinator host --name b` in namespace b.
+    fn start_host(&self, domain: &str, work_dir: &Path) -> Child {
+        self.coordinator(1, domain)
+            .args([
+                "host",
+                "--name",
+                "b",
+                "--listen",
+                &self.endpoint(1),
+                "--work-dir",
+            ])
+            .arg(work_dir)
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start coordinator host")
+    }
+
+    /// A hosts file placing agents 4 and 5 on host b.
+    fn hosts_file(&self, dir: &Path) -> PathBuf {
+        let path = dir.join("hosts.toml");
+        std::fs::write(
+            &path,
+            format!(
+                "listen = [\"{}\"]\n\n[[host]]\nname = \"b\"\nendpoint = \"{}\"\nagents = [4, 5]\n",
+                self.endpoint(0),
+                self.endpoint(1)
+            ),
+        )
+        .expect("write hosts file");
+        path
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        for ns in &self.namespaces {
+            // Deleting a namespace takes its end of the veth pair, and so the pair.
+            ip(&["netns", "del", ns]);
+        }
+    }
+}
+
+/// Ends a child process (SIGTERM, then SIGKILL) and reaps it, whatever way the test ends.
+struct Reaped(Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline && matches!(self.0.try_wait(), Ok(None)) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Fly `scenario` with agents 4 and 5 on host b; the run's output.
+fn fly_split(
+    hosts: &TwoHosts,
+    dir: &Path,
+    scenario: &Path,
+    label: &str,
+    extra: &[&str],
+) -> (std::process::Output, PathBuf, String) {
+    let fleet = fleet_name(label);
+    let out = dir.join("run");
+    let domain_a = format!("a{}{label}", std::process::id());
+    let domain_b = format!("b{}{label}", std::process::id());
+    let _host = Reaped(hosts.start_host(&domain_b, &dir.join("host-b")));
+    let output = hosts
+        .coordinator(0, &domain_a)
+        .arg("run")
+        .arg(scenario)
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir))
+        .args(["--fleet", &fleet, "--out"])
+        .arg(&out)
+        .args(["--quiet", "--no-plots", "--hang-timeout", "5s"])
+        .args(extra)
+        .output()
+        .expect("run coordinator");
+    (output, out, fleet)
+}
+
+fn assert_success(output: &std::process::Output) {
+    assert!(
+        output.status.success(),
+        "coordinator run --hosts failed ({}):\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// Case 2 in real time with agents 1-3 here and 4-5 on host b reproduces the one-host result:
+/// the cooperative leader keeps every link; every agent's records and timing come home.
+#[test]
+fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(1) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0)],
+        dir.path(),
+    );
+    // At time scale 4 (a wall tick of 1.25 ms). At 10 (0.5 ms) the cross-host hop's p99 of
+    // about 2.5 ms is 25 ms of simulated delay on link 3-4, and the stretched chain lost 3-4
+    // at 80.9 s: the cooperative leader's margin at the range is that small.
+    let (output, out, fleet) = fly_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xcoop",
+        &["--time-scale", "4"],
+    );
+    assert_success(&output);
+    let summary = summary(&out);
+    assert!(
+        summary["first_link_loss_s"].is_null(),
+        "links lost: {}",
+        summary["links_lost"]
+    );
+    let rows = std::fs::read_to_string(out.join("trajectory.csv"))
+        .expect("trajectory")
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows, 1601 * 5, "every record tick of every agent");
+    // Host b's agents' timing files came home and count in the fleet's figures.
+    for agent in [4, 5] {
+        assert!(
+            out.join(format!("timing/agent-{agent}.hlog")).is_file(),
+            "agent {agent}'s interval log"
+        );
+    }
+    assert_eq!(
+        summary["timing"]["fleet"]["wake_lateness_ns"]["count"].as_u64(),
+        Some(160 * 200 * 5)
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// Without the cooperative leader the stretched chain loses link 4-5 (or its neighbours, see
+/// tests/runtime_realtime.rs) around 80 s, across hosts as on one.
+#[test]
+fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_leader() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(2) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = with_settings(
+        "paper-case2-noncooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 100.0)],
+        dir.path(),
+    );
+    let (output, out, fleet) = fly_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xnoncoop",
+        &["--time-scale", "10"],
+    );
+    assert_success(&output);
+    let loss = [(4, 5), (3, 4), (2, 3)]
+        .into_iter()
+        .filter_map(|(a, b)| first_loss(&out, a, b))
+        .min_by(f64::total_cmp);
+    assert!(
+        loss.is_some_and(|t| (70.0..=90.0).contains(&t)),
+        "first loss of the chain at {loss:?} s; links.csv:\n{}",
+        std::fs::read_to_string(out.join("links.csv")).unwrap_or_default()
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// Lockstep across hosts flies byte for byte what `simulate` computes.
+#[test]
+fn lockstep_across_two_hosts_equals_simulate() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(3) else {
+        return;
+    };
+    let dir = temp_dir();
+    // Lockstep across hosts takes about 18 ms a tick here (each tick crosses twice, and every
+    // process of the fleet polls): 10 s at 200 Hz.
+    let scenario = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 10.0)],
+        dir.path(),
+    );
+    let sim = dir.path().join("sim");
+    simulate(&scenario, &sim);
+    let (output, out, fleet) = fly_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xlock",
+        &["--mode", "lockstep"],
+    );
+    assert_success(&output);
+    let expected = std::fs::read(sim.join("trajectory.csv")).expect("simulate's trajectory");
+    let actual = std::fs::read(out.join("trajectory.csv")).expect("lockstep's trajectory");
+    assert!(expected.len() > 5_000);
+    assert!(
+        expected == actual,
+        "lockstep across hosts differs from simulate"
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// A host process killed mid-run: its agents are reported gone, the rest fly on, the run
+/// keeps its records and exits 1 (an agent failure), and nothing is left running.
+#[test]
+fn a_killed_host_process_is_reported_with_its_agents() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(4) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 60.0)],
+        dir.path(),
+    );
+    let fleet = fleet_name("xkill");
+    let out = dir.path().join("run");
+    let host = hosts.start_host(
+        &format!("b{}xkill", std::process::id()),
+        &dir.path().join("host-b"),
+    );
+    let host_pid = host.id();
+    let mut host = Reaped(host);
+    let coordinator = hosts
+        .coordinator(0, &format!("a{}xkill", std::process::id()))
+        .arg("run")
+        .arg(&scenario)
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir.path()))
+        .args(["--fleet", &fleet, "--out"])
+        .arg(&out)
+        .args([
+            "--quiet",
+            "--no-plots",
+            "--time-scale",
+            "4",
+            "--hang-timeout",
+            "5s",
+        ])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run coordinator");
+    let coordinator = Reaped(coordinator);
+    // Kill the host process once records are coming in.
+    let started = Instant::now();
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 50
+    {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "no records within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // SAFETY: kill(2) on our own child. `ip netns exec` execs, so this is the host process.
+    unsafe { libc::kill(host_pid as libc::pid_t, libc::SIGKILL) };
+    let _ = host.0.wait();
+    let output = {
+        let mut coordinator = coordinator;
+        let child = std::mem::replace(
+            &mut coordinator.0,
+            Command::new("true").spawn().expect("true"),
+        );
+        child.wait_with_output().expect("coordinator output")
+    };
+    assert_eq!(
+        output.status.code(),
+        Some(1),
+        "an agent failure: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let faults = summary(&out)["faults"].to_string();
+    assert!(faults.contains("host `b` is gone"), "{faults}");
+    assert!(
+        fleet_processes(&fleet).is_empty(),
+        "host b's agents are left"
+    );
+}
+
+/// A host that does not answer is named, and nothing starts (no root needed: nobody listens
+/// on the port).
+#[test]
+fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
+    let dir = temp_dir();
+    let hosts = dir.path().join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        "[[host]]\nname = \"nobody\"\nendpoint = \"tcp/127.0.0.1:9\"\nagents = [5]\n",
+    )
+    .expect("write hosts file");
+    let fleet = fleet_name("xnobody");
+    let output = FleetRun::run(
+        &scenario("paper-case2-cooperative.toml"),
+        &fleet,
+        &dir.path().join("run"),
+    )
+    .arg("--hosts")
+    .arg(&hosts)
+    .output();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("host `nobody` (tcp/127.0.0.1:9)") && stderr.contains("did not answer"),
+        "{stderr}"
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
