@@ -21,6 +21,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// drop.
 struct TwoHosts {
     namespaces: [String; 2],
+    veth: [String; 2],
     addresses: [String; 2],
 }
 
@@ -51,6 +52,7 @@ impl TwoHosts {
         ];
         let hosts = TwoHosts {
             namespaces: namespaces.clone(),
+            veth: veth.clone(),
             addresses: addresses.clone(),
         };
         let made = ip(&["netns", "add", &namespaces[0]])
@@ -88,6 +90,23 @@ impl TwoHosts {
             assert!(up, "configuring {ns}");
         }
         Some(hosts)
+    }
+
+    /// Take host b's end of the veth pair down (`up` false) or up again.
+    fn set_network(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        assert!(
+            ip(&[
+                "-n",
+                &self.namespaces[1],
+                "link",
+                "set",
+                &self.veth[1],
+                state
+            ]),
+            "setting {} {state}",
+            self.veth[1]
+        );
     }
 
     fn endpoint(&self, side: usize) -> String {
@@ -147,35 +166,61 @@ impl Drop for TwoHosts {
 }
 
 /// Ends a child process (SIGTERM, then SIGKILL) and reaps it, whatever way the test ends.
-struct Reaped(Child);
+struct Reaped(Option<Child>);
 
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(5);
-        while Instant::now() < deadline && matches!(self.0.try_wait(), Ok(None)) {
-            std::thread::sleep(Duration::from_millis(20));
+impl Reaped {
+    fn pid(&self) -> Option<u32> {
+        self.0.as_ref().map(Child::id)
+    }
+
+    /// SIGKILL it now and reap it.
+    fn kill(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let _ = child.kill();
+            let _ = child.wait();
         }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
     }
 }
 
-/// Fly `scenario` with agents 4 and 5 on host b; the run's output.
-fn fly_split(
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let Some(mut child) = self.0.take() else {
+            return;
+        };
+        // SAFETY: kill(2) on our own child, not yet reaped.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline && matches!(child.try_wait(), Ok(None)) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
+/// A fleet flying with agents 4 and 5 on host b: host b's process and the coordinator.
+struct SplitRun {
+    host: Reaped,
+    coordinator: Child,
+    out: PathBuf,
+    fleet: String,
+}
+
+/// Start host b's process and `coordinator run SCENARIO --hosts ...` (agents 4 and 5 on b,
+/// `extra` flags added), each in its namespace and its own iceoryx2 domain.
+fn start_split(
     hosts: &TwoHosts,
     dir: &Path,
     scenario: &Path,
     label: &str,
     extra: &[&str],
-) -> (std::process::Output, PathBuf, String) {
+) -> SplitRun {
     let fleet = fleet_name(label);
     let out = dir.join("run");
     let domain_a = format!("a{}{label}", std::process::id());
     let domain_b = format!("b{}{label}", std::process::id());
-    let _host = Reaped(hosts.start_host(&domain_b, &dir.join("host-b")));
-    let output = hosts
+    let host = Reaped(Some(hosts.start_host(&domain_b, &dir.join("host-b"))));
+    let coordinator = hosts
         .coordinator(0, &domain_a)
         .arg("run")
         .arg(scenario)
@@ -183,11 +228,46 @@ fn fly_split(
         .arg(hosts.hosts_file(dir))
         .args(["--fleet", &fleet, "--out"])
         .arg(&out)
-        .args(["--quiet", "--no-plots", "--hang-timeout", "5s"])
+        .args(["--quiet", "--no-plots"])
         .args(extra)
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .expect("run coordinator");
-    (output, out, fleet)
+    SplitRun {
+        host,
+        coordinator,
+        out,
+        fleet,
+    }
+}
+
+/// Fly `scenario` with agents 4 and 5 on host b to the end; the run's output.
+fn fly_split(
+    hosts: &TwoHosts,
+    dir: &Path,
+    scenario: &Path,
+    label: &str,
+    extra: &[&str],
+) -> (std::process::Output, PathBuf, String) {
+    let mut flags = vec!["--hang-timeout", "5s"];
+    flags.extend_from_slice(extra);
+    let run = start_split(hosts, dir, scenario, label, &flags);
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    drop(run.host);
+    (output, run.out, run.fleet)
+}
+
+/// Case 2 (cooperative) for 60 s at 200 Hz, for the fault tests.
+fn a_minute_of_case2(dir: &Path) -> PathBuf {
+    with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 60.0)],
+        dir,
+    )
 }
 
 fn assert_success(output: &std::process::Output) {
@@ -328,60 +408,24 @@ fn a_killed_host_process_is_reported_with_its_agents() {
         return;
     };
     let dir = temp_dir();
-    let scenario = with_settings(
-        "paper-case2-cooperative.toml",
-        &[("loop_rate_hz", 200.0), ("duration_s", 60.0)],
+    let scenario = a_minute_of_case2(dir.path());
+    let mut run = start_split(
+        &hosts,
         dir.path(),
+        &scenario,
+        "xkill",
+        &["--time-scale", "4", "--hang-timeout", "5s"],
     );
-    let fleet = fleet_name("xkill");
-    let out = dir.path().join("run");
-    let host = hosts.start_host(
-        &format!("b{}xkill", std::process::id()),
-        &dir.path().join("host-b"),
-    );
-    let host_pid = host.id();
-    let mut host = Reaped(host);
-    let coordinator = hosts
-        .coordinator(0, &format!("a{}xkill", std::process::id()))
-        .arg("run")
-        .arg(&scenario)
-        .arg("--hosts")
-        .arg(hosts.hosts_file(dir.path()))
-        .args(["--fleet", &fleet, "--out"])
-        .arg(&out)
-        .args([
-            "--quiet",
-            "--no-plots",
-            "--time-scale",
-            "4",
-            "--hang-timeout",
-            "5s",
-        ])
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run coordinator");
-    let coordinator = Reaped(coordinator);
-    // Kill the host process once records are coming in.
-    let started = Instant::now();
-    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 50
-    {
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "no records within 60 s"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    // SAFETY: kill(2) on our own child. `ip netns exec` execs, so this is the host process.
-    unsafe { libc::kill(host_pid as libc::pid_t, libc::SIGKILL) };
-    let _ = host.0.wait();
-    let output = {
-        let mut coordinator = coordinator;
-        let child = std::mem::replace(
-            &mut coordinator.0,
-            Command::new("true").spawn().expect("true"),
-        );
-        child.wait_with_output().expect("coordinator output")
-    };
+    // Kill the host process once records are coming in (`ip netns exec` execs, so the child is
+    // the host process itself).
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    assert!(run.host.pid().is_some());
+    run.host.kill();
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    let (out, fleet) = (run.out, run.fleet);
     assert_eq!(
         output.status.code(),
         Some(1),
@@ -421,6 +465,74 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
     assert!(
         stderr.contains("host `nobody` (tcp/127.0.0.1:9)") && stderr.contains("did not answer"),
         "{stderr}"
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// The network between the two hosts cut for two seconds mid-run, then restored: the link that
+/// crosses it (3-4) goes stale and its terms are dropped as a lost link until it is back; no
+/// process dies, and every record row is either written or counted missing.
+#[test]
+fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_else() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(5) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = a_minute_of_case2(dir.path());
+    let run = start_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xcut",
+        &["--time-scale", "4", "--hang-timeout", "10s"],
+    );
+    wait_for_records(&run.out, 100, Duration::from_secs(60));
+    hosts.set_network(false);
+    std::thread::sleep(Duration::from_secs(2));
+    hosts.set_network(true);
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    assert_success(&output);
+    let (out, fleet) = (run.out, run.fleet);
+    let summary = summary(&out);
+    assert!(summary["faults"].is_null(), "faults: {}", summary["faults"]);
+    // What host b's agents recorded during the cut does not all reach the coordinator (the
+    // carrier's 64-frame inbox overflows when the backlog arrives at once, see docs/hosts.md):
+    // every row is either in trajectory.csv or counted missing, none silently.
+    let rows = std::fs::read_to_string(out.join("trajectory.csv"))
+        .expect("trajectory")
+        .lines()
+        .count() as u64
+        - 1;
+    let missing = summary["timing"]["missing_record_rows"]
+        .as_u64()
+        .expect("missing_record_rows");
+    assert_eq!(rows + missing, 601 * 5, "{rows} rows and {missing} missing");
+    // The other's states never arrive for a while (their terms are dropped as a lost link) and
+    // show as samples the neighbour sent that this agent never saw: about 5400 each here, 6.7 s
+    // of wall time for a 2 s cut (TCP's retransmission backs off while the link is down). The
+    // agents that hear only their own host's neighbours miss a few, as on one host.
+    let missed = |agent: usize| {
+        summary["timing"]["agents"][agent - 1]["overwritten_samples"]
+            .as_u64()
+            .expect("overwritten_samples")
+    };
+    eprintln!("missed: {:?}", [1, 2, 3, 4, 5].map(missed));
+    assert!(
+        missed(3) > 1000 && missed(4) > 1000,
+        "agents 3 and 4 missed {} and {}",
+        missed(3),
+        missed(4)
+    );
+    assert!(
+        missed(1) + missed(2) + missed(5) < 1000,
+        "agents 1, 2 and 5 missed {}, {} and {}",
+        missed(1),
+        missed(2),
+        missed(5)
     );
     assert!(fleet_processes(&fleet).is_empty());
 }

@@ -75,6 +75,8 @@ struct NeighbourPort {
     /// The emulated network between that neighbour and this agent; each packet keeps its send
     /// time.
     inbox: LinkInbox<u64>,
+    /// It flies on another host: its latency also counts in the cross-host figure.
+    cross_host: bool,
 }
 
 impl NeighbourPort {
@@ -86,10 +88,11 @@ impl NeighbourPort {
         }
         // Tick 0's state was sent while the fleet was still starting up.
         if msg.tick > 0 {
-            timings.record(
-                Figure::OneHopLatency,
-                now_ns.saturating_sub(msg.send_time_ns),
-            );
+            let latency_ns = now_ns.saturating_sub(msg.send_time_ns);
+            timings.record(Figure::OneHopLatency, latency_ns);
+            if self.cross_host {
+                timings.record(Figure::CrossHostOneHopLatency, latency_ns);
+            }
         }
         self.inbox.offer(
             msg.tick,
@@ -234,6 +237,7 @@ impl AgentLoop {
                 last: None,
                 ahead: None,
                 inbox: LinkInbox::new(&scenario.network.model, index, j),
+                cross_host: options.agents_elsewhere.contains(&(j + 1)),
             });
         }
         // The leader watches its successor's states, to step down once it leads.

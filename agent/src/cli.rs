@@ -60,6 +60,10 @@ pub struct AgentCli {
     /// it carries (the coordinator passes this when it restarts a failed agent).
     #[arg(long)]
     pub rejoin: bool,
+    /// Agents that fly on another host (a fleet across hosts: their one-hop latency is also
+    /// reported apart), e.g. 4,5.
+    #[arg(long, value_delimiter = ',')]
+    pub agents_elsewhere: Vec<usize>,
 }
 
 impl AgentCli {
@@ -93,6 +97,7 @@ impl AgentCli {
             report_interval: Duration::from_secs_f64(self.report_interval_s.max(0.001)),
             rejoin: self.rejoin,
             watch_coordinator: !self.exit_with_parent,
+            agents_elsewhere: self.agents_elsewhere,
         };
         match run_agent_with(&options, |line| eprintln!("{line}"), after_tick) {
             Ok(AgentExit::Stopped) => ExitCode::SUCCESS,

@@ -39,6 +39,8 @@ pub struct AgentOptions {
     /// child of the coordinator learns of its death from the parent-death signal, and 64
     /// watchers scanning the node list would cost a tenth of a core).
     pub watch_coordinator: bool,
+    /// Agents that fly on another host than this one (a fleet across hosts).
+    pub agents_elsewhere: Vec<usize>,
 }
 
 /// Why an agent stopped with an error.

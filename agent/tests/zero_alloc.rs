@@ -111,6 +111,9 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         report_interval: Duration::from_millis(20),
         rejoin: false,
         watch_coordinator: false,
+        // As if agent 3 flew on another host: its latency is recorded twice, still without
+        // allocating.
+        agents_elsewhere: vec![3],
     };
 
     // The agent under test, and the coordinator's and neighbours' side of its services.

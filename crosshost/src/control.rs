@@ -33,6 +33,8 @@ pub struct LaunchRequest {
     pub scenario_toml: String,
     /// The agents to start there (ids from 1).
     pub agents: Vec<usize>,
+    /// The fleet's agents that fly on other hosts than this one.
+    pub agents_elsewhere: Vec<usize>,
     /// How the coordinator starts its own agents: interval log period, cores (round robin by
     /// agent id, the host's own cores), real-time settings.
     pub report_interval_s: f64,
@@ -272,6 +274,7 @@ mod tests {
             scenario_file_name: "case2.toml".to_string(),
             scenario_toml: "name = \"x\"".to_string(),
             agents: vec![4, 5],
+            agents_elsewhere: vec![1, 2, 3],
             report_interval_s: 10.0,
             time_scale: 1.0,
             cores: vec![0, 1],

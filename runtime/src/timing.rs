@@ -24,15 +24,19 @@ pub enum Figure {
     DataAge,
     /// From the wake-up to the published state: the tick's own work.
     Compute,
+    /// [`Figure::OneHopLatency`] of the neighbours that fly on another host only (a fleet
+    /// across hosts; empty on one host).
+    CrossHostOneHopLatency,
 }
 
 impl Figure {
     /// Every figure, in the order the histograms are stored and written.
-    pub const ALL: [Figure; 4] = [
+    pub const ALL: [Figure; 5] = [
         Figure::WakeLateness,
         Figure::OneHopLatency,
         Figure::DataAge,
         Figure::Compute,
+        Figure::CrossHostOneHopLatency,
     ];
 
     /// The figure's key in files: the interval log's tag, the timing report's field.
@@ -42,6 +46,7 @@ impl Figure {
             Figure::OneHopLatency => "one_hop_latency_ns",
             Figure::DataAge => "data_age_ns",
             Figure::Compute => "compute_ns",
+            Figure::CrossHostOneHopLatency => "cross_host_one_hop_latency_ns",
         }
     }
 
@@ -106,7 +111,7 @@ impl LoopCounters {
 #[derive(Debug, Clone)]
 pub struct LoopTimings {
     /// In [`Figure::ALL`]'s order; reached through [`LoopTimings::histogram`].
-    histograms: [Histogram<u64>; 4],
+    histograms: [Histogram<u64>; 5],
     pub counters: LoopCounters,
 }
 
@@ -129,7 +134,7 @@ impl LoopTimings {
                 .expect("constant bounds are valid")
         };
         Self {
-            histograms: [make(), make(), make(), make()],
+            histograms: [make(), make(), make(), make(), make()],
             counters: LoopCounters::default(),
         }
     }

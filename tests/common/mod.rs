@@ -237,14 +237,21 @@ pub fn first_loss(dir: &Path, a: usize, b: usize) -> Option<f64> {
 /// once records are coming in.
 pub fn start_flying_fleet(fleet: &str, out: &Path) -> Child {
     let child = FleetRun::run(&scenario("paper-case2-cooperative.toml"), fleet, out).spawn();
+    wait_for_records(out, 30, Duration::from_secs(30));
+    child
+}
+
+/// Wait until the run writing into `out` has `lines` lines of trajectory.csv; fail after
+/// `within`.
+pub fn wait_for_records(out: &Path, lines: usize, within: Duration) {
     let started = Instant::now();
-    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 30
+    while std::fs::read_to_string(out.join("trajectory.csv")).map_or(0, |t| t.lines().count())
+        < lines
     {
         assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "no records within 30 s"
+            started.elapsed() < within,
+            "fewer than {lines} lines of records within {within:?}"
         );
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(50));
     }
-    child
 }

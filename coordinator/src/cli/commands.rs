@@ -295,6 +295,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
             bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");
         }
+        options.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
         options.hosts = Some(plan);
     }
     coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;

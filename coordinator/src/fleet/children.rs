@@ -198,6 +198,14 @@ pub fn spawn_agent(
     if incarnation > 0 {
         command.arg("--rejoin");
     }
+    if !options.agents_elsewhere.is_empty() {
+        let list: Vec<String> = options
+            .agents_elsewhere
+            .iter()
+            .map(ToString::to_string)
+            .collect();
+        command.arg("--agents-elsewhere").arg(list.join(","));
+    }
     if let Some(slot) = runtime::rt::core_slot(&options.cores, agent_id - 1) {
         command.arg("--core").arg(options.cores[slot].to_string());
     }

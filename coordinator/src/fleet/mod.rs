@@ -68,6 +68,8 @@ pub struct RunOptions {
     pub mcap: bool,
     /// Agents that fly on other hosts (`run --hosts`); `None`: every agent flies here.
     pub hosts: Option<scenario::hosts::HostsPlan>,
+    /// Agents that fly on another host than the agents this process starts.
+    pub agents_elsewhere: Vec<usize>,
 }
 
 impl RunOptions {
@@ -89,6 +91,7 @@ impl RunOptions {
             agent_programs: BTreeMap::new(),
             mcap: false,
             hosts: None,
+            agents_elsewhere: Vec::new(),
         }
     }
 }

@@ -100,6 +100,9 @@ impl RemoteFleet {
                 scenario_file_name: scenario_file_name.clone(),
                 scenario_toml: scenario_toml.clone(),
                 agents: host.agents.clone(),
+                agents_elsewhere: (1..=scenario.agent_count())
+                    .filter(|id| !host.agents.contains(id))
+                    .collect(),
                 report_interval_s: options.report_interval.as_secs_f64(),
                 time_scale: options.time_scale,
                 cores: host.cores.clone(),

@@ -204,6 +204,7 @@ fn launch_fleet(
         options.agent_binary.clone(),
     );
     run.cores = launch.cores.clone();
+    run.agents_elsewhere = launch.agents_elsewhere.clone();
     run.realtime.fifo_priority = launch.fifo_priority;
     run.realtime.lock_memory = launch.lock_memory;
     run.report_interval = Duration::from_secs_f64(launch.report_interval_s.max(1e-3));

@@ -425,6 +425,9 @@ pub struct LoopFigures {
     pub data_age_ns: Percentiles,
     /// From the wake-up to the published state.
     pub compute_ns: Percentiles,
+    /// `one_hop_latency_ns` of the neighbours on another host only (count 0 on one host).
+    #[serde(default)]
+    pub cross_host_one_hop_latency_ns: Percentiles,
 }
 
 impl LoopFigures {
@@ -442,6 +445,7 @@ impl LoopFigures {
             one_hop_latency_ns: of(Figure::OneHopLatency),
             data_age_ns: of(Figure::DataAge),
             compute_ns: of(Figure::Compute),
+            cross_host_one_hop_latency_ns: of(Figure::CrossHostOneHopLatency),
         }
     }
 
@@ -451,6 +455,7 @@ impl LoopFigures {
             Figure::OneHopLatency => &self.one_hop_latency_ns,
             Figure::DataAge => &self.data_age_ns,
             Figure::Compute => &self.compute_ns,
+            Figure::CrossHostOneHopLatency => &self.cross_host_one_hop_latency_ns,
         }
     }
 }

@@ -18,7 +18,12 @@ pub fn timing_table(timing: &TimingReport) -> String {
         "\ntiming ({mode} mode), microseconds: p50 / p99 / p99.9 / max\n{:<8}",
         "agent"
     ));
-    for figure in Figure::ALL {
+    // The cross-host figure only for a fleet across hosts.
+    let shown: Vec<Figure> = Figure::ALL
+        .into_iter()
+        .filter(|&f| f != Figure::CrossHostOneHopLatency || timing.fleet.figure(f).count > 0)
+        .collect();
+    for &figure in &shown {
         out.push_str(&format!(" {:>30}", figure.key().trim_end_matches("_ns")));
     }
     out.push_str(&format!(
@@ -33,7 +38,7 @@ pub fn timing_table(timing: &TimingReport) -> String {
     rows.push(("fleet".to_string(), &timing.fleet, None, None));
     for (name, figures, cpu_percent, peak_rss_kib) in rows {
         out.push_str(&format!("{name:<8}"));
-        for figure in Figure::ALL {
+        for &figure in &shown {
             let p = figures.figure(figure);
             let cell = format!("{}/{}/{}/{}", us(p.p50), us(p.p99), us(p.p99_9), us(p.max));
             out.push_str(&format!(" {cell:>30}"));
