@@ -104,8 +104,8 @@ pub fn is_valid_domain(domain: &str) -> bool {
 }
 
 /// This process's domain, from [`DOMAIN_VARIABLE`]; `None` for the default domain (an unset,
-/// empty or invalid value: the coordinator and `coordinator host` refuse an invalid one before
-/// anything starts).
+/// empty or invalid value; `coordinator host` refuses an invalid one before anything starts,
+/// other processes fall back to the default domain).
 pub fn domain() -> Option<String> {
     std::env::var(DOMAIN_VARIABLE)
         .ok()

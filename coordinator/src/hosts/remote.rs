@@ -193,10 +193,7 @@ impl RemoteFleet {
             }
         }
         // What the hosts' agents published last is on its way over the link.
-        let settle = Instant::now() + Duration::from_millis(300);
-        while Instant::now() < settle {
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        std::thread::sleep(Duration::from_millis(300));
         self.link.take();
         problems
     }
