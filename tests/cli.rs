@@ -340,6 +340,7 @@ fn every_duration_flag_says_a_bare_number_is_seconds() {
         ),
         (vec!["status"], vec!["--refresh"]),
         (vec!["bench", "fleet"], vec!["--duration"]),
+        (vec!["bench", "transport"], vec!["--link-period"]),
     ] {
         let mut args = command.clone();
         args.push("--help");
@@ -469,10 +470,44 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
             ],
             "--max-overrun-rate must be 0 or more",
         ),
+        (
+            vec!["bench", "transport", "--link-period", "0ms"],
+            "must be above 0 and at most 1s",
+        ),
+        (
+            vec!["bench", "transport", "--link-period", "2s"],
+            "must be above 0 and at most 1s",
+        ),
     ] {
         refused_naming(&args, expected);
     }
     assert!(!std::path::Path::new(out).exists(), "nothing may start");
+}
+
+/// A mistyped QUADFLEET_DOMAIN is refused by name before anything opens iceoryx2: it would
+/// put the fleet in the machine's default domain.
+#[test]
+fn an_invalid_iceoryx2_domain_is_refused_by_name() {
+    let path = paths::scenario("paper-case2-cooperative.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never-written");
+    let output = common::coordinator()
+        .args([
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("QUADFLEET_DOMAIN", "Host B")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("QUADFLEET_DOMAIN=`Host B` is not a domain name"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "nothing may start");
 }
 
 /// `coordinator plot` succeeded and drew the run's altitude as a PNG.

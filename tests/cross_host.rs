@@ -204,6 +204,8 @@ struct SplitRun {
     coordinator: Child,
     out: PathBuf,
     fleet: String,
+    /// The iceoryx2 domains of the coordinator's host and of host b.
+    domains: [String; 2],
 }
 
 /// Start host b's process and `coordinator run SCENARIO --hosts ...` (agents 4 and 5 on b,
@@ -239,6 +241,7 @@ fn start_split(
         coordinator,
         out,
         fleet,
+        domains: [domain_a, domain_b],
     }
 }
 
@@ -293,15 +296,16 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         &[("loop_rate_hz", 200.0)],
         dir.path(),
     );
-    // At time scale 4 (a wall tick of 1.25 ms). At 10 (0.5 ms) the cross-host hop's p99 of
-    // about 2.5 ms is 25 ms of simulated delay on link 3-4, and the stretched chain lost 3-4
-    // at 80.9 s: the cooperative leader's margin at the range is that small.
+    // At time scale 2 (a wall tick of 2.5 ms). The cross-host hop's wall latency is simulated
+    // delay times the time scale, and the cooperative leader's margin at the range is small
+    // (3.66 m of 4 m for link 3-4 in simulate): at time scale 4 a debug build lost link 3-4
+    // (or 4-5) for about 15 s around 85 s in some runs, at 10 it lost 3-4 at 80.9 s.
     let (output, out, fleet) = fly_split(
         &hosts,
         dir.path(),
         &scenario,
         "xcoop",
-        &["--time-scale", "4"],
+        &["--time-scale", "2"],
     );
     assert_success(&output);
     let summary = summary(&out);
@@ -472,6 +476,79 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
 /// The network between the two hosts cut for two seconds mid-run, then restored: the link that
 /// crosses it (3-4) goes stale and its terms are dropped as a lost link until it is back; no
 /// process dies, and every record row is either written or counted missing.
+/// `coordinator TOOL ... --json` on `side` of a split run, parsed.
+fn tool_json(hosts: &TwoHosts, run: &SplitRun, side: usize, args: &[&str]) -> serde_json::Value {
+    let output = hosts
+        .coordinator(side, &run.domains[side])
+        .args(args)
+        .output()
+        .expect("coordinator tool");
+    assert!(
+        output.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).expect("one JSON document")
+}
+
+/// While the fleet flies: `status` on the coordinator's host says each agent's host, `list`
+/// says which agents fly where, and `list` on host b says what that machine is to the fleet.
+fn assert_status_and_list_name_the_hosts(hosts: &TwoHosts, run: &SplitRun) {
+    let status = tool_json(hosts, run, 0, &["status", &run.fleet, "--once", "--json"]);
+    let placed: Vec<serde_json::Value> = status["agents"]
+        .as_array()
+        .expect("agents")
+        .iter()
+        .map(|agent| agent["host"].clone())
+        .collect();
+    let b = serde_json::json!("b");
+    assert_eq!(
+        placed,
+        [
+            serde_json::Value::Null,
+            serde_json::Value::Null,
+            serde_json::Value::Null,
+            b.clone(),
+            b
+        ],
+        "{status}"
+    );
+    assert!(
+        status["hosts_file"]
+            .as_str()
+            .is_some_and(|path| path.ends_with("hosts.toml")),
+        "{status}"
+    );
+    let listing = |side: usize| {
+        tool_json(hosts, run, side, &["list", "--json"])
+            .as_array()
+            .expect("fleets")
+            .iter()
+            .find(|fleet| fleet["fleet"] == run.fleet.as_str())
+            .cloned()
+            .unwrap_or_else(|| panic!("fleet {} not listed on side {side}", run.fleet))
+    };
+    let here = listing(0);
+    assert_eq!(here["agents"], 3, "{here}");
+    assert_eq!(
+        here["hosts"],
+        serde_json::json!([{"host": null, "agents": [1, 2, 3]}, {"host": "b", "agents": [4, 5]}]),
+        "{here}"
+    );
+    let there = listing(1);
+    assert_eq!(there["agents"], 2, "{there}");
+    assert_eq!(there["this_host"], "b", "{there}");
+    assert!(there["coordinator_pid"].is_null(), "{there}");
+    let elsewhere = hosts
+        .coordinator(1, &run.domains[1])
+        .args(["status", &run.fleet, "--once"])
+        .output()
+        .expect("status on host b");
+    let stderr = String::from_utf8_lossy(&elsewhere.stderr);
+    assert_eq!(elsewhere.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("its host `b`"), "{stderr}");
+}
+
 #[test]
 fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_else() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -488,6 +565,7 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
         &["--time-scale", "4", "--hang-timeout", "10s"],
     );
     wait_for_records(&run.out, 100, Duration::from_secs(60));
+    assert_status_and_list_name_the_hosts(&hosts, &run);
     hosts.set_network(false);
     std::thread::sleep(Duration::from_secs(2));
     hosts.set_network(true);

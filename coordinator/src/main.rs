@@ -30,6 +30,12 @@ fn main() -> ExitCode {
         // SAFETY: resetting a signal's disposition before any thread starts.
         unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     }
+    // Before anything opens iceoryx2: a mistyped domain would put this process (and the agents
+    // it starts) in the machine's default one.
+    if let Err(error) = runtime::transport::check_domain() {
+        eprintln!("error: {error}");
+        return ExitCode::from(2);
+    }
     match dispatch(cli.command) {
         Ok(code) => code,
         Err(error) => {

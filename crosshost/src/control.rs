@@ -38,7 +38,7 @@ pub struct LaunchRequest {
     /// How the coordinator starts its own agents: interval log period, cores (round robin by
     /// agent id, the host's own cores), real-time settings.
     pub report_interval_s: f64,
-    /// Simulated seconds per wall second: the link wakes once a wall tick.
+    /// Simulated seconds per wall second: the link's period follows the wall tick.
     pub time_scale: f64,
     pub cores: Vec<usize>,
     pub fifo_priority: Option<i32>,

@@ -5,8 +5,8 @@
 //! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
 //! soon as the carrier has data from another host (the link is reactive) and at least once a
-//! `period` (the fleet's tick) to send what this host's processes published, so that a state
-//! waits at most one tick before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
+//! `period` (a quarter of the fleet's wall tick) to send what this host's processes published,
+//! so that a state waits at most that long before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
 //! it lists every local service.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::ServiceName;
+use iceoryx2::prelude::{FileDescriptorBased, ServiceName};
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
@@ -170,10 +170,29 @@ trait WakeListener {
     fn wait(&self, timeout: Duration) -> bool;
 }
 
-impl<S: iceoryx2::service::Service> WakeListener for iceoryx2::port::listener::Listener<S> {
+impl<S: iceoryx2::service::Service> WakeListener for iceoryx2::port::listener::Listener<S>
+where
+    iceoryx2::port::listener::Listener<S>: FileDescriptorBased,
+{
     fn wait(&self, timeout: Duration) -> bool {
-        self.timed_wait(|_| {}, timeout)
-            .is_ok_and(|count| count > 0)
+        // Not the listener's own timed_wait: its timeout is a socket option (SO_RCVTIMEO),
+        // which the kernel counts in whole jiffies plus one. A 1 ms wait took 8 ms here (HZ
+        // 250), and a state crossing hosts waited that long at each end. ppoll's timeout is a
+        // high-resolution timer.
+        let mut poll = libc::pollfd {
+            // SAFETY: the descriptor belongs to the listener, alive for this call.
+            fd: unsafe { self.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let timeout = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let ready = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
+        // Read the wake-ups, so that the next wait blocks again.
+        ready > 0 && self.try_wait(|_| {}).is_ok_and(|count| count > 0)
     }
 }
 

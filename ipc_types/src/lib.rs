@@ -202,7 +202,7 @@ pub const PATH_BYTES: usize = 1024;
 /// subscribers): how `coordinator status` finds the scenario and the run directory.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.FleetInfo.v1")]
+#[type_name("quadfleet.FleetInfo.v2")]
 pub struct FleetInfoMsg {
     pub coordinator_pid: u32,
     pub agent_count: u32,
@@ -215,6 +215,9 @@ pub struct FleetInfoMsg {
     pub scenario_path: [u8; PATH_BYTES],
     /// Absolute path of the run directory, UTF-8, NUL-padded.
     pub out_dir: [u8; PATH_BYTES],
+    /// Absolute path of the hosts file saying which agents fly on other hosts, UTF-8,
+    /// NUL-padded; empty for a fleet on one host.
+    pub hosts_path: [u8; PATH_BYTES],
 }
 
 impl FleetInfoMsg {

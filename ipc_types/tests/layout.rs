@@ -107,6 +107,23 @@ fn released() -> Vec<Layout> {
                 ("out_dir", 40 + 1024),
             ],
         },
+        // v2: the hosts file of a fleet across hosts.
+        Layout {
+            type_name: "quadfleet.FleetInfo.v2",
+            size: 3112,
+            align: 8,
+            fields: vec![
+                ("coordinator_pid", 0),
+                ("agent_count", 4),
+                ("loop_rate_hz", 8),
+                ("duration_s", 16),
+                ("time_scale", 24),
+                ("start_time_ns", 32),
+                ("scenario_path", 40),
+                ("out_dir", 40 + 1024),
+                ("hosts_path", 40 + 2 * 1024),
+            ],
+        },
     ]
 }
 
@@ -157,6 +174,7 @@ fn current() -> Vec<Layout> {
             ("start_time_ns", offset_of!(FleetInfoMsg, start_time_ns)),
             ("scenario_path", offset_of!(FleetInfoMsg, scenario_path)),
             ("out_dir", offset_of!(FleetInfoMsg, out_dir)),
+            ("hosts_path", offset_of!(FleetInfoMsg, hosts_path)),
         ]),
     ]
 }

@@ -103,9 +103,23 @@ pub fn is_valid_domain(domain: &str) -> bool {
     scenario::hosts::is_host_name(domain)
 }
 
-/// This process's domain, from [`DOMAIN_VARIABLE`]; `None` for the default domain (an unset,
-/// empty or invalid value; `coordinator host` refuses an invalid one before anything starts,
-/// other processes fall back to the default domain).
+/// An invalid [`DOMAIN_VARIABLE`].
+#[derive(Debug, thiserror::Error)]
+#[error("{DOMAIN_VARIABLE}=`{0}` is not a domain name: use 1 to 32 of a-z, 0-9, `_` or `-`, or leave it unset for this machine's default domain")]
+pub struct DomainError(pub String);
+
+/// Whether [`DOMAIN_VARIABLE`] is unset, empty or a valid domain: the coordinator refuses to
+/// start otherwise (a mistyped domain must not put a host's processes in the default one).
+pub fn check_domain() -> Result<(), DomainError> {
+    match std::env::var(DOMAIN_VARIABLE) {
+        Ok(domain) if !domain.is_empty() && !is_valid_domain(&domain) => Err(DomainError(domain)),
+        _ => Ok(()),
+    }
+}
+
+/// This process's domain, from [`DOMAIN_VARIABLE`]; `None` for the default domain (an unset or
+/// empty value; an invalid one too, which the coordinator refuses with [`check_domain`] before
+/// anything starts: its agents inherit a checked value).
 pub fn domain() -> Option<String> {
     std::env::var(DOMAIN_VARIABLE)
         .ok()
@@ -114,13 +128,28 @@ pub fn domain() -> Option<String> {
 
 /// The iceoryx2 configuration every process of a fleet uses, set in code.
 pub fn fleet_config() -> Config {
+    domain_config(domain().as_deref())
+}
+
+/// The prefix of every file of domain `domain` (shared memory in /dev/shm among them).
+fn domain_prefix(domain: &str) -> String {
+    format!("iox2_{domain}_")
+}
+
+/// Where domain `domain` keeps its service and node directories and its sockets.
+fn domain_root(domain: &str) -> String {
+    format!("/tmp/iceoryx2/{domain}/")
+}
+
+/// The configuration of domain `domain` (`None`: the default one).
+fn domain_config(domain: Option<&str>) -> Config {
     let mut config = Config::default();
-    if let Some(domain) = domain() {
+    if let Some(domain) = domain {
         // Both the file prefix and the root path: shared memory, sockets and the service and
         // node directories all move.
         if let (Ok(prefix), Ok(root)) = (
-            FileName::new(format!("iox2_{domain}_").as_bytes()),
-            iceoryx2::prelude::Path::new(format!("/tmp/iceoryx2/{domain}/").as_bytes()),
+            FileName::new(domain_prefix(domain).as_bytes()),
+            iceoryx2::prelude::Path::new(domain_root(domain).as_bytes()),
         ) {
             config.global.prefix = prefix;
             config.global.set_root_path(&root);
@@ -419,9 +448,33 @@ pub fn latest<T: Debug + ZeroCopySend + Copy>(
 /// Remove what dead processes of any fleet left behind (nodes and their ports). Returns the
 /// number of dead nodes cleaned.
 pub fn clean_stale_resources() -> usize {
-    let config = fleet_config();
+    clean_stale_resources_of(&fleet_config())
+}
+
+/// Remove what the processes of domain `domain`, all ended, left behind, and the domain's
+/// directory: for a domain made for one run (`bench transport`'s echo side across the Zenoh
+/// tunnel), whose processes this one started and reaped.
+pub fn remove_ended_domain(domain: &str) {
+    if !is_valid_domain(domain) {
+        return;
+    }
+    clean_stale_resources_of(&domain_config(Some(domain)));
+    let _ = std::fs::remove_dir_all(domain_root(domain));
+    // What iceoryx2 keeps in /dev/shm for a domain as long as it exists (its global management
+    // file, 16 bytes) carries the domain's prefix.
+    let prefix = domain_prefix(domain);
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+}
+
+fn clean_stale_resources_of(config: &Config) -> usize {
     let mut dead = Vec::new();
-    let _ = Node::<Ipc>::list(&config, |state| {
+    let _ = Node::<Ipc>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -488,6 +541,9 @@ pub struct LiveFleet {
     pub name: String,
     pub coordinator_pid: Option<u32>,
     pub agents: usize,
+    /// The host this machine is to the fleet, when a `coordinator host` process flies some of
+    /// its agents here.
+    pub host: Option<String>,
 }
 
 /// Every fleet with a live coordinator or agent node, sorted by name.
@@ -512,6 +568,7 @@ pub fn live_fleets() -> Vec<LiveFleet> {
                     name: fleet.to_string(),
                     coordinator_pid: None,
                     agents: 0,
+                    host: None,
                 });
                 fleets.len() - 1
             }
@@ -520,6 +577,8 @@ pub fn live_fleets() -> Vec<LiveFleet> {
             fleets[index].coordinator_pid = view.id().pid::<Ipc>().ok().map(|p| p.value() as u32);
         } else if name.starts_with(&format!("{}{fleet}/agent/", names::PREFIX)) {
             fleets[index].agents += 1;
+        } else if let Some(host) = name.strip_prefix(&format!("{}{fleet}/host/", names::PREFIX)) {
+            fleets[index].host = Some(host.to_string());
         }
         CallbackProgression::Continue
     });

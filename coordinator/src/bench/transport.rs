@@ -4,6 +4,11 @@
 //! The measuring side sends a ping carrying a sequence number and spins (or blocks, for the
 //! event variant) until the pong with that number comes back; the round trip goes into an
 //! hdrhistogram. The echoing side is this same executable started as `coordinator bench-peer`.
+//!
+//! The Zenoh tunnel (with the feature `cross-host`) is the way a fleet's states go from one host
+//! to another: the echoing process runs in an iceoryx2 domain of its own, as a second host's
+//! processes would, and each side drives iceoryx2's link over a Zenoh session on loopback, as
+//! `coordinator run --hosts` and `coordinator host` do.
 
 use std::net::UdpSocket;
 use std::os::unix::net::UnixDatagram;
@@ -35,10 +40,14 @@ pub enum Method {
     CrossbeamThreads,
     /// One cache line bounced between two pinned threads: the floor.
     CacheLine,
+    /// iceoryx2 publish-subscribe between two iceoryx2 systems (two hosts' worth of processes)
+    /// joined by iceoryx2's link over Zenoh on loopback, driven as a fleet across hosts drives
+    /// it (needs the feature `cross-host`).
+    Iceoryx2ZenohTunnel,
 }
 
 impl Method {
-    pub const ALL: [Method; 7] = [
+    pub const ALL: [Method; 8] = [
         Method::Iceoryx2Polling,
         Method::Iceoryx2Event,
         Method::Iceoryx2Blackboard,
@@ -46,7 +55,16 @@ impl Method {
         Method::Udp,
         Method::CrossbeamThreads,
         Method::CacheLine,
+        Method::Iceoryx2ZenohTunnel,
     ];
+
+    /// The methods this build can measure: the Zenoh tunnel only with the feature `cross-host`.
+    pub fn available() -> Vec<Method> {
+        Method::ALL
+            .into_iter()
+            .filter(|&method| method != Method::Iceoryx2ZenohTunnel || cfg!(feature = "cross-host"))
+            .collect()
+    }
 
     pub fn name(self) -> &'static str {
         match self {
@@ -57,6 +75,7 @@ impl Method {
             Method::Udp => "udp",
             Method::CrossbeamThreads => "crossbeam-threads",
             Method::CacheLine => "cache-line",
+            Method::Iceoryx2ZenohTunnel => "iceoryx2-zenoh-tunnel",
         }
     }
 
@@ -114,6 +133,8 @@ pub enum EndpointError {
     InProcess,
     #[error("payload of {0} bytes is not offered")]
     PayloadSize(usize),
+    #[error("{}", crate::hosts::NOT_BUILT)]
+    NotBuilt,
     /// What the transport itself refused (iceoryx2, the socket, the channel).
     #[error(transparent)]
     Backend(Box<dyn std::error::Error + Send + Sync>),
@@ -146,6 +167,9 @@ pub struct TransportBench {
     pub tag: String,
     /// Hold /dev/cpu_dma_latency at 0 during the bench.
     pub hold_dma_latency: bool,
+    /// The Zenoh tunnel's link round when nothing arrives from the other side: what a side
+    /// publishes waits for the next round (a fleet at 1 kHz uses 250 us).
+    pub link_period: Duration,
 }
 
 /// Which side a process plays.
@@ -212,11 +236,15 @@ struct Iceoryx2Endpoint<const W: usize> {
         iceoryx2::port::notifier::Notifier<Ipc>,
         iceoryx2::port::listener::Listener<Ipc>,
     )>,
+    /// Sleep this long between two looks instead of spinning.
+    nap: Option<Duration>,
     deadline: Instant,
 }
 
 impl<const W: usize> Iceoryx2Endpoint<W> {
-    fn new(tag: &str, side: Side, blocking: bool) -> Result<Self, EndpointError> {
+    /// `link_ports`: each service also takes a publisher and a subscriber of the link to
+    /// another iceoryx2 system.
+    fn new(tag: &str, side: Side, blocking: bool, link_ports: bool) -> Result<Self, EndpointError> {
         let (ping, pong) = ping_pong_names(tag);
         let (out_name, in_name) = match side {
             Side::Measure => (ping, pong),
@@ -228,8 +256,8 @@ impl<const W: usize> Iceoryx2Endpoint<W> {
             let service_name = ServiceName::new(name).map_err(EndpointError::backend)?;
             node.service_builder(&service_name)
                 .publish_subscribe::<Payload<W>>()
-                .max_publishers(1)
-                .max_subscribers(1)
+                .max_publishers(1 + usize::from(link_ports))
+                .max_subscribers(1 + usize::from(link_ports))
                 .subscriber_max_buffer_size(1)
                 .history_size(0)
                 .enable_safe_overflow(true)
@@ -268,6 +296,7 @@ impl<const W: usize> Iceoryx2Endpoint<W> {
             publisher,
             subscriber,
             event,
+            nap: None,
             deadline: Instant::now() + PEER_TIMEOUT,
         })
     }
@@ -302,6 +331,9 @@ impl<const W: usize> Endpoint for Iceoryx2Endpoint<W> {
                 listener
                     .timed_wait(|_| {}, Duration::from_millis(100))
                     .map_err(EndpointError::backend)?;
+            }
+            if let Some(nap) = self.nap {
+                std::thread::sleep(nap);
             }
             spins += 1;
             if spins.is_multiple_of(1 << 16) && Instant::now() > self.deadline {
@@ -559,27 +591,38 @@ impl Endpoint for SocketEndpoint {
     }
 }
 
-fn udp_port_base(tag: &str) -> u16 {
-    // A port pair derived from the tag (which holds our pid), in the dynamic range.
+fn port_base(tag: &str) -> u16 {
+    // A port pair derived from the tag (which holds our pid), in the dynamic range: 8000
+    // pairs from 49152 up, the last ending at 65151 (16000 pairs overflowed a u16).
     let hash = tag
         .bytes()
         .fold(0u32, |h, b| h.wrapping_mul(31).wrapping_add(b as u32));
-    49152 + (hash % 16000) as u16 * 2
+    49152 + (hash % 8000) as u16 * 2
 }
 
 fn endpoint<const W: usize>(
     method: Method,
     tag: &str,
     side: Side,
+    link_period: Duration,
 ) -> Result<Box<dyn Endpoint>, EndpointError> {
     let bytes = W * 8;
     Ok(match method {
-        Method::Iceoryx2Polling => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, false)?),
-        Method::Iceoryx2Event => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, true)?),
+        Method::Iceoryx2Polling => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, false, false)?),
+        Method::Iceoryx2Event => Box::new(Iceoryx2Endpoint::<W>::new(tag, side, true, false)?),
         Method::Iceoryx2Blackboard => Box::new(BlackboardEndpoint::<W>::new(tag, side)?),
         Method::UnixSocket => Box::new(SocketEndpoint::unix(tag, side)?.with_payload(bytes)),
-        Method::Udp => Box::new(SocketEndpoint::udp(udp_port_base(tag), side)?.with_payload(bytes)),
+        Method::Udp => Box::new(SocketEndpoint::udp(port_base(tag), side)?.with_payload(bytes)),
         Method::CrossbeamThreads | Method::CacheLine => return Err(EndpointError::InProcess),
+        #[cfg(feature = "cross-host")]
+        Method::Iceoryx2ZenohTunnel => {
+            Box::new(tunnel::TunnelEndpoint::<W>::new(tag, side, link_period)?)
+        }
+        #[cfg(not(feature = "cross-host"))]
+        Method::Iceoryx2ZenohTunnel => {
+            let _ = link_period;
+            return Err(EndpointError::NotBuilt);
+        }
     })
 }
 
@@ -588,26 +631,45 @@ fn endpoint_sized(
     tag: &str,
     side: Side,
     payload_bytes: usize,
+    link_period: Duration,
 ) -> Result<Box<dyn Endpoint>, EndpointError> {
     match payload_bytes {
-        64 => endpoint::<8>(method, tag, side),
-        168 => endpoint::<21>(method, tag, side),
-        1024 => endpoint::<128>(method, tag, side),
-        4096 => endpoint::<512>(method, tag, side),
+        64 => endpoint::<8>(method, tag, side, link_period),
+        168 => endpoint::<21>(method, tag, side, link_period),
+        1024 => endpoint::<128>(method, tag, side, link_period),
+        4096 => endpoint::<512>(method, tag, side, link_period),
         other => Err(EndpointError::PayloadSize(other)),
     }
 }
 
+/// The iceoryx2 domain of the echo side across the Zenoh tunnel: a second host's, made for
+/// this bench.
+fn echo_domain(tag: &str) -> String {
+    format!("{tag}-echo")
+}
+
+/// What the echo process is asked to do (`coordinator bench-peer`'s flags).
+#[derive(Debug, Clone)]
+pub struct PeerRequest {
+    pub method: Method,
+    pub tag: String,
+    pub payload_bytes: usize,
+    pub core: usize,
+    pub link_period: Duration,
+}
+
 /// The echo side, run as `coordinator bench-peer`: return every ping until STOP.
-pub fn run_peer(
-    method: Method,
-    tag: &str,
-    payload_bytes: usize,
-    core: usize,
-) -> Result<(), BenchError> {
-    let _ = rt::pin_to_core(core);
-    let mut endpoint =
-        endpoint_sized(method, tag, Side::Echo, payload_bytes).map_err(|e| fail(method, e))?;
+pub fn run_peer(request: &PeerRequest) -> Result<(), BenchError> {
+    let method = request.method;
+    let _ = rt::pin_to_core(request.core);
+    let mut endpoint = endpoint_sized(
+        method,
+        &request.tag,
+        Side::Echo,
+        request.payload_bytes,
+        request.link_period,
+    )
+    .map_err(|e| fail(method, e))?;
     loop {
         let sequence = endpoint.receive().map_err(|e| fail(method, e))?;
         if sequence == STOP {
@@ -626,16 +688,26 @@ fn measure_across_processes(
     method: Method,
     bench: &TransportBench,
 ) -> Result<Histogram<u64>, BenchError> {
-    let mut peer: Child = Command::new(&bench.peer_binary)
+    let mut command = Command::new(&bench.peer_binary);
+    command
         .args(["bench-peer", method.name(), "--tag", &bench.tag])
         .args(["--payload-bytes", &bench.payload_bytes.to_string()])
         .args(["--core", &bench.cores.1.to_string()])
-        .stdin(Stdio::null())
-        .spawn()
-        .map_err(BenchError::Spawn)?;
+        .arg(format!("--link-period={}ns", bench.link_period.as_nanos()))
+        .stdin(Stdio::null());
+    if method == Method::Iceoryx2ZenohTunnel {
+        command.env(transport::DOMAIN_VARIABLE, echo_domain(&bench.tag));
+    }
+    let mut peer: Child = command.spawn().map_err(BenchError::Spawn)?;
     let result = (|| {
-        let mut endpoint = endpoint_sized(method, &bench.tag, Side::Measure, bench.payload_bytes)
-            .map_err(|e| fail(method, e))?;
+        let mut endpoint = endpoint_sized(
+            method,
+            &bench.tag,
+            Side::Measure,
+            bench.payload_bytes,
+            bench.link_period,
+        )
+        .map_err(|e| fail(method, e))?;
         handshake(endpoint.as_mut()).map_err(|e| fail(method, e))?;
         let mut histogram = new_histogram();
         for sequence in 1..=bench.warmup + bench.samples {
@@ -667,6 +739,9 @@ fn measure_across_processes(
         let (a, b) = socket_paths(&bench.tag);
         let _ = std::fs::remove_file(a);
         let _ = std::fs::remove_file(b);
+    }
+    if method == Method::Iceoryx2ZenohTunnel {
+        transport::remove_ended_domain(&echo_domain(&bench.tag));
     }
     result
 }
@@ -752,6 +827,10 @@ pub fn run_transport_bench(
     if !PAYLOAD_SIZES.contains(&bench.payload_bytes) {
         return Err(BenchError::PayloadSize(bench.payload_bytes));
     }
+    // Before any echo process starts for it: a method this build cannot measure.
+    if let Some(&method) = methods.iter().find(|m| !Method::available().contains(m)) {
+        return Err(fail(method, EndpointError::NotBuilt));
+    }
     let _ = rt::pin_to_core(bench.cores.0);
     let _dma = bench.hold_dma_latency.then(hold_dma_latency);
     let mut results = Vec::with_capacity(methods.len());
@@ -766,6 +845,83 @@ pub fn run_transport_bench(
     }
     transport::clean_stale_resources();
     Ok(results)
+}
+
+/// The Zenoh tunnel's endpoint: iceoryx2 ports in this process's domain and the link that
+/// carries their services to the other side's domain.
+#[cfg(feature = "cross-host")]
+mod tunnel {
+    use super::*;
+    use crosshost::link::FleetLink;
+    use crosshost::session::{self, Endpoints};
+
+    /// How long each side sleeps between two looks for the other's message.
+    pub(super) const TUNNEL_NAP: Duration = Duration::from_micros(20);
+
+    /// The bench's services are `quadfleet/bench-<tag>/...`: the fleet the link carries.
+    fn bench_fleet(tag: &str) -> String {
+        format!("bench-{tag}")
+    }
+
+    pub(super) struct TunnelEndpoint<const W: usize> {
+        // Declared first, dropped first: the link stops before the ports it bridges go.
+        _link: FleetLink,
+        ports: Iceoryx2Endpoint<W>,
+    }
+
+    impl<const W: usize> TunnelEndpoint<W> {
+        /// The measuring side listens on a loopback port derived from the tag, the echo side
+        /// connects to it.
+        pub(super) fn new(
+            tag: &str,
+            side: Side,
+            link_period: Duration,
+        ) -> Result<Self, EndpointError> {
+            // Both sides create both services, with the same limits, before their links start:
+            // a service the link finds only on the other side is mirrored with iceoryx2's
+            // default limits.
+            let mut ports = Iceoryx2Endpoint::<W>::new(tag, side, false, true)?;
+            // The link's and Zenoh's threads share the two cores with these sides: a side that
+            // spun would starve its own link (a round trip took 16 ms so). Agents sleep
+            // between ticks likewise.
+            ports.nap = Some(TUNNEL_NAP);
+            let address = format!("tcp/127.0.0.1:{}", port_base(tag));
+            let (endpoints, host) = match side {
+                Side::Measure => (
+                    Endpoints {
+                        listen: vec![address],
+                        ..Endpoints::default()
+                    },
+                    "measure",
+                ),
+                Side::Echo => (
+                    Endpoints {
+                        connect: vec![address],
+                        ..Endpoints::default()
+                    },
+                    "echo",
+                ),
+            };
+            let session = session::open(&endpoints).map_err(EndpointError::backend)?;
+            let link = FleetLink::start(session, &bench_fleet(tag), host, link_period, None)
+                .map_err(EndpointError::backend)?;
+            Ok(Self { _link: link, ports })
+        }
+    }
+
+    impl<const W: usize> Endpoint for TunnelEndpoint<W> {
+        fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
+            self.ports.send(sequence)
+        }
+
+        fn receive(&mut self) -> Result<u64, EndpointError> {
+            self.ports.receive()
+        }
+
+        fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
+            self.ports.try_receive()
+        }
+    }
 }
 
 /// Hold /dev/cpu_dma_latency at 0 while the returned file is open (None if refused).
@@ -817,6 +973,7 @@ pub fn transport_json(
             "payload_bytes": bench.payload_bytes,
             "cores": [bench.cores.0, bench.cores.1],
             "cpu_dma_latency_held": bench.hold_dma_latency,
+            "link_period_ns": bench.link_period.as_nanos() as u64,
         },
         "machine": crate::bench::machine::machine_info(),
         "methods": methods,
@@ -853,4 +1010,20 @@ pub fn transport_table(results: &[(Method, Histogram<u64>)]) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::port_base;
+
+    #[test]
+    fn every_tag_gets_a_port_pair_in_the_dynamic_range() {
+        for pid in (0..200_000u32).step_by(7) {
+            let base = port_base(&format!("t{pid}"));
+            assert!(
+                base >= 49152 && base.checked_add(1).is_some(),
+                "t{pid}: {base}"
+            );
+        }
+    }
 }

@@ -343,6 +343,15 @@ fn parse_positive(text: &str) -> Result<f64, NumberError> {
     }
 }
 
+/// A link round: above zero, at most a second (the link must still notice a stop).
+fn parse_link_period(text: &str) -> Result<std::time::Duration, String> {
+    let period = parse_duration(text).map_err(|error| error.to_string())?;
+    if period.is_zero() || period > std::time::Duration::from_secs(1) {
+        return Err(format!("must be above 0 and at most 1s, got {text}"));
+    }
+    Ok(period)
+}
+
 /// A count of at least one.
 fn parse_count(text: &str) -> Result<u64, NumberError> {
     match text.trim().parse::<u64>() {
@@ -741,6 +750,8 @@ pub struct BenchPeerArgs {
     pub payload_bytes: usize,
     #[arg(long)]
     pub core: usize,
+    #[arg(long, value_parser = parse_link_period, default_value = "250us")]
+    pub link_period: std::time::Duration,
 }
 
 /// `coordinator bench transport`'s flags.
@@ -764,6 +775,12 @@ pub struct BenchTransportArgs {
     /// Do not hold /dev/cpu_dma_latency at 0 during the run.
     #[arg(long)]
     pub no_dma_latency: bool,
+    /// iceoryx2-zenoh-tunnel: the link's round when nothing arrives from the other side, e.g.
+    /// 1ms or 200us, at most 1s (a bare number is seconds). What a side publishes waits for the
+    /// next round, as a fleet's states do; a fleet uses a quarter of its wall tick (250us at
+    /// 1 kHz), from 50us to 1ms.
+    #[arg(long, value_parser = parse_link_period, default_value = "250us")]
+    pub link_period: std::time::Duration,
     /// Every figure as JSON, beside the table: on stdout instead of the table (`--json`,
     /// `--json -`) or into FILE (`--json FILE`).
     #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]

@@ -412,14 +412,35 @@ pub fn list(args: ListArgs) -> Result<ExitCode> {
     if fleets.is_empty() {
         println!("no fleet is running");
     } else {
+        use coordinator::tools::{agent_ranges, status::host_label};
         println!(
-            "{:<40} {:>7} {:>10} {:>16}",
+            "{:<40} {:>7} {:>10} {:>16}  hosts",
             "fleet", "agents", "uptime", "coordinator pid"
         );
         for f in &fleets {
             let pid = f.coordinator_pid.map_or("-".to_string(), |p| p.to_string());
             let uptime = f.uptime_s.map_or("-".to_string(), |s| format!("{s:.0} s"));
-            println!("{:<40} {:>7} {:>10} {:>16}", f.fleet, f.agents, uptime, pid);
+            // Where the agents fly: each host's agents, or which host this machine is.
+            let hosts = match &f.this_host {
+                Some(host) => format!("this is host {host}, its coordinator is elsewhere"),
+                None if f.hosts.is_empty() => "-".to_string(),
+                None => f
+                    .hosts
+                    .iter()
+                    .map(|h| {
+                        format!(
+                            "{} {}",
+                            host_label(h.host.as_deref()),
+                            agent_ranges(&h.agents)
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            };
+            println!(
+                "{:<40} {:>7} {:>10} {:>16}  {hosts}",
+                f.fleet, f.agents, uptime, pid
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -579,7 +600,13 @@ pub fn completions(args: CompletionsArgs) -> Result<ExitCode> {
 
 /// `coordinator bench-peer` (hidden): the echoing side of `bench transport`.
 pub fn bench_peer(args: BenchPeerArgs) -> Result<ExitCode> {
-    coordinator::bench::transport::run_peer(args.method, &args.tag, args.payload_bytes, args.core)?;
+    coordinator::bench::transport::run_peer(&coordinator::bench::transport::PeerRequest {
+        method: args.method,
+        tag: args.tag,
+        payload_bytes: args.payload_bytes,
+        core: args.core,
+        link_period: args.link_period,
+    })?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -593,6 +620,7 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         methods,
         cores,
         no_dma_latency,
+        link_period,
         json,
         out,
     } = args;
@@ -607,9 +635,10 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         peer_binary: std::env::current_exe().context("locating the coordinator executable")?,
         tag: format!("t{}", std::process::id()),
         hold_dma_latency: !no_dma_latency,
+        link_period,
     };
     let methods = if methods.is_empty() {
-        Method::ALL.to_vec()
+        Method::available()
     } else {
         methods
     };

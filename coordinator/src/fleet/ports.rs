@@ -88,6 +88,10 @@ pub(super) fn fleet_info(
         start_time_ns: 0,
         scenario_path: absolute(&scenario.source),
         out_dir: absolute(out_dir),
+        hosts_path: options
+            .hosts
+            .as_ref()
+            .map_or([0; ipc_types::PATH_BYTES], |plan| absolute(&plan.source)),
     }
 }
 

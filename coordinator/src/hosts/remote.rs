@@ -158,19 +158,15 @@ impl RemoteFleet {
     /// Stop every host's agents and write the files they left into `timing_dir`. Returns one
     /// line per host that could not do it (the run's records are kept either way).
     pub fn stop(mut self, timing_dir: &Path) -> Vec<String> {
-        let mut problems = Vec::new();
-        for host in &self.hosts {
-            if self.gone.contains(&host.name) {
-                problems.push(format!(
-                    "host `{}` was gone at the end: its agents' timing files are lost",
-                    host.name
-                ));
-                continue;
-            }
-            let request = HostRequest::Stop {
-                fleet: self.fleet.clone(),
-            };
-            match control::ask(&self.session, &host.name, &request, STOP_TIMEOUT) {
+        let mut problems: Vec<String> = self
+            .gone
+            .iter()
+            .map(|host| {
+                format!("host `{host}` was gone at the end: its agents' timing files are lost")
+            })
+            .collect();
+        for (host, answer) in self.ask_stop(STOP_TIMEOUT) {
+            match answer {
                 Ok(HostReply::Stopped { files, .. }) => {
                     for file in files {
                         // A name with a path in it is not one of ours.
@@ -180,15 +176,13 @@ impl RemoteFleet {
                         if let Err(error) = std::fs::write(timing_dir.join(&file.name), &file.bytes)
                         {
                             problems.push(format!(
-                                "host `{}`: cannot write {}: {error}",
-                                host.name, file.name
+                                "host `{host}`: cannot write {}: {error}",
+                                file.name
                             ));
                         }
                     }
                 }
-                Ok(other) => {
-                    problems.push(format!("host `{}` answered {other:?} to stop", host.name))
-                }
+                Ok(other) => problems.push(format!("host `{host}` answered {other:?} to stop")),
                 Err(error) => problems.push(error.to_string()),
             }
         }
@@ -198,14 +192,25 @@ impl RemoteFleet {
         problems
     }
 
-    /// Stop whatever was started, on the way out of a failed launch.
+    /// Ask every host still there to stop the fleet, waiting up to `timeout` for each; each
+    /// host's answer.
+    fn ask_stop(&self, timeout: Duration) -> Vec<(String, Result<HostReply, control::AskError>)> {
+        let request = HostRequest::Stop {
+            fleet: self.fleet.clone(),
+        };
+        self.hosts
+            .iter()
+            .filter(|host| !self.gone.contains(&host.name))
+            .map(|host| {
+                let answer = control::ask(&self.session, &host.name, &request, timeout);
+                (host.name.clone(), answer)
+            })
+            .collect()
+    }
+
+    /// Stop the hosts' agents of a run that failed on its way, answers unread.
     fn stop_quietly(&mut self) {
-        for host in &self.hosts {
-            let request = HostRequest::Stop {
-                fleet: self.fleet.clone(),
-            };
-            let _ = control::ask(&self.session, &host.name, &request, Duration::from_secs(2));
-        }
+        self.ask_stop(Duration::from_secs(2));
         self.link.take();
     }
 }

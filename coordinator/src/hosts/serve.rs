@@ -33,8 +33,6 @@ pub struct HostOptions {
 /// Why the host process could not take its place or go on.
 #[derive(Debug, thiserror::Error)]
 pub enum HostError {
-    #[error("`{0}` is not a valid {var}: use 1 to 32 of a-z, 0-9, `_` or `-`", var = transport::DOMAIN_VARIABLE)]
-    Domain(String),
     #[error("the agent binary {} does not exist (build the workspace: cargo build --release --workspace --features cross-host)", .0.display())]
     NoAgentBinary(PathBuf),
     #[error(transparent)]
@@ -68,11 +66,6 @@ struct Flight {
 
 /// Serve until SIGINT or SIGTERM.
 pub fn serve(options: &HostOptions) -> Result<(), HostError> {
-    if let Ok(domain) = std::env::var(transport::DOMAIN_VARIABLE) {
-        if !transport::is_valid_domain(&domain) {
-            return Err(HostError::Domain(domain));
-        }
-    }
     if !options.agent_binary.is_file() {
         return Err(HostError::NoAgentBinary(options.agent_binary.clone()));
     }

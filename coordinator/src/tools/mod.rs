@@ -11,24 +11,96 @@ pub mod status;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FleetListing {
     pub fleet: String,
-    /// Agents with a live iceoryx2 node.
+    /// Agents with a live iceoryx2 node on this machine.
     pub agents: usize,
     pub coordinator_pid: Option<u32>,
     /// Seconds since the coordinator process started.
     pub uptime_s: Option<f64>,
+    /// For a fleet across hosts whose coordinator runs here: which agents fly where (the
+    /// coordinator's own host first, as `host: null`). Empty for a fleet on one host.
+    pub hosts: Vec<HostAgents>,
+    /// The host this machine is to the fleet, when a `coordinator host` process flies some of
+    /// its agents here (its coordinator is elsewhere).
+    pub this_host: Option<String>,
 }
 
-/// Every fleet with a live coordinator or agent node, sorted by name.
+/// The agents of a fleet across hosts that fly on one host.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HostAgents {
+    /// As the hosts file names it; `None`: the coordinator's own host.
+    pub host: Option<String>,
+    pub agents: Vec<usize>,
+}
+
+/// Every fleet with a live coordinator, agent or host node, sorted by name.
 pub fn live_fleets() -> Vec<FleetListing> {
     runtime::transport::live_fleets()
         .into_iter()
         .map(|f| FleetListing {
             uptime_s: f.coordinator_pid.and_then(process_uptime_s),
+            hosts: f
+                .coordinator_pid
+                .map(|_| hosts_of(&f.name))
+                .unwrap_or_default(),
             fleet: f.name,
             agents: f.agents,
             coordinator_pid: f.coordinator_pid,
+            this_host: f.host,
         })
         .collect()
+}
+
+/// Which agents of `fleet` fly where, from its description; empty for a fleet on one host or
+/// one that does not say (still starting, say).
+fn hosts_of(fleet: &str) -> Vec<HostAgents> {
+    let Ok(node) =
+        runtime::transport::create_node(&ipc_types::names::status_node(fleet, std::process::id()))
+    else {
+        return Vec::new();
+    };
+    let Ok(info) = status::read_info(&node, fleet) else {
+        return Vec::new();
+    };
+    let Ok(placement) = status::placement(fleet, &info, info.agent_count as usize) else {
+        return Vec::new();
+    };
+    if placement.iter().all(Option::is_none) {
+        return Vec::new();
+    }
+    let mut hosts: Vec<HostAgents> = Vec::new();
+    for (index, host) in placement.into_iter().enumerate() {
+        match hosts.iter_mut().find(|h| h.host == host) {
+            Some(entry) => entry.agents.push(index + 1),
+            None => hosts.push(HostAgents {
+                host,
+                agents: vec![index + 1],
+            }),
+        }
+    }
+    // The coordinator's own host first.
+    hosts.sort_by_key(|h| h.host.is_some());
+    hosts
+}
+
+/// `agents` for people: runs of consecutive ids as ranges (`1-3,7`).
+pub fn agent_ranges(agents: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut index = 0;
+    while index < agents.len() {
+        let start = agents[index];
+        let mut end = start;
+        while index + 1 < agents.len() && agents[index + 1] == end + 1 {
+            index += 1;
+            end = agents[index];
+        }
+        parts.push(if end > start {
+            format!("{start}-{end}")
+        } else {
+            start.to_string()
+        });
+        index += 1;
+    }
+    parts.join(",")
 }
 
 /// Seconds since process `pid` started, from /proc, to the clock tick.
@@ -86,4 +158,17 @@ pub fn stop_fleet(fleet: &str, wait: Duration) -> Result<u32, StopError> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok(pid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agent_ranges;
+
+    #[test]
+    fn agent_ranges_join_runs_of_consecutive_ids() {
+        assert_eq!(agent_ranges(&[1, 2, 3, 7]), "1-3,7");
+        assert_eq!(agent_ranges(&[4, 5]), "4-5");
+        assert_eq!(agent_ranges(&[2, 4, 6]), "2,4,6");
+        assert_eq!(agent_ranges(&[]), "");
+    }
 }

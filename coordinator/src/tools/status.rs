@@ -22,10 +22,17 @@ use crate::records::timing_path;
 pub enum StatusError {
     #[error("fleet `{0}` is not running (see `coordinator list`)")]
     NotRunning(String),
+    #[error("fleet `{fleet}` flies some agents here, this machine being its host `{host}`; its coordinator runs elsewhere: ask there")]
+    CoordinatorElsewhere { fleet: String, host: String },
     #[error("fleet `{0}` says nothing about itself (its coordinator is older than this tool, or still starting)")]
     NoInfo(String),
     #[error("the scenario of fleet `{fleet}`: {source}")]
     Scenario {
+        fleet: String,
+        source: ScenarioError,
+    },
+    #[error("the hosts file of fleet `{fleet}`: {source}")]
+    Hosts {
         fleet: String,
         source: ScenarioError,
     },
@@ -37,6 +44,8 @@ pub enum StatusError {
 #[derive(Debug, Clone, Serialize)]
 pub struct AgentStatus {
     pub id: usize,
+    /// The host it flies on, as the fleet's hosts file names it; `None`: the coordinator's own.
+    pub host: Option<String>,
     /// The tick of the newest state seen.
     pub tick: Option<u64>,
     pub position_m: Option<[f64; 3]>,
@@ -59,6 +68,9 @@ pub struct FleetStatusTable {
     pub coordinator_pid: u32,
     pub scenario: String,
     pub run_dir: String,
+    /// The hosts file of a fleet across hosts (`run --hosts`); `None`: every agent flies on the
+    /// coordinator's host.
+    pub hosts_file: Option<String>,
     /// Simulated time since tick 0 (None while starting).
     pub sim_t_s: Option<f64>,
     pub duration_s: f64,
@@ -77,6 +89,8 @@ pub struct StatusWatcher {
     schedule: LoopSchedule,
     states: StateSubscribers,
     links: Sub<LinkMaskMsg>,
+    /// Each agent's host (`None`: the coordinator's).
+    placement: Vec<Option<String>>,
     latest: Vec<Option<AgentStateMsg>>,
     intervals_ns: Vec<VecDeque<f64>>,
     mask: Box<LinkMaskMsg>,
@@ -93,29 +107,20 @@ impl StatusWatcher {
     /// Attach to running fleet `fleet`.
     pub fn attach(fleet: &str) -> Result<StatusWatcher, StatusError> {
         if transport::live_node_pid(&names::coordinator_node(fleet)).is_none() {
-            return Err(StatusError::NotRunning(fleet.to_string()));
+            let served_here = transport::live_fleets()
+                .into_iter()
+                .find(|live| live.name == fleet)
+                .and_then(|live| live.host);
+            return Err(match served_here {
+                Some(host) => StatusError::CoordinatorElsewhere {
+                    fleet: fleet.to_string(),
+                    host,
+                },
+                None => StatusError::NotRunning(fleet.to_string()),
+            });
         }
         let node = transport::create_node(&names::status_node(fleet, std::process::id()))?;
-        let unsized_services = FleetServices {
-            node: &node,
-            fleet,
-            sizing: FleetSizing {
-                agent_count: 0,
-                max_listeners_per_agent: 0,
-            },
-        };
-        let info_name = names::info(fleet);
-        let info_sub = transport::subscriber(&unsized_services.info()?, &info_name, 1)?;
-        let deadline = Instant::now() + Duration::from_secs(2);
-        let info = loop {
-            if let (Some(info), _) = transport::latest(&info_sub, &info_name)? {
-                break info;
-            }
-            if Instant::now() > deadline {
-                return Err(StatusError::NoInfo(fleet.to_string()));
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let info = read_info(&node, fleet)?;
         let scenario_path = FleetInfoMsg::path_text(&info.scenario_path).unwrap_or_default();
         let scenario = Scenario::load(&PathBuf::from(scenario_path)).map_err(|source| {
             StatusError::Scenario {
@@ -129,6 +134,7 @@ impl StatusWatcher {
             sizing: FleetSizing::from_scenario(&scenario),
         };
         let n = scenario.agent_count();
+        let placement = placement(fleet, &info, n)?;
         let states = services.state_subscribers(n)?;
         let links = transport::subscriber(&services.links()?, &names::links(fleet), 1)?;
         let run_dir = PathBuf::from(FleetInfoMsg::path_text(&info.out_dir).unwrap_or_default());
@@ -149,6 +155,7 @@ impl StatusWatcher {
             scenario,
             states,
             links,
+            placement,
             latest: vec![None; n],
             intervals_ns: vec![VecDeque::with_capacity(JITTER_WINDOW); n],
             mask: Box::new(LinkMaskMsg::all_up(0)),
@@ -232,6 +239,7 @@ impl StatusWatcher {
                 });
                 AgentStatus {
                     id: i + 1,
+                    host: self.placement[i].clone(),
                     tick: latest.map(|s| s.tick),
                     position_m: latest.map(|s| [s.plant[idx::X], s.plant[idx::Y], s.plant[idx::Z]]),
                     attitude_deg: latest.map(|s| {
@@ -256,11 +264,71 @@ impl StatusWatcher {
             run_dir: FleetInfoMsg::path_text(&self.info.out_dir)
                 .unwrap_or_default()
                 .to_string(),
+            hosts_file: hosts_file(&self.info).map(str::to_string),
             sim_t_s: sim_t_s.map(|t| t.min(self.info.duration_s)),
             duration_s: self.info.duration_s,
             agents,
         }
     }
+}
+
+/// Read fleet `fleet`'s description (its coordinator publishes it, latest value kept), waiting
+/// up to 2 s for it.
+pub fn read_info(
+    node: &iceoryx2::prelude::Node<transport::Ipc>,
+    fleet: &str,
+) -> Result<FleetInfoMsg, StatusError> {
+    let unsized_services = FleetServices {
+        node,
+        fleet,
+        sizing: FleetSizing {
+            agent_count: 0,
+            max_listeners_per_agent: 0,
+        },
+    };
+    let info_name = names::info(fleet);
+    let info_sub = transport::subscriber(&unsized_services.info()?, &info_name, 1)?;
+    let deadline = Instant::now() + Duration::from_secs(2);
+    loop {
+        if let (Some(info), _) = transport::latest(&info_sub, &info_name)? {
+            return Ok(info);
+        }
+        if Instant::now() > deadline {
+            return Err(StatusError::NoInfo(fleet.to_string()));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The hosts file a fleet's description names, if it flies across hosts.
+fn hosts_file(info: &FleetInfoMsg) -> Option<&str> {
+    FleetInfoMsg::path_text(&info.hosts_path).filter(|path| !path.is_empty())
+}
+
+/// Each of the `agent_count` agents' host, from the hosts file the description names (`None`:
+/// the coordinator's host).
+pub fn placement(
+    fleet: &str,
+    info: &FleetInfoMsg,
+    agent_count: usize,
+) -> Result<Vec<Option<String>>, StatusError> {
+    let Some(path) = hosts_file(info) else {
+        return Ok(vec![None; agent_count]);
+    };
+    let plan = scenario::hosts::HostsPlan::load(std::path::Path::new(path), agent_count).map_err(
+        |source| StatusError::Hosts {
+            fleet: fleet.to_string(),
+            source,
+        },
+    )?;
+    Ok((1..=agent_count)
+        .map(|id| plan.host_of(id).map(|host| host.name.clone()))
+        .collect())
+}
+
+/// A host's name for people: the coordinator's own has none in the hosts file.
+pub fn host_label(host: Option<&str>) -> &str {
+    host.unwrap_or("(coordinator)")
 }
 
 /// The table for people.
@@ -276,9 +344,26 @@ pub fn table_text(table: &FleetStatusTable) -> String {
         table.duration_s,
         table.run_dir
     );
+    // The host column only for a fleet across hosts.
+    let across_hosts = table.hosts_file.is_some();
+    let host_cell = |host: Option<&str>| {
+        if across_hosts {
+            format!(" {:<14}", host_label(host))
+        } else {
+            String::new()
+        }
+    };
+    if let Some(hosts_file) = &table.hosts_file {
+        out.push_str(&format!("hosts from {hosts_file}\n"));
+    }
     out.push_str(&format!(
-        "{:<6} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+        "{:<6}{} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
         "agent",
+        if across_hosts {
+            format!(" {:<14}", "host")
+        } else {
+            String::new()
+        },
         "tick",
         "x/y/z m",
         "roll/pitch/yaw deg",
@@ -295,8 +380,9 @@ pub fn table_text(table: &FleetStatusTable) -> String {
             .position_m
             .map_or("-".to_string(), |[x, y, z]| format!("{x:.2}/{y:.2}/{z:.2}"));
         out.push_str(&format!(
-            "{:<6} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
+            "{:<6}{} {:>9} {:>22} {:>24} {:>7} {:>13} {:>17} {:>16}\n",
             a.id,
+            host_cell(a.host.as_deref()),
             a.tick.map_or("-".to_string(), |t| t.to_string()),
             position,
             attitude,
