@@ -614,3 +614,119 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
     );
     assert!(fleet_processes(&fleet).is_empty());
 }
+
+/// The process of agent `agent_id` of `fleet` (an agent's command line names its fleet and
+/// `--id`), if one runs.
+fn agent_process(fleet: &str, agent_id: usize) -> Option<u32> {
+    let id = agent_id.to_string();
+    fleet_processes(fleet).into_iter().find(|pid| {
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        args.windows(2)
+            .any(|w| w[0] == b"--id" && w[1] == id.as_bytes())
+    })
+}
+
+/// Fly `run` to its end and check it recovered: exit status 3, every agent up at the end, and
+/// agent `agent_id`'s faults beginning with `first_faults`. The run's summary.
+fn assert_recovered(run: SplitRun, agent_id: u64, first_faults: &[&str]) -> serde_json::Value {
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let summary = summary(&run.out);
+    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
+    assert_eq!(output.status.code(), Some(3), "recovered: {context}");
+    assert_eq!(summary["outcome"], "recovered", "{context}");
+    let kinds = fault_kinds(&summary, agent_id);
+    assert!(kinds.len() >= first_faults.len(), "{context}");
+    assert_eq!(kinds[..first_faults.len()], *first_faults, "{context}");
+    assert!(
+        summary["timing"]["agents_down_at_end"]
+            .as_array()
+            .is_some_and(Vec::is_empty),
+        "{context}"
+    );
+    drop(run.host);
+    assert!(fleet_processes(&run.fleet).is_empty(), "processes left");
+    summary
+}
+
+/// An agent killed on host b, with `--restart on-failure`: host b reports its exit, the
+/// coordinator asks host b for its next process, and it rejoins; the run recovered.
+#[test]
+fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(6) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = a_minute_of_case2(dir.path());
+    let run = start_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xagent",
+        &[
+            "--time-scale",
+            "4",
+            "--hang-timeout",
+            "5s",
+            "--restart",
+            "on-failure",
+            "--restart-backoff",
+            "200ms",
+        ],
+    );
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    let pid = agent_process(&run.fleet, 5).expect("agent 5 runs on host b");
+    // SAFETY: kill(2) on a process of this test's fleet.
+    unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    let summary = assert_recovered(run, 5, &["exited", "restarted", "rejoined"]);
+    let faults = summary["faults"].to_string();
+    assert!(faults.contains("(on host `b`)"), "{faults}");
+}
+
+/// Host b's process killed mid-run and started again, with `--restart on-failure`: its agents
+/// are reported gone, their restarts wait until host b is back, then host b starts them and they
+/// rejoin; the run recovered and nothing is left running.
+#[test]
+fn a_host_process_started_again_gets_its_agents_back() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(7) else {
+        return;
+    };
+    let dir = temp_dir();
+    let scenario = a_minute_of_case2(dir.path());
+    let mut run = start_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xback",
+        &[
+            "--time-scale",
+            "4",
+            "--hang-timeout",
+            "5s",
+            "--restart",
+            "on-failure",
+            "--restart-backoff",
+            "200ms",
+        ],
+    );
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    run.host.kill();
+    // Its agents end with it; a second later the same host comes back.
+    std::thread::sleep(Duration::from_secs(1));
+    run.host = Reaped(Some(
+        hosts.start_host(&run.domains[1], &dir.path().join("host-b")),
+    ));
+    let summary = assert_recovered(run, 4, &["exited", "restarted", "rejoined"]);
+    assert_eq!(
+        fault_kinds(&summary, 5)[..3],
+        ["exited", "restarted", "rejoined"]
+    );
+    let faults = summary["faults"].to_string();
+    assert!(faults.contains("host `b` is gone"), "{faults}");
+}

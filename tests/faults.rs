@@ -73,19 +73,6 @@ fn run_with(fleet: &str, dir: &Path, program: Option<&str>, extra: &[&str]) -> (
     (run.output(), out)
 }
 
-fn fault_kinds(summary: &serde_json::Value, agent: u64) -> Vec<String> {
-    summary["faults"]
-        .as_array()
-        .map(|faults| {
-            faults
-                .iter()
-                .filter(|f| f["agent"].as_u64() == Some(agent))
-                .map(|f| f["kind"].as_str().unwrap_or("").to_string())
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 fn describe(output: &Output, out: &Path) -> String {
     format!(
         "status {}\nstdout:\n{}\nstderr:\n{}\nsummary faults: {}",

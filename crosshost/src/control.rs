@@ -3,7 +3,8 @@
 //!
 //! Requests are Zenoh queries on `quadfleet-host/<host>/request` carrying JSON, answered by one
 //! reply; the host process holds a liveliness token `quadfleet-host/<host>/alive` for as long as
-//! it lives, so that the coordinator sees a host process that died. These keys are not iceoryx2
+//! it lives, so that the coordinator sees a host process that died, and tells of each of its
+//! agents that ended on its own on `quadfleet-host/<host>/exits`. These keys are not iceoryx2
 //! services: the link never carries them, and they exist before any fleet does.
 
 use std::time::Duration;
@@ -21,6 +22,46 @@ fn request_key(host: &str) -> String {
 
 fn alive_key(host: &str) -> String {
     format!("quadfleet-host/{host}/alive")
+}
+
+fn exits_key(host: &str) -> String {
+    format!("quadfleet-host/{host}/exits")
+}
+
+fn coordinator_key(fleet: &str) -> String {
+    format!("quadfleet-fleet/{fleet}/coordinator")
+}
+
+/// Held by the coordinator of `fleet` for as long as it flies it: how a host tells a fleet
+/// whose coordinator went from one whose agents wait for their restart.
+pub struct CoordinatorToken {
+    _token: LivelinessToken,
+}
+
+/// Declare this process the coordinator of `fleet`.
+pub fn declare_coordinator(session: &Session, fleet: &str) -> Result<CoordinatorToken, AskError> {
+    session
+        .liveliness()
+        .declare_token(coordinator_key(fleet))
+        .wait()
+        .map(|token| CoordinatorToken { _token: token })
+        .map_err(|e| AskError::Zenoh {
+            host: "this host".to_string(),
+            reason: e.to_string(),
+        })
+}
+
+/// Whether the coordinator of `fleet` is there, waiting up to `timeout` to hear.
+pub fn coordinator_alive(session: &Session, fleet: &str, timeout: Duration) -> bool {
+    let Ok(replies) = session
+        .liveliness()
+        .get(coordinator_key(fleet))
+        .timeout(timeout)
+        .wait()
+    else {
+        return false;
+    };
+    matches!(replies.recv_timeout(timeout), Ok(Some(reply)) if reply.result().is_ok())
 }
 
 /// Start these agents of a fleet on the host.
@@ -43,6 +84,22 @@ pub struct LaunchRequest {
     pub cores: Vec<usize>,
     pub fifo_priority: Option<i32>,
     pub lock_memory: bool,
+    /// The agents' process number: 0 at the fleet's start; from 1 on they are restarts that
+    /// rejoin the flying fleet (a host already flying the fleet starts them beside the others,
+    /// ending an older process of the same agent first).
+    #[serde(default)]
+    pub incarnation: u32,
+}
+
+/// An agent of the host's fleet that ended without being asked to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentExit {
+    pub fleet: String,
+    pub agent: usize,
+    /// Which process of the agent it was (see [`LaunchRequest::incarnation`]).
+    pub incarnation: u32,
+    /// How it ended, as the host's `wait` saw it ("signal: 9 (SIGKILL)", say).
+    pub status: String,
 }
 
 /// What the coordinator asks of a host.
@@ -101,6 +158,26 @@ pub fn ask(
     request: &HostRequest,
     timeout: Duration,
 ) -> Result<HostReply, AskError> {
+    let pending = ask_later(session, host, request, timeout)?;
+    let reply = pending.replies.recv_timeout(timeout);
+    pending.read(reply.ok().flatten())
+}
+
+/// A question sent to a host whose answer is read later, without waiting for it: how a
+/// coordinator that flies a fleet asks a host to restart an agent.
+pub struct PendingAnswer {
+    host: String,
+    timeout: Duration,
+    replies: FifoChannelHandler<zenoh::query::Reply>,
+}
+
+/// Send `host` one request; its answer, within `timeout`, is [`PendingAnswer::poll`]ed.
+pub fn ask_later(
+    session: &Session,
+    host: &str,
+    request: &HostRequest,
+    timeout: Duration,
+) -> Result<PendingAnswer, AskError> {
     let zenoh_error = |reason: String| AskError::Zenoh {
         host: host.to_string(),
         reason,
@@ -112,23 +189,43 @@ pub fn ask(
         .timeout(timeout)
         .wait()
         .map_err(|e| zenoh_error(e.to_string()))?;
-    match replies.recv_timeout(timeout) {
-        Ok(Some(reply)) => match reply.into_result() {
+    Ok(PendingAnswer {
+        host: host.to_string(),
+        timeout,
+        replies,
+    })
+}
+
+impl PendingAnswer {
+    /// The host's answer once it is here, or the error once it cannot come; `None` meanwhile.
+    pub fn poll(&self) -> Option<Result<HostReply, AskError>> {
+        match self.replies.try_recv() {
+            Ok(Some(reply)) => Some(self.read(Some(reply))),
+            Ok(None) => None,
+            // The reply channel closes empty when the query timed out.
+            Err(_) => Some(self.read(None)),
+        }
+    }
+
+    fn read(&self, reply: Option<zenoh::query::Reply>) -> Result<HostReply, AskError> {
+        let Some(reply) = reply else {
+            return Err(AskError::NoAnswer {
+                host: self.host.clone(),
+                seconds: self.timeout.as_secs_f64(),
+            });
+        };
+        match reply.into_result() {
             Ok(sample) => {
                 serde_json::from_slice(&sample.payload().to_bytes()).map_err(|e| AskError::Decode {
-                    host: host.to_string(),
+                    host: self.host.clone(),
                     reason: e.to_string(),
                 })
             }
-            Err(error) => Err(zenoh_error(
-                String::from_utf8_lossy(&error.payload().to_bytes()).into_owned(),
-            )),
-        },
-        // The reply channel closes empty when the query timed out.
-        Ok(None) | Err(_) => Err(AskError::NoAnswer {
-            host: host.to_string(),
-            seconds: timeout.as_secs_f64(),
-        }),
+            Err(error) => Err(AskError::Zenoh {
+                host: self.host.clone(),
+                reason: String::from_utf8_lossy(&error.payload().to_bytes()).into_owned(),
+            }),
+        }
     }
 }
 
@@ -143,9 +240,11 @@ pub enum ServeError {
     Zenoh(String),
 }
 
-/// A host process's side: its request queue and its liveliness token.
+/// A host process's side: its request queue, its liveliness token and its word on agents
+/// that ended.
 pub struct HostServer {
     queryable: Queryable<FifoChannelHandler<Query>>,
+    exits: zenoh::pubsub::Publisher<'static>,
     _alive: LivelinessToken,
 }
 
@@ -171,6 +270,10 @@ impl HostServer {
             .declare_queryable(request_key(host))
             .wait()
             .map_err(zenoh)?;
+        let exits = session
+            .declare_publisher(exits_key(host))
+            .wait()
+            .map_err(zenoh)?;
         let alive = session
             .liveliness()
             .declare_token(alive_key(host))
@@ -178,8 +281,17 @@ impl HostServer {
             .map_err(zenoh)?;
         Ok(HostServer {
             queryable,
+            exits,
             _alive: alive,
         })
+    }
+
+    /// Tell the coordinator that an agent ended on its own (a word lost on the way shows
+    /// there as an agent that fell silent).
+    pub fn report_exit(&self, exit: &AgentExit) {
+        if let Ok(bytes) = serde_json::to_vec(exit) {
+            let _ = self.exits.put(bytes).wait();
+        }
     }
 
     /// The next request, waiting up to `timeout`; a request that cannot be read is answered
@@ -218,29 +330,36 @@ pub fn answer(query: &Query, reply: &HostReply) {
     }
 }
 
-/// The coordinator's watch on the hosts' liveliness tokens.
+/// The coordinator's watch on the hosts' liveliness tokens and on their agents' exits.
 pub struct HostWatch {
     subscriber: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
+    exits: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
 }
 
-/// A host process that appeared or went.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A host process that appeared or went, or an agent of a host that ended.
+#[derive(Debug, Clone, PartialEq)]
 pub enum HostChange {
     Up(String),
     Gone(String),
+    AgentExited { host: String, exit: AgentExit },
 }
 
 impl HostWatch {
     pub fn declare(session: &Session) -> Result<HostWatch, AskError> {
+        let zenoh = |e: zenoh::Error| AskError::Zenoh {
+            host: "*".to_string(),
+            reason: e.to_string(),
+        };
         let subscriber = session
             .liveliness()
             .declare_subscriber("quadfleet-host/*/alive")
             .wait()
-            .map_err(|e| AskError::Zenoh {
-                host: "*".to_string(),
-                reason: e.to_string(),
-            })?;
-        Ok(HostWatch { subscriber })
+            .map_err(zenoh)?;
+        let exits = session
+            .declare_subscriber(exits_key("*"))
+            .wait()
+            .map_err(zenoh)?;
+        Ok(HostWatch { subscriber, exits })
     }
 
     /// The changes since the last call.
@@ -258,6 +377,19 @@ impl HostWatch {
                 SampleKind::Put => HostChange::Up(host.to_string()),
                 SampleKind::Delete => HostChange::Gone(host.to_string()),
             });
+        }
+        while let Ok(Some(sample)) = self.exits.try_recv() {
+            let key = sample.key_expr().as_str();
+            let host = key
+                .strip_prefix("quadfleet-host/")
+                .and_then(|rest| rest.strip_suffix("/exits"));
+            let exit = serde_json::from_slice::<AgentExit>(&sample.payload().to_bytes());
+            if let (Some(host), Ok(exit)) = (host, exit) {
+                changes.push(HostChange::AgentExited {
+                    host: host.to_string(),
+                    exit,
+                });
+            }
         }
         changes
     }
@@ -280,6 +412,7 @@ mod tests {
             cores: vec![0, 1],
             fifo_priority: Some(80),
             lock_memory: true,
+            incarnation: 2,
         });
         let bytes = serde_json::to_vec(&request).expect("serialises");
         assert_eq!(

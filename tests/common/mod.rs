@@ -137,7 +137,20 @@ pub fn summary(dir: &Path) -> serde_json::Value {
         .expect("json")
 }
 
-/// (t_s, a, b, event) rows of links.csv.
+/// The kinds of agent `agent`'s faults in a run summary, in order.
+pub fn fault_kinds(summary: &serde_json::Value, agent: u64) -> Vec<String> {
+    summary["faults"]
+        .as_array()
+        .map(|faults| {
+            faults
+                .iter()
+                .filter(|f| f["agent"].as_u64() == Some(agent))
+                .map(|f| f["kind"].as_str().unwrap_or("").to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// (t_s, a, b, event, cause) per line of links.csv.
 pub fn link_events(dir: &Path) -> Vec<(f64, usize, usize, String, String)> {
     let text = std::fs::read_to_string(dir.join("links.csv")).expect("links.csv");

@@ -14,6 +14,7 @@ use scenario::Scenario;
 use crate::fleet::supervise::{
     FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
 };
+use crate::hosts::HostEvent;
 use crate::range::LinkTracker;
 use crate::records::summary::HandoverSummary;
 use crate::records::writer::RunWriter;
@@ -426,21 +427,46 @@ impl ModeLoop<'_> {
         now_ns: u64,
     ) -> Result<(), RunError> {
         let ticks = self.scenario.tick_count();
-        // A host process that went took its agents with it.
-        for (host, agents) in self.hosts.hosts_gone() {
-            for agent_id in agents {
-                let process = self.children.get(agent_id);
-                if matches!(process.phase, Phase::Down { .. }) {
-                    continue;
-                }
-                process.phase = Phase::Down { restart_at: None };
-                self.links.set_agent_down(agent_id - 1, true);
-                self.fault(
+        // Agents that ended, here or on another host, each with how.
+        let mut ended: Vec<(usize, String)> = Vec::new();
+        for event in self.hosts.events() {
+            match event {
+                // A host process that went took its agents with it.
+                HostEvent::Gone { host, agents } => ended.extend(agents.into_iter().map(|id| {
+                    let why = format!(
+                        "host `{host}` is gone (its host process ended or cannot be reached)"
+                    );
+                    (id, why)
+                })),
+                // Its agents start anew once their restarts are due.
+                HostEvent::Back { .. } => {}
+                HostEvent::AgentExited {
                     agent_id,
-                    tick,
-                    FaultKind::Exited,
-                    format!("host `{host}` is gone (its host process ended or cannot be reached)"),
-                );
+                    incarnation,
+                    status,
+                } => {
+                    // An older process's end (one given up on) is old news.
+                    if self.children.get(agent_id).incarnation == incarnation {
+                        ended.push((agent_id, status));
+                    }
+                }
+                HostEvent::Started {
+                    agent_id,
+                    incarnation,
+                    pid,
+                } => {
+                    self.observer
+                        .agent_started(agent_id, incarnation, pid.unwrap_or(0));
+                }
+                HostEvent::StartFailed {
+                    agent_id,
+                    incarnation,
+                    reason,
+                } => {
+                    if self.children.get(agent_id).incarnation == incarnation {
+                        ended.push((agent_id, format!("its host did not start it: {reason}")));
+                    }
+                }
             }
         }
         // Hung: up, not finished, and silent for longer than the timeout.
@@ -471,50 +497,11 @@ impl ModeLoop<'_> {
                 // Its exit is handled below, now or at the next look.
             }
         }
-        while let Some((agent_id, status)) = self.children.exited() {
-            let process = self.children.get(agent_id);
-            if matches!(process.phase, Phase::Down { .. }) {
-                continue;
-            }
-            let noticed = process
-                .faulted_at
-                .take()
-                .map(|at| {
-                    format!(
-                        "; noticed {:.0} ms after the fault",
-                        at.elapsed().as_secs_f64() * 1e3
-                    )
-                })
-                .unwrap_or_default();
-            let restarts = process.restarts;
-            let restart_in = self.options.restart.next_restart_after(restarts);
-            process.phase = Phase::Down {
-                restart_at: restart_in.map(|wait| Instant::now() + wait),
-            };
-            self.links.set_agent_down(agent_id - 1, true);
-            self.fault(
-                agent_id,
-                tick,
-                FaultKind::Exited,
-                format!("{status}{noticed}"),
-            );
-            match restart_in {
-                Some(wait) => {
-                    let detail = format!("restart {} in {:.1} s", restarts + 1, wait.as_secs_f64());
-                    self.fault(agent_id, tick, FaultKind::Restarted, detail);
-                }
-                None => {
-                    let detail = match self.options.restart {
-                        RestartPolicy::Never => "restart policy `never`".to_string(),
-                        RestartPolicy::OnFailure { max_restarts, .. } => {
-                            format!("restarted {max_restarts} time(s) already, the limit")
-                        }
-                    };
-                    self.fault(agent_id, tick, FaultKind::GaveUp, detail);
-                }
-            }
-            // Its node and ports are stale now: remove them before a successor opens its own.
-            transport::clean_stale_resources();
+        while let Some(exit) = self.children.exited() {
+            ended.push(exit);
+        }
+        for (agent_id, status) in ended {
+            self.agent_down(agent_id, tick, status);
         }
         // Restarts that are due.
         for index in 0..self.scenario.agent_count() {
@@ -533,17 +520,27 @@ impl ModeLoop<'_> {
                 continue;
             };
             let incarnation = process.incarnation + 1;
-            let child = spawn_agent(
-                self.scenario,
-                self.options,
-                self.timing_dir,
-                agent_id,
-                incarnation,
-            )
-            .map_err(|source| RunError::Restart { agent_id, source })?;
-            let pid = child.id();
+            let elsewhere = self.hosts.host_of(agent_id).is_some();
+            if elsewhere {
+                // Its host process gone: the restart waits until it is back.
+                if !self.hosts.host_present(agent_id) {
+                    continue;
+                }
+                self.hosts.start_agent(agent_id, incarnation)?;
+            } else {
+                let child = spawn_agent(
+                    self.scenario,
+                    self.options,
+                    self.timing_dir,
+                    agent_id,
+                    incarnation,
+                )
+                .map_err(|source| RunError::Restart { agent_id, source })?;
+                self.observer
+                    .agent_started(agent_id, incarnation, child.id());
+                self.children.get(agent_id).child = Some(child);
+            }
             let process = self.children.get(agent_id);
-            process.child = Some(child);
             process.kill_sent = false;
             process.incarnation = incarnation;
             process.restarts += 1;
@@ -551,9 +548,56 @@ impl ModeLoop<'_> {
                 since: Instant::now(),
                 resume,
             };
-            self.observer.agent_started(agent_id, incarnation, pid);
         }
         Ok(())
+    }
+
+    /// Agent `agent_id`'s process ended (`status` says how): its links go down, and the
+    /// restart policy says whether and when its next process starts.
+    fn agent_down(&mut self, agent_id: usize, tick: u64, status: String) {
+        let process = self.children.get(agent_id);
+        if matches!(process.phase, Phase::Down { .. }) {
+            return;
+        }
+        let noticed = process
+            .faulted_at
+            .take()
+            .map(|at| {
+                format!(
+                    "; noticed {:.0} ms after the fault",
+                    at.elapsed().as_secs_f64() * 1e3
+                )
+            })
+            .unwrap_or_default();
+        let restarts = process.restarts;
+        let restart_in = self.options.restart.next_restart_after(restarts);
+        process.phase = Phase::Down {
+            restart_at: restart_in.map(|wait| Instant::now() + wait),
+        };
+        self.links.set_agent_down(agent_id - 1, true);
+        self.fault(
+            agent_id,
+            tick,
+            FaultKind::Exited,
+            format!("{status}{noticed}"),
+        );
+        match restart_in {
+            Some(wait) => {
+                let detail = format!("restart {} in {:.1} s", restarts + 1, wait.as_secs_f64());
+                self.fault(agent_id, tick, FaultKind::Restarted, detail);
+            }
+            None => {
+                let detail = match self.options.restart {
+                    RestartPolicy::Never => "restart policy `never`".to_string(),
+                    RestartPolicy::OnFailure { max_restarts, .. } => {
+                        format!("restarted {max_restarts} time(s) already, the limit")
+                    }
+                };
+                self.fault(agent_id, tick, FaultKind::GaveUp, detail);
+            }
+        }
+        // Its node and ports are stale now: remove them before a successor opens its own.
+        transport::clean_stale_resources();
     }
 
     /// Tell restarted agents to rejoin, until their state shows they have.
@@ -582,10 +626,22 @@ impl ModeLoop<'_> {
             if since.elapsed() > REJOIN_TIMEOUT {
                 // Counts as failing again: the exit check restarts or gives up.
                 self.children.get(agent_id).phase = Phase::Up;
-                self.children.get(agent_id).kill_sent = true;
-                self.children.signal(agent_id, libc::SIGKILL);
-                let detail = format!("not back within {} s; killed", REJOIN_TIMEOUT.as_secs());
-                self.fault(agent_id, tick, FaultKind::Hung, detail);
+                let seconds = REJOIN_TIMEOUT.as_secs();
+                if self.hosts.host_of(agent_id).is_some() {
+                    // Its host ends the process when asked for the next one.
+                    self.fault(
+                        agent_id,
+                        tick,
+                        FaultKind::Hung,
+                        format!("not back within {seconds} s"),
+                    );
+                    self.agent_down(agent_id, tick, "given up on".to_string());
+                } else {
+                    self.children.get(agent_id).kill_sent = true;
+                    self.children.signal(agent_id, libc::SIGKILL);
+                    let detail = format!("not back within {seconds} s; killed");
+                    self.fault(agent_id, tick, FaultKind::Hung, detail);
+                }
                 continue;
             }
             self.ports.command(CommandKind::Rejoin, tick, |c| {

@@ -28,6 +28,33 @@ pub fn link_period(scenario: &scenario::Scenario, time_scale: f64) -> std::time:
 
 use crate::fleet::{RunError, RunOptions};
 
+/// What the coordinator hears from the other hosts while the fleet flies.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum HostEvent {
+    /// A host process went (ended, or cannot be reached), and with it `agents`.
+    Gone { host: String, agents: Vec<usize> },
+    /// A host process that went is there again: its agents can be started anew.
+    Back { host: String },
+    /// An agent's process `incarnation` ended on its host without being asked to.
+    AgentExited {
+        agent_id: usize,
+        incarnation: u32,
+        status: String,
+    },
+    /// A host started process `incarnation` of an agent, as asked.
+    Started {
+        agent_id: usize,
+        incarnation: u32,
+        pid: Option<u32>,
+    },
+    /// A host could not start process `incarnation` of an agent.
+    StartFailed {
+        agent_id: usize,
+        incarnation: u32,
+        reason: String,
+    },
+}
+
 /// The other hosts of a run, if it has any (a run without `--hosts` has none).
 pub struct Hosts {
     #[cfg(feature = "cross-host")]
@@ -74,18 +101,51 @@ impl Hosts {
         }
     }
 
-    /// Host processes that went since the last call, with their agents.
-    pub fn hosts_gone(&mut self) -> Vec<(String, Vec<usize>)> {
+    /// Whether agent `agent_id`, flying on another host, can be started there now (its host
+    /// process is there).
+    pub fn host_present(&self, agent_id: usize) -> bool {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote
+                .as_ref()
+                .is_some_and(|remote| remote.host_present(agent_id))
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = agent_id;
+            false
+        }
+    }
+
+    /// What the other hosts said or did since the last call.
+    pub fn events(&mut self) -> Vec<HostEvent> {
         #[cfg(feature = "cross-host")]
         {
             self.remote
                 .as_mut()
-                .map(remote::RemoteFleet::hosts_gone)
+                .map(remote::RemoteFleet::events)
                 .unwrap_or_default()
         }
         #[cfg(not(feature = "cross-host"))]
         {
             Vec::new()
+        }
+    }
+
+    /// Ask agent `agent_id`'s host to start its process `incarnation`; the answer comes as a
+    /// [`HostEvent`].
+    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), RunError> {
+        #[cfg(feature = "cross-host")]
+        {
+            match &mut self.remote {
+                Some(remote) => remote.start_agent(agent_id, incarnation),
+                None => Err(RunError::NoCrossHost),
+            }
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = (agent_id, incarnation);
+            Err(RunError::NoCrossHost)
         }
     }
 

@@ -1,15 +1,21 @@
 //! The coordinator's side of a fleet across hosts: reach every host, open the link, have each
-//! host start its agents, and at the end stop them and bring their timing files home.
+//! host start its agents, hear of the agents and host processes that end, have a host start
+//! an agent's next process (the restart policy is the coordinator's, as on one host), and at
+//! the end stop them and bring their timing files home.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use crosshost::control::{self, HostChange, HostReply, HostRequest, HostWatch, LaunchRequest};
+use crosshost::control::{
+    self, CoordinatorToken, HostChange, HostReply, HostRequest, HostWatch, LaunchRequest,
+    PendingAnswer,
+};
 use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints};
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
+use super::HostEvent;
 use crate::fleet::{RunError, RunOptions};
 
 /// How long a host has to answer a request once it is reached.
@@ -24,8 +30,13 @@ pub struct RemoteFleet {
     hosts: Vec<Host>,
     fleet: String,
     watch: HostWatch,
-    /// Hosts whose process went during the run.
+    /// Hosts whose process went during the run and is not back.
     gone: Vec<String>,
+    /// Each host's launch, the template of its agents' restarts.
+    launches: Vec<LaunchRequest>,
+    /// Restarts asked of a host, not answered yet: agent, incarnation, answer.
+    starting: Vec<(usize, u32, PendingAnswer)>,
+    _coordinator: CoordinatorToken,
 }
 
 fn host_error(host: &Host, message: impl Into<String>) -> RunError {
@@ -61,6 +72,14 @@ impl RemoteFleet {
             endpoint: String::new(),
             message: error.to_string(),
         })?;
+        let coordinator =
+            control::declare_coordinator(&session, &options.fleet).map_err(|error| {
+                RunError::Host {
+                    host: "this host".to_string(),
+                    endpoint: String::new(),
+                    message: error.to_string(),
+                }
+            })?;
         for host in &plan.hosts {
             reach(&session, host, reach_timeout)?;
         }
@@ -86,16 +105,10 @@ impl RemoteFleet {
             .source
             .file_name()
             .map_or("scenario.toml".into(), |n| n.to_string_lossy().into_owned());
-        let mut remote = RemoteFleet {
-            session,
-            link: Some(link),
-            hosts: plan.hosts.clone(),
-            fleet: options.fleet.clone(),
-            watch,
-            gone: Vec::new(),
-        };
-        for host in &plan.hosts {
-            let request = HostRequest::Launch(LaunchRequest {
+        let launches = plan
+            .hosts
+            .iter()
+            .map(|host| LaunchRequest {
                 fleet: options.fleet.clone(),
                 scenario_file_name: scenario_file_name.clone(),
                 scenario_toml: scenario_toml.clone(),
@@ -108,7 +121,22 @@ impl RemoteFleet {
                 cores: host.cores.clone(),
                 fifo_priority: options.realtime.fifo_priority,
                 lock_memory: options.realtime.lock_memory,
-            });
+                incarnation: 0,
+            })
+            .collect();
+        let mut remote = RemoteFleet {
+            session,
+            link: Some(link),
+            hosts: plan.hosts.clone(),
+            fleet: options.fleet.clone(),
+            watch,
+            gone: Vec::new(),
+            launches,
+            starting: Vec::new(),
+            _coordinator: coordinator,
+        };
+        for (host, launch) in plan.hosts.iter().zip(&remote.launches) {
+            let request = HostRequest::Launch(launch.clone());
             match control::ask(&remote.session, &host.name, &request, ANSWER_TIMEOUT) {
                 Ok(HostReply::Launched { .. }) => {}
                 Ok(HostReply::Refused { reason }) => {
@@ -139,20 +167,102 @@ impl RemoteFleet {
             .map(|h| h.name.as_str())
     }
 
-    /// Host processes that went since the last call, each with its agents (reported once).
-    pub fn hosts_gone(&mut self) -> Vec<(String, Vec<usize>)> {
-        let mut gone = Vec::new();
+    /// Whether agent `agent_id`'s host process is there (not gone, or back).
+    pub fn host_present(&self, agent_id: usize) -> bool {
+        self.host_of(agent_id)
+            .is_some_and(|host| !self.gone.iter().any(|g| g == host))
+    }
+
+    /// What the hosts said or did since the last call: host processes gone or back, agents
+    /// that ended there, restarts started or refused.
+    pub fn events(&mut self) -> Vec<HostEvent> {
+        let mut events = Vec::new();
         for change in self.watch.changes() {
-            if let HostChange::Gone(name) = change {
-                if let Some(host) = self.hosts.iter().find(|h| h.name == name) {
+            match change {
+                HostChange::Gone(name) => {
+                    let Some(host) = self.hosts.iter().find(|h| h.name == name) else {
+                        continue;
+                    };
                     if !self.gone.contains(&name) {
                         self.gone.push(name.clone());
-                        gone.push((name, host.agents.clone()));
+                        events.push(HostEvent::Gone {
+                            agents: host.agents.clone(),
+                            host: name,
+                        });
+                    }
+                }
+                HostChange::Up(name) => {
+                    if self.gone.contains(&name) {
+                        self.gone.retain(|g| *g != name);
+                        events.push(HostEvent::Back { host: name });
+                    }
+                }
+                HostChange::AgentExited { host, exit } => {
+                    let ours =
+                        exit.fleet == self.fleet && self.host_of(exit.agent) == Some(host.as_str());
+                    if ours {
+                        events.push(HostEvent::AgentExited {
+                            agent_id: exit.agent,
+                            incarnation: exit.incarnation,
+                            status: format!("{} (on host `{host}`)", exit.status),
+                        });
                     }
                 }
             }
         }
-        gone
+        let mut index = 0;
+        while index < self.starting.len() {
+            let Some(answer) = self.starting[index].2.poll() else {
+                index += 1;
+                continue;
+            };
+            let (agent_id, incarnation, _) = self.starting.swap_remove(index);
+            events.push(match answer {
+                Ok(HostReply::Launched { pids }) => HostEvent::Started {
+                    agent_id,
+                    incarnation,
+                    pid: pids.iter().find(|(id, _)| *id == agent_id).map(|p| p.1),
+                },
+                Ok(HostReply::Refused { reason }) => HostEvent::StartFailed {
+                    agent_id,
+                    incarnation,
+                    reason,
+                },
+                Ok(other) => HostEvent::StartFailed {
+                    agent_id,
+                    incarnation,
+                    reason: format!("answered {other:?} to a launch"),
+                },
+                Err(error) => HostEvent::StartFailed {
+                    agent_id,
+                    incarnation,
+                    reason: error.to_string(),
+                },
+            });
+        }
+        events
+    }
+
+    /// Ask agent `agent_id`'s host to start its process `incarnation` (a restart that rejoins);
+    /// the answer comes with [`RemoteFleet::events`].
+    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), RunError> {
+        let Some(index) = self.hosts.iter().position(|h| h.agents.contains(&agent_id)) else {
+            return Err(RunError::Host {
+                host: "?".to_string(),
+                endpoint: String::new(),
+                message: format!("agent {agent_id} flies on no host"),
+            });
+        };
+        let request = HostRequest::Launch(LaunchRequest {
+            agents: vec![agent_id],
+            incarnation,
+            ..self.launches[index].clone()
+        });
+        let host = &self.hosts[index];
+        let answer = control::ask_later(&self.session, &host.name, &request, ANSWER_TIMEOUT)
+            .map_err(|error| host_error(host, error.to_string()))?;
+        self.starting.push((agent_id, incarnation, answer));
+        Ok(())
     }
 
     /// Stop every host's agents and write the files they left into `timing_dir`. Returns one

@@ -3,14 +3,18 @@
 //! in this host's iceoryx2 domain, opens the link, starts the agents it was given, and at the
 //! end stops and reaps them and sends their timing files back.
 //!
-//! One fleet at a time. The agents' own silence timeout ends them if the coordinator vanishes;
-//! the host then forgets the fleet and waits for the next.
+//! One fleet at a time. An agent that ends on its own is reported to the coordinator, which
+//! applies its restart policy and asks this host to start its next process (a launch with a
+//! higher incarnation). The agents' own silence timeout ends them if the coordinator vanishes;
+//! the host then, seeing no coordinator, forgets the fleet and waits for the next.
 
 use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-use crosshost::control::{self, HostFile, HostReply, HostRequest, HostServer, LaunchRequest};
+use crosshost::control::{
+    self, AgentExit, HostFile, HostReply, HostRequest, HostServer, LaunchRequest,
+};
 use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints};
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
@@ -52,16 +56,41 @@ struct HeldServices {
     _info: Service<FleetInfoMsg>,
 }
 
+/// One process of one of the host's agents.
+struct HostAgent {
+    agent_id: usize,
+    incarnation: u32,
+    /// `None` once it ended and was reaped.
+    child: Option<Child>,
+}
+
 /// The fleet this host flies now.
 struct Flight {
     fleet: String,
     timing_dir: PathBuf,
-    agents: Vec<(usize, Option<Child>)>,
+    /// The scenario and run settings its agents were started with, for their restarts.
+    scenario: Scenario,
+    run: RunOptions,
+    agents: Vec<HostAgent>,
     exits: Vec<(usize, String)>,
+    /// When the host last looked for the fleet's coordinator, with every agent ended.
+    coordinator_checked: Option<Instant>,
     // Dropped in this order: the link before the services it bridges, the node last.
     link: Option<FleetLink>,
     services: Option<HeldServices>,
     _node: iceoryx2::node::Node<Ipc>,
+}
+
+/// Say on stderr which agents this host started, and which restart that was when it was one.
+fn report_started(host: &str, launch: &LaunchRequest) {
+    let restart = match launch.incarnation {
+        0 => String::new(),
+        n => format!(" (restart {n})"),
+    };
+    eprintln!(
+        "host `{host}`: flying agents {:?} of fleet `{}`{restart}",
+        launch.agents, launch.fleet
+    );
 }
 
 /// Serve until SIGINT or SIGTERM.
@@ -86,10 +115,16 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     let mut flight: Option<Flight> = None;
     while !rt::termination_requested() {
         if let Some(current) = &mut flight {
-            reap_exited(current);
-            if current.agents.iter().all(|(_, child)| child.is_none()) && current.link.is_some() {
+            for exit in reap_exited(current) {
                 eprintln!(
-                    "host `{}`: every agent of fleet `{}` ended without a stop; forgetting it",
+                    "host `{}`: agent {} of fleet `{}` ended: {}",
+                    options.name, exit.agent, exit.fleet, exit.status
+                );
+                server.report_exit(&exit);
+            }
+            if coordinator_gone(&session, current) {
+                eprintln!(
+                    "host `{}`: every agent of fleet `{}` ended and its coordinator is gone; forgetting it",
                     options.name, current.fleet
                 );
                 flight = None;
@@ -104,21 +139,25 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                 domain: transport::domain(),
                 busy_with: flight.as_ref().map(|f| f.fleet.clone()),
             },
-            HostRequest::Launch(launch) => match &flight {
-                Some(current) => HostReply::Refused {
+            HostRequest::Launch(launch) => match &mut flight {
+                Some(current) if current.fleet != launch.fleet => HostReply::Refused {
                     reason: format!("already flying fleet `{}`", current.fleet),
+                },
+                Some(current) => match start_agents(current, &launch.agents, launch.incarnation) {
+                    Ok(pids) => {
+                        report_started(&options.name, &launch);
+                        HostReply::Launched { pids }
+                    }
+                    Err(reason) => HostReply::Refused { reason },
                 },
                 None => match launch_fleet(&session, options, &launch) {
                     Ok(started) => {
                         let pids = started
                             .agents
                             .iter()
-                            .filter_map(|(id, child)| Some((*id, child.as_ref()?.id())))
+                            .filter_map(|a| Some((a.agent_id, a.child.as_ref()?.id())))
                             .collect();
-                        eprintln!(
-                            "host `{}`: flying agents {:?} of fleet `{}`",
-                            options.name, launch.agents, launch.fleet
-                        );
+                        report_started(&options.name, &launch);
                         flight = Some(started);
                         HostReply::Launched { pids }
                     }
@@ -163,8 +202,11 @@ fn launch_fleet(
         .ok_or_else(|| format!("`{}` is not a file name", launch.scenario_file_name))?;
     let fleet_dir = options.work_dir.join(&launch.fleet);
     let timing_dir = fleet_dir.join("timing");
-    // A fleet of the same name flown before left its files: they are not this run's.
-    let _ = std::fs::remove_dir_all(&fleet_dir);
+    // A fleet of the same name flown before left its files: they are not this run's. A restart
+    // (this host process itself restarted mid-run) keeps what the earlier processes left.
+    if launch.incarnation == 0 {
+        let _ = std::fs::remove_dir_all(&fleet_dir);
+    }
     std::fs::create_dir_all(&timing_dir)
         .map_err(|e| format!("cannot create {}: {e}", timing_dir.display()))?;
     let scenario_path = fleet_dir.join(file_name);
@@ -172,14 +214,6 @@ fn launch_fleet(
         .map_err(|e| format!("cannot write {}: {e}", scenario_path.display()))?;
     let scenario = Scenario::from_toml(&scenario_path, &launch.scenario_toml)
         .map_err(|e| format!("this host's build refuses the scenario: {e}"))?;
-    for &agent in &launch.agents {
-        if agent < 1 || agent > scenario.agent_count() {
-            return Err(format!(
-                "agent {agent} is not in the fleet (agents 1 to {})",
-                scenario.agent_count()
-            ));
-        }
-    }
     let node = transport::create_node(&names::host_node(&launch.fleet, &options.name))
         .map_err(|e| e.to_string())?;
     let services = hold_services(&node, &launch.fleet, &scenario).map_err(|e| e.to_string())?;
@@ -203,23 +237,80 @@ fn launch_fleet(
     run.report_interval = Duration::from_secs_f64(launch.report_interval_s.max(1e-3));
     let mut flight = Flight {
         fleet: launch.fleet.clone(),
-        timing_dir: timing_dir.clone(),
+        timing_dir,
+        scenario,
+        run,
         agents: Vec::new(),
         exits: Vec::new(),
+        coordinator_checked: None,
         link: Some(link),
         services: Some(services),
         _node: node,
     };
-    for &agent in &launch.agents {
-        match spawn_agent(&scenario, &run, &timing_dir, agent, 0) {
-            Ok(child) => flight.agents.push((agent, Some(child))),
-            Err(error) => {
-                land(flight);
-                return Err(format!("cannot start agent {agent}: {error}"));
-            }
-        }
+    if let Err(reason) = start_agents(&mut flight, &launch.agents, launch.incarnation) {
+        land(flight);
+        return Err(reason);
     }
     Ok(flight)
+}
+
+/// Start process `incarnation` of each of `agents` in `flight`, ending an older process of the
+/// same agent first (one the coordinator gave up waiting for); their process ids.
+fn start_agents(
+    flight: &mut Flight,
+    agents: &[usize],
+    incarnation: u32,
+) -> Result<Vec<(usize, u32)>, String> {
+    let mut pids = Vec::new();
+    for &agent_id in agents {
+        if agent_id < 1 || agent_id > flight.scenario.agent_count() {
+            return Err(format!(
+                "agent {agent_id} is not in the fleet (agents 1 to {})",
+                flight.scenario.agent_count()
+            ));
+        }
+        for older in flight.agents.iter_mut().filter(|a| a.agent_id == agent_id) {
+            if let Some(child) = older.child.take() {
+                let status = end_child(child);
+                flight
+                    .exits
+                    .push((agent_id, format!("{status} (superseded by its restart)")));
+            }
+        }
+        flight.agents.retain(|a| a.agent_id != agent_id);
+        let child = spawn_agent(
+            &flight.scenario,
+            &flight.run,
+            &flight.timing_dir,
+            agent_id,
+            incarnation,
+        )
+        .map_err(|error| format!("cannot start agent {agent_id}: {error}"))?;
+        pids.push((agent_id, child.id()));
+        flight.agents.push(HostAgent {
+            agent_id,
+            incarnation,
+            child: Some(child),
+        });
+    }
+    Ok(pids)
+}
+
+/// Whether every agent of `flight` ended and its coordinator is gone too (looked for at most
+/// once a second: the look waits for an answer).
+fn coordinator_gone(session: &session::Session, flight: &mut Flight) -> bool {
+    if flight.agents.iter().any(|a| a.child.is_some()) {
+        flight.coordinator_checked = None;
+        return false;
+    }
+    if flight
+        .coordinator_checked
+        .is_some_and(|at| at.elapsed() < Duration::from_secs(1))
+    {
+        return false;
+    }
+    flight.coordinator_checked = Some(Instant::now());
+    !control::coordinator_alive(session, &flight.fleet, Duration::from_millis(500))
 }
 
 fn hold_services(
@@ -245,43 +336,57 @@ fn hold_services(
     })
 }
 
-fn reap_exited(flight: &mut Flight) {
-    for (agent, slot) in &mut flight.agents {
-        if let Some(child) = slot {
+/// Reap the agents that ended; each of them, for the coordinator.
+fn reap_exited(flight: &mut Flight) -> Vec<AgentExit> {
+    let mut ended = Vec::new();
+    for agent in &mut flight.agents {
+        if let Some(child) = &mut agent.child {
             if let Ok(Some(status)) = child.try_wait() {
-                flight.exits.push((*agent, status.to_string()));
-                *slot = None;
+                flight.exits.push((agent.agent_id, status.to_string()));
+                ended.push(AgentExit {
+                    fleet: flight.fleet.clone(),
+                    agent: agent.agent_id,
+                    incarnation: agent.incarnation,
+                    status: status.to_string(),
+                });
+                agent.child = None;
             }
         }
     }
+    ended
+}
+
+/// End `child` (SIGTERM, and SIGKILL after 2 s) and reap it; how it ended.
+fn end_child(mut child: Child) -> String {
+    // SAFETY: kill(2) on our own child, not yet reaped. SIGCONT wakes a stopped one.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+        libc::kill(child.id() as libc::pid_t, libc::SIGCONT);
+    }
+    let grace = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < grace && matches!(child.try_wait(), Ok(None)) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    child
+        .wait()
+        .map_or_else(|e| e.to_string(), |s| s.to_string())
 }
 
 /// Stop the flight: give the agents (told to stop by the coordinator) a moment to exit, end
 /// the rest, reap all, and gather their files.
 fn land(mut flight: Flight) -> HostReply {
     let deadline = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < deadline && flight.agents.iter().any(|(_, c)| c.is_some()) {
+    while Instant::now() < deadline && flight.agents.iter().any(|a| a.child.is_some()) {
         reap_exited(&mut flight);
         std::thread::sleep(Duration::from_millis(10));
     }
-    for (agent, slot) in &mut flight.agents {
-        if let Some(mut child) = slot.take() {
-            // SAFETY: kill(2) on our own child, not yet reaped. SIGCONT wakes a stopped one.
-            unsafe {
-                libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
-                libc::kill(child.id() as libc::pid_t, libc::SIGCONT);
-            }
-            let grace = Instant::now() + Duration::from_secs(2);
-            while Instant::now() < grace && matches!(child.try_wait(), Ok(None)) {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            let _ = child.kill();
-            let status = child
-                .wait()
-                .map_or_else(|e| e.to_string(), |s| s.to_string());
+    for agent in &mut flight.agents {
+        if let Some(child) = agent.child.take() {
+            let status = end_child(child);
             flight
                 .exits
-                .push((*agent, format!("{status} (ended by the host)")));
+                .push((agent.agent_id, format!("{status} (ended by the host)")));
         }
     }
     // The agents' last records cross before the link goes.
