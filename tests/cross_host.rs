@@ -473,9 +473,6 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
     assert!(fleet_processes(&fleet).is_empty());
 }
 
-/// The network between the two hosts cut for two seconds mid-run, then restored: the link that
-/// crosses it (3-4) goes stale and its terms are dropped as a lost link until it is back; no
-/// process dies, and every record row is either written or counted missing.
 /// `coordinator TOOL ... --json` on `side` of a split run, parsed.
 fn tool_json(hosts: &TwoHosts, run: &SplitRun, side: usize, args: &[&str]) -> serde_json::Value {
     let output = hosts
@@ -549,6 +546,9 @@ fn assert_status_and_list_name_the_hosts(hosts: &TwoHosts, run: &SplitRun) {
     assert!(stderr.contains("its host `b`"), "{stderr}");
 }
 
+/// The network between the two hosts cut for two seconds mid-run, then restored: the link that
+/// crosses it (3-4) goes stale and its terms are dropped as a lost link until it is back; no
+/// process dies, and no record row is lost.
 #[test]
 fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_else() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -577,9 +577,9 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
     let (out, fleet) = (run.out, run.fleet);
     let summary = summary(&out);
     assert!(summary["faults"].is_null(), "faults: {}", summary["faults"]);
-    // What host b's agents recorded during the cut does not all reach the coordinator (the
-    // carrier's 64-frame inbox overflows when the backlog arrives at once, see docs/hosts.md):
-    // every row is either in trajectory.csv or counted missing, none silently.
+    // What host b's agents recorded during the cut does not all come over the link (the
+    // carrier's 64-frame inbox overflows when the backlog arrives at once, see docs/hosts.md);
+    // host b kept those rows, and the coordinator asked for them: every row is written.
     let rows = std::fs::read_to_string(out.join("trajectory.csv"))
         .expect("trajectory")
         .lines()
@@ -588,7 +588,15 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
     let missing = summary["timing"]["missing_record_rows"]
         .as_u64()
         .expect("missing_record_rows");
-    assert_eq!(rows + missing, 601 * 5, "{rows} rows and {missing} missing");
+    let from_host_b = summary["timing"]["record_rows_from_hosts"]
+        .as_u64()
+        .expect("record_rows_from_hosts");
+    eprintln!("record rows asked of host b: {from_host_b}");
+    assert_eq!(
+        (rows, missing),
+        (601 * 5, 0),
+        "{rows} rows written and {missing} missing ({from_host_b} from host b)"
+    );
     // The other's states never arrive for a while (their terms are dropped as a lost link) and
     // show as samples the neighbour sent that this agent never saw: about 5400 each here, 6.7 s
     // of wall time for a 2 s cut (TCP's retransmission backs off while the link is down). The

@@ -9,6 +9,7 @@
 
 use std::time::Duration;
 
+use ipc_types::AgentStateMsg;
 use serde::{Deserialize, Serialize};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::liveliness::LivelinessToken;
@@ -112,6 +113,13 @@ pub enum HostRequest {
     Stop {
         fleet: String,
     },
+    /// The record rows of ticks `from_tick..=to_tick` that this host's agents published, as the
+    /// host kept them: what the link lost on the way (a cut network overflows its inbox).
+    Rows {
+        fleet: String,
+        from_tick: u64,
+        to_tick: u64,
+    },
 }
 
 /// A file an agent wrote on the host (its timing histograms, interval log, link counts).
@@ -136,8 +144,61 @@ pub enum HostReply {
         exits: Vec<(usize, String)>,
         files: Vec<HostFile>,
     },
+    /// Rows: the rows kept, as [`encode_states`] wrote them.
+    Rows { states: String },
     /// The host would not or could not do it.
     Refused { reason: String },
+}
+
+/// Record rows for a [`HostReply::Rows`]: each state's bytes as they are in shared memory, in
+/// hex. Bytes, not fields, so that every f64 comes back bit for bit; both ends run one build.
+pub fn encode_states(states: &[AgentStateMsg]) -> String {
+    let mut text = String::with_capacity(size_of_val(states) * 2);
+    for state in states {
+        // SAFETY: AgentStateMsg is #[repr(C)] plain data (integers and f64 only, no padding
+        // between its 8-byte-aligned fields after the two u32), so its bytes are initialised.
+        let bytes = unsafe {
+            std::slice::from_raw_parts(
+                (state as *const AgentStateMsg).cast::<u8>(),
+                size_of::<AgentStateMsg>(),
+            )
+        };
+        for byte in bytes {
+            text.push(char::from(HEX[usize::from(byte >> 4)]));
+            text.push(char::from(HEX[usize::from(byte & 0xf)]));
+        }
+    }
+    text
+}
+
+const HEX: &[u8; 16] = b"0123456789abcdef";
+
+// No padding anywhere in AgentStateMsg: every one of its bytes is a field's (see the SAFETY
+// notes above).
+const _: () = assert!(
+    size_of::<AgentStateMsg>()
+        == 2 * 4 + 3 * 8 + 8 * (ipc_types::PLANT_STATES + ipc_types::CHANNELS) + 2 * 8
+);
+
+/// The states [`encode_states`] wrote; `None` when `text` is not such a list.
+pub fn decode_states(text: &str) -> Option<Vec<AgentStateMsg>> {
+    let digits = text.as_bytes();
+    let state_digits = size_of::<AgentStateMsg>() * 2;
+    if !digits.len().is_multiple_of(state_digits) {
+        return None;
+    }
+    let nibble = |digit: u8| HEX.iter().position(|h| *h == digit).map(|v| v as u8);
+    let mut states = Vec::with_capacity(digits.len() / state_digits);
+    let mut bytes = vec![0u8; size_of::<AgentStateMsg>()];
+    for chunk in digits.chunks_exact(state_digits) {
+        for (byte, pair) in bytes.iter_mut().zip(chunk.chunks_exact(2)) {
+            *byte = (nibble(pair[0])? << 4) | nibble(pair[1])?;
+        }
+        // SAFETY: the buffer holds size_of::<AgentStateMsg>() bytes, and every bit pattern is a
+        // valid AgentStateMsg (integers and f64 only); read_unaligned asks no alignment.
+        states.push(unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<AgentStateMsg>()) });
+    }
+    Some(states)
 }
 
 /// Why the coordinator got no usable answer from a host.
@@ -419,5 +480,26 @@ mod tests {
             serde_json::from_slice::<HostRequest>(&bytes).expect("reads back"),
             request
         );
+    }
+
+    #[test]
+    fn states_read_back_bit_for_bit() {
+        let mut state = AgentStateMsg::zeroed();
+        state.agent_id = 5;
+        state.tick = 1234;
+        state.plant[2] = 0.1 + 0.2;
+        state.integral[3] = -f64::MIN_POSITIVE;
+        let mut other = state;
+        other.agent_id = 4;
+        other.control_effort = f64::MAX;
+        let text = encode_states(&[state, other]);
+        let back = decode_states(&text).expect("reads back");
+        assert_eq!(back.len(), 2);
+        assert_eq!((back[0].agent_id, back[0].tick), (5, 1234));
+        assert_eq!(back[0].plant[2].to_bits(), state.plant[2].to_bits());
+        assert_eq!(back[0].integral[3].to_bits(), state.integral[3].to_bits());
+        assert_eq!(back[1].control_effort, f64::MAX);
+        assert!(decode_states(&text[1..]).is_none());
+        assert!(decode_states(&"zz".repeat(size_of::<AgentStateMsg>())).is_none());
     }
 }

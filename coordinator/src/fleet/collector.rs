@@ -9,6 +9,7 @@ use ipc_types::AgentStateMsg;
 use runtime::transport::{self, Sub};
 use scenario::Scenario;
 
+use crate::hosts::Hosts;
 use crate::records::writer::RunWriter;
 use crate::records::RecordRow;
 
@@ -26,7 +27,22 @@ pub(super) struct RecordCollector {
     pub(super) give_up_after: Option<Duration>,
     /// Agent rows missing from the written record ticks.
     pub(super) missing_rows: u64,
+    /// Agent rows the other hosts sent when asked that the link had not brought.
+    pub(super) rows_from_hosts: u64,
+    /// Record ticks up to this one were asked of the other hosts already.
+    asked_through: Option<u64>,
+    /// Since when a host has not answered (a cut network), and when to ask it again.
+    unanswered_since: Option<Instant>,
+    ask_again_at: Option<Instant>,
 }
+
+/// At most this many record ticks are asked of the other hosts in one question.
+const ASK_TICKS_MAX: u64 = 1024;
+/// A host that does not answer is asked again for this long (longer than TCP's backoff on a
+/// network cut for a few seconds) before its missing rows count missing.
+const ASK_AGAIN_FOR: Duration = Duration::from_secs(20);
+/// How long to wait before asking again a host that did not answer.
+const ASK_AGAIN_AFTER: Duration = Duration::from_millis(250);
 
 impl RecordCollector {
     pub(super) fn new(scenario: &Scenario, give_up_after: Option<Duration>) -> Self {
@@ -38,35 +54,44 @@ impl RecordCollector {
             rows: Vec::with_capacity(scenario.agent_count()),
             give_up_after,
             missing_rows: 0,
+            rows_from_hosts: 0,
+            asked_through: None,
+            unanswered_since: None,
+            ask_again_at: None,
         }
     }
 
+    /// Take the record samples waiting on `subscriber` (and the rows the other hosts sent when
+    /// asked), and write every record tick that is complete, or overdue, in order. A realtime
+    /// tick overdue for want of another host's agents' rows waits until that host was asked
+    /// for them: the link loses rows on a cut network, the host keeps them.
     pub(super) fn drain(
         &mut self,
         subscriber: &Sub<AgentStateMsg>,
         writer: &mut RunWriter,
+        hosts: &mut Hosts,
     ) -> Result<(), RunError> {
-        let (agent_count, record_every, next_tick) =
-            (self.agent_count, self.record_every, self.next_tick);
-        let pending = &mut self.pending;
         transport::drain(subscriber, "records", |msg| {
-            let index = msg.agent_id as usize;
-            if index == 0
-                || index > agent_count
-                || msg.tick < next_tick
-                || !msg.tick.is_multiple_of(record_every)
-                || !msg.plant.iter().all(|v| v.is_finite())
-            {
-                return;
-            }
-            let (_, slots) = pending
-                .entry(msg.tick)
-                .or_insert_with(|| (Instant::now(), vec![None; agent_count]));
-            slots[index - 1] = Some(msg);
+            self.keep(msg);
         })?;
-        while let Some(entry) = self.pending.first_entry() {
-            let tick = *entry.key();
-            let (first_seen, slots) = entry.get();
+        if let Some(answer) = hosts.take_rows() {
+            for msg in answer.states {
+                if self.keep(msg) {
+                    self.rows_from_hosts += 1;
+                }
+            }
+            if answer.answered_all {
+                self.unanswered_since = None;
+            } else {
+                let since = *self.unanswered_since.get_or_insert_with(Instant::now);
+                if since.elapsed() < ASK_AGAIN_FOR {
+                    // Ask again, a little later, for what is still missing.
+                    self.asked_through = None;
+                    self.ask_again_at = Some(Instant::now() + ASK_AGAIN_AFTER);
+                }
+            }
+        }
+        while let Some((&tick, (first_seen, slots))) = self.pending.first_key_value() {
             let complete = tick == self.next_tick && slots.iter().all(Option::is_some);
             let overdue = self
                 .give_up_after
@@ -74,7 +99,29 @@ impl RecordCollector {
             if !complete && !overdue {
                 break;
             }
-            let (_, slots) = entry.remove();
+            if !complete {
+                if hosts.rows_waiting() {
+                    break;
+                }
+                let asked = self.asked_through.is_some_and(|through| tick <= through);
+                let elsewhere_missing = slots
+                    .iter()
+                    .enumerate()
+                    .any(|(index, slot)| slot.is_none() && hosts.host_present(index + 1));
+                if !asked && elsewhere_missing {
+                    if self.ask_again_at.is_some_and(|at| Instant::now() < at) {
+                        break;
+                    }
+                    let newest = self.pending.last_key_value().map_or(tick, |(t, _)| *t);
+                    let through = newest.min(tick + (ASK_TICKS_MAX - 1) * self.record_every);
+                    hosts.ask_rows(tick, through);
+                    self.asked_through = Some(through);
+                    break;
+                }
+            }
+            let Some((_, (_, slots))) = self.pending.pop_first() else {
+                break;
+            };
             // Record ticks nobody sent at all are skipped.
             let skipped = (tick - self.next_tick) / self.record_every;
             self.missing_rows += skipped * self.agent_count as u64;
@@ -94,6 +141,29 @@ impl RecordCollector {
             self.next_tick = tick + self.record_every;
         }
         Ok(())
+    }
+}
+
+impl RecordCollector {
+    /// Keep one record sample for its tick, unless it is not one (a tick already written, not
+    /// a record tick, an agent that does not exist, a state not finite); whether it filled a
+    /// slot that was empty.
+    fn keep(&mut self, msg: AgentStateMsg) -> bool {
+        let index = msg.agent_id as usize;
+        if index == 0
+            || index > self.agent_count
+            || msg.tick < self.next_tick
+            || !msg.tick.is_multiple_of(self.record_every)
+            || !msg.plant.iter().all(|v| v.is_finite())
+        {
+            return false;
+        }
+        let agent_count = self.agent_count;
+        let (_, slots) = self
+            .pending
+            .entry(msg.tick)
+            .or_insert_with(|| (Instant::now(), vec![None; agent_count]));
+        slots[index - 1].replace(msg).is_none()
     }
 }
 

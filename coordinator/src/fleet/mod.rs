@@ -364,7 +364,7 @@ pub fn run_fleet(
     let _ = ports.command(CommandKind::Stop, 0, |_| {});
     children.reap(Duration::from_secs(5));
     let host_problems = hosts.stop(&timing_dir);
-    let _ = collector.drain(&ports.records, &mut writer);
+    let _ = collector.drain(&ports.records, &mut writer, &mut hosts);
     transport::clean_stale_resources();
     writer.set_faults(&faults);
     writer.set_handover(handover);
@@ -393,6 +393,7 @@ pub fn run_fleet(
     );
     timing.rejected_states_at_coordinator = rejected_states;
     timing.missing_record_rows = collector.missing_rows;
+    timing.record_rows_from_hosts = collector.rows_from_hosts;
     timing.agents_down_at_end = agents_down_at_end.clone();
     if !scenario.network.model.is_ideal() {
         writer.set_network(network_counts(&timing_dir, &incarnations));

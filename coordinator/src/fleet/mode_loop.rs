@@ -244,7 +244,8 @@ impl ModeLoop<'_> {
                 }
             }
             update_links(self.links, self.mask, tick, &plants, self.writer)?;
-            self.collector.drain(&self.ports.records, self.writer)?;
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
             if tick == ticks {
                 break;
             }
@@ -269,7 +270,8 @@ impl ModeLoop<'_> {
         // The last record tick may still be on its way.
         let deadline = Instant::now() + Duration::from_secs(5);
         while self.collector.next_tick <= ticks && Instant::now() < deadline {
-            self.collector.drain(&self.ports.records, self.writer)?;
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
             std::thread::sleep(Duration::from_millis(1));
         }
         Ok(false)
@@ -369,7 +371,8 @@ impl ModeLoop<'_> {
                 },
                 &names::reference(&self.ports.fleet),
             )?;
-            self.collector.drain(&self.ports.records, self.writer)?;
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
             if sim_t_s - last_progress_s >= 1.0 {
                 last_progress_s = sim_t_s;
                 let status = self.status(sim_t_s.min(scenario.duration_s));

@@ -55,6 +55,14 @@ pub enum HostEvent {
     },
 }
 
+/// The record rows the other hosts sent when asked (they keep what their agents published, for
+/// the rows the link lost on the way).
+pub struct RowsAnswer {
+    pub states: Vec<ipc_types::AgentStateMsg>,
+    /// Whether every host asked answered (one that did not may have the rows still).
+    pub answered_all: bool,
+}
+
 /// The other hosts of a run, if it has any (a run without `--hosts` has none).
 pub struct Hosts {
     #[cfg(feature = "cross-host")]
@@ -146,6 +154,44 @@ impl Hosts {
         {
             let _ = (agent_id, incarnation);
             Err(RunError::NoCrossHost)
+        }
+    }
+
+    /// Ask the other hosts for the record rows their agents published for ticks
+    /// `from_tick..=to_tick`; the answer is [`Hosts::take_rows`]. Nothing is asked while an
+    /// earlier question is out, or without other hosts.
+    pub fn ask_rows(&mut self, from_tick: u64, to_tick: u64) {
+        #[cfg(feature = "cross-host")]
+        if let Some(remote) = &mut self.remote {
+            remote.ask_rows(from_tick, to_tick);
+        }
+        #[cfg(not(feature = "cross-host"))]
+        let _ = (from_tick, to_tick);
+    }
+
+    /// Whether a question for record rows is out.
+    pub fn rows_waiting(&self) -> bool {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote
+                .as_ref()
+                .is_some_and(remote::RemoteFleet::rows_waiting)
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            false
+        }
+    }
+
+    /// The answer to [`Hosts::ask_rows`], once every host answered or could not.
+    pub fn take_rows(&mut self) -> Option<RowsAnswer> {
+        #[cfg(feature = "cross-host")]
+        {
+            self.remote.as_mut()?.take_rows()
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            None
         }
     }
 

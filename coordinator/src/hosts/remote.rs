@@ -15,11 +15,13 @@ use crosshost::session::{self, Endpoints};
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
-use super::HostEvent;
+use super::{HostEvent, RowsAnswer};
 use crate::fleet::{RunError, RunOptions};
 
 /// How long a host has to answer a request once it is reached.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a host has to send the record rows asked of it.
+const ROWS_TIMEOUT: Duration = Duration::from_secs(2);
 /// How long a host has to stop its agents and send their files.
 const STOP_TIMEOUT: Duration = Duration::from_secs(15);
 
@@ -36,6 +38,9 @@ pub struct RemoteFleet {
     launches: Vec<LaunchRequest>,
     /// Restarts asked of a host, not answered yet: agent, incarnation, answer.
     starting: Vec<(usize, u32, PendingAnswer)>,
+    /// Record rows asked of the hosts, not all answered yet, and what the answered ones sent.
+    rows_asked: Vec<PendingAnswer>,
+    rows_answer: RowsAnswer,
     _coordinator: CoordinatorToken,
 }
 
@@ -133,6 +138,11 @@ impl RemoteFleet {
             gone: Vec::new(),
             launches,
             starting: Vec::new(),
+            rows_asked: Vec::new(),
+            rows_answer: RowsAnswer {
+                states: Vec::new(),
+                answered_all: true,
+            },
             _coordinator: coordinator,
         };
         for (host, launch) in plan.hosts.iter().zip(&remote.launches) {
@@ -263,6 +273,68 @@ impl RemoteFleet {
             .map_err(|error| host_error(host, error.to_string()))?;
         self.starting.push((agent_id, incarnation, answer));
         Ok(())
+    }
+
+    /// Ask every host that is there for the record rows its agents published for ticks
+    /// `from_tick..=to_tick`; the answer is [`RemoteFleet::take_rows`]. Nothing is asked while
+    /// an earlier question is out.
+    pub fn ask_rows(&mut self, from_tick: u64, to_tick: u64) {
+        if !self.rows_asked.is_empty() {
+            return;
+        }
+        let request = HostRequest::Rows {
+            fleet: self.fleet.clone(),
+            from_tick,
+            to_tick,
+        };
+        self.rows_answer = RowsAnswer {
+            states: Vec::new(),
+            answered_all: true,
+        };
+        for host in self.hosts.iter().filter(|h| !self.gone.contains(&h.name)) {
+            match control::ask_later(&self.session, &host.name, &request, ROWS_TIMEOUT) {
+                Ok(pending) => self.rows_asked.push(pending),
+                Err(_) => self.rows_answer.answered_all = false,
+            }
+        }
+    }
+
+    /// Whether a question for record rows is out.
+    pub fn rows_waiting(&self) -> bool {
+        !self.rows_asked.is_empty()
+    }
+
+    /// What the hosts answered to [`RemoteFleet::ask_rows`], once every one did or could not.
+    pub fn take_rows(&mut self) -> Option<RowsAnswer> {
+        if self.rows_asked.is_empty() {
+            return None;
+        }
+        let answer = &mut self.rows_answer;
+        self.rows_asked.retain(|pending| {
+            let Some(reply) = pending.poll() else {
+                return true;
+            };
+            match reply {
+                Ok(HostReply::Rows { states }) => match control::decode_states(&states) {
+                    Some(states) => answer.states.extend(states),
+                    None => answer.answered_all = false,
+                },
+                // A host that flies nothing of the fleet (back after it died) kept nothing.
+                Ok(HostReply::Refused { .. }) => {}
+                Ok(_) | Err(_) => answer.answered_all = false,
+            }
+            false
+        });
+        if !self.rows_asked.is_empty() {
+            return None;
+        }
+        Some(std::mem::replace(
+            &mut self.rows_answer,
+            RowsAnswer {
+                states: Vec::new(),
+                answered_all: true,
+            },
+        ))
     }
 
     /// Stop every host's agents and write the files they left into `timing_dir`. Returns one

@@ -8,6 +8,7 @@
 //! higher incarnation). The agents' own silence timeout ends them if the coordinator vanishes;
 //! the host then, seeing no coordinator, forgets the fleet and waits for the next.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::time::{Duration, Instant};
@@ -49,7 +50,7 @@ pub enum HostError {
 /// the link could mirror them with iceoryx2's defaults (too small for a fleet).
 struct HeldServices {
     _states: Vec<Service<AgentStateMsg>>,
-    _records: Service<AgentStateMsg>,
+    records: Service<AgentStateMsg>,
     _reference: Service<ReferenceMsg>,
     _links: Service<LinkMaskMsg>,
     _commands: Service<CommandMsg>,
@@ -75,10 +76,62 @@ struct Flight {
     exits: Vec<(usize, String)>,
     /// When the host last looked for the fleet's coordinator, with every agent ended.
     coordinator_checked: Option<Instant>,
+    kept: KeptRecords,
     // Dropped in this order: the link before the services it bridges, the node last.
     link: Option<FleetLink>,
     services: Option<HeldServices>,
     _node: iceoryx2::node::Node<Ipc>,
+}
+
+/// At most this many record rows are kept (176 bytes each, 46 MB): a fleet's last rows, for the
+/// coordinator to ask for those the link lost.
+const KEPT_ROWS_MAX: usize = 262_144;
+
+/// The record rows this host's agents published, by tick and agent, kept so that the
+/// coordinator can ask for the rows the link lost (a cut network overflows its inbox).
+struct KeptRecords {
+    subscriber: transport::Sub<AgentStateMsg>,
+    rows: BTreeMap<(u64, u32), AgentStateMsg>,
+}
+
+impl KeptRecords {
+    fn new(services: &HeldServices, fleet: &str) -> Result<Self, transport::TransportError> {
+        let name = names::records(fleet);
+        let subscriber =
+            transport::subscriber(&services.records, &name, transport::RECORD_BUFFER_PER_AGENT)?;
+        Ok(Self {
+            subscriber,
+            rows: BTreeMap::new(),
+        })
+    }
+
+    /// Keep what this host's agents (`agents`) published since the last call.
+    fn take_new(&mut self, fleet: &str, agents: &[HostAgent]) {
+        let rows = &mut self.rows;
+        let drained = transport::drain(&self.subscriber, &names::records(fleet), |msg| {
+            // The link also brings the other hosts' rows here: not ours to keep.
+            if agents.iter().any(|a| a.agent_id == msg.agent_id as usize) {
+                rows.insert((msg.tick, msg.agent_id), msg);
+            }
+        });
+        if let Err(error) = drained {
+            eprintln!("warning: fleet `{fleet}`: cannot read the record rows to keep: {error}");
+        }
+        while self.rows.len() > KEPT_ROWS_MAX {
+            self.rows.pop_first();
+        }
+    }
+
+    /// The rows kept of ticks `from_tick..=to_tick`, in tick order.
+    fn between(&self, from_tick: u64, to_tick: u64) -> Vec<AgentStateMsg> {
+        if from_tick > to_tick {
+            return Vec::new();
+        }
+        self.rows
+            .range((from_tick, 0)..=(to_tick, u32::MAX))
+            .map(|(_, msg)| *msg)
+            .collect()
+    }
 }
 
 /// Say on stderr which agents this host started, and which restart that was when it was one.
@@ -115,6 +168,7 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     let mut flight: Option<Flight> = None;
     while !rt::termination_requested() {
         if let Some(current) = &mut flight {
+            current.kept.take_new(&current.fleet, &current.agents);
             for exit in reap_exited(current) {
                 eprintln!(
                     "host `{}`: agent {} of fleet `{}` ended: {}",
@@ -162,6 +216,21 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                         HostReply::Launched { pids }
                     }
                     Err(reason) => HostReply::Refused { reason },
+                },
+            },
+            HostRequest::Rows {
+                fleet,
+                from_tick,
+                to_tick,
+            } => match &mut flight {
+                Some(current) if current.fleet == fleet => {
+                    current.kept.take_new(&current.fleet, &current.agents);
+                    HostReply::Rows {
+                        states: control::encode_states(&current.kept.between(from_tick, to_tick)),
+                    }
+                }
+                _ => HostReply::Refused {
+                    reason: format!("not flying fleet `{fleet}`"),
                 },
             },
             HostRequest::Stop { fleet } => match flight.take() {
@@ -235,7 +304,9 @@ fn launch_fleet(
     run.realtime.fifo_priority = launch.fifo_priority;
     run.realtime.lock_memory = launch.lock_memory;
     run.report_interval = Duration::from_secs_f64(launch.report_interval_s.max(1e-3));
+    let kept = KeptRecords::new(&services, &launch.fleet).map_err(|e| e.to_string())?;
     let mut flight = Flight {
+        kept,
         fleet: launch.fleet.clone(),
         timing_dir,
         scenario,
@@ -328,7 +399,7 @@ fn hold_services(
         .collect::<Result<Vec<_>, _>>()?;
     Ok(HeldServices {
         _states: states,
-        _records: services.records()?,
+        records: services.records()?,
         _reference: services.reference()?,
         _links: services.links()?,
         _commands: services.commands()?,

@@ -368,6 +368,9 @@ pub struct TimingReport {
     pub rejected_states_at_coordinator: u64,
     /// Record rows that never reached the coordinator.
     pub missing_record_rows: u64,
+    /// Record rows the link lost on the way that the coordinator had from their agents' host
+    /// instead (asked for when overdue); they are in the records like any other.
+    pub record_rows_from_hosts: u64,
     /// Agents whose process was down when the run ended (numbers from 1).
     pub agents_down_at_end: Vec<usize>,
 }

@@ -114,6 +114,7 @@ mod tests {
             agents: Vec::new(),
             rejected_states_at_coordinator: 0,
             missing_record_rows: 0,
+            record_rows_from_hosts: 0,
             agents_down_at_end: Vec::new(),
         }
     }
