@@ -264,14 +264,28 @@ fn fly_split(
     (output, run.out, run.fleet)
 }
 
-/// Case 2 (cooperative) for 60 s at 200 Hz, for the fault tests.
-fn a_minute_of_case2(dir: &Path) -> PathBuf {
-    with_settings(
+/// Start a minute of Case 2 (cooperative, 200 Hz) at four times real time, split as
+/// [`start_split`] does with `extra` flags added: the fault tests' run.
+fn start_a_minute(hosts: &TwoHosts, dir: &Path, label: &str, extra: &[&str]) -> SplitRun {
+    let scenario = with_settings(
         "paper-case2-cooperative.toml",
         &[("loop_rate_hz", 200.0), ("duration_s", 60.0)],
         dir,
-    )
+    );
+    let mut flags = vec!["--time-scale", "4"];
+    flags.extend_from_slice(extra);
+    start_split(hosts, dir, &scenario, label, &flags)
 }
+
+/// The restart policy of the restart tests, and a hang timeout a host stall does not reach.
+const RESTART_ON_FAILURE: [&str; 6] = [
+    "--hang-timeout",
+    "5s",
+    "--restart",
+    "on-failure",
+    "--restart-backoff",
+    "200ms",
+];
 
 fn assert_success(output: &std::process::Output) {
     assert!(
@@ -412,14 +426,7 @@ fn a_killed_host_process_is_reported_with_its_agents() {
         return;
     };
     let dir = temp_dir();
-    let scenario = a_minute_of_case2(dir.path());
-    let mut run = start_split(
-        &hosts,
-        dir.path(),
-        &scenario,
-        "xkill",
-        &["--time-scale", "4", "--hang-timeout", "5s"],
-    );
+    let mut run = start_a_minute(&hosts, dir.path(), "xkill", &["--hang-timeout", "5s"]);
     // Kill the host process once records are coming in (`ip netns exec` execs, so the child is
     // the host process itself).
     wait_for_records(&run.out, 50, Duration::from_secs(60));
@@ -556,14 +563,7 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
         return;
     };
     let dir = temp_dir();
-    let scenario = a_minute_of_case2(dir.path());
-    let run = start_split(
-        &hosts,
-        dir.path(),
-        &scenario,
-        "xcut",
-        &["--time-scale", "4", "--hang-timeout", "10s"],
-    );
+    let run = start_a_minute(&hosts, dir.path(), "xcut", &["--hang-timeout", "10s"]);
     wait_for_records(&run.out, 100, Duration::from_secs(60));
     assert_status_and_list_name_the_hosts(&hosts, &run);
     hosts.set_network(false);
@@ -670,23 +670,7 @@ fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
         return;
     };
     let dir = temp_dir();
-    let scenario = a_minute_of_case2(dir.path());
-    let run = start_split(
-        &hosts,
-        dir.path(),
-        &scenario,
-        "xagent",
-        &[
-            "--time-scale",
-            "4",
-            "--hang-timeout",
-            "5s",
-            "--restart",
-            "on-failure",
-            "--restart-backoff",
-            "200ms",
-        ],
-    );
+    let run = start_a_minute(&hosts, dir.path(), "xagent", &RESTART_ON_FAILURE);
     wait_for_records(&run.out, 50, Duration::from_secs(60));
     let pid = agent_process(&run.fleet, 5).expect("agent 5 runs on host b");
     // SAFETY: kill(2) on a process of this test's fleet.
@@ -706,23 +690,7 @@ fn a_host_process_started_again_gets_its_agents_back() {
         return;
     };
     let dir = temp_dir();
-    let scenario = a_minute_of_case2(dir.path());
-    let mut run = start_split(
-        &hosts,
-        dir.path(),
-        &scenario,
-        "xback",
-        &[
-            "--time-scale",
-            "4",
-            "--hang-timeout",
-            "5s",
-            "--restart",
-            "on-failure",
-            "--restart-backoff",
-            "200ms",
-        ],
-    );
+    let mut run = start_a_minute(&hosts, dir.path(), "xback", &RESTART_ON_FAILURE);
     wait_for_records(&run.out, 50, Duration::from_secs(60));
     run.host.kill();
     // Its agents end with it; a second later the same host comes back.
