@@ -706,3 +706,28 @@ fn a_host_process_started_again_gets_its_agents_back() {
     let faults = summary["faults"].to_string();
     assert!(faults.contains("host `b` is gone"), "{faults}");
 }
+
+/// An agent on host b that stops publishing (SIGSTOP: hung, as far as anyone can tell): host b,
+/// which hears its own agents whatever the network does, kills it after the hang timeout and
+/// says why; the coordinator restarts it there, as on one host.
+#[test]
+fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(8) else {
+        return;
+    };
+    let dir = temp_dir();
+    let mut flags = RESTART_ON_FAILURE;
+    flags[1] = "2s";
+    let run = start_a_minute(&hosts, dir.path(), "xhung", &flags);
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    let pid = agent_process(&run.fleet, 5).expect("agent 5 runs on host b");
+    // SAFETY: kill(2) on a process of this test's fleet.
+    unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) };
+    let summary = assert_recovered(run, 5, &["hung", "exited", "restarted", "rejoined"]);
+    let faults = summary["faults"].to_string();
+    assert!(
+        faults.contains("killed by its host (on host `b`)"),
+        "{faults}"
+    );
+}

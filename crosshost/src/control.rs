@@ -90,6 +90,11 @@ pub struct LaunchRequest {
     /// ending an older process of the same agent first).
     #[serde(default)]
     pub incarnation: u32,
+    /// In realtime, how long an agent may go without publishing its state before the host
+    /// takes it for hung and kills it (the host watches its own agents: a cut network silences
+    /// them only to the coordinator). `None`: no watch (lockstep).
+    #[serde(default)]
+    pub hang_timeout_s: Option<f64>,
 }
 
 /// An agent of the host's fleet that ended without being asked to.
@@ -101,6 +106,9 @@ pub struct AgentExit {
     pub incarnation: u32,
     /// How it ended, as the host's `wait` saw it ("signal: 9 (SIGKILL)", say).
     pub status: String,
+    /// Why the host killed it when it did: it was hung ("no state for 1200 ms ...").
+    #[serde(default)]
+    pub hung: Option<String>,
 }
 
 /// What the coordinator asks of a host.
@@ -474,6 +482,7 @@ mod tests {
             fifo_priority: Some(80),
             lock_memory: true,
             incarnation: 2,
+            hang_timeout_s: Some(0.5),
         });
         let bytes = serde_json::to_vec(&request).expect("serialises");
         assert_eq!(

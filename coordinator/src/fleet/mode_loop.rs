@@ -447,9 +447,13 @@ impl ModeLoop<'_> {
                     agent_id,
                     incarnation,
                     status,
+                    hung,
                 } => {
                     // An older process's end (one given up on) is old news.
                     if self.children.get(agent_id).incarnation == incarnation {
+                        if let Some(why) = hung {
+                            self.fault(agent_id, tick, FaultKind::Hung, why);
+                        }
                         ended.push((agent_id, status));
                     }
                 }

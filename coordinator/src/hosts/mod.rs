@@ -40,6 +40,8 @@ pub enum HostEvent {
         agent_id: usize,
         incarnation: u32,
         status: String,
+        /// Why its host killed it, when it took it for hung.
+        hung: Option<String>,
     },
     /// A host started process `incarnation` of an agent, as asked.
     Started {

@@ -127,6 +127,8 @@ impl RemoteFleet {
                 fifo_priority: options.realtime.fifo_priority,
                 lock_memory: options.realtime.lock_memory,
                 incarnation: 0,
+                hang_timeout_s: (options.mode == ipc_types::RunMode::Realtime)
+                    .then_some(options.hang_timeout.as_secs_f64()),
             })
             .collect();
         let mut remote = RemoteFleet {
@@ -215,6 +217,7 @@ impl RemoteFleet {
                             agent_id: exit.agent,
                             incarnation: exit.incarnation,
                             status: format!("{} (on host `{host}`)", exit.status),
+                            hung: exit.hung.map(|why| format!("{why} (on host `{host}`)")),
                         });
                     }
                 }

@@ -5,8 +5,11 @@
 //!
 //! One fleet at a time. An agent that ends on its own is reported to the coordinator, which
 //! applies its restart policy and asks this host to start its next process (a launch with a
-//! higher incarnation). The agents' own silence timeout ends them if the coordinator vanishes;
-//! the host then, seeing no coordinator, forgets the fleet and waits for the next.
+//! higher incarnation); one it hears no more in realtime it kills as hung, since only it can
+//! tell a hung agent from a cut network. It keeps the record rows its agents publish, for the
+//! coordinator to ask for those the link lost. The agents' own silence timeout ends them if the
+//! coordinator vanishes; the host then, seeing no coordinator, forgets the fleet and waits for
+//! the next.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -49,7 +52,7 @@ pub enum HostError {
 /// The fleet's services, held open here so that they exist with the fleet's own limits before
 /// the link could mirror them with iceoryx2's defaults (too small for a fleet).
 struct HeldServices {
-    _states: Vec<Service<AgentStateMsg>>,
+    states: Vec<Service<AgentStateMsg>>,
     records: Service<AgentStateMsg>,
     _reference: Service<ReferenceMsg>,
     _links: Service<LinkMaskMsg>,
@@ -63,6 +66,71 @@ struct HostAgent {
     incarnation: u32,
     /// `None` once it ended and was reaped.
     child: Option<Child>,
+    watch: HangWatch,
+}
+
+/// What the host hears of one agent's process on its state stream, to tell a hung one: the
+/// same rule as the coordinator's on one host (silent longer than the hang timeout before its
+/// last tick), watched here because a cut network silences an agent only to the coordinator.
+struct HangWatch {
+    subscriber: transport::Sub<AgentStateMsg>,
+    name: String,
+    /// When this process last published, and that state's tick; from its first state past
+    /// tick 0 (before it the agent waits for the fleet's start or its rejoin).
+    heard: Option<(Instant, u64)>,
+    /// Why the host killed it, once it did.
+    hung: Option<String>,
+}
+
+impl HangWatch {
+    fn new(states: &Service<AgentStateMsg>, name: String) -> Result<Self, String> {
+        let subscriber = transport::subscriber(states, &name, 1).map_err(|e| e.to_string())?;
+        // What the history holds now is an earlier process's state: not this one's.
+        transport::latest(&subscriber, &name).map_err(|e| e.to_string())?;
+        Ok(Self {
+            subscriber,
+            name,
+            heard: None,
+            hung: None,
+        })
+    }
+
+    /// Whether the process went silent for longer than `timeout` before tick `ticks`; why.
+    fn silent_for_too_long(&mut self, timeout: Duration, ticks: u64) -> Option<String> {
+        if let Ok((Some(state), _)) = transport::latest(&self.subscriber, &self.name) {
+            if state.tick > 0 {
+                self.heard = Some((Instant::now(), state.tick));
+            }
+        }
+        let (at, tick) = self.heard?;
+        (tick < ticks && at.elapsed() > timeout).then(|| {
+            format!(
+                "no state for {:.0} ms (last of tick {tick}); killed by its host",
+                at.elapsed().as_secs_f64() * 1e3
+            )
+        })
+    }
+}
+
+/// Kill every agent of `flight` that its host hears no more (see [`HangWatch`]).
+fn kill_hung(flight: &mut Flight) {
+    let Some(timeout) = flight.hang_timeout else {
+        return;
+    };
+    let ticks = flight.scenario.tick_count();
+    for agent in &mut flight.agents {
+        let Some(child) = &agent.child else {
+            continue;
+        };
+        if agent.watch.hung.is_some() {
+            continue;
+        }
+        if let Some(why) = agent.watch.silent_for_too_long(timeout, ticks) {
+            // SAFETY: kill(2) on our own child, not yet reaped.
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGKILL) };
+            agent.watch.hung = Some(why);
+        }
+    }
 }
 
 /// The fleet this host flies now.
@@ -74,6 +142,8 @@ struct Flight {
     run: RunOptions,
     agents: Vec<HostAgent>,
     exits: Vec<(usize, String)>,
+    /// In realtime, how long an agent may be silent before the host kills it as hung.
+    hang_timeout: Option<Duration>,
     /// When the host last looked for the fleet's coordinator, with every agent ended.
     coordinator_checked: Option<Instant>,
     kept: KeptRecords,
@@ -169,6 +239,7 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     while !rt::termination_requested() {
         if let Some(current) = &mut flight {
             current.kept.take_new(&current.fleet, &current.agents);
+            kill_hung(current);
             for exit in reap_exited(current) {
                 eprintln!(
                     "host `{}`: agent {} of fleet `{}` ended: {}",
@@ -314,6 +385,10 @@ fn launch_fleet(
         agents: Vec::new(),
         exits: Vec::new(),
         coordinator_checked: None,
+        hang_timeout: launch
+            .hang_timeout_s
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .map(Duration::from_secs_f64),
         link: Some(link),
         services: Some(services),
         _node: node,
@@ -349,6 +424,14 @@ fn start_agents(
             }
         }
         flight.agents.retain(|a| a.agent_id != agent_id);
+        let services = flight
+            .services
+            .as_ref()
+            .ok_or_else(|| "the fleet's services are closed".to_string())?;
+        let watch = HangWatch::new(
+            &services.states[agent_id - 1],
+            names::agent_state(&flight.fleet, agent_id),
+        )?;
         let child = spawn_agent(
             &flight.scenario,
             &flight.run,
@@ -362,6 +445,7 @@ fn start_agents(
             agent_id,
             incarnation,
             child: Some(child),
+            watch,
         });
     }
     Ok(pids)
@@ -398,7 +482,7 @@ fn hold_services(
         .map(|id| services.agent_state(id))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(HeldServices {
-        _states: states,
+        states,
         records: services.records()?,
         _reference: services.reference()?,
         _links: services.links()?,
@@ -419,6 +503,7 @@ fn reap_exited(flight: &mut Flight) -> Vec<AgentExit> {
                     agent: agent.agent_id,
                     incarnation: agent.incarnation,
                     status: status.to_string(),
+                    hung: agent.watch.hung.clone(),
                 });
                 agent.child = None;
             }
