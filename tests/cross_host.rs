@@ -204,8 +204,29 @@ struct SplitRun {
     coordinator: Child,
     out: PathBuf,
     fleet: String,
-    /// The iceoryx2 domains of the coordinator's host and of host b.
-    domains: [String; 2],
+    /// The iceoryx2 domains of the coordinator's host and of host b, removed when the run is
+    /// dropped (after its processes: fields drop in order).
+    domains: EndedDomains,
+}
+
+/// Two iceoryx2 domains made for one test run; what their ended processes left (the domain's
+/// directory, its files in /dev/shm) is removed on drop, so that the tests leave nothing behind.
+struct EndedDomains([String; 2]);
+
+impl std::ops::Index<usize> for EndedDomains {
+    type Output = String;
+
+    fn index(&self, side: usize) -> &String {
+        &self.0[side]
+    }
+}
+
+impl Drop for EndedDomains {
+    fn drop(&mut self) {
+        for domain in &self.0 {
+            runtime::transport::remove_ended_domain(domain);
+        }
+    }
 }
 
 /// Start host b's process and `coordinator run SCENARIO --hosts ...` (agents 4 and 5 on b,
@@ -241,7 +262,7 @@ fn start_split(
         coordinator,
         out,
         fleet,
-        domains: [domain_a, domain_b],
+        domains: EndedDomains([domain_a, domain_b]),
     }
 }
 
