@@ -39,15 +39,26 @@ pub struct CoordinatorToken {
     _token: LivelinessToken,
 }
 
+/// Why this process could not declare itself the coordinator of a fleet.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot declare this process the coordinator of fleet `{fleet}` over Zenoh: {reason}")]
+pub struct DeclareCoordinatorError {
+    fleet: String,
+    reason: String,
+}
+
 /// Declare this process the coordinator of `fleet`.
-pub fn declare_coordinator(session: &Session, fleet: &str) -> Result<CoordinatorToken, AskError> {
+pub fn declare_coordinator(
+    session: &Session,
+    fleet: &str,
+) -> Result<CoordinatorToken, DeclareCoordinatorError> {
     session
         .liveliness()
         .declare_token(coordinator_key(fleet))
         .wait()
         .map(|token| CoordinatorToken { _token: token })
-        .map_err(|e| AskError::Zenoh {
-            host: "this host".to_string(),
+        .map_err(|e| DeclareCoordinatorError {
+            fleet: fleet.to_string(),
             reason: e.to_string(),
         })
 }
@@ -413,12 +424,15 @@ pub enum HostChange {
     AgentExited { host: String, exit: AgentExit },
 }
 
+/// Why the coordinator could not watch the host processes (their tokens and their agents'
+/// exits).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot watch the host processes over Zenoh: {0}")]
+pub struct WatchError(String);
+
 impl HostWatch {
-    pub fn declare(session: &Session) -> Result<HostWatch, AskError> {
-        let zenoh = |e: zenoh::Error| AskError::Zenoh {
-            host: "*".to_string(),
-            reason: e.to_string(),
-        };
+    pub fn declare(session: &Session) -> Result<HostWatch, WatchError> {
+        let zenoh = |e: zenoh::Error| WatchError(e.to_string());
         let subscriber = session
             .liveliness()
             .declare_subscriber("quadfleet-host/*/alive")

@@ -72,19 +72,14 @@ impl RemoteFleet {
             endpoint: plan.listen.join(", "),
             message: error.to_string(),
         })?;
-        let watch = HostWatch::declare(&session).map_err(|error| RunError::Host {
-            host: "*".to_string(),
+        let this_host = |message: String| RunError::Host {
+            host: "this host".to_string(),
             endpoint: String::new(),
-            message: error.to_string(),
-        })?;
-        let coordinator =
-            control::declare_coordinator(&session, &options.fleet).map_err(|error| {
-                RunError::Host {
-                    host: "this host".to_string(),
-                    endpoint: String::new(),
-                    message: error.to_string(),
-                }
-            })?;
+            message,
+        };
+        let watch = HostWatch::declare(&session).map_err(|e| this_host(e.to_string()))?;
+        let coordinator = control::declare_coordinator(&session, &options.fleet)
+            .map_err(|e| this_host(e.to_string()))?;
         for host in &plan.hosts {
             reach(&session, host, reach_timeout)?;
         }
