@@ -12,7 +12,7 @@ use runtime::transport::{self, TransportError};
 use scenario::Scenario;
 
 use crate::fleet::supervise::{
-    FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
+    self, FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
 };
 use crate::hosts::HostEvent;
 use crate::range::LinkTracker;
@@ -477,7 +477,6 @@ impl ModeLoop<'_> {
             }
         }
         // Hung: up, not finished, and silent for longer than the timeout.
-        let hang_ns = self.options.hang_timeout.as_nanos() as u64;
         for index in 0..self.scenario.agent_count() {
             let agent_id = index + 1;
             let process = self.children.get(agent_id);
@@ -487,20 +486,13 @@ impl ModeLoop<'_> {
             let Some(last) = self.latest[index] else {
                 continue;
             };
-            let silent_ns = now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns));
-            if last.tick < ticks && silent_ns > hang_ns {
+            let silent =
+                Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
+            if let Some(why) = supervise::hung(silent, last.tick, ticks, self.options.hang_timeout)
+            {
                 self.children.signal(agent_id, libc::SIGKILL);
                 self.children.get(agent_id).kill_sent = true;
-                self.fault(
-                    agent_id,
-                    tick,
-                    FaultKind::Hung,
-                    format!(
-                        "no state for {:.0} ms (last of tick {}); killed",
-                        silent_ns as f64 * 1e-6,
-                        last.tick
-                    ),
-                );
+                self.fault(agent_id, tick, FaultKind::Hung, format!("{why}; killed"));
                 // Its exit is handled below, now or at the next look.
             }
         }

@@ -21,6 +21,18 @@ pub enum RestartPolicy {
 /// The longest wait before a restart.
 pub const MAX_BACKOFF: Duration = Duration::from_secs(10);
 
+/// The hang rule, the same for the coordinator's own agents and for a host's: an agent whose
+/// newest state is of tick `last_tick`, before the run's last tick `ticks`, and that has been
+/// silent for `silent` longer than `timeout` is hung. What to say of it, if it is.
+pub fn hung(silent: Duration, last_tick: u64, ticks: u64, timeout: Duration) -> Option<String> {
+    (last_tick < ticks && silent > timeout).then(|| {
+        format!(
+            "no state for {:.0} ms (last of tick {last_tick})",
+            silent.as_secs_f64() * 1e3
+        )
+    })
+}
+
 impl RestartPolicy {
     /// The wait before restart number `restarts_so_far + 1`, or `None` when no more are allowed.
     pub fn next_restart_after(&self, restarts_so_far: u32) -> Option<Duration> {
@@ -164,6 +176,19 @@ impl InjectionSchedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hung_is_silent_past_the_timeout_before_the_last_tick() {
+        let timeout = Duration::from_millis(500);
+        let long = Duration::from_millis(1200);
+        assert_eq!(
+            hung(long, 40, 100, timeout).as_deref(),
+            Some("no state for 1200 ms (last of tick 40)")
+        );
+        // At the timeout, not past it; or done flying.
+        assert_eq!(hung(timeout, 40, 100, timeout), None);
+        assert_eq!(hung(long, 100, 100, timeout), None);
+    }
 
     #[test]
     fn durations_read_with_units() {

@@ -26,7 +26,7 @@ use runtime::rt;
 use runtime::transport::{self, FleetServices, FleetSizing, Ipc, Service};
 use scenario::Scenario;
 
-use crate::fleet::{spawn_agent, RunOptions};
+use crate::fleet::{spawn_agent, supervise, RunOptions};
 
 /// How `coordinator host` runs.
 #[derive(Debug, Clone)]
@@ -103,12 +103,8 @@ impl HangWatch {
             }
         }
         let (at, tick) = self.heard?;
-        (tick < ticks && at.elapsed() > timeout).then(|| {
-            format!(
-                "no state for {:.0} ms (last of tick {tick}); killed by its host",
-                at.elapsed().as_secs_f64() * 1e3
-            )
-        })
+        supervise::hung(at.elapsed(), tick, ticks, timeout)
+            .map(|why| format!("{why}; killed by its host"))
     }
 }
 
