@@ -65,6 +65,16 @@ pub struct RowsAnswer {
     pub answered_all: bool,
 }
 
+impl RowsAnswer {
+    /// No rows yet, and no host that failed to answer.
+    pub fn empty() -> Self {
+        Self {
+            states: Vec::new(),
+            answered_all: true,
+        }
+    }
+}
+
 /// The other hosts of a run, if it has any (a run without `--hosts` has none).
 pub struct Hosts {
     #[cfg(feature = "cross-host")]

@@ -136,10 +136,7 @@ impl RemoteFleet {
             launches,
             starting: Vec::new(),
             rows_asked: Vec::new(),
-            rows_answer: RowsAnswer {
-                states: Vec::new(),
-                answered_all: true,
-            },
+            rows_answer: RowsAnswer::empty(),
             _coordinator: coordinator,
         };
         for (host, launch) in plan.hosts.iter().zip(&remote.launches) {
@@ -285,10 +282,7 @@ impl RemoteFleet {
             from_tick,
             to_tick,
         };
-        self.rows_answer = RowsAnswer {
-            states: Vec::new(),
-            answered_all: true,
-        };
+        self.rows_answer = RowsAnswer::empty();
         for host in self.hosts.iter().filter(|h| !self.gone.contains(&h.name)) {
             match control::ask_later(&self.session, &host.name, &request, ROWS_TIMEOUT) {
                 Ok(pending) => self.rows_asked.push(pending),
@@ -328,10 +322,7 @@ impl RemoteFleet {
         }
         Some(std::mem::replace(
             &mut self.rows_answer,
-            RowsAnswer {
-                states: Vec::new(),
-                answered_all: true,
-            },
+            RowsAnswer::empty(),
         ))
     }
 

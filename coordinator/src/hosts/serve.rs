@@ -157,6 +157,7 @@ const KEPT_ROWS_MAX: usize = 262_144;
 /// coordinator can ask for the rows the link lost (a cut network overflows its inbox).
 struct KeptRecords {
     subscriber: transport::Sub<AgentStateMsg>,
+    name: String,
     rows: BTreeMap<(u64, u32), AgentStateMsg>,
 }
 
@@ -167,21 +168,25 @@ impl KeptRecords {
             transport::subscriber(&services.records, &name, transport::RECORD_BUFFER_PER_AGENT)?;
         Ok(Self {
             subscriber,
+            name,
             rows: BTreeMap::new(),
         })
     }
 
     /// Keep what this host's agents (`agents`) published since the last call.
-    fn take_new(&mut self, fleet: &str, agents: &[HostAgent]) {
+    fn take_new(&mut self, agents: &[HostAgent]) {
         let rows = &mut self.rows;
-        let drained = transport::drain(&self.subscriber, &names::records(fleet), |msg| {
+        let drained = transport::drain(&self.subscriber, &self.name, |msg| {
             // The link also brings the other hosts' rows here: not ours to keep.
             if agents.iter().any(|a| a.agent_id == msg.agent_id as usize) {
                 rows.insert((msg.tick, msg.agent_id), msg);
             }
         });
         if let Err(error) = drained {
-            eprintln!("warning: fleet `{fleet}`: cannot read the record rows to keep: {error}");
+            eprintln!(
+                "warning: cannot keep the record rows of {}: {error}",
+                self.name
+            );
         }
         while self.rows.len() > KEPT_ROWS_MAX {
             self.rows.pop_first();
@@ -234,7 +239,7 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     let mut flight: Option<Flight> = None;
     while !rt::termination_requested() {
         if let Some(current) = &mut flight {
-            current.kept.take_new(&current.fleet, &current.agents);
+            current.kept.take_new(&current.agents);
             kill_hung(current);
             for exit in reap_exited(current) {
                 eprintln!(
@@ -291,7 +296,7 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                 to_tick,
             } => match &mut flight {
                 Some(current) if current.fleet == fleet => {
-                    current.kept.take_new(&current.fleet, &current.agents);
+                    current.kept.take_new(&current.agents);
                     HostReply::Rows {
                         states: control::encode_states(&current.kept.between(from_tick, to_tick)),
                     }
