@@ -75,6 +75,17 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         reporting.contains(&5),
         "agents with a new interval, per line: {reporting:?}"
     );
+    // The host probe's overruns beside the fleet's: two threads (one per core) at 1 kHz wake
+    // about 20,000 times in a 10 s interval, every missed deadline counted.
+    let second: serde_json::Value = serde_json::from_str(lines.lines().nth(1).unwrap()).unwrap();
+    let probe_wake_ups = second["probe_wake_ups"].as_u64().unwrap_or(0);
+    assert!(
+        (18_000..=22_000).contains(&probe_wake_ups),
+        "probe wake-ups in the second interval: {second}"
+    );
+    assert!(second["probe_overruns"].as_u64().unwrap_or(u64::MAX) <= probe_wake_ups);
+    let probe_rate = report["probe_overrun_rate"].as_f64().unwrap_or(-1.0);
+    assert!((0.0..=1.0).contains(&probe_rate), "{context}");
     // Every tick of every agent: 60 s at 1 kHz, less what the killed agent missed while down
     // and the figures of its last, partial interval (up to 10 s), which died with it.
     let ticks = report["ticks"].as_u64().unwrap();

@@ -156,6 +156,13 @@ impl Probe {
     }
 }
 
+/// The probe's overruns in `lateness_ns`: wake-ups later than one period, the host's own
+/// counterpart of the fleet's deadline overruns (each missed deadline counted, as the agents
+/// count theirs), to the histogram's resolution (0.1 %).
+pub fn overruns(lateness_ns: &Histogram<u64>, period_ns: u64) -> u64 {
+    lateness_ns.count_between(period_ns.saturating_add(1), u64::MAX)
+}
+
 fn merge_into(all: &mut Option<Histogram<u64>>, more: Histogram<u64>) {
     match all {
         // Same bounds on every thread: adding cannot fail.
@@ -257,5 +264,21 @@ impl ProbeThread {
             thread: self.thread,
             lateness_ns: self.histogram,
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_overrun_is_a_wake_up_later_than_one_period() {
+        let mut lateness = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+        for late_ns in [10_000, 990_000, 1_010_000, 120_000_000] {
+            lateness.record(late_ns).expect("within bounds");
+        }
+        // 0.99 ms late still met the next deadline; 1.01 ms and 120 ms did not.
+        assert_eq!(overruns(&lateness, 1_000_000), 2);
+        assert_eq!(overruns(&lateness, 200_000_000), 0);
     }
 }

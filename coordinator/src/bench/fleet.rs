@@ -352,7 +352,7 @@ pub fn run_case(
     // Stopping the probe hands over its last interval.
     let probe_lateness = probe.and_then(|probe| probe.stop());
     let probe_overrun_rate = probe_lateness.as_ref().map(|lateness| {
-        lateness.count_between(period_ns + 1, u64::MAX) as f64 / lateness.len().max(1) as f64
+        runtime::probe::overruns(lateness, period_ns) as f64 / lateness.len().max(1) as f64
     });
     let probe_lateness_ns = probe_lateness.as_ref().map(Percentiles::of);
     let result = result.map_err(|source| FleetBenchError::Run {

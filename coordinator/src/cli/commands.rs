@@ -930,8 +930,12 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         if let Some(probe_p99_ns) = report.probe_worst_interval_p99_ns {
             let stalls = &report.host_stall_intervals_s;
             println!(
-                "host probe: worst interval p99 {:.1} us; the host itself stalled in {} interval(s){}",
+                "host probe: worst interval p99 {:.1} us; overrun rate {}; the host itself stalled in {} interval(s){}",
                 probe_p99_ns as f64 / 1e3,
+                report
+                    .probe_overrun_rate
+                    .map(|rate| format!("{rate:.5}"))
+                    .unwrap_or_else(|| "-".to_string()),
                 stalls.len(),
                 if stalls.is_empty() {
                     String::new()

@@ -166,10 +166,11 @@ pub fn report_text(run: &RunDir) -> String {
     if let Some(soak) = &run.soak {
         let verdict = if soak.pass { "PASS" } else { "FAIL" };
         out.push_str(&format!(
-            "\nsoak: {verdict} after {} s; worst interval lateness p99 {} us, overrun rate {}, rss growth {} KiB\n",
+            "\nsoak: {verdict} after {} s; worst interval lateness p99 {} us, overrun rate {} (host probe {}), rss growth {} KiB\n",
             number(Some(soak.wall_s), 0),
             number(Some(soak.worst_interval_lateness_p99_ns as f64 / 1e3), 1),
             number(Some(soak.overrun_rate), 5),
+            number(soak.probe_overrun_rate, 5),
             number(Some(soak.rss_growth_kib), 0),
         ));
         for failure in &soak.failures {

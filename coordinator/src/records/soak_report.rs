@@ -53,6 +53,12 @@ pub struct IntervalLine {
     pub probe_lateness_p99_ns: Option<u64>,
     #[serde(default)]
     pub probe_lateness_max_ns: Option<u64>,
+    /// The probe's wake-ups in this interval (every thread's), and how many came later than
+    /// one period: the host's own overruns, beside the fleet's `deadline_overruns` of `ticks`.
+    #[serde(default)]
+    pub probe_wake_ups: Option<u64>,
+    #[serde(default)]
+    pub probe_overruns: Option<u64>,
     /// The host itself stalled: the probe's p99 on some core broke the lateness limit too, so
     /// the absolute limit does not judge the fleet in this interval (the probe comparison
     /// still does).
@@ -111,6 +117,10 @@ pub struct SoakReport {
     pub ticks: u64,
     pub deadline_overruns: u64,
     pub overrun_rate: f64,
+    /// The host probe's overruns per wake-up over the whole soak: the rate a thread that does
+    /// nothing but wake got from this host beside the fleet (none without the probe).
+    #[serde(default)]
+    pub probe_overrun_rate: Option<f64>,
     pub worst_interval_lateness_p99_ns: u64,
     /// The host probe's worst interval p99 (none without the probe).
     #[serde(default)]

@@ -209,6 +209,8 @@ struct Monitor {
     probe: Option<Probe>,
     /// An interval whose probe p99 is over this is the host's stall.
     host_stall_p99_ns: u64,
+    /// The fleet's wall period: a probe wake-up later than this is an overrun.
+    period_ns: u64,
     /// When the next interval line is read.
     next_line: Instant,
 }
@@ -357,7 +359,11 @@ impl Monitor {
         line.lateness_max_ns = lateness_max_ns;
         if let Some(probe) = &self.probe {
             for (slot, histogram) in probe.take_per_thread().into_iter().enumerate() {
-                if let (Some(core), Some(histogram)) = (per_core.get_mut(slot), histogram) {
+                let Some(histogram) = histogram else { continue };
+                *line.probe_wake_ups.get_or_insert(0) += histogram.len();
+                *line.probe_overruns.get_or_insert(0) +=
+                    probe::overruns(&histogram, self.period_ns);
+                if let Some(core) = per_core.get_mut(slot) {
                     core.probe_lateness_p99_ns = Some(histogram.value_at_quantile(0.99));
                     core.probe_lateness_max_ns = Some(histogram.max());
                 }
@@ -485,8 +491,12 @@ pub fn interval_text(line: &IntervalLine) -> String {
         ),
         _ => String::new(),
     };
+    let probe_overruns = match (line.probe_overruns, line.probe_wake_ups) {
+        (Some(overruns), Some(wake_ups)) => format!(" (probe {overruns} of {wake_ups})"),
+        _ => String::new(),
+    };
     format!(
-        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
+        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7}{probe_overruns} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
         line.t_s,
         us(line.lateness_p99_ns),
         us(line.lateness_max_ns),
@@ -656,6 +666,7 @@ pub fn run_soak(
         cores: options.run.cores.clone(),
         probe,
         host_stall_p99_ns: host_stall_p99_ns(&options.thresholds),
+        period_ns: schedule.period_ns,
         next_line: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
@@ -723,6 +734,12 @@ pub fn run_soak(
         .iter()
         .filter_map(|l| l.probe_lateness_p99_ns)
         .max();
+    let probe_overrun_rate = options.probe.then(|| {
+        let sum = |f: fn(&IntervalLine) -> Option<u64>| -> u64 {
+            monitor.lines.iter().filter_map(f).sum()
+        };
+        sum(|l| l.probe_overruns) as f64 / sum(|l| l.probe_wake_ups).max(1) as f64
+    });
     let host_stall_intervals_s: Vec<f64> = monitor
         .lines
         .iter()
@@ -769,8 +786,11 @@ pub fn run_soak(
     ));
     if overrun_rate > thresholds.max_overrun_rate {
         failures.push(format!(
-            "{deadline_overruns} deadline overruns in {ticks} ticks: rate {overrun_rate:.5} (limit {})",
-            thresholds.max_overrun_rate
+            "{deadline_overruns} deadline overruns in {ticks} ticks: rate {overrun_rate:.5} (limit {}){}",
+            thresholds.max_overrun_rate,
+            probe_overrun_rate
+                .map(|rate| format!("; the host probe beside it: rate {rate:.5}"))
+                .unwrap_or_default()
         ));
     }
     if rss_growth_kib > thresholds.max_rss_growth_kib {
@@ -806,6 +826,7 @@ pub fn run_soak(
         ticks,
         deadline_overruns,
         overrun_rate,
+        probe_overrun_rate,
         worst_interval_lateness_p99_ns,
         probe_worst_interval_p99_ns,
         host_stall_intervals_s,
@@ -836,6 +857,28 @@ pub fn run_soak(
 mod tests {
     use super::*;
     use std::fs::File;
+
+    #[test]
+    fn an_interval_line_puts_the_probes_overruns_beside_the_fleets() {
+        let mut line = IntervalLine {
+            ticks: 50_005,
+            deadline_overruns: 41,
+            ..IntervalLine::default()
+        };
+        assert!(
+            !interval_text(&line).contains("probe"),
+            "no probe, no figure"
+        );
+        line.probe_lateness_p99_ns = Some(109_500);
+        line.probe_lateness_max_ns = Some(1_995_800);
+        line.probe_wake_ups = Some(20_201);
+        line.probe_overruns = Some(17);
+        let text = interval_text(&line);
+        assert!(
+            text.contains("overruns    41 of   50005 (probe 17 of 20201)"),
+            "{text}"
+        );
+    }
 
     #[test]
     fn an_agent_is_judged_against_the_probe_on_its_own_core() {
