@@ -650,26 +650,26 @@ pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> Fleet
     }
 }
 
-/// For a sweep: wake-lateness p99 against fleet size, one line per loop rate.
+/// For a sweep: wake-lateness p99 against fleet size, per loop rate the fleet's line beside
+/// the host's own (cyclictest's, run after each case, and the probe's, beside it), so that
+/// every size is read against what the machine gave a bare thread.
 pub fn draw_sweep_plot(
     path: &Path,
     cases: &[CaseResult],
 ) -> Result<(), crate::records::plots::PlotError> {
-    let mut rates: Vec<f64> = cases.iter().map(|c| c.case.rate_hz).collect();
-    rates.sort_by(f64::total_cmp);
-    rates.dedup();
-    let series: Vec<(String, Vec<(f64, f64)>)> = rates
+    let points: Vec<SweepPoint> = cases
         .iter()
-        .map(|&rate| {
-            let points = cases
-                .iter()
-                .filter(|c| c.case.rate_hz == rate)
-                .filter_map(|c| {
-                    let p99_ns = c.timing.fleet.wake_lateness_ns.p99?;
-                    Some((c.case.agents as f64, p99_ns as f64 / 1000.0))
-                })
-                .collect();
-            (format!("{rate} Hz"), points)
+        .map(|c| SweepPoint {
+            rate_hz: c.case.rate_hz,
+            agents: c.case.agents,
+            p99_ns: [
+                c.timing.fleet.wake_lateness_ns.p99,
+                match &c.cyclictest {
+                    Some(Cyclictest::Measured { lateness_ns, .. }) => lateness_ns.p99,
+                    _ => None,
+                },
+                c.probe_lateness_ns.as_ref().and_then(|p| p.p99),
+            ],
         })
         .collect();
     crate::records::plots::draw_xy_plot(
@@ -677,9 +677,41 @@ pub fn draw_sweep_plot(
         "Wake-up lateness p99 against fleet size",
         "agents",
         "lateness p99 (us)",
-        &series,
+        &sweep_series(&points),
         &[],
     )
+}
+
+/// One case of a sweep as the plot sees it: wake-up lateness p99 of the fleet, cyclictest and
+/// the probe, in [`SWEEP_MEASURES`]' order.
+struct SweepPoint {
+    rate_hz: f64,
+    agents: usize,
+    p99_ns: [Option<u64>; 3],
+}
+
+const SWEEP_MEASURES: [&str; 3] = ["fleet", "cyclictest", "host probe"];
+
+/// The sweep plot's lines: per rate, one per measure that has a figure (us against agents).
+fn sweep_series(points: &[SweepPoint]) -> Vec<(String, Vec<(f64, f64)>)> {
+    let mut rates: Vec<f64> = points.iter().map(|p| p.rate_hz).collect();
+    rates.sort_by(f64::total_cmp);
+    rates.dedup();
+    let mut series = Vec::new();
+    for rate in rates {
+        for (measure, name) in SWEEP_MEASURES.iter().enumerate() {
+            let mut line: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| p.rate_hz == rate)
+                .filter_map(|p| Some((p.agents as f64, p.p99_ns[measure]? as f64 / 1000.0)))
+                .collect();
+            line.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if !line.is_empty() {
+                series.push((format!("{rate} Hz {name}"), line));
+            }
+        }
+    }
+    series
 }
 
 #[cfg(test)]
@@ -733,6 +765,37 @@ mod tests {
         );
         let scenario = Scenario::from_toml(Path::new("bench.toml"), &paper).expect("valid");
         assert_eq!((scenario.gains.k[0], scenario.gains.f), (2.0, 0.01));
+    }
+
+    #[test]
+    fn the_sweep_plot_puts_the_hosts_lines_beside_the_fleets() {
+        let point = |rate_hz, agents, p99_us: [Option<u64>; 3]| SweepPoint {
+            rate_hz,
+            agents,
+            p99_ns: p99_us.map(|us| us.map(|us| us * 1000)),
+        };
+        let series = sweep_series(&[
+            point(1000.0, 64, [Some(256), Some(167), Some(40)]),
+            point(1000.0, 5, [Some(198), Some(162), Some(40)]),
+            point(500.0, 5, [Some(120), None, Some(30)]),
+        ]);
+        let names: Vec<&str> = series.iter().map(|(name, _)| name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "500 Hz fleet",
+                "500 Hz host probe",
+                "1000 Hz fleet",
+                "1000 Hz cyclictest",
+                "1000 Hz host probe"
+            ],
+            "no cyclictest line where it did not run"
+        );
+        assert_eq!(
+            series[3].1,
+            [(5.0, 162.0), (64.0, 167.0)],
+            "in order of size"
+        );
     }
 
     #[test]

@@ -132,6 +132,13 @@ fn tick_text(value: f64) -> String {
     }
 }
 
+/// The powers of ten just below `min` and just above `max` (a decade apart at least).
+fn decades_around(min: f64, max: f64) -> (f64, f64) {
+    let low = 10f64.powf(min.log10().floor());
+    let high = 10f64.powf(max.log10().ceil()).max(low * 10.0);
+    (low, high)
+}
+
 /// "nines" (1 = p90, 2 = p99, 3 = p99.9) as the percentile it stands for.
 fn percentile_text(nines: f64) -> String {
     let percent = 100.0 * (1.0 - 10f64.powf(-nines));
@@ -945,12 +952,14 @@ pub fn draw_xy_plot(
             .chain(markers.iter().map(|m| m.0))
             .fold(1.0, f64::max)
             * 1.05;
-        let y_max = points.clone().map(|p| p.1).fold(0.1, f64::max) * 1.5;
+        // Whole decades: a log axis that spans no power of ten draws no label at all (a sweep
+        // between 140 and 640 us had an unlabelled y axis).
+        let y_max = points.clone().map(|p| p.1).fold(0.1, f64::max);
         let y_min = points
             .map(|p| p.1)
             .fold(f64::INFINITY, f64::min)
-            .clamp(0.01, y_max)
-            * 0.7;
+            .clamp(0.01, y_max);
+        let (y_min, y_max) = decades_around(y_min, y_max);
         let mut chart = ChartBuilder::on(&data_area)
             .caption(title, ("sans-serif", 24))
             .margin(12)
@@ -1085,6 +1094,17 @@ fn draw_compare(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_log_axis_spans_whole_decades() {
+        assert_eq!(decades_around(138.7, 640.2), (100.0, 1000.0));
+        assert_eq!(decades_around(20.0, 4000.0), (10.0, 10_000.0));
+        assert_eq!(
+            decades_around(100.0, 100.0),
+            (100.0, 1000.0),
+            "one value: one decade"
+        );
+    }
 
     #[test]
     fn tick_labels_carry_no_float_noise() {
