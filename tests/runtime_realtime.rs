@@ -87,6 +87,21 @@ fn realtime_case2_cooperative_keeps_every_link() {
         summary["final_consensus_disagreement_m"],
         summary["timing"]["fleet"]
     );
+    // The clock was started from a survey of this machine's cores (every core the fleet may
+    // use: it is not pinned), at the start the survey found best.
+    let placement = &summary["timing"]["phase_placement"];
+    assert_eq!(placement["outcome"], "placed", "{placement}");
+    assert_eq!(placement["survey_ms"].as_f64(), Some(200.0));
+    assert!(!placement["cores"].as_array().unwrap().is_empty());
+    let expected = placement["expected_lateness_us"].as_f64().unwrap();
+    let random = placement["random_expected_lateness_us"].as_f64().unwrap();
+    let worst = placement["worst_expected_lateness_us"].as_f64().unwrap();
+    assert!(expected <= random && random <= worst, "{placement}");
+    let start_us = placement["start_phase_us"].as_f64().unwrap();
+    assert!(
+        (0.0..500.0).contains(&start_us),
+        "a 500 us period: {placement}"
+    );
     assert_clean(&fleet);
 }
 
@@ -244,8 +259,12 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
     let fleet = fleet_name("hlog");
     FleetRun::run(&scenario, &fleet, &out)
         .args(["--time-scale", "10", "--report-interval", "500ms"])
-        .args(["--hang-timeout", "5s"])
+        .args(["--hang-timeout", "5s", "--no-phase-placement"])
         .run_ok();
+    assert!(
+        summary(&out)["timing"].get("phase_placement").is_none(),
+        "--no-phase-placement: the clock starts where it falls"
+    );
     for agent in 1..=5 {
         let text = std::fs::read(out.join(format!("timing/agent-{agent}.hlog"))).unwrap();
         let part = runtime::timing::parse_interval_log(&text);

@@ -16,12 +16,12 @@ const STALE_AFTER_MIN_NS: u64 = 50_000_000;
 /// collapse in 64 (109k overruns of 960k); 32 agents 80 us in 6 groups against 151 us in 32.
 const MIN_GROUP_SPACING_NS: u64 = 150_000;
 
-/// The default number of phase groups for `agent_count` agents at a wall period of
-/// `period_ns`: as many as keep the groups [`MIN_GROUP_SPACING_NS`] apart, at most one per
-/// agent (6 at 1 kHz, so five agents are fully staggered; 13 at 500 Hz).
-pub fn default_phase_groups(period_ns: u64, agent_count: usize) -> u32 {
-    let groups = (period_ns / MIN_GROUP_SPACING_NS).max(1);
-    groups.min(agent_count.max(1) as u64) as u32
+/// The default number of phase groups at a wall period of `period_ns`: as many as keep the groups [`MIN_GROUP_SPACING_NS`] apart (6 at 1 kHz, 13 at
+/// 500 Hz). A fleet of fewer agents leaves the last groups empty: five agents at 1 kHz wake
+/// 167 us apart and leave a third of the period free, where the host's pauses can fall
+/// (`host_pauses`; at 200 us apart, one agent was always inside a 260 us pause).
+pub fn default_phase_groups(period_ns: u64) -> u32 {
+    (period_ns / MIN_GROUP_SPACING_NS).clamp(1, u64::from(u32::MAX)) as u32
 }
 
 /// When one agent's realtime ticks fall due: the fleet clock's rules in one place, for the
@@ -33,7 +33,8 @@ pub struct LoopSchedule {
     pub period_ns: u64,
     /// Agent i of N in G phase groups wakes floor(i G / N) / G of a period after agent 1
     /// (consecutive agents share a group, so each group spans the cores they are spread
-    /// over round robin).
+    /// over round robin); with fewer agents than groups, agent i wakes i / G of a period
+    /// after agent 1 and the last groups stay empty.
     pub phase_ns: u64,
 }
 
@@ -48,8 +49,13 @@ impl LoopSchedule {
     ) -> Self {
         let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
         let agents = agent_count.max(1) as u64;
-        let groups = u64::from(phase_groups).clamp(1, agents);
-        let phase_ns = (index as u64 * groups / agents) * period_ns / groups;
+        let groups = u64::from(phase_groups).max(1);
+        let group = if agents >= groups {
+            index as u64 * groups / agents
+        } else {
+            index as u64
+        };
+        let phase_ns = group * period_ns / groups;
         Self {
             start_ns,
             period_ns,
@@ -79,20 +85,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn phase_groups_keep_their_spacing_and_never_outnumber_the_agents() {
+    fn phase_groups_keep_their_spacing() {
+        assert_eq!(default_phase_groups(1_000_000), 6);
+        assert_eq!(default_phase_groups(2_000_000), 13);
         assert_eq!(
-            default_phase_groups(1_000_000, 5),
-            5,
-            "five agents: one each"
-        );
-        assert_eq!(default_phase_groups(1_000_000, 64), 6);
-        assert_eq!(default_phase_groups(2_000_000, 64), 13);
-        assert_eq!(
-            default_phase_groups(100_000, 64),
+            default_phase_groups(100_000),
             1,
             "a short period: one group"
         );
-        assert_eq!(default_phase_groups(1_000_000, 0), 1);
     }
 
     #[test]
@@ -108,7 +108,11 @@ mod tests {
             [0, 0, 0, 0, 500_000, 500_000, 500_000, 500_000]
         );
         assert_eq!(phase(8, 3), 375_000, "one per agent: i/N of a period");
-        assert_eq!(phase(100, 3), 375_000, "never more groups than agents");
+        assert_eq!(
+            (0..8).map(|i| phase(10, i)).collect::<Vec<_>>(),
+            [0, 100_000, 200_000, 300_000, 400_000, 500_000, 600_000, 700_000],
+            "more groups than agents: one each, the last groups empty"
+        );
     }
 
     #[test]

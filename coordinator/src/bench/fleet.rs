@@ -37,6 +37,8 @@ pub struct FleetBench {
     pub realtime: runtime::rt::RealtimeSettings,
     /// The agents' phase groups (`None`: the default for each case's size and rate).
     pub phase_groups: Option<u32>,
+    /// Start each case's clock from a survey of the host's pauses (`RunOptions::place_phase`).
+    pub place_phase: bool,
     pub agent_binary: PathBuf,
     /// Per-case scenario files, run records and .hgrm files go under here.
     pub out_dir: PathBuf,
@@ -248,6 +250,8 @@ pub struct BenchSettings<'a> {
     pub cpu_dma_latency_held: bool,
     /// Phase groups asked for, or `null` for the default of each case (its `timing` says).
     pub phase_groups: Option<u32>,
+    /// Each case's clock started from a survey of the host's pauses (its `timing` says where).
+    pub phase_placement: bool,
 }
 
 /// What runs beside a case: the probe, whose figures start with the fleet's clock (the
@@ -317,6 +321,7 @@ pub fn run_case(
         realtime: bench.realtime,
         startup_timeout: Duration::from_secs(60),
         phase_groups,
+        place_phase: bench.place_phase,
         ..RunOptions::new(
             &format!("{}-{index}", bench.fleet_prefix),
             ipc_types::RunMode::Realtime,
@@ -644,6 +649,7 @@ pub fn fleet_report<'a>(bench: &'a FleetBench, cases: &'a [CaseResult]) -> Fleet
             memory_locked: bench.realtime.lock_memory,
             cpu_dma_latency_held: bench.realtime.hold_cpu_dma_latency,
             phase_groups: bench.phase_groups,
+            phase_placement: bench.place_phase,
         },
         machine: crate::bench::machine::machine_info(),
         cases,
@@ -738,6 +744,7 @@ mod tests {
             cores: Vec::new(),
             realtime: runtime::rt::RealtimeSettings::default(),
             phase_groups: None,
+            place_phase: false,
             agent_binary: PathBuf::new(),
             out_dir: PathBuf::new(),
             fleet_prefix: String::new(),

@@ -155,7 +155,7 @@ pub struct AgentProcessArgs {
     /// Give every agent its own loop phase, spread over one period (agent i wakes i/N of a
     /// period after agent 1), so that neighbours' states are fresher when used (realtime).
     /// Without --stagger, --no-stagger or --phase-groups the agents wake in phase groups 150 us
-    /// apart or more (6 at 1 kHz; five agents each in their own).
+    /// apart or more (6 at 1 kHz: five agents each in their own, the sixth empty).
     #[arg(long, conflicts_with_all = ["no_stagger", "phase_groups"])]
     pub stagger: bool,
     /// Wake every agent at the same phase.
@@ -164,6 +164,12 @@ pub struct AgentProcessArgs {
     /// Spread the agents' wake-ups over this many phase groups (1: all at once).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub phase_groups: Option<u32>,
+    /// Start the fleet's clock where it falls, without the survey of the host's pauses.
+    /// By default (realtime) a thread on each of the fleet's cores wakes every 40 us for 200 ms
+    /// before the start, and the clock starts where the late wake-ups it saw would delay the
+    /// agents least (a VM here holds its timers up to 280 us every 10 ms at a fixed instant).
+    #[arg(long)]
+    pub no_phase_placement: bool,
 }
 
 impl AgentProcessArgs {
@@ -181,10 +187,12 @@ impl AgentProcessArgs {
     /// The phase groups of `agent_count` agents at a wall period of `period_ns`: as the flags
     /// say, else `runtime::schedule::default_phase_groups`.
     pub fn phase_groups(&self, period_ns: u64, agent_count: usize) -> u32 {
-        let groups = self
-            .phase_groups_asked()
-            .unwrap_or_else(|| runtime::schedule::default_phase_groups(period_ns, agent_count));
-        groups.clamp(1, agent_count.max(1) as u32)
+        match self.phase_groups_asked() {
+            // --stagger: each agent its own group, i/N of a period after agent 1.
+            Some(u32::MAX) => agent_count.max(1) as u32,
+            Some(groups) => groups.max(1),
+            None => runtime::schedule::default_phase_groups(period_ns),
+        }
     }
 
     /// The real-time settings a fleet in `mode` flies with, and the one line that says so
@@ -454,6 +462,7 @@ impl FleetArgs {
                     .period_ns,
                 scenario.agent_count(),
             ),
+            place_phase: !self.process.no_phase_placement,
             restart,
             hang_timeout: self.hang_timeout,
             injections: self.inject.clone(),

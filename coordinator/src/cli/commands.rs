@@ -731,6 +731,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         cores: process.cores.clone().unwrap_or_default().0,
         realtime,
         phase_groups: process.phase_groups_asked(),
+        place_phase: !process.no_phase_placement,
         agent_binary: agent_binary()?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
@@ -759,7 +760,11 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         ));
         let period_ns = (1e9 / case.rate_hz).round() as u64;
         let phase_groups = process.phase_groups(period_ns, case.agents);
-        results.push(bench_fleet::run_case(*case, &bench, phase_groups, index)?);
+        let result = bench_fleet::run_case(*case, &bench, phase_groups, index)?;
+        if let Some(placement) = &result.timing.phase_placement {
+            progress.println(&placement.describe());
+        }
+        results.push(result);
         progress.set(
             (index + 1) as f64,
             &format!("{} of {} cases", index + 1, cases.len()),

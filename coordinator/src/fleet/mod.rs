@@ -52,6 +52,9 @@ pub struct RunOptions {
     pub startup_timeout: Duration,
     /// Spread the agents' loop phases over one period (realtime).
     pub phase_groups: u32,
+    /// Survey the host's pauses on the fleet's cores before the clock starts, and start it
+    /// where they would delay the agents' deadlines least (realtime; `runtime::host_pauses`).
+    pub place_phase: bool,
     /// Each agent appends its timing histograms every this long to
     /// `timing/agent-<id>.hlog` (realtime).
     pub report_interval: Duration,
@@ -84,6 +87,7 @@ impl RunOptions {
             agent_binary,
             startup_timeout: Duration::from_secs(30),
             phase_groups: 1,
+            place_phase: false,
             report_interval: Duration::from_secs(10),
             restart: RestartPolicy::Never,
             hang_timeout: Duration::from_millis(500),
@@ -342,6 +346,7 @@ pub fn run_fleet(
         lateness_seen: vec![u64::MAX; n],
         leader_last: None,
         handover: None,
+        placement: None,
     };
     let outcome = match options.mode {
         RunMode::Lockstep => run.lockstep(),
@@ -349,6 +354,7 @@ pub fn run_fleet(
     };
     let faults = std::mem::take(&mut run.faults);
     let handover = run.handover.take();
+    let placement = run.placement.take();
     let rejected_states = run.rejected_states;
     let wall_s = run_started.elapsed().as_secs_f64();
     let cpu_after = cpu_times(&children.pids());
@@ -394,6 +400,7 @@ pub fn run_fleet(
     timing.rejected_states_at_coordinator = rejected_states;
     timing.missing_record_rows = collector.missing_rows;
     timing.record_rows_from_hosts = collector.rows_from_hosts;
+    timing.phase_placement = placement;
     timing.agents_down_at_end = agents_down_at_end.clone();
     if !scenario.network.model.is_ideal() {
         writer.set_network(network_counts(&timing_dir, &incarnations));

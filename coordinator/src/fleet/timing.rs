@@ -144,6 +144,7 @@ pub(super) fn timing_report(
         missing_record_rows: 0,
         record_rows_from_hosts: 0,
         agents_down_at_end: Vec::new(),
+        phase_placement: None,
     };
     (report, hgrm_written)
 }

@@ -355,8 +355,9 @@ pub struct TimingReport {
     #[serde(default)]
     pub cpu_dma_latency_held: bool,
     pub stagger_phases: bool,
-    /// How many phase groups the agents' wake-ups were spread over (1: all at once; the
-    /// agent count: each its own).
+    /// How many phase groups the agents' wake-ups were spread over, a period / groups apart
+    /// (1: all at once; the agent count: each its own; more: each its own and the last
+    /// groups empty).
     #[serde(default = "one_group")]
     pub phase_groups: u32,
     /// Agents that left no timing file and no interval (numbers from 1).
@@ -373,6 +374,90 @@ pub struct TimingReport {
     pub record_rows_from_hosts: u64,
     /// Agents whose process was down when the run ended (numbers from 1).
     pub agents_down_at_end: Vec<usize>,
+    /// Where in its period the realtime clock started, from a survey of the host's pauses
+    /// (absent: not placed, `--no-phase-placement` or lockstep).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_placement: Option<PhasePlacement>,
+}
+
+/// `timing.phase_placement`: where in its period the fleet's clock started, chosen from a
+/// survey of the host's pauses on the fleet's cores just before (`runtime::host_pauses`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum PhasePlacement {
+    Placed {
+        /// The cores surveyed.
+        cores: Vec<usize>,
+        /// How long each was surveyed (ms).
+        survey_ms: f64,
+        /// The share of the survey in which a timer would have fired late: a thread one
+        /// priority above the agents slept to deadlines 40 us apart, and every wake-up more
+        /// than 30 us late counts until it came.
+        paused_fraction: f64,
+        longest_pause_us: f64,
+        /// Tick 0 was this far into a period of CLOCK_MONOTONIC (us); each agent's phase comes
+        /// on top.
+        start_phase_us: f64,
+        /// What the surveyed pauses would have added to an agent's wake-up, on average per
+        /// tick, at that start ...
+        expected_lateness_us: f64,
+        /// ... at a start chosen at random (what a clock not placed gets, on average) ...
+        random_expected_lateness_us: f64,
+        /// ... and at the worst start.
+        worst_expected_lateness_us: f64,
+    },
+    /// No survey could be made; the clock started where it fell.
+    SurveyFailed { error: String },
+}
+
+impl PhasePlacement {
+    pub fn of(
+        survey: &runtime::host_pauses::PauseSurvey,
+        placement: &runtime::host_pauses::Placement,
+    ) -> Self {
+        PhasePlacement::Placed {
+            cores: survey.cores.clone(),
+            survey_ms: survey.span_ns as f64 / 1e6,
+            paused_fraction: survey.paused_fraction(),
+            longest_pause_us: survey.longest_pause_ns() as f64 / 1e3,
+            start_phase_us: placement.start_phase_ns as f64 / 1e3,
+            expected_lateness_us: placement.expected_lateness_ns / 1e3,
+            random_expected_lateness_us: placement.random_expected_lateness_ns / 1e3,
+            worst_expected_lateness_us: placement.worst_expected_lateness_ns / 1e3,
+        }
+    }
+
+    pub fn failed(error: &runtime::host_pauses::SurveyError) -> Self {
+        PhasePlacement::SurveyFailed {
+            error: error.to_string(),
+        }
+    }
+
+    /// One line for people: what the survey saw and where the clock started.
+    pub fn describe(&self) -> String {
+        match self {
+            PhasePlacement::Placed {
+                survey_ms,
+                paused_fraction,
+                longest_pause_us,
+                start_phase_us,
+                expected_lateness_us,
+                random_expected_lateness_us,
+                worst_expected_lateness_us,
+                ..
+            } => format!(
+                "phase placement: timers fired late {:.2} % of a {survey_ms:.0} ms survey of the \
+                 fleet's cores (by up to {longest_pause_us:.0} us); the clock started \
+                 {start_phase_us:.0} us into its period, where that adds {expected_lateness_us:.2} \
+                 us to a tick on average ({random_expected_lateness_us:.2} us at a random start, \
+                 {worst_expected_lateness_us:.2} us at the worst)",
+                paused_fraction * 100.0
+            ),
+            PhasePlacement::SurveyFailed { error } => {
+                format!("phase placement: not done ({error}); the clock started where it fell")
+            }
+        }
+    }
 }
 
 fn one_group() -> u32 {

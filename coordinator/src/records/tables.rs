@@ -14,6 +14,9 @@ pub fn timing_table(timing: &TimingReport) -> String {
         RunModeName::Lockstep => "lockstep",
         RunModeName::Realtime => "realtime",
     };
+    if let Some(placement) = &timing.phase_placement {
+        out.push_str(&format!("\n{}", placement.describe()));
+    }
     out.push_str(&format!(
         "\ntiming ({mode} mode), microseconds: p50 / p99 / p99.9 / max\n{:<8}",
         "agent"
@@ -116,6 +119,7 @@ mod tests {
             missing_record_rows: 0,
             record_rows_from_hosts: 0,
             agents_down_at_end: Vec::new(),
+            phase_placement: None,
         }
     }
 
