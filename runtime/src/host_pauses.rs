@@ -32,6 +32,12 @@ pub const SURVEY_STEP_NS: u64 = 40_000;
 const LATE_NS: u64 = 30_000;
 /// The placement's resolution.
 const BIN_NS: u64 = 5_000;
+/// A deadline counts at most this late (and at most half a period), and a pause of a period
+/// or more not at all: such a stall delays every phase, so it says nothing about where to
+/// start, but counted it delays the phases just after its start most, and one 3.8 ms stall
+/// in the survey outweighed twenty 260 us pauses at one phase (the clock started with two of
+/// five agents inside them).
+const MAX_COUNTED_LATENESS_NS: u64 = 500_000;
 /// A survey thread keeps at most this many pauses (one per deadline of the span).
 const MAX_PAUSES: usize = 10_000;
 /// The start is chosen by the pauses' cost over this many bins either side, so that it keeps
@@ -178,14 +184,16 @@ impl PauseSurvey {
 
     /// Per core, how late the surveyed pauses would have made a deadline at each phase of a
     /// `period_ns` period (bins of `period_ns / bins`), on average per period of the span:
-    /// a deadline inside a pause wakes when the pause ends.
+    /// a deadline inside a pause wakes when the pause ends (pauses shorter than a period,
+    /// each deadline counted up to [`MAX_COUNTED_LATENESS_NS`] or half a period).
     fn lateness_by_phase(&self, period_ns: u64, bins: usize) -> Vec<Vec<f64>> {
         let periods = (self.span_ns as f64 / period_ns as f64).max(1.0);
+        let cap_ns = MAX_COUNTED_LATENESS_NS.min(period_ns / 2);
         self.pauses
             .iter()
             .map(|pauses| {
                 let mut lateness = vec![0.0; bins];
-                for pause in pauses {
+                for pause in pauses.iter().filter(|p| p.length_ns < period_ns) {
                     let end_ns = pause.start_ns + pause.length_ns;
                     for (bin, late) in lateness.iter_mut().enumerate() {
                         let phase_ns = bin as u64 * period_ns / bins as u64;
@@ -194,7 +202,7 @@ impl PauseSurvey {
                         let mut deadline_ns =
                             pause.start_ns + (phase_ns + period_ns - into_period) % period_ns;
                         while deadline_ns < end_ns {
-                            *late += (end_ns - deadline_ns) as f64;
+                            *late += (end_ns - deadline_ns).min(cap_ns) as f64;
                             deadline_ns += period_ns;
                         }
                     }
@@ -346,6 +354,36 @@ mod tests {
             "{placement:?}"
         );
         assert!((placement.worst_expected_lateness_ns - 25_000.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_long_stall_in_the_survey_does_not_put_an_agent_in_the_pause() {
+        // Five agents 167 us apart (six groups at 1 kHz) can all miss the pause only from a
+        // start 400-500 us into the period; a 3.8 ms stall anywhere must not move it.
+        let fleet: Vec<AgentPhase> = (0..5)
+            .map(|i| AgentPhase {
+                core_slot: Some(i % 2),
+                phase_ns: i as u64 * MS / 6,
+            })
+            .collect();
+        for stall_phase_us in (0..1_000).step_by(50) {
+            let mut survey = host_with_a_10_ms_pause();
+            for core in &mut survey.pauses {
+                core.push(Pause {
+                    start_ns: 1_052 * MS + stall_phase_us * 1_000,
+                    length_ns: 3_800_000,
+                });
+                core.sort_by_key(|p| p.start_ns);
+            }
+            let placement = place(&survey, MS, &fleet);
+            for agent in &fleet {
+                let phase_us = (placement.start_phase_ns + agent.phase_ns) % MS / 1_000;
+                assert!(
+                    !(150..400).contains(&phase_us),
+                    "stall at {stall_phase_us} us: an agent at {phase_us} us: {placement:?}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -257,6 +257,7 @@ pub fn run_fleet(
         path: timing_dir.clone(),
         source,
     })?;
+    let placement = place_clock(scenario, options);
     let mut hosts = crate::hosts::Hosts::launch(scenario, options)?;
     let mut children = spawn_agents(
         scenario,
@@ -346,7 +347,7 @@ pub fn run_fleet(
         lateness_seen: vec![u64::MAX; n],
         leader_last: None,
         handover: None,
-        placement: None,
+        placement,
     };
     let outcome = match options.mode {
         RunMode::Lockstep => run.lockstep(),
@@ -354,7 +355,7 @@ pub fn run_fleet(
     };
     let faults = std::mem::take(&mut run.faults);
     let handover = run.handover.take();
-    let placement = run.placement.take();
+    let placement = run.placement.take().map(|p| p.report);
     let rejected_states = run.rejected_states;
     let wall_s = run_started.elapsed().as_secs_f64();
     let cpu_after = cpu_times(&children.pids());

@@ -110,8 +110,61 @@ pub(super) struct ModeLoop<'a> {
     /// The leader's newest state, while it leads, and the change of leader once seen.
     pub(super) leader_last: Option<AgentStateMsg>,
     pub(super) handover: Option<HandoverSummary>,
-    /// Where the realtime clock was started in its period, and why.
-    pub(super) placement: Option<PhasePlacement>,
+    /// Where in its period the realtime clock is to start, and why (`place_clock`).
+    pub(super) placement: Option<ClockPlacement>,
+}
+
+/// Where in its period a realtime fleet's clock is to start.
+pub(super) struct ClockPlacement {
+    pub(super) report: PhasePlacement,
+    /// The wall period and the start's phase in it (`None`: the survey failed).
+    pub(super) start: Option<(u64, u64)>,
+}
+
+/// With `place_phase` (realtime): survey the host's pauses on the fleet's cores and choose
+/// where in its period the clock starts. Called before the agents are started, so that the
+/// survey sees the host and not 64 agents polling for their Start; the host's fixed pauses do
+/// not move meanwhile. A survey that fails leaves the start where it falls, and says why.
+pub(super) fn place_clock(scenario: &Scenario, options: &RunOptions) -> Option<ClockPlacement> {
+    if !options.place_phase || options.mode != RunMode::Realtime {
+        return None;
+    }
+    let n = scenario.agent_count();
+    let schedule = |index: usize| {
+        LoopSchedule::new(
+            0,
+            scenario.dt_s(),
+            options.time_scale,
+            options.phase_groups,
+            index,
+            n,
+        )
+    };
+    let period_ns = schedule(0).period_ns;
+    // The agents of this host only: the survey is of this host's cores.
+    let agents: Vec<host_pauses::AgentPhase> = (0..n)
+        .filter(|index| !options.agents_elsewhere.contains(&(index + 1)))
+        .map(|index| host_pauses::AgentPhase {
+            core_slot: rt::core_slot(&options.cores, index),
+            phase_ns: schedule(index).phase_ns,
+        })
+        .collect();
+    let priority = runtime::probe::priority_beside(options.realtime.fifo_priority);
+    Some(
+        match host_pauses::survey(&options.cores, priority, host_pauses::SURVEY_SPAN) {
+            Ok(survey) => {
+                let placement = host_pauses::place(&survey, period_ns, &agents);
+                ClockPlacement {
+                    report: PhasePlacement::of(&survey, &placement),
+                    start: Some((period_ns, placement.start_phase_ns)),
+                }
+            }
+            Err(error) => ClockPlacement {
+                report: PhasePlacement::failed(&error),
+                start: None,
+            },
+        },
+    )
 }
 
 /// The realtime clock every agent follows.
@@ -284,11 +337,10 @@ impl ModeLoop<'_> {
         let scenario = self.scenario;
         let options = self.options;
         let ticks = scenario.tick_count();
-        let start_phase_ns = self.place_clock();
         // Give every agent time to see Start before tick 0.
         let earliest_ns = rt::monotonic_ns() + 100_000_000;
         let clock = FleetClock {
-            start_ns: match start_phase_ns {
+            start_ns: match self.placement.as_ref().and_then(|p| p.start) {
                 Some((period_ns, phase_ns)) => {
                     host_pauses::align_start(earliest_ns, period_ns, phase_ns)
                 }
@@ -390,49 +442,6 @@ impl ModeLoop<'_> {
             }
         }
         Ok(false)
-    }
-
-    /// With `place_phase`: survey the host's pauses on the fleet's cores and choose where in
-    /// its period the clock starts (the period and that phase); a survey that fails leaves the
-    /// start where it falls, and the report says why.
-    fn place_clock(&mut self) -> Option<(u64, u64)> {
-        let options = self.options;
-        if !options.place_phase {
-            return None;
-        }
-        let scenario = self.scenario;
-        let n = scenario.agent_count();
-        let schedule = |index: usize| {
-            LoopSchedule::new(
-                0,
-                scenario.dt_s(),
-                options.time_scale,
-                options.phase_groups,
-                index,
-                n,
-            )
-        };
-        let period_ns = schedule(0).period_ns;
-        // The agents of this host only: the survey is of this host's cores.
-        let agents: Vec<host_pauses::AgentPhase> = (0..n)
-            .filter(|index| !options.agents_elsewhere.contains(&(index + 1)))
-            .map(|index| host_pauses::AgentPhase {
-                core_slot: rt::core_slot(&options.cores, index),
-                phase_ns: schedule(index).phase_ns,
-            })
-            .collect();
-        let priority = runtime::probe::priority_beside(options.realtime.fifo_priority);
-        match host_pauses::survey(&options.cores, priority, host_pauses::SURVEY_SPAN) {
-            Ok(survey) => {
-                let placement = host_pauses::place(&survey, period_ns, &agents);
-                self.placement = Some(PhasePlacement::of(&survey, &placement));
-                Some((period_ns, placement.start_phase_ns))
-            }
-            Err(error) => {
-                self.placement = Some(PhasePlacement::failed(&error));
-                None
-            }
-        }
     }
 
     /// An agent publishes its state of tick k once it has computed tick k-1: how far past
