@@ -198,9 +198,7 @@ impl PauseSurvey {
                     for (bin, late) in lateness.iter_mut().enumerate() {
                         let phase_ns = bin as u64 * period_ns / bins as u64;
                         // The first deadline at this phase inside the pause, then every period.
-                        let into_period = pause.start_ns % period_ns;
-                        let mut deadline_ns =
-                            pause.start_ns + (phase_ns + period_ns - into_period) % period_ns;
+                        let mut deadline_ns = align_start(pause.start_ns, period_ns, phase_ns);
                         while deadline_ns < end_ns {
                             *late += (end_ns - deadline_ns).min(cap_ns) as f64;
                             deadline_ns += period_ns;
