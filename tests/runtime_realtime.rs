@@ -102,6 +102,18 @@ fn realtime_case2_cooperative_keeps_every_link() {
         (0.0..500.0).contains(&start_us),
         "a 500 us period: {placement}"
     );
+    // A host probe's place on each core surveyed, inside the period.
+    let probe_phases = placement["probe_phase_us"].as_array().unwrap();
+    assert_eq!(
+        probe_phases.len(),
+        placement["cores"].as_array().unwrap().len()
+    );
+    assert!(
+        probe_phases
+            .iter()
+            .all(|us| (0.0..500.0).contains(&us.as_f64().unwrap())),
+        "{placement}"
+    );
     assert_clean(&fleet);
 }
 

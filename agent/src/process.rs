@@ -109,13 +109,9 @@ pub fn run_agent_with(
         });
     }
     rt::install_termination_handler();
-    if let Err(e) = rt::minimise_timer_slack() {
+    // SCHED_FIFO comes with the process-wide settings below.
+    for e in rt::set_up_timed_thread(options.core, None) {
         report(&format!("agent {agent_id}: NOT applied: {e}"));
-    }
-    if let Some(core) = options.core {
-        if let Err(e) = rt::pin_to_core(core) {
-            report(&format!("agent {agent_id}: NOT applied: {e}"));
-        }
     }
     let transport_error = |source| AgentError::Transport { agent_id, source };
     let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))

@@ -43,6 +43,10 @@ const MAX_PAUSES: usize = 10_000;
 /// The start is chosen by the pauses' cost over this many bins either side, so that it keeps
 /// clear of a pause's edge, known only to within [`SURVEY_STEP_NS`].
 const MARGIN_BINS: usize = 4;
+/// The host probe's thread on a core wakes at least this far (and a quarter of a period) from
+/// every deadline of that core's agents: it runs one priority above them, and a wake-up here
+/// comes 10-20 us late and takes a few us, so closer it would delay the agent it measures.
+const PROBE_CLEARANCE_NS: u64 = 40_000;
 
 /// A deadline of a survey thread that woke late: a timer due in `[start_ns, start_ns +
 /// length_ns)` fired at the end of it.
@@ -109,13 +113,14 @@ pub fn survey(
         let thread = std::thread::Builder::new()
             .name(format!("survey-{core}"))
             .spawn(move || -> Result<Vec<Pause>, rt::SettingError> {
-                let set = rt::pin_to_core(core)
-                    .and_then(|()| rt::minimise_timer_slack())
-                    .and_then(|()| priority.map_or(Ok(()), rt::set_fifo_priority));
+                let not_set = rt::set_up_timed_thread(Some(core), priority);
                 if wait_for_go.recv().is_err() {
                     return Ok(Vec::new());
                 }
-                set?;
+                // A survey that did not run as the agents will says nothing of their phases.
+                if let Some(first) = not_set.into_iter().next() {
+                    return Err(first);
+                }
                 Ok(wake_in_steps(span_ns))
             })
             .map_err(|source| SurveyError::Spawn { core, source })?;
@@ -214,7 +219,7 @@ impl PauseSurvey {
 
 /// Where the fleet's clock starts, and what the surveyed pauses would have added to the
 /// agents' wake-ups there and elsewhere.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Placement {
     /// Start the clock (tick 0, before each agent's own phase) this long after a whole
     /// multiple of the period of CLOCK_MONOTONIC.
@@ -225,6 +230,14 @@ pub struct Placement {
     pub random_expected_lateness_ns: f64,
     /// ... and at the worst start.
     pub worst_expected_lateness_ns: f64,
+    /// Per surveyed core, where the host probe's thread on it wakes (an offset from the
+    /// fleet's clock, as an agent's `phase_ns`): the phase, [`PROBE_CLEARANCE_NS`] clear of
+    /// that core's agents, that the pauses would delay as much as the core's most exposed
+    /// agent, the nearest such to that agent. The probe is the fleet's yardstick, so it stands
+    /// where the fleet is most exposed: at a random phase of its own it caught the pause that
+    /// the placed agents missed (a p99 of 144 us to judge their 63 us by), or missed a pause
+    /// that some of 64 agents could not.
+    pub probe_phases_ns: Vec<u64>,
 }
 
 /// One agent of the fleet as placement sees it.
@@ -268,11 +281,58 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
         .min_by(|&a, &b| around(a).total_cmp(&around(b)).then(a.cmp(&b)))
         .unwrap_or(0);
     let per_agent = |total: f64| total / agents.len().max(1) as f64;
+    let start_phase_ns = best as u64 * period_ns / bins as u64;
+    let probe_phases_ns = (0..by_core.len())
+        .map(|slot| {
+            let on_core = AgentPhase {
+                core_slot: Some(slot),
+                phase_ns: 0,
+            };
+            // What a deadline this far from the clock's start would be delayed, judged over
+            // the same margin as the start.
+            let exposure = |agent: &AgentPhase, offset_ns: u64| -> f64 {
+                let bin = bin_of(start_phase_ns + offset_ns);
+                (0..=2 * MARGIN_BINS)
+                    .map(|k| lateness_at(agent, (bin + bins + k - MARGIN_BINS) % bins))
+                    .sum()
+            };
+            let here: Vec<u64> = agents
+                .iter()
+                .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
+                .map(|agent| agent.phase_ns % period_ns)
+                .collect();
+            // The first of equals: on a quiet host, the core's first agent.
+            let (most_exposed_ns, worst) = agents
+                .iter()
+                .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
+                .map(|agent| (agent.phase_ns % period_ns, exposure(agent, agent.phase_ns)))
+                .reduce(|most, next| if next.1 > most.1 { next } else { most })
+                .unwrap_or((0, 0.0));
+            let clearance_ns = PROBE_CLEARANCE_NS.min(period_ns / 4);
+            let distance = |a: u64, b: u64| {
+                let d = a.abs_diff(b);
+                d.min(period_ns - d)
+            };
+            let candidates = (0..bins)
+                .map(|bin| bin as u64 * period_ns / bins as u64)
+                .filter(|&offset_ns| here.iter().all(|&p| distance(offset_ns, p) >= clearance_ns));
+            candidates
+                .min_by(|&a, &b| {
+                    let off = |offset_ns| (exposure(&on_core, offset_ns) - worst).abs();
+                    off(a)
+                        .total_cmp(&off(b))
+                        .then(distance(a, most_exposed_ns).cmp(&distance(b, most_exposed_ns)))
+                        .then(a.cmp(&b))
+                })
+                .unwrap_or((most_exposed_ns + period_ns - clearance_ns) % period_ns)
+        })
+        .collect();
     Placement {
-        start_phase_ns: best as u64 * period_ns / bins as u64,
+        start_phase_ns,
         expected_lateness_ns: per_agent(cost[best]),
         random_expected_lateness_ns: per_agent(cost.iter().sum::<f64>() / bins as f64),
         worst_expected_lateness_ns: per_agent(cost.iter().copied().fold(0.0, f64::max)),
+        probe_phases_ns,
     }
 }
 
@@ -396,6 +456,46 @@ mod tests {
             placement.expected_lateness_ns <= 0.25 * placement.worst_expected_lateness_ns,
             "{placement:?}"
         );
+    }
+
+    #[test]
+    fn on_a_quiet_host_the_probe_stands_just_clear_of_its_cores_first_agent() {
+        let survey = PauseSurvey {
+            cores: vec![0, 1],
+            span_ns: 200 * MS,
+            pauses: vec![Vec::new(), Vec::new()],
+        };
+        // Core 0 has the agents at 0, 333 and 667 us, core 1 those at 167 and 500 us.
+        let placement = place(&survey, MS, &agents(&[0, 167, 333, 500, 667]));
+        assert_eq!(placement.probe_phases_ns, vec![40_000, 125_000]);
+    }
+
+    #[test]
+    fn the_probe_stands_in_the_pause_that_some_agents_cannot_miss() {
+        // Six groups on each core cover the period: one or two of them are always in the
+        // 250 us pause (150-400 us into each period), and the probe must see it with them.
+        let survey = host_with_a_10_ms_pause();
+        let fleet: Vec<AgentPhase> = (0..12)
+            .map(|i| AgentPhase {
+                core_slot: Some(i % 2),
+                phase_ns: (i / 2) as u64 * MS / 6,
+            })
+            .collect();
+        let placement = place(&survey, MS, &fleet);
+        for (slot, &probe_ns) in placement.probe_phases_ns.iter().enumerate() {
+            let at_us = (placement.start_phase_ns + probe_ns) % MS / 1_000;
+            assert!(
+                (150..400).contains(&at_us),
+                "core {slot}: the probe at {at_us} us: {placement:?}"
+            );
+            for agent in fleet.iter().filter(|a| a.core_slot == Some(slot)) {
+                let gap_ns = probe_ns.abs_diff(agent.phase_ns);
+                assert!(
+                    gap_ns.min(MS - gap_ns) >= PROBE_CLEARANCE_NS,
+                    "{placement:?}"
+                );
+            }
+        }
     }
 
     #[test]

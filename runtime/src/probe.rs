@@ -9,6 +9,10 @@
 //!
 //! Like the agents (and cyclictest), a probe thread that wakes after several deadlines counts
 //! each of them, so one host stall weighs the same in the probe's figures as in the fleet's.
+//!
+//! Where the fleet's clock was placed ([`crate::host_pauses`]), each thread moves at the
+//! fleet's start to the phase the placement gave it, beside the most exposed agent of its
+//! core; otherwise it keeps the phase it started at.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -18,6 +22,7 @@ use std::time::Duration;
 use crossbeam::channel::{Receiver, Sender};
 use hdrhistogram::Histogram;
 
+use crate::host_pauses::align_start;
 use crate::rt;
 
 /// How the probe runs: the fleet's settings.
@@ -56,6 +61,8 @@ pub struct Probe {
     stop: Arc<AtomicBool>,
     restart: Arc<AtomicBool>,
     restart_ns: Arc<AtomicU64>,
+    /// Per thread, its phase from the restart (`NOT_PLACED`: where it is).
+    restart_phases_ns: Arc<[AtomicU64]>,
     threads: Vec<JoinHandle<()>>,
     intervals: Receiver<ProbeInterval>,
     /// What could not be applied (a core, the priority), said once.
@@ -76,10 +83,14 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
     let stop = Arc::new(AtomicBool::new(false));
     let restart = Arc::new(AtomicBool::new(false));
     let restart_ns = Arc::new(AtomicU64::new(0));
+    let thread_count = settings.threads.max(1);
+    let restart_phases_ns: Arc<[AtomicU64]> = (0..thread_count)
+        .map(|_| AtomicU64::new(NOT_PLACED))
+        .collect();
     let (to_reader, intervals) = crossbeam::channel::unbounded();
     let (to_probe, not_applied_rx) = crossbeam::channel::unbounded::<String>();
     let mut threads = Vec::with_capacity(settings.threads);
-    for index in 0..settings.threads.max(1) {
+    for index in 0..thread_count {
         let core = rt::core_slot(&settings.cores, index).map(|slot| settings.cores[slot]);
         let histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)?;
         let thread = ProbeThread {
@@ -91,6 +102,7 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
             stop: stop.clone(),
             restart: restart.clone(),
             restart_ns: restart_ns.clone(),
+            restart_phases_ns: restart_phases_ns.clone(),
             restarted: false,
             to_reader: to_reader.clone(),
             not_applied: to_probe.clone(),
@@ -112,18 +124,27 @@ pub fn start(settings: &ProbeSettings) -> Result<Probe, ProbeError> {
         stop,
         restart,
         restart_ns,
+        restart_phases_ns,
         threads,
         intervals,
         not_applied,
     })
 }
 
+/// A thread's restart phase when the fleet's clock was not placed.
+const NOT_PLACED: u64 = u64::MAX;
+
 impl Probe {
     /// Forget what was measured so far and count the report intervals from `start_ns`
     /// (CLOCK_MONOTONIC): each thread empties its histogram at its first wake-up after the call,
     /// so the probe's intervals line up with the fleet's (whose agents count theirs from the
-    /// fleet's start).
-    pub fn restart(&self, start_ns: u64) {
+    /// fleet's start). With `phases_ns` (the placement's `probe_phases_ns`, one per core slot),
+    /// thread k then wakes `phases_ns[k]` after each of the fleet's ticks.
+    pub fn restart(&self, start_ns: u64, phases_ns: Option<&[u64]>) {
+        for (thread, phase) in self.restart_phases_ns.iter().enumerate() {
+            let placed = phases_ns.and_then(|phases| phases.get(thread).copied());
+            phase.store(placed.unwrap_or(NOT_PLACED), Ordering::Relaxed);
+        }
         self.restart_ns.store(start_ns, Ordering::Relaxed);
         self.restart.store(true, Ordering::Release);
         let _ = self.take();
@@ -161,6 +182,13 @@ impl Probe {
 /// count theirs), to the histogram's resolution (0.1 %).
 pub fn overruns(lateness_ns: &Histogram<u64>, period_ns: u64) -> u64 {
     lateness_ns.count_between(period_ns.saturating_add(1), u64::MAX)
+}
+
+/// The first deadline after `now_ns` that lies `phase_ns` after a tick of a clock that
+/// started at `start_ns` with `period_ns`.
+fn first_placed_deadline(now_ns: u64, start_ns: u64, phase_ns: u64, period_ns: u64) -> u64 {
+    let phase_in_period_ns = (start_ns % period_ns + phase_ns % period_ns) % period_ns;
+    align_start(now_ns + 1, period_ns, phase_in_period_ns)
 }
 
 fn merge_into(all: &mut Option<Histogram<u64>>, more: Histogram<u64>) {
@@ -203,6 +231,7 @@ struct ProbeThread {
     stop: Arc<AtomicBool>,
     restart: Arc<AtomicBool>,
     restart_ns: Arc<AtomicU64>,
+    restart_phases_ns: Arc<[AtomicU64]>,
     /// This thread already emptied its histogram for the last restart.
     restarted: bool,
     to_reader: Sender<ProbeInterval>,
@@ -212,18 +241,8 @@ struct ProbeThread {
 
 impl ProbeThread {
     fn run(mut self) {
-        if let Err(e) = rt::minimise_timer_slack() {
+        for e in rt::set_up_timed_thread(self.core, self.realtime_priority) {
             let _ = self.not_applied.send(format!("probe: {e}"));
-        }
-        if let Some(core) = self.core {
-            if let Err(e) = rt::pin_to_core(core) {
-                let _ = self.not_applied.send(format!("probe: {e}"));
-            }
-        }
-        if let Some(priority) = self.realtime_priority {
-            if let Err(e) = rt::set_fifo_priority(priority) {
-                let _ = self.not_applied.send(format!("probe: {e}"));
-            }
         }
         drop(self.not_applied);
         let start_ns = rt::monotonic_ns();
@@ -235,11 +254,20 @@ impl ProbeThread {
             if !self.restarted && self.restart.load(Ordering::Acquire) {
                 self.restarted = true;
                 self.histogram.reset();
-                deadline_ns = now_ns;
                 let start_ns = self.restart_ns.load(Ordering::Relaxed);
                 // The first boundary after now, counted from the fleet's start.
                 let since_ns = now_ns.saturating_sub(start_ns);
                 report_at_ns = start_ns + (since_ns / self.report_ns + 1) * self.report_ns;
+                let phase_ns = self
+                    .restart_phases_ns
+                    .get(self.thread)
+                    .map_or(NOT_PLACED, |phase| phase.load(Ordering::Relaxed));
+                if phase_ns != NOT_PLACED {
+                    // Sleep to the placed phase; nothing is measured until then.
+                    deadline_ns = first_placed_deadline(now_ns, start_ns, phase_ns, self.period_ns);
+                    continue;
+                }
+                deadline_ns = now_ns;
             }
             self.histogram
                 .saturating_record(now_ns.saturating_sub(deadline_ns).max(1));
@@ -280,5 +308,31 @@ mod tests {
         // 0.99 ms late still met the next deadline; 1.01 ms and 120 ms did not.
         assert_eq!(overruns(&lateness, 1_000_000), 2);
         assert_eq!(overruns(&lateness, 200_000_000), 0);
+    }
+
+    #[test]
+    fn a_placed_thread_wakes_its_phase_after_every_tick_of_the_fleet() {
+        let period_ns = 1_000_000;
+        let start_ns = 5_000_123_456;
+        for now_ns in [
+            start_ns - 3,
+            start_ns + 10,
+            start_ns + 299_999,
+            start_ns + 7_654_321,
+        ] {
+            let deadline_ns = first_placed_deadline(now_ns, start_ns, 300_000, period_ns);
+            assert!(deadline_ns > now_ns && deadline_ns <= now_ns + period_ns);
+            assert_eq!(
+                (deadline_ns - start_ns + period_ns) % period_ns,
+                300_000,
+                "{now_ns}"
+            );
+        }
+        // Exactly at a placed deadline: the next one.
+        let at_ns = start_ns + 300_000;
+        assert_eq!(
+            first_placed_deadline(at_ns, start_ns, 300_000, period_ns),
+            at_ns + period_ns
+        );
     }
 }

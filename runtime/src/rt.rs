@@ -193,6 +193,24 @@ pub fn pin_to_core(core: usize) -> Result<(), SettingError> {
     }
 }
 
+/// Set up the calling thread to wake on time: timer slack 1 ns, pinned to `core` and at
+/// SCHED_FIFO `fifo_priority` where given. The one setup of every thread that measures or
+/// keeps a clock (an agent's loop, the host probe, the phase survey, a bench's CPU burst).
+/// Every setting is tried whatever the others did; the ones that failed are returned in that
+/// order, for the caller to report or to give up on.
+pub fn set_up_timed_thread(core: Option<usize>, fifo_priority: Option<i32>) -> Vec<SettingError> {
+    let settings = [
+        Some(minimise_timer_slack()),
+        core.map(pin_to_core),
+        fifo_priority.map(set_fifo_priority),
+    ];
+    settings
+        .into_iter()
+        .flatten()
+        .filter_map(Result::err)
+        .collect()
+}
+
 /// The real-time settings of a fleet's processes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RealtimeSettings {
@@ -393,6 +411,32 @@ mod tests {
             + usize::from(check.permitted.hold_cpu_dma_latency);
         assert_eq!(granted + check.refused.len(), 3, "{check:?}");
         assert!(check.refused.iter().all(|reason| reason.contains(':')));
+    }
+
+    #[test]
+    fn a_timed_thread_tries_every_setting_and_returns_each_failure_in_order() {
+        // Neither a core nor a priority that exists (a core past CPU_SETSIZE would panic in
+        // libc): both fail, the timer slack does not.
+        let failed = std::thread::spawn(|| set_up_timed_thread(Some(1_000), Some(1_000)))
+            .join()
+            .expect("the setup thread panicked");
+        assert!(
+            matches!(
+                failed.as_slice(),
+                [
+                    SettingError::Pin(1_000),
+                    SettingError::Fifo {
+                        priority: 1_000,
+                        ..
+                    }
+                ]
+            ),
+            "{failed:?}"
+        );
+        let nothing_asked = std::thread::spawn(|| set_up_timed_thread(None, None))
+            .join()
+            .expect("the setup thread panicked");
+        assert!(nothing_asked.is_empty(), "{nothing_asked:?}");
     }
 
     #[test]

@@ -124,15 +124,10 @@ impl DisturbanceRun {
                         ended.store(rt::monotonic_ns(), Ordering::Release);
                     }
                     DisturbanceKind::CpuBurst => {
-                        if let Err(e) = rt::pin_to_core(core) {
-                            problems.push(e.to_string());
-                        }
                         // One above the agents, as the host probe.
-                        if let Some(priority) = runtime::probe::priority_beside(realtime_priority) {
-                            if let Err(e) = rt::set_fifo_priority(priority) {
-                                problems.push(e.to_string());
-                            }
-                        }
+                        let priority = runtime::probe::priority_beside(realtime_priority);
+                        let not_set = rt::set_up_timed_thread(Some(core), priority);
+                        problems.extend(not_set.iter().map(ToString::to_string));
                         let begin_ns = rt::monotonic_ns();
                         began.store(begin_ns, Ordering::Release);
                         let end_ns = begin_ns + disturbance.length.as_nanos() as u64;

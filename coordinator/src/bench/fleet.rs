@@ -265,10 +265,10 @@ struct CaseObserver<'a> {
 }
 
 impl crate::fleet::FleetObserver for CaseObserver<'_> {
-    fn started(&mut self, start_ns: u64) {
+    fn started(&mut self, start_ns: u64, probe_phases_ns: Option<&[u64]>) {
         self.start_ns = start_ns;
         if let Some(probe) = self.probe {
-            probe.restart(start_ns);
+            probe.restart(start_ns, probe_phases_ns);
         }
         if let Some(disturbance) = &mut self.disturbance {
             disturbance.fleet_started(

@@ -108,8 +108,10 @@ pub trait FleetObserver {
     fn agent_started(&mut self, _agent_id: usize, _incarnation: u32, _pid: u32) {}
     fn fault(&mut self, _event: &FaultEvent) {}
     /// The fleet's clock starts at `start_ns` (CLOCK_MONOTONIC; lockstep: now): every agent
-    /// flies from then on, and the agents' interval logs count their intervals from it.
-    fn started(&mut self, _start_ns: u64) {}
+    /// flies from then on, and the agents' interval logs count their intervals from it. Where
+    /// the clock was placed, `probe_phases_ns` says where a host probe's thread on each core
+    /// should stand (`runtime::host_pauses::Placement::probe_phases_ns`).
+    fn started(&mut self, _start_ns: u64, _probe_phases_ns: Option<&[u64]>) {}
     /// Realtime: an agent's newest state, sent at `send_time_ns` (CLOCK_MONOTONIC), `late_ns`
     /// past its tick's deadline (the coordinator looks at the newest state once a millisecond).
     fn state_seen(&mut self, _agent_id: usize, _send_time_ns: u64, _late_ns: u64) {}

@@ -119,6 +119,8 @@ pub(super) struct ClockPlacement {
     pub(super) report: PhasePlacement,
     /// The wall period and the start's phase in it (`None`: the survey failed).
     pub(super) start: Option<(u64, u64)>,
+    /// Where a host probe beside the fleet stands, per core slot (`Placement::probe_phases_ns`).
+    pub(super) probe_phases_ns: Option<Vec<u64>>,
 }
 
 /// With `place_phase` (realtime): survey the host's pauses on the fleet's cores and choose
@@ -157,11 +159,13 @@ pub(super) fn place_clock(scenario: &Scenario, options: &RunOptions) -> Option<C
                 ClockPlacement {
                     report: PhasePlacement::of(&survey, &placement),
                     start: Some((period_ns, placement.start_phase_ns)),
+                    probe_phases_ns: Some(placement.probe_phases_ns),
                 }
             }
             Err(error) => ClockPlacement {
                 report: PhasePlacement::failed(&error),
                 start: None,
+                probe_phases_ns: None,
             },
         },
     )
@@ -265,7 +269,7 @@ impl ModeLoop<'_> {
         let mut plants = self.plants();
         self.ports.publish_info(rt::monotonic_ns())?;
         self.ports.command(CommandKind::Start, 0, |_| {})?;
-        self.observer.started(rt::monotonic_ns());
+        self.observer.started(rt::monotonic_ns(), None);
         let progress_every = (scenario.loop_rate_hz as u64).max(1);
         for tick in 0..=ticks {
             // Wait for every agent's state of this tick.
@@ -369,7 +373,11 @@ impl ModeLoop<'_> {
             c.time_scale = clock.time_scale;
             c.phase_groups = clock.phase_groups;
         })?;
-        self.observer.started(clock.start_ns);
+        let probe_phases_ns = self
+            .placement
+            .as_ref()
+            .and_then(|p| p.probe_phases_ns.as_deref());
+        self.observer.started(clock.start_ns, probe_phases_ns);
         let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
         let give_up_ns = end_wall_ns + 10_000_000_000;
         let mut iteration = 0u64;

@@ -405,6 +405,11 @@ pub enum PhasePlacement {
         random_expected_lateness_us: f64,
         /// ... and at the worst start.
         worst_expected_lateness_us: f64,
+        /// Per core surveyed, where a host probe beside the fleet (`soak`, `bench fleet`)
+        /// woke: this long after each tick's start (us), beside the core's agent that the
+        /// pauses would delay most and at least 40 us clear of every agent's deadline there.
+        #[serde(default)]
+        probe_phase_us: Vec<f64>,
     },
     /// No survey could be made; the clock started where it fell.
     SurveyFailed { error: String },
@@ -424,6 +429,11 @@ impl PhasePlacement {
             expected_lateness_us: placement.expected_lateness_ns / 1e3,
             random_expected_lateness_us: placement.random_expected_lateness_ns / 1e3,
             worst_expected_lateness_us: placement.worst_expected_lateness_ns / 1e3,
+            probe_phase_us: placement
+                .probe_phases_ns
+                .iter()
+                .map(|&ns| ns as f64 / 1e3)
+                .collect(),
         }
     }
 

@@ -150,9 +150,11 @@ enum MonitorMsg {
         pid: u32,
     },
     Fault(FaultEvent),
-    /// The fleet's clock starts here: the probe's intervals are counted from it.
+    /// The fleet's clock starts here: the probe's intervals are counted from it, and its
+    /// threads move to these phases where the clock was placed.
     FleetStarted {
         start_ns: u64,
+        probe_phases_ns: Option<Vec<u64>>,
     },
 }
 
@@ -184,8 +186,11 @@ impl FleetObserver for MonitorLink {
         let _ = self.to_monitor.send(MonitorMsg::Fault(event.clone()));
     }
 
-    fn started(&mut self, start_ns: u64) {
-        let _ = self.to_monitor.send(MonitorMsg::FleetStarted { start_ns });
+    fn started(&mut self, start_ns: u64, probe_phases_ns: Option<&[u64]>) {
+        let _ = self.to_monitor.send(MonitorMsg::FleetStarted {
+            start_ns,
+            probe_phases_ns: probe_phases_ns.map(<[u64]>::to_vec),
+        });
     }
 }
 
@@ -257,9 +262,12 @@ impl Monitor {
                 ));
                 self.cursors.insert(key, (agent_id, follower));
             }
-            MonitorMsg::FleetStarted { start_ns } => {
+            MonitorMsg::FleetStarted {
+                start_ns,
+                probe_phases_ns,
+            } => {
                 if let Some(probe) = &self.probe {
-                    probe.restart(start_ns);
+                    probe.restart(start_ns, probe_phases_ns.as_deref());
                 }
                 // The agents count their intervals from the fleet's start: read each line a
                 // little after those boundaries, as the probe now reports on them.
