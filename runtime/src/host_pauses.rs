@@ -47,6 +47,10 @@ const MARGIN_BINS: usize = 4;
 /// every deadline of that core's agents: it runs one priority above them, and a wake-up here
 /// comes 10-20 us late and takes a few us, so closer it would delay the agent it measures.
 const PROBE_CLEARANCE_NS: u64 = 40_000;
+/// ... and at most this much farther from the agent it stands beside, where a pause that
+/// delays the agent most likely delays it too: matched on the survey's figure alone, over the
+/// whole period, it chose a phase 160 us from any agent whose 200 ms happened to look alike.
+const PROBE_REACH_NS: u64 = 40_000;
 
 /// A deadline of a survey thread that woke late: a timer due in `[start_ns, start_ns +
 /// length_ns)` fired at the end of it.
@@ -231,9 +235,9 @@ pub struct Placement {
     /// ... and at the worst start.
     pub worst_expected_lateness_ns: f64,
     /// Per surveyed core, where the host probe's thread on it wakes (an offset from the
-    /// fleet's clock, as an agent's `phase_ns`): the phase, [`PROBE_CLEARANCE_NS`] clear of
-    /// that core's agents, that the pauses would delay as much as the core's most exposed
-    /// agent, the nearest such to that agent. The probe is the fleet's yardstick, so it stands
+    /// fleet's clock, as an agent's `phase_ns`): within [`PROBE_REACH_NS`] past
+    /// [`PROBE_CLEARANCE_NS`] of the core's most exposed agent and that clear of all its
+    /// agents, the phase the pauses would delay most nearly as much as that agent. The probe is the fleet's yardstick, so it stands
     /// where the fleet is most exposed: at a random phase of its own it caught the pause that
     /// the placed agents missed (a p99 of 144 us to judge their 63 us by), or missed a pause
     /// that some of 64 agents could not.
@@ -316,11 +320,14 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
             let candidates = (0..bins)
                 .map(|bin| bin as u64 * period_ns / bins as u64)
                 .filter(|&offset_ns| here.iter().all(|&p| distance(offset_ns, p) >= clearance_ns));
+            let beyond_reach =
+                |offset_ns| distance(offset_ns, most_exposed_ns) > clearance_ns + PROBE_REACH_NS;
+            let off = |offset_ns| (exposure(&on_core, offset_ns) - worst).abs();
             candidates
                 .min_by(|&a, &b| {
-                    let off = |offset_ns| (exposure(&on_core, offset_ns) - worst).abs();
-                    off(a)
-                        .total_cmp(&off(b))
+                    beyond_reach(a)
+                        .cmp(&beyond_reach(b))
+                        .then(off(a).total_cmp(&off(b)))
                         .then(distance(a, most_exposed_ns).cmp(&distance(b, most_exposed_ns)))
                         .then(a.cmp(&b))
                 })
@@ -496,6 +503,45 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_probe_stays_beside_the_agent_it_measures() {
+        // One core, a 300 us pause at the start of every period that one of four agents
+        // 250 us apart cannot miss, and a short pause elsewhere that no agent is in but that
+        // delays a deadline inside it about as much as that agent is delayed.
+        let pauses: Vec<Pause> = (0..200)
+            .flat_map(|k| {
+                let period_start_ns = 1_000 * MS + k * MS;
+                [
+                    Pause {
+                        start_ns: period_start_ns,
+                        length_ns: 300_000,
+                    },
+                    Pause {
+                        start_ns: period_start_ns + 580_000,
+                        length_ns: 80_000,
+                    },
+                ]
+            })
+            .collect();
+        let survey = PauseSurvey {
+            cores: vec![0],
+            span_ns: 200 * MS,
+            pauses: vec![pauses],
+        };
+        let fleet: Vec<AgentPhase> = (0..4)
+            .map(|i| AgentPhase {
+                core_slot: Some(0),
+                phase_ns: i * 250_000,
+            })
+            .collect();
+        let placement = place(&survey, MS, &fleet);
+        let probe_at_us = (placement.start_phase_ns + placement.probe_phases_ns[0]) % MS / 1_000;
+        assert!(
+            probe_at_us < 300,
+            "the probe at {probe_at_us} us, out of the agents' pause: {placement:?}"
+        );
     }
 
     #[test]
