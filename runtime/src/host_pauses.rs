@@ -237,10 +237,12 @@ pub struct Placement {
     /// Per surveyed core, where the host probe's thread on it wakes (an offset from the
     /// fleet's clock, as an agent's `phase_ns`): within [`PROBE_REACH_NS`] past
     /// [`PROBE_CLEARANCE_NS`] of the core's most exposed agent and that clear of all its
-    /// agents, the phase the pauses would delay most nearly as much as that agent. The probe is the fleet's yardstick, so it stands
-    /// where the fleet is most exposed: at a random phase of its own it caught the pause that
-    /// the placed agents missed (a p99 of 144 us to judge their 63 us by), or missed a pause
-    /// that some of 64 agents could not.
+    /// agents, the phase the pauses would delay at least as much as that agent and by as
+    /// little more as there is (else the most delayed there). The probe is the fleet's
+    /// yardstick, so it stands where the fleet is most exposed and never understates the host
+    /// there: at a random phase of its own it caught the pause that the placed agents missed (a
+    /// p99 of 144 us to judge their 63 us by), or missed a pause that some of 64 agents could
+    /// not; 40 us after an agent in a pause it woke 40 us less late than the agent.
     pub probe_phases_ns: Vec<u64>,
 }
 
@@ -322,12 +324,18 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
                 .filter(|&offset_ns| here.iter().all(|&p| distance(offset_ns, p) >= clearance_ns));
             let beyond_reach =
                 |offset_ns| distance(offset_ns, most_exposed_ns) > clearance_ns + PROBE_REACH_NS;
-            let off = |offset_ns| (exposure(&on_core, offset_ns) - worst).abs();
+            // Less delayed than the agent (beyond the sums' rounding), and by how much it is off.
+            let off = |offset_ns| {
+                let more_ns = exposure(&on_core, offset_ns) - worst;
+                (more_ns < -1e-6, more_ns.abs())
+            };
             candidates
                 .min_by(|&a, &b| {
+                    let ((a_less, a_off), (b_less, b_off)) = (off(a), off(b));
                     beyond_reach(a)
                         .cmp(&beyond_reach(b))
-                        .then(off(a).total_cmp(&off(b)))
+                        .then(a_less.cmp(&b_less))
+                        .then(a_off.total_cmp(&b_off))
                         .then(distance(a, most_exposed_ns).cmp(&distance(b, most_exposed_ns)))
                         .then(a.cmp(&b))
                 })
@@ -541,6 +549,17 @@ mod tests {
         assert!(
             probe_at_us < 300,
             "the probe at {probe_at_us} us, out of the agents' pause: {placement:?}"
+        );
+        // And before the agent in the pause, where it is delayed more, not after it, where
+        // it would wake earlier than the agent it stands for.
+        let exposed_at_us = fleet
+            .iter()
+            .map(|a| (placement.start_phase_ns + a.phase_ns) % MS / 1_000)
+            .find(|&us| us < 300)
+            .expect("an agent in the pause");
+        assert!(
+            probe_at_us < exposed_at_us,
+            "the probe at {probe_at_us} us, the agent at {exposed_at_us} us: {placement:?}"
         );
     }
 
