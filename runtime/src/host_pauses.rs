@@ -255,26 +255,67 @@ pub struct AgentPhase {
     pub phase_ns: u64,
 }
 
+/// The survey folded over one period: per core, the lateness a deadline at each phase
+/// (bins of [`BIN_NS`]) would have had.
+struct FoldedLateness {
+    period_ns: u64,
+    bins: usize,
+    by_core: Vec<Vec<f64>>,
+}
+
+impl FoldedLateness {
+    fn new(survey: &PauseSurvey, period_ns: u64) -> Self {
+        let bins = (period_ns / BIN_NS).clamp(1, 10_000) as usize;
+        FoldedLateness {
+            period_ns,
+            bins,
+            by_core: survey.lateness_by_phase(period_ns, bins),
+        }
+    }
+
+    fn bin_of(&self, ns: u64) -> usize {
+        ((ns % self.period_ns) as u128 * self.bins as u128 / self.period_ns as u128) as usize
+    }
+
+    fn offset_of(&self, bin: usize) -> u64 {
+        bin as u64 * self.period_ns / self.bins as u64
+    }
+
+    /// At `bin`, on core `slot`, or averaged over every core for a thread not pinned.
+    fn at(&self, core_slot: Option<usize>, bin: usize) -> f64 {
+        match core_slot.and_then(|slot| self.by_core.get(slot)) {
+            Some(core) => core[bin],
+            None => {
+                let cores = self.by_core.len().max(1) as f64;
+                self.by_core.iter().map(|core| core[bin]).sum::<f64>() / cores
+            }
+        }
+    }
+
+    /// At the deadline `ns` into the period, summed over [`MARGIN_BINS`] either side: what
+    /// a choice is judged by, as a pause's edge is known only to within [`SURVEY_STEP_NS`].
+    fn around(&self, core_slot: Option<usize>, ns: u64) -> f64 {
+        let bin = self.bin_of(ns);
+        (0..=2 * MARGIN_BINS)
+            .map(|k| self.at(core_slot, (bin + self.bins + k - MARGIN_BINS) % self.bins))
+            .sum()
+    }
+}
+
 /// The start of a clock with `period_ns` at which the surveyed pauses would have delayed
 /// `agents`' deadlines least (summed over the agents; ties go to the earliest start).
 pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Placement {
-    let period_ns = period_ns.max(1);
-    let bins = (period_ns / BIN_NS).clamp(1, 10_000) as usize;
-    let by_core = survey.lateness_by_phase(period_ns, bins);
-    let cores = by_core.len().max(1) as f64;
-    let bin_of = |ns: u64| ((ns % period_ns) as u128 * bins as u128 / period_ns as u128) as usize;
-    let lateness_at = |agent: &AgentPhase, bin: usize| -> f64 {
-        match agent.core_slot.and_then(|slot| by_core.get(slot)) {
-            Some(core) => core[bin],
-            None => by_core.iter().map(|core| core[bin]).sum::<f64>() / cores,
-        }
-    };
+    let lateness = FoldedLateness::new(survey, period_ns.max(1));
+    let bins = lateness.bins;
     let cost: Vec<f64> = (0..bins)
         .map(|start| {
-            let start_ns = start as u64 * period_ns / bins as u64;
+            let start_ns = lateness.offset_of(start);
             agents
                 .iter()
-                .map(|agent| lateness_at(agent, bin_of(start_ns + agent.phase_ns)))
+                .map(|agent| {
+                    let bin = lateness.bin_of(start_ns + agent.phase_ns);
+                    lateness.at(agent.core_slot, bin)
+                })
                 .sum()
         })
         .collect();
@@ -287,68 +328,68 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
         .min_by(|&a, &b| around(a).total_cmp(&around(b)).then(a.cmp(&b)))
         .unwrap_or(0);
     let per_agent = |total: f64| total / agents.len().max(1) as f64;
-    let start_phase_ns = best as u64 * period_ns / bins as u64;
-    let probe_phases_ns = (0..by_core.len())
-        .map(|slot| {
-            let on_core = AgentPhase {
-                core_slot: Some(slot),
-                phase_ns: 0,
-            };
-            // What a deadline this far from the clock's start would be delayed, judged over
-            // the same margin as the start.
-            let exposure = |agent: &AgentPhase, offset_ns: u64| -> f64 {
-                let bin = bin_of(start_phase_ns + offset_ns);
-                (0..=2 * MARGIN_BINS)
-                    .map(|k| lateness_at(agent, (bin + bins + k - MARGIN_BINS) % bins))
-                    .sum()
-            };
-            let here: Vec<u64> = agents
-                .iter()
-                .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
-                .map(|agent| agent.phase_ns % period_ns)
-                .collect();
-            // The first of equals: on a quiet host, the core's first agent.
-            let (most_exposed_ns, worst) = agents
-                .iter()
-                .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
-                .map(|agent| (agent.phase_ns % period_ns, exposure(agent, agent.phase_ns)))
-                .reduce(|most, next| if next.1 > most.1 { next } else { most })
-                .unwrap_or((0, 0.0));
-            let clearance_ns = PROBE_CLEARANCE_NS.min(period_ns / 4);
-            let distance = |a: u64, b: u64| {
-                let d = a.abs_diff(b);
-                d.min(period_ns - d)
-            };
-            let candidates = (0..bins)
-                .map(|bin| bin as u64 * period_ns / bins as u64)
-                .filter(|&offset_ns| here.iter().all(|&p| distance(offset_ns, p) >= clearance_ns));
-            let beyond_reach =
-                |offset_ns| distance(offset_ns, most_exposed_ns) > clearance_ns + PROBE_REACH_NS;
-            // Less delayed than the agent (beyond the sums' rounding), and by how much it is off.
-            let off = |offset_ns| {
-                let more_ns = exposure(&on_core, offset_ns) - worst;
-                (more_ns < -1e-6, more_ns.abs())
-            };
-            candidates
-                .min_by(|&a, &b| {
-                    let ((a_less, a_off), (b_less, b_off)) = (off(a), off(b));
-                    beyond_reach(a)
-                        .cmp(&beyond_reach(b))
-                        .then(a_less.cmp(&b_less))
-                        .then(a_off.total_cmp(&b_off))
-                        .then(distance(a, most_exposed_ns).cmp(&distance(b, most_exposed_ns)))
-                        .then(a.cmp(&b))
-                })
-                .unwrap_or((most_exposed_ns + period_ns - clearance_ns) % period_ns)
-        })
-        .collect();
+    let start_phase_ns = lateness.offset_of(best);
     Placement {
         start_phase_ns,
         expected_lateness_ns: per_agent(cost[best]),
         random_expected_lateness_ns: per_agent(cost.iter().sum::<f64>() / bins as f64),
         worst_expected_lateness_ns: per_agent(cost.iter().copied().fold(0.0, f64::max)),
-        probe_phases_ns,
+        probe_phases_ns: (0..lateness.by_core.len())
+            .map(|slot| probe_phase(&lateness, start_phase_ns, agents, slot))
+            .collect(),
     }
+}
+
+/// Where the probe's thread on core `slot` stands (`Placement::probe_phases_ns`) for a clock
+/// started `start_phase_ns` into its period.
+fn probe_phase(
+    lateness: &FoldedLateness,
+    start_phase_ns: u64,
+    agents: &[AgentPhase],
+    slot: usize,
+) -> u64 {
+    let period_ns = lateness.period_ns;
+    let here: Vec<&AgentPhase> = agents
+        .iter()
+        .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
+        .collect();
+    // The first of equals: on a quiet host, the core's first agent.
+    let (most_exposed_ns, worst) = here
+        .iter()
+        .map(|agent| {
+            let delay = lateness.around(agent.core_slot, start_phase_ns + agent.phase_ns);
+            (agent.phase_ns % period_ns, delay)
+        })
+        .reduce(|most, next| if next.1 > most.1 { next } else { most })
+        .unwrap_or((0, 0.0));
+    let clearance_ns = PROBE_CLEARANCE_NS.min(period_ns / 4);
+    let distance = |a: u64, b: u64| {
+        let d = a.abs_diff(b) % period_ns;
+        d.min(period_ns - d)
+    };
+    let beyond_reach =
+        |offset_ns| distance(offset_ns, most_exposed_ns) > clearance_ns + PROBE_REACH_NS;
+    // Less delayed than the agent (beyond the sums' rounding), and by how much it is off.
+    let off = |offset_ns| {
+        let more_ns = lateness.around(Some(slot), start_phase_ns + offset_ns) - worst;
+        (more_ns < -1e-6, more_ns.abs())
+    };
+    (0..lateness.bins)
+        .map(|bin| lateness.offset_of(bin))
+        .filter(|&offset_ns| {
+            here.iter()
+                .all(|agent| distance(offset_ns, agent.phase_ns) >= clearance_ns)
+        })
+        .min_by(|&a, &b| {
+            let ((a_less, a_off), (b_less, b_off)) = (off(a), off(b));
+            beyond_reach(a)
+                .cmp(&beyond_reach(b))
+                .then(a_less.cmp(&b_less))
+                .then(a_off.total_cmp(&b_off))
+                .then(distance(a, most_exposed_ns).cmp(&distance(b, most_exposed_ns)))
+                .then(a.cmp(&b))
+        })
+        .unwrap_or((most_exposed_ns + period_ns - clearance_ns) % period_ns)
 }
 
 /// The first instant at or after `earliest_ns` that lies `start_phase_ns` into a period.
