@@ -167,7 +167,9 @@ pub struct AgentProcessArgs {
     /// Start the fleet's clock where it falls, without the survey of the host's pauses.
     /// By default (realtime) a thread on each of the fleet's cores wakes every 40 us for 200 ms
     /// before the start, and the clock starts where the late wake-ups it saw would delay the
-    /// agents least (a VM here holds its timers up to 280 us every 10 ms at a fixed instant).
+    /// agents least (a VM here holds its timers up to 280 us every 10 ms at a fixed instant),
+    /// and the host probe of a soak or bench case wakes beside the most exposed agent of each
+    /// core. Without the survey the probe keeps the phase it started at.
     #[arg(long)]
     pub no_phase_placement: bool,
 }
