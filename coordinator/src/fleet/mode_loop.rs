@@ -117,10 +117,9 @@ pub(super) struct ModeLoop<'a> {
 /// Where in its period a realtime fleet's clock is to start.
 pub(super) struct ClockPlacement {
     pub(super) report: PhasePlacement,
-    /// The wall period and the start's phase in it (`None`: the survey failed).
-    pub(super) start: Option<(u64, u64)>,
-    /// Where a host probe beside the fleet stands, per core slot (`Placement::probe_phases_ns`).
-    pub(super) probe_phases_ns: Option<Vec<u64>>,
+    /// The wall period and where in it the clock starts and a host probe stands (`None`: the
+    /// survey failed).
+    pub(super) placed: Option<(u64, host_pauses::Placement)>,
 }
 
 /// With `place_phase` (realtime): survey the host's pauses on the fleet's cores and choose
@@ -158,14 +157,12 @@ pub(super) fn place_clock(scenario: &Scenario, options: &RunOptions) -> Option<C
                 let placement = host_pauses::place(&survey, period_ns, &agents);
                 ClockPlacement {
                     report: PhasePlacement::of(&survey, &placement),
-                    start: Some((period_ns, placement.start_phase_ns)),
-                    probe_phases_ns: Some(placement.probe_phases_ns),
+                    placed: Some((period_ns, placement)),
                 }
             }
             Err(error) => ClockPlacement {
                 report: PhasePlacement::failed(&error),
-                start: None,
-                probe_phases_ns: None,
+                placed: None,
             },
         },
     )
@@ -344,9 +341,9 @@ impl ModeLoop<'_> {
         // Give every agent time to see Start before tick 0.
         let earliest_ns = rt::monotonic_ns() + 100_000_000;
         let clock = FleetClock {
-            start_ns: match self.placement.as_ref().and_then(|p| p.start) {
-                Some((period_ns, phase_ns)) => {
-                    host_pauses::align_start(earliest_ns, period_ns, phase_ns)
+            start_ns: match self.placement.as_ref().and_then(|p| p.placed.as_ref()) {
+                Some((period_ns, placed)) => {
+                    host_pauses::align_start(earliest_ns, *period_ns, placed.start_phase_ns)
                 }
                 None => earliest_ns,
             },
@@ -376,7 +373,8 @@ impl ModeLoop<'_> {
         let probe_phases_ns = self
             .placement
             .as_ref()
-            .and_then(|p| p.probe_phases_ns.as_deref());
+            .and_then(|p| p.placed.as_ref())
+            .map(|(_, placed)| placed.probe_phases_ns.as_slice());
         self.observer.started(clock.start_ns, probe_phases_ns);
         let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
         let give_up_ns = end_wall_ns + 10_000_000_000;
