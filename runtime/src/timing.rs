@@ -241,10 +241,9 @@ impl LoopTimings {
     }
 }
 
-/// What the loop records into: the current interval's figures when interval reports are on
-/// (the reporter thread adds each interval into the whole run's, off the loop: one histogram
-/// record per figure per tick instead of two, the loop's largest cost at 64 agents), the
-/// whole run's otherwise. [`AgentTimings::settle`] brings the reporter's sum back into
+/// What the loop records into: the current interval's value chunks when interval reports are
+/// on (the reporter thread adds them to the interval's histograms and each interval into the
+/// whole run's, off the loop; see [`ValueChunk`]), the whole run's histograms otherwise. [`AgentTimings::settle`] brings the reporter's sum back into
 /// `total` at the end.
 pub struct AgentTimings {
     pub total: LoopTimings,
@@ -265,7 +264,7 @@ impl AgentTimings {
     #[inline]
     pub fn record(&mut self, figure: Figure, value_ns: u64) {
         match &mut self.interval {
-            Some(interval) => interval.current().record(figure, value_ns),
+            Some(interval) => interval.record(figure, value_ns),
             None => self.total.record(figure, value_ns),
         }
     }
@@ -273,7 +272,7 @@ impl AgentTimings {
     #[inline]
     pub fn count(&mut self, add: impl Fn(&mut LoopCounters)) {
         match &mut self.interval {
-            Some(interval) => add(&mut interval.current().counters),
+            Some(interval) => add(interval.counters()),
             None => add(&mut self.total.counters),
         }
     }
@@ -299,54 +298,206 @@ impl Default for AgentTimings {
     }
 }
 
-/// One interval's figures, on its way from the loop to the reporter thread.
+/// One interval's counters (and the values the loop had to add itself, see
+/// [`IntervalHandoff::record`]), on its way from the loop to the reporter thread.
 pub struct IntervalRecord {
     pub timings: LoopTimings,
     pub start_ns: u64,
     pub end_ns: u64,
 }
 
-/// Hands each interval's histograms from the loop to a reporter thread and gets an emptied
-/// set back, so that the loop neither allocates, locks nor does I/O: two boxed sets circulate
-/// through two bounded channels.
+/// Values recorded per chunk: 32 KiB, about half a second of a 1 kHz agent on a ring.
+const CHUNK_VALUES: usize = 4096;
+/// Chunks per agent: one filling on the loop, the others with the reporter or coming back.
+const CHUNKS: usize = 4;
+/// A recorded value keeps its figure in the top bits (five figures fit in three bits;
+/// values saturate at [`HIGHEST_NS`] anyway, far below `1 << FIGURE_SHIFT`).
+const FIGURE_SHIFT: u32 = 61;
+const VALUE_MASK: u64 = (1 << FIGURE_SHIFT) - 1;
+
+/// Values the loop recorded that are not in a histogram yet. The loop only appends to a
+/// buffer it wrote a moment ago; the reporter adds a whole chunk to its histograms at once,
+/// their counts then in its cache. Recorded straight into the histograms (200 KiB each, cold
+/// again after the other agents of the core ran), the values took a tenth of the fleet's CPU
+/// at 64 agents on two cores (70.5-70.8 % against 77.8-81.0 % without them).
+pub struct ValueChunk {
+    packed: Vec<u64>,
+}
+
+impl ValueChunk {
+    fn new() -> Box<Self> {
+        Box::new(Self {
+            packed: Vec::with_capacity(CHUNK_VALUES),
+        })
+    }
+
+    fn is_full(&self) -> bool {
+        self.packed.len() == self.packed.capacity()
+    }
+
+    /// Never allocates: the caller hands a full chunk over before it pushes.
+    fn push(&mut self, figure: Figure, value_ns: u64) {
+        debug_assert!(!self.is_full());
+        self.packed
+            .push(((figure as u64) << FIGURE_SHIFT) | value_ns.min(VALUE_MASK));
+    }
+
+    /// Add every value to `timings`' histograms and empty the chunk (keeps its allocation).
+    fn drain_into(&mut self, timings: &mut LoopTimings) {
+        for packed in self.packed.drain(..) {
+            let figure = Figure::ALL[(packed >> FIGURE_SHIFT) as usize];
+            timings.record(figure, packed & VALUE_MASK);
+        }
+    }
+}
+
+/// What the loop hands the reporter, in the order it happened: an interval's values come
+/// before the interval's end.
+enum ToReporter {
+    Values(Box<ValueChunk>),
+    Interval(Box<IntervalRecord>),
+}
+
+/// Hands each interval's values and counters from the loop to a reporter thread and gets
+/// emptied buffers back, so that the loop neither allocates, locks nor does I/O: two boxed
+/// interval records and [`CHUNKS`] value chunks circulate through bounded channels, each large
+/// enough for everything that circulates, so a send never fails while the reporter lives.
 pub struct IntervalHandoff {
     current: Box<IntervalRecord>,
-    to_reporter: crossbeam::channel::Sender<Box<IntervalRecord>>,
+    values: Box<ValueChunk>,
+    to_reporter: crossbeam::channel::Sender<ToReporter>,
     spares: crossbeam::channel::Receiver<Box<IntervalRecord>>,
+    spare_values: crossbeam::channel::Receiver<Box<ValueChunk>>,
     /// Intervals merged into the next one because the reporter was still busy.
     pub late_handoffs: u64,
 }
 
 impl IntervalHandoff {
-    pub fn current(&mut self) -> &mut LoopTimings {
-        &mut self.current.timings
+    /// The counters of the interval under way.
+    pub fn counters(&mut self) -> &mut LoopCounters {
+        &mut self.current.timings.counters
+    }
+
+    /// Record one value of the interval under way.
+    #[inline]
+    pub fn record(&mut self, figure: Figure, value_ns: u64) {
+        if self.values.is_full() {
+            self.hand_over_values();
+        }
+        self.values.push(figure, value_ns);
+    }
+
+    /// The chunk goes to the reporter and an empty one takes its place. With none back yet
+    /// (the reporter is seconds behind), the loop adds the chunk to the interval itself, as it
+    /// recorded every value before chunks: slower, but no value is lost or misplaced.
+    fn hand_over_values(&mut self) {
+        let Ok(empty) = self.spare_values.try_recv() else {
+            self.values.drain_into(&mut self.current.timings);
+            return;
+        };
+        let full = std::mem::replace(&mut self.values, empty);
+        if let Err(crossbeam::channel::TrySendError::Full(ToReporter::Values(mut full)))
+        | Err(crossbeam::channel::TrySendError::Disconnected(ToReporter::Values(mut full))) =
+            self.to_reporter.try_send(ToReporter::Values(full))
+        {
+            // Only without a reporter: its values stay with the interval.
+            full.drain_into(&mut self.current.timings);
+        }
     }
 
     /// Close the interval at `now_ns` and start the next one. If the reporter has not handed
-    /// back the previous set yet, the interval simply goes on (and is reported with the next).
+    /// back the previous record yet, the interval simply goes on (and is reported with the
+    /// next).
     pub fn rotate(&mut self, now_ns: u64) {
-        let Ok(mut spare) = self.spares.try_recv() else {
+        let Ok(spare) = self.spares.try_recv() else {
             self.late_handoffs += 1;
             return;
         };
+        self.hand_over_interval(spare, now_ns);
+    }
+
+    /// The interval's values, then the interval itself, go to the reporter; `spare` becomes
+    /// the interval under way.
+    fn hand_over_interval(&mut self, mut spare: Box<IntervalRecord>, now_ns: u64) {
+        if !self.values.packed.is_empty() {
+            self.hand_over_values();
+        }
         spare.start_ns = now_ns;
         let mut full = std::mem::replace(&mut self.current, spare);
         full.end_ns = now_ns;
-        if let Err(e) = self.to_reporter.try_send(full) {
-            // Cannot happen with one set in flight; keep the set rather than lose it.
-            let _ = e;
+        // Cannot fail while the reporter lives (room for every record); without it, the
+        // interval has nowhere to go.
+        let _ = self.to_reporter.try_send(ToReporter::Interval(full));
+    }
+
+    /// Hand over the last, partial interval (off the loop: may wait for the reporter).
+    pub fn finish(mut self, now_ns: u64) {
+        if let Ok(spare) = self.spares.recv_timeout(Duration::from_secs(2)) {
+            self.hand_over_interval(spare, now_ns);
         }
     }
 }
 
-impl IntervalHandoff {
-    /// Hand over the last, partial interval (off the loop: may wait for the reporter).
-    pub fn finish(mut self, now_ns: u64) {
-        if let Ok(mut spare) = self.spares.recv_timeout(Duration::from_secs(2)) {
-            spare.start_ns = now_ns;
-            let mut full = std::mem::replace(&mut self.current, spare);
-            full.end_ns = now_ns;
-            let _ = self.to_reporter.send(full);
+/// The reporter's ends of the handoff's channels.
+struct ReporterEnds {
+    from_loop: crossbeam::channel::Receiver<ToReporter>,
+    to_loop: crossbeam::channel::Sender<Box<IntervalRecord>>,
+    values_to_loop: crossbeam::channel::Sender<Box<ValueChunk>>,
+    /// The reporter's histograms of the interval under way.
+    interval: LoopTimings,
+}
+
+/// A handoff and the reporter's ends of its channels, every buffer allocated.
+fn handoff_channels() -> (IntervalHandoff, ReporterEnds) {
+    let (to_reporter, from_loop) = crossbeam::channel::bounded(CHUNKS + 2);
+    let (to_loop, spares) = crossbeam::channel::bounded(1);
+    let (values_to_loop, spare_values) = crossbeam::channel::bounded(CHUNKS);
+    let blank = || {
+        Box::new(IntervalRecord {
+            timings: LoopTimings::new(),
+            start_ns: 0,
+            end_ns: 0,
+        })
+    };
+    let _ = to_loop.send(blank());
+    for _ in 1..CHUNKS {
+        let _ = values_to_loop.send(ValueChunk::new());
+    }
+    let handoff = IntervalHandoff {
+        current: blank(),
+        values: ValueChunk::new(),
+        to_reporter,
+        spares,
+        spare_values,
+        late_handoffs: 0,
+    };
+    let ends = ReporterEnds {
+        from_loop,
+        to_loop,
+        values_to_loop,
+        interval: LoopTimings::new(),
+    };
+    (handoff, ends)
+}
+
+impl ReporterEnds {
+    /// Wait for the next interval: its values go into [`ReporterEnds::interval`] as they come,
+    /// and the interval's record comes back with them (fallback values and counters included).
+    /// `None` once the loop's handoff is gone.
+    fn next_interval(&mut self) -> Option<Box<IntervalRecord>> {
+        loop {
+            match self.from_loop.recv().ok()? {
+                ToReporter::Values(mut chunk) => {
+                    chunk.drain_into(&mut self.interval);
+                    // The loop may be gone already; the chunk then has no use.
+                    let _ = self.values_to_loop.send(chunk);
+                }
+                ToReporter::Interval(mut record) => {
+                    self.interval.merge(&record.timings);
+                    record.timings.reset();
+                    return Some(record);
+                }
+            }
         }
     }
 }
@@ -368,24 +519,9 @@ pub struct PreparedReporter {
 /// [`PreparedReporter::begin`]; the thread ends when the handoff (or the prepared reporter)
 /// is dropped.
 pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, TimingFileError> {
-    let (to_reporter, from_loop) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
-    let (to_loop, spares) = crossbeam::channel::bounded::<Box<IntervalRecord>>(1);
     let (begin, begun) = crossbeam::channel::bounded::<u64>(1);
     let (report_created, created) = crossbeam::channel::bounded::<std::io::Result<()>>(1);
-    let blank = || {
-        Box::new(IntervalRecord {
-            timings: LoopTimings::new(),
-            start_ns: 0,
-            end_ns: 0,
-        })
-    };
-    let _ = to_loop.send(blank());
-    let handoff = IntervalHandoff {
-        current: blank(),
-        to_reporter,
-        spares,
-        late_handoffs: 0,
-    };
+    let (handoff, mut ends) = handoff_channels();
     let file_path = path.to_path_buf();
     let handle = std::thread::Builder::new()
         .name("interval-log".to_string())
@@ -407,7 +543,7 @@ pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, Timing
                     return LoopTimings::new();
                 }
             };
-            write_interval_log(&mut writer, start_ns, &from_loop, &to_loop)
+            write_interval_log(&mut writer, start_ns, &mut ends)
         })
         .map_err(|source| TimingFileError::Io {
             path: path.display().to_string(),
@@ -450,8 +586,7 @@ impl PreparedReporter {
 fn write_interval_log(
     writer: &mut std::fs::File,
     start_ns: u64,
-    from_loop: &crossbeam::channel::Receiver<Box<IntervalRecord>>,
-    to_loop: &crossbeam::channel::Sender<Box<IntervalRecord>>,
+    ends: &mut ReporterEnds,
 ) -> LoopTimings {
     let mut total = LoopTimings::new();
     let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
@@ -460,23 +595,24 @@ fn write_interval_log(
         .add_comment("quadfleet agent loop timings, one tagged histogram per figure (ns)")
         .begin_log_with(writer, &mut serializer)
         .ok();
-    while let Ok(mut record) = from_loop.recv() {
-        total.merge(&record.timings);
+    while let Some(record) = ends.next_interval() {
+        let interval = &mut ends.interval;
+        total.merge(interval);
         if let Some(log) = log.as_mut() {
             let start = Duration::from_nanos(record.start_ns.saturating_sub(start_ns));
             let length = Duration::from_nanos(record.end_ns.saturating_sub(record.start_ns));
-            for (figure, histogram) in record.timings.figures() {
+            for (figure, histogram) in interval.figures() {
                 let tag = hdrhistogram::serialization::interval_log::Tag::new(figure.key());
                 let _ = log.write_histogram(histogram, start, length, tag);
             }
             let mut comment = format!("counters start_s={:.3}", start.as_secs_f64());
-            for (name, value) in COUNTER_NAMES.iter().zip(record.timings.counters.to_array()) {
+            for (name, value) in COUNTER_NAMES.iter().zip(interval.counters.to_array()) {
                 comment.push_str(&format!(" {name}={value}"));
             }
             let _ = log.write_comment(&comment);
         }
-        record.timings.reset();
-        if to_loop.send(record).is_err() {
+        interval.reset();
+        if ends.to_loop.send(record).is_err() {
             break;
         }
     }
@@ -626,6 +762,70 @@ mod tests {
             "the log holds every interval"
         );
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Each interval's values reach the reporter's histograms of that interval, however many
+    /// chunks they fill, and the chunks come back for the next interval.
+    #[test]
+    fn an_interval_holds_its_own_values_across_chunks() {
+        let (mut handoff, mut ends) = handoff_channels();
+        let many = 3 * CHUNK_VALUES as u64 + 5;
+        for value in 1..=many {
+            handoff.record(Figure::WakeLateness, value);
+            handoff.counters().ticks += 1;
+        }
+        handoff.record(Figure::Compute, 7_000);
+        handoff.rotate(1_000);
+
+        let first = ends.next_interval().expect("first interval");
+        assert_eq!((first.start_ns, first.end_ns), (0, 1_000));
+        let lateness = ends.interval.histogram(Figure::WakeLateness);
+        assert_eq!(lateness.len(), many);
+        assert!(lateness.equivalent(lateness.max(), many));
+        assert_eq!(ends.interval.histogram(Figure::Compute).len(), 1);
+        assert_eq!(ends.interval.histogram(Figure::DataAge).len(), 0);
+        assert_eq!(ends.interval.counters.ticks, many);
+        ends.interval.reset();
+        let _ = ends.to_loop.send(first);
+
+        for _ in 0..10 {
+            handoff.record(Figure::DataAge, 9_000);
+        }
+        handoff.rotate(2_000);
+        let second = ends.next_interval().expect("second interval");
+        assert_eq!((second.start_ns, second.end_ns), (1_000, 2_000));
+        assert_eq!(ends.interval.histogram(Figure::DataAge).len(), 10);
+        assert_eq!(ends.interval.histogram(Figure::WakeLateness).len(), 0);
+        assert_eq!(
+            handoff.spare_values.len(),
+            CHUNKS - 1,
+            "every chunk handed over came back"
+        );
+    }
+
+    /// A reporter that hands no chunk back leaves the loop recording into the interval's
+    /// record itself: every value still arrives, in its own interval.
+    #[test]
+    fn a_reporter_behind_loses_no_value() {
+        let (mut handoff, mut ends) = handoff_channels();
+        let many = 5 * CHUNK_VALUES as u64;
+        for value in 1..=many {
+            handoff.record(Figure::OneHopLatency, value);
+        }
+        assert_eq!(
+            handoff
+                .current
+                .timings
+                .histogram(Figure::OneHopLatency)
+                .len(),
+            CHUNK_VALUES as u64,
+            "the fourth chunk had no spare to swap with"
+        );
+        handoff.rotate(1_000);
+        let _ = ends.next_interval().expect("the interval");
+        let latency = ends.interval.histogram(Figure::OneHopLatency);
+        assert_eq!(latency.len(), many);
+        assert!(latency.equivalent(latency.max(), many));
     }
 
     #[test]
