@@ -295,11 +295,18 @@ impl FoldedLateness {
     /// At the deadline `ns` into the period, summed over [`MARGIN_BINS`] either side: what
     /// a choice is judged by, as a pause's edge is known only to within [`SURVEY_STEP_NS`].
     fn around(&self, core_slot: Option<usize>, ns: u64) -> f64 {
-        let bin = self.bin_of(ns);
-        (0..=2 * MARGIN_BINS)
-            .map(|k| self.at(core_slot, (bin + self.bins + k - MARGIN_BINS) % self.bins))
-            .sum()
+        window_sum(self.bins, self.bin_of(ns), |bin| self.at(core_slot, bin))
     }
+}
+
+/// `value` summed over the [`MARGIN_BINS`] either side of `bin` (and `bin`), round the period
+/// of `bins` bins.
+fn window_sum(bins: usize, bin: usize, value: impl Fn(usize) -> f64) -> f64 {
+    // Signed, so that a period of fewer bins than the margin still wraps.
+    let (bins, bin) = (bins.max(1) as i64, bin as i64);
+    (-(MARGIN_BINS as i64)..=MARGIN_BINS as i64)
+        .map(|k| value((bin + k).rem_euclid(bins) as usize))
+        .sum()
 }
 
 /// The start of a clock with `period_ns` at which the surveyed pauses would have delayed
@@ -319,11 +326,7 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
                 .sum()
         })
         .collect();
-    let around = |start: usize| -> f64 {
-        (0..=2 * MARGIN_BINS)
-            .map(|k| cost[(start + bins + k - MARGIN_BINS) % bins])
-            .sum()
-    };
+    let around = |start: usize| window_sum(bins, start, |bin| cost[bin]);
     let best = (0..bins)
         .min_by(|&a, &b| around(a).total_cmp(&around(b)).then(a.cmp(&b)))
         .unwrap_or(0);
@@ -602,6 +605,24 @@ mod tests {
             probe_at_us < exposed_at_us,
             "the probe at {probe_at_us} us, the agent at {exposed_at_us} us: {placement:?}"
         );
+    }
+
+    /// A 10 kHz clock (100 us, 20 bins of 5 us) is shorter than the pause: every start is
+    /// in it once every hundred ticks, and the one judged is still inside the period.
+    #[test]
+    fn a_period_of_few_bins_still_places() {
+        let survey = host_with_a_10_ms_pause();
+        for period_ns in [100_000, 10_000, 5_000, 1_000] {
+            let placement = place(&survey, period_ns, &agents(&[0, 0]));
+            assert!(placement.start_phase_ns < period_ns, "{placement:?}");
+            assert!(
+                placement
+                    .probe_phases_ns
+                    .iter()
+                    .all(|&phase| phase < period_ns || phase == u64::MAX),
+                "{placement:?}"
+            );
+        }
     }
 
     #[test]
