@@ -102,12 +102,10 @@ fn realtime_case2_cooperative_keeps_every_link() {
         (0.0..500.0).contains(&start_us),
         "a 500 us period: {placement}"
     );
-    // A host probe's place on each core surveyed, inside the period.
+    // The host probe's place, inside the period: one, as the fleet is not pinned (pinned,
+    // one per core surveyed).
     let probe_phases = placement["probe_phase_us"].as_array().unwrap();
-    assert_eq!(
-        probe_phases.len(),
-        placement["cores"].as_array().unwrap().len()
-    );
+    assert_eq!(probe_phases.len(), 1, "{placement}");
     assert!(
         probe_phases
             .iter()

@@ -234,7 +234,8 @@ pub struct Placement {
     pub random_expected_lateness_ns: f64,
     /// ... and at the worst start.
     pub worst_expected_lateness_ns: f64,
-    /// Per surveyed core, where the host probe's thread on it wakes (an offset from the
+    /// Per surveyed core (one entry when no agent is pinned: the probe's one thread, not
+    /// pinned either, judged by every core's mean), where the host probe's thread on it wakes (an offset from the
     /// fleet's clock, as an agent's `phase_ns`): within [`PROBE_REACH_NS`] past
     /// [`PROBE_CLEARANCE_NS`] of the core's most exposed agent and that clear of all its
     /// agents, the phase the pauses would delay at least as much as that agent and by as
@@ -337,24 +338,33 @@ pub fn place(survey: &PauseSurvey, period_ns: u64, agents: &[AgentPhase]) -> Pla
         expected_lateness_ns: per_agent(cost[best]),
         random_expected_lateness_ns: per_agent(cost.iter().sum::<f64>() / bins as f64),
         worst_expected_lateness_ns: per_agent(cost.iter().copied().fold(0.0, f64::max)),
-        probe_phases_ns: (0..lateness.by_core.len())
+        probe_phases_ns: probe_slots(agents, lateness.by_core.len())
             .map(|slot| probe_phase(&lateness, start_phase_ns, agents, slot))
             .collect(),
     }
 }
 
-/// Where the probe's thread on core `slot` stands (`Placement::probe_phases_ns`) for a clock
-/// started `start_phase_ns` into its period.
+/// The probe's threads as placement sees them: one per surveyed core beside a pinned fleet;
+/// beside a fleet of which no agent is pinned, one thread, not pinned either (`None`).
+fn probe_slots(agents: &[AgentPhase], cores: usize) -> impl Iterator<Item = Option<usize>> {
+    let pinned = agents.iter().any(|agent| agent.core_slot.is_some());
+    let slots = if pinned { cores } else { 1 };
+    (0..slots).map(move |slot| pinned.then_some(slot))
+}
+
+/// Where the probe's thread on core `slot` (`None`: not pinned) stands
+/// (`Placement::probe_phases_ns`) for a clock started `start_phase_ns` into its period.
 fn probe_phase(
     lateness: &FoldedLateness,
     start_phase_ns: u64,
     agents: &[AgentPhase],
-    slot: usize,
+    slot: Option<usize>,
 ) -> u64 {
     let period_ns = lateness.period_ns;
+    // A thread not pinned may meet any agent; a pinned one those that may run on its core.
     let here: Vec<&AgentPhase> = agents
         .iter()
-        .filter(|agent| agent.core_slot.is_none_or(|own| own == slot))
+        .filter(|agent| slot.is_none() || agent.core_slot.is_none_or(|own| Some(own) == slot))
         .collect();
     // The first of equals: on a quiet host, the core's first agent.
     let (most_exposed_ns, worst) = here
@@ -374,7 +384,7 @@ fn probe_phase(
         |offset_ns| distance(offset_ns, most_exposed_ns) > clearance_ns + PROBE_REACH_NS;
     // Less delayed than the agent (beyond the sums' rounding), and by how much it is off.
     let off = |offset_ns| {
-        let more_ns = lateness.around(Some(slot), start_phase_ns + offset_ns) - worst;
+        let more_ns = lateness.around(slot, start_phase_ns + offset_ns) - worst;
         (more_ns < -1e-6, more_ns.abs())
     };
     (0..lateness.bins)
@@ -652,6 +662,36 @@ mod tests {
         let half = place(&survey, MS, &unpinned).worst_expected_lateness_ns;
         let full = place(&survey, MS, &pinned_to_0).worst_expected_lateness_ns;
         assert!((half * 2.0 - full).abs() < 1e-6, "{half} {full}");
+    }
+
+    /// Beside a fleet that is not pinned the probe is one thread, not pinned either: one
+    /// phase, clear of every agent, judged by what every core sees.
+    #[test]
+    fn a_fleet_not_pinned_has_one_probe_phase() {
+        let survey = host_with_a_10_ms_pause();
+        let fleet: Vec<AgentPhase> = [0, 333, 667]
+            .iter()
+            .map(|&us| AgentPhase {
+                core_slot: None,
+                phase_ns: us * 1_000,
+            })
+            .collect();
+        let placement = place(&survey, MS, &fleet);
+        assert_eq!(placement.probe_phases_ns.len(), 1, "{placement:?}");
+        let probe_ns = placement.probe_phases_ns[0];
+        for agent in &fleet {
+            let apart = probe_ns
+                .abs_diff(agent.phase_ns)
+                .min(MS - probe_ns.abs_diff(agent.phase_ns));
+            assert!(apart >= PROBE_CLEARANCE_NS, "{placement:?}");
+        }
+        assert_eq!(
+            place(&survey, MS, &agents(&[0, 333, 667]))
+                .probe_phases_ns
+                .len(),
+            2,
+            "pinned: one per core"
+        );
     }
 
     #[test]

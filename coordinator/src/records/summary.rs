@@ -405,7 +405,8 @@ pub enum PhasePlacement {
         random_expected_lateness_us: f64,
         /// ... and at the worst start.
         worst_expected_lateness_us: f64,
-        /// Per core surveyed, where a host probe beside the fleet (`soak`, `bench fleet`)
+        /// Per core surveyed (one entry for a fleet not pinned: the probe's one thread, not
+        /// pinned either), where a host probe beside the fleet (`soak`, `bench fleet`)
         /// woke: this long after each tick's start (us), beside the core's agent that the
         /// pauses would delay most and at least 40 us clear of every agent's deadline there.
         #[serde(default)]
