@@ -235,8 +235,8 @@ pub struct Placement {
     /// ... and at the worst start.
     pub worst_expected_lateness_ns: f64,
     /// Per surveyed core (one entry when no agent is pinned: the probe's one thread, not
-    /// pinned either, judged by every core's mean), where the host probe's thread on it wakes (an offset from the
-    /// fleet's clock, as an agent's `phase_ns`): within [`PROBE_REACH_NS`] past
+    /// pinned either, judged by every core's mean), where the host probe's thread on it wakes
+    /// (an offset from the fleet's clock, as an agent's `phase_ns`): within [`PROBE_REACH_NS`] past
     /// [`PROBE_CLEARANCE_NS`] of the core's most exposed agent and that clear of all its
     /// agents, the phase the pauses would delay at least as much as that agent and by as
     /// little more as there is (else the most delayed there). The probe is the fleet's

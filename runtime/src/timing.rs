@@ -243,8 +243,8 @@ impl LoopTimings {
 
 /// What the loop records into: the current interval's value chunks when interval reports are
 /// on (the reporter thread adds them to the interval's histograms and each interval into the
-/// whole run's, off the loop; see [`ValueChunk`]), the whole run's histograms otherwise. [`AgentTimings::settle`] brings the reporter's sum back into
-/// `total` at the end.
+/// whole run's, off the loop; see [`ValueChunk`]), the whole run's histograms otherwise.
+/// [`AgentTimings::settle`] brings the reporter's sum back into `total` at the end.
 pub struct AgentTimings {
     pub total: LoopTimings,
     pub interval: Option<IntervalHandoff>,
