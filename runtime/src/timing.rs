@@ -396,12 +396,11 @@ impl IntervalHandoff {
             return;
         };
         let full = std::mem::replace(&mut self.values, empty);
-        if let Err(crossbeam::channel::TrySendError::Full(ToReporter::Values(mut full)))
-        | Err(crossbeam::channel::TrySendError::Disconnected(ToReporter::Values(mut full))) =
-            self.to_reporter.try_send(ToReporter::Values(full))
-        {
+        if let Err(unsent) = self.to_reporter.try_send(ToReporter::Values(full)) {
             // Only without a reporter: its values stay with the interval.
-            full.drain_into(&mut self.current.timings);
+            if let ToReporter::Values(mut full) = unsent.into_inner() {
+                full.drain_into(&mut self.current.timings);
+            }
         }
     }
 
