@@ -75,3 +75,13 @@ impl From<RawPreset> for Preset {
         }
     }
 }
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawGains {
+    pub(crate) k: Option<[f64; 2]>,
+    pub(crate) f: Option<f64>,
+    pub(crate) g: Option<f64>,
+    /// Desired closed-loop poles at min Re(lambda(H)) as [re, im] pairs (eq. 28).
+    pub(crate) poles: Option<Vec<[f64; 2]>>,
+}

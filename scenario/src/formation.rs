@@ -22,7 +22,8 @@ use control::design::{self, ChannelModel, DesignReport};
 use control::position::{bandwidth_ratio, AttitudeTracking, FormationSchedule, PositionLoop};
 use control::topology::{Topology, TopologySchedule};
 
-use crate::{Checker, RawGains, ScenarioError, Seg};
+use crate::check::{Checker, ScenarioError, Seg};
+use crate::file::RawGains;
 
 /// The tilt a formation may ask for when the file does not say.
 const DEFAULT_MAX_TILT_DEG: f64 = 25.0;

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::{syntax_error, Checker, ScenarioError, Seg};
+use crate::check::{syntax_error, Checker, ScenarioError, Seg};
 
 /// Whether `endpoint` has the shape of a Zenoh endpoint this project reaches hosts by:
 /// `tcp/ADDRESS:PORT` (or `udp`, `tls`, `quic`).

@@ -13,44 +13,20 @@ use control::design::{self, ChannelModel, DesignReport};
 use control::plant::{PlantState, VehicleParams};
 use control::reference::{References, Signal};
 
+mod check;
 mod file;
 mod formation;
 pub mod hosts;
 mod network;
+mod soak;
+pub use check::ScenarioError;
+use check::{syntax_error, Checker, Seg};
 use control::topology::{Preset, Topology, TopologySchedule, LEADER};
 use control::vehicle::{channel_index, consensus_law, AgentConfig, AgentLaw, CHANNELS};
-use file::{RawPreset, RawSignal};
+use file::{RawGains, RawPreset, RawSignal};
 pub use formation::{Formation, MIN_COMFORTABLE_BANDWIDTH_RATIO};
 pub use network::NetworkSettings;
-
-/// Why a scenario could not be loaded.
-#[derive(Debug, thiserror::Error)]
-pub enum ScenarioError {
-    #[error("{}: cannot read the scenario: {source}", path.display())]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{}: {message}", path.display())]
-    Syntax { path: PathBuf, message: String },
-    #[error("{}{}: `{key}`: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Invalid {
-        path: PathBuf,
-        line: Option<usize>,
-        key: String,
-        message: String,
-    },
-    /// The gains fail a check of the design; the refusal keeps H, its eigenvalues and the
-    /// poles so that `coordinator design` can show them.
-    #[error("{}{}: `{key}`: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Design {
-        path: PathBuf,
-        line: Option<usize>,
-        key: String,
-        message: String,
-        refused: Box<design::RefusedDesign>,
-    },
-}
+pub use soak::SoakThreshold;
 
 /// Why [`Scenario::with_poles`] cannot fly the poles asked for.
 #[derive(Debug, thiserror::Error)]
@@ -121,6 +97,7 @@ struct RawSoak {
     max_overrun_rate: Option<f64>,
     max_rss_growth_kib: Option<f64>,
     max_lateness_vs_probe: Option<f64>,
+    max_overrun_vs_probe: Option<f64>,
     restart: Option<RestartKind>,
     max_restarts: Option<u32>,
     restart_backoff_s: Option<f64>,
@@ -186,9 +163,23 @@ pub struct SoakSettings {
     pub max_overrun_rate: Option<f64>,
     pub max_rss_growth_kib: Option<f64>,
     pub max_lateness_vs_probe: Option<f64>,
+    pub max_overrun_vs_probe: Option<f64>,
     pub restart: Option<RestartKind>,
     pub max_restarts: Option<u32>,
     pub restart_backoff_s: Option<f64>,
+}
+
+impl SoakSettings {
+    /// The value `[soak]` gives `threshold`, if any.
+    pub fn threshold(&self, threshold: SoakThreshold) -> Option<f64> {
+        match threshold {
+            SoakThreshold::LatenessP99Us => self.max_lateness_p99_us,
+            SoakThreshold::OverrunRate => self.max_overrun_rate,
+            SoakThreshold::RssGrowthKib => self.max_rss_growth_kib,
+            SoakThreshold::LatenessVsProbe => self.max_lateness_vs_probe,
+            SoakThreshold::OverrunVsProbe => self.max_overrun_vs_probe,
+        }
+    }
 }
 
 fn default_loop_rate_hz() -> f64 {
@@ -260,16 +251,6 @@ struct RawSwitch {
     /// Agents that leave the fleet at `at_s`: their links are gone and they stay where they are.
     #[serde(default)]
     leave: Vec<i64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct RawGains {
-    k: Option<[f64; 2]>,
-    f: Option<f64>,
-    g: Option<f64>,
-    /// Desired closed-loop poles at min Re(lambda(H)) as [re, im] pairs (eq. 28).
-    poles: Option<Vec<[f64; 2]>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -535,92 +516,7 @@ type GraphKeys<'a> = (
     Option<bool>,
 );
 
-/// One step of a key path into the TOML document.
-#[derive(Clone, Copy)]
-enum Seg<'a> {
-    Key(&'a str),
-    Index(usize),
-}
-
-struct Checker<'a> {
-    path: &'a Path,
-    text: &'a str,
-}
-
 impl Checker<'_> {
-    fn error(&self, key: &[Seg], message: impl Into<String>) -> ScenarioError {
-        ScenarioError::Invalid {
-            path: self.path.to_path_buf(),
-            line: self.line_of(key),
-            key: key_text(key),
-            message: message.into(),
-        }
-    }
-
-    /// A design refused at `key`, its message after `prefix`.
-    fn refused(
-        &self,
-        key: &[Seg],
-        prefix: String,
-        refused: Box<design::RefusedDesign>,
-    ) -> ScenarioError {
-        ScenarioError::Design {
-            path: self.path.to_path_buf(),
-            line: self.line_of(key),
-            key: key_text(key),
-            message: format!("{prefix}{refused}"),
-            refused,
-        }
-    }
-
-    /// Line of the deepest part of `key` present in the file (1-based).
-    fn line_of(&self, key: &[Seg]) -> Option<usize> {
-        let document = toml::de::DeTable::parse(self.text).ok()?;
-        let mut offset = None;
-        let mut table = Some(document.get_ref());
-        let mut array: Option<&toml::de::DeArray> = None;
-        for seg in key {
-            let value = match seg {
-                Seg::Key(name) => table?
-                    .iter()
-                    .find(|(k, _)| k.get_ref().as_ref() == *name)
-                    .map(|(k, v)| {
-                        offset = Some(k.span().start);
-                        v
-                    }),
-                Seg::Index(i) => array?.get(*i).inspect(|v| offset = Some(v.span().start)),
-            };
-            let Some(value) = value else { break };
-            table = None;
-            array = None;
-            match value.get_ref() {
-                toml::de::DeValue::Table(t) => table = Some(t),
-                toml::de::DeValue::Array(a) => array = Some(a),
-                _ => {}
-            }
-        }
-        offset.map(|o| self.text[..o.min(self.text.len())].matches('\n').count() + 1)
-    }
-
-    fn positive(&self, key: &[Seg], value: f64) -> Result<f64, ScenarioError> {
-        if value.is_finite() && value > 0.0 {
-            Ok(value)
-        } else {
-            Err(self.error(key, format!("must be a positive number, got {value}")))
-        }
-    }
-
-    fn finite<const N: usize>(
-        &self,
-        key: &[Seg],
-        values: [f64; N],
-    ) -> Result<[f64; N], ScenarioError> {
-        match values.iter().find(|v| !v.is_finite()) {
-            Some(bad) => Err(self.error(key, format!("must be finite, got {bad}"))),
-            None => Ok(values),
-        }
-    }
-
     fn resolve(&self, raw: RawScenario) -> Result<Scenario, ScenarioError> {
         use Seg::{Index, Key};
         let duration_s = self.positive(&[Key("duration_s")], raw.duration_s)?;
@@ -841,6 +737,21 @@ impl Checker<'_> {
             if !(start_s.is_finite() && start_s >= 0.0) {
                 return Err(self.error(&key("start_s"), format!("must be >= 0, got {start_s}")));
             }
+            // A soak's derived scenario (with `[signals_after]`) may be shorter than the
+            // original whose events it keeps; the original's were checked when it was read.
+            // A scenario shortened for a quick run keeps its later events: said, not refused.
+            if raw.signals_after.is_none() && start_s >= duration_s {
+                warnings.push(
+                    self.error(
+                        &key("start_s"),
+                        format!(
+                            "starts at {start_s} s, after the run's end at {duration_s} s: this \
+                             event never happens"
+                        ),
+                    )
+                    .to_string(),
+                );
+            }
             if !(end_s.is_finite() && end_s > start_s) {
                 return Err(self.error(
                     &key("end_s"),
@@ -855,7 +766,7 @@ impl Checker<'_> {
         }
 
         let soak = self.soak(&raw.soak)?;
-        let network = self.network(&raw.network, graphs.union(), loop_rate_hz)?;
+        let network = self.network(&raw.network, graphs.union(), loop_rate_hz, duration_s)?;
         let failover = raw
             .failover
             .as_ref()
@@ -1048,35 +959,36 @@ impl Checker<'_> {
                     })
                     .transpose()
             };
+        // The thresholds' rules are theirs, shared with `coordinator soak`'s flags.
+        let threshold = |threshold: SoakThreshold, value: Option<f64>| {
+            value
+                .map(|v| {
+                    threshold.check(v).map_err(|message| {
+                        self.error(&[Key("soak"), Key(threshold.key())], message)
+                    })
+                })
+                .transpose()
+        };
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let at_least_zero = |v: f64| v.is_finite() && v >= 0.0;
-        let positive_text = "must be a positive number";
         Ok(SoakSettings {
             reference: raw.reference,
-            interval_s: checked("interval_s", raw.interval_s, positive, positive_text)?,
-            max_lateness_p99_us: checked(
-                "max_lateness_p99_us",
-                raw.max_lateness_p99_us,
+            interval_s: checked(
+                "interval_s",
+                raw.interval_s,
                 positive,
-                positive_text,
+                "must be a positive number",
             )?,
-            max_overrun_rate: checked(
-                "max_overrun_rate",
-                raw.max_overrun_rate,
-                |rate| (0.0..=1.0).contains(&rate),
-                "must be a fraction of the ticks, from 0 to 1",
-            )?,
-            max_rss_growth_kib: checked(
-                "max_rss_growth_kib",
-                raw.max_rss_growth_kib,
-                at_least_zero,
-                "must be 0 or more",
-            )?,
-            max_lateness_vs_probe: checked(
-                "max_lateness_vs_probe",
+            max_lateness_p99_us: threshold(SoakThreshold::LatenessP99Us, raw.max_lateness_p99_us)?,
+            max_overrun_rate: threshold(SoakThreshold::OverrunRate, raw.max_overrun_rate)?,
+            max_rss_growth_kib: threshold(SoakThreshold::RssGrowthKib, raw.max_rss_growth_kib)?,
+            max_lateness_vs_probe: threshold(
+                SoakThreshold::LatenessVsProbe,
                 raw.max_lateness_vs_probe,
-                |ratio| ratio.is_finite() && ratio >= 1.0,
-                "must be a ratio of 1 or more",
+            )?,
+            max_overrun_vs_probe: threshold(
+                SoakThreshold::OverrunVsProbe,
+                raw.max_overrun_vs_probe,
             )?,
             restart: raw.restart,
             max_restarts: raw.max_restarts,
@@ -1408,58 +1320,6 @@ impl Checker<'_> {
     }
 }
 
-/// A parse error as the user should see it. Inside an internally tagged table (`kind = ...`,
-/// as `[[reference.z]]` is) the toml crate reports an unknown key at the table's header; the
-/// key's own line, the first at or after that header that sets it, is named instead.
-fn syntax_error(path: &Path, text: &str, error: &toml::de::Error) -> ScenarioError {
-    let message = error.message();
-    let unknown = message
-        .strip_prefix("unknown field `")
-        .and_then(|rest| rest.split_once('`'))
-        .map(|(name, _)| name);
-    if let (Some(name), Some(span)) = (unknown, error.span()) {
-        let header_line = text[..span.start.min(text.len())].matches('\n').count();
-        let own_line = text
-            .lines()
-            .enumerate()
-            .skip(header_line)
-            .find(|(_, line)| {
-                line.trim_start()
-                    .strip_prefix(name)
-                    .is_some_and(|rest| rest.trim_start().starts_with('='))
-            });
-        // Elsewhere the crate's own message (with its excerpt) already points at the key.
-        if let Some((index, _)) = own_line.filter(|(index, _)| *index != header_line) {
-            return ScenarioError::Invalid {
-                path: path.to_path_buf(),
-                line: Some(index + 1),
-                key: name.to_string(),
-                message: message.to_string(),
-            };
-        }
-    }
-    ScenarioError::Syntax {
-        path: path.to_path_buf(),
-        message: error.to_string().trim_end().to_string(),
-    }
-}
-
-fn key_text(key: &[Seg]) -> String {
-    let mut text = String::new();
-    for seg in key {
-        match seg {
-            Seg::Key(name) => {
-                if !text.is_empty() {
-                    text.push('.');
-                }
-                text.push_str(name);
-            }
-            Seg::Index(i) => text.push_str(&format!("[{i}]")),
-        }
-    }
-    text
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1637,6 +1497,36 @@ position_m = [1.0, 0.0, 0.0]
         let text = format!("{MINIMAL}[network]\nconvention = \"sideways\"\n");
         let err = load(&text).expect_err("unknown convention").to_string();
         assert!(err.contains("sideways") && err.contains("line 14"), "{err}");
+        // A delay as long as the run (1 s) would deliver nothing before the end.
+        for network in ["delay_ms = 1000.0", "reference_delay_ms = 5000.0"] {
+            let text = format!("{MINIMAL}[network]\n{network}\n");
+            let err = load(&text).expect_err(network).to_string();
+            assert!(
+                err.contains("as long as the run") && err.contains(":14:"),
+                "{err}"
+            );
+        }
+        assert!(load(&format!("{MINIMAL}[network]\ndelay_ms = 999.0\n")).is_ok());
+        let text = format!("{MINIMAL}[network]\nconvention = \"sideways\"\n");
+        let err = load(&text).expect_err("unknown convention").to_string();
+        assert!(err.contains("sideways") && err.contains("line 14"), "{err}");
+    }
+
+    #[test]
+    fn an_event_that_starts_after_the_end_is_said_by_its_key() {
+        let event = |start_s: f64| {
+            format!("{MINIMAL}[[events]]\nkind = \"block\"\nagent = 1\nstart_s = {start_s:?}\nend_s = 60.0\n")
+        };
+        let late = load(&event(50.0)).expect("a shortened scenario still loads");
+        assert!(
+            late.warnings.iter().any(|w| w.contains("events[0].start_s")
+                && w.contains("after the run's end")
+                && w.contains("never happens")),
+            "{:?}",
+            late.warnings
+        );
+        let inside = load(&event(0.5)).expect("a block to past the end holds to the end");
+        assert!(inside.warnings.is_empty(), "{:?}", inside.warnings);
     }
 
     #[test]

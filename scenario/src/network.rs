@@ -6,7 +6,7 @@ use control::network::{DelayConvention, LinkSettings, Loss, NetworkModel, OnLoss
 use control::topology::Topology;
 use serde::Deserialize;
 
-use crate::{Checker, ScenarioError, Seg};
+use crate::check::{Checker, ScenarioError, Seg};
 
 /// How long a held state may be used by default ([`OnLoss::Hold`]): the realtime staleness
 /// rule's own limit at 1 kHz.
@@ -96,8 +96,25 @@ impl Checker<'_> {
         raw: &RawNetwork,
         topology: &Topology,
         loop_rate_hz: f64,
+        duration_s: f64,
     ) -> Result<NetworkSettings, ScenarioError> {
         use Seg::{Index, Key};
+        // A delay as long as the run delivers nothing before its end: no state would ever be
+        // used, and the run would read as one with a network that never lost a thing.
+        let within_run = |key: &[Seg], ms: f64, delay_ticks: u32| {
+            let run_ticks = (duration_s * loop_rate_hz).round();
+            if f64::from(delay_ticks) >= run_ticks {
+                Err(self.error(
+                    key,
+                    format!(
+                        "a delay of {ms} ms is as long as the run ({duration_s} s): nothing sent \
+                         would arrive before its end"
+                    ),
+                ))
+            } else {
+                Ok(delay_ticks)
+            }
+        };
         let mut rounding = Vec::new();
         let mut ticks = |key: &[Seg], ms: f64| -> Result<u32, ScenarioError> {
             if !(ms.is_finite() && ms >= 0.0) {
@@ -114,14 +131,15 @@ impl Checker<'_> {
             if (exact - whole).abs() > 1e-9 {
                 rounding.push(format!(
                     "network.{}: {ms} ms rounds to {whole} ticks ({} ms at {loop_rate_hz} Hz)",
-                    crate::key_text(&key[1..]),
+                    crate::check::key_text(&key[1..]),
                     whole * 1e3 / loop_rate_hz
                 ));
             }
             Ok(whole as u32)
         };
+        let delay_key = [Key("network"), Key("delay_ms")];
         let default_link = LinkSettings {
-            delay_ticks: ticks(&[Key("network"), Key("delay_ms")], raw.delay_ms)?,
+            delay_ticks: within_run(&delay_key, raw.delay_ms, ticks(&delay_key, raw.delay_ms)?)?,
             jitter_ticks: ticks(&[Key("network"), Key("jitter_ms")], raw.jitter_ms)?,
             loss: self.loss(&[Key("network"), Key("loss")], raw.loss, loop_rate_hz)?,
         };
@@ -129,9 +147,11 @@ impl Checker<'_> {
             &[Key("network"), Key("hold_max_ms")],
             raw.hold_max_ms.unwrap_or(DEFAULT_HOLD_MAX_MS),
         )?;
-        let reference_delay_ticks = ticks(
-            &[Key("network"), Key("reference_delay_ms")],
+        let reference_key = [Key("network"), Key("reference_delay_ms")];
+        let reference_delay_ticks = within_run(
+            &reference_key,
             raw.reference_delay_ms,
+            ticks(&reference_key, raw.reference_delay_ms)?,
         )?;
         let agent_count = topology.agent_count();
         let mut links: Vec<((usize, usize), LinkSettings)> = Vec::with_capacity(raw.links.len());
@@ -163,7 +183,7 @@ impl Checker<'_> {
             }
             let settings = LinkSettings {
                 delay_ticks: match link.delay_ms {
-                    Some(ms) => ticks(&key("delay_ms"), ms)?,
+                    Some(ms) => within_run(&key("delay_ms"), ms, ticks(&key("delay_ms"), ms)?)?,
                     None => default_link.delay_ticks,
                 },
                 jitter_ticks: match link.jitter_ms {

@@ -1,0 +1,143 @@
+//! The soak's thresholds: their names, defaults and valid ranges, in one place for the
+//! scenario's `[soak]` table and for `coordinator soak`'s flags (which override the table).
+
+/// One threshold a soak is judged by. `key` is its name in `[soak]`, `flag` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SoakThreshold {
+    /// Worst interval's wake-up lateness p99 over every agent, in microseconds.
+    LatenessP99Us,
+    /// Deadline overruns per tick over the whole soak.
+    OverrunRate,
+    /// Growth of any agent process's resident memory, first interval to last, in KiB.
+    RssGrowthKib,
+    /// The worst agent's lateness p99 in an interval against the host probe's on its core.
+    LatenessVsProbe,
+    /// The fleet's overrun rate against the host probe's, when both miss `max_overrun_rate`.
+    OverrunVsProbe,
+}
+
+impl SoakThreshold {
+    pub const ALL: [SoakThreshold; 5] = [
+        SoakThreshold::LatenessP99Us,
+        SoakThreshold::OverrunRate,
+        SoakThreshold::RssGrowthKib,
+        SoakThreshold::LatenessVsProbe,
+        SoakThreshold::OverrunVsProbe,
+    ];
+
+    /// Its key in the scenario's `[soak]` table.
+    pub fn key(self) -> &'static str {
+        match self {
+            SoakThreshold::LatenessP99Us => "max_lateness_p99_us",
+            SoakThreshold::OverrunRate => "max_overrun_rate",
+            SoakThreshold::RssGrowthKib => "max_rss_growth_kib",
+            SoakThreshold::LatenessVsProbe => "max_lateness_vs_probe",
+            SoakThreshold::OverrunVsProbe => "max_overrun_vs_probe",
+        }
+    }
+
+    /// Its flag on `coordinator soak`'s command line.
+    pub fn flag(self) -> &'static str {
+        match self {
+            SoakThreshold::LatenessP99Us => "--max-lateness-p99-us",
+            SoakThreshold::OverrunRate => "--max-overrun-rate",
+            SoakThreshold::RssGrowthKib => "--max-rss-growth-kib",
+            SoakThreshold::LatenessVsProbe => "--max-lateness-vs-probe",
+            SoakThreshold::OverrunVsProbe => "--max-overrun-vs-probe",
+        }
+    }
+
+    /// The value used when neither the flag nor `[soak]` gives one.
+    pub const fn default_value(self) -> f64 {
+        match self {
+            // One period at 1 kHz.
+            SoakThreshold::LatenessP99Us => 1000.0,
+            SoakThreshold::OverrunRate => 0.01,
+            SoakThreshold::RssGrowthKib => 1024.0,
+            SoakThreshold::LatenessVsProbe => 1.5,
+            SoakThreshold::OverrunVsProbe => 1.5,
+        }
+    }
+
+    /// What a valid value is, in words (for the error).
+    pub fn expected(self) -> &'static str {
+        match self {
+            SoakThreshold::LatenessP99Us => "must be a positive number of microseconds",
+            SoakThreshold::OverrunRate => "must be a fraction of the ticks, from 0 to 1",
+            SoakThreshold::RssGrowthKib => "must be 0 or more",
+            SoakThreshold::LatenessVsProbe | SoakThreshold::OverrunVsProbe => {
+                "must be a ratio of 1 or more"
+            }
+        }
+    }
+
+    /// Whether `value` is valid for this threshold.
+    pub fn is_valid(self, value: f64) -> bool {
+        value.is_finite()
+            && match self {
+                SoakThreshold::LatenessP99Us => value > 0.0,
+                SoakThreshold::OverrunRate => (0.0..=1.0).contains(&value),
+                SoakThreshold::RssGrowthKib => value >= 0.0,
+                SoakThreshold::LatenessVsProbe | SoakThreshold::OverrunVsProbe => value >= 1.0,
+            }
+    }
+
+    /// `value` if valid, else what it must be and what it was (the caller names where).
+    pub fn check(self, value: f64) -> Result<f64, String> {
+        if self.is_valid(value) {
+            Ok(value)
+        } else {
+            Err(format!("{}, got {value}", self.expected()))
+        }
+    }
+
+    /// The flag's help line: what it judges and where its value comes from, default included.
+    pub fn help(self) -> String {
+        let what = match self {
+            SoakThreshold::LatenessP99Us => {
+                "Fail when an interval's wake-up lateness p99 exceeds this (microseconds)"
+            }
+            SoakThreshold::OverrunRate => {
+                "Fail when more than this fraction of ticks overrun their deadline"
+            }
+            SoakThreshold::RssGrowthKib => {
+                "Fail when an agent process's resident memory grows more than this (KiB)"
+            }
+            SoakThreshold::LatenessVsProbe => {
+                "Fail an interval whose worst agent's lateness p99 exceeds this many times the \
+                 host probe's p99 on its core, plus one period"
+            }
+            SoakThreshold::OverrunVsProbe => {
+                "When the host probe misses --max-overrun-rate too, the fleet is host-limited \
+                 (not failed) while its overrun rate stays within this many times the probe's"
+            }
+        };
+        format!(
+            "{what} [default: [soak] {}, else {}]",
+            self.key(),
+            self.default_value()
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_default_is_valid_and_the_bounds_hold() {
+        for threshold in SoakThreshold::ALL {
+            assert!(
+                threshold.is_valid(threshold.default_value()),
+                "{threshold:?}"
+            );
+            assert!(!threshold.is_valid(f64::NAN), "{threshold:?}");
+            assert!(!threshold.is_valid(-1.0), "{threshold:?}");
+            assert!(threshold.help().contains(threshold.key()));
+        }
+        assert!(!SoakThreshold::OverrunRate.is_valid(1.5));
+        assert!(!SoakThreshold::LatenessP99Us.is_valid(0.0));
+        assert!(SoakThreshold::RssGrowthKib.is_valid(0.0));
+        assert!(!SoakThreshold::LatenessVsProbe.is_valid(0.9));
+    }
+}
