@@ -31,7 +31,7 @@ use runtime::transport::{
 };
 use scenario::Scenario;
 
-use crate::process::{AgentExit, AgentOptions};
+use crate::options::{AgentExit, AgentOptions};
 
 /// How often an agent waiting for Start or Rejoin looks for it. Well inside the coordinator's
 /// 100 ms between Start and tick 0; at 200 us, 128 waiting SCHED_FIFO agents kept both cores
@@ -795,10 +795,11 @@ impl AgentLoop {
                 let Some(sample) = sample else { break };
                 let msg = *sample.payload();
                 let newest_seen = neighbour.ahead.or(neighbour.last);
-                let valid = msg.agent_id as usize == neighbour.index + 1
-                    && msg.agent_id as usize <= self.agent_count
-                    && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
-                    && newest_seen.is_none_or(|last| msg.sequence > last.sequence);
+                let valid = runtime::transport::plausible_state(
+                    &msg,
+                    neighbour.index + 1,
+                    newest_seen.map(|last| last.sequence),
+                );
                 if !valid {
                     self.timings.count(|c| c.rejected_messages += 1);
                 } else if until_tick.is_some_and(|k| msg.tick > k) {

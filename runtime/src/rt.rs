@@ -316,14 +316,8 @@ enum MemoryLock {
 /// set), or no RLIMIT_MEMLOCK.
 fn memory_lock_limit() -> MemoryLock {
     const CAP_IPC_LOCK: u32 = 14;
-    let capable = std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|status| {
-            status
-                .lines()
-                .find_map(|line| line.strip_prefix("CapEff:"))
-                .and_then(|bits| u64::from_str_radix(bits.trim(), 16).ok())
-        })
+    let capable = crate::procfs::status_field(crate::procfs::Pid::This, "CapEff")
+        .and_then(|bits| u64::from_str_radix(&bits, 16).ok())
         .is_some_and(|bits| bits & (1 << CAP_IPC_LOCK) != 0);
     let mut limit = libc::rlimit {
         rlim_cur: 0,

@@ -404,6 +404,21 @@ pub fn drain<T: Debug + ZeroCopySend + Copy>(
     }
 }
 
+/// Whether a state message read from agent `from_agent`'s service (1-based) can be used: it
+/// names that agent, its plant state and integral are finite, and its sequence number moves
+/// past `newest_seen` (the newest sequence number already taken from that service, if any).
+/// Every reader of state messages (the agents, the coordinator's range emulation and its
+/// record collector) refuses by this one rule.
+pub fn plausible_state(
+    msg: &ipc_types::AgentStateMsg,
+    from_agent: usize,
+    newest_seen: Option<u64>,
+) -> bool {
+    msg.agent_id as usize == from_agent
+        && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
+        && newest_seen.is_none_or(|sequence| msg.sequence > sequence)
+}
+
 /// A subscriber to every agent's state stream, with the service names, indexed by agent
 /// (from 0): what the coordinator and the tools watch.
 pub struct StateSubscribers {
@@ -584,4 +599,32 @@ pub fn live_fleets() -> Vec<LiveFleet> {
     });
     fleets.sort_by(|a, b| a.name.cmp(&b.name));
     fleets
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_is_plausible_only_from_its_own_agent_finite_and_new() {
+        let mut msg = ipc_types::AgentStateMsg::zeroed();
+        msg.agent_id = 3;
+        msg.sequence = 10;
+        assert!(plausible_state(&msg, 3, None));
+        assert!(plausible_state(&msg, 3, Some(9)));
+        assert!(
+            !plausible_state(&msg, 3, Some(10)),
+            "an old sequence number"
+        );
+        assert!(!plausible_state(&msg, 2, None), "another agent's id");
+        let mut broken = msg;
+        broken.integral[1] = f64::NAN;
+        assert!(!plausible_state(&broken, 3, None), "a non-finite integral");
+        let mut broken = msg;
+        broken.plant[0] = f64::INFINITY;
+        assert!(
+            !plausible_state(&broken, 3, None),
+            "a non-finite plant state"
+        );
+    }
 }

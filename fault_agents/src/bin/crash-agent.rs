@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use agent::cli::AgentCli;
+use agent::cli::{AgentCli, RunAgent};
 use clap::Parser;
 
 fn main() -> ExitCode {

@@ -6,7 +6,7 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use agent::cli::AgentCli;
+use agent::cli::{AgentCli, RunAgent};
 use clap::Parser;
 use ipc_types::{names, AgentStateMsg};
 use runtime::transport::{self, FleetServices, FleetSizing};

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use agent::cli::AgentCli;
+use agent::cli::{AgentCli, RunAgent};
 use clap::Parser;
 
 /// The environment variable that sets how long each tick burns once the fault struck.

@@ -1,0 +1,126 @@
+//! What the coordinator and the agents read of processes from Linux's /proc: one reader, so
+//! that its fields are parsed by one rule (the command name in `stat` may hold spaces and
+//! parentheses).
+
+/// Which process: this one, or another by its pid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pid {
+    This,
+    Of(u32),
+}
+
+impl Pid {
+    fn file(self, name: &str) -> String {
+        match self {
+            Pid::This => format!("/proc/self/{name}"),
+            Pid::Of(pid) => format!("/proc/{pid}/{name}"),
+        }
+    }
+}
+
+/// The kernel's clock ticks per second (the unit of `stat`'s times).
+pub fn clock_ticks_per_s() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64
+}
+
+/// The fields of `/proc/<pid>/stat` after the command name, from field 3 (`state`) on: index
+/// 0 here is the state, 11 utime, 12 stime, 19 the start time (proc(5) numbers them 3, 14, 15
+/// and 22).
+fn stat_fields(pid: Pid) -> Option<Vec<String>> {
+    let text = std::fs::read_to_string(pid.file("stat")).ok()?;
+    parse_stat_fields(&text)
+}
+
+fn parse_stat_fields(text: &str) -> Option<Vec<String>> {
+    // The command name is in parentheses and may hold either: the last `)` ends it.
+    let rest = text.rsplit_once(')')?.1;
+    Some(rest.split_whitespace().map(str::to_string).collect())
+}
+
+/// The process's CPU time (user + system), in seconds.
+pub fn cpu_seconds(pid: Pid) -> Option<f64> {
+    let fields = stat_fields(pid)?;
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / clock_ticks_per_s())
+}
+
+/// Seconds since the process started, to the clock tick.
+pub fn process_age_s(pid: Pid) -> Option<f64> {
+    let start_ticks: f64 = stat_fields(pid)?.get(19)?.parse().ok()?;
+    let uptime: f64 = std::fs::read_to_string("/proc/uptime")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some(uptime - start_ticks / clock_ticks_per_s())
+}
+
+/// The value of `key` in `/proc/<pid>/status` (`VmRSS`, `CapEff`, ...), without the unit's
+/// spacing: `"1234 kB"` for `VmRSS`.
+pub fn status_field(pid: Pid, key: &str) -> Option<String> {
+    let text = std::fs::read_to_string(pid.file("status")).ok()?;
+    parse_status_field(&text, key)
+}
+
+fn parse_status_field(text: &str, key: &str) -> Option<String> {
+    text.lines().find_map(|line| {
+        let (name, value) = line.split_once(':')?;
+        (name == key).then(|| value.trim().to_string())
+    })
+}
+
+/// A memory figure of `/proc/<pid>/status` in KiB (`VmRSS`, `VmHWM`).
+pub fn status_kib(pid: Pid, key: &str) -> Option<u64> {
+    status_field(pid, key)?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// How many file descriptors the process holds open.
+pub fn open_fds(pid: Pid) -> Option<u64> {
+    Some(std::fs::read_dir(pid.file("fd")).ok()?.count() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_command_name_with_spaces_and_parentheses_does_not_shift_the_fields() {
+        let text = "42 (my (odd) name) S 1 42 42 0 -1 4194304 100 0 0 0 250 50 0 0 20 0 1 0 \
+                    12345 1000 100";
+        let fields = parse_stat_fields(text).expect("fields");
+        assert_eq!(fields[0], "S");
+        assert_eq!(fields[11], "250");
+        assert_eq!(fields[12], "50");
+        assert_eq!(fields[19], "12345");
+    }
+
+    #[test]
+    fn status_fields_are_found_by_their_whole_key() {
+        let text =
+            "Name:\tagent\nVmHWM:\t   2048 kB\nVmRSS:\t   1024 kB\nCapEff:\t0000000000004000\n";
+        assert_eq!(
+            parse_status_field(text, "VmRSS").as_deref(),
+            Some("1024 kB")
+        );
+        assert_eq!(
+            parse_status_field(text, "CapEff").as_deref(),
+            Some("0000000000004000")
+        );
+        assert_eq!(parse_status_field(text, "Vm"), None);
+    }
+
+    #[test]
+    fn this_process_reads_itself() {
+        assert!(status_kib(Pid::This, "VmRSS").is_some_and(|kib| kib > 0));
+        assert!(open_fds(Pid::This).is_some_and(|fds| fds > 0));
+        assert!(cpu_seconds(Pid::This).is_some());
+        assert!(process_age_s(Pid::This).is_some_and(|s| s >= 0.0));
+    }
+}
