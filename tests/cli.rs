@@ -468,7 +468,32 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
                 out,
                 "--max-overrun-rate=-0.5",
             ],
-            "--max-overrun-rate must be 0 or more",
+            "--max-overrun-rate must be a fraction of the ticks, from 0 to 1, got -0.5",
+        ),
+        // The flags' bounds are the [soak] keys' (they once drifted apart).
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "10s",
+                "--out",
+                out,
+                "--max-overrun-rate=2",
+            ],
+            "--max-overrun-rate must be a fraction of the ticks, from 0 to 1, got 2",
+        ),
+        (
+            vec![
+                "soak",
+                scenario,
+                "--duration",
+                "10s",
+                "--out",
+                out,
+                "--max-lateness-p99-us=0",
+            ],
+            "--max-lateness-p99-us must be a positive number of microseconds, got 0",
         ),
         (
             vec!["bench", "transport", "--link-period", "0ms"],

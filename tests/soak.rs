@@ -43,8 +43,15 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         "status {}\n{stdout}\n{stderr}\nfailures: {}\nfaults: {}",
         output.status, report["failures"], report["faults"]
     );
-    assert_eq!(output.status.code(), Some(0), "{context}");
-    assert_eq!(report["pass"], serde_json::json!(true), "{context}");
+    // Pass, or host-limited: an absolute limit missed where the host probe beside the fleet
+    // missed it too (a host that stalls its bare threads), never a failure of the runtime.
+    let verdict = report["verdict"].as_str().unwrap_or("missing");
+    match output.status.code() {
+        Some(0) => assert_eq!(verdict, "pass", "{context}"),
+        Some(4) => assert_eq!(verdict, "host_limited", "{context}"),
+        _ => panic!("the soak failed: {context}"),
+    }
+    assert_eq!(report["failures"], serde_json::json!([]), "{context}");
     // One kill, noticed, restarted, back.
     let kinds: Vec<&str> = report["faults"]
         .as_array()
@@ -133,6 +140,7 @@ fn a_soak_with_a_slow_agent_fails_and_blames_that_agent_not_the_host() {
     );
     assert_eq!(output.status.code(), Some(1), "{context}");
     assert_eq!(report["pass"], false, "{context}");
+    assert_eq!(report["verdict"], "fail", "{context}");
     let failures: Vec<&str> = report["failures"]
         .as_array()
         .unwrap()

@@ -308,7 +308,7 @@ pub fn run_case(
         path: case_dir.clone(),
         source,
     })?;
-    let scenario_path = case_dir.join("scenario.toml");
+    let scenario_path = crate::records::RunFile::Scenario.path(&case_dir);
     std::fs::write(&scenario_path, scenario_text(case, bench)).map_err(|source| {
         FleetBenchError::Io {
             path: scenario_path.clone(),

@@ -2,12 +2,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use runtime::rt::RealtimeSettings;
-use scenario::Scenario;
+use scenario::{Scenario, SoakThreshold};
 
-use coordinator::fleet::supervise::{parse_duration, Injection};
+use coordinator::supervise::{parse_duration, Injection};
 
 /// Distributed consensus tracking of quadrotor fleets (Lazim et al., 2020).
 #[derive(Parser)]
@@ -25,7 +25,7 @@ pub enum Command {
     Design(DesignArgs),
     /// Run the whole fleet in this process, deterministically, and write its records.
     ///
-    /// Example: coordinator simulate scenarios/paper-case2-cooperative.toml --out runs/case2b
+    /// Example: coordinator simulate scenarios/paper-case2-cooperative.toml --out runs/case2-cooperative
     Simulate(SimulateArgs),
     /// Step one scenario key over values, simulate each case, and tabulate and plot what the
     /// fleet did against the value (with design's prediction where it has one).
@@ -99,7 +99,7 @@ pub enum Command {
     Plot(PlotArgs),
     /// Two runs' figures side by side (B - A too), and both runs' altitudes on one plot.
     ///
-    /// Example: coordinator compare runs/case2-cooperative runs/case2-noncooperative --plot runs/compare.png
+    /// Example: coordinator compare runs/case2-cooperative runs/rt --plot runs/compare.png
     Compare(CompareArgs),
     /// Print a shell completion script for the coordinator.
     ///
@@ -416,7 +416,7 @@ impl FleetArgs {
         restart: RestartArg,
         realtime: RealtimeSettings,
     ) -> Result<coordinator::fleet::RunOptions> {
-        use coordinator::fleet::supervise::RestartPolicy;
+        use coordinator::supervise::RestartPolicy;
         if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
             bail!(
                 "--time-scale must be a positive number, got {}",
@@ -476,7 +476,8 @@ impl FleetArgs {
                     .clone()
                     .unwrap_or_else(|| ipc_types::names::fleet_name_from(&scenario.name)),
                 mode,
-                super::commands::agent_binary()?,
+                coordinator::launch::agent_binary()
+                    .context("locating the agent binary beside the coordinator")?,
             )
         })
     }
@@ -727,8 +728,8 @@ pub struct CompareArgs {
     pub run_a: PathBuf,
     /// Run B.
     pub run_b: PathBuf,
-    /// Draw both runs' altitudes into this PNG.
-    #[arg(long)]
+    /// Draw both runs' altitudes into this PNG (a new file: not one of a run's own).
+    #[arg(long, value_parser = parse_new_file)]
     pub plot: Option<PathBuf>,
     /// Print JSON instead of the table: on stdout (`--json`, `--json -`) or into FILE (`--json
     /// FILE`).
@@ -854,11 +855,24 @@ pub enum JsonTarget {
     File(PathBuf),
 }
 
+/// A file a command is to write beside the runs it reads: its folder must exist, and it must not
+/// be one of a run's own files.
+fn parse_new_file(text: &str) -> Result<PathBuf, String> {
+    let path = PathBuf::from(text);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            return Err(format!("the folder {} does not exist", dir.display()));
+        }
+    }
+    coordinator::records::refuse_run_file(&path).map_err(|e| e.to_string())?;
+    Ok(path)
+}
+
 fn parse_json_target(text: &str) -> Result<JsonTarget, String> {
     Ok(match text {
         "-" => JsonTarget::Stdout,
         "" => return Err("give a file name, or - for stdout".to_string()),
-        path => JsonTarget::File(PathBuf::from(path)),
+        path => JsonTarget::File(parse_new_file(path)?),
     })
 }
 
@@ -923,22 +937,19 @@ pub struct SoakArgs {
     /// Length of one interval (a bare number is seconds) [default: [soak] interval_s, else 10s].
     #[arg(long, value_parser = parse_duration)]
     pub interval: Option<std::time::Duration>,
-    /// Fail when an interval's wake-up lateness p99 exceeds this [default: [soak], else 1000].
-    #[arg(long)]
+    #[arg(long, help = SoakThreshold::LatenessP99Us.help())]
     pub max_lateness_p99_us: Option<f64>,
-    /// Fail when more than this fraction of ticks overrun their deadline [default: [soak], else 0.01].
-    #[arg(long)]
+    #[arg(long, help = SoakThreshold::OverrunRate.help())]
     pub max_overrun_rate: Option<f64>,
-    /// Fail when an agent process's resident memory grows more than this [default: [soak], else 1024].
-    #[arg(long)]
+    #[arg(long, help = SoakThreshold::RssGrowthKib.help())]
     pub max_rss_growth_kib: Option<f64>,
     /// What happens to a failed agent process [default: [soak] restart, else on-failure].
     #[arg(long, value_enum)]
     pub restart: Option<RestartArg>,
-    /// Fail an interval whose worst agent's lateness p99 exceeds this many times the host
-    /// probe's p99 plus one period [default: [soak] max_lateness_vs_probe, else 1.5].
-    #[arg(long)]
+    #[arg(long, help = SoakThreshold::LatenessVsProbe.help())]
     pub max_lateness_vs_probe: Option<f64>,
+    #[arg(long, help = SoakThreshold::OverrunVsProbe.help())]
+    pub max_overrun_vs_probe: Option<f64>,
     /// No host probe beside the fleet (periodic threads with the fleet's period, priority and
     /// cores, one per core): the fleet is then judged by the absolute limits alone.
     #[arg(long)]
@@ -954,4 +965,17 @@ pub struct SoakArgs {
     /// No interval lines on the terminal (they are still recorded).
     #[arg(long)]
     pub quiet: bool,
+}
+
+impl SoakArgs {
+    /// The value given on the command line for `threshold`, if any.
+    pub fn threshold(&self, threshold: SoakThreshold) -> Option<f64> {
+        match threshold {
+            SoakThreshold::LatenessP99Us => self.max_lateness_p99_us,
+            SoakThreshold::OverrunRate => self.max_overrun_rate,
+            SoakThreshold::RssGrowthKib => self.max_rss_growth_kib,
+            SoakThreshold::LatenessVsProbe => self.max_lateness_vs_probe,
+            SoakThreshold::OverrunVsProbe => self.max_overrun_vs_probe,
+        }
+    }
 }

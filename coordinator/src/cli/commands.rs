@@ -1,7 +1,7 @@
 //! One function per subcommand: each reads its flags, calls the library and prints; errors
 //! go back to `main` with their context, once.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -380,7 +380,8 @@ pub fn host(args: super::args::HostArgs) -> Result<ExitCode> {
         let options = coordinator::hosts::serve::HostOptions {
             name: args.name,
             listen: args.listen,
-            agent_binary: agent_binary()?,
+            agent_binary: coordinator::launch::agent_binary()
+                .context("locating the agent binary beside the coordinator")?,
             work_dir,
         };
         coordinator::hosts::serve::serve(&options)?;
@@ -577,8 +578,7 @@ pub fn compare(args: CompareArgs) -> Result<ExitCode> {
                 (&a.dir, &label_a, &scenario_a),
                 (&b.dir, &label_b, &scenario_b),
             ],
-        )
-        .with_context(|| format!("drawing {}", path.display()))?;
+        )?;
         if !JsonTarget::is_stdout(&args.json) {
             println!("plot: {}", path.display());
         }
@@ -732,7 +732,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         realtime,
         phase_groups: process.phase_groups_asked(),
         place_phase: !process.no_phase_placement,
-        agent_binary: agent_binary()?,
+        agent_binary: coordinator::launch::agent_binary()
+            .context("locating the agent binary beside the coordinator")?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
         cyclictest,
@@ -824,42 +825,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         Some(RestartKind::Never) => RestartArg::Never,
         Some(RestartKind::OnFailure) | None => RestartArg::OnFailure,
     });
-    let defaults = Thresholds::default();
-    // The flag and the [soak] key are in microseconds, the report in nanoseconds.
-    let max_lateness_p99_us = args
-        .max_lateness_p99_us
-        .or(settings.max_lateness_p99_us)
-        .unwrap_or(defaults.max_lateness_p99_ns as f64 / 1e3);
-    let thresholds = Thresholds {
-        max_lateness_p99_ns: (max_lateness_p99_us.max(0.0) * 1e3).round() as u64,
-        max_overrun_rate: args
-            .max_overrun_rate
-            .or(settings.max_overrun_rate)
-            .unwrap_or(defaults.max_overrun_rate),
-        max_rss_growth_kib: args
-            .max_rss_growth_kib
-            .or(settings.max_rss_growth_kib)
-            .unwrap_or(defaults.max_rss_growth_kib),
-        max_lateness_vs_probe: args
-            .max_lateness_vs_probe
-            .or(settings.max_lateness_vs_probe)
-            .unwrap_or(defaults.max_lateness_vs_probe),
-    };
-    if !(thresholds.max_lateness_vs_probe.is_finite() && thresholds.max_lateness_vs_probe >= 1.0) {
-        bail!(
-            "--max-lateness-vs-probe must be a ratio of 1 or more, got {}",
-            thresholds.max_lateness_vs_probe
-        );
-    }
-    for (flag, value) in [
-        ("--max-lateness-p99-us", max_lateness_p99_us),
-        ("--max-overrun-rate", thresholds.max_overrun_rate),
-        ("--max-rss-growth-kib", thresholds.max_rss_growth_kib),
-    ] {
-        if !(value.is_finite() && value >= 0.0) {
-            bail!("{flag} must be 0 or more, got {value}");
-        }
-    }
+    let thresholds = Thresholds::resolve(|threshold| args.threshold(threshold), &settings)?;
     super::args::check_injections(&args.fleet.inject, args.duration, "--duration")?;
     let (realtime, _cpu_dma_latency) = start_realtime(
         &args.fleet.process,
@@ -882,6 +848,15 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     };
     if options.interval < std::time::Duration::from_millis(100) {
         bail!("--interval must be at least 100ms");
+    }
+    // A verdict needs measured intervals: one longer than the soak would judge nothing.
+    if options.interval > options.duration {
+        bail!(
+            "--interval {} is longer than --duration {}: the soak would end before its first \
+             interval was measured; give an interval of at most the duration",
+            humantime::format_duration(options.interval),
+            humantime::format_duration(options.duration)
+        );
     }
     coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
     if !args.quiet && !JsonTarget::is_stdout(&args.json) {
@@ -951,25 +926,33 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             );
         }
         print_faults(&report.faults);
-        if report.pass {
-            println!(
-                "PASS: every threshold held ({})",
-                args.out.join("soak-report.json").display()
-            );
-        } else {
-            println!("FAIL:");
-            for failure in &report.failures {
-                println!("  - {failure}");
-            }
-        }
+        print_verdict(&report, &args.out);
     }
     Ok(if report.interrupted {
         ExitCode::from(130)
-    } else if report.pass {
-        ExitCode::SUCCESS
     } else {
-        ExitCode::from(1)
+        ExitCode::from(report.verdict().exit_status())
     })
+}
+
+/// A soak's last lines: its verdict, and why.
+fn print_verdict(report: &coordinator::records::soak_report::SoakReport, out: &std::path::Path) {
+    use coordinator::records::soak_report::SoakVerdict;
+    let file = coordinator::records::RunFile::SoakReport.path(out);
+    match report.verdict() {
+        SoakVerdict::Pass => println!("PASS: every threshold held ({})", file.display()),
+        SoakVerdict::HostLimited => println!(
+            "HOST-LIMITED: the fleet kept every limit relative to the host probe beside it, and              missed an absolute one the probe missed too ({}):",
+            file.display()
+        ),
+        SoakVerdict::Fail => println!("FAIL:"),
+    }
+    for failure in &report.failures {
+        println!("  - {failure}");
+    }
+    for limit in &report.host_limits {
+        println!("  - host: {limit}");
+    }
 }
 
 fn print_faults(faults: &[FaultEvent]) {
@@ -1011,14 +994,6 @@ fn start_realtime(
         eprintln!("NOT applied: {line}");
     }
     Ok((settings, guard))
-}
-
-pub fn agent_binary() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the coordinator executable")?;
-    let dir = exe
-        .parent()
-        .context("the coordinator executable has no directory")?;
-    Ok(dir.join("agent"))
 }
 
 /// Load a scenario that a command is about to fly, saying its warnings (on stderr) first.

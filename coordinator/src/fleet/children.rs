@@ -1,15 +1,17 @@
 //! The agent processes: spawning them, watching them, reaping them.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use ipc_types::AgentStateMsg;
 use scenario::Scenario;
 
-use crate::records::timing_path;
+use crate::launch::spawn_agent;
 
-use super::*;
+use super::error::RunError;
+use super::observer::FleetObserver;
+use crate::launch::RunOptions;
 
 /// Where an agent's process stands.
 #[derive(Debug, Clone, Copy)]
@@ -157,63 +159,4 @@ pub(super) fn spawn_agents(
         });
     }
     Ok(children)
-}
-
-/// Start process number `incarnation` of agent `agent_id` (from 1 on, it rejoins), its files
-/// in `timing_dir`. `coordinator host` starts its agents with this too.
-pub fn spawn_agent(
-    scenario: &Scenario,
-    options: &RunOptions,
-    timing_dir: &Path,
-    agent_id: usize,
-    incarnation: u32,
-) -> std::io::Result<Child> {
-    let program = options
-        .agent_programs
-        .get(&agent_id)
-        .unwrap_or(&options.agent_binary);
-    let mut command = Command::new(program);
-    command
-        .arg("--fleet")
-        .arg(&options.fleet)
-        .arg("--id")
-        .arg(agent_id.to_string())
-        .arg("--scenario")
-        .arg(&scenario.source)
-        .arg("--timing-file")
-        .arg(timing_path(timing_dir, agent_id, incarnation, "timing"))
-        .arg("--link-counts-file")
-        .arg(timing_path(
-            timing_dir,
-            agent_id,
-            incarnation,
-            "network.csv",
-        ))
-        .arg("--interval-log")
-        .arg(timing_path(timing_dir, agent_id, incarnation, "hlog"))
-        .arg("--report-interval-s")
-        .arg(options.report_interval.as_secs_f64().to_string())
-        .arg("--exit-with-parent")
-        .stdin(Stdio::null());
-    if incarnation > 0 {
-        command.arg("--rejoin");
-    }
-    if !options.agents_elsewhere.is_empty() {
-        let list: Vec<String> = options
-            .agents_elsewhere
-            .iter()
-            .map(ToString::to_string)
-            .collect();
-        command.arg("--agents-elsewhere").arg(list.join(","));
-    }
-    if let Some(slot) = runtime::rt::core_slot(&options.cores, agent_id - 1) {
-        command.arg("--core").arg(options.cores[slot].to_string());
-    }
-    if let Some(priority) = options.realtime.fifo_priority {
-        command.arg("--rt-priority").arg(priority.to_string());
-    }
-    if options.realtime.lock_memory {
-        command.arg("--lock-memory");
-    }
-    command.spawn()
 }

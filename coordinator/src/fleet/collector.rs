@@ -10,10 +10,10 @@ use runtime::transport::{self, Sub};
 use scenario::Scenario;
 
 use crate::hosts::Hosts;
+
+use super::error::RunError;
 use crate::records::writer::RunWriter;
 use crate::records::RecordRow;
-
-use super::*;
 
 /// Collects record samples (which may arrive out of order between agents) into complete
 /// record ticks, written in order. In realtime a tick still incomplete after `give_up_after`
@@ -154,7 +154,7 @@ impl RecordCollector {
             || index > self.agent_count
             || msg.tick < self.next_tick
             || !msg.tick.is_multiple_of(self.record_every)
-            || !msg.plant.iter().all(|v| v.is_finite())
+            || !runtime::transport::plausible_state(&msg, index, None)
         {
             return false;
         }

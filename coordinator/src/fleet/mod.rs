@@ -7,174 +7,37 @@
 
 mod children;
 mod collector;
+mod error;
 mod mode_loop;
+mod observer;
 mod ports;
-pub mod supervise;
 mod timing;
 
-pub use children::spawn_agent;
-use children::*;
-use collector::*;
-use mode_loop::*;
-use ports::*;
-use timing::*;
+pub use error::RunError;
+pub use observer::{FleetObserver, FleetStatus};
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use ipc_types::{names, AgentStateMsg, CommandKind, LinkMaskMsg, RunMode};
 use runtime::rt;
-use runtime::transport::{self, FleetServices, FleetSizing, TransportError};
+use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
 
-use crate::fleet::supervise::{FaultEvent, Injection, InjectionSchedule, RestartPolicy};
+pub use crate::launch::RunOptions;
+
+use children::{spawn_agents, Phase};
+use collector::RecordCollector;
+use mode_loop::{place_clock, ModeLoop};
+use ports::{fleet_info, poll_states, Ports};
+use timing::{cpu_times, peak_rss_kib, timing_report};
+
 use crate::range::LinkTracker;
 use crate::records::summary::{LinkNetworkSummary, Summary};
 use crate::records::timing_path;
 use crate::records::writer::{OutputError, RunWriter};
+use crate::supervise::{FaultEvent, InjectionSchedule};
 use control::network::LinkCounts;
-
-/// How to run a fleet.
-#[derive(Debug, Clone)]
-pub struct RunOptions {
-    pub fleet: String,
-    pub mode: RunMode,
-    /// Simulated seconds per wall second (realtime).
-    pub time_scale: f64,
-    /// Agents are spread over these cores, round robin.
-    pub cores: Vec<usize>,
-    /// Real-time settings: SCHED_FIFO and mlockall for the agents; `/dev/cpu_dma_latency`
-    /// is held by the caller, once for the machine.
-    pub realtime: rt::RealtimeSettings,
-    pub agent_binary: PathBuf,
-    /// How long to wait for every agent to come up.
-    pub startup_timeout: Duration,
-    /// Spread the agents' loop phases over one period (realtime).
-    pub phase_groups: u32,
-    /// Survey the host's pauses on the fleet's cores before the clock starts, and start it
-    /// where they would delay the agents' deadlines least (realtime; `runtime::host_pauses`).
-    pub place_phase: bool,
-    /// Each agent appends its timing histograms every this long to
-    /// `timing/agent-<id>.hlog` (realtime).
-    pub report_interval: Duration,
-    /// What happens to an agent process that fails during a realtime run.
-    pub restart: RestartPolicy,
-    /// An agent that publishes nothing for this long (wall time) is taken for hung, killed,
-    /// and handled by the restart policy (realtime).
-    pub hang_timeout: Duration,
-    /// Faults to cause during the run (realtime).
-    pub injections: Vec<Injection>,
-    /// Agents run by another program than `agent_binary` (the fault-test agents), by id.
-    pub agent_programs: BTreeMap<usize, PathBuf>,
-    /// Also write the run as `run.mcap`.
-    pub mcap: bool,
-    /// Agents that fly on other hosts (`run --hosts`); `None`: every agent flies here.
-    pub hosts: Option<scenario::hosts::HostsPlan>,
-    /// Agents that fly on another host than the agents this process starts.
-    pub agents_elsewhere: Vec<usize>,
-}
-
-impl RunOptions {
-    /// Options with the defaults for everything but the fleet name, mode and agent binary.
-    pub fn new(fleet: &str, mode: RunMode, agent_binary: PathBuf) -> Self {
-        Self {
-            fleet: fleet.to_string(),
-            mode,
-            time_scale: 1.0,
-            cores: Vec::new(),
-            realtime: rt::RealtimeSettings::default(),
-            agent_binary,
-            startup_timeout: Duration::from_secs(30),
-            phase_groups: 1,
-            place_phase: false,
-            report_interval: Duration::from_secs(10),
-            restart: RestartPolicy::Never,
-            hang_timeout: Duration::from_millis(500),
-            injections: Vec::new(),
-            agent_programs: BTreeMap::new(),
-            mcap: false,
-            hosts: None,
-            agents_elsewhere: Vec::new(),
-        }
-    }
-}
-
-/// What a caller of [`run_fleet`] hears while the fleet flies (progress bars, soak monitors).
-pub trait FleetObserver {
-    /// About once per simulated second.
-    fn progress(&mut self, _status: &FleetStatus) {}
-    /// An agent process was started (`incarnation` 0 at the start, then one per restart).
-    fn agent_started(&mut self, _agent_id: usize, _incarnation: u32, _pid: u32) {}
-    fn fault(&mut self, _event: &FaultEvent) {}
-    /// The fleet's clock starts at `start_ns` (CLOCK_MONOTONIC; lockstep: now): every agent
-    /// flies from then on, and the agents' interval logs count their intervals from it. Where
-    /// the clock was placed, `probe_phases_ns` says where a host probe's thread on each core
-    /// should stand (`runtime::host_pauses::Placement::probe_phases_ns`).
-    fn started(&mut self, _start_ns: u64, _probe_phases_ns: Option<&[u64]>) {}
-    /// Realtime: an agent's newest state, sent at `send_time_ns` (CLOCK_MONOTONIC), `late_ns`
-    /// past its tick's deadline (the coordinator looks at the newest state once a millisecond).
-    fn state_seen(&mut self, _agent_id: usize, _send_time_ns: u64, _late_ns: u64) {}
-}
-
-/// Observes nothing.
-impl FleetObserver for () {}
-
-/// The fleet at one moment.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FleetStatus {
-    pub sim_t_s: f64,
-    pub duration_s: f64,
-    pub wall_s: f64,
-    pub links_up: usize,
-    pub links_total: usize,
-    pub agents_up: usize,
-    pub agent_count: usize,
-    /// Agent processes that failed so far (`records::summary::failure_count`).
-    pub failures: usize,
-    /// Realtime: the latest any agent published a state past its tick's deadline so far
-    /// (wake-up lateness plus compute).
-    pub worst_lateness_ms: Option<f64>,
-}
-
-/// Why a fleet run failed.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error("invalid fleet name `{0}`: use 1 to 64 letters, digits, `_` or `-`")]
-    FleetName(String),
-    #[error("fleet `{fleet}` is already running (coordinator pid {pid}); pick another --fleet or stop it")]
-    FleetRunning { fleet: String, pid: u32 },
-    #[error("the agent binary {} does not exist (build the workspace: cargo build --release --workspace)", .0.display())]
-    NoAgentBinary(PathBuf),
-    #[error("starting agent {agent_id}: {source}")]
-    Spawn {
-        agent_id: usize,
-        source: std::io::Error,
-    },
-    #[error("agent {agent_id} exited before the end of the run ({status})")]
-    AgentDied { agent_id: usize, status: String },
-    #[error("restarting agent {agent_id}: {source}")]
-    Restart {
-        agent_id: usize,
-        source: std::io::Error,
-    },
-    #[error("agents {} did not come up within {seconds:.0} s", control::design::agent_list(.missing))]
-    StartupTimeout { missing: Vec<usize>, seconds: f64 },
-    #[error("the fleet fell behind: the last record tick had not arrived {seconds:.1} s after the scenario's end")]
-    FellBehind { seconds: f64 },
-    #[error("host `{host}`{}: {message}", if endpoint.is_empty() { String::new() } else { format!(" ({endpoint})") })]
-    Host {
-        host: String,
-        endpoint: String,
-        message: String,
-    },
-    #[error("{}", crate::hosts::NOT_BUILT)]
-    NoCrossHost,
-    #[error(transparent)]
-    Transport(#[from] TransportError),
-    #[error(transparent)]
-    Output(#[from] OutputError),
-}
 
 /// What a run left.
 #[derive(Debug)]
@@ -254,7 +117,7 @@ pub fn run_fleet(
     // After the writer made the directory, so that its absolute path exists.
     ports.info_msg = fleet_info(scenario, options, out_dir);
     ports.publish_info(0)?;
-    let timing_dir = out_dir.join("timing");
+    let timing_dir = crate::records::RunFile::TimingDir.path(out_dir);
     std::fs::create_dir_all(&timing_dir).map_err(|source| OutputError::Io {
         path: timing_dir.clone(),
         source,

@@ -11,15 +11,21 @@ use runtime::transport::{self, TransportError};
 use runtime::{host_pauses, rt};
 use scenario::Scenario;
 
-use crate::fleet::supervise::{
-    self, FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
-};
 use crate::hosts::HostEvent;
 use crate::range::LinkTracker;
 use crate::records::summary::{HandoverSummary, PhasePlacement};
 use crate::records::writer::RunWriter;
+use crate::supervise::{
+    self, FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
+};
 
-use super::*;
+use super::children::{Children, Phase};
+use super::collector::RecordCollector;
+use super::error::RunError;
+use super::observer::{FleetObserver, FleetStatus};
+use super::ports::{poll_states, Ports};
+use crate::launch::{spawn_agent, RunOptions};
+use ipc_types::RunMode;
 
 /// Send SetBlocked when the set of blocked agents at `tick` changed.
 pub(super) fn apply_events(

@@ -9,7 +9,7 @@ use ipc_types::{
 use runtime::transport::{self, Iceoryx2Error, Pub, StateSubscribers, Sub, TransportError};
 use scenario::Scenario;
 
-use super::*;
+use crate::launch::RunOptions;
 
 /// The coordinator's ports.
 pub(super) struct Ports {
@@ -103,9 +103,7 @@ pub(super) fn poll_states(
 ) -> Result<u64, TransportError> {
     let mut rejected = 0;
     ports.states.drain(|i, msg| {
-        let valid = msg.agent_id as usize == i + 1
-            && msg.plant.iter().chain(&msg.integral).all(|v| v.is_finite())
-            && latest[i].is_none_or(|last| msg.sequence > last.sequence);
+        let valid = runtime::transport::plausible_state(&msg, i + 1, latest[i].map(|l| l.sequence));
         if valid {
             latest[i] = Some(msg);
         } else {

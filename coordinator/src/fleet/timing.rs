@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use runtime::procfs;
 use runtime::timing::LoopTimings;
 use scenario::Scenario;
 
@@ -10,41 +11,19 @@ use crate::records::timing_path;
 use crate::records::writer::write_hgrm;
 use crate::records::writer::OutputError;
 
-use super::*;
+use crate::launch::RunOptions;
 
-/// utime + stime of each process, in seconds, from /proc/<pid>/stat.
+/// utime + stime of each process, in seconds.
 pub(super) fn cpu_times(pids: &[(usize, u32)]) -> Vec<(usize, Option<f64>)> {
-    // SAFETY: sysconf has no preconditions.
-    let ticks_per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
     pids.iter()
-        .map(|&(id, pid)| {
-            let cpu = std::fs::read_to_string(format!("/proc/{pid}/stat"))
-                .ok()
-                .and_then(|text| {
-                    // Fields after the command name, which is in parentheses and may hold spaces.
-                    let rest = text.rsplit_once(')')?.1;
-                    let fields: Vec<&str> = rest.split_whitespace().collect();
-                    let utime: f64 = fields.get(11)?.parse().ok()?;
-                    let stime: f64 = fields.get(12)?.parse().ok()?;
-                    Some((utime + stime) / ticks_per_s)
-                });
-            (id, cpu)
-        })
+        .map(|&(id, pid)| (id, procfs::cpu_seconds(procfs::Pid::Of(pid))))
         .collect()
 }
 
 /// Peak resident memory (VmHWM) of each process, in KiB.
 pub(super) fn peak_rss_kib(pids: &[(usize, u32)]) -> Vec<(usize, Option<u64>)> {
     pids.iter()
-        .map(|&(id, pid)| {
-            let kib = std::fs::read_to_string(format!("/proc/{pid}/status"))
-                .ok()
-                .and_then(|text| {
-                    let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
-                    line.split_whitespace().nth(1)?.parse().ok()
-                });
-            (id, kib)
-        })
+        .map(|&(id, pid)| (id, procfs::status_kib(procfs::Pid::Of(pid), "VmHWM")))
         .collect()
 }
 
@@ -94,7 +73,7 @@ pub(super) fn timing_report(
         }
         fleet.merge(&timings);
         for (figure, histogram) in timings.figures() {
-            let path = timing_dir.join(format!("agent-{agent_id}-{}.hgrm", figure.key()));
+            let path = crate::records::histogram_path(timing_dir, agent_id, figure.key());
             if let Err(source) = write_hgrm(&path, histogram) {
                 hgrm_written = hgrm_written.and(Err(OutputError::Io { path, source }));
             }

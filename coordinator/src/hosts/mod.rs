@@ -2,78 +2,19 @@
 //! (`coordinator host`, [`serve`]). Both need the feature `cross-host`; without it a hosts
 //! file is still read and checked, and refused with [`NOT_BUILT`].
 
+mod error;
+mod events;
+mod link_timing;
 #[cfg(feature = "cross-host")]
 pub mod remote;
 #[cfg(feature = "cross-host")]
 pub mod serve;
 
-/// What a coordinator built without the feature says when asked to fly across hosts.
-pub const NOT_BUILT: &str = "this coordinator was built without fleets across hosts: build it \
-     with `cargo build --release --workspace --features cross-host`";
+pub use error::{HostsError, NOT_BUILT};
+pub use events::{HostEvent, RowsAnswer};
+pub use link_timing::{link_period, link_priority};
 
-/// The link thread's SCHED_FIFO priority for agents at `agent_priority`: two above them (the
-/// host probe runs one above), so that a core busy with agents never holds a sample back.
-pub fn link_priority(agent_priority: Option<i32>) -> Option<i32> {
-    agent_priority.map(|p| (p + 2).min(99))
-}
-
-/// The wall period the link between hosts wakes at, at least, to send what this host's agents
-/// published: a quarter of the fleet's wall tick, from 50 us to 1 ms (lockstep has no clock
-/// of its own). A state then waits a quarter tick at most before it crosses: at 1 kHz the
-/// cross-host one-hop latency's p50 went from 1.8 ms at a full tick to 0.8 ms at 200 us.
-pub fn link_period(scenario: &scenario::Scenario, time_scale: f64) -> std::time::Duration {
-    let tick_s = scenario.dt_s() / time_scale.max(1e-9);
-    std::time::Duration::from_secs_f64((tick_s / 4.0).clamp(50e-6, 1e-3))
-}
-
-use crate::fleet::{RunError, RunOptions};
-
-/// What the coordinator hears from the other hosts while the fleet flies.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum HostEvent {
-    /// A host process went (ended, or cannot be reached), and with it `agents`.
-    Gone { host: String, agents: Vec<usize> },
-    /// A host process that went is there again: its agents can be started anew.
-    Back { host: String },
-    /// An agent's process `incarnation` ended on its host without being asked to.
-    AgentExited {
-        agent_id: usize,
-        incarnation: u32,
-        status: String,
-        /// Why its host killed it, when it took it for hung.
-        hung: Option<String>,
-    },
-    /// A host started process `incarnation` of an agent, as asked.
-    Started {
-        agent_id: usize,
-        incarnation: u32,
-        pid: Option<u32>,
-    },
-    /// A host could not start process `incarnation` of an agent.
-    StartFailed {
-        agent_id: usize,
-        incarnation: u32,
-        reason: String,
-    },
-}
-
-/// The record rows the other hosts sent when asked (they keep what their agents published, for
-/// the rows the link lost on the way).
-pub struct RowsAnswer {
-    pub states: Vec<ipc_types::AgentStateMsg>,
-    /// Whether every host asked answered (one that did not may have the rows still).
-    pub answered_all: bool,
-}
-
-impl RowsAnswer {
-    /// No rows yet, and no host that failed to answer.
-    pub fn empty() -> Self {
-        Self {
-            states: Vec::new(),
-            answered_all: true,
-        }
-    }
-}
+use crate::launch::RunOptions;
 
 /// The other hosts of a run, if it has any (a run without `--hosts` has none).
 pub struct Hosts {
@@ -84,7 +25,10 @@ pub struct Hosts {
 impl Hosts {
     /// Reach the hosts of `options.hosts` and have them start their agents (nothing to do
     /// without a hosts plan). The fleet's services must exist here already.
-    pub fn launch(scenario: &scenario::Scenario, options: &RunOptions) -> Result<Hosts, RunError> {
+    pub fn launch(
+        scenario: &scenario::Scenario,
+        options: &RunOptions,
+    ) -> Result<Hosts, HostsError> {
         #[cfg(feature = "cross-host")]
         {
             let remote = match &options.hosts {
@@ -102,7 +46,7 @@ impl Hosts {
         {
             let _ = scenario;
             match options.hosts {
-                Some(_) => Err(RunError::NoCrossHost),
+                Some(_) => Err(HostsError::NotBuilt),
                 None => Ok(Hosts {}),
             }
         }
@@ -154,18 +98,18 @@ impl Hosts {
 
     /// Ask agent `agent_id`'s host to start its process `incarnation`; the answer comes as a
     /// [`HostEvent`].
-    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), RunError> {
+    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), HostsError> {
         #[cfg(feature = "cross-host")]
         {
             match &mut self.remote {
                 Some(remote) => remote.start_agent(agent_id, incarnation),
-                None => Err(RunError::NoCrossHost),
+                None => Err(HostsError::NotBuilt),
             }
         }
         #[cfg(not(feature = "cross-host"))]
         {
             let _ = (agent_id, incarnation);
-            Err(RunError::NoCrossHost)
+            Err(HostsError::NotBuilt)
         }
     }
 

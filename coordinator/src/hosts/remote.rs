@@ -15,8 +15,10 @@ use crosshost::session::{self, Endpoints};
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
-use super::{HostEvent, RowsAnswer};
-use crate::fleet::{RunError, RunOptions};
+use super::error::HostsError;
+use super::events::{HostEvent, RowsAnswer};
+use super::link_timing::{link_period, link_priority};
+use crate::launch::RunOptions;
 
 /// How long a host has to answer a request once it is reached.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
@@ -44,8 +46,8 @@ pub struct RemoteFleet {
     _coordinator: CoordinatorToken,
 }
 
-fn host_error(host: &Host, message: impl Into<String>) -> RunError {
-    RunError::Host {
+fn host_error(host: &Host, message: impl Into<String>) -> HostsError {
+    HostsError::Host {
         host: host.name.clone(),
         endpoint: host.endpoint.clone(),
         message: message.into(),
@@ -61,18 +63,18 @@ impl RemoteFleet {
         scenario: &Scenario,
         options: &RunOptions,
         reach_timeout: Duration,
-    ) -> Result<RemoteFleet, RunError> {
+    ) -> Result<RemoteFleet, HostsError> {
         let endpoints = Endpoints {
             listen: plan.listen.clone(),
             connect: plan.hosts.iter().map(|h| h.endpoint.clone()).collect(),
             router: true,
         };
-        let session = session::open(&endpoints).map_err(|error| RunError::Host {
+        let session = session::open(&endpoints).map_err(|error| HostsError::Host {
             host: "this host".to_string(),
             endpoint: plan.listen.join(", "),
             message: error.to_string(),
         })?;
-        let this_host = |message: String| RunError::Host {
+        let this_host = |message: String| HostsError::Host {
             host: "this host".to_string(),
             endpoint: String::new(),
             message,
@@ -87,16 +89,16 @@ impl RemoteFleet {
             session.clone(),
             &options.fleet,
             "coordinator",
-            super::link_period(scenario, options.time_scale),
-            super::link_priority(options.realtime.fifo_priority),
+            link_period(scenario, options.time_scale),
+            link_priority(options.realtime.fifo_priority),
         )
-        .map_err(|error| RunError::Host {
+        .map_err(|error| HostsError::Host {
             host: "this host".to_string(),
             endpoint: String::new(),
             message: error.to_string(),
         })?;
         let scenario_toml =
-            std::fs::read_to_string(&scenario.source).map_err(|source| RunError::Host {
+            std::fs::read_to_string(&scenario.source).map_err(|source| HostsError::Host {
                 host: "this host".to_string(),
                 endpoint: String::new(),
                 message: format!("cannot read {}: {source}", scenario.source.display()),
@@ -250,9 +252,9 @@ impl RemoteFleet {
 
     /// Ask agent `agent_id`'s host to start its process `incarnation` (a restart that rejoins);
     /// the answer comes with [`RemoteFleet::events`].
-    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), RunError> {
+    pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), HostsError> {
         let Some(index) = self.hosts.iter().position(|h| h.agents.contains(&agent_id)) else {
-            return Err(RunError::Host {
+            return Err(HostsError::Host {
                 host: "?".to_string(),
                 endpoint: String::new(),
                 message: format!("agent {agent_id} flies on no host"),
@@ -397,7 +399,7 @@ impl Drop for RemoteFleet {
 }
 
 /// Wait until `host` answers Hello, free.
-fn reach(session: &session::Session, host: &Host, timeout: Duration) -> Result<(), RunError> {
+fn reach(session: &session::Session, host: &Host, timeout: Duration) -> Result<(), HostsError> {
     let deadline = Instant::now() + timeout;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());

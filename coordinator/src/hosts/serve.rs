@@ -26,7 +26,10 @@ use runtime::rt;
 use runtime::transport::{self, FleetServices, FleetSizing, Ipc, Service};
 use scenario::Scenario;
 
-use crate::fleet::{spawn_agent, supervise, RunOptions};
+use crate::launch::{spawn_agent, RunOptions};
+use crate::supervise;
+
+use super::link_timing::{link_period, link_priority};
 
 /// How `coordinator host` runs.
 #[derive(Debug, Clone)]
@@ -342,7 +345,7 @@ fn launch_fleet(
         .file_name()
         .ok_or_else(|| format!("`{}` is not a file name", launch.scenario_file_name))?;
     let fleet_dir = options.work_dir.join(&launch.fleet);
-    let timing_dir = fleet_dir.join("timing");
+    let timing_dir = crate::records::RunFile::TimingDir.path(&fleet_dir);
     // A fleet of the same name flown before left its files: they are not this run's. A restart
     // (this host process itself restarted mid-run) keeps what the earlier processes left.
     if launch.incarnation == 0 {
@@ -362,8 +365,8 @@ fn launch_fleet(
         session.clone(),
         &launch.fleet,
         &options.name,
-        super::link_period(&scenario, launch.time_scale),
-        super::link_priority(launch.fifo_priority),
+        link_period(&scenario, launch.time_scale),
+        link_priority(launch.fifo_priority),
     )
     .map_err(|e| e.to_string())?;
     let mut run = RunOptions::new(

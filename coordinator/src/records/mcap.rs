@@ -17,7 +17,7 @@ use crate::range::LinkEvent;
 use crate::records::summary::TimingReport;
 use crate::records::RecordRow;
 
-pub const MCAP_FILE: &str = "run.mcap";
+pub const MCAP_FILE: &str = crate::records::RunFile::Mcap.name();
 
 /// The topics of a run's MCAP file.
 pub fn agent_topic(agent_id: usize) -> String {

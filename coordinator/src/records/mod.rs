@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use control::vehicle::{AgentState, TickTotals};
+use control::vehicle::{AgentState, TickTotals, CHANNELS};
 
 pub mod mcap;
 pub mod plots;
@@ -21,11 +21,108 @@ pub mod summary;
 pub mod tables;
 pub mod writer;
 
-pub const TRAJECTORY_FILE: &str = "trajectory.csv";
-pub const LINKS_FILE: &str = "links.csv";
-pub const SUMMARY_FILE: &str = "summary.json";
-/// The scenario a run flew, copied into its directory (for `plot`, `report`, `compare`).
-pub const SCENARIO_FILE: &str = "scenario.toml";
+/// Every file or folder a run directory may hold: the one home of their names. A new run
+/// removes each of them (but the scenario it flies) before it writes, so that nothing of an
+/// earlier run stays beside its records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunFile {
+    Trajectory,
+    Links,
+    Summary,
+    /// The scenario a run flew, copied into its directory (for `plot`, `report`, `compare`).
+    Scenario,
+    Mcap,
+    SoakReport,
+    SoakIntervals,
+    /// The agents' own timing files ([`timing_path`]).
+    TimingDir,
+    Plot(RunPlot),
+}
+
+impl RunFile {
+    /// Every entry but the plots (those are [`RunPlot::ALL`]).
+    const RECORDS: [RunFile; 8] = [
+        RunFile::Trajectory,
+        RunFile::Links,
+        RunFile::Summary,
+        RunFile::Scenario,
+        RunFile::Mcap,
+        RunFile::SoakReport,
+        RunFile::SoakIntervals,
+        RunFile::TimingDir,
+    ];
+
+    /// Every entry a run directory may hold.
+    pub fn all() -> impl Iterator<Item = RunFile> {
+        Self::RECORDS
+            .into_iter()
+            .chain(RunPlot::ALL.into_iter().map(RunFile::Plot))
+    }
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            RunFile::Trajectory => "trajectory.csv",
+            RunFile::Links => "links.csv",
+            RunFile::Summary => "summary.json",
+            RunFile::Scenario => "scenario.toml",
+            RunFile::Mcap => "run.mcap",
+            RunFile::SoakReport => "soak-report.json",
+            RunFile::SoakIntervals => "soak-intervals.jsonl",
+            RunFile::TimingDir => "timing",
+            RunFile::Plot(plot) => plot.name(),
+        }
+    }
+
+    /// Its path in the run directory `dir`.
+    pub fn path(self, dir: &Path) -> PathBuf {
+        dir.join(self.name())
+    }
+}
+
+/// Every plot `plot` (and the runs that draw their plots) may write into a run directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunPlot {
+    /// One channel against time, in channel order ([`CHANNEL_NAMES`](control::vehicle::CHANNEL_NAMES)).
+    Channel(usize),
+    AltitudeSnapshots,
+    /// Formation flight seen from above.
+    TopView,
+}
+
+impl RunPlot {
+    pub const ALL: [RunPlot; CHANNELS + 2] = [
+        RunPlot::Channel(0),
+        RunPlot::Channel(1),
+        RunPlot::Channel(2),
+        RunPlot::Channel(3),
+        RunPlot::Channel(4),
+        RunPlot::Channel(5),
+        RunPlot::AltitudeSnapshots,
+        RunPlot::TopView,
+    ];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            RunPlot::Channel(channel) => CHANNEL_PLOT_FILES[channel],
+            RunPlot::AltitudeSnapshots => "altitude_snapshots.png",
+            RunPlot::TopView => "top_view.png",
+        }
+    }
+}
+
+const CHANNEL_PLOT_FILES: [&str; CHANNELS] = [
+    "altitude.png",
+    "roll.png",
+    "pitch.png",
+    "yaw.png",
+    "position_x.png",
+    "position_y.png",
+];
+
+pub const TRAJECTORY_FILE: &str = RunFile::Trajectory.name();
+pub const LINKS_FILE: &str = RunFile::Links.name();
+pub const SUMMARY_FILE: &str = RunFile::Summary.name();
+pub const SCENARIO_FILE: &str = RunFile::Scenario.name();
 
 /// One agent's state at one record tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,22 +134,41 @@ pub struct RecordRow {
     pub totals: TickTotals,
 }
 
-/// What a run writes into its directory (besides `scenario.toml`): removed before a new run
-/// takes the directory, so that no file of the old run stays beside the new run's.
-const RUN_ENTRIES: [&str; 12] = [
-    TRAJECTORY_FILE,
-    LINKS_FILE,
-    SUMMARY_FILE,
-    "run.mcap",
-    "soak-report.json",
-    "soak-intervals.jsonl",
-    "timing",
-    "altitude.png",
-    "roll.png",
-    "pitch.png",
-    "yaw.png",
-    "altitude_snapshots.png",
-];
+/// A path a command other than the run itself was asked to write, that is a file of a run.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{} is {} of the run in {}: writing it would destroy that run's records; choose another path",
+    path.display(),
+    file.name(),
+    dir.display()
+)]
+pub struct RunFileTaken {
+    pub path: PathBuf,
+    pub dir: PathBuf,
+    pub file: RunFile,
+}
+
+/// Refuse `path` when it names one of a run directory's own files in a directory that holds a
+/// run (its `summary.json` or `soak-report.json`): only the run writes those (and `plot` its
+/// plots).
+pub fn refuse_run_file(path: &Path) -> Result<(), RunFileTaken> {
+    let dir = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    let holds_run = [RunFile::Summary, RunFile::SoakReport]
+        .iter()
+        .any(|file| file.path(dir).is_file());
+    let name = path.file_name().and_then(|n| n.to_str());
+    match RunFile::all().find(|file| Some(file.name()) == name) {
+        Some(file) if holds_run => Err(RunFileTaken {
+            path: path.to_path_buf(),
+            dir: dir.to_path_buf(),
+            file,
+        }),
+        _ => Ok(()),
+    }
+}
 
 /// Why a directory cannot take a new run.
 #[derive(Debug, thiserror::Error)]
@@ -98,9 +214,9 @@ pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<
         });
     }
     let flying_the_copy = same_file(&dir.join(SCENARIO_FILE), scenario_path);
-    let scenario_entry = (!flying_the_copy).then_some(SCENARIO_FILE);
-    for name in RUN_ENTRIES.iter().copied().chain(scenario_entry) {
-        let path = dir.join(name);
+    let entries = RunFile::all().filter(|file| *file != RunFile::Scenario || !flying_the_copy);
+    for entry in entries {
+        let path = entry.path(dir);
         let removed = if path.is_dir() {
             std::fs::remove_dir_all(&path)
         } else if path.exists() {
@@ -140,12 +256,75 @@ pub fn schemas() -> Vec<(&'static str, schemars::Schema)> {
     ]
 }
 
+/// Agent `agent_id`'s process number `incarnation`, as its files and the soak's lines name it:
+/// `agent-3`, then `agent-3.r1` after a restart.
+pub fn process_key(agent_id: usize, incarnation: u32) -> String {
+    if incarnation == 0 {
+        format!("agent-{agent_id}")
+    } else {
+        format!("agent-{agent_id}.r{incarnation}")
+    }
+}
+
 /// Where agent `agent_id`'s process number `incarnation` leaves a timing file (`ext`
 /// "timing" or "hlog"): `agent-3.timing`, then `agent-3.r1.timing` after a restart.
 pub fn timing_path(dir: &Path, agent_id: usize, incarnation: u32, ext: &str) -> PathBuf {
-    if incarnation == 0 {
-        dir.join(format!("agent-{agent_id}.{ext}"))
-    } else {
-        dir.join(format!("agent-{agent_id}.r{incarnation}.{ext}"))
+    dir.join(format!("{}.{ext}", process_key(agent_id, incarnation)))
+}
+
+/// Where the merged histogram of one figure of agent `agent_id` goes (`agent-3-wake_lateness.hgrm`).
+pub fn histogram_path(dir: &Path, agent_id: usize, figure_key: &str) -> PathBuf {
+    dir.join(format!("agent-{agent_id}-{figure_key}.hgrm"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run into a directory that held a formation run's plots (`top_view.png`,
+    /// `position_x.png`, ...) leaves none of them beside its own records.
+    #[test]
+    fn a_new_run_removes_every_plot_an_earlier_run_drew() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let scenario = dir.path().join("elsewhere.toml");
+        std::fs::write(&scenario, "").expect("scenario");
+        let run = dir.path().join("run");
+        std::fs::create_dir_all(RunFile::TimingDir.path(&run)).expect("timing dir");
+        for entry in RunFile::all().filter(|e| *e != RunFile::TimingDir) {
+            std::fs::write(entry.path(&run), "old").expect("old file");
+        }
+        std::fs::write(run.join("notes.txt"), "mine").expect("user file");
+        prepare_run_dir(&run, &scenario, false).expect("prepare");
+        for entry in RunFile::all() {
+            assert!(!entry.path(&run).exists(), "{} stayed", entry.name());
+        }
+        assert!(
+            run.join("notes.txt").exists(),
+            "a file of the user's was removed"
+        );
+    }
+
+    #[test]
+    fn a_file_of_a_run_is_refused_and_any_other_taken() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let run = dir.path();
+        assert!(
+            refuse_run_file(&RunFile::Summary.path(run)).is_ok(),
+            "no run there yet"
+        );
+        std::fs::write(RunFile::Summary.path(run), "{}").expect("summary");
+        let refused = refuse_run_file(&RunFile::Summary.path(run)).expect_err("the run's summary");
+        assert!(
+            refused.to_string().contains("summary.json of the run in"),
+            "{refused}"
+        );
+        assert!(refuse_run_file(&RunFile::Plot(RunPlot::TopView).path(run)).is_err());
+        assert!(refuse_run_file(&run.join("report.json")).is_ok());
+    }
+
+    #[test]
+    fn every_entry_has_its_own_name() {
+        let names: std::collections::BTreeSet<&str> = RunFile::all().map(RunFile::name).collect();
+        assert_eq!(names.len(), RunFile::all().count());
     }
 }

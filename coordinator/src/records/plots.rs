@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use scenario::Scenario;
 
 use crate::records::summary::{FaultKind, Summary};
-use crate::records::{LINKS_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
+use crate::records::{RunFile, RunPlot, LINKS_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
 
 /// Why the plots of a run could not be drawn.
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +30,11 @@ pub enum PlotError {
     NoFont(String),
     #[error("drawing {}: {source}", path.display())]
     Draw { path: PathBuf, source: DrawError },
+    #[error("removing the earlier plot {}: {source}", path.display())]
+    Remove {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// What the drawing backend refused. plotters' error type is generic over its backend; this is
@@ -305,13 +310,13 @@ fn draw_error(path: &Path) -> impl Fn(DrawError) -> PlotError + '_ {
 }
 
 /// In channel order ([`CHANNEL_NAMES`](control::vehicle::CHANNEL_NAMES)).
-const CHANNEL_PLOTS: [(&str, &str, &str); CHANNELS] = [
-    ("altitude.png", "Altitude p_z", "z (m)"),
-    ("roll.png", "Roll phi", "phi (rad)"),
-    ("pitch.png", "Pitch theta", "theta (rad)"),
-    ("yaw.png", "Yaw psi", "psi (rad)"),
-    ("position_x.png", "Position p_x", "x (m)"),
-    ("position_y.png", "Position p_y", "y (m)"),
+const CHANNEL_PLOTS: [(&str, &str); CHANNELS] = [
+    ("Altitude p_z", "z (m)"),
+    ("Roll phi", "phi (rad)"),
+    ("Pitch theta", "theta (rad)"),
+    ("Yaw psi", "psi (rad)"),
+    ("Position p_x", "x (m)"),
+    ("Position p_y", "y (m)"),
 ];
 
 /// Draw every plot of the run in `dir`; returns the files written. A channel that stayed at
@@ -322,8 +327,12 @@ pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotE
     let links = read_links(&dir.join(LINKS_FILE))?;
     let notes = read_run_notes(&dir.join(SUMMARY_FILE));
     let mut plots = RunPlots::default();
-    for (channel, (file, title, unit)) in CHANNEL_PLOTS.iter().enumerate() {
-        let path = dir.join(file);
+    // A plot not drawn this time must not be mistaken for this run's (one drawn earlier).
+    for plot in RunPlot::ALL {
+        remove_stale(&RunFile::Plot(plot).path(dir))?;
+    }
+    for (channel, (title, unit)) in CHANNEL_PLOTS.iter().enumerate() {
+        let path = RunFile::Plot(RunPlot::Channel(channel)).path(dir);
         // x and y are channels only in formation flight; otherwise they drift with the
         // attitude and the top view has nothing to say either.
         let position = [channel_index::X, channel_index::Y].contains(&channel);
@@ -338,15 +347,25 @@ pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotE
             .map_err(draw_error(&path))?;
         plots.files.push(path);
     }
-    let path = dir.join("altitude_snapshots.png");
+    let path = RunFile::Plot(RunPlot::AltitudeSnapshots).path(dir);
     draw_snapshots(&path, scenario, &series, &links, &notes).map_err(draw_error(&path))?;
     plots.files.push(path);
     if scenario.formation.is_some() {
-        let path = dir.join("top_view.png");
+        let path = RunFile::Plot(RunPlot::TopView).path(dir);
         draw_top_view(&path, scenario, &series, &links, &notes).map_err(draw_error(&path))?;
         plots.files.push(path);
     }
     Ok(plots)
+}
+
+fn remove_stale(path: &Path) -> Result<(), PlotError> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(PlotError::Remove {
+            path: path.to_path_buf(),
+            source: e,
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// What [`draw_run_plots`] drew, and the channels it left out because they stayed at zero.

@@ -8,7 +8,7 @@ use serde::de::DeserializeOwned;
 
 use crate::records::soak_report::SoakReport;
 use crate::records::summary::Summary;
-use crate::records::{SCENARIO_FILE, SUMMARY_FILE};
+use crate::records::{RunFile, SCENARIO_FILE, SUMMARY_FILE};
 
 /// Why a run directory could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -55,7 +55,7 @@ impl RunDir {
         if !summary_path.is_file() {
             return Err(RunDirError::NotARun(dir.to_path_buf()));
         }
-        let soak_path = dir.join("soak-report.json");
+        let soak_path = RunFile::SoakReport.path(dir);
         Ok(RunDir {
             dir: dir.to_path_buf(),
             summary: read_json(&summary_path)?,

@@ -164,7 +164,7 @@ pub fn report_text(run: &RunDir) -> String {
         }
     }
     if let Some(soak) = &run.soak {
-        let verdict = if soak.pass { "PASS" } else { "FAIL" };
+        let verdict = soak.verdict().word();
         out.push_str(&format!(
             "\nsoak: {verdict} after {} s; worst interval lateness p99 {} us, overrun rate {} (host probe {}), rss growth {} KiB\n",
             number(Some(soak.wall_s), 0),
@@ -175,6 +175,9 @@ pub fn report_text(run: &RunDir) -> String {
         ));
         for failure in &soak.failures {
             out.push_str(&format!("  - {failure}\n"));
+        }
+        for limit in &soak.host_limits {
+            out.push_str(&format!("  - host: {limit}\n"));
         }
     }
     out

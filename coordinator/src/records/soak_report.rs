@@ -7,7 +7,9 @@ use std::collections::BTreeMap;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::records::summary::{FaultEvent, Summary, DEFAULT_MAX_OVERRUN_RATE};
+use scenario::{SoakSettings, SoakThreshold};
+
+use crate::records::summary::{FaultEvent, Summary};
 
 /// What a soak must stay within.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -21,16 +23,61 @@ pub struct Thresholds {
     /// An interval fails when its worst agent's lateness p99 exceeds this many times the host
     /// probe's p99, plus one wall period: the fleet was late where the host was not.
     pub max_lateness_vs_probe: f64,
+    /// When the probe missed `max_overrun_rate` too, the fleet's overrun rate within this many
+    /// times the probe's is the host's limit, not the runtime's failure.
+    #[serde(default = "default_overrun_vs_probe")]
+    pub max_overrun_vs_probe: f64,
+}
+
+fn default_overrun_vs_probe() -> f64 {
+    SoakThreshold::OverrunVsProbe.default_value()
 }
 
 impl Default for Thresholds {
     fn default() -> Self {
+        Self::from_values(SoakThreshold::default_value)
+    }
+}
+
+/// A threshold flag whose value breaks the threshold's rule.
+#[derive(Debug, thiserror::Error)]
+#[error("{flag} {message}")]
+pub struct ThresholdError {
+    pub flag: &'static str,
+    pub message: String,
+}
+
+impl Thresholds {
+    /// The thresholds a soak is judged by: each from its flag (`flag`), else the scenario's
+    /// `[soak]`, else its default. A flag is checked by the same rule as the file's key (the
+    /// file's were checked when it was read).
+    pub fn resolve(
+        flag: impl Fn(SoakThreshold) -> Option<f64>,
+        settings: &SoakSettings,
+    ) -> Result<Self, ThresholdError> {
+        for threshold in SoakThreshold::ALL {
+            if let Some(v) = flag(threshold) {
+                threshold.check(v).map_err(|message| ThresholdError {
+                    flag: threshold.flag(),
+                    message,
+                })?;
+            }
+        }
+        Ok(Self::from_values(|threshold| {
+            flag(threshold)
+                .or(settings.threshold(threshold))
+                .unwrap_or(threshold.default_value())
+        }))
+    }
+
+    fn from_values(value: impl Fn(SoakThreshold) -> f64) -> Self {
         Self {
-            // One period at 1 kHz.
-            max_lateness_p99_ns: 1_000_000,
-            max_overrun_rate: DEFAULT_MAX_OVERRUN_RATE,
-            max_rss_growth_kib: 1024.0,
-            max_lateness_vs_probe: 1.5,
+            // The flag and the [soak] key are in microseconds, the report in nanoseconds.
+            max_lateness_p99_ns: (value(SoakThreshold::LatenessP99Us) * 1e3).round() as u64,
+            max_overrun_rate: value(SoakThreshold::OverrunRate),
+            max_rss_growth_kib: value(SoakThreshold::RssGrowthKib),
+            max_lateness_vs_probe: value(SoakThreshold::LatenessVsProbe),
+            max_overrun_vs_probe: value(SoakThreshold::OverrunVsProbe),
         }
     }
 }
@@ -101,6 +148,40 @@ pub struct CoreInterval {
     pub probe_lateness_max_ns: Option<u64>,
 }
 
+/// What a finished soak says of the runtime on this host.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SoakVerdict {
+    /// Every threshold held.
+    Pass,
+    /// Every limit relative to the host probe held, but an absolute one was missed where the
+    /// probe missed it too: the host could not keep it for a bare thread either.
+    HostLimited,
+    /// The runtime broke a limit the host kept, or a condition that is the runtime's alone
+    /// (memory growth, agents down, an interrupted soak).
+    Fail,
+}
+
+impl SoakVerdict {
+    /// As the report's last line says it.
+    pub fn word(self) -> &'static str {
+        match self {
+            SoakVerdict::Pass => "PASS",
+            SoakVerdict::HostLimited => "HOST-LIMITED",
+            SoakVerdict::Fail => "FAIL",
+        }
+    }
+
+    /// `coordinator soak`'s exit status for it (docs/commands.md).
+    pub fn exit_status(self) -> u8 {
+        match self {
+            SoakVerdict::Pass => 0,
+            SoakVerdict::Fail => 1,
+            SoakVerdict::HostLimited => 4,
+        }
+    }
+}
+
 /// A finished soak: its verdict and figures (`soak-report.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SoakReport {
@@ -108,9 +189,17 @@ pub struct SoakReport {
     pub fleet: String,
     pub duration_s: f64,
     pub wall_s: f64,
+    /// Whether the verdict is [`SoakVerdict::Pass`].
     pub pass: bool,
-    /// Each threshold or condition that failed, in words.
+    /// Pass, host-limited or fail (absent in reports written before host-limited existed:
+    /// `pass` says it there).
+    #[serde(default)]
+    pub verdict: Option<SoakVerdict>,
+    /// Each threshold or condition that failed, in words: the runtime's failures.
     pub failures: Vec<String>,
+    /// Each absolute limit missed where the host probe missed it too, in words.
+    #[serde(default)]
+    pub host_limits: Vec<String>,
     pub interrupted: bool,
     pub thresholds: Thresholds,
     pub load: Option<String>,
@@ -144,4 +233,15 @@ pub struct SoakReport {
     pub intervals: Vec<IntervalLine>,
     /// The fleet run's own summary (timing, links, tracking).
     pub summary: Summary,
+}
+
+impl SoakReport {
+    /// The verdict, also for a report that predates host-limited.
+    pub fn verdict(&self) -> SoakVerdict {
+        self.verdict.unwrap_or(if self.pass {
+            SoakVerdict::Pass
+        } else {
+            SoakVerdict::Fail
+        })
+    }
 }

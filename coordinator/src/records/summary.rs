@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 /// A realtime run whose ticks overran their deadline more often than this did not keep its
 /// clock (also a soak's default limit).
-pub const DEFAULT_MAX_OVERRUN_RATE: f64 = 0.01;
+pub const DEFAULT_MAX_OVERRUN_RATE: f64 = scenario::SoakThreshold::OverrunRate.default_value();
 
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -13,14 +13,20 @@ use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
 use runtime::probe::{self, Probe, ProbeSettings};
+use runtime::procfs;
 use runtime::schedule::LoopSchedule;
 use runtime::timing::{Figure, IntervalLogFollower};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use crate::fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
-use crate::records::soak_report::{CoreInterval, IntervalLine, SoakReport, Thresholds};
+use crate::records::soak_report::{
+    CoreInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds,
+};
 use crate::records::summary::{FaultEvent, FaultKind, TimingReport};
-use crate::records::timing_path;
+use crate::records::{process_key, timing_path, RunFile};
+use verdict::host_stall_p99_ns;
+
+pub mod verdict;
 
 /// How to soak.
 #[derive(Debug, Clone)]
@@ -109,7 +115,7 @@ pub fn derive_scenario(
         path: out_dir.to_path_buf(),
         source: e,
     })?;
-    let path = out_dir.join("scenario.toml");
+    let path = RunFile::Scenario.path(out_dir);
     let header = format!(
         "# Written by `coordinator soak` from {}: duration_s set to the soak's length.\n",
         source.display()
@@ -121,17 +127,10 @@ pub fn derive_scenario(
     Ok(Scenario::load(&path)?)
 }
 
+/// Resident memory (KiB) and open file descriptors of process `pid`.
 fn process_figures(pid: u32) -> Option<(u64, u64)> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64;
-    Some((rss, fds))
+    let pid = procfs::Pid::Of(pid);
+    Some((procfs::status_kib(pid, "VmRSS")?, procfs::open_fds(pid)?))
 }
 
 /// iceoryx2's files in /dev/shm (they start with `iox2_`).
@@ -220,14 +219,6 @@ struct Monitor {
     next_line: Instant,
 }
 
-/// The probe p99 above which an interval is the host's stall: the limit over
-/// `max_lateness_vs_probe`, where a fleet as late as the probe comparison allows would break
-/// the absolute limit by the host's doing (a 50 ms stall with the probe at 49.6 ms and the
-/// fleet at 57.7 ms failed the suite's soak when only a probe over the limit itself counted).
-fn host_stall_p99_ns(thresholds: &Thresholds) -> u64 {
-    (thresholds.max_lateness_p99_ns as f64 / thresholds.max_lateness_vs_probe.max(1.0)) as u64
-}
-
 /// Nanoseconds (the files' unit) as microseconds (the lines' and messages' unit).
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
@@ -235,14 +226,6 @@ fn us(ns: u64) -> f64 {
 
 /// How long after an interval's end its line is read: the agents' reporters have written it.
 const LINE_OFFSET: Duration = Duration::from_millis(300);
-
-fn process_key(agent_id: usize, incarnation: u32) -> String {
-    if incarnation == 0 {
-        format!("agent-{agent_id}")
-    } else {
-        format!("agent-{agent_id}.r{incarnation}")
-    }
-}
 
 impl Monitor {
     fn take(&mut self, msg: MonitorMsg) {
@@ -442,42 +425,6 @@ impl Monitor {
     }
 }
 
-/// Each interval's agents against the probe thread on their own core: a stall of one core
-/// weighs the same in both, and an agent late where its core's probe was not is the fleet's
-/// fault.
-fn probe_comparison_failures(
-    lines: &[IntervalLine],
-    thresholds: &Thresholds,
-    period_us: f64,
-) -> Vec<String> {
-    let mut failures = Vec::new();
-    for line in lines {
-        for core in &line.cores {
-            let (Some(agent), Some(probe_p99_ns)) = (&core.worst_agent, core.probe_lateness_p99_ns)
-            else {
-                continue;
-            };
-            let probe_p99_us = us(probe_p99_ns);
-            let allowed_us = thresholds.max_lateness_vs_probe * probe_p99_us + period_us;
-            if us(core.lateness_p99_ns) > allowed_us {
-                let on_core = core
-                    .core
-                    .map(|c| format!(" on core {c}"))
-                    .unwrap_or_default();
-                failures.push(format!(
-                    "interval ending at {:.1} s: {agent}{on_core} woke {:.1} us late (p99), more \
-                     than {} x the host probe's {probe_p99_us:.1} us there + one period \
-                     ({period_us:.0} us): the fleet fell behind where the host did not",
-                    line.t_s,
-                    us(core.lateness_p99_ns),
-                    thresholds.max_lateness_vs_probe,
-                ));
-            }
-        }
-    }
-    failures
-}
-
 /// One interval as a line for people.
 pub fn interval_text(line: &IntervalLine) -> String {
     let range = |values: &BTreeMap<String, u64>| -> String {
@@ -631,8 +578,8 @@ pub fn run_soak(
 ) -> Result<SoakReport, SoakError> {
     let derived = derive_scenario(scenario, options.duration, options.signals_after, out_dir)?;
     let shm_files_before = iceoryx2_shm_files();
-    let timing_dir = out_dir.join("timing");
-    let lines_path = out_dir.join("soak-intervals.jsonl");
+    let timing_dir = RunFile::TimingDir.path(out_dir);
+    let lines_path = RunFile::SoakIntervals.path(out_dir);
     let _ = std::fs::remove_file(&lines_path);
     let load = if options.load {
         Some(Load::start(&options.run.cores, options.duration)?)
@@ -718,25 +665,12 @@ pub fn run_soak(
         .and_then(TimingReport::overrun_rate)
         .unwrap_or(0.0);
     let worst = |f: fn(&IntervalLine) -> u64| monitor.lines.iter().map(f).max().unwrap_or(0);
-    // A soak shorter than one interval has no interval line: judge the whole run instead.
-    let whole_run_p99_ns = fleet.wake_lateness_ns.p99.unwrap_or(0);
-    let has_intervals = monitor.lines.iter().any(|l| l.ticks > 0);
-    let worst_p99_ns = |counted: fn(&IntervalLine) -> bool| {
-        if has_intervals {
-            monitor
-                .lines
-                .iter()
-                .filter(|l| counted(l))
-                .map(|l| l.lateness_p99_ns)
-                .max()
-                .unwrap_or(0)
-        } else {
-            whole_run_p99_ns
-        }
+    let worst_interval_lateness_p99_ns = if monitor.lines.iter().any(|l| l.ticks > 0) {
+        worst(|l| l.lateness_p99_ns)
+    } else {
+        // A soak shorter than one interval has no interval line: the whole run's figure.
+        fleet.wake_lateness_ns.p99.unwrap_or(0)
     };
-    let worst_interval_lateness_p99_ns = worst_p99_ns(|_| true);
-    // The absolute limit judges the intervals in which the host kept it for a bare thread.
-    let worst_judged_p99_ns = worst_p99_ns(|l| !l.host_stall);
     let probe_worst_interval_p99_ns = monitor
         .lines
         .iter()
@@ -754,7 +688,6 @@ pub fn run_soak(
         .filter(|l| l.host_stall)
         .map(|l| l.t_s)
         .collect();
-    let period_us = schedule.period_ns as f64 / 1e3;
     let max_lateness_ns = fleet.wake_lateness_ns.max.unwrap_or(0);
     // The threshold is for the flying processes: the coordinator keeps every interval line
     // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
@@ -771,63 +704,30 @@ pub fn run_soak(
             }
         });
     let thresholds = options.thresholds;
-    let mut failures = Vec::new();
-    if result.interrupted {
-        failures.push("interrupted before the end".to_string());
-    }
-    if worst_judged_p99_ns > thresholds.max_lateness_p99_ns {
-        failures.push(format!(
-            "wake-up lateness p99 reached {:.1} us in an interval (limit {:.1} us){}",
-            us(worst_judged_p99_ns),
-            us(thresholds.max_lateness_p99_ns),
-            if options.probe {
-                ", where the host probe stayed within the limit"
-            } else {
-                ""
-            }
-        ));
-    }
-    failures.extend(probe_comparison_failures(
-        &monitor.lines,
-        &thresholds,
-        period_us,
-    ));
-    if overrun_rate > thresholds.max_overrun_rate {
-        failures.push(format!(
-            "{deadline_overruns} deadline overruns in {ticks} ticks: rate {overrun_rate:.5} (limit {}){}",
-            thresholds.max_overrun_rate,
-            probe_overrun_rate
-                .map(|rate| format!("; the host probe beside it: rate {rate:.5}"))
-                .unwrap_or_default()
-        ));
-    }
-    if rss_growth_kib > thresholds.max_rss_growth_kib {
-        failures.push(format!(
-            "resident memory of {} grew {rss_growth_kib:.0} KiB (limit {:.0} KiB)",
-            rss_growth_process.as_deref().unwrap_or("a process"),
-            thresholds.max_rss_growth_kib
-        ));
-    }
-    if !result.agents_down_at_end.is_empty() {
-        failures.push(format!(
-            "agent(s) {} down at the end",
-            control::design::agent_list(
-                &result
-                    .agents_down_at_end
-                    .iter()
-                    .map(|a| a - 1)
-                    .collect::<Vec<_>>()
-            )
-        ));
-    }
+    let judgement = verdict::judge(&verdict::SoakFigures {
+        thresholds: &thresholds,
+        interrupted: result.interrupted,
+        intervals: &monitor.lines,
+        whole_run_lateness_p99_ns: fleet.wake_lateness_ns.p99.unwrap_or(0),
+        ticks,
+        deadline_overruns,
+        overrun_rate,
+        probe_overrun_rate,
+        period_ns: schedule.period_ns,
+        rss_growth_kib,
+        rss_growth_process: rss_growth_process.as_deref(),
+        agents_down_at_end: &result.agents_down_at_end,
+    });
     let shm_files_after = iceoryx2_shm_files();
     let report = SoakReport {
         scenario: scenario.name.clone(),
         fleet: options.run.fleet.clone(),
         duration_s: options.duration.as_secs_f64(),
         wall_s: started.elapsed().as_secs_f64(),
-        pass: failures.is_empty(),
-        failures,
+        pass: judgement.verdict == SoakVerdict::Pass,
+        verdict: Some(judgement.verdict),
+        failures: judgement.failures,
+        host_limits: judgement.host_limits,
         interrupted: result.interrupted,
         thresholds,
         load: load_what,
@@ -852,7 +752,7 @@ pub fn run_soak(
         intervals: monitor.lines.clone(),
         summary,
     };
-    let path = out_dir.join("soak-report.json");
+    let path = RunFile::SoakReport.path(out_dir);
     let text = serde_json::to_string_pretty(&report).map_err(|source| SoakError::Json {
         path: path.clone(),
         source,
@@ -886,51 +786,6 @@ mod tests {
             text.contains("overruns    41 of   50005 (probe 17 of 20201)"),
             "{text}"
         );
-    }
-
-    #[test]
-    fn an_agent_is_judged_against_the_probe_on_its_own_core() {
-        let core = |core, agent: &str, agent_us: u64, probe_us: u64| CoreInterval {
-            core: Some(core),
-            lateness_p99_ns: agent_us * 1000,
-            worst_agent: Some(agent.to_string()),
-            probe_lateness_p99_ns: Some(probe_us * 1000),
-            probe_lateness_max_ns: Some(probe_us * 1000),
-        };
-        // Core 0 stalled for its agent and its probe alike (the CI run where the probes merged
-        // over both cores read 98 us): not the fleet's fault.
-        let stalled_core = IntervalLine {
-            t_s: 30.5,
-            cores: vec![core(0, "agent-5", 4407, 4100), core(1, "agent-4", 60, 55)],
-            ..IntervalLine::default()
-        };
-        let thresholds = Thresholds::default();
-        assert!(probe_comparison_failures(&[stalled_core], &thresholds, 1000.0).is_empty());
-        // The same lateness on the core whose probe kept its deadlines is the fleet's.
-        let late_alone = IntervalLine {
-            t_s: 40.5,
-            cores: vec![core(0, "agent-5", 70, 4100), core(1, "agent-4", 4407, 55)],
-            ..IntervalLine::default()
-        };
-        let failures = probe_comparison_failures(&[late_alone], &thresholds, 1000.0);
-        assert_eq!(failures.len(), 1, "{failures:?}");
-        assert!(
-            failures[0].starts_with("interval ending at 40.5 s: agent-4 on core 1 woke 4407.0 us"),
-            "{failures:?}"
-        );
-    }
-
-    #[test]
-    fn a_probe_that_used_up_the_limit_over_the_ratio_marks_the_hosts_stall() {
-        let defaults = Thresholds::default();
-        assert_eq!(host_stall_p99_ns(&defaults), 666_666);
-        // The suite's soak: a 50 ms limit; the probe at 49.6 ms is the host's stall.
-        let suite = Thresholds {
-            max_lateness_p99_ns: 50_000_000,
-            ..defaults
-        };
-        assert!(host_stall_p99_ns(&suite) < 49_600_000);
-        assert!(host_stall_p99_ns(&suite) > 30_000_000);
     }
 
     #[test]

@@ -103,20 +103,10 @@ pub fn agent_ranges(agents: &[usize]) -> String {
     parts.join(",")
 }
 
-/// Seconds since process `pid` started, from /proc, to the clock tick.
+/// Seconds since process `pid` started, to the hundredth.
 fn process_uptime_s(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
-    let start_ticks: f64 = fields.get(19)?.parse().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let ticks_per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    let uptime: f64 = std::fs::read_to_string("/proc/uptime")
-        .ok()?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()?;
-    Some(((uptime - start_ticks / ticks_per_s) * 100.0).round() / 100.0)
+    let age_s = runtime::procfs::process_age_s(runtime::procfs::Pid::Of(pid))?;
+    Some((age_s * 100.0).round() / 100.0)
 }
 
 /// Why `coordinator stop` could not stop a fleet.

@@ -139,7 +139,14 @@ impl StatusWatcher {
         let links = transport::subscriber(&services.links()?, &names::links(fleet), 1)?;
         let run_dir = PathBuf::from(FleetInfoMsg::path_text(&info.out_dir).unwrap_or_default());
         let logs = (1..=n)
-            .map(|id| IntervalLogFollower::new(timing_path(&run_dir.join("timing"), id, 0, "hlog")))
+            .map(|id| {
+                IntervalLogFollower::new(timing_path(
+                    &crate::records::RunFile::TimingDir.path(&run_dir),
+                    id,
+                    0,
+                    "hlog",
+                ))
+            })
             .collect();
         Ok(StatusWatcher {
             fleet: fleet.to_string(),
@@ -161,7 +168,7 @@ impl StatusWatcher {
             mask: Box::new(LinkMaskMsg::all_up(0)),
             logs,
             incarnations: vec![0; n],
-            timing_dir: run_dir.join("timing"),
+            timing_dir: crate::records::RunFile::TimingDir.path(&run_dir),
             lateness_p99_ns: vec![None; n],
             _node: node,
         })

@@ -1,0 +1,18 @@
+//! Why the other hosts of a fleet could not be reached, started or asked.
+
+/// What a coordinator built without the feature says when asked to fly across hosts.
+pub const NOT_BUILT: &str = "this coordinator was built without fleets across hosts: build it \
+     with `cargo build --release --workspace --features cross-host`";
+
+/// Why the other hosts of a fleet could not be reached, started or asked.
+#[derive(Debug, thiserror::Error)]
+pub enum HostsError {
+    #[error("host `{host}`{}: {message}", if endpoint.is_empty() { String::new() } else { format!(" ({endpoint})") })]
+    Host {
+        host: String,
+        endpoint: String,
+        message: String,
+    },
+    #[error("{NOT_BUILT}")]
+    NotBuilt,
+}
