@@ -202,6 +202,25 @@ fn bad_sweep_values_are_refused_naming_the_flag_or_key() {
     ] {
         refused_naming(&["sweep", scenario, "--set", set, "--out", out], expected);
     }
+    // A value the scenario refuses is found before any case runs: nothing written, and the
+    // error names the flag and the user's own file, not a case's copy.
+    let refused = coordinator(&[
+        "sweep",
+        scenario,
+        "--set",
+        "network.loss.p=0.1,0.5",
+        "--out",
+        out,
+    ]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--set network.loss.p=0.1")
+            && stderr.contains("paper-case2-cooperative.toml"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("case-000"), "{stderr}");
+    assert!(!std::path::Path::new(out).join("case-000").exists());
     // A fleet's flag without a fleet to fly: refused before any case.
     let fresh = dir.path().join("never");
     let fresh = fresh.to_str().unwrap();
@@ -1134,5 +1153,64 @@ fn out_directories_never_mix_two_runs() {
     assert_eq!(
         std::fs::read_to_string(other.join("notes.txt")).unwrap(),
         "mine"
+    );
+}
+
+/// No command but the run itself writes onto a run's files, and a record file cut short is not
+/// read as the whole run.
+#[test]
+fn a_runs_own_files_are_neither_overwritten_nor_read_when_cut() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    common::simulate(&paths::scenario("paper-case2-cooperative.toml"), &run);
+    let run_arg = run.to_str().unwrap();
+    let summary = run.join("summary.json");
+    let before = std::fs::read(&summary).unwrap();
+    let onto_summary = coordinator(&["report", run_arg, "--json", summary.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&onto_summary.stderr);
+    assert_eq!(onto_summary.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--json") && stderr.contains("summary.json of the run"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read(&summary).unwrap(),
+        before,
+        "the summary was overwritten"
+    );
+    let plot = run.join("altitude.png");
+    let onto_plot = coordinator(&[
+        "compare",
+        run_arg,
+        run_arg,
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    assert_eq!(onto_plot.status.code(), Some(2));
+    let nowhere = coordinator(&["compare", run_arg, run_arg, "--plot", "no-such-dir/x.png"]);
+    let stderr = String::from_utf8_lossy(&nowhere.stderr);
+    assert!(
+        stderr.contains("the folder no-such-dir does not exist"),
+        "{stderr}"
+    );
+
+    // Cut mid-row, as a full disk or a stopped copy leaves it.
+    let trajectory = run.join("trajectory.csv");
+    let text = std::fs::read_to_string(&trajectory).unwrap();
+    std::fs::write(&trajectory, &text[..text.len() / 2]).unwrap();
+    for command in ["report", "plot"] {
+        let cut = coordinator(&[command, run_arg]);
+        let stderr = String::from_utf8_lossy(&cut.stderr);
+        assert_eq!(cut.status.code(), Some(2), "{command}: {stderr}");
+        assert!(stderr.contains("was cut short"), "{command}: {stderr}");
+    }
+    // Cut at a row's end: fewer record ticks than the summary counted.
+    let whole_rows = &text[..text[..text.len() / 2].rfind('\n').unwrap() + 1];
+    std::fs::write(&trajectory, whole_rows).unwrap();
+    let cut = coordinator(&["report", run_arg]);
+    let stderr = String::from_utf8_lossy(&cut.stderr);
+    assert!(
+        stderr.contains("record ticks") && stderr.contains("was cut short"),
+        "{stderr}"
     );
 }

@@ -69,7 +69,7 @@ pub enum SetError {
         "`{0}`: expected KEY=START:STEP:END or KEY=V1,V2,... (e.g. network.delay_ms=0:10:300)"
     )]
     Syntax(String),
-    #[error("`{text}`: `{part}` is not a number")]
+    #[error("`{text}`: `{part}` is not a number (a sweep steps a key that takes a number)")]
     NotANumber { text: String, part: String },
     #[error("`{0}`: the step must be positive and END at least START")]
     BadRange(String),
@@ -152,8 +152,10 @@ pub enum SweepError {
     Syntax { path: PathBuf, message: String },
     #[error("`{key}`: {message}")]
     Key { key: String, message: String },
-    /// A swept value the scenario refuses (the file of the case is kept to look at).
-    #[error("{key} = {value}: {source}")]
+    /// A swept value the scenario refuses; found before any case runs, so nothing is written.
+    #[error(
+        "--set {key}={value} makes a scenario that is refused (nothing was run or written): {source}"
+    )]
     Case {
         key: String,
         value: f64,
@@ -334,12 +336,24 @@ pub fn sweep(
         path: path.to_path_buf(),
         source,
     })?;
+    // Every case's scenario is checked before the first runs: a value the file refuses is
+    // named with the user's own file, and leaves no case directory behind.
+    let mut cases = Vec::with_capacity(swept.values.len());
+    for &value in &swept.values {
+        let case_text = set_key(&text, path, &swept.key, value)?;
+        Scenario::from_toml(path, &case_text).map_err(|source| SweepError::Case {
+            key: swept.key.clone(),
+            value,
+            source: Box::new(source),
+        })?;
+        cases.push(case_text);
+    }
     std::fs::create_dir_all(out_dir).map_err(|source| SweepError::Write {
         path: out_dir.to_path_buf(),
         source,
     })?;
     let mut rows = Vec::with_capacity(swept.values.len());
-    for (index, &value) in swept.values.iter().enumerate() {
+    for (index, (&value, case_text)) in swept.values.iter().zip(cases).enumerate() {
         on_case(index, value);
         let run = format!("case-{index:03}");
         let case_dir = out_dir.join(&run);
@@ -348,7 +362,6 @@ pub fn sweep(
             source,
         })?;
         let case_path = case_dir.join(crate::records::SCENARIO_FILE);
-        let case_text = set_key(&text, path, &swept.key, value)?;
         std::fs::write(&case_path, case_text).map_err(|source| SweepError::Write {
             path: case_path.clone(),
             source,

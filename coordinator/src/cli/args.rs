@@ -236,7 +236,7 @@ impl AgentProcessArgs {
 #[derive(clap::Args)]
 pub struct FleetArgs {
     /// Simulated seconds per wall second (realtime).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub time_scale: f64,
     #[command(flatten)]
     pub process: AgentProcessArgs,
@@ -937,18 +937,18 @@ pub struct SoakArgs {
     /// Length of one interval (a bare number is seconds) [default: [soak] interval_s, else 10s].
     #[arg(long, value_parser = parse_duration)]
     pub interval: Option<std::time::Duration>,
-    #[arg(long, help = SoakThreshold::LatenessP99Us.help())]
+    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessP99Us.help())]
     pub max_lateness_p99_us: Option<f64>,
-    #[arg(long, help = SoakThreshold::OverrunRate.help())]
+    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::OverrunRate.help())]
     pub max_overrun_rate: Option<f64>,
-    #[arg(long, help = SoakThreshold::RssGrowthKib.help())]
+    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::RssGrowthKib.help())]
     pub max_rss_growth_kib: Option<f64>,
     /// What happens to a failed agent process [default: [soak] restart, else on-failure].
     #[arg(long, value_enum)]
     pub restart: Option<RestartArg>,
-    #[arg(long, help = SoakThreshold::LatenessVsProbe.help())]
+    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessVsProbe.help())]
     pub max_lateness_vs_probe: Option<f64>,
-    #[arg(long, help = SoakThreshold::OverrunVsProbe.help())]
+    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::OverrunVsProbe.help())]
     pub max_overrun_vs_probe: Option<f64>,
     /// No host probe beside the fleet (periodic threads with the fleet's period, priority and
     /// cores, one per core): the fleet is then judged by the absolute limits alone.

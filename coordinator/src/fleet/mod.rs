@@ -26,10 +26,10 @@ use scenario::Scenario;
 
 pub use crate::launch::RunOptions;
 
-use children::{spawn_agents, Phase};
+use children::{spawn_agents, Children, Phase};
 use collector::RecordCollector;
-use mode_loop::{place_clock, ModeLoop};
-use ports::{fleet_info, poll_states, Ports};
+use mode_loop::{place_clock, ClockPlacement, ModeLoop};
+use ports::{fleet_info, poll_states, Ports, ServiceNames};
 use timing::{cpu_times, peak_rss_kib, timing_report};
 
 use crate::range::LinkTracker;
@@ -67,14 +67,7 @@ pub fn run_fleet(
     observer: &mut dyn FleetObserver,
 ) -> Result<RunResult, RunError> {
     let fleet = options.fleet.as_str();
-    if !names::is_valid_fleet_name(fleet) {
-        return Err(RunError::FleetName(fleet.to_string()));
-    }
-    for program in std::iter::once(&options.agent_binary).chain(options.agent_programs.values()) {
-        if !program.is_file() {
-            return Err(RunError::NoAgentBinary(program.clone()));
-        }
-    }
+    check_launch(options)?;
     rt::install_termination_handler();
     transport::clean_stale_resources();
     let coordinator_node = names::coordinator_node(fleet);
@@ -85,31 +78,7 @@ pub fn run_fleet(
         });
     }
     let node = transport::create_node(&coordinator_node)?;
-    let n = scenario.agent_count();
-    let services = FleetServices {
-        node: &node,
-        fleet,
-        sizing: FleetSizing::from_scenario(scenario),
-    };
-    let mut ports = {
-        Ports {
-            states: services.state_subscribers(n)?,
-            records: transport::subscriber(
-                &services.records()?,
-                &names::records(fleet),
-                transport::RECORD_BUFFER_PER_AGENT,
-            )?,
-            reference: transport::publisher(&services.reference()?, &names::reference(fleet))?,
-            links: transport::publisher(&services.links()?, &names::links(fleet))?,
-            commands: transport::publisher(&services.commands()?, &names::commands(fleet))?,
-            info: transport::publisher(&services.info()?, &names::info(fleet))?,
-            info_msg: fleet_info(scenario, options, out_dir),
-            fleet: fleet.to_string(),
-            command_sequence: 0,
-            mode: options.mode,
-        }
-    };
-
+    let mut ports = open_ports(&node, scenario, options, out_dir)?;
     let mut writer = RunWriter::create(out_dir, scenario)?;
     if options.mcap {
         writer.enable_mcap()?;
@@ -131,9 +100,88 @@ pub fn run_fleet(
         |agent_id| hosts.host_of(agent_id).is_some(),
         observer,
     )?;
+    let mut latest: Vec<Option<AgentStateMsg>> = vec![None; scenario.agent_count()];
+    let Some(rejected_states) = wait_until_ready(&mut ports, &mut latest, &mut children, options)?
+    else {
+        children.reap(Duration::ZERO);
+        writer.set_interrupted();
+        return Ok(RunResult {
+            summary: writer.finish(None)?,
+            interrupted: true,
+            faults: Vec::new(),
+            agents_down_at_end: Vec::new(),
+            host_problems: hosts.stop(&timing_dir),
+        });
+    };
+    let mut flight = Flight {
+        scenario,
+        options,
+        timing_dir: &timing_dir,
+        ports: &mut ports,
+        children: &mut children,
+        hosts: &mut hosts,
+        writer,
+        collector: RecordCollector::new(
+            scenario,
+            (options.mode == RunMode::Realtime).then_some(RECORD_WAIT),
+        ),
+    };
+    let flown = flight.fly(latest, rejected_states, placement, observer);
+    flight.land(flown)
+}
 
-    // Up: every agent has published its tick-0 state and holds its neighbours' (ready).
-    let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
+/// Refuse a run whose fleet name or agent programs cannot fly, before anything starts.
+fn check_launch(options: &RunOptions) -> Result<(), RunError> {
+    if !names::is_valid_fleet_name(&options.fleet) {
+        return Err(RunError::FleetName(options.fleet.clone()));
+    }
+    for program in std::iter::once(&options.agent_binary).chain(options.agent_programs.values()) {
+        if !program.is_file() {
+            return Err(RunError::NoAgentBinary(program.clone()));
+        }
+    }
+    Ok(())
+}
+
+/// The coordinator's ports on the fleet's services.
+fn open_ports(
+    node: &iceoryx2::node::Node<transport::Ipc>,
+    scenario: &Scenario,
+    options: &RunOptions,
+    out_dir: &Path,
+) -> Result<Ports, RunError> {
+    let fleet = options.fleet.as_str();
+    let services = FleetServices {
+        node,
+        fleet,
+        sizing: FleetSizing::from_scenario(scenario),
+    };
+    Ok(Ports {
+        states: services.state_subscribers(scenario.agent_count())?,
+        records: transport::subscriber(
+            &services.records()?,
+            &names::records(fleet),
+            transport::RECORD_BUFFER_PER_AGENT,
+        )?,
+        reference: transport::publisher(&services.reference()?, &names::reference(fleet))?,
+        links: transport::publisher(&services.links()?, &names::links(fleet))?,
+        commands: transport::publisher(&services.commands()?, &names::commands(fleet))?,
+        info: transport::publisher(&services.info()?, &names::info(fleet))?,
+        info_msg: fleet_info(scenario, options, out_dir),
+        names: ServiceNames::of(fleet),
+        command_sequence: 0,
+        mode: options.mode,
+    })
+}
+
+/// Wait until every agent is up (it published its tick-0 state) and ready (it holds its
+/// neighbours'): the states refused meanwhile, or `None` when a termination signal came first.
+fn wait_until_ready(
+    ports: &mut Ports,
+    latest: &mut [Option<AgentStateMsg>],
+    children: &mut Children,
+    options: &RunOptions,
+) -> Result<Option<u64>, RunError> {
     let started = Instant::now();
     let is_ready = |s: &Option<AgentStateMsg>| {
         s.is_some_and(|s| s.tick == 0 && s.flags & AgentStateMsg::FLAG_READY != 0)
@@ -141,9 +189,9 @@ pub fn run_fleet(
     let mut rejected_states = 0;
     let mut last_word = Instant::now();
     loop {
-        rejected_states += poll_states(&ports, &mut latest)?;
+        rejected_states += poll_states(ports, latest)?;
         if latest.iter().all(is_ready) {
-            break;
+            return Ok(Some(rejected_states));
         }
         // The first agents up wait for the last (256 take tens of seconds): tell them the
         // coordinator is alive, within their silence timeout.
@@ -155,131 +203,171 @@ pub fn run_fleet(
             return Err(RunError::AgentDied { agent_id, status });
         }
         if started.elapsed() > options.startup_timeout {
-            let missing = (0..n).filter(|&i| !is_ready(&latest[i])).collect();
+            let missing = (0..latest.len())
+                .filter(|&i| !is_ready(&latest[i]))
+                .collect();
             return Err(RunError::StartupTimeout {
                 missing,
                 seconds: options.startup_timeout.as_secs_f64(),
             });
         }
         if rt::termination_requested() {
-            children.reap(Duration::ZERO);
-            return Ok(RunResult {
-                summary: {
-                    writer.set_interrupted();
-                    writer.finish(None)?
-                },
-                interrupted: true,
-                faults: Vec::new(),
-                agents_down_at_end: Vec::new(),
-                host_problems: hosts.stop(&timing_dir),
-            });
+            return Ok(None);
         }
         std::thread::sleep(Duration::from_millis(1));
     }
+}
 
-    let run_started = Instant::now();
-    let cpu_before = cpu_times(&children.pids());
-    let mut collector = RecordCollector::new(
-        scenario,
-        (options.mode == RunMode::Realtime).then_some(RECORD_WAIT),
-    );
-    let mut links = LinkTracker::new(
-        &scenario.graphs,
-        scenario.comm_range_m,
-        &scenario.network.model,
-    );
-    let mut mask = Box::new(LinkMaskMsg::all_up(0));
-    let mut blocked = vec![false; n];
-    let mut run = ModeLoop {
-        scenario,
-        options,
-        timing_dir: &timing_dir,
-        latest: &mut latest,
-        ports: &mut ports,
-        children: &mut children,
-        hosts: &mut hosts,
-        writer: &mut writer,
-        collector: &mut collector,
-        links: &mut links,
-        mask: &mut mask,
-        blocked: &mut blocked,
-        observer,
-        faults: Vec::new(),
-        run_started,
-        rejected_states,
-        injections: InjectionSchedule::new(&options.injections),
-        worst_lateness_ns: None,
-        lateness_seen: vec![u64::MAX; n],
-        leader_last: None,
-        handover: None,
-        placement,
-    };
-    let outcome = match options.mode {
-        RunMode::Lockstep => run.lockstep(),
-        RunMode::Realtime => run.realtime(),
-    };
-    let faults = std::mem::take(&mut run.faults);
-    let handover = run.handover.take();
-    let placement = run.placement.take().map(|p| p.report);
-    let rejected_states = run.rejected_states;
-    let wall_s = run_started.elapsed().as_secs_f64();
-    let cpu_after = cpu_times(&children.pids());
-    let memory = peak_rss_kib(&children.pids());
-    let agents_down_at_end: Vec<usize> = children
-        .children
-        .iter()
-        .filter(|p| !matches!(p.phase, Phase::Up))
-        .map(|p| p.agent_id)
-        .collect();
-    let incarnations: Vec<u32> = children.children.iter().map(|p| p.incarnation).collect();
-    // Whatever happened, stop the fleet and reap it, then keep what was recorded.
-    let _ = ports.command(CommandKind::Stop, 0, |_| {});
-    children.reap(Duration::from_secs(5));
-    let host_problems = hosts.stop(&timing_dir);
-    let _ = collector.drain(&ports.records, &mut writer, &mut hosts);
-    transport::clean_stale_resources();
-    writer.set_faults(&faults);
-    writer.set_handover(handover);
-    let interrupted = match outcome {
-        Ok(interrupted) => {
-            if interrupted {
-                writer.set_interrupted();
-            }
-            interrupted
+/// A fleet that is up: what its flight and its landing (stop, reap, records) work on.
+struct Flight<'a> {
+    scenario: &'a Scenario,
+    options: &'a RunOptions,
+    timing_dir: &'a Path,
+    ports: &'a mut Ports,
+    children: &'a mut Children,
+    hosts: &'a mut crate::hosts::Hosts,
+    writer: RunWriter,
+    collector: RecordCollector,
+}
+
+/// What a flight left for its landing.
+struct Flown {
+    /// Whether a termination signal cut it short, or why it could not go on.
+    outcome: Result<bool, RunError>,
+    faults: Vec<FaultEvent>,
+    handover: Option<crate::records::summary::HandoverSummary>,
+    placement: Option<crate::records::summary::PhasePlacement>,
+    rejected_states: u64,
+    wall_s: f64,
+    cpu_before: Vec<(usize, Option<f64>)>,
+}
+
+impl Flight<'_> {
+    /// Fly the scenario in the options' mode, from the agents' ready states `latest`.
+    fn fly(
+        &mut self,
+        mut latest: Vec<Option<AgentStateMsg>>,
+        rejected_states: u64,
+        placement: Option<ClockPlacement>,
+        observer: &mut dyn FleetObserver,
+    ) -> Flown {
+        let scenario = self.scenario;
+        let n = scenario.agent_count();
+        let run_started = Instant::now();
+        let cpu_before = cpu_times(&self.children.pids());
+        let mut links = LinkTracker::new(
+            &scenario.graphs,
+            scenario.comm_range_m,
+            &scenario.network.model,
+        );
+        let mut mask = Box::new(LinkMaskMsg::all_up(0));
+        let mut blocked = vec![false; n];
+        let mut run = ModeLoop {
+            scenario,
+            options: self.options,
+            timing_dir: self.timing_dir,
+            latest: &mut latest,
+            ports: self.ports,
+            children: self.children,
+            hosts: self.hosts,
+            writer: &mut self.writer,
+            collector: &mut self.collector,
+            links: &mut links,
+            mask: &mut mask,
+            blocked: &mut blocked,
+            observer,
+            faults: Vec::new(),
+            run_started,
+            rejected_states,
+            injections: InjectionSchedule::new(&self.options.injections),
+            worst_lateness_ns: None,
+            lateness_seen: vec![u64::MAX; n],
+            leader_last: None,
+            handover: None,
+            placement,
+        };
+        let outcome = match self.options.mode {
+            RunMode::Lockstep => run.lockstep(),
+            RunMode::Realtime => run.realtime(),
+        };
+        Flown {
+            outcome,
+            faults: std::mem::take(&mut run.faults),
+            handover: run.handover.take(),
+            placement: run.placement.take().map(|p| p.report),
+            rejected_states: run.rejected_states,
+            wall_s: run_started.elapsed().as_secs_f64(),
+            cpu_before,
         }
-        Err(error) => {
-            let _ = writer.flush();
-            return Err(error);
-        }
-    };
-    let (mut timing, hgrm_written) = timing_report(
-        scenario,
-        options,
-        &timing_dir,
-        &incarnations,
-        wall_s,
-        interrupted,
-        &cpu_before,
-        &cpu_after,
-        &memory,
-    );
-    timing.rejected_states_at_coordinator = rejected_states;
-    timing.missing_record_rows = collector.missing_rows;
-    timing.record_rows_from_hosts = collector.rows_from_hosts;
-    timing.phase_placement = placement;
-    timing.agents_down_at_end = agents_down_at_end.clone();
-    if !scenario.network.model.is_ideal() {
-        writer.set_network(network_counts(&timing_dir, &incarnations));
     }
-    let summary = writer.finish(Some(timing))?;
-    hgrm_written?;
-    Ok(RunResult {
-        summary,
-        interrupted,
-        faults,
-        agents_down_at_end,
-        host_problems,
-    })
+
+    /// Whatever happened in flight, stop the fleet and reap it, then keep what was recorded.
+    fn land(mut self, flown: Flown) -> Result<RunResult, RunError> {
+        let pids = self.children.pids();
+        let cpu_after = cpu_times(&pids);
+        let memory = peak_rss_kib(&pids);
+        let agents_down_at_end: Vec<usize> = self
+            .children
+            .children
+            .iter()
+            .filter(|p| !matches!(p.phase, Phase::Up))
+            .map(|p| p.agent_id)
+            .collect();
+        let incarnations: Vec<u32> = self
+            .children
+            .children
+            .iter()
+            .map(|p| p.incarnation)
+            .collect();
+        let _ = self.ports.command(CommandKind::Stop, 0, |_| {});
+        self.children.reap(Duration::from_secs(5));
+        let host_problems = self.hosts.stop(self.timing_dir);
+        let _ = self
+            .collector
+            .drain(&self.ports.records, &mut self.writer, self.hosts);
+        transport::clean_stale_resources();
+        self.writer.set_faults(&flown.faults);
+        self.writer.set_handover(flown.handover);
+        let interrupted = match flown.outcome {
+            Ok(interrupted) => interrupted,
+            Err(error) => {
+                let _ = self.writer.flush();
+                return Err(error);
+            }
+        };
+        if interrupted {
+            self.writer.set_interrupted();
+        }
+        let (mut timing, hgrm_written) = timing_report(
+            self.scenario,
+            self.options,
+            self.timing_dir,
+            &incarnations,
+            flown.wall_s,
+            interrupted,
+            &flown.cpu_before,
+            &cpu_after,
+            &memory,
+        );
+        timing.rejected_states_at_coordinator = flown.rejected_states;
+        timing.missing_record_rows = self.collector.missing_rows;
+        timing.record_rows_from_hosts = self.collector.rows_from_hosts;
+        timing.phase_placement = flown.placement;
+        timing.agents_down_at_end = agents_down_at_end.clone();
+        if !self.scenario.network.model.is_ideal() {
+            self.writer
+                .set_network(network_counts(self.timing_dir, &incarnations));
+        }
+        let summary = self.writer.finish(Some(timing))?;
+        hgrm_written?;
+        Ok(RunResult {
+            summary,
+            interrupted,
+            faults: flown.faults,
+            agents_down_at_end,
+            host_problems,
+        })
+    }
 }
 
 /// The network's counts per link, summed over every process each agent had, in the order

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use control::plant::PlantState;
-use ipc_types::{names, AgentStateMsg, CommandKind, LinkMaskMsg, ReferenceMsg};
+use ipc_types::{AgentStateMsg, CommandKind, LinkMaskMsg};
 use runtime::schedule::LoopSchedule;
 use runtime::transport::{self, TransportError};
 use runtime::{host_pauses, rt};
@@ -242,6 +242,15 @@ impl ModeLoop<'_> {
             .collect()
     }
 
+    /// Each agent's newest plant state into `plants` (in place: the loop allocates nothing).
+    fn refresh_plants(&self, plants: &mut [PlantState]) {
+        for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
+            if let Some(msg) = msg {
+                plant.values = msg.plant;
+            }
+        }
+    }
+
     pub(super) fn status(&self, sim_t_s: f64) -> FleetStatus {
         let pairs = self.links.pairs();
         FleetStatus {
@@ -300,11 +309,7 @@ impl ModeLoop<'_> {
                     std::thread::yield_now();
                 }
             }
-            for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
-                if let Some(msg) = msg {
-                    plant.values = msg.plant;
-                }
-            }
+            self.refresh_plants(&mut plants);
             update_links(self.links, self.mask, tick, &plants, self.writer)?;
             self.collector
                 .drain(&self.ports.records, self.writer, self.hosts)?;
@@ -317,15 +322,7 @@ impl ModeLoop<'_> {
                 self.observer.progress(&status);
             }
             apply_events(scenario, self.ports, self.blocked, tick)?;
-            let reference = ReferenceMsg {
-                tick,
-                values: scenario.reference_for_tick(tick),
-            };
-            transport::send(
-                &self.ports.reference,
-                reference,
-                &names::reference(&self.ports.fleet),
-            )?;
+            self.ports.publish_reference(scenario, tick)?;
             self.ports.publish_links(self.mask)?;
             self.ports.command(CommandKind::Tick, tick, |_| {})?;
         }
@@ -362,14 +359,7 @@ impl ModeLoop<'_> {
         update_links(self.links, self.mask, 0, &plants, self.writer)?;
         self.ports.publish_links(self.mask)?;
         apply_events(scenario, self.ports, self.blocked, 0)?;
-        transport::send(
-            &self.ports.reference,
-            ReferenceMsg {
-                tick: 0,
-                values: scenario.reference_for_tick(0),
-            },
-            &names::reference(&self.ports.fleet),
-        )?;
+        self.ports.publish_reference(scenario, 0)?;
         self.ports.publish_info(clock.start_ns)?;
         self.ports.command(CommandKind::Start, 0, |c| {
             c.start_time_ns = clock.start_ns;
@@ -420,11 +410,7 @@ impl ModeLoop<'_> {
                     self.inject(kind, tick);
                 }
             }
-            for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
-                if let Some(msg) = msg {
-                    plant.values = msg.plant;
-                }
-            }
+            self.refresh_plants(&mut plants);
             let state_tick = self
                 .latest
                 .iter()
@@ -436,14 +422,7 @@ impl ModeLoop<'_> {
                 self.ports.publish_links(self.mask)?;
             }
             apply_events(scenario, self.ports, self.blocked, tick)?;
-            transport::send(
-                &self.ports.reference,
-                ReferenceMsg {
-                    tick,
-                    values: scenario.reference_for_tick(tick),
-                },
-                &names::reference(&self.ports.fleet),
-            )?;
+            self.ports.publish_reference(scenario, tick)?;
             self.collector
                 .drain(&self.ports.records, self.writer, self.hosts)?;
             if sim_t_s - last_progress_s >= 1.0 {

@@ -20,9 +20,30 @@ pub(super) struct Ports {
     pub(super) commands: Pub<CommandMsg>,
     pub(super) info: Pub<FleetInfoMsg>,
     pub(super) info_msg: FleetInfoMsg,
-    pub(super) fleet: String,
+    /// The services' names, made once: a send's error names its service, and the loop must not
+    /// build a name on every send.
+    pub(super) names: ServiceNames,
     pub(super) command_sequence: u64,
     pub(super) mode: RunMode,
+}
+
+/// The names of the services the coordinator publishes on.
+pub(super) struct ServiceNames {
+    reference: String,
+    links: String,
+    commands: String,
+    info: String,
+}
+
+impl ServiceNames {
+    pub(super) fn of(fleet: &str) -> Self {
+        Self {
+            reference: names::reference(fleet),
+            links: names::links(fleet),
+            commands: names::commands(fleet),
+            info: names::info(fleet),
+        }
+    }
 }
 
 impl Ports {
@@ -35,7 +56,7 @@ impl Ports {
         let mut command = CommandMsg::new(kind, self.mode, self.command_sequence, tick);
         fill(&mut command);
         self.command_sequence += 1;
-        transport::send(&self.commands, command, &names::commands(&self.fleet))
+        transport::send(&self.commands, command, &self.names.commands)
     }
 
     /// Hand the fleet's description to tools that attached since the last call (a publisher
@@ -43,26 +64,39 @@ impl Ports {
     pub(super) fn serve_info(&self) -> Result<(), TransportError> {
         self.info
             .update_connections()
-            .map_err(|source| Iceoryx2Error::Connect { source }.on(&names::info(&self.fleet)))
+            .map_err(|source| Iceoryx2Error::Connect { source }.on(&self.names.info))
     }
 
     /// Say what this fleet is (again, with the start time once it is known).
     pub(super) fn publish_info(&mut self, start_time_ns: u64) -> Result<(), TransportError> {
         self.info_msg.start_time_ns = start_time_ns;
-        transport::send(&self.info, self.info_msg, &names::info(&self.fleet))
+        transport::send(&self.info, self.info_msg, &self.names.info)
+    }
+
+    /// The reference r(t) of `tick`, for the leader (and whoever else listens).
+    pub(super) fn publish_reference(
+        &self,
+        scenario: &Scenario,
+        tick: u64,
+    ) -> Result<(), TransportError> {
+        let reference = ReferenceMsg {
+            tick,
+            values: scenario.reference_for_tick(tick),
+        };
+        transport::send(&self.reference, reference, &self.names.reference)
     }
 
     pub(super) fn publish_links(&self, mask: &LinkMaskMsg) -> Result<(), TransportError> {
-        let name = names::links(&self.fleet);
+        let name = &self.names.links;
         let sample = self
             .links
             .loan_uninit()
-            .map_err(|source| Iceoryx2Error::Loan { source }.on(&name))?;
+            .map_err(|source| Iceoryx2Error::Loan { source }.on(name))?;
         sample
             .write_payload(*mask)
             .send()
             .map(|_| ())
-            .map_err(|source| Iceoryx2Error::Send { source }.on(&name))
+            .map_err(|source| Iceoryx2Error::Send { source }.on(name))
     }
 }
 

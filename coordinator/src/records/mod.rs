@@ -181,6 +181,13 @@ pub enum PrepareError {
         entries.join(", ")
     )]
     NotARunDir { dir: PathBuf, entries: Vec<String> },
+    #[error("the run directory {} (--out) is a file, not a directory", dir.display())]
+    NotADirectory { dir: PathBuf },
+    #[error("cannot write into the run directory {} (--out): {source}", dir.display())]
+    NotWritable {
+        dir: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,
@@ -197,6 +204,11 @@ pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<
         let path = path.to_path_buf();
         move |source| PrepareError::Io { path, source }
     };
+    if dir.exists() && !dir.is_dir() {
+        return Err(PrepareError::NotADirectory {
+            dir: dir.to_path_buf(),
+        });
+    }
     let entries: Vec<String> = match std::fs::read_dir(dir) {
         Ok(listing) => listing
             .flatten()
@@ -226,7 +238,15 @@ pub fn prepare_run_dir(dir: &Path, scenario_path: &Path, force: bool) -> Result<
         };
         removed.map_err(io(&path))?;
     }
-    std::fs::create_dir_all(dir).map_err(io(dir))
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    // Found now, not by the first record of a fleet already flying.
+    let probe = dir.join(".quadfleet-write-check");
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|source| PrepareError::NotWritable {
+            dir: dir.to_path_buf(),
+            source,
+        })
 }
 
 /// Whether two paths name the same existing file.

@@ -27,6 +27,18 @@ pub enum RunDirError {
     },
     #[error("the scenario of run {}: {source}", dir.display())]
     Scenario { dir: PathBuf, source: ScenarioError },
+    /// The records are shorter than the summary says they are: the file was cut (a full disk,
+    /// a copy stopped half-way), and nothing read from it would be the whole run.
+    #[error(
+        "{}: {found}, but {SUMMARY_FILE} says the run wrote {expected}: the file was cut short, \
+         and what it holds is not the run its summary describes",
+        path.display()
+    )]
+    Truncated {
+        path: PathBuf,
+        found: String,
+        expected: String,
+    },
 }
 
 /// A finished run, as its directory holds it.
@@ -56,14 +68,51 @@ impl RunDir {
             return Err(RunDirError::NotARun(dir.to_path_buf()));
         }
         let soak_path = RunFile::SoakReport.path(dir);
-        Ok(RunDir {
+        let run = RunDir {
             dir: dir.to_path_buf(),
             summary: read_json(&summary_path)?,
             soak: soak_path
                 .is_file()
                 .then(|| read_json(&soak_path))
                 .transpose()?,
-        })
+        };
+        run.check_trajectory()?;
+        Ok(run)
+    }
+
+    /// Refuse a `trajectory.csv` that ends mid-row, or with fewer record ticks than the
+    /// summary counted.
+    fn check_trajectory(&self) -> Result<(), RunDirError> {
+        let path = RunFile::Trajectory.path(&self.dir);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            // A run directory without its trajectory: the readers that need it say so.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(source) => return Err(RunDirError::Read { path, source }),
+        };
+        let expected = self.summary.record_ticks;
+        let truncated = |found: String| RunDirError::Truncated {
+            path: path.clone(),
+            found,
+            expected: format!("{expected} record ticks"),
+        };
+        if !text.is_empty() && !text.ends_with('\n') {
+            return Err(truncated("its last row stops part-way".to_string()));
+        }
+        // Rows are written tick by tick; a tick is the distinct time in the first column.
+        let mut ticks = 0u64;
+        let mut last_time = None;
+        for line in text.lines().skip(1) {
+            let time = line.split(',').next();
+            if time != last_time {
+                ticks += 1;
+                last_time = time;
+            }
+        }
+        if ticks < expected {
+            return Err(truncated(format!("it holds {ticks} record ticks")));
+        }
+        Ok(())
     }
 
     /// The scenario the run flew: its copy in the run directory, else the original file.
