@@ -1,6 +1,6 @@
 //! `coordinator`: design, simulate and run fleets of quadrotors under consensus tracking.
-//! This file parses the command line and hands each subcommand to its function in
-//! [`cli::commands`].
+//! This file parses the command line and hands each subcommand to its function, in the
+//! subcommand's own file under [`cli`].
 
 use std::process::ExitCode;
 
@@ -9,8 +9,8 @@ use clap::Parser;
 
 mod cli;
 
-use cli::args::{BenchCommand, Cli, Command};
-use cli::commands;
+use cli::bench::BenchCommand;
+use cli::{Cli, Command};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -39,7 +39,7 @@ fn main() -> ExitCode {
     match dispatch(cli.command) {
         Ok(code) => code,
         Err(error) => {
-            eprintln!("error: {}", commands::error_text(&error));
+            eprintln!("error: {}", cli::output::error_text(&error));
             ExitCode::from(2)
         }
     }
@@ -47,25 +47,27 @@ fn main() -> ExitCode {
 
 fn dispatch(command: Command) -> Result<ExitCode> {
     match command {
-        Command::Design(args) => commands::design(args),
-        Command::Simulate(args) => commands::simulate(args),
-        Command::Sweep(args) => commands::sweep(args),
-        Command::Host(args) => commands::host(args),
-        Command::Run(args) => commands::run(args),
-        Command::Soak(args) => commands::soak(args),
-        Command::Spin(args) => commands::spin(args),
-        Command::List(args) => commands::list(args),
-        Command::Status(args) => commands::status(args),
-        Command::Stop(args) => commands::stop(args),
-        Command::Clean => commands::clean(),
-        Command::Report(args) => commands::report(args),
-        Command::Plot(args) => commands::plot(args),
-        Command::Compare(args) => commands::compare(args),
-        Command::Completions(args) => commands::completions(args),
+        Command::Design(args) => cli::design::design(args),
+        Command::Simulate(args) => cli::simulate::simulate(args),
+        Command::Sweep(args) => cli::sweep::sweep(args),
+        Command::Host(args) => cli::host::host(args),
+        Command::Run(args) => cli::run::run(args),
+        Command::Soak(args) => cli::soak::soak(args),
+        Command::Spin(args) => cli::tools::spin(args),
+        Command::List(args) => cli::tools::list(args),
+        Command::Status(args) => cli::tools::status(args),
+        Command::Stop(args) => cli::tools::stop(args),
+        Command::Clean => cli::tools::clean(),
+        Command::Report(args) => cli::run_records::report(args),
+        Command::Plot(args) => cli::run_records::plot(args),
+        Command::Compare(args) => cli::run_records::compare(args),
+        Command::Completions(args) => {
+            cli::completions::completions(args, <Cli as clap::CommandFactory>::command())
+        }
         Command::Bench(args) => match args.what {
-            BenchCommand::Transport(args) => commands::bench_transport(args),
-            BenchCommand::Fleet(args) => commands::bench_fleet(args),
+            BenchCommand::Transport(args) => cli::bench::bench_transport(args),
+            BenchCommand::Fleet(args) => cli::bench::bench_fleet(args),
         },
-        Command::BenchPeer(args) => commands::bench_peer(args),
+        Command::BenchPeer(args) => cli::bench::bench_peer(args),
     }
 }

@@ -1,5 +1,5 @@
 //! Progress of long work on the terminal: a bar with elapsed and remaining time and a live
-//! line (simulated time, links up, agents up, worst lateness so far) when stdout is a
+//! line (simulated time, links up, agents up, latest state past its deadline, failures) when stdout is a
 //! terminal; otherwise, or with --quiet, a plain line every tenth of the way.
 
 use std::io::IsTerminal;
@@ -108,9 +108,9 @@ impl Drop for Progress {
 
 /// The live line of a fleet.
 pub fn status_line(status: &FleetStatus) -> String {
-    let lateness = status
-        .worst_lateness_ms
-        .map_or(String::new(), |ms| format!(", worst lateness {ms:.2} ms"));
+    let lateness = status.worst_lateness_ms.map_or(String::new(), |ms| {
+        format!(", latest state {ms:.2} ms past its deadline")
+    });
     format!(
         "t = {:.1} s, links up {}/{}, agents up {}/{}{lateness}, failures {}",
         status.sim_t_s,

@@ -238,6 +238,7 @@ struct Flown {
     handover: Option<crate::records::summary::HandoverSummary>,
     placement: Option<crate::records::summary::PhasePlacement>,
     rejected_states: u64,
+    latest_state_past_deadline_ns: Option<u64>,
     wall_s: f64,
     cpu_before: Vec<(usize, Option<f64>)>,
 }
@@ -296,6 +297,7 @@ impl Flight<'_> {
             handover: run.handover.take(),
             placement: run.placement.take().map(|p| p.report),
             rejected_states: run.rejected_states,
+            latest_state_past_deadline_ns: run.worst_lateness_ns,
             wall_s: run_started.elapsed().as_secs_f64(),
             cpu_before,
         }
@@ -350,6 +352,7 @@ impl Flight<'_> {
             &memory,
         );
         timing.rejected_states_at_coordinator = flown.rejected_states;
+        timing.latest_state_past_deadline_ns = flown.latest_state_past_deadline_ns;
         timing.missing_record_rows = self.collector.missing_rows;
         timing.record_rows_from_hosts = self.collector.rows_from_hosts;
         timing.phase_placement = flown.placement;

@@ -242,6 +242,15 @@ impl ModeLoop<'_> {
             .collect()
     }
 
+    /// Agents killed as hung whose exit has not been noticed yet.
+    fn killed_not_ended(&self) -> usize {
+        let children = &self.children.children;
+        children
+            .iter()
+            .filter(|p| matches!(p.phase, Phase::Up) && p.kill_sent)
+            .count()
+    }
+
     /// Each agent's newest plant state into `plants` (in place: the loop allocates nothing).
     fn refresh_plants(&self, plants: &mut [PlantState]) {
         for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
@@ -266,10 +275,12 @@ impl ModeLoop<'_> {
                 .children
                 .children
                 .iter()
-                .filter(|p| matches!(p.phase, Phase::Up))
+                .filter(|p| matches!(p.phase, Phase::Up) && !p.kill_sent)
                 .count(),
             agent_count: self.scenario.agent_count(),
-            failures: crate::records::summary::failure_count(&self.faults),
+            // An agent killed as hung is a failure from the kill on, not from its exit's notice.
+            failures: crate::records::summary::failure_count(&self.faults)
+                + self.killed_not_ended(),
             worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
         }
     }
@@ -474,15 +485,9 @@ impl ModeLoop<'_> {
         self.faults.push(event);
     }
 
-    /// Notice agents that exited or hung, and restart those whose time has come.
-    pub(super) fn supervise(
-        &mut self,
-        tick: u64,
-        clock: &FleetClock,
-        now_ns: u64,
-    ) -> Result<(), RunError> {
-        let ticks = self.scenario.tick_count();
-        // Agents that ended, here or on another host, each with how.
+    /// What the other hosts said since the last look: the agents that ended there, each with
+    /// how (their hung verdicts recorded as faults), and the processes they started.
+    fn host_events(&mut self, tick: u64) -> Vec<(usize, String)> {
         let mut ended: Vec<(usize, String)> = Vec::new();
         for event in self.hosts.events() {
             match event {
@@ -528,6 +533,19 @@ impl ModeLoop<'_> {
                 }
             }
         }
+        ended
+    }
+
+    /// Notice agents that exited or hung, and restart those whose time has come.
+    pub(super) fn supervise(
+        &mut self,
+        tick: u64,
+        clock: &FleetClock,
+        now_ns: u64,
+    ) -> Result<(), RunError> {
+        let ticks = self.scenario.tick_count();
+        // Agents that ended, here or on another host, each with how.
+        let mut ended = self.host_events(tick);
         // Hung: up, not finished, and silent for longer than the timeout.
         for index in 0..self.scenario.agent_count() {
             let agent_id = index + 1;

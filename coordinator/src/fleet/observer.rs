@@ -35,6 +35,6 @@ pub struct FleetStatus {
     /// Agent processes that failed so far (`records::summary::failure_count`).
     pub failures: usize,
     /// Realtime: the latest any agent published a state past its tick's deadline so far
-    /// (wake-up lateness plus compute).
+    /// (wake-up lateness plus compute): the timing report's `latest_state_past_deadline_ns`.
     pub worst_lateness_ms: Option<f64>,
 }

@@ -120,6 +120,7 @@ pub(super) fn timing_report(
         fleet: LoopFigures::of(&fleet),
         agents,
         rejected_states_at_coordinator: 0,
+        latest_state_past_deadline_ns: None,
         missing_record_rows: 0,
         record_rows_from_hosts: 0,
         agents_down_at_end: Vec::new(),

@@ -27,74 +27,9 @@ pub fn report_text(run: &RunDir) -> String {
     if let Some(interrupted) = s.interrupted_text() {
         out.push_str(&format!("INTERRUPTED: {interrupted}\n"));
     }
-    match s.first_link_loss_s {
-        Some(t) => {
-            // Each pair with its causes; a summary written before causes were recorded has
-            // only the pairs.
-            let lost: Vec<String> = s
-                .links_lost
-                .iter()
-                .map(|&[a, b]| {
-                    let causes: Vec<String> = s
-                        .link_losses
-                        .iter()
-                        .filter(|l| l.agents == [a, b])
-                        .map(|l| match l.times {
-                            1 => l.cause.clone(),
-                            n => format!("{} x{n}", l.cause),
-                        })
-                        .collect();
-                    if causes.is_empty() {
-                        format!("{a}-{b}")
-                    } else {
-                        format!("{a}-{b} ({})", causes.join(", "))
-                    }
-                })
-                .collect();
-            out.push_str(&format!(
-                "links: first lost at t = {t} s; lost at least once: {} ({} events)\n",
-                lost.join(", "),
-                s.link_events
-            ));
-        }
-        None => out.push_str("links: none lost\n"),
-    }
-    if let Some(h) = &s.handover {
-        out.push_str(&format!(
-            "change of leader: agent {} took over from agent {} at t = {:.3} s (the leader's last \
-             state at t = {:.3} s; detected {:.1} ms after it, wall time)\n",
-            h.to,
-            h.from,
-            h.taken_over_s,
-            h.leader_last_state_s,
-            h.detection_latency_ns
-                .map_or(f64::NAN, |ns| ns as f64 / 1e6)
-        ));
-        if let Some(t_s) = h.old_leader_stepped_down_s {
-            out.push_str(&format!(
-                "  agent {} came back and stepped down at t = {t_s:.3} s: it follows\n",
-                h.from
-            ));
-        }
-    }
-    if !s.network.is_empty() {
-        out.push_str(&format!(
-            "network (emulated, per directed link): {:<8} {:>12} {:>10} {:>10} {:>12} {:>14}\n",
-            "link", "lost pkts", "used", "held", "missing", "mean age ticks"
-        ));
-        for link in &s.network {
-            out.push_str(&format!(
-                "{:>40} {:<8} {:>12} {:>10} {:>10} {:>12} {:>14.2}\n",
-                "",
-                format!("{} -> {}", link.from, link.to),
-                link.lost_packets,
-                link.used_ticks,
-                link.held_ticks,
-                link.missing_ticks,
-                link.mean_age_ticks
-            ));
-        }
-    }
+    out.push_str(&links_text(s));
+    out.push_str(&handover_text(s));
+    out.push_str(&network_text(s));
     out.push_str(&format!(
         "closest approach {} m; altitude spread max {} m, final {} m; {} record ticks\n",
         number(s.min_pairwise_distance_m, 3),
@@ -102,35 +37,7 @@ pub fn report_text(run: &RunDir) -> String {
         number(Some(s.final_consensus_disagreement_m), 4),
         s.record_ticks,
     ));
-    if let Some(f) = &s.formation {
-        let changes: Vec<String> = f.shape_changes_s.iter().map(|t| format!("{t} s")).collect();
-        out.push_str(&format!(
-            "formation error (from each agent's place in the shape): max {} m, rms {} m, final {} m{}\n",
-            number(Some(f.max_formation_error_m), 3),
-            number(Some(f.rms_formation_error_m), 3),
-            number(Some(f.final_formation_error_m), 3),
-            if changes.is_empty() {
-                String::new()
-            } else {
-                format!("; shape changed at {}", changes.join(", "))
-            }
-        ));
-    }
-    if let Some(sep) = &s.separation {
-        let pairs: Vec<String> = sep.pairs.iter().map(|[a, b]| format!("{a}-{b}")).collect();
-        out.push_str(&match sep.first_breach_s {
-            None => format!(
-                "separation: no pair closer than {} m\n",
-                sep.min_separation_m
-            ),
-            Some(t) => format!(
-                "separation: {} breaches of {} m (pairs {}), the first at t = {t} s\n",
-                sep.breaches,
-                sep.min_separation_m,
-                pairs.join(", ")
-            ),
-        });
-    }
+    out.push_str(&shape_text(s));
     out.push('\n');
     out.push_str(&format!(
         "{:<6} {:>16} {:>14} {:>15} {:>11} {:>15}\n",
@@ -329,6 +236,127 @@ pub fn comparison(a: &RunDir, b: &RunDir) -> Comparison {
         b: b.dir.clone(),
         figures: compared_figures(&a.summary, &b.summary),
     }
+}
+
+/// The links lost, each pair with its causes.
+fn links_text(s: &Summary) -> String {
+    let mut out = String::new();
+    match s.first_link_loss_s {
+        Some(t) => {
+            // Each pair with its causes; a summary written before causes were recorded has
+            // only the pairs.
+            let lost: Vec<String> = s
+                .links_lost
+                .iter()
+                .map(|&[a, b]| {
+                    let causes: Vec<String> = s
+                        .link_losses
+                        .iter()
+                        .filter(|l| l.agents == [a, b])
+                        .map(|l| match l.times {
+                            1 => l.cause.clone(),
+                            n => format!("{} x{n}", l.cause),
+                        })
+                        .collect();
+                    if causes.is_empty() {
+                        format!("{a}-{b}")
+                    } else {
+                        format!("{a}-{b} ({})", causes.join(", "))
+                    }
+                })
+                .collect();
+            out.push_str(&format!(
+                "links: first lost at t = {t} s; lost at least once: {} ({} events)\n",
+                lost.join(", "),
+                s.link_events
+            ));
+        }
+        None => out.push_str("links: none lost\n"),
+    }
+    out
+}
+
+/// A change of leader the fleet made itself, if any.
+fn handover_text(s: &Summary) -> String {
+    let mut out = String::new();
+    if let Some(h) = &s.handover {
+        out.push_str(&format!(
+            "change of leader: agent {} took over from agent {} at t = {:.3} s (the leader's last \
+             state at t = {:.3} s; detected {:.1} ms after it, wall time)\n",
+            h.to,
+            h.from,
+            h.taken_over_s,
+            h.leader_last_state_s,
+            h.detection_latency_ns
+                .map_or(f64::NAN, |ns| ns as f64 / 1e6)
+        ));
+        if let Some(t_s) = h.old_leader_stepped_down_s {
+            out.push_str(&format!(
+                "  agent {} came back and stepped down at t = {t_s:.3} s: it follows\n",
+                h.from
+            ));
+        }
+    }
+    out
+}
+
+/// What the emulated network did on each directed link.
+fn network_text(s: &Summary) -> String {
+    let mut out = String::new();
+    if !s.network.is_empty() {
+        out.push_str(&format!(
+            "network (emulated, per directed link): {:<8} {:>12} {:>10} {:>10} {:>12} {:>14}\n",
+            "link", "lost pkts", "used", "held", "missing", "mean age ticks"
+        ));
+        for link in &s.network {
+            out.push_str(&format!(
+                "{:>40} {:<8} {:>12} {:>10} {:>10} {:>12} {:>14.2}\n",
+                "",
+                format!("{} -> {}", link.from, link.to),
+                link.lost_packets,
+                link.used_ticks,
+                link.held_ticks,
+                link.missing_ticks,
+                link.mean_age_ticks
+            ));
+        }
+    }
+    out
+}
+
+/// Formation flight's error and the separation asked for, if the scenario has them.
+fn shape_text(s: &Summary) -> String {
+    let mut out = String::new();
+    if let Some(f) = &s.formation {
+        let changes: Vec<String> = f.shape_changes_s.iter().map(|t| format!("{t} s")).collect();
+        out.push_str(&format!(
+            "formation error (from each agent's place in the shape): max {} m, rms {} m, final {} m{}\n",
+            number(Some(f.max_formation_error_m), 3),
+            number(Some(f.rms_formation_error_m), 3),
+            number(Some(f.final_formation_error_m), 3),
+            if changes.is_empty() {
+                String::new()
+            } else {
+                format!("; shape changed at {}", changes.join(", "))
+            }
+        ));
+    }
+    if let Some(sep) = &s.separation {
+        let pairs: Vec<String> = sep.pairs.iter().map(|[a, b]| format!("{a}-{b}")).collect();
+        out.push_str(&match sep.first_breach_s {
+            None => format!(
+                "separation: no pair closer than {} m\n",
+                sep.min_separation_m
+            ),
+            Some(t) => format!(
+                "separation: {} breaches of {} m (pairs {}), the first at t = {t} s\n",
+                sep.breaches,
+                sep.min_separation_m,
+                pairs.join(", ")
+            ),
+        });
+    }
+    out
 }
 
 #[cfg(test)]

@@ -367,6 +367,11 @@ pub struct TimingReport {
     pub agents: Vec<AgentTiming>,
     /// Agent states the coordinator refused (wrong agent, non-finite, sequence backwards).
     pub rejected_states_at_coordinator: u64,
+    /// Realtime: the latest any agent's state reached the coordinator past its tick's
+    /// deadline (wake-up lateness plus compute, looked at once a millisecond): the progress
+    /// line's `latest state`.
+    #[serde(default)]
+    pub latest_state_past_deadline_ns: Option<u64>,
     /// Record rows that never reached the coordinator.
     pub missing_record_rows: u64,
     /// Record rows the link lost on the way that the coordinator had from their agents' host

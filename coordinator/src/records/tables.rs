@@ -53,6 +53,13 @@ pub fn timing_table(timing: &TimingReport) -> String {
             figures.deadline_overruns, figures.caught_up_ticks, cpu, rss
         ));
     }
+    if let Some(ns) = timing.latest_state_past_deadline_ns {
+        out.push_str(&format!(
+            "latest state {:.2} ms past its deadline (as the coordinator saw the states, once a \
+             millisecond)\n",
+            ns as f64 / 1e6
+        ));
+    }
     out
 }
 
@@ -116,6 +123,7 @@ mod tests {
             },
             agents: Vec::new(),
             rejected_states_at_coordinator: 0,
+            latest_state_past_deadline_ns: None,
             missing_record_rows: 0,
             record_rows_from_hosts: 0,
             agents_down_at_end: Vec::new(),

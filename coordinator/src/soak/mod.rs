@@ -411,6 +411,25 @@ impl Monitor {
     }
 
     /// Growth of each process's resident memory from its first interval to its last.
+    /// The coordinator's memory growth, and the largest of any agent process with its key.
+    /// The threshold is for the flying processes: the coordinator keeps every interval line
+    /// for the report, so its memory grows with the soak's length by design (~1 KiB a line).
+    fn rss_growths(&self) -> (f64, f64, Option<String>) {
+        let growth = self.rss_growth_kib();
+        let coordinator = growth.get("coordinator").copied().unwrap_or(0.0);
+        let (worst_kib, worst_process) = growth
+            .iter()
+            .filter(|(key, _)| key.as_str() != "coordinator")
+            .fold((0.0, None), |worst, (key, kib)| {
+                if *kib > worst.0 {
+                    (*kib, Some(key.clone()))
+                } else {
+                    worst
+                }
+            });
+        (coordinator, worst_kib, worst_process)
+    }
+
     fn rss_growth_kib(&self) -> BTreeMap<String, f64> {
         let mut first_and_last: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
         for line in &self.lines {
@@ -587,25 +606,7 @@ pub fn run_soak(
         None
     };
     let schedule = LoopSchedule::new(0, derived.dt_s(), options.run.time_scale, 1, 0, 1);
-    let probe = if options.probe {
-        let probe = probe::start(&ProbeSettings {
-            period_ns: schedule.period_ns,
-            threads: options.run.cores.len().max(1),
-            cores: options.run.cores.clone(),
-            realtime_priority: probe::priority_beside(options.run.realtime.fifo_priority),
-            report_interval: options.interval,
-        })
-        .map_err(SoakError::Probe)?;
-        if let (Some(print), false) = (&printer, probe.not_applied.is_empty()) {
-            print(&format!(
-                "probe: NOT applied: {}",
-                probe.not_applied.join("; ")
-            ));
-        }
-        Some(probe)
-    } else {
-        None
-    };
+    let probe = start_probe(options, schedule.period_ns, printer.as_ref())?;
     let (to_monitor, from_run) = crossbeam::channel::unbounded();
     let monitor = Monitor {
         timing_dir,
@@ -651,6 +652,70 @@ pub fn run_soak(
         });
     };
 
+    let wall_s = started.elapsed().as_secs_f64();
+    let report = soak_report(
+        scenario,
+        options,
+        &result,
+        &monitor,
+        Context {
+            wall_s,
+            shm_files_before,
+            load: load_what,
+            period_ns: schedule.period_ns,
+        },
+    );
+    let path = RunFile::SoakReport.path(out_dir);
+    let text = serde_json::to_string_pretty(&report).map_err(|source| SoakError::Json {
+        path: path.clone(),
+        source,
+    })?;
+    std::fs::write(&path, text + "\n").map_err(|source| SoakError::Io { path, source })?;
+    Ok(report)
+}
+
+/// The host probe beside the fleet (none with `--no-probe`); what it could not apply is said.
+fn start_probe(
+    options: &SoakOptions,
+    period_ns: u64,
+    printer: Option<&Printer>,
+) -> Result<Option<Probe>, SoakError> {
+    if !options.probe {
+        return Ok(None);
+    }
+    let probe = probe::start(&ProbeSettings {
+        period_ns,
+        threads: options.run.cores.len().max(1),
+        cores: options.run.cores.clone(),
+        realtime_priority: probe::priority_beside(options.run.realtime.fifo_priority),
+        report_interval: options.interval,
+    })
+    .map_err(SoakError::Probe)?;
+    if let (Some(print), false) = (printer, probe.not_applied.is_empty()) {
+        print(&format!(
+            "probe: NOT applied: {}",
+            probe.not_applied.join("; ")
+        ));
+    }
+    Ok(Some(probe))
+}
+
+/// What a soak's report takes from beside the fleet run.
+struct Context {
+    wall_s: f64,
+    shm_files_before: usize,
+    load: Option<String>,
+    period_ns: u64,
+}
+
+/// The finished soak's figures and verdict.
+fn soak_report(
+    scenario: &Scenario,
+    options: &SoakOptions,
+    result: &crate::fleet::RunResult,
+    monitor: &Monitor,
+    context: Context,
+) -> SoakReport {
     let summary = result.summary.clone();
     let fleet = summary
         .timing
@@ -676,12 +741,13 @@ pub fn run_soak(
         .iter()
         .filter_map(|l| l.probe_lateness_p99_ns)
         .max();
-    let probe_overrun_rate = options.probe.then(|| {
-        let sum = |f: fn(&IntervalLine) -> Option<u64>| -> u64 {
-            monitor.lines.iter().filter_map(f).sum()
-        };
-        sum(|l| l.probe_overruns) as f64 / sum(|l| l.probe_wake_ups).max(1) as f64
-    });
+    // None without the probe, and none when it measured no interval: a rate of no wake-ups
+    // is not a rate of zero.
+    let sum =
+        |f: fn(&IntervalLine) -> Option<u64>| -> u64 { monitor.lines.iter().filter_map(f).sum() };
+    let probe_wake_ups = sum(|l| l.probe_wake_ups);
+    let probe_overrun_rate = (options.probe && probe_wake_ups > 0)
+        .then(|| sum(|l| l.probe_overruns) as f64 / probe_wake_ups as f64);
     let host_stall_intervals_s: Vec<f64> = monitor
         .lines
         .iter()
@@ -689,20 +755,7 @@ pub fn run_soak(
         .map(|l| l.t_s)
         .collect();
     let max_lateness_ns = fleet.wake_lateness_ns.max.unwrap_or(0);
-    // The threshold is for the flying processes: the coordinator keeps every interval line
-    // for the report, so its memory grows with the soak's length by design (~1 KiB a line).
-    let growth = monitor.rss_growth_kib();
-    let coordinator_rss_growth_kib = growth.get("coordinator").copied().unwrap_or(0.0);
-    let (rss_growth_kib, rss_growth_process) = growth
-        .iter()
-        .filter(|(key, _)| key.as_str() != "coordinator")
-        .fold((0.0, None), |worst, (key, kib)| {
-            if *kib > worst.0 {
-                (*kib, Some(key.clone()))
-            } else {
-                worst
-            }
-        });
+    let (coordinator_rss_growth_kib, rss_growth_kib, rss_growth_process) = monitor.rss_growths();
     let thresholds = options.thresholds;
     let judgement = verdict::judge(&verdict::SoakFigures {
         thresholds: &thresholds,
@@ -713,7 +766,7 @@ pub fn run_soak(
         deadline_overruns,
         overrun_rate,
         probe_overrun_rate,
-        period_ns: schedule.period_ns,
+        period_ns: context.period_ns,
         rss_growth_kib,
         rss_growth_process: rss_growth_process.as_deref(),
         agents_down_at_end: &result.agents_down_at_end,
@@ -723,14 +776,14 @@ pub fn run_soak(
         scenario: scenario.name.clone(),
         fleet: options.run.fleet.clone(),
         duration_s: options.duration.as_secs_f64(),
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s: context.wall_s,
         pass: judgement.verdict == SoakVerdict::Pass,
         verdict: Some(judgement.verdict),
         failures: judgement.failures,
         host_limits: judgement.host_limits,
         interrupted: result.interrupted,
         thresholds,
-        load: load_what,
+        load: context.load,
         ticks,
         deadline_overruns,
         overrun_rate,
@@ -745,20 +798,14 @@ pub fn run_soak(
         rss_growth_kib,
         rss_growth_process,
         coordinator_rss_growth_kib,
-        shm_files_before,
+        shm_files_before: context.shm_files_before,
         shm_files_after,
         agents_down_at_end: result.agents_down_at_end.clone(),
         faults: result.faults.clone(),
         intervals: monitor.lines.clone(),
         summary,
     };
-    let path = RunFile::SoakReport.path(out_dir);
-    let text = serde_json::to_string_pretty(&report).map_err(|source| SoakError::Json {
-        path: path.clone(),
-        source,
-    })?;
-    std::fs::write(&path, text + "\n").map_err(|source| SoakError::Io { path, source })?;
-    Ok(report)
+    report
 }
 
 #[cfg(test)]
