@@ -534,80 +534,10 @@ impl Checker<'_> {
             .map(|r| self.positive(&[Key("comm_range_m")], r))
             .transpose()?;
 
-        let vehicle = VehicleParams {
-            mass_kg: self.positive(&[Key("vehicle"), Key("mass_kg")], raw.vehicle.mass_kg)?,
-            inertia_kg_m2: {
-                let key = [Key("vehicle"), Key("inertia_kg_m2")];
-                for v in raw.vehicle.inertia_kg_m2 {
-                    self.positive(&key, v)?;
-                }
-                raw.vehicle.inertia_kg_m2
-            },
-            gravity_m_s2: {
-                let g = raw.vehicle.gravity_m_s2;
-                if !(g.is_finite() && g >= 0.0) {
-                    return Err(self.error(
-                        &[Key("vehicle"), Key("gravity_m_s2")],
-                        format!("must be zero or positive, got {g}"),
-                    ));
-                }
-                g
-            },
-            min_tilt_cos: {
-                let c = raw.vehicle.min_tilt_cos;
-                if !(c > 0.0 && c < 1.0) {
-                    return Err(self.error(
-                        &[Key("vehicle"), Key("min_tilt_cos")],
-                        format!("must lie strictly between 0 and 1, got {c}"),
-                    ));
-                }
-                c
-            },
-        };
+        let vehicle = self.vehicle(&raw.vehicle)?;
 
-        // Agents: ids 1..N, each once.
-        let agent_count = raw.agents.len();
-        if agent_count == 0 {
-            return Err(self.error(
-                &[Key("agents")],
-                "the scenario needs at least one [[agents]] entry",
-            ));
-        }
-        if agent_count > ipc_types::MAX_AGENTS {
-            return Err(self.error(
-                &[Key("agents")],
-                format!(
-                    "{agent_count} agents, but the transport is sized for at most {}",
-                    ipc_types::MAX_AGENTS
-                ),
-            ));
-        }
-        let mut initial_states = vec![PlantState::default(); agent_count];
-        let mut seen = vec![false; agent_count];
-        for (i, agent) in raw.agents.iter().enumerate() {
-            let id_key = [Key("agents"), Index(i), Key("id")];
-            if agent.id < 1 || agent.id as usize > agent_count {
-                return Err(self.error(
-                    &id_key,
-                    format!(
-                        "agent ids must run from 1 to {agent_count}, got {}",
-                        agent.id
-                    ),
-                ));
-            }
-            let index = agent.id as usize - 1;
-            if seen[index] {
-                return Err(self.error(&id_key, format!("agent {} is listed twice", agent.id)));
-            }
-            seen[index] = true;
-            let key = |name| [Key("agents"), Index(i), Key(name)];
-            initial_states[index] = PlantState::new(
-                self.finite(&key("position_m"), agent.position_m)?,
-                self.finite(&key("velocity_m_s"), agent.velocity_m_s)?,
-                self.finite(&key("attitude_rad"), agent.attitude_rad)?,
-                self.finite(&key("attitude_rate_rad_s"), agent.attitude_rate_rad_s)?,
-            );
-        }
+        let initial_states = self.agents(&raw.agents)?;
+        let agent_count = initial_states.len();
 
         let raw_topology = &raw.topology;
         let topology = self.graph(
@@ -666,16 +596,7 @@ impl Checker<'_> {
             ControllerKind::Li2013 => Some(self.li2013(&raw.li2013, &model, &topology)?),
         };
 
-        let references = References {
-            channels: [
-                self.signals("z", raw.reference.z)?,
-                self.signals("phi", raw.reference.phi)?,
-                self.signals("theta", raw.reference.theta)?,
-                self.signals("psi", raw.reference.psi)?,
-                self.signals("x", raw.reference.x)?,
-                self.signals("y", raw.reference.y)?,
-            ],
-        };
+        let references = self.references(&raw.reference)?;
         let gains = ConsensusGains {
             k: RowVector2::new(k[0], k[1]),
             f,
@@ -720,50 +641,7 @@ impl Checker<'_> {
             .map(|m| self.positive(&[Key("min_separation_m")], m))
             .transpose()?;
 
-        let mut blocks = Vec::with_capacity(raw.events.len());
-        for (i, event) in raw.events.iter().enumerate() {
-            let RawEvent::Block {
-                agent,
-                start_s,
-                end_s,
-            } = *event;
-            let key = |name| [Key("events"), Index(i), Key(name)];
-            if agent < 1 || agent as usize > agent_count {
-                return Err(self.error(
-                    &key("agent"),
-                    format!("agent {agent} is not in the fleet (agents 1 to {agent_count})"),
-                ));
-            }
-            if !(start_s.is_finite() && start_s >= 0.0) {
-                return Err(self.error(&key("start_s"), format!("must be >= 0, got {start_s}")));
-            }
-            // A soak's derived scenario (with `[signals_after]`) may be shorter than the
-            // original whose events it keeps; the original's were checked when it was read.
-            // A scenario shortened for a quick run keeps its later events: said, not refused.
-            if raw.signals_after.is_none() && start_s >= duration_s {
-                warnings.push(
-                    self.error(
-                        &key("start_s"),
-                        format!(
-                            "starts at {start_s} s, after the run's end at {duration_s} s: this \
-                             event never happens"
-                        ),
-                    )
-                    .to_string(),
-                );
-            }
-            if !(end_s.is_finite() && end_s > start_s) {
-                return Err(self.error(
-                    &key("end_s"),
-                    format!("must be after start_s ({start_s}), got {end_s}"),
-                ));
-            }
-            blocks.push(BlockEvent {
-                agent: agent as usize - 1,
-                start_s,
-                end_s,
-            });
-        }
+        let blocks = self.blocks(&raw, agent_count, duration_s, &mut warnings)?;
 
         let soak = self.soak(&raw.soak)?;
         let network = self.network(&raw.network, graphs.union(), loop_rate_hz, duration_s)?;
@@ -824,6 +702,161 @@ impl Checker<'_> {
     }
 
     /// Without `[formation]` nothing controls x and y: refuse their references and offsets.
+    /// `[vehicle]`: the quadrotor's mass, inertia, gravity and tilt limit (eq. 1-3).
+    fn vehicle(&self, raw: &RawVehicle) -> Result<VehicleParams, ScenarioError> {
+        use Seg::Key;
+        Ok(VehicleParams {
+            mass_kg: self.positive(&[Key("vehicle"), Key("mass_kg")], raw.mass_kg)?,
+            inertia_kg_m2: {
+                let key = [Key("vehicle"), Key("inertia_kg_m2")];
+                for v in raw.inertia_kg_m2 {
+                    self.positive(&key, v)?;
+                }
+                raw.inertia_kg_m2
+            },
+            gravity_m_s2: {
+                let g = raw.gravity_m_s2;
+                if !(g.is_finite() && g >= 0.0) {
+                    return Err(self.error(
+                        &[Key("vehicle"), Key("gravity_m_s2")],
+                        format!("must be zero or positive, got {g}"),
+                    ));
+                }
+                g
+            },
+            min_tilt_cos: {
+                let c = raw.min_tilt_cos;
+                if !(c > 0.0 && c < 1.0) {
+                    return Err(self.error(
+                        &[Key("vehicle"), Key("min_tilt_cos")],
+                        format!("must lie strictly between 0 and 1, got {c}"),
+                    ));
+                }
+                c
+            },
+        })
+    }
+
+    /// `[[agents]]`: ids 1 to N, each once, and each agent's initial state.
+    fn agents(&self, raw: &[RawAgent]) -> Result<Vec<PlantState>, ScenarioError> {
+        use Seg::{Index, Key};
+        // Agents: ids 1..N, each once.
+        let agent_count = raw.len();
+        if agent_count == 0 {
+            return Err(self.error(
+                &[Key("agents")],
+                "the scenario needs at least one [[agents]] entry",
+            ));
+        }
+        if agent_count > ipc_types::MAX_AGENTS {
+            return Err(self.error(
+                &[Key("agents")],
+                format!(
+                    "{agent_count} agents, but the transport is sized for at most {}",
+                    ipc_types::MAX_AGENTS
+                ),
+            ));
+        }
+        let mut initial_states = vec![PlantState::default(); agent_count];
+        let mut seen = vec![false; agent_count];
+        for (i, agent) in raw.iter().enumerate() {
+            let id_key = [Key("agents"), Index(i), Key("id")];
+            if agent.id < 1 || agent.id as usize > agent_count {
+                return Err(self.error(
+                    &id_key,
+                    format!(
+                        "agent ids must run from 1 to {agent_count}, got {}",
+                        agent.id
+                    ),
+                ));
+            }
+            let index = agent.id as usize - 1;
+            if seen[index] {
+                return Err(self.error(&id_key, format!("agent {} is listed twice", agent.id)));
+            }
+            seen[index] = true;
+            let key = |name| [Key("agents"), Index(i), Key(name)];
+            initial_states[index] = PlantState::new(
+                self.finite(&key("position_m"), agent.position_m)?,
+                self.finite(&key("velocity_m_s"), agent.velocity_m_s)?,
+                self.finite(&key("attitude_rad"), agent.attitude_rad)?,
+                self.finite(&key("attitude_rate_rad_s"), agent.attitude_rate_rad_s)?,
+            );
+        }
+        Ok(initial_states)
+    }
+
+    /// `[reference]`: each channel's signal r(t).
+    fn references(&self, raw: &RawReferences) -> Result<References, ScenarioError> {
+        Ok(References {
+            channels: [
+                self.signals("z", raw.z.clone())?,
+                self.signals("phi", raw.phi.clone())?,
+                self.signals("theta", raw.theta.clone())?,
+                self.signals("psi", raw.psi.clone())?,
+                self.signals("x", raw.x.clone())?,
+                self.signals("y", raw.y.clone())?,
+            ],
+        })
+    }
+
+    /// `[[events]]`: blocks of agents (the paper's virtual obstacle), each within the fleet and
+    /// with an end after its start; one that starts after the run's end is a warning.
+    fn blocks(
+        &self,
+        raw: &RawScenario,
+        agent_count: usize,
+        duration_s: f64,
+        warnings: &mut Vec<String>,
+    ) -> Result<Vec<BlockEvent>, ScenarioError> {
+        use Seg::{Index, Key};
+        let mut blocks = Vec::with_capacity(raw.events.len());
+        for (i, event) in raw.events.iter().enumerate() {
+            let RawEvent::Block {
+                agent,
+                start_s,
+                end_s,
+            } = *event;
+            let key = |name| [Key("events"), Index(i), Key(name)];
+            if agent < 1 || agent as usize > agent_count {
+                return Err(self.error(
+                    &key("agent"),
+                    format!("agent {agent} is not in the fleet (agents 1 to {agent_count})"),
+                ));
+            }
+            if !(start_s.is_finite() && start_s >= 0.0) {
+                return Err(self.error(&key("start_s"), format!("must be >= 0, got {start_s}")));
+            }
+            // A soak's derived scenario (with `[signals_after]`) may be shorter than the
+            // original whose events it keeps; the original's were checked when it was read.
+            // A scenario shortened for a quick run keeps its later events: said, not refused.
+            if raw.signals_after.is_none() && start_s >= duration_s {
+                warnings.push(
+                    self.error(
+                        &key("start_s"),
+                        format!(
+                            "starts at {start_s} s, after the run's end at {duration_s} s: this \
+                             event never happens"
+                        ),
+                    )
+                    .to_string(),
+                );
+            }
+            if !(end_s.is_finite() && end_s > start_s) {
+                return Err(self.error(
+                    &key("end_s"),
+                    format!("must be after start_s ({start_s}), got {end_s}"),
+                ));
+            }
+            blocks.push(BlockEvent {
+                agent: agent as usize - 1,
+                start_s,
+                end_s,
+            });
+        }
+        Ok(blocks)
+    }
+
     fn no_formation_keys(
         &self,
         agents: &[RawAgent],
