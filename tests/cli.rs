@@ -1214,3 +1214,76 @@ fn a_runs_own_files_are_neither_overwritten_nor_read_when_cut() {
         "{stderr}"
     );
 }
+
+/// Two runs that flew differently are said to be unlike before their figures are set side by
+/// side, in the text and in the JSON.
+#[test]
+fn compare_says_when_the_runs_did_not_fly_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let (long, short) = (dir.path().join("long"), dir.path().join("short"));
+    common::simulate(&paths::scenario("paper-case2-cooperative.toml"), &long);
+    let shortened = common::shortened("paper-case2-cooperative.toml", 20.0, dir.path());
+    common::simulate(&shortened, &short);
+    let (long, short) = (long.to_str().unwrap(), short.to_str().unwrap());
+    let text = coordinator(&["compare", long, short]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(text.status.success());
+    assert!(
+        stdout.starts_with("warning: the runs did not fly alike (160 s against 20 s)"),
+        "{stdout}"
+    );
+    let json = coordinator(&["compare", long, long, "--json"]);
+    let json: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(json["unlike"], serde_json::json!([]), "{json}");
+}
+
+/// Every quick subcommand's help example runs as written, in the order the help gives, from a
+/// folder that holds the shipped `scenarios/` (a new user's checkout). Left out: the examples
+/// that fly fleets for minutes or wait for other hosts (`run`, `soak`, `host`, `bench`), those
+/// that need a fleet flying (`status`, `stop`) or `run`'s records (`compare`), and `clean`,
+/// which would tidy other tests' fleets.
+#[test]
+fn the_quick_help_examples_run_as_written_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    std::os::unix::fs::symlink(
+        paths::workspace_root().join("scenarios"),
+        dir.path().join("scenarios"),
+    )
+    .unwrap();
+    for subcommand in [
+        "design",
+        "simulate",
+        "sweep",
+        "list",
+        "report",
+        "plot",
+        "completions",
+    ] {
+        let help = coordinator(&[subcommand, "--help"]);
+        let help = String::from_utf8_lossy(&help.stdout).into_owned();
+        let examples: Vec<&str> = help
+            .lines()
+            .filter_map(|line| line.trim().strip_prefix("Example: coordinator "))
+            .collect();
+        assert!(
+            !examples.is_empty(),
+            "{subcommand} --help has no example:\n{help}"
+        );
+        for example in examples {
+            // A shell redirection is the shell's: the command is what comes before it.
+            let command = example.split(" > ").next().unwrap_or(example);
+            let args: Vec<&str> = command.split_whitespace().collect();
+            let output = common::coordinator()
+                .args(&args)
+                .current_dir(dir.path())
+                .output()
+                .expect("coordinator");
+            assert!(
+                output.status.success(),
+                "`coordinator {example}` failed ({}):\n{}",
+                output.status,
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+    }
+}

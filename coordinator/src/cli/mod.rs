@@ -50,7 +50,7 @@ pub enum Command {
     /// Step one scenario key over values, simulate each case, and tabulate and plot what the
     /// fleet did against the value (with design's prediction where it has one).
     ///
-    /// Example: coordinator sweep scenarios/paper-case2-cooperative.toml --set network.delay_ms=0:10:300 --out runs/delay-sweep
+    /// Example: coordinator sweep scenarios/paper-case2-cooperative.toml --set network.delay_ms=0:25:250 --out runs/delay-sweep
     ///
     /// Writes DIR/case-NNN/ (each case's scenario and records), sweep.csv, sweep.json (one row
     /// per case: final and peak altitude spread, worst RMS tracking error, links lost, first

@@ -106,7 +106,37 @@ pub struct ComparedFigure {
 pub struct Comparison {
     pub a: PathBuf,
     pub b: PathBuf,
+    /// How the two runs differ in what they flew (agents, duration, rates): figures side by
+    /// side of unlike runs are no comparison of the same flight. Empty for like runs.
+    pub unlike: Vec<String>,
     pub figures: Vec<ComparedFigure>,
+}
+
+/// How two runs differ in what they flew, each in words ("3 agents against 10").
+pub fn unlike(a: &Summary, b: &Summary) -> Vec<String> {
+    let mut differences = Vec::new();
+    if a.agent_count != b.agent_count {
+        differences.push(format!(
+            "{} agents against {}",
+            a.agent_count, b.agent_count
+        ));
+    }
+    if a.duration_s != b.duration_s {
+        differences.push(format!("{} s against {} s", a.duration_s, b.duration_s));
+    }
+    if a.loop_rate_hz != b.loop_rate_hz {
+        differences.push(format!(
+            "{} Hz against {} Hz",
+            a.loop_rate_hz, b.loop_rate_hz
+        ));
+    }
+    if a.record_rate_hz != b.record_rate_hz {
+        differences.push(format!(
+            "records at {} Hz against {} Hz",
+            a.record_rate_hz, b.record_rate_hz
+        ));
+    }
+    differences
 }
 
 fn mean_over_agents(summary: &Summary, value: fn(&AgentSummary) -> f64) -> Option<f64> {
@@ -201,6 +231,17 @@ pub fn compare_text(a: &RunDir, b: &RunDir) -> String {
             out.insert_str(0, &format!("warning: run {name} was {interrupted}\n"));
         }
     }
+    let differences = unlike(&a.summary, &b.summary);
+    if !differences.is_empty() {
+        out.insert_str(
+            0,
+            &format!(
+                "warning: the runs did not fly alike ({}): their figures side by side are not a \
+                 comparison of one flight\n",
+                differences.join("; ")
+            ),
+        );
+    }
     for row in compared_figures(&a.summary, &b.summary) {
         let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.*}", row.digits));
         out.push_str(&format!(
@@ -234,6 +275,7 @@ pub fn comparison(a: &RunDir, b: &RunDir) -> Comparison {
     Comparison {
         a: a.dir.clone(),
         b: b.dir.clone(),
+        unlike: unlike(&a.summary, &b.summary),
         figures: compared_figures(&a.summary, &b.summary),
     }
 }
