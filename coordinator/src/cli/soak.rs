@@ -215,15 +215,13 @@ pub fn print_verdict(
     match report.verdict() {
         SoakVerdict::Pass => println!("PASS: every threshold held ({})", file.display()),
         SoakVerdict::HostLimited => println!(
-            "HOST-LIMITED: the fleet kept every limit relative to the host probe beside it, and              missed an absolute one the probe missed too ({}):",
+            "HOST-LIMITED: the fleet kept every limit relative to the host probe beside it, and \
+             missed an absolute one the probe missed too ({}):",
             file.display()
         ),
         SoakVerdict::Fail => println!("FAIL:"),
     }
-    for failure in &report.failures {
-        println!("  - {failure}");
-    }
-    for limit in &report.host_limits {
-        println!("  - host: {limit}");
+    for line in report.reason_lines() {
+        println!("{line}");
     }
 }

@@ -83,9 +83,10 @@ impl RunDir {
     /// Refuse a `trajectory.csv` that ends mid-row, or with fewer record ticks than the
     /// summary counted.
     fn check_trajectory(&self) -> Result<(), RunDirError> {
+        use std::io::BufRead;
         let path = RunFile::Trajectory.path(&self.dir);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(text) => text,
+        let file = match std::fs::File::open(&path) {
+            Ok(file) => file,
             // A run directory without its trajectory: the readers that need it say so.
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
             Err(source) => return Err(RunDirError::Read { path, source }),
@@ -96,17 +97,34 @@ impl RunDir {
             found,
             expected: format!("{expected} record ticks"),
         };
-        if !text.is_empty() && !text.ends_with('\n') {
-            return Err(truncated("its last row stops part-way".to_string()));
-        }
+        // Streamed, one row at a time: a long soak's trajectory is tens of megabytes.
         // Rows are written tick by tick; a tick is the distinct time in the first column.
-        let mut ticks = 0u64;
-        let mut last_time = None;
-        for line in text.lines().skip(1) {
-            let time = line.split(',').next();
-            if time != last_time {
+        let mut reader = std::io::BufReader::new(file);
+        let (mut row, mut time) = (Vec::new(), Vec::new());
+        let (mut ticks, mut header) = (0u64, true);
+        loop {
+            row.clear();
+            let read = reader
+                .read_until(b'\n', &mut row)
+                .map_err(|source| RunDirError::Read {
+                    path: path.clone(),
+                    source,
+                })?;
+            if read == 0 {
+                break;
+            }
+            if row.last() != Some(&b'\n') {
+                return Err(truncated("its last row stops part-way".to_string()));
+            }
+            if header {
+                header = false;
+                continue;
+            }
+            let row_time = row.split(|&b| b == b',').next().unwrap_or(&[]);
+            if row_time != time.as_slice() {
                 ticks += 1;
-                last_time = time;
+                time.clear();
+                time.extend_from_slice(row_time);
             }
         }
         if ticks < expected {

@@ -80,11 +80,9 @@ pub fn report_text(run: &RunDir) -> String {
             number(soak.probe_overrun_rate, 5),
             number(Some(soak.rss_growth_kib), 0),
         ));
-        for failure in &soak.failures {
-            out.push_str(&format!("  - {failure}\n"));
-        }
-        for limit in &soak.host_limits {
-            out.push_str(&format!("  - host: {limit}\n"));
+        for line in soak.reason_lines() {
+            out.push_str(&line);
+            out.push('\n');
         }
     }
     out

@@ -236,6 +236,13 @@ pub struct SoakReport {
 }
 
 impl SoakReport {
+    /// Why the verdict is what it is, a line each: the runtime's failures, then the limits the
+    /// host could not keep either (`host:`).
+    pub fn reason_lines(&self) -> impl Iterator<Item = String> + '_ {
+        let failures = self.failures.iter().map(|f| format!("  - {f}"));
+        failures.chain(self.host_limits.iter().map(|l| format!("  - host: {l}")))
+    }
+
     /// The verdict, also for a report that predates host-limited.
     pub fn verdict(&self) -> SoakVerdict {
         self.verdict.unwrap_or(if self.pass {

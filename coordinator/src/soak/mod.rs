@@ -730,12 +730,9 @@ fn soak_report(
         .and_then(TimingReport::overrun_rate)
         .unwrap_or(0.0);
     let worst = |f: fn(&IntervalLine) -> u64| monitor.lines.iter().map(f).max().unwrap_or(0);
-    let worst_interval_lateness_p99_ns = if monitor.lines.iter().any(|l| l.ticks > 0) {
-        worst(|l| l.lateness_p99_ns)
-    } else {
-        // A soak shorter than one interval has no interval line: the whole run's figure.
-        fleet.wake_lateness_ns.p99.unwrap_or(0)
-    };
+    let whole_run_lateness_p99_ns = fleet.wake_lateness_ns.p99.unwrap_or(0);
+    let worst_interval_lateness_p99_ns =
+        verdict::worst_interval_p99_ns(&monitor.lines, whole_run_lateness_p99_ns, |_| true);
     let probe_worst_interval_p99_ns = monitor
         .lines
         .iter()
@@ -761,7 +758,7 @@ fn soak_report(
         thresholds: &thresholds,
         interrupted: result.interrupted,
         intervals: &monitor.lines,
-        whole_run_lateness_p99_ns: fleet.wake_lateness_ns.p99.unwrap_or(0),
+        whole_run_lateness_p99_ns,
         ticks,
         deadline_overruns,
         overrun_rate,

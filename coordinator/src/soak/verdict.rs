@@ -88,6 +88,21 @@ pub fn host_stall_p99_ns(thresholds: &Thresholds) -> u64 {
     (thresholds.max_lateness_p99_ns as f64 / thresholds.max_lateness_vs_probe.max(1.0)) as u64
 }
 
+/// The worst lateness p99 of the `counted` intervals; a soak shorter than one interval has no
+/// interval line, and the whole run's p99 stands for it.
+pub fn worst_interval_p99_ns(
+    intervals: &[IntervalLine],
+    whole_run_p99_ns: u64,
+    counted: fn(&IntervalLine) -> bool,
+) -> u64 {
+    if intervals.iter().any(|l| l.ticks > 0) {
+        let lines = intervals.iter().filter(|l| counted(l));
+        lines.map(|l| l.lateness_p99_ns).max().unwrap_or(0)
+    } else {
+        whole_run_p99_ns
+    }
+}
+
 /// The absolute lateness limit judges the intervals in which the host kept it for a bare
 /// thread; one broken only in the host's stalls is the host's limit.
 fn judge_lateness(
@@ -98,13 +113,11 @@ fn judge_lateness(
     let limit_ns = figures.thresholds.max_lateness_p99_ns;
     let has_intervals = figures.intervals.iter().any(|l| l.ticks > 0);
     let worst_p99_ns = |counted: fn(&IntervalLine) -> bool| {
-        if has_intervals {
-            let lines = figures.intervals.iter().filter(|l| counted(l));
-            lines.map(|l| l.lateness_p99_ns).max().unwrap_or(0)
-        } else {
-            // A soak shorter than one interval has no interval line: the whole run's figure.
-            figures.whole_run_lateness_p99_ns
-        }
+        worst_interval_p99_ns(
+            figures.intervals,
+            figures.whole_run_lateness_p99_ns,
+            counted,
+        )
     };
     let judged_ns = worst_p99_ns(|l| !l.host_stall);
     let in_stalls_ns = worst_p99_ns(|l| l.host_stall);
