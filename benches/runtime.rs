@@ -4,7 +4,7 @@
 use control::network::NetworkModel;
 use control::plant::PlantState;
 use control::topology::{Preset, Topology, TopologySchedule};
-use coordinator::range::LinkTracker;
+use coordinator::range::{LinkTracker, PositionHistory};
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
 use runtime::transport::{self, FleetServices, FleetSizing};
@@ -62,14 +62,20 @@ fn link_mask_update_64_agents(c: &mut Criterion) {
             )
         })
         .collect();
+    let mut history = PositionHistory::new(&near);
     let mut tick = 0u64;
     c.bench_function("link_mask_update_64_agents_path", |b| {
         b.iter(|| {
             tick += 1;
-            let positions = if tick.is_multiple_of(2) { &near } else { &far };
+            let plants = if tick.is_multiple_of(2) { &near } else { &far };
+            // As the coordinator does: each agent's newest state into the history, then the
+            // links judged on it.
+            for (agent, plant) in plants.iter().enumerate() {
+                history.record(agent, tick, plant);
+            }
             tracker.update(
                 tick,
-                |i| positions[i],
+                |a, b| history.distance_m(a, b),
                 |e| mask.set(e.agent_a, e.agent_b, !e.lost),
             );
             black_box(&mask);

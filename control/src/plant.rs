@@ -68,6 +68,11 @@ pub struct PlantState {
     pub values: [f64; PLANT_STATES],
 }
 
+/// Euclidean distance between two positions, in three dimensions.
+pub fn distance_m(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
 impl PlantState {
     pub fn new(
         position_m: [f64; 3],
@@ -109,9 +114,7 @@ impl PlantState {
 
     /// Euclidean distance between two vehicles, in three dimensions.
     pub fn distance_m(&self, other: &PlantState) -> f64 {
-        let a = self.position_m();
-        let b = other.position_m();
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        distance_m(self.position_m(), other.position_m())
     }
 
     pub fn is_finite(&self) -> bool {

@@ -115,6 +115,9 @@ pub struct LinkTracker {
     up: Vec<bool>,
     /// Per pair: why it is down, `None` while it is up.
     down: Vec<Option<LinkCause>>,
+    /// Per pair: whether it was within range when last judged (a pair whose two states are
+    /// not known at one tick keeps its last judgement).
+    in_range: Vec<bool>,
     /// Per pair: its loss watch, when a direction of it loses packets.
     loss: Vec<Option<LossWatch>>,
     /// Agents whose process is down: every link of theirs is lost whatever the range.
@@ -145,6 +148,7 @@ impl LinkTracker {
                 .iter()
                 .map(|&(a, b)| (!linked(start, a, b)).then_some(LinkCause::Topology))
                 .collect(),
+            in_range: vec![true; pairs.len()],
             pairs,
             up: vec![true; n * n],
             agent_down: vec![false; n],
@@ -167,22 +171,27 @@ impl LinkTracker {
         self.agent_down[agent] = down;
     }
 
-    /// Apply the agents that are down, the graph, the range at the positions of `tick` and
-    /// the losses up to `tick`, calling `on_event` for every change. Ticks skipped since the
-    /// last update (a realtime coordinator looks once a period) are stepped through for the
-    /// losses, each change at its own tick; a tick already seen changes nothing.
+    /// Apply the agents that are down, the graph, the range and the losses up to `tick`,
+    /// calling `on_event` for every change. `distance_m(a, b)` is how far apart a and b are at
+    /// one tick of theirs (`None` when that is not known: the pair keeps its last range
+    /// judgement). Ticks skipped since the last update (a realtime coordinator looks once a
+    /// period) are stepped through for the losses, each change at its own tick; a tick
+    /// already seen changes nothing.
     pub fn update(
         &mut self,
         tick: u64,
-        positions: impl Fn(usize) -> PlantState,
+        distance_m: impl Fn(usize, usize) -> Option<f64>,
         mut on_event: impl FnMut(LinkEvent),
     ) {
         let graph = self.graphs.at(tick);
         for (index, &(a, b)) in self.pairs.iter().enumerate() {
             let processes_up = !self.agent_down[a] && !self.agent_down[b];
-            let in_range = self
-                .comm_range_m
-                .is_none_or(|range| positions(a).distance_m(&positions(b)) <= range);
+            if let Some(range) = self.comm_range_m {
+                if let Some(distance) = distance_m(a, b) {
+                    self.in_range[index] = distance <= range;
+                }
+            }
+            let in_range = self.in_range[index];
             let mask_index = a * self.agent_count + b;
             self.up[mask_index] = processes_up && in_range;
             self.up[b * self.agent_count + a] = processes_up && in_range;
@@ -236,6 +245,96 @@ impl LinkTracker {
     }
 }
 
+/// One agent's position at one of its ticks.
+#[derive(Debug, Clone, Copy, Default)]
+struct PositionSample {
+    tick: u64,
+    position_m: [f64; 3],
+}
+
+/// Each agent's recent positions, so that a link's range is judged on its two ends' positions
+/// at one tick. A realtime coordinator's newest states are of different ticks: one end whose
+/// states are late (a host stall, a slow link to another host, a process stopped) must not be
+/// measured at an old position against its neighbour's new one. Pre-allocated: recording and
+/// looking up allocate nothing.
+#[derive(Debug, Clone)]
+pub struct PositionHistory {
+    samples_per_agent: usize,
+    /// Row-major agent x sample: a ring per agent.
+    samples: Vec<PositionSample>,
+    /// Per agent: the ring index of its newest sample.
+    newest: Vec<usize>,
+    /// Per agent: how many samples its ring holds.
+    held: Vec<usize>,
+}
+
+impl PositionHistory {
+    /// Samples kept per agent: a realtime coordinator records one a period (1 ms), so this
+    /// covers an end that is up to a quarter of a second behind its neighbour.
+    pub const SAMPLES_PER_AGENT: usize = 256;
+
+    /// Every agent at its starting state at tick 0.
+    pub fn new(initial_states: &[PlantState]) -> Self {
+        let samples_per_agent = Self::SAMPLES_PER_AGENT;
+        let mut samples = vec![PositionSample::default(); initial_states.len() * samples_per_agent];
+        for (agent, state) in initial_states.iter().enumerate() {
+            samples[agent * samples_per_agent].position_m = state.position_m();
+        }
+        Self {
+            samples_per_agent,
+            samples,
+            newest: vec![0; initial_states.len()],
+            held: vec![1; initial_states.len()],
+        }
+    }
+
+    fn sample(&self, agent: usize, age: usize) -> &PositionSample {
+        let ring = self.samples_per_agent;
+        let index = (self.newest[agent] + ring - age) % ring;
+        &self.samples[agent * ring + index]
+    }
+
+    /// `agent` was at `state` at `tick`. A tick not newer than its newest sample replaces
+    /// that sample when equal and is ignored when older.
+    pub fn record(&mut self, agent: usize, tick: u64, state: &PlantState) {
+        let ring = self.samples_per_agent;
+        let newest = self.sample(agent, 0).tick;
+        if tick < newest {
+            return;
+        }
+        if tick > newest {
+            self.newest[agent] = (self.newest[agent] + 1) % ring;
+            self.held[agent] = (self.held[agent] + 1).min(ring);
+        }
+        self.samples[agent * ring + self.newest[agent]] = PositionSample {
+            tick,
+            position_m: state.position_m(),
+        };
+    }
+
+    /// The newest tick recorded for `agent`.
+    pub fn newest_tick(&self, agent: usize) -> u64 {
+        self.sample(agent, 0).tick
+    }
+
+    /// `agent`'s newest position at or before `tick`; `None` when its history does not reach
+    /// back that far.
+    fn at_or_before(&self, agent: usize, tick: u64) -> Option<[f64; 3]> {
+        (0..self.held[agent])
+            .map(|age| self.sample(agent, age))
+            .find(|sample| sample.tick <= tick)
+            .map(|sample| sample.position_m)
+    }
+
+    /// How far apart a and b were at the newest tick both have reached (each at its newest
+    /// position not after it); `None` when the one ahead has no position that old.
+    pub fn distance_m(&self, a: usize, b: usize) -> Option<f64> {
+        let tick = self.newest_tick(a).min(self.newest_tick(b));
+        let (pa, pb) = (self.at_or_before(a, tick)?, self.at_or_before(b, tick)?);
+        Some(control::plant::distance_m(pa, pb))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -249,9 +348,8 @@ mod tests {
             Some(4.0),
             &NetworkModel::ideal(),
         );
-        let at = |z: f64| {
-            move |i: usize| PlantState::new([0.0, 0.0, z * i as f64], [0.0; 3], [0.0; 3], [0.0; 3])
-        };
+        // Agent 1 at z above agent 0.
+        let at = |z: f64| move |_: usize, _: usize| Some(z);
         let mut events = Vec::new();
         tracker.update(0, at(3.0), |e| events.push(e));
         assert!(events.is_empty() && tracker.is_up(0, 1));
@@ -271,7 +369,7 @@ mod tests {
             None,
             &NetworkModel::ideal(),
         );
-        let here = |_: usize| PlantState::default();
+        let here = |_: usize, _: usize| Some(0.0);
         let mut events = Vec::new();
         tracker.update(0, here, |e| events.push(e));
         assert!(events.is_empty());
@@ -292,7 +390,7 @@ mod tests {
         let graphs =
             TopologySchedule::switching(start.clone(), vec![(10, without_2_3), (20, start)]);
         let mut tracker = LinkTracker::new(&graphs, None, &NetworkModel::ideal());
-        let here = |_: usize| PlantState::default();
+        let here = |_: usize, _: usize| Some(0.0);
         let mut events = Vec::new();
         for tick in 0..30 {
             tracker.update(tick, here, |e| events.push(e));
@@ -320,7 +418,7 @@ mod tests {
         let mut tracker = LinkTracker::new(&graphs, None, &NetworkModel::ideal());
         let mut events = Vec::new();
         for tick in 0..10 {
-            tracker.update(tick, |_| PlantState::default(), |e| events.push(e));
+            tracker.update(tick, |_, _| Some(0.0), |e| events.push(e));
         }
         assert_eq!(events.len(), 1, "{events:?}");
         assert!(!events[0].lost && events[0].tick == 5 && events[0].cause == LinkCause::Topology);
@@ -341,7 +439,7 @@ mod tests {
             },
             ..NetworkModel::ideal()
         };
-        let here = |_: usize| PlantState::default();
+        let here = |_: usize, _: usize| Some(0.0);
         // Every tick, and once every 7 ticks as a realtime coordinator might look.
         let run = |every: u64| {
             let mut tracker = LinkTracker::new(&graphs, None, &network);
@@ -362,5 +460,54 @@ mod tests {
             each_tick,
             "the same events whatever the update rate"
         );
+    }
+
+    fn at_height(z: f64) -> PlantState {
+        PlantState::new([0.0, 0.0, z], [0.0; 3], [0.0; 3], [0.0; 3])
+    }
+
+    #[test]
+    fn the_range_is_judged_at_the_tick_both_ends_have_reached() {
+        let mut history = PositionHistory::new(&[at_height(0.0), at_height(1.0)]);
+        // Agent 0 climbs 1 m a tick; agent 1's states stop at tick 2 (late, or stopped).
+        for tick in 1..=10 {
+            history.record(0, tick, &at_height(tick as f64));
+            if tick <= 2 {
+                history.record(1, tick, &at_height(1.0 + tick as f64));
+            }
+        }
+        assert_eq!(history.distance_m(0, 1), Some(1.0));
+        assert_eq!(history.distance_m(1, 0), Some(1.0));
+        // Agent 1 catches up at tick 10, a metre above.
+        history.record(1, 10, &at_height(11.0));
+        assert_eq!(history.distance_m(0, 1), Some(1.0));
+        // An older state than the newest changes nothing.
+        history.record(1, 9, &at_height(50.0));
+        assert_eq!(history.newest_tick(1), 10);
+        assert_eq!(history.distance_m(0, 1), Some(1.0));
+    }
+
+    #[test]
+    fn an_end_further_behind_than_the_history_is_not_judged() {
+        let mut history = PositionHistory::new(&[at_height(0.0), at_height(0.0)]);
+        let ahead = PositionHistory::SAMPLES_PER_AGENT as u64 + 10;
+        for tick in 1..=ahead {
+            history.record(0, tick, &at_height(tick as f64));
+        }
+        assert_eq!(history.distance_m(0, 1), None);
+        // The tracker keeps the pair's last judgement meanwhile.
+        let topology = Topology::from_preset(Preset::Path, 2, true);
+        let mut tracker = LinkTracker::new(
+            &TopologySchedule::fixed(topology),
+            Some(4.0),
+            &NetworkModel::ideal(),
+        );
+        let mut events = Vec::new();
+        tracker.update(ahead, |a, b| history.distance_m(a, b), |e| events.push(e));
+        assert!(events.is_empty() && tracker.is_up(0, 1));
+        history.record(1, ahead, &at_height(0.0));
+        tracker.update(ahead, |a, b| history.distance_m(a, b), |e| events.push(e));
+        assert_eq!(events.len(), 1);
+        assert!(events[0].lost && events[0].cause == LinkCause::Range);
     }
 }

@@ -77,7 +77,11 @@ pub fn simulate(
 
     let ticks = scenario.tick_count();
     for tick in 0..=ticks {
-        links.update(tick, |i| states[i].plant, |e| link_events.push(e));
+        links.update(
+            tick,
+            |a, b| Some(states[a].plant.distance_m(&states[b].plant)),
+            |e| link_events.push(e),
+        );
         for event in link_events.drain(..) {
             writer.link_event(event)?;
         }

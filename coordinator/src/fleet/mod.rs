@@ -32,7 +32,7 @@ use mode_loop::{place_clock, ClockPlacement, ModeLoop};
 use ports::{fleet_info, poll_states, Ports, ServiceNames};
 use timing::{cpu_times, peak_rss_kib, timing_report};
 
-use crate::range::LinkTracker;
+use crate::range::{LinkTracker, PositionHistory};
 use crate::records::summary::{LinkNetworkSummary, Summary};
 use crate::records::timing_path;
 use crate::records::writer::{OutputError, RunWriter};
@@ -274,6 +274,7 @@ impl Flight<'_> {
             writer: &mut self.writer,
             collector: &mut self.collector,
             links: &mut links,
+            positions: PositionHistory::new(&scenario.initial_states),
             mask: &mut mask,
             blocked: &mut blocked,
             observer,

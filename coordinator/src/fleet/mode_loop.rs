@@ -12,7 +12,7 @@ use runtime::{host_pauses, rt};
 use scenario::Scenario;
 
 use crate::hosts::HostEvent;
-use crate::range::LinkTracker;
+use crate::range::{LinkTracker, PositionHistory};
 use crate::records::summary::{HandoverSummary, PhasePlacement};
 use crate::records::writer::RunWriter;
 use crate::supervise::{
@@ -53,18 +53,27 @@ pub(super) fn apply_events(
     Ok(())
 }
 
+/// Judge the links at `tick` on the agents' positions (each pair at a tick both ends have
+/// reached), write their events and bring the mask up to date; whether the mask changed.
 pub(super) fn update_links(
     links: &mut LinkTracker,
     mask: &mut LinkMaskMsg,
     tick: u64,
-    plants: &[PlantState],
+    positions: &PositionHistory,
     writer: &mut RunWriter,
 ) -> Result<bool, RunError> {
-    let mut events = Vec::new();
-    links.update(tick, |i| plants[i], |e| events.push(e));
-    for event in &events {
-        writer.link_event(*event)?;
-    }
+    // Written as they come: the loop allocates nothing.
+    let mut written = Ok(());
+    links.update(
+        tick,
+        |a, b| positions.distance_m(a, b),
+        |event| {
+            if written.is_ok() {
+                written = writer.link_event(event);
+            }
+        },
+    );
+    written?;
     // The mask is the range's and the processes' (the agents apply loss and the graph
     // themselves), which a link down for another cause can change without an event.
     let mut changed = false;
@@ -103,6 +112,8 @@ pub(super) struct ModeLoop<'a> {
     pub(super) writer: &'a mut RunWriter,
     pub(super) collector: &'a mut RecordCollector,
     pub(super) links: &'a mut LinkTracker,
+    /// Each agent's recent positions, for the range.
+    pub(super) positions: PositionHistory,
     pub(super) mask: &'a mut LinkMaskMsg,
     pub(super) blocked: &'a mut [bool],
     pub(super) observer: &'a mut dyn FleetObserver,
@@ -251,11 +262,13 @@ impl ModeLoop<'_> {
             .count()
     }
 
-    /// Each agent's newest plant state into `plants` (in place: the loop allocates nothing).
-    fn refresh_plants(&self, plants: &mut [PlantState]) {
-        for (plant, msg) in plants.iter_mut().zip(self.latest.iter()) {
+    /// Each agent's newest plant state into `plants` and into the position history (in
+    /// place: the loop allocates nothing).
+    fn refresh_plants(&mut self, plants: &mut [PlantState]) {
+        for (agent, (plant, msg)) in plants.iter_mut().zip(self.latest.iter()).enumerate() {
             if let Some(msg) = msg {
                 plant.values = msg.plant;
+                self.positions.record(agent, msg.tick, plant);
             }
         }
     }
@@ -321,7 +334,7 @@ impl ModeLoop<'_> {
                 }
             }
             self.refresh_plants(&mut plants);
-            update_links(self.links, self.mask, tick, &plants, self.writer)?;
+            update_links(self.links, self.mask, tick, &self.positions, self.writer)?;
             self.collector
                 .drain(&self.ports.records, self.writer, self.hosts)?;
             if tick == ticks {
@@ -367,7 +380,8 @@ impl ModeLoop<'_> {
         // Publish r(0) and the initial mask before anyone starts.
         self.poll_states()?;
         let mut plants = self.plants();
-        update_links(self.links, self.mask, 0, &plants, self.writer)?;
+        self.refresh_plants(&mut plants);
+        update_links(self.links, self.mask, 0, &self.positions, self.writer)?;
         self.ports.publish_links(self.mask)?;
         apply_events(scenario, self.ports, self.blocked, 0)?;
         self.ports.publish_reference(scenario, 0)?;
@@ -429,7 +443,13 @@ impl ModeLoop<'_> {
                 .map(|m| m.tick)
                 .max()
                 .unwrap_or(0);
-            if update_links(self.links, self.mask, state_tick, &plants, self.writer)? {
+            if update_links(
+                self.links,
+                self.mask,
+                state_tick,
+                &self.positions,
+                self.writer,
+            )? {
                 self.ports.publish_links(self.mask)?;
             }
             apply_events(scenario, self.ports, self.blocked, tick)?;
