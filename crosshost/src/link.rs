@@ -61,6 +61,38 @@ pub struct FleetLink {
     stop: Arc<AtomicBool>,
     counters: Arc<LinkCounters>,
     thread: Option<JoinHandle<()>>,
+    /// Zenoh's threads raised to the link's priority, put back when the link ends.
+    raised_engine_threads: Vec<i32>,
+}
+
+/// How Zenoh names the threads of its runtimes (`zenoh-runtime`: `{runtime}-{index}` for the
+/// app, acceptor, tx, rx and net runtimes). A sample that crossed waits for them as much as for
+/// the link's thread.
+const ENGINE_THREAD_PREFIXES: [&str; 5] = ["app-", "acc-", "tx-", "rx-", "net-"];
+
+/// The thread ids of this process's Zenoh runtime threads.
+pub fn engine_threads() -> Vec<i32> {
+    runtime::procfs::own_threads()
+        .into_iter()
+        .filter(|(_, name)| {
+            ENGINE_THREAD_PREFIXES.iter().any(|prefix| {
+                name.strip_prefix(prefix)
+                    .is_some_and(|index| index.chars().all(|c| c.is_ascii_digit()))
+            })
+        })
+        .map(|(tid, _)| tid)
+        .collect()
+}
+
+/// Raise Zenoh's threads to SCHED_FIFO `priority`; those raised. On a loaded host, Zenoh's
+/// threads on the normal scheduler starved beside SCHED_FIFO agents: its send queue then
+/// drained at a fraction of the fleet's rate and the states crossing hosts aged to a second
+/// (p50 334 ms at 2 kHz, two cores, a CPU hog beside; 0.5 ms once raised).
+fn raise_engine_threads(priority: i32) -> Vec<i32> {
+    engine_threads()
+        .into_iter()
+        .filter(|&tid| runtime::rt::set_thread_scheduling(tid, Some(priority)).is_ok())
+        .collect()
 }
 
 /// Whether `service` is one of `fleet`'s: only those cross (issue 13's allow pattern
@@ -122,6 +154,7 @@ impl FleetLink {
                 stop,
                 counters,
                 thread: Some(thread),
+                raised_engine_threads: fifo_priority.map_or_else(Vec::new, raise_engine_threads),
             }),
             Ok(Err(error)) => {
                 let _ = thread.join();
@@ -134,6 +167,11 @@ impl FleetLink {
     pub fn counters(&self) -> &LinkCounters {
         &self.counters
     }
+
+    /// How many of Zenoh's threads run at the link's priority.
+    pub fn engine_threads_raised(&self) -> usize {
+        self.raised_engine_threads.len()
+    }
 }
 
 impl Drop for FleetLink {
@@ -141,6 +179,11 @@ impl Drop for FleetLink {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
+        }
+        // The session outlives the link on a host process, which may fly a fleet without
+        // real-time next.
+        for &tid in &self.raised_engine_threads {
+            let _ = runtime::rt::set_thread_scheduling(tid, None);
         }
     }
 }
@@ -224,6 +267,18 @@ fn drive(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zenoh_threads_are_found_by_their_names() {
+        let session = crate::session::open(&crate::session::Endpoints::default())
+            .expect("a session with no endpoints");
+        assert!(
+            !engine_threads().is_empty(),
+            "no thread named {ENGINE_THREAD_PREFIXES:?}: {:?}",
+            runtime::procfs::own_threads()
+        );
+        drop(session);
+    }
 
     #[test]
     fn only_the_fleets_own_services_cross() {

@@ -18,6 +18,21 @@ impl Pid {
     }
 }
 
+/// This process's threads: each one's thread id and name (`/proc/self/task/<tid>/comm`).
+pub fn own_threads() -> Vec<(i32, String)> {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return Vec::new();
+    };
+    tasks
+        .flatten()
+        .filter_map(|task| {
+            let tid = task.file_name().to_str()?.parse().ok()?;
+            let name = std::fs::read_to_string(task.path().join("comm")).ok()?;
+            Some((tid, name.trim_end().to_string()))
+        })
+        .collect()
+}
+
 /// The kernel's clock ticks per second (the unit of `stat`'s times).
 pub fn clock_ticks_per_s() -> f64 {
     // SAFETY: sysconf has no preconditions.

@@ -117,6 +117,28 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), SettingError> {
     }
 }
 
+/// SCHED_FIFO at `priority` (`Some`) or back to SCHED_OTHER (`None`) for thread `tid` of this
+/// process: for threads a library started, which cannot be asked to set their own.
+pub fn set_thread_scheduling(tid: i32, fifo_priority: Option<i32>) -> Result<(), SettingError> {
+    let (policy, priority) = match fifo_priority {
+        Some(priority) => (libc::SCHED_FIFO, priority),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: valid sched_param; a tid that is gone only makes the call fail.
+    let rc = unsafe { libc::sched_setscheduler(tid, policy, &param) };
+    if rc == 0 {
+        return Ok(());
+    }
+    let source = std::io::Error::last_os_error();
+    Err(match fifo_priority {
+        Some(priority) => SettingError::Fifo { priority, source },
+        None => SettingError::Other(source),
+    })
+}
+
 /// Put the calling thread back on the normal scheduler (SCHED_OTHER): for the helper threads
 /// of a SCHED_FIFO loop (compression, file writes), which must never take a core from a loop.
 pub fn leave_realtime() -> Result<(), SettingError> {
