@@ -1258,6 +1258,7 @@ fn the_quick_help_examples_run_as_written_in_order() {
         "report",
         "plot",
         "completions",
+        "keys",
     ] {
         let help = coordinator(&[subcommand, "--help"]);
         let help = String::from_utf8_lossy(&help.stdout).into_owned();

@@ -17,12 +17,48 @@ use common::*;
 /// Fleets across hosts are timing-sensitive: one at a time in this binary.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// Two network namespaces `a` (the coordinator's) and `b`, joined by a veth pair; removed on
-/// drop.
+/// Two network namespaces `a` (the coordinator's) and `b`, joined by a veth pair, and the
+/// fleet's keys (`coordinator keys`: the coordinator, host b, and a host c that is in no
+/// hosts file); the namespaces are removed on drop.
 struct TwoHosts {
     namespaces: [String; 2],
     veth: [String; 2],
     addresses: [String; 2],
+    keys: tempfile::TempDir,
+}
+
+/// Make a fleet's keys in `dir` with `coordinator keys`.
+fn make_keys(dir: &Path, hosts: &[&str]) {
+    let mut command = common::coordinator();
+    command.arg("keys").arg(dir);
+    for host in hosts {
+        command.args(["--host", host]);
+    }
+    let output = command.output().expect("coordinator keys");
+    assert!(
+        output.status.success(),
+        "coordinator keys: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// Remove the namespaces a test process that was killed left (`qf<pid>s...`, the pid gone).
+fn remove_stale_namespaces() {
+    let Ok(listing) = Command::new("ip").args(["netns", "list"]).output() else {
+        return;
+    };
+    for line in String::from_utf8_lossy(&listing.stdout).lines() {
+        let Some(name) = line.split_whitespace().next() else {
+            continue;
+        };
+        let pid = name
+            .strip_prefix("qf")
+            .and_then(|rest| rest.split_once('s'))
+            .and_then(|(pid, _)| pid.parse::<u32>().ok());
+        if pid.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
+            ip(&["netns", "del", name]);
+        }
+    }
 }
 
 fn ip(args: &[&str]) -> bool {
@@ -42,6 +78,7 @@ impl TwoHosts {
             eprintln!("SKIPPED: network namespaces need root (CI runs as root)");
             return None;
         }
+        remove_stale_namespaces();
         let tag = format!("qf{}s{subnet}", std::process::id() % 100_000);
         let namespaces = [format!("{tag}a"), format!("{tag}b")];
         let veth = [format!("{tag}va"), format!("{tag}vb")];
@@ -50,10 +87,13 @@ impl TwoHosts {
             format!("10.{octet}.{subnet}.1"),
             format!("10.{octet}.{subnet}.2"),
         ];
+        let keys = tempfile::tempdir().expect("keys dir");
+        make_keys(keys.path(), &["b", "c"]);
         let hosts = TwoHosts {
             namespaces: namespaces.clone(),
             veth: veth.clone(),
             addresses: addresses.clone(),
+            keys,
         };
         let made = ip(&["netns", "add", &namespaces[0]])
             && ip(&["netns", "add", &namespaces[1]])
@@ -110,16 +150,21 @@ impl TwoHosts {
     }
 
     fn endpoint(&self, side: usize) -> String {
-        format!("tcp/{}:7447", self.addresses[side])
+        format!("quic/{}:7447", self.addresses[side])
     }
 
     /// `coordinator ARGS` inside namespace `side`, in iceoryx2 domain `domain`.
     fn coordinator(&self, side: usize, domain: &str) -> Command {
+        self.in_namespace(side, domain, "coordinator")
+    }
+
+    /// This workspace's binary `program` inside namespace `side`, in iceoryx2 domain `domain`.
+    fn in_namespace(&self, side: usize, domain: &str, program: &str) -> Command {
         let mut command = Command::new("ip");
         command
             .args(["netns", "exec", &self.namespaces[side], "env"])
             .arg(format!("QUADFLEET_DOMAIN={domain}"))
-            .arg(quadfleet::paths::binary("coordinator"));
+            .arg(quadfleet::paths::binary(program));
         command
     }
 
@@ -135,6 +180,8 @@ impl TwoHosts {
                 "--work-dir",
             ])
             .arg(work_dir)
+            .arg("--keys")
+            .arg(self.keys.path())
             .stdout(Stdio::null())
             .spawn()
             .expect("start coordinator host")
@@ -146,8 +193,9 @@ impl TwoHosts {
         std::fs::write(
             &path,
             format!(
-                "listen = [\"{}\"]\n\n[[host]]\nname = \"b\"\nendpoint = \"{}\"\nagents = [4, 5]\n",
+                "listen = [\"{}\"]\nkeys = \"{}\"\n\n[[host]]\nname = \"b\"\nendpoint = \"{}\"\nagents = [4, 5]\n",
                 self.endpoint(0),
+                self.keys.path().display(),
                 self.endpoint(1)
             ),
         )
@@ -491,6 +539,7 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
     )
     .arg("--hosts")
     .arg(&hosts)
+    .arg("--insecure")
     .output();
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -498,7 +547,131 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
         stderr.contains("host `nobody` (tcp/127.0.0.1:9)") && stderr.contains("did not answer"),
         "{stderr}"
     );
+    assert!(
+        stderr.contains("--insecure: this fleet's sessions are plain TCP"),
+        "{stderr}"
+    );
     assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// Nobody gets in who was not given the fleet's keys: from the coordinator's namespace, a peer
+/// on plain TCP, one with a certificate of another CA, and one with a certificate of the
+/// fleet's CA under the name of a host that is in no hosts file (host c) get no answer from
+/// host b and cannot stop what it flies; the fleet's coordinator's certificate gets one, so the
+/// stranger is heard when it should be.
+#[test]
+fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(8) else {
+        return;
+    };
+    let dir = temp_dir();
+    let other_ca = dir.path().join("other-keys");
+    make_keys(&other_ca, &["b"]);
+    let domain = format!("b{}xstranger", std::process::id());
+    let _domains = EndedDomains([format!("a{}xstranger", std::process::id()), domain.clone()]);
+    let _host = Reaped(Some(hosts.start_host(&domain, &dir.path().join("host-b"))));
+    let plain_endpoint = hosts.endpoint(1).replace("quic/", "tcp/");
+    let ask = |endpoint: &str, keys: Option<(&Path, &str)>| {
+        let mut command = hosts.in_namespace(0, &_domains[0], "fleet-stranger");
+        command.args([
+            "--connect",
+            endpoint,
+            "--host",
+            "b",
+            "--stop",
+            "anything",
+            "--timeout-s",
+            "3",
+        ]);
+        if let Some((dir, member)) = keys {
+            command.arg("--keys").arg(dir).args(["--member", member]);
+        }
+        let output = command.output().expect("fleet-stranger");
+        assert!(
+            output.status.success(),
+            "fleet-stranger: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let report: serde_json::Value =
+            serde_json::from_slice(&output.stdout).expect("the stranger's report");
+        report
+    };
+    let fleet_keys = hosts.keys.path();
+    // The host needs a moment to listen; the coordinator's own certificate is answered.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let coordinator = loop {
+        let report = ask(&hosts.endpoint(1), Some((fleet_keys, "coordinator")));
+        if report["hello"]
+            .as_str()
+            .is_some_and(|h| h.starts_with("answered"))
+            || Instant::now() > deadline
+        {
+            break report;
+        }
+    };
+    assert!(
+        coordinator["hello"]
+            .as_str()
+            .is_some_and(|h| h.contains("\"busy_with\":null")),
+        "{coordinator}"
+    );
+    for (who, report) in [
+        ("plain TCP", ask(&plain_endpoint, None)),
+        (
+            "another CA",
+            ask(&hosts.endpoint(1), Some((&other_ca, "coordinator"))),
+        ),
+        (
+            "host c",
+            ask(&hosts.endpoint(1), Some((fleet_keys, "host-c"))),
+        ),
+    ] {
+        for request in ["hello", "stop"] {
+            assert!(
+                report[request]
+                    .as_str()
+                    .is_some_and(|r| r.starts_with("no answer")),
+                "{who} got an answer to {request}: {report}"
+            );
+        }
+    }
+}
+
+/// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.
+#[test]
+fn a_hosts_file_without_keys_is_refused_unless_insecure() {
+    let dir = temp_dir();
+    let hosts = dir.path().join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        "[[host]]\nname = \"b\"\nendpoint = \"tcp/127.0.0.1:9\"\nagents = [5]\n",
+    )
+    .expect("write hosts file");
+    let fleet = fleet_name("xnokeys");
+    let output = FleetRun::run(
+        &scenario("paper-case2-cooperative.toml"),
+        &fleet,
+        &dir.path().join("run"),
+    )
+    .arg("--hosts")
+    .arg(&hosts)
+    .output();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("hosts.toml: names no `keys`") && stderr.contains("--insecure"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("run").join("summary.json").exists());
+    // A host process likewise: --keys or --insecure.
+    let host = common::coordinator()
+        .args(["host", "--name", "b", "--listen", "tcp/127.0.0.1:9"])
+        .output()
+        .expect("coordinator host");
+    assert_eq!(host.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&host.stderr);
+    assert!(stderr.contains("--keys"), "{stderr}");
 }
 
 /// `coordinator TOOL ... --json` on `side` of a split run, parsed.

@@ -51,6 +51,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Simulate(args) => cli::simulate::simulate(args),
         Command::Sweep(args) => cli::sweep::sweep(args),
         Command::Host(args) => cli::host::host(args),
+        Command::Keys(args) => cli::keys::keys(args),
         Command::Run(args) => cli::run::run(args),
         Command::Soak(args) => cli::soak::soak(args),
         Command::Spin(args) => cli::tools::spin(args),

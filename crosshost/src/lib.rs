@@ -15,6 +15,8 @@
 //! Empty unless built with the feature `link` (Zenoh is a large build).
 #![cfg(feature = "link")]
 
+pub mod access;
 pub mod control;
+pub mod keys;
 pub mod link;
 pub mod session;

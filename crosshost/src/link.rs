@@ -272,6 +272,11 @@ mod tests {
     fn zenoh_threads_are_found_by_their_names() {
         let session = crate::session::open(&crate::session::Endpoints::default())
             .expect("a session with no endpoints");
+        // A new thread carries its parent's name until it has named itself.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while engine_threads().is_empty() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
         assert!(
             !engine_threads().is_empty(),
             "no thread named {ENGINE_THREAD_PREFIXES:?}: {:?}",

@@ -7,11 +7,13 @@
 //! ```toml
 //! # Where the coordinator's Zenoh session listens (optional; the coordinator connects to
 //! # every host's endpoint, so the hosts need not reach it).
-//! listen = ["tcp/10.77.0.1:7447"]
+//! listen = ["quic/10.77.0.1:7447"]
+//! # The fleet's keys (`coordinator keys`), beside this file: every session is mutual TLS.
+//! keys = "fleet-keys"
 //!
 //! [[host]]
 //! name = "b"                        # `coordinator host --name b` runs there
-//! endpoint = "tcp/10.77.0.2:7447"   # and listens here (`--listen`)
+//! endpoint = "quic/10.77.0.2:7447"   # and listens here (`--listen`)
 //! agents = [4, 5]
 //! cores = [0, 1]                    # optional: the host's cores for its agents
 //! ```
@@ -49,6 +51,7 @@ pub fn is_host_name(name: &str) -> bool {
 struct RawHosts {
     #[serde(default)]
     listen: Vec<String>,
+    keys: Option<PathBuf>,
     #[serde(default)]
     host: Vec<RawHost>,
 }
@@ -80,6 +83,10 @@ pub struct HostsPlan {
     pub source: PathBuf,
     /// The coordinator's own Zenoh endpoints.
     pub listen: Vec<String>,
+    /// The fleet's keys directory (relative paths are the hosts file's): every endpoint is
+    /// then `quic/`. `None`: plain TCP, which the coordinator takes only when told it is
+    /// insecure.
+    pub keys: Option<PathBuf>,
     pub hosts: Vec<Host>,
 }
 
@@ -101,12 +108,28 @@ impl HostsPlan {
         use Seg::{Index, Key};
         let raw: RawHosts = toml::from_str(text).map_err(|e| syntax_error(path, text, &e))?;
         let checker = Checker { path, text };
+        let with_keys = raw.keys.is_some();
+        // With keys every session is mutual TLS; without, `quic/` has no certificate to use.
+        let protocol_problem = |endpoint: &str| {
+            match (with_keys, endpoint.starts_with("quic/")) {
+            (true, false) => Some(format!(
+                "`{endpoint}` is not a quic/ endpoint: with `keys` every session is mutual TLS"
+            )),
+            (false, true) => Some(format!(
+                "`{endpoint}` is mutual TLS: name the fleet's keys directory with `keys = \"DIR\"` (see `coordinator keys`)"
+            )),
+            _ => None,
+        }
+        };
         for (index, endpoint) in raw.listen.iter().enumerate() {
             if !is_endpoint(endpoint) {
                 return Err(checker.error(
                     &[Key("listen"), Index(index)],
-                    format!("`{endpoint}` is not an endpoint: write PROTOCOL/ADDRESS:PORT, e.g. tcp/10.77.0.1:7447"),
+                    format!("`{endpoint}` is not an endpoint: write PROTOCOL/ADDRESS:PORT, e.g. quic/10.77.0.1:7447"),
                 ));
+            }
+            if let Some(problem) = protocol_problem(endpoint) {
+                return Err(checker.error(&[Key("listen"), Index(index)], problem));
             }
         }
         if raw.host.is_empty() {
@@ -137,10 +160,15 @@ impl HostsPlan {
                 return Err(checker.error(
                     &at("endpoint"),
                     format!(
-                        "host `{}`: `{}` is not an endpoint: write PROTOCOL/ADDRESS:PORT, e.g. tcp/10.77.0.2:7447",
+                        "host `{}`: `{}` is not an endpoint: write PROTOCOL/ADDRESS:PORT, e.g. quic/10.77.0.2:7447",
                         host.name, host.endpoint
                     ),
                 ));
+            }
+            if let Some(problem) = protocol_problem(&host.endpoint) {
+                return Err(
+                    checker.error(&at("endpoint"), format!("host `{}`: {problem}", host.name))
+                );
             }
             if host.agents.is_empty() {
                 return Err(checker.error(
@@ -180,9 +208,11 @@ impl HostsPlan {
                 cores: host.cores.clone(),
             });
         }
+        let beside = path.parent().unwrap_or(Path::new("."));
         Ok(HostsPlan {
             source: path.to_path_buf(),
             listen: raw.listen,
+            keys: raw.keys.map(|keys| beside.join(keys)),
             hosts,
         })
     }
@@ -258,5 +288,30 @@ mod tests {
         assert!(!is_endpoint("tcp/:7447"));
         assert!(!is_endpoint("carrier-pigeon/10.0.0.2:7447"));
         assert!(!is_endpoint("tcp/10.0.0.2:99999"));
+    }
+
+    #[test]
+    fn keys_make_every_endpoint_mutual_tls() {
+        let plan = read(
+            "keys = \"k\"\nlisten = [\"quic/10.77.0.1:7447\"]\n[[host]]\nname = \"b\"\nendpoint = \"quic/10.77.0.2:7447\"\nagents = [4]\n",
+        )
+        .expect("a secure hosts file");
+        assert_eq!(plan.keys.as_deref(), Some(Path::new("k")));
+        let plain = read(
+            "keys = \"k\"\n[[host]]\nname = \"b\"\nendpoint = \"tcp/10.77.0.2:7447\"\nagents = [4]\n",
+        )
+        .expect_err("tcp with keys");
+        assert!(
+            plain.contains("hosts.toml:4") && plain.contains("not a quic/ endpoint"),
+            "{plain}"
+        );
+        let keyless = read(
+            "listen = [\"quic/10.77.0.1:7447\"]\n[[host]]\nname = \"b\"\nendpoint = \"tcp/10.77.0.2:7447\"\nagents = [4]\n",
+        )
+        .expect_err("tls without keys");
+        assert!(
+            keyless.contains("hosts.toml:1") && keyless.contains("keys = \"DIR\""),
+            "{keyless}"
+        );
     }
 }

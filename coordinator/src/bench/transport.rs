@@ -853,7 +853,7 @@ pub fn run_transport_bench(
 mod tunnel {
     use super::*;
     use crosshost::link::FleetLink;
-    use crosshost::session::{self, Endpoints};
+    use crosshost::session::{self, Endpoints, Security};
 
     /// How long each side sleeps between two looks for the other's message.
     pub(super) const TUNNEL_NAP: Duration = Duration::from_micros(20);
@@ -885,11 +885,13 @@ mod tunnel {
             // spun would starve its own link (a round trip took 16 ms so). Agents sleep
             // between ticks likewise.
             ports.nap = Some(TUNNEL_NAP);
+            // Plain TCP on loopback only: both sides are this process's.
             let address = format!("tcp/127.0.0.1:{}", port_base(tag));
             let (endpoints, host) = match side {
                 Side::Measure => (
                     Endpoints {
                         listen: vec![address],
+                        security: Security::Insecure,
                         ..Endpoints::default()
                     },
                     "measure",
@@ -897,6 +899,7 @@ mod tunnel {
                 Side::Echo => (
                     Endpoints {
                         connect: vec![address],
+                        security: Security::Insecure,
                         ..Endpoints::default()
                     },
                     "echo",

@@ -12,10 +12,19 @@ pub struct HostArgs {
     /// or `-`.
     #[arg(long)]
     pub name: String,
-    /// Where this host's Zenoh session listens, e.g. tcp/10.77.0.2:7447 (repeatable): the
+    /// Where this host's Zenoh session listens, e.g. quic/10.77.0.2:7447 (repeatable): the
     /// hosts file's `endpoint` for this host.
     #[arg(long, required = true)]
     pub listen: Vec<String>,
+    /// The directory holding the fleet's CA certificate and this host's certificate and key
+    /// (`coordinator keys`): every link is mutual TLS, and only the fleet's coordinator may
+    /// ask anything of this host.
+    #[arg(long, value_name = "DIR", required_unless_present = "insecure")]
+    pub keys: Option<PathBuf>,
+    /// Listen on plain TCP without keys: anyone who reaches the port can launch agents here,
+    /// stop them and publish into the fleet. For a network of your own only.
+    #[arg(long, conflicts_with = "keys")]
+    pub insecure: bool,
     /// Where each fleet's copy of its scenario and its agents' files are kept while it flies
     /// [default: the system's temporary directory, quadfleet-host-NAME].
     #[arg(long)]
@@ -29,9 +38,13 @@ pub fn host(args: HostArgs) -> Result<ExitCode> {
         let work_dir = args
             .work_dir
             .unwrap_or_else(|| std::env::temp_dir().join(format!("quadfleet-host-{}", args.name)));
+        if args.insecure {
+            eprintln!("{}", coordinator::hosts::INSECURE_WARNING);
+        }
         let options = coordinator::hosts::serve::HostOptions {
             name: args.name,
             listen: args.listen,
+            keys: args.keys,
             agent_binary: anyhow::Context::context(
                 coordinator::launch::agent_binary(),
                 "locating the agent binary beside the coordinator",

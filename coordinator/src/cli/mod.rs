@@ -7,6 +7,7 @@ pub mod completions;
 pub mod design;
 pub mod fleet_flags;
 pub mod host;
+pub mod keys;
 pub mod output;
 pub mod progress;
 pub mod run;
@@ -22,6 +23,7 @@ use bench::{BenchArgs, BenchPeerArgs};
 use completions::CompletionsArgs;
 use design::DesignArgs;
 use host::HostArgs;
+use keys::KeysArgs;
 use run::RunArgs;
 use run_records::{CompareArgs, PlotArgs, ReportArgs};
 use simulate::SimulateArgs;
@@ -60,13 +62,21 @@ pub enum Command {
     /// Answer a coordinator on another host: fly the agents a `run --hosts` places here
     /// (feature `cross-host`).
     ///
-    /// Example: coordinator host --name b --listen tcp/10.77.0.2:7447
+    /// Example: coordinator host --name b --listen quic/10.77.0.2:7447 --keys fleet-keys
     ///
     /// Runs until Ctrl-C or SIGTERM, one fleet at a time: for each it creates the fleet's
     /// services in this host's iceoryx2 domain (QUADFLEET_DOMAIN, default the machine's),
     /// opens iceoryx2's link to the other hosts over Zenoh, starts the agents it was given and,
     /// when the coordinator stops them, sends their timing files back.
     Host(HostArgs),
+    /// Make a fleet's keys for `run --hosts` and `host`: its own CA, and a certificate and key
+    /// for the coordinator and each host (feature `cross-host`).
+    ///
+    /// Example: coordinator keys fleet-keys --host b --host c
+    ///
+    /// Prints the hosts file that uses them and the command for each host. Private keys are
+    /// written 0600; nothing already there is overwritten.
+    Keys(KeysArgs),
     /// Run the fleet as one agent process per agent, over iceoryx2 shared memory.
     ///
     /// Example: coordinator run scenarios/paper-case2-cooperative.toml --out runs/rt --time-scale 2

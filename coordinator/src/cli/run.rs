@@ -44,6 +44,10 @@ pub struct RunArgs {
     /// the rest fly here (feature `cross-host`; see docs/hosts.md).
     #[arg(long, value_name = "HOSTS_FILE")]
     pub hosts: Option<PathBuf>,
+    /// Take a hosts file without `keys`: its sessions are plain TCP, which anyone who reaches a
+    /// host's port can join. For a network of your own only.
+    #[arg(long, requires = "hosts")]
+    pub insecure: bool,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -90,6 +94,18 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 hosts.display(),
                 coordinator::hosts::NOT_BUILT
             );
+        }
+        match (&plan.keys, args.insecure) {
+            (None, false) => bail!(
+                "{}: names no `keys`, so its sessions would be plain TCP, which anyone who reaches a host's port can join: make the fleet's keys with `coordinator keys` and name them with `keys = \"DIR\"` (see docs/hosts.md), or pass --insecure",
+                hosts.display()
+            ),
+            (Some(_), true) => bail!(
+                "--insecure with {}, which names the fleet's keys: its sessions are mutual TLS (drop --insecure)",
+                hosts.display()
+            ),
+            (None, true) => eprintln!("{}", coordinator::hosts::INSECURE_WARNING),
+            (Some(_), false) => {}
         }
         if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
             bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");

@@ -4,6 +4,11 @@
 pub const NOT_BUILT: &str = "this coordinator was built without fleets across hosts: build it \
      with `cargo build --release --workspace --features cross-host`";
 
+/// What `--insecure` gives away, said every time it is used.
+pub const INSECURE_WARNING: &str = "warning: --insecure: this fleet's sessions are plain TCP \
+     without keys: anyone who reaches a host's port can launch agents there, stop the fleet and \
+     publish states into it";
+
 /// Why the other hosts of a fleet could not be reached, started or asked.
 #[derive(Debug, thiserror::Error)]
 pub enum HostsError {

@@ -10,7 +10,7 @@ pub mod remote;
 #[cfg(feature = "cross-host")]
 pub mod serve;
 
-pub use error::{HostsError, NOT_BUILT};
+pub use error::{HostsError, INSECURE_WARNING, NOT_BUILT};
 pub use events::{HostEvent, RowsAnswer};
 pub use link_timing::{link_period, link_priority};
 

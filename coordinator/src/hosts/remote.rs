@@ -10,8 +10,9 @@ use crosshost::control::{
     self, CoordinatorToken, HostChange, HostReply, HostRequest, HostWatch, LaunchRequest,
     PendingAnswer,
 };
+use crosshost::keys::{Member, MemberKeys};
 use crosshost::link::FleetLink;
-use crosshost::session::{self, Endpoints};
+use crosshost::session::{self, Endpoints, Security};
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
@@ -64,10 +65,30 @@ impl RemoteFleet {
         options: &RunOptions,
         reach_timeout: Duration,
     ) -> Result<RemoteFleet, HostsError> {
+        let security = match &plan.keys {
+            Some(dir) => Security::MutualTls {
+                keys: MemberKeys::find(dir, Member::Coordinator).map_err(|error| {
+                    HostsError::Host {
+                        host: "this host".to_string(),
+                        endpoint: String::new(),
+                        message: format!("{}: keys: {error}", plan.source.display()),
+                    }
+                })?,
+                access: crosshost::access::coordinator_rules(
+                    &plan
+                        .hosts
+                        .iter()
+                        .map(|h| h.name.clone())
+                        .collect::<Vec<_>>(),
+                ),
+            },
+            None => Security::Insecure,
+        };
         let endpoints = Endpoints {
             listen: plan.listen.clone(),
             connect: plan.hosts.iter().map(|h| h.endpoint.clone()).collect(),
             router: true,
+            security,
         };
         let session = session::open(&endpoints).map_err(|error| HostsError::Host {
             host: "this host".to_string(),

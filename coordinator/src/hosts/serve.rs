@@ -19,8 +19,9 @@ use std::time::{Duration, Instant};
 use crosshost::control::{
     self, AgentExit, HostFile, HostReply, HostRequest, HostServer, LaunchRequest,
 };
+use crosshost::keys::{KeysError, Member, MemberKeys};
 use crosshost::link::FleetLink;
-use crosshost::session::{self, Endpoints};
+use crosshost::session::{self, Endpoints, Security};
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
 use runtime::rt;
 use runtime::transport::{self, FleetServices, FleetSizing, Ipc, Service};
@@ -39,6 +40,9 @@ pub struct HostOptions {
     pub agent_binary: PathBuf,
     /// Where each fleet's copy of its scenario and its agents' files go.
     pub work_dir: PathBuf,
+    /// The fleet's keys directory (mutual TLS); `None`: plain TCP, anyone who reaches the
+    /// port is in.
+    pub keys: Option<PathBuf>,
 }
 
 /// Why the host process could not take its place or go on.
@@ -50,6 +54,8 @@ pub enum HostError {
     Session(#[from] session::SessionError),
     #[error(transparent)]
     Serve(#[from] control::ServeError),
+    #[error("this host's keys: {0}")]
+    Keys(#[from] KeysError),
 }
 
 /// The fleet's services, held open here so that they exist with the fleet's own limits before
@@ -227,10 +233,18 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     }
     rt::install_termination_handler();
     transport::clean_stale_resources();
+    let security = match &options.keys {
+        Some(dir) => Security::MutualTls {
+            keys: MemberKeys::find(dir, Member::Host(options.name.clone()))?,
+            access: crosshost::access::host_rules(),
+        },
+        None => Security::Insecure,
+    };
     let session = session::open(&Endpoints {
         listen: options.listen.clone(),
         connect: Vec::new(),
         router: false,
+        security,
     })?;
     let server = HostServer::declare(&session, &options.name)?;
     eprintln!(
