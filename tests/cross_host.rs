@@ -638,6 +638,55 @@ fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
     }
 }
 
+/// A second coordinator holding the fleet's own keys (the coordinator's certificate) cannot
+/// stop a flight it did not launch: host b refuses its Stop for want of the flight's key, says
+/// so, and the fleet flies to its end with every agent and every row.
+#[test]
+fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(9) else {
+        return;
+    };
+    let dir = temp_dir();
+    let run = start_a_minute(&hosts, dir.path(), "xsecond", &["--hang-timeout", "5s"]);
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    let output = hosts
+        .in_namespace(0, &run.domains[0], "fleet-stranger")
+        .args([
+            "--connect",
+            &hosts.endpoint(1),
+            "--host",
+            "b",
+            "--stop",
+            &run.fleet,
+        ])
+        .arg("--keys")
+        .arg(hosts.keys.path())
+        .args(["--member", "coordinator"])
+        .output()
+        .expect("fleet-stranger");
+    let report: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("the stranger's report");
+    let stop = report["stop"].as_str().unwrap_or_default();
+    assert!(
+        stop.contains("Refused") && stop.contains("without its flight key"),
+        "{report}"
+    );
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    assert_success(&output);
+    let summary = summary(&run.out);
+    assert!(summary["faults"].is_null(), "faults: {}", summary["faults"]);
+    assert_eq!(
+        summary["timing"]["missing_record_rows"], 0,
+        "{}",
+        summary["timing"]
+    );
+    assert!(fleet_processes(&run.fleet).is_empty());
+}
+
 /// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.
 #[test]
 fn a_hosts_file_without_keys_is_refused_unless_insecure() {

@@ -7,9 +7,9 @@
 //! other. So:
 //! - a host process lets in the coordinator only: no other member (another host's certificate)
 //!   gets an answer to a control word, a sample into a service or a declaration through;
-//! - the coordinator lets each host in under its own certificate name, with rules of its own
-//!   (`coordinator_rules`); a certificate of the fleet's CA under a name the hosts file does
-//!   not give gets nothing.
+//! - the coordinator lets each host in under its own certificate name, to publish only the
+//!   states and record rows of the agents it flies ([`coordinator_rules`]); a certificate of
+//!   the fleet's CA under a name the hosts file does not give gets nothing.
 //!
 //! Zenoh's default is then `deny`: what no rule allows is dropped (and logged by Zenoh).
 
@@ -60,21 +60,107 @@ pub fn host_rules() -> Value {
     })
 }
 
-/// The coordinator's rules: each of `hosts` (by name) is let in under its own certificate
-/// name; any other member of the fleet's CA gets nothing.
-pub fn coordinator_rules(hosts: &[String]) -> Value {
-    let subjects: Vec<Value> = hosts
-        .iter()
-        .map(|name| subject(&format!("host-{name}"), &Member::Host(name.clone())))
-        .collect();
-    let ids: Vec<String> = hosts.iter().map(|name| format!("host-{name}")).collect();
-    json!({
+/// A host as the coordinator's rules see it: its name and the agents it flies.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HostAgents {
+    pub name: String,
+    pub agents: Vec<usize>,
+}
+
+/// The Zenoh keys the link carries the samples of iceoryx2 service `service` on: the carrier's
+/// `iox2/v1/channel/<service hash>/<type fingerprint>` (iceoryx2-integrations-zenoh-link-
+/// carrier 0.10), the hash being iceoryx2's own of the name.
+pub fn channel_key(service: &str) -> Result<String, AccessError> {
+    use iceoryx2::service::messaging_pattern::MessagingPattern;
+    use iceoryx2::service::service_hash::ServiceHash;
+    use iceoryx2::service::Service;
+    let name =
+        iceoryx2::prelude::ServiceName::new(service).map_err(|_| AccessError::ServiceName {
+            service: service.to_string(),
+        })?;
+    let hash = ServiceHash::new::<<runtime::transport::Ipc as Service>::ServiceNameHasher>(
+        &name,
+        MessagingPattern::PublishSubscribe,
+    );
+    Ok(format!("iox2/v1/channel/{}/*", hash.as_str()))
+}
+
+/// Why the rules could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum AccessError {
+    #[error("`{service}` is not an iceoryx2 service name")]
+    ServiceName { service: String },
+}
+
+/// The coordinator's rules for `fleet`: each of `hosts` is let in under its own certificate
+/// name and may publish only the states and the record rows of the agents it flies (into
+/// what the link carries), answer and report as itself (`quadfleet-host/<its name>/...`), take
+/// part in the link's discovery, and ask whether the fleet's coordinator is there; everything
+/// may go out to it (the coordinator routes the other hosts' states to it). Any other member of
+/// the fleet's CA gets nothing.
+pub fn coordinator_rules(fleet: &str, hosts: &[HostAgents]) -> Result<Value, AccessError> {
+    use ipc_types::names;
+    let discovery = json!({
+        "id": "link-discovery",
+        "messages": ["declare_subscriber", "declare_queryable", "query", "reply",
+                     "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"],
+        "flows": ["ingress"],
+        "permission": "allow",
+        "key_exprs": ["iox2/v1/**"],
+    });
+    let coordinator_watch = json!({
+        "id": "coordinator-watch",
+        "messages": ["declare_liveliness_subscriber", "liveliness_query"],
+        "flows": ["ingress"],
+        "permission": "allow",
+        "key_exprs": [format!("quadfleet-fleet/{fleet}/**")],
+    });
+    let to_hosts = json!({
+        "id": "to-hosts",
+        "messages": EVERY_MESSAGE,
+        "flows": ["egress"],
+        "permission": "allow",
+        "key_exprs": ["**"],
+    });
+    let mut rules = vec![discovery, coordinator_watch, to_hosts];
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    let records = channel_key(&names::records(fleet))?;
+    for host in hosts {
+        let subject_id = format!("host-{}", host.name);
+        let mut publishes = vec![records.clone()];
+        for &agent in &host.agents {
+            publishes.push(channel_key(&names::agent_state(fleet, agent))?);
+        }
+        rules.push(json!({
+            "id": format!("{subject_id}-publishes"),
+            "messages": ["put"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": publishes,
+        }));
+        rules.push(json!({
+            "id": format!("{subject_id}-control"),
+            "messages": ["put", "declare_queryable", "reply", "liveliness_token",
+                         "liveliness_query"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [format!("quadfleet-host/{}/**", host.name)],
+        }));
+        subjects.push(subject(&subject_id, &Member::Host(host.name.clone())));
+        policies.push(json!({
+            "rules": [format!("{subject_id}-publishes"), format!("{subject_id}-control"),
+                      "link-discovery", "coordinator-watch", "to-hosts"],
+            "subjects": [subject_id],
+        }));
+    }
+    Ok(json!({
         "enabled": true,
         "default_permission": "deny",
-        "rules": [allow_everything("hosts-everything")],
+        "rules": rules,
         "subjects": subjects,
-        "policies": [{"rules": ["hosts-everything"], "subjects": ids}],
-    })
+        "policies": policies,
+    }))
 }
 
 #[cfg(test)]
@@ -99,12 +185,38 @@ mod tests {
             "quadfleet-coordinator"
         );
         zenoh_takes(&host);
-        let coordinator = coordinator_rules(&["b".to_string(), "c".to_string()]);
+        let hosts = [
+            HostAgents {
+                name: "b".to_string(),
+                agents: vec![4, 5],
+            },
+            HostAgents {
+                name: "c".to_string(),
+                agents: vec![3],
+            },
+        ];
+        let coordinator = coordinator_rules("case2", &hosts).expect("rules");
         assert_eq!(
             coordinator["subjects"][1]["cert_common_names"][0],
             "quadfleet-host-c"
         );
-        assert_eq!(coordinator["policies"][0]["subjects"][1], "host-c");
+        assert_eq!(coordinator["policies"][1]["subjects"][0], "host-c");
+        // Host c publishes the records and agent 3's states, nothing of agents 4 and 5.
+        let c_publishes = coordinator["rules"]
+            .as_array()
+            .expect("rules")
+            .iter()
+            .find(|rule| rule["id"] == "host-c-publishes")
+            .expect("host c's rule")["key_exprs"]
+            .clone();
+        let key = |service: String| serde_json::Value::from(channel_key(&service).expect("key"));
+        assert_eq!(
+            c_publishes,
+            json!([
+                key(ipc_types::names::records("case2")),
+                key(ipc_types::names::agent_state("case2", 3))
+            ])
+        );
         zenoh_takes(&coordinator);
     }
 }

@@ -106,6 +106,18 @@ pub struct LaunchRequest {
     /// them only to the coordinator). `None`: no watch (lockstep).
     #[serde(default)]
     pub hang_timeout_s: Option<f64>,
+    /// A secret of this flight, made by its coordinator ([`new_flight_key`]): a host takes a
+    /// restart, a stop or a question for rows of the fleet only with it, so that another
+    /// process holding the fleet's keys cannot stop or steer a fleet it did not launch.
+    pub flight_key: String,
+}
+
+/// A new flight key: 128 random bits, in hex.
+pub fn new_flight_key() -> std::io::Result<String> {
+    use std::io::Read;
+    let mut bytes = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// An agent of the host's fleet that ended without being asked to.
@@ -131,11 +143,13 @@ pub enum HostRequest {
     /// Stop the fleet's agents, reap them and send back their timing files.
     Stop {
         fleet: String,
+        flight_key: String,
     },
     /// The record rows of ticks `from_tick..=to_tick` that this host's agents published, as the
     /// host kept them: what the link lost on the way (a cut network overflows its inbox).
     Rows {
         fleet: String,
+        flight_key: String,
         from_tick: u64,
         to_tick: u64,
     },
@@ -497,6 +511,7 @@ mod tests {
             lock_memory: true,
             incarnation: 2,
             hang_timeout_s: Some(0.5),
+            flight_key: "00ff".to_string(),
         });
         let bytes = serde_json::to_vec(&request).expect("serialises");
         assert_eq!(

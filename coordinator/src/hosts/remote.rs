@@ -34,6 +34,8 @@ pub struct RemoteFleet {
     link: Option<FleetLink>,
     hosts: Vec<Host>,
     fleet: String,
+    /// This flight's secret, sent with every launch, stop and question for rows.
+    flight_key: String,
     watch: HostWatch,
     /// Hosts whose process went during the run and is not back.
     gone: Vec<String>,
@@ -75,12 +77,21 @@ impl RemoteFleet {
                     }
                 })?,
                 access: crosshost::access::coordinator_rules(
+                    &options.fleet,
                     &plan
                         .hosts
                         .iter()
-                        .map(|h| h.name.clone())
+                        .map(|h| crosshost::access::HostAgents {
+                            name: h.name.clone(),
+                            agents: h.agents.clone(),
+                        })
                         .collect::<Vec<_>>(),
-                ),
+                )
+                .map_err(|error| HostsError::Host {
+                    host: "this host".to_string(),
+                    endpoint: String::new(),
+                    message: error.to_string(),
+                })?,
             },
             None => Security::Insecure,
         };
@@ -128,6 +139,11 @@ impl RemoteFleet {
             .source
             .file_name()
             .map_or("scenario.toml".into(), |n| n.to_string_lossy().into_owned());
+        let flight_key = control::new_flight_key().map_err(|error| {
+            this_host(format!(
+                "cannot make the flight's key from /dev/urandom: {error}"
+            ))
+        })?;
         let launches = plan
             .hosts
             .iter()
@@ -147,6 +163,7 @@ impl RemoteFleet {
                 incarnation: 0,
                 hang_timeout_s: (options.mode == ipc_types::RunMode::Realtime)
                     .then_some(options.hang_timeout.as_secs_f64()),
+                flight_key: flight_key.clone(),
             })
             .collect();
         let mut remote = RemoteFleet {
@@ -154,6 +171,7 @@ impl RemoteFleet {
             link: Some(link),
             hosts: plan.hosts.clone(),
             fleet: options.fleet.clone(),
+            flight_key,
             watch,
             gone: Vec::new(),
             launches,
@@ -302,6 +320,7 @@ impl RemoteFleet {
         }
         let request = HostRequest::Rows {
             fleet: self.fleet.clone(),
+            flight_key: self.flight_key.clone(),
             from_tick,
             to_tick,
         };
@@ -391,6 +410,7 @@ impl RemoteFleet {
     fn ask_stop(&self, timeout: Duration) -> Vec<(String, Result<HostReply, control::AskError>)> {
         let request = HostRequest::Stop {
             fleet: self.fleet.clone(),
+            flight_key: self.flight_key.clone(),
         };
         self.hosts
             .iter()

@@ -141,6 +141,9 @@ fn kill_hung(flight: &mut Flight) {
 /// The fleet this host flies now.
 struct Flight {
     fleet: String,
+    /// The flight's secret, from its launch: what a restart, a stop or a question for rows must
+    /// carry (see `LaunchRequest::flight_key`).
+    flight_key: String,
     timing_dir: PathBuf,
     /// The scenario and run settings its agents were started with, for their restarts.
     scenario: Scenario,
@@ -286,6 +289,9 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                 Some(current) if current.fleet != launch.fleet => HostReply::Refused {
                     reason: format!("already flying fleet `{}`", current.fleet),
                 },
+                Some(current) if current.flight_key != launch.flight_key => {
+                    not_the_flights(&options.name, "a restart", &current.fleet)
+                }
                 Some(current) => match start_agents(current, &launch.agents, launch.incarnation) {
                     Ok(pids) => {
                         report_started(&options.name, &launch);
@@ -309,9 +315,13 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
             },
             HostRequest::Rows {
                 fleet,
+                flight_key,
                 from_tick,
                 to_tick,
             } => match &mut flight {
+                Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
+                    not_the_flights(&options.name, "a question for rows", &fleet)
+                }
                 Some(current) if current.fleet == fleet => {
                     current.kept.take_new(&current.agents);
                     HostReply::Rows {
@@ -322,7 +332,11 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                     reason: format!("not flying fleet `{fleet}`"),
                 },
             },
-            HostRequest::Stop { fleet } => match flight.take() {
+            HostRequest::Stop { fleet, flight_key } => match flight.take() {
+                Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
+                    flight = Some(current);
+                    not_the_flights(&options.name, "a stop", &fleet)
+                }
                 Some(current) if current.fleet == fleet => {
                     let reply = land(current);
                     transport::clean_stale_resources();
@@ -345,6 +359,17 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     }
     transport::clean_stale_resources();
     Ok(())
+}
+
+/// Refuse a request for the fleet this host flies that does not carry its flight key: it came
+/// from a process that holds the fleet's keys but did not launch this flight (a second
+/// coordinator). Said in the host's output too.
+fn not_the_flights(host: &str, what: &str, fleet: &str) -> HostReply {
+    let reason = format!(
+        "{what} for fleet `{fleet}` without its flight key: only the coordinator that launched it may ask"
+    );
+    eprintln!("host `{host}`: refused {reason}");
+    HostReply::Refused { reason }
 }
 
 fn launch_fleet(
@@ -397,6 +422,7 @@ fn launch_fleet(
     let mut flight = Flight {
         kept,
         fleet: launch.fleet.clone(),
+        flight_key: launch.flight_key.clone(),
         timing_dir,
         scenario,
         run,

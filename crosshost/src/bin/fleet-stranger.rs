@@ -121,7 +121,11 @@ fn main() -> ExitCode {
         let stop = control::ask(
             &session,
             &args.host,
-            &HostRequest::Stop { fleet },
+            &HostRequest::Stop {
+                fleet,
+                // Whatever the stranger may know, it is not the flight's key.
+                flight_key: String::new(),
+            },
             args.timeout,
         );
         report.insert("stop".into(), outcome(stop).into());
