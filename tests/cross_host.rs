@@ -170,6 +170,11 @@ impl TwoHosts {
 
     /// Start `coordinator host --name b` in namespace b.
     fn start_host(&self, domain: &str, work_dir: &Path) -> Child {
+        self.start_host_with(domain, work_dir, &[])
+    }
+
+    /// Start `coordinator host --name b EXTRA` in namespace b.
+    fn start_host_with(&self, domain: &str, work_dir: &Path, extra: &[&str]) -> Child {
         self.coordinator(1, domain)
             .args([
                 "host",
@@ -182,6 +187,7 @@ impl TwoHosts {
             .arg(work_dir)
             .arg("--keys")
             .arg(self.keys.path())
+            .args(extra)
             .stdout(Stdio::null())
             .spawn()
             .expect("start coordinator host")
@@ -685,6 +691,47 @@ fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
         summary["timing"]
     );
     assert!(fleet_processes(&run.fleet).is_empty());
+}
+
+/// A host decides what a coordinator may ask of it: host b, started with `--max-agents 1`
+/// and `--max-rt-priority 10`, refuses a launch of two agents at priority 80, naming the limit;
+/// the run names host b and the reason, exits 2, and nothing flies.
+#[test]
+fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(10) else {
+        return;
+    };
+    let dir = temp_dir();
+    let label = "xlimits";
+    let fleet = fleet_name(label);
+    let domains = EndedDomains([
+        format!("a{}{label}", std::process::id()),
+        format!("b{}{label}", std::process::id()),
+    ]);
+    let _host = Reaped(Some(hosts.start_host_with(
+        &domains[1],
+        &dir.path().join("host-b"),
+        &["--max-agents", "1", "--max-rt-priority", "10"],
+    )));
+    let output = hosts
+        .coordinator(0, &domains[0])
+        .arg("run")
+        .arg(scenario("paper-case2-cooperative.toml"))
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir.path()))
+        .args(["--fleet", &fleet, "--out"])
+        .arg(dir.path().join("run"))
+        .args(["--quiet", "--no-plots"])
+        .output()
+        .expect("run coordinator");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("host `b`") && stderr.contains("--max-agents 1"),
+        "{stderr}"
+    );
+    assert!(fleet_processes(&fleet).is_empty());
 }
 
 /// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.

@@ -5,6 +5,43 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 
+use super::fleet_flags::{parse_core_list, CoreList};
+
+/// `--max-rt-priority`: a priority, or none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MaxPriority(pub Option<i32>);
+
+impl std::fmt::Display for MaxPriority {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(priority) => write!(f, "{priority}"),
+            None => write!(f, "none"),
+        }
+    }
+}
+
+fn parse_max_priority(text: &str) -> Result<MaxPriority, String> {
+    if text == "none" {
+        return Ok(MaxPriority(None));
+    }
+    match text.parse::<i32>() {
+        Ok(priority) if (1..=99).contains(&priority) => Ok(MaxPriority(Some(priority))),
+        _ => Err(format!(
+            "`{text}`: give a SCHED_FIFO priority from 1 to 99, or none"
+        )),
+    }
+}
+
+fn parse_max_agents(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(count) if (1..=ipc_types::MAX_AGENTS).contains(&count) => Ok(count),
+        _ => Err(format!(
+            "`{text}`: give a number of agents from 1 to {}",
+            ipc_types::MAX_AGENTS
+        )),
+    }
+}
+
 /// `coordinator host`'s flags.
 #[derive(clap::Args)]
 pub struct HostArgs {
@@ -21,6 +58,20 @@ pub struct HostArgs {
     /// ask anything of this host.
     #[arg(long, value_name = "DIR", required_unless_present = "insecure")]
     pub keys: Option<PathBuf>,
+    /// The cores this host lets agents be pinned to, e.g. 0,1 or 2-3 [default: every online
+    /// core]: a launch asking for another is refused.
+    #[arg(long, value_parser = parse_core_list)]
+    pub cores: Option<CoreList>,
+    /// The highest SCHED_FIFO priority an agent may run at here (1 to 99), or `none` for no
+    /// real-time priority at all.
+    #[arg(long, value_name = "PRIORITY|none", default_value_t = MaxPriority(Some(coordinator::hosts::DEFAULT_MAX_FIFO_PRIORITY)), value_parser = parse_max_priority)]
+    pub max_rt_priority: MaxPriority,
+    /// Do not let agents lock their memory (a launch asking for it is refused).
+    #[arg(long)]
+    pub no_lock_memory: bool,
+    /// The most agents this host flies at once.
+    #[arg(long, default_value_t = coordinator::hosts::DEFAULT_MAX_AGENTS, value_parser = parse_max_agents)]
+    pub max_agents: usize,
     /// Listen on plain TCP without keys: anyone who reaches the port can launch agents here,
     /// stop them and publish into the fleet. For a network of your own only.
     #[arg(long, conflicts_with = "keys")]
@@ -45,6 +96,12 @@ pub fn host(args: HostArgs) -> Result<ExitCode> {
             name: args.name,
             listen: args.listen,
             keys: args.keys,
+            limits: coordinator::hosts::limits::HostLimits {
+                cores: args.cores.map(|cores| cores.0),
+                max_fifo_priority: args.max_rt_priority.0,
+                lock_memory: !args.no_lock_memory,
+                max_agents: args.max_agents,
+            },
             agent_binary: anyhow::Context::context(
                 coordinator::launch::agent_binary(),
                 "locating the agent binary beside the coordinator",

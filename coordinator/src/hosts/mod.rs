@@ -4,6 +4,8 @@
 
 mod error;
 mod events;
+#[cfg(feature = "cross-host")]
+pub mod limits;
 mod link_timing;
 #[cfg(feature = "cross-host")]
 pub mod remote;
@@ -15,6 +17,12 @@ pub use events::{HostEvent, RowsAnswer};
 pub use link_timing::{link_period, link_priority};
 
 use crate::launch::RunOptions;
+
+/// `coordinator host`'s default highest real-time priority for its agents: the agents' own
+/// default priority.
+pub const DEFAULT_MAX_FIFO_PRIORITY: i32 = 80;
+/// `coordinator host`'s default most agents at once.
+pub const DEFAULT_MAX_AGENTS: usize = 64;
 
 /// The other hosts of a run, if it has any (a run without `--hosts` has none).
 pub struct Hosts {

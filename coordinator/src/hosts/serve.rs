@@ -12,7 +12,7 @@
 //! the next.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -30,6 +30,7 @@ use scenario::Scenario;
 use crate::launch::{spawn_agent, RunOptions};
 use crate::supervise;
 
+use super::limits::{check_launch, HostLimits};
 use super::link_timing::{link_period, link_priority};
 
 /// How `coordinator host` runs.
@@ -43,6 +44,8 @@ pub struct HostOptions {
     /// The fleet's keys directory (mutual TLS); `None`: plain TCP, anyone who reaches the
     /// port is in.
     pub keys: Option<PathBuf>,
+    /// What this host lets a coordinator ask for.
+    pub limits: HostLimits,
 }
 
 /// Why the host process could not take its place or go on.
@@ -285,34 +288,18 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
                 domain: transport::domain(),
                 busy_with: flight.as_ref().map(|f| f.fleet.clone()),
             },
-            HostRequest::Launch(launch) => match &mut flight {
-                Some(current) if current.fleet != launch.fleet => HostReply::Refused {
-                    reason: format!("already flying fleet `{}`", current.fleet),
-                },
-                Some(current) if current.flight_key != launch.flight_key => {
-                    not_the_flights(&options.name, "a restart", &current.fleet)
+            HostRequest::Launch(launch) => {
+                match check_launch(&options.limits, &launch, flying_for(&flight, &launch.fleet)) {
+                    Err(reason) => {
+                        eprintln!(
+                            "host `{}`: refused a launch of fleet `{}`: {reason}",
+                            options.name, launch.fleet
+                        );
+                        HostReply::Refused { reason }
+                    }
+                    Ok(()) => launch_or_restart(&session, options, &mut flight, &launch),
                 }
-                Some(current) => match start_agents(current, &launch.agents, launch.incarnation) {
-                    Ok(pids) => {
-                        report_started(&options.name, &launch);
-                        HostReply::Launched { pids }
-                    }
-                    Err(reason) => HostReply::Refused { reason },
-                },
-                None => match launch_fleet(&session, options, &launch) {
-                    Ok(started) => {
-                        let pids = started
-                            .agents
-                            .iter()
-                            .filter_map(|a| Some((a.agent_id, a.child.as_ref()?.id())))
-                            .collect();
-                        report_started(&options.name, &launch);
-                        flight = Some(started);
-                        HostReply::Launched { pids }
-                    }
-                    Err(reason) => HostReply::Refused { reason },
-                },
-            },
+            }
             HostRequest::Rows {
                 fleet,
                 flight_key,
@@ -361,6 +348,52 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     Ok(())
 }
 
+/// Start a fleet's agents (a fleet this host does not fly yet) or an agent's next process
+/// (the fleet it flies): the launch's fields were checked.
+fn launch_or_restart(
+    session: &session::Session,
+    options: &HostOptions,
+    flight: &mut Option<Flight>,
+    launch: &LaunchRequest,
+) -> HostReply {
+    match flight {
+        Some(current) if current.fleet != launch.fleet => HostReply::Refused {
+            reason: format!("already flying fleet `{}`", current.fleet),
+        },
+        Some(current) if current.flight_key != launch.flight_key => {
+            not_the_flights(&options.name, "a restart", &current.fleet)
+        }
+        Some(current) => match start_agents(current, &launch.agents, launch.incarnation) {
+            Ok(pids) => {
+                report_started(&options.name, launch);
+                HostReply::Launched { pids }
+            }
+            Err(reason) => HostReply::Refused { reason },
+        },
+        None => match launch_fleet(session, options, launch) {
+            Ok(started) => {
+                let pids = started
+                    .agents
+                    .iter()
+                    .filter_map(|a| Some((a.agent_id, a.child.as_ref()?.id())))
+                    .collect();
+                report_started(&options.name, launch);
+                *flight = Some(started);
+                HostReply::Launched { pids }
+            }
+            Err(reason) => HostReply::Refused { reason },
+        },
+    }
+}
+
+/// How many agents this host flies for `fleet` now.
+fn flying_for(flight: &Option<Flight>, fleet: &str) -> usize {
+    flight
+        .as_ref()
+        .filter(|f| f.fleet == fleet)
+        .map_or(0, |f| f.agents.len())
+}
+
 /// Refuse a request for the fleet this host flies that does not carry its flight key: it came
 /// from a process that holds the fleet's keys but did not launch this flight (a second
 /// coordinator). Said in the host's output too.
@@ -377,12 +410,8 @@ fn launch_fleet(
     options: &HostOptions,
     launch: &LaunchRequest,
 ) -> Result<Flight, String> {
-    if !names::is_valid_fleet_name(&launch.fleet) {
-        return Err(format!("`{}` is not a valid fleet name", launch.fleet));
-    }
-    let file_name = Path::new(&launch.scenario_file_name)
-        .file_name()
-        .ok_or_else(|| format!("`{}` is not a file name", launch.scenario_file_name))?;
+    // Every field was checked by `check_launch`: the fleet and file names are plain names.
+    let file_name = &launch.scenario_file_name;
     let fleet_dir = options.work_dir.join(&launch.fleet);
     let timing_dir = crate::records::RunFile::TimingDir.path(&fleet_dir);
     // A fleet of the same name flown before left its files: they are not this run's. A restart
