@@ -526,18 +526,21 @@ fn a_killed_host_process_is_reported_with_its_agents() {
     );
 }
 
-/// A host that does not answer is named, and nothing starts (no root needed: nobody listens
-/// on the port).
-#[test]
-fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
+/// `coordinator run` of Case 2 with a hosts file placing agent 5 on host `host` at a plain TCP
+/// port nobody listens on (`extra` flags added): its output, its fleet name and its folder.
+fn run_with_plain_host(
+    host: &str,
+    label: &str,
+    extra: &[&str],
+) -> (std::process::Output, String, tempfile::TempDir) {
     let dir = temp_dir();
     let hosts = dir.path().join("hosts.toml");
     std::fs::write(
         &hosts,
-        "[[host]]\nname = \"nobody\"\nendpoint = \"tcp/127.0.0.1:9\"\nagents = [5]\n",
+        format!("[[host]]\nname = \"{host}\"\nendpoint = \"tcp/127.0.0.1:9\"\nagents = [5]\n"),
     )
     .expect("write hosts file");
-    let fleet = fleet_name("xnobody");
+    let fleet = fleet_name(label);
     let output = FleetRun::run(
         &scenario("paper-case2-cooperative.toml"),
         &fleet,
@@ -545,8 +548,16 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
     )
     .arg("--hosts")
     .arg(&hosts)
-    .arg("--insecure")
+    .args(extra)
     .output();
+    (output, fleet, dir)
+}
+
+/// A host that does not answer is named, and nothing starts (no root needed: nobody listens
+/// on the port).
+#[test]
+fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
+    let (output, fleet, _dir) = run_with_plain_host("nobody", "xnobody", &["--insecure"]);
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
@@ -737,22 +748,7 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 /// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.
 #[test]
 fn a_hosts_file_without_keys_is_refused_unless_insecure() {
-    let dir = temp_dir();
-    let hosts = dir.path().join("hosts.toml");
-    std::fs::write(
-        &hosts,
-        "[[host]]\nname = \"b\"\nendpoint = \"tcp/127.0.0.1:9\"\nagents = [5]\n",
-    )
-    .expect("write hosts file");
-    let fleet = fleet_name("xnokeys");
-    let output = FleetRun::run(
-        &scenario("paper-case2-cooperative.toml"),
-        &fleet,
-        &dir.path().join("run"),
-    )
-    .arg("--hosts")
-    .arg(&hosts)
-    .output();
+    let (output, fleet, dir) = run_with_plain_host("b", "xnokeys", &[]);
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
@@ -760,6 +756,7 @@ fn a_hosts_file_without_keys_is_refused_unless_insecure() {
         "{stderr}"
     );
     assert!(!dir.path().join("run").join("summary.json").exists());
+    assert!(fleet_processes(&fleet).is_empty());
     // A host process likewise: --keys or --insecure.
     let host = common::coordinator()
         .args(["host", "--name", "b", "--listen", "tcp/127.0.0.1:9"])
