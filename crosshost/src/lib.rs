@@ -20,3 +20,6 @@ pub mod control;
 pub mod keys;
 pub mod link;
 pub mod session;
+
+/// The Zenoh this crate is built on, for the benches that measure Zenoh itself beside the link.
+pub use zenoh;

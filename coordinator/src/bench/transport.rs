@@ -44,10 +44,14 @@ pub enum Method {
     /// joined by iceoryx2's link over Zenoh on loopback, driven as a fleet across hosts drives
     /// it (needs the feature `cross-host`).
     Iceoryx2ZenohTunnel,
+    /// Zenoh publish-subscribe itself between two processes, with the link's session settings
+    /// and QoS (express, data_high, reliable) on loopback: the engine under the tunnel, to
+    /// judge the link against (needs the feature `cross-host`).
+    Zenoh,
 }
 
 impl Method {
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::Iceoryx2Polling,
         Method::Iceoryx2Event,
         Method::Iceoryx2Blackboard,
@@ -56,14 +60,19 @@ impl Method {
         Method::CrossbeamThreads,
         Method::CacheLine,
         Method::Iceoryx2ZenohTunnel,
+        Method::Zenoh,
     ];
 
-    /// The methods this build can measure: the Zenoh tunnel only with the feature `cross-host`.
+    /// The methods this build can measure: Zenoh's only with the feature `cross-host`.
     pub fn available() -> Vec<Method> {
         Method::ALL
             .into_iter()
-            .filter(|&method| method != Method::Iceoryx2ZenohTunnel || cfg!(feature = "cross-host"))
+            .filter(|&method| !method.needs_zenoh() || cfg!(feature = "cross-host"))
             .collect()
+    }
+
+    fn needs_zenoh(self) -> bool {
+        matches!(self, Method::Iceoryx2ZenohTunnel | Method::Zenoh)
     }
 
     pub fn name(self) -> &'static str {
@@ -76,6 +85,7 @@ impl Method {
             Method::CrossbeamThreads => "crossbeam-threads",
             Method::CacheLine => "cache-line",
             Method::Iceoryx2ZenohTunnel => "iceoryx2-zenoh-tunnel",
+            Method::Zenoh => "zenoh",
         }
     }
 
@@ -618,8 +628,10 @@ fn endpoint<const W: usize>(
         Method::Iceoryx2ZenohTunnel => {
             Box::new(tunnel::TunnelEndpoint::<W>::new(tag, side, link_period)?)
         }
+        #[cfg(feature = "cross-host")]
+        Method::Zenoh => Box::new(tunnel::ZenohEndpoint::new(tag, side, bytes)?),
         #[cfg(not(feature = "cross-host"))]
-        Method::Iceoryx2ZenohTunnel => {
+        Method::Iceoryx2ZenohTunnel | Method::Zenoh => {
             let _ = link_period;
             return Err(EndpointError::NotBuilt);
         }
@@ -885,30 +897,114 @@ mod tunnel {
             // spun would starve its own link (a round trip took 16 ms so). Agents sleep
             // between ticks likewise.
             ports.nap = Some(TUNNEL_NAP);
-            // Plain TCP on loopback only: both sides are this process's.
-            let address = format!("tcp/127.0.0.1:{}", port_base(tag));
-            let (endpoints, host) = match side {
-                Side::Measure => (
-                    Endpoints {
-                        listen: vec![address],
-                        security: Security::Insecure,
-                        ..Endpoints::default()
-                    },
-                    "measure",
-                ),
-                Side::Echo => (
-                    Endpoints {
-                        connect: vec![address],
-                        security: Security::Insecure,
-                        ..Endpoints::default()
-                    },
-                    "echo",
-                ),
+            let host = match side {
+                Side::Measure => "measure",
+                Side::Echo => "echo",
             };
+            let endpoints = loopback(tag, side, 0);
             let session = session::open(&endpoints).map_err(EndpointError::backend)?;
             let link = FleetLink::start(session, &bench_fleet(tag), host, link_period, None)
                 .map_err(EndpointError::backend)?;
             Ok(Self { _link: link, ports })
+        }
+    }
+
+    /// Loopback endpoints as the tunnel's sessions have them (plain TCP: both sides are this
+    /// bench's): the measuring side listens, the echo side connects. `offset` keeps two
+    /// methods' ports apart.
+    fn loopback(tag: &str, side: Side, offset: u16) -> Endpoints {
+        let address = format!("tcp/127.0.0.1:{}", port_base(tag) + offset);
+        let (listen, connect) = match side {
+            Side::Measure => (vec![address], Vec::new()),
+            Side::Echo => (Vec::new(), vec![address]),
+        };
+        Endpoints {
+            listen,
+            connect,
+            security: Security::Insecure,
+            ..Endpoints::default()
+        }
+    }
+
+    /// Zenoh itself: a publisher and a subscriber of this process's session, the payload's
+    /// bytes with the sequence number in the first eight.
+    pub(super) struct ZenohEndpoint {
+        publisher: crosshost::zenoh::pubsub::Publisher<'static>,
+        subscriber: crosshost::zenoh::pubsub::Subscriber<
+            crosshost::zenoh::handlers::FifoChannelHandler<crosshost::zenoh::sample::Sample>,
+        >,
+        payload: Vec<u8>,
+        _session: session::Session,
+    }
+
+    impl ZenohEndpoint {
+        pub(super) fn new(
+            tag: &str,
+            side: Side,
+            payload_bytes: usize,
+        ) -> Result<Self, EndpointError> {
+            use crosshost::zenoh::Wait;
+            let session = session::open(&loopback(tag, side, 1)).map_err(EndpointError::backend)?;
+            let (out, back) = match side {
+                Side::Measure => ("ping", "pong"),
+                Side::Echo => ("pong", "ping"),
+            };
+            let key = |leg: &str| format!("quadfleet-bench/{tag}/{leg}");
+            let publisher = session
+                .declare_publisher(key(out))
+                .express(true)
+                .priority(crosshost::zenoh::qos::Priority::DataHigh)
+                .reliability(crosshost::zenoh::qos::Reliability::Reliable)
+                .wait()
+                .map_err(EndpointError::Backend)?;
+            let subscriber = session
+                .declare_subscriber(key(back))
+                .wait()
+                .map_err(EndpointError::Backend)?;
+            Ok(Self {
+                publisher,
+                subscriber,
+                payload: vec![0; payload_bytes.max(8)],
+                _session: session,
+            })
+        }
+
+        fn sequence_of(sample: &crosshost::zenoh::sample::Sample) -> Option<u64> {
+            let bytes = sample.payload().to_bytes();
+            Some(u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?))
+        }
+    }
+
+    impl Endpoint for ZenohEndpoint {
+        fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
+            use crosshost::zenoh::Wait;
+            self.payload[..8].copy_from_slice(&sequence.to_le_bytes());
+            self.publisher
+                .put(self.payload.clone())
+                .wait()
+                .map_err(EndpointError::Backend)
+        }
+
+        fn receive(&mut self) -> Result<u64, EndpointError> {
+            loop {
+                match self.subscriber.recv_timeout(PEER_TIMEOUT) {
+                    Ok(Some(sample)) => {
+                        if let Some(sequence) = Self::sequence_of(&sample) {
+                            return Ok(sequence);
+                        }
+                    }
+                    _ => return Err(EndpointError::Silent),
+                }
+            }
+        }
+
+        fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
+            Ok(self
+                .subscriber
+                .try_recv()
+                .ok()
+                .flatten()
+                .and_then(|sample| Self::sequence_of(&sample)))
         }
     }
 
