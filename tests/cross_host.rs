@@ -745,6 +745,65 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
     assert!(fleet_processes(&fleet).is_empty());
 }
 
+/// A host holding another fleet's keys never gets through the handshake: the coordinator
+/// names it within the start-up timeout (30 s), says what a refused handshake looks like, exits
+/// 2, and nothing flies.
+#[test]
+fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(11) else {
+        return;
+    };
+    let dir = temp_dir();
+    let other_keys = dir.path().join("other-keys");
+    make_keys(&other_keys, &["b"]);
+    let label = "xotherca";
+    let fleet = fleet_name(label);
+    let domains = EndedDomains([
+        format!("a{}{label}", std::process::id()),
+        format!("b{}{label}", std::process::id()),
+    ]);
+    let _host = Reaped(Some(
+        hosts
+            .coordinator(1, &domains[1])
+            .args([
+                "host",
+                "--name",
+                "b",
+                "--listen",
+                &hosts.endpoint(1),
+                "--work-dir",
+            ])
+            .arg(dir.path().join("host-b"))
+            .arg("--keys")
+            .arg(&other_keys)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start coordinator host"),
+    ));
+    let output = hosts
+        .coordinator(0, &domains[0])
+        .arg("run")
+        .arg(scenario("paper-case2-cooperative.toml"))
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir.path()))
+        .args(["--fleet", &fleet, "--out"])
+        .arg(dir.path().join("run"))
+        .args(["--quiet", "--no-plots"])
+        .output()
+        .expect("run coordinator");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("host `b`")
+            && stderr.contains("did not answer")
+            && stderr.contains("ca.pem"),
+        "{stderr}"
+    );
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
 /// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.
 #[test]
 fn a_hosts_file_without_keys_is_refused_unless_insecure() {

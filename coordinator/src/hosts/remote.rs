@@ -454,22 +454,34 @@ fn reach(session: &session::Session, host: &Host, timeout: Duration) -> Result<(
             }) => {
                 return Err(host_error(
                     host,
-                    format!("is flying fleet `{fleet}`: stop it first, or start another `coordinator host`"),
+                    format!(
+                    "is flying fleet `{fleet}`: stop it first, or start another `coordinator host`"
+                ),
                 ))
             }
             Ok(HostReply::Here { .. }) => return Ok(()),
             Ok(other) => return Err(host_error(host, format!("answered {other:?} to hello"))),
             Err(_) if Instant::now() < deadline => {}
             Err(_) => {
+                // Zenoh retries a refused handshake for ever and tells only its log
+                // (eclipse-zenoh/zenoh#2720): say what a refusal looks like from here.
+                let keys_hint = if host.endpoint.starts_with("quic/") {
+                    format!(
+                        " With the fleet's keys a host is answered only when its `--keys` directory holds this fleet's ca.pem and its own host-{}.pem and .key; a certificate of another CA or name is refused in the handshake, which only Zenoh's log shows (RUST_LOG=zenoh=debug).",
+                        host.name
+                    )
+                } else {
+                    String::new()
+                };
                 return Err(host_error(
                     host,
                     format!(
-                        "did not answer within {:.0} s: is `coordinator host --name {} --listen {}` running there, and can this machine reach it?",
+                        "did not answer within {:.0} s: is `coordinator host --name {} --listen {}` running there, and can this machine reach it?{keys_hint}",
                         timeout.as_secs_f64(),
                         host.name,
                         host.endpoint
                     ),
-                ))
+                ));
             }
         }
     }
