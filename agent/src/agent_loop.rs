@@ -166,9 +166,6 @@ pub struct AgentLoop {
     record_sequence: u64,
     state_out: Outbox<AgentStateMsg>,
     record_out: Outbox<AgentStateMsg>,
-    /// In a fleet across hosts: the host's link, woken after each publish so that the state
-    /// crosses at once rather than at the link's next round.
-    link_wake: Option<iceoryx2::port::notifier::Notifier<Ipc>>,
     neighbours: Vec<NeighbourPort>,
     /// This agent's own past states, for terms that compare them with delayed neighbours.
     history: StateHistory,
@@ -228,11 +225,6 @@ impl AgentLoop {
             names::agent_state(fleet, agent_id),
         )?;
         let record_out = Outbox::open(&services.records()?, names::records(fleet))?;
-        let link_wake = if options.agents_elsewhere.is_empty() {
-            None
-        } else {
-            Some(transport::link_wake_notifier(node, fleet)?)
-        };
         let mut neighbours = Vec::new();
         for j in scenario.listened_agents(index) {
             let service = names::agent_state(fleet, j + 1);
@@ -287,7 +279,6 @@ impl AgentLoop {
             record_sequence: 0,
             state_out,
             record_out,
-            link_wake,
             neighbours,
             history: StateHistory::new(scenario.network.model.history_ticks()),
             convention: scenario.network.model.convention,
@@ -707,10 +698,6 @@ impl AgentLoop {
         self.state_out.send(msg)?;
         if tick.is_multiple_of(self.record_every) {
             self.publish_record(tick)?;
-        }
-        if let Some(wake) = &self.link_wake {
-            // A wake-up lost only delays the crossing to the link's next round.
-            let _ = wake.notify();
         }
         Ok(())
     }

@@ -4,11 +4,10 @@
 //! The link (`iceoryx2-link`) finds the services of this iceoryx2 system and those the other
 //! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
-//! soon as the carrier has data from another host (the link is reactive), as soon as one of
-//! this host's agents has published a state (they notify the fleet's link wake-up event,
-//! `names::link_wake`), and otherwise once a `period` (a quarter of the fleet's wall tick) for
-//! what nobody notifies (the coordinator's reference and commands, the record rows).
-//! Discovery runs every [`DISCOVERY_PERIOD`] only: it lists every local service.
+//! soon as the carrier has data from another host (the link is reactive) and at least once a
+//! `period` (a quarter of the fleet's wall tick) to send what this host's processes published,
+//! so that a state waits at most that long before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
+//! it lists every local service.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -38,8 +37,6 @@ pub enum LinkStartError {
     Carrier(String),
     #[error("cannot create the link's wake-up service: {0}")]
     Wake(String),
-    #[error("cannot listen for this host's publishes: {0}")]
-    LocalWake(transport::TransportError),
     #[error("the link's thread could not start: {0}")]
     Thread(std::io::Error),
     #[error("the link's thread ended before it reported")]
@@ -57,8 +54,6 @@ pub struct LinkCounters {
     pub failed_discoveries: AtomicU64,
     /// Rounds woken by the carrier rather than by the period.
     pub woken_by_carrier: AtomicU64,
-    /// Rounds woken by a publish on this host rather than by the period.
-    pub woken_by_publish: AtomicU64,
 }
 
 /// The fleet's link to the other hosts, running until dropped.
@@ -128,15 +123,15 @@ impl FleetLink {
                 let stop = stop.clone();
                 let counters = counters.clone();
                 move || {
-                    // Real-time, at the priority it is given (the agents' own: they wake it
-                    // after each publish, and it runs as soon as one sleeps). Without
-                    // permission it runs as it is.
+                    // Above the agents: a sample waits for this thread, and a busy core of
+                    // agents must not hold it (lockstep across hosts ran 25 % faster so).
+                    // Without permission it runs as it is.
                     if let Some(priority) = fifo_priority {
                         let _ = runtime::rt::set_fifo_priority(priority);
                     }
                     // The node and the link live on this thread (an ipc node is not Send).
                     let link = open_link(session, &node_name, fleet);
-                    let (mut link, wakes) = match link {
+                    let (mut link, listener) = match link {
                         Ok(opened) => opened,
                         Err(error) => {
                             let _ = report.send(Err(error));
@@ -150,7 +145,7 @@ impl FleetLink {
                         counters.failed_discoveries.fetch_add(1, Ordering::Relaxed);
                     }
                     let _ = report.send(Ok(()));
-                    drive(&mut link, &wakes, period, &stop, &counters);
+                    drive(&mut link, &listener, period, &stop, &counters);
                 }
             })
             .map_err(LinkStartError::Thread)?;
@@ -195,105 +190,58 @@ impl Drop for FleetLink {
 
 type FleetTunnel = Link<Ipc, Tunnel<ZenohCarrier>>;
 
-/// What wakes the link's thread: the carrier (data from another host) and this host's
-/// publishes.
-struct Wakes<C, L> {
-    carrier: C,
-    local: L,
-}
-
 fn open_link(
     session: zenoh::Session,
     node_name: &str,
     fleet: String,
-) -> Result<(FleetTunnel, Wakes<impl WakeListener, impl WakeListener>), LinkStartError> {
+) -> Result<(FleetTunnel, impl WakeListener), LinkStartError> {
     let node = transport::create_node(node_name)?;
-    let local = transport::link_wake_service(&node, &fleet)
-        .map_err(LinkStartError::LocalWake)?
-        .listener_builder()
-        .create()
-        .map_err(|source| {
-            LinkStartError::LocalWake(
-                transport::Iceoryx2Error::Listener { source }.on(&names::link_wake(&fleet)),
-            )
-        })?;
     let config = transport::fleet_config();
     let carrier =
         ZenohCarrier::open(session).map_err(|error| LinkStartError::Carrier(error.to_string()))?;
     let mut link = Link::new(node, Tunnel::new(carrier, &config))
         .with_filter(move |name: &ServiceName| is_fleet_service(&fleet, name.as_str()));
-    let carrier = link
+    let listener = link
         .listener()
         .map_err(|error| LinkStartError::Wake(error.to_string()))?;
-    Ok((link, Wakes { carrier, local }))
+    Ok((link, listener))
 }
 
-/// What the drive loop needs of a wake-up listener.
+/// The one thing the drive loop needs of the link's wake-up listener.
 trait WakeListener {
-    /// Its descriptor, to wait on.
-    fn descriptor(&self) -> i32;
-    /// Take the wake-ups waiting; whether there were any.
-    fn take(&self) -> bool;
+    /// Wait for a wake-up or `timeout`; true when woken.
+    fn wait(&self, timeout: Duration) -> bool;
 }
 
 impl<S: iceoryx2::service::Service> WakeListener for iceoryx2::port::listener::Listener<S>
 where
     iceoryx2::port::listener::Listener<S>: FileDescriptorBased,
 {
-    fn descriptor(&self) -> i32 {
-        // SAFETY: the descriptor belongs to the listener, alive while it is.
-        unsafe { self.file_descriptor().native_handle() }
-    }
-
-    fn take(&self) -> bool {
-        self.try_wait(|_| {}).is_ok_and(|count| count > 0)
-    }
-}
-
-/// Why the link's thread woke.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Woken {
-    Carrier,
-    Publish,
-    Period,
-}
-
-impl<C: WakeListener, L: WakeListener> Wakes<C, L> {
-    /// Wait for either wake-up or `timeout`.
-    fn wait(&self, timeout: Duration) -> Woken {
-        // Not the listeners' own timed_wait: its timeout is a socket option (SO_RCVTIMEO),
+    fn wait(&self, timeout: Duration) -> bool {
+        // Not the listener's own timed_wait: its timeout is a socket option (SO_RCVTIMEO),
         // which the kernel counts in whole jiffies plus one. A 1 ms wait took 8 ms here (HZ
         // 250), and a state crossing hosts waited that long at each end. ppoll's timeout is a
-        // high-resolution timer, and it waits on both descriptors at once.
-        let mut polls =
-            [self.carrier.descriptor(), self.local.descriptor()].map(|fd| libc::pollfd {
-                fd,
-                events: libc::POLLIN,
-                revents: 0,
-            });
+        // high-resolution timer.
+        let mut poll = libc::pollfd {
+            // SAFETY: the descriptor belongs to the listener, alive for this call.
+            fd: unsafe { self.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
         let timeout = libc::timespec {
             tv_sec: timeout.as_secs() as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
-        // SAFETY: two valid pollfds, a valid timespec, no signal mask change.
-        let ready = unsafe { libc::ppoll(polls.as_mut_ptr(), 2, &timeout, std::ptr::null()) };
-        if ready <= 0 {
-            return Woken::Period;
-        }
-        // Read the wake-ups of both, so that the next wait blocks again.
-        let carrier = polls[0].revents != 0 && self.carrier.take();
-        let publish = polls[1].revents != 0 && self.local.take();
-        match (carrier, publish) {
-            (true, _) => Woken::Carrier,
-            (false, true) => Woken::Publish,
-            (false, false) => Woken::Period,
-        }
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let ready = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
+        // Read the wake-ups, so that the next wait blocks again.
+        ready > 0 && self.try_wait(|_| {}).is_ok_and(|count| count > 0)
     }
 }
 
 fn drive(
     link: &mut FleetTunnel,
-    wakes: &Wakes<impl WakeListener, impl WakeListener>,
+    listener: &impl WakeListener,
     period: Duration,
     stop: &AtomicBool,
     counters: &LinkCounters,
@@ -310,11 +258,9 @@ fn drive(
             counters.failed_rounds.fetch_add(1, Ordering::Relaxed);
         }
         counters.rounds.fetch_add(1, Ordering::Relaxed);
-        match wakes.wait(period) {
-            Woken::Carrier => counters.woken_by_carrier.fetch_add(1, Ordering::Relaxed),
-            Woken::Publish => counters.woken_by_publish.fetch_add(1, Ordering::Relaxed),
-            Woken::Period => 0,
-        };
+        if listener.wait(period) {
+            counters.woken_by_carrier.fetch_add(1, Ordering::Relaxed);
+        }
     }
 }
 

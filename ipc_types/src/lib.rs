@@ -299,13 +299,6 @@ pub mod names {
         format!("{PREFIX}{fleet}/info")
     }
 
-    /// The event a process of a fleet across hosts notifies after it published a state, so
-    /// that its host's link sends it at once. Outside `quadfleet/<fleet>/`: the link carries
-    /// only the fleet's own services, and this one is each host's.
-    pub fn link_wake(fleet: &str) -> String {
-        format!("quadfleet-wake/{fleet}/published")
-    }
-
     /// A `coordinator status` watching the fleet.
     pub fn status_node(fleet: &str, pid: u32) -> String {
         format!("{PREFIX}{fleet}/status-{pid}")

@@ -53,18 +53,6 @@ pub enum Iceoryx2Error {
     Receive { source: ReceiveError },
     #[error("cannot deliver the history to new subscribers: {source}")]
     Connect { source: ConnectionFailure },
-    #[error("cannot open the event service: {source}")]
-    Event {
-        source: iceoryx2::service::builder::event::EventOpenOrCreateError,
-    },
-    #[error("cannot create a notifier: {source}")]
-    Notifier {
-        source: iceoryx2::port::notifier::NotifierCreateError,
-    },
-    #[error("cannot create a listener: {source}")]
-    Listener {
-        source: iceoryx2::port::listener::ListenerCreateError,
-    },
 }
 
 /// Why a port of the fleet could not be set up or used: iceoryx2's error, with the node or
@@ -264,36 +252,6 @@ fn open_service<T: Debug + ZeroCopySend>(
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|source| Iceoryx2Error::Service { source }.on(name))
-}
-
-/// The link's wake-up on this host (see [`ipc_types::names::link_wake`]): every agent of the
-/// fleet may notify it, and a few links listen (a host's, and its successor's after a
-/// restart).
-pub fn link_wake_service(
-    node: &Node<Ipc>,
-    fleet: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
-    let name = ipc_types::names::link_wake(fleet);
-    node.service_builder(&service_name(&name)?)
-        .event()
-        .max_notifiers(ipc_types::MAX_AGENTS + SPARE_PORTS)
-        .max_listeners(SPARE_PORTS)
-        .max_nodes(ipc_types::MAX_AGENTS + 2 * SPARE_PORTS)
-        .open_or_create()
-        .map_err(|source| Iceoryx2Error::Event { source }.on(&name))
-}
-
-/// A notifier of the link's wake-up on this host.
-pub fn link_wake_notifier(
-    node: &Node<Ipc>,
-    fleet: &str,
-) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, TransportError> {
-    link_wake_service(node, fleet)?
-        .notifier_builder()
-        .create()
-        .map_err(|source| {
-            Iceoryx2Error::Notifier { source }.on(&ipc_types::names::link_wake(fleet))
-        })
 }
 
 /// The services of one fleet, opened lazily by name.

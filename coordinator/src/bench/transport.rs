@@ -878,8 +878,6 @@ mod tunnel {
     pub(super) struct TunnelEndpoint<const W: usize> {
         // Declared first, dropped first: the link stops before the ports it bridges go.
         _link: FleetLink,
-        /// This side's link, woken after each send as an agent wakes its host's.
-        wake: iceoryx2::port::notifier::Notifier<Ipc>,
         ports: Iceoryx2Endpoint<W>,
     }
 
@@ -907,13 +905,7 @@ mod tunnel {
             let session = session::open(&endpoints).map_err(EndpointError::backend)?;
             let link = FleetLink::start(session, &bench_fleet(tag), host, link_period, None)
                 .map_err(EndpointError::backend)?;
-            let wake = transport::link_wake_notifier(&ports._node, &bench_fleet(tag))
-                .map_err(EndpointError::backend)?;
-            Ok(Self {
-                _link: link,
-                wake,
-                ports,
-            })
+            Ok(Self { _link: link, ports })
         }
     }
 
@@ -1018,10 +1010,7 @@ mod tunnel {
 
     impl<const W: usize> Endpoint for TunnelEndpoint<W> {
         fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
-            self.ports.send(sequence)?;
-            // A wake-up lost only delays the crossing to the link's next round.
-            let _ = self.wake.notify();
-            Ok(())
+            self.ports.send(sequence)
         }
 
         fn receive(&mut self) -> Result<u64, EndpointError> {

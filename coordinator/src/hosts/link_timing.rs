@@ -1,12 +1,9 @@
 //! When and at what priority the link between hosts runs, on either side of it.
 
-/// The link thread's (and Zenoh's threads') SCHED_FIFO priority for agents at
-/// `agent_priority`: the agents' own. The agents wake the link after each publish; above them
-/// it preempted each agent mid-tick (Case 2 across two hosts at 1 kHz, 20 s: 158-189 overruns
-/// in 100,000 ticks, lateness p99 0.16-0.28 ms), at their priority it runs when an agent sleeps
-/// (19-48 overruns, 0.073-0.078 ms, and the crossing p99 0.89-1.24 ms instead of 1.1-1.8).
+/// The link thread's SCHED_FIFO priority for agents at `agent_priority`: two above them (the
+/// host probe runs one above), so that a core busy with agents never holds a sample back.
 pub fn link_priority(agent_priority: Option<i32>) -> Option<i32> {
-    agent_priority
+    agent_priority.map(|p| (p + 2).min(99))
 }
 
 /// The wall period the link between hosts wakes at, at least, to send what this host's agents
