@@ -267,6 +267,16 @@ struct SplitRun {
 /// directory, its files in /dev/shm) is removed on drop, so that the tests leave nothing behind.
 struct EndedDomains([String; 2]);
 
+impl EndedDomains {
+    /// The domains of the coordinator's host and of host b for the run labelled `label`.
+    fn for_run(label: &str) -> Self {
+        EndedDomains([
+            format!("a{}{label}", std::process::id()),
+            format!("b{}{label}", std::process::id()),
+        ])
+    }
+}
+
 impl std::ops::Index<usize> for EndedDomains {
     type Output = String;
 
@@ -294,11 +304,10 @@ fn start_split(
 ) -> SplitRun {
     let fleet = fleet_name(label);
     let out = dir.join("run");
-    let domain_a = format!("a{}{label}", std::process::id());
-    let domain_b = format!("b{}{label}", std::process::id());
-    let host = Reaped(Some(hosts.start_host(&domain_b, &dir.join("host-b"))));
+    let domains = EndedDomains::for_run(label);
+    let host = Reaped(Some(hosts.start_host(&domains[1], &dir.join("host-b"))));
     let coordinator = hosts
-        .coordinator(0, &domain_a)
+        .coordinator(0, &domains[0])
         .arg("run")
         .arg(scenario)
         .arg("--hosts")
@@ -316,7 +325,7 @@ fn start_split(
         coordinator,
         out,
         fleet,
-        domains: EndedDomains([domain_a, domain_b]),
+        domains,
     }
 }
 
@@ -704,6 +713,26 @@ fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
     assert!(fleet_processes(&run.fleet).is_empty());
 }
 
+/// `coordinator run` of Case 2 with agents 4 and 5 on host b, expected to be refused before
+/// anything flies (exit 2): its error output.
+fn refused_run(hosts: &TwoHosts, domains: &EndedDomains, dir: &Path, fleet: &str) -> String {
+    let output = hosts
+        .coordinator(0, &domains[0])
+        .arg("run")
+        .arg(scenario("paper-case2-cooperative.toml"))
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir))
+        .args(["--fleet", fleet, "--out"])
+        .arg(dir.join("run"))
+        .args(["--quiet", "--no-plots"])
+        .output()
+        .expect("run coordinator");
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(fleet_processes(fleet).is_empty());
+    stderr
+}
+
 /// A host decides what a coordinator may ask of it: host b, started with `--max-agents 1`
 /// and `--max-rt-priority 10`, refuses a launch of two agents at priority 80, naming the limit;
 /// the run names host b and the reason, exits 2, and nothing flies.
@@ -716,33 +745,17 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
     let dir = temp_dir();
     let label = "xlimits";
     let fleet = fleet_name(label);
-    let domains = EndedDomains([
-        format!("a{}{label}", std::process::id()),
-        format!("b{}{label}", std::process::id()),
-    ]);
+    let domains = EndedDomains::for_run(label);
     let _host = Reaped(Some(hosts.start_host_with(
         &domains[1],
         &dir.path().join("host-b"),
         &["--max-agents", "1", "--max-rt-priority", "10"],
     )));
-    let output = hosts
-        .coordinator(0, &domains[0])
-        .arg("run")
-        .arg(scenario("paper-case2-cooperative.toml"))
-        .arg("--hosts")
-        .arg(hosts.hosts_file(dir.path()))
-        .args(["--fleet", &fleet, "--out"])
-        .arg(dir.path().join("run"))
-        .args(["--quiet", "--no-plots"])
-        .output()
-        .expect("run coordinator");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    let stderr = refused_run(&hosts, &domains, dir.path(), &fleet);
     assert!(
         stderr.contains("host `b`") && stderr.contains("--max-agents 1"),
         "{stderr}"
     );
-    assert!(fleet_processes(&fleet).is_empty());
 }
 
 /// A host holding another fleet's keys never gets through the handshake: the coordinator
@@ -759,10 +772,7 @@ fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
     make_keys(&other_keys, &["b"]);
     let label = "xotherca";
     let fleet = fleet_name(label);
-    let domains = EndedDomains([
-        format!("a{}{label}", std::process::id()),
-        format!("b{}{label}", std::process::id()),
-    ]);
+    let domains = EndedDomains::for_run(label);
     let _host = Reaped(Some(
         hosts
             .coordinator(1, &domains[1])
@@ -782,26 +792,13 @@ fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
             .spawn()
             .expect("start coordinator host"),
     ));
-    let output = hosts
-        .coordinator(0, &domains[0])
-        .arg("run")
-        .arg(scenario("paper-case2-cooperative.toml"))
-        .arg("--hosts")
-        .arg(hosts.hosts_file(dir.path()))
-        .args(["--fleet", &fleet, "--out"])
-        .arg(dir.path().join("run"))
-        .args(["--quiet", "--no-plots"])
-        .output()
-        .expect("run coordinator");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    let stderr = refused_run(&hosts, &domains, dir.path(), &fleet);
     assert!(
         stderr.contains("host `b`")
             && stderr.contains("did not answer")
             && stderr.contains("ca.pem"),
         "{stderr}"
     );
-    assert!(fleet_processes(&fleet).is_empty());
 }
 
 /// A hosts file without keys is plain TCP: refused, naming the file, unless --insecure.
