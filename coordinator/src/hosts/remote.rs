@@ -67,34 +67,12 @@ impl RemoteFleet {
         options: &RunOptions,
         reach_timeout: Duration,
     ) -> Result<RemoteFleet, HostsError> {
-        let security = match &plan.keys {
-            Some(dir) => Security::MutualTls {
-                keys: MemberKeys::find(dir, Member::Coordinator).map_err(|error| {
-                    HostsError::Host {
-                        host: "this host".to_string(),
-                        endpoint: String::new(),
-                        message: format!("{}: keys: {error}", plan.source.display()),
-                    }
-                })?,
-                access: crosshost::access::coordinator_rules(
-                    &options.fleet,
-                    &plan
-                        .hosts
-                        .iter()
-                        .map(|h| crosshost::access::HostAgents {
-                            name: h.name.clone(),
-                            agents: h.agents.clone(),
-                        })
-                        .collect::<Vec<_>>(),
-                )
-                .map_err(|error| HostsError::Host {
-                    host: "this host".to_string(),
-                    endpoint: String::new(),
-                    message: error.to_string(),
-                })?,
-            },
-            None => Security::Insecure,
+        let this_host = |message: String| HostsError::Host {
+            host: "this host".to_string(),
+            endpoint: String::new(),
+            message,
         };
+        let security = security_of(plan, &options.fleet).map_err(this_host)?;
         let endpoints = Endpoints {
             listen: plan.listen.clone(),
             connect: plan.hosts.iter().map(|h| h.endpoint.clone()).collect(),
@@ -106,11 +84,6 @@ impl RemoteFleet {
             endpoint: plan.listen.join(", "),
             message: error.to_string(),
         })?;
-        let this_host = |message: String| HostsError::Host {
-            host: "this host".to_string(),
-            endpoint: String::new(),
-            message,
-        };
         let watch = HostWatch::declare(&session).map_err(|e| this_host(e.to_string()))?;
         let coordinator = control::declare_coordinator(&session, &options.fleet)
             .map_err(|e| this_host(e.to_string()))?;
@@ -440,6 +413,27 @@ impl Drop for RemoteFleet {
 }
 
 /// Wait until `host` answers Hello, free.
+/// How the coordinator's session keeps strangers out: with the hosts file's keys, mutual TLS
+/// and the access rules that let each host in under its own name; without, plain TCP.
+fn security_of(plan: &HostsPlan, fleet: &str) -> Result<Security, String> {
+    let Some(dir) = &plan.keys else {
+        return Ok(Security::Insecure);
+    };
+    let keys = MemberKeys::find(dir, Member::Coordinator)
+        .map_err(|error| format!("{}: keys: {error}", plan.source.display()))?;
+    let hosts: Vec<crosshost::access::HostAgents> = plan
+        .hosts
+        .iter()
+        .map(|h| crosshost::access::HostAgents {
+            name: h.name.clone(),
+            agents: h.agents.clone(),
+        })
+        .collect();
+    let access =
+        crosshost::access::coordinator_rules(fleet, &hosts).map_err(|error| error.to_string())?;
+    Ok(Security::MutualTls { keys, access })
+}
+
 fn reach(session: &session::Session, host: &Host, timeout: Duration) -> Result<(), HostsError> {
     let deadline = Instant::now() + timeout;
     loop {
