@@ -133,13 +133,6 @@ pub fn open(endpoints: &Endpoints) -> Result<Session, SessionError> {
     if let Security::MutualTls { keys, access } = &endpoints.security {
         set_mutual_tls(&mut config, keys, access)?;
     }
-    // The link's samples go out at once rather than waiting to fill a batch, above Zenoh's
-    // default data priority (measured: the crossing p99 fell from 2.2 to 1.3-1.4 ms at 1 kHz).
-    set(
-        &mut config,
-        "qos/publication",
-        r#"[{"key_exprs": ["iox2/v1/channel/**"], "config": {"express": true, "priority": "data_high"}}]"#,
-    )?;
     let mode = if endpoints.router {
         "\"router\""
     } else {
