@@ -45,8 +45,8 @@ pub enum Method {
     /// it (needs the feature `cross-host`).
     Iceoryx2ZenohTunnel,
     /// Zenoh publish-subscribe itself between two processes, with the link's session settings
-    /// and QoS (express, data_high, reliable) on loopback: the engine under the tunnel, to
-    /// judge the link against (needs the feature `cross-host`).
+    /// on loopback, published express at data_high, reliable (Zenoh at its fastest): the engine
+    /// under the tunnel, to judge the link against (needs the feature `cross-host`).
     Zenoh,
 }
 
