@@ -1,10 +1,10 @@
 //! Criterion benches of the runtime's pieces: one publish plus receive of an agent state
 //! through iceoryx2, and the link-mask update for 64 agents.
 
+use comm_range::{LinkTracker, PositionHistory};
 use control::network::NetworkModel;
 use control::plant::PlantState;
 use control::topology::{Preset, Topology, TopologySchedule};
-use coordinator::range::{LinkTracker, PositionHistory};
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
 use runtime::transport::{self, FleetServices, FleetSizing};

@@ -2,11 +2,13 @@
 //! and `benches/` can reach all of them.
 
 pub use agent;
+pub use comm_range;
 pub use control;
-pub use coordinator;
 pub use ipc_types;
+pub use records;
 pub use runtime;
 pub use scenario;
+pub use simulation;
 
 /// Paths shared by the top-level tests and benches.
 pub mod paths {

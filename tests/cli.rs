@@ -449,7 +449,7 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
         ),
         (
             vec!["run", scenario, "--out", out, "--fleet", "my fleet"],
-            "--fleet `my fleet`",
+            "invalid value 'my fleet' for '--fleet <FLEET>': `my fleet` is not a fleet name",
         ),
         (
             vec![

@@ -109,7 +109,7 @@ fn the_mcap_file_holds_the_fleet_as_a_foxglove_scene() {
     simulate_noncooperative_with_mcap(&out);
     let published = |name: &str| -> serde_json::Value {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("coordinator/foxglove-schemas")
+            .join("coordinator/records/foxglove-schemas")
             .join(name);
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
     };

@@ -7,17 +7,28 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-/// The crates of the workspace, by their source folder.
-const CRATES: [&str; 8] = [
-    "control",
-    "scenario",
-    "ipc_types",
-    "runtime",
-    "agent",
-    "coordinator",
-    "crosshost",
-    "fault_agents",
-];
+/// The crates of the workspace, by their folder: the `members` of the top `Cargo.toml`, so that
+/// a new crate is checked as soon as it joins the workspace.
+fn workspace_crates(root: &Path) -> Vec<String> {
+    let manifest = std::fs::read_to_string(root.join("Cargo.toml")).expect("Cargo.toml");
+    let members = manifest
+        .split("\nmembers = [")
+        .nth(1)
+        .and_then(|rest| rest.split(']').next())
+        .expect("the workspace's members");
+    let crates: Vec<String> = members
+        .lines()
+        .map(|line| line.split('#').next().unwrap_or(""))
+        .flat_map(|line| line.split(','))
+        .map(|item| item.trim().trim_matches('"').to_string())
+        .filter(|item| !item.is_empty())
+        .collect();
+    assert!(
+        crates.len() >= 8,
+        "members read from Cargo.toml: {crates:?}"
+    );
+    crates
+}
 
 /// A module's path inside its crate (`fleet::children`; the crate root is empty).
 type Module = String;
@@ -211,8 +222,8 @@ fn circles(graph: &BTreeMap<Module, BTreeSet<Module>>) -> Vec<Vec<Module>> {
 fn no_module_uses_a_module_that_uses_it_back() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut found = Vec::new();
-    for name in CRATES {
-        let src = root.join(name).join("src");
+    for name in workspace_crates(root) {
+        let src = root.join(&name).join("src");
         let mut files = Vec::new();
         rust_files(&src, &mut files);
         assert!(!files.is_empty(), "{} has no sources", src.display());

@@ -3,16 +3,15 @@
 mod common;
 
 use common::first_loss;
-use coordinator::records::summary::Summary;
 use nalgebra::Complex;
 use quadfleet::paths;
+use records::summary::Summary;
 use scenario::Scenario;
 
 fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
     let scenario = Scenario::load(&paths::scenario(name)).expect("shipped scenario loads");
     let dir = tempfile::tempdir().expect("temp dir");
-    let summary =
-        coordinator::simulate::simulate(&scenario, dir.path(), false, |_| {}).expect("simulates");
+    let summary = simulation::simulate(&scenario, dir.path(), false, |_| {}).expect("simulates");
     (summary, dir)
 }
 
@@ -57,11 +56,7 @@ fn case2_non_cooperative_loses_link_4_5_around_80_s() {
     let (summary, dir) = simulate("paper-case2-noncooperative.toml");
     // As in the paper, the 4-5 link is the one that breaks.
     assert_eq!(summary.links_lost, vec![[4, 5]]);
-    let causes: Vec<&str> = summary
-        .link_losses
-        .iter()
-        .map(|l| l.cause.as_str())
-        .collect();
+    let causes: Vec<&str> = summary.link_losses.iter().map(|l| l.cause.key()).collect();
     assert_eq!(causes, ["range"], "{:?}", summary.link_losses);
     let loss_4_5_s = first_loss(dir.path(), 4, 5).expect("4-5 lost");
     assert!(

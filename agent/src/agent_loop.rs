@@ -205,6 +205,31 @@ pub struct AgentLoop {
     realtime: Option<RealtimeRun>,
 }
 
+/// A port for each neighbour agent `options.agent_id` hears in `scenario`, on any graph.
+fn neighbour_ports(
+    scenario: &Scenario,
+    options: &AgentOptions,
+    services: &FleetServices,
+) -> Result<Vec<NeighbourPort>, TransportError> {
+    let index = options.agent_id - 1;
+    let mut neighbours = Vec::new();
+    for j in scenario.listened_agents(index) {
+        let service = names::agent_state(services.fleet, j + 1);
+        // Room for one state ahead in lockstep, and some slack.
+        let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
+        neighbours.push(NeighbourPort {
+            index: j,
+            subscriber,
+            service,
+            last: None,
+            ahead: None,
+            inbox: LinkInbox::new(&scenario.network.model, index, j),
+            cross_host: options.agents_elsewhere.contains(&(j + 1)),
+        });
+    }
+    Ok(neighbours)
+}
+
 impl AgentLoop {
     /// Start: open every port and allocate every buffer the run will use.
     pub fn new(
@@ -225,21 +250,7 @@ impl AgentLoop {
             names::agent_state(fleet, agent_id),
         )?;
         let record_out = Outbox::open(&services.records()?, names::records(fleet))?;
-        let mut neighbours = Vec::new();
-        for j in scenario.listened_agents(index) {
-            let service = names::agent_state(fleet, j + 1);
-            // Room for one state ahead in lockstep, and some slack.
-            let subscriber = transport::subscriber(&services.agent_state(j + 1)?, &service, 4)?;
-            neighbours.push(NeighbourPort {
-                index: j,
-                subscriber,
-                service,
-                last: None,
-                ahead: None,
-                inbox: LinkInbox::new(&scenario.network.model, index, j),
-                cross_host: options.agents_elsewhere.contains(&(j + 1)),
-            });
-        }
+        let neighbours = neighbour_ports(scenario, options, &services)?;
         // The leader watches its successor's states, to step down once it leads.
         let watched_successor = scenario
             .failover

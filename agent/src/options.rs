@@ -4,12 +4,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use ipc_types::names::FleetName;
 use runtime::rt;
 
 /// How an agent process is started.
 #[derive(Debug, Clone)]
 pub struct AgentOptions {
-    pub fleet: String,
+    pub fleet: FleetName,
     /// From 1, as in the scenario.
     pub agent_id: usize,
     pub scenario: PathBuf,

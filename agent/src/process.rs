@@ -25,8 +25,6 @@ pub enum AgentError {
     },
     #[error("agent {agent_id} is not in the scenario, which has agents 1 to {agent_count}")]
     UnknownAgent { agent_id: usize, agent_count: usize },
-    #[error("invalid fleet name `{0}`: use 1 to 64 letters, digits, `_` or `-`")]
-    FleetName(String),
     #[error("agent {agent_id}: {source}")]
     Transport {
         agent_id: usize,
@@ -57,9 +55,6 @@ pub fn run_agent_with(
     mut report: impl FnMut(&str),
     after_tick: impl FnMut(u64),
 ) -> Result<AgentExit, AgentError> {
-    if !names::is_valid_fleet_name(&options.fleet) {
-        return Err(AgentError::FleetName(options.fleet.clone()));
-    }
     let scenario = Scenario::load(&options.scenario)?;
     let agent_id = options.agent_id;
     if agent_id == 0 || agent_id > scenario.agent_count() {

@@ -98,7 +98,7 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
     let scenario = Scenario::load(&scenario_path).expect("valid scenario");
     let fleet = format!("zeroalloc{}", std::process::id());
     let options = AgentOptions {
-        fleet: fleet.clone(),
+        fleet: names::FleetName::new(&fleet).expect("a fleet name"),
         agent_id: 2,
         scenario: scenario_path,
         core: None,

@@ -22,14 +22,17 @@ pub struct PositionLoop {
 /// its neighbours' offsets without their saying them.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FormationSchedule {
-    /// (start tick, offset per agent), by start tick; the first starts at tick 0.
-    shapes: Vec<(u64, Vec<[f64; 3]>)>,
+    /// By start tick; the first starts at tick 0.
+    shapes: Vec<Shape>,
 }
+
+/// A formation's shape from its start tick on: (start tick, [dx, dy, dz] per agent).
+pub type Shape = (u64, Vec<[f64; 3]>);
 
 impl FormationSchedule {
     /// `initial` from tick 0, then each of `changes` (start tick, offsets), which must come
     /// in order of start tick and give one offset per agent.
-    pub fn new(initial: Vec<[f64; 3]>, changes: Vec<(u64, Vec<[f64; 3]>)>) -> Self {
+    pub fn new(initial: Vec<[f64; 3]>, changes: Vec<Shape>) -> Self {
         let mut shapes = vec![(0, initial)];
         shapes.extend(changes);
         Self { shapes }

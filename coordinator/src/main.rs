@@ -1,6 +1,22 @@
 //! `coordinator`: design, simulate and run fleets of quadrotors under consensus tracking.
 //! This file parses the command line and hands each subcommand to its function, in the
-//! subcommand's own file under [`cli`].
+//! subcommand's own file under [`cli`], with its flags.
+//!
+//! The commands' bodies are libraries beside this binary (`coordinator/<name>/`), each one
+//! concern and each using only those above it (cargo refuses a circle between crates;
+//! `tests/module_layers.rs` refuses one between the modules of a crate):
+//! - `comm_range`: emulation of the communication range (which links are up).
+//! - `records`: a run directory: its typed files, their writers and readers, and tables.
+//! - `plots`: a run directory's plots.
+//! - `design`: what `coordinator design` reports.
+//! - `simulation`: the whole fleet in one process.
+//! - `launch`: what a fleet run is told, the restart policy, injected faults and the hang
+//!   rule, and an agent process started from it.
+//! - `hosts`: the other hosts of a fleet across hosts, and the host process.
+//! - `fleet`: the fleet as agent processes over iceoryx2, and their supervision.
+//! - `soak`, `benchmarks`: long runs judged against thresholds, and latency benchmarks.
+//! - `sweep`: one scenario key stepped over values, one case each.
+//! - `fleet_tools`: looking at running fleets (list, status, stop, clean).
 
 use std::process::ExitCode;
 

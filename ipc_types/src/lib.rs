@@ -242,33 +242,100 @@ impl FleetInfoMsg {
 /// Service and node names, all under `quadfleet/<fleet>/` so that two fleets on one machine
 /// never see each other's messages.
 pub mod names {
-    /// Whether `fleet` can be used in service names: 1 to 64 of `[A-Za-z0-9_-]`.
-    pub fn is_valid_fleet_name(fleet: &str) -> bool {
-        !fleet.is_empty()
-            && fleet.len() <= 64
-            && fleet
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    /// A fleet's name, checked once where it comes in (a flag, a scenario's name, a host's
+    /// launch): 1 to 64 of `[A-Za-z0-9_-]`, so that it can stand in every service name.
+    #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+    pub struct FleetName(String);
+
+    /// Why a text is not a fleet name.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub struct FleetNameError {
+        pub name: String,
     }
 
-    /// A valid fleet name made from `name` (a scenario's, which may hold spaces): every other
-    /// character becomes `-`, cut to 64.
-    pub fn fleet_name_from(name: &str) -> String {
-        let mut fleet: String = name
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
-                    c
-                } else {
-                    '-'
-                }
-            })
-            .take(64)
-            .collect();
-        if fleet.is_empty() {
-            fleet.push_str("fleet");
+    impl std::fmt::Display for FleetNameError {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(
+                f,
+                "`{}` is not a fleet name: use 1 to 64 letters, digits, `_` or `-`",
+                self.name
+            )
         }
-        fleet
+    }
+
+    impl std::error::Error for FleetNameError {}
+
+    impl FleetName {
+        pub fn new(name: &str) -> Result<FleetName, FleetNameError> {
+            let valid = !name.is_empty()
+                && name.len() <= 64
+                && name
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            if valid {
+                Ok(FleetName(name.to_string()))
+            } else {
+                Err(FleetNameError {
+                    name: name.to_string(),
+                })
+            }
+        }
+
+        /// The fleet name made from `name` (a scenario's, which may hold spaces): every
+        /// other character becomes `-`, cut to 64.
+        pub fn from_scenario_name(name: &str) -> FleetName {
+            let mut fleet: String = name
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                        c
+                    } else {
+                        '-'
+                    }
+                })
+                .take(64)
+                .collect();
+            if fleet.is_empty() {
+                fleet.push_str("fleet");
+            }
+            FleetName(fleet)
+        }
+
+        pub fn as_str(&self) -> &str {
+            &self.0
+        }
+    }
+
+    impl std::str::FromStr for FleetName {
+        type Err = FleetNameError;
+        fn from_str(name: &str) -> Result<FleetName, FleetNameError> {
+            FleetName::new(name)
+        }
+    }
+
+    impl std::ops::Deref for FleetName {
+        type Target = str;
+        fn deref(&self) -> &str {
+            &self.0
+        }
+    }
+
+    impl std::fmt::Display for FleetName {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str(&self.0)
+        }
+    }
+
+    impl PartialEq<str> for FleetName {
+        fn eq(&self, other: &str) -> bool {
+            self.0 == other
+        }
+    }
+
+    impl PartialEq<FleetName> for String {
+        fn eq(&self, other: &FleetName) -> bool {
+            *self == other.0
+        }
     }
 
     pub const PREFIX: &str = "quadfleet/";
@@ -353,12 +420,15 @@ mod tests {
     fn names_are_namespaced_by_fleet() {
         assert_eq!(names::agent_state("a", 2), "quadfleet/a/agent/2/state");
         assert_eq!(names::fleet_of(&names::records("b-1")), Some("b-1"));
-        assert!(names::is_valid_fleet_name("case2_test-7"));
-        assert!(!names::is_valid_fleet_name("a/b") && !names::is_valid_fleet_name(""));
-        assert_eq!(names::fleet_name_from("Case 2: délai"), "Case-2--d-lai");
-        assert!(names::is_valid_fleet_name(&names::fleet_name_from(
-            &"x y".repeat(40)
-        )));
-        assert_eq!(names::fleet_name_from(""), "fleet");
+        assert!(names::FleetName::new("case2_test-7").is_ok());
+        assert!(names::FleetName::new("a/b").is_err() && names::FleetName::new("").is_err());
+        assert!(names::FleetName::new(&"f".repeat(65)).is_err());
+        assert_eq!(
+            names::FleetName::from_scenario_name("Case 2: délai").as_str(),
+            "Case-2--d-lai"
+        );
+        let long = names::FleetName::from_scenario_name(&"x y".repeat(40));
+        assert!(names::FleetName::new(&long).is_ok());
+        assert_eq!(names::FleetName::from_scenario_name("").as_str(), "fleet");
     }
 }

@@ -4,6 +4,8 @@
 use std::ffi::OsString;
 use std::path::PathBuf;
 
+use ipc_types::names::FleetName;
+
 /// How long an agent waits on a silent coordinator before it gives up.
 pub const DEFAULT_COORDINATOR_TIMEOUT_S: f64 = 30.0;
 /// The length of one interval of the agent's interval log.
@@ -18,7 +20,7 @@ pub const DEFAULT_REPORT_INTERVAL_S: f64 = 10.0;
 pub struct AgentCli {
     /// Fleet name: namespaces every service, so fleets on one machine never mix.
     #[arg(long)]
-    pub fleet: String,
+    pub fleet: FleetName,
     /// This agent's number in the scenario (from 1).
     #[arg(long)]
     pub id: usize,
@@ -90,7 +92,7 @@ impl AgentCli {
             agents_elsewhere,
         } = self;
         let mut args = Args::default();
-        args.value("--fleet", fleet);
+        args.value("--fleet", fleet.as_str());
         args.value("--id", id.to_string());
         args.value("--scenario", scenario);
         args.optional("--core", core.map(|c| c.to_string()));
@@ -147,7 +149,7 @@ mod tests {
     #[test]
     fn every_field_round_trips() {
         let everything = AgentCli {
-            fleet: "round-trip".to_string(),
+            fleet: FleetName::new("round-trip").expect("a fleet name"),
             id: 7,
             scenario: PathBuf::from("/tmp/a scenario.toml"),
             core: Some(1),

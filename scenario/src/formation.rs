@@ -19,7 +19,9 @@ use serde::Deserialize;
 
 use control::channel::ConsensusGains;
 use control::design::{self, ChannelModel, DesignReport};
-use control::position::{bandwidth_ratio, AttitudeTracking, FormationSchedule, PositionLoop};
+use control::position::{
+    bandwidth_ratio, AttitudeTracking, FormationSchedule, PositionLoop, Shape,
+};
 use control::topology::{Topology, TopologySchedule};
 
 use crate::check::{Checker, ScenarioError, Seg};
@@ -91,7 +93,7 @@ impl Checker<'_> {
         context: FormationContext,
         warnings: &mut Vec<String>,
     ) -> Result<Formation, ScenarioError> {
-        use Seg::{Index, Key};
+        use Seg::Key;
         let dt_s = 1.0 / context.loop_rate_hz;
         let max_tilt_deg = raw.max_tilt_deg.unwrap_or(DEFAULT_MAX_TILT_DEG);
         let tilt_key = [Key("formation"), Key("max_tilt_deg")];
@@ -150,10 +152,36 @@ impl Checker<'_> {
             .chain(switch_designs.iter().map(|(_, d)| d))
             .flat_map(|d| d.poles())
             .collect();
-        let ratio = bandwidth_ratio(&attitude_poles, &outer).unwrap_or(f64::INFINITY);
+        let ratio = self.check_bandwidth(&poles_key, &attitude_poles, &outer, warnings)?;
+        let changes = self.shape_changes(raw, &context)?;
+        Ok(Formation {
+            position_loop: PositionLoop {
+                attitude,
+                max_tilt_rad,
+            },
+            attitude_poles,
+            gains,
+            design,
+            switch_designs,
+            design_poles,
+            bandwidth_ratio: ratio,
+            schedule: FormationSchedule::new(context.initial_offsets, changes),
+        })
+    }
+
+    /// The attitude loop's slowest pole over the position loop's fastest (`outer`, on every
+    /// graph): refused at 1 or less, warned below a comfortable cascade's ratio.
+    fn check_bandwidth(
+        &self,
+        poles_key: &[Seg],
+        attitude_poles: &[Complex<f64>; 2],
+        outer: &[Complex<f64>],
+        warnings: &mut Vec<String>,
+    ) -> Result<f64, ScenarioError> {
+        let ratio = bandwidth_ratio(attitude_poles, outer).unwrap_or(f64::INFINITY);
         if ratio <= 1.0 {
             return Err(self.error(
-                &poles_key,
+                poles_key,
                 format!(
                     "the attitude loop must be faster than the position loop it serves: its \
                      slowest pole is {ratio:.2} times the position loop's fastest \
@@ -164,7 +192,7 @@ impl Checker<'_> {
         if ratio < MIN_COMFORTABLE_BANDWIDTH_RATIO {
             warnings.push(
                 self.error(
-                    &poles_key,
+                    poles_key,
                     format!(
                         "the attitude loop is only {ratio:.2} times faster than the position \
                          loop (a cascade wants {MIN_COMFORTABLE_BANDWIDTH_RATIO} or more): \
@@ -174,7 +202,16 @@ impl Checker<'_> {
                 .to_string(),
             );
         }
+        Ok(ratio)
+    }
 
+    /// `[[formation.shape]]`: each shape's start tick and offsets, in order within the run.
+    fn shape_changes(
+        &self,
+        raw: &RawFormation,
+        context: &FormationContext,
+    ) -> Result<Vec<Shape>, ScenarioError> {
+        use Seg::{Index, Key};
         let agents = context.initial_offsets.len();
         let mut changes = Vec::with_capacity(raw.shape.len());
         let mut previous_s = 0.0;
@@ -207,20 +244,7 @@ impl Checker<'_> {
             let tick = (at_s * context.loop_rate_hz).round() as u64;
             changes.push((tick, shape.offsets_m.clone()));
         }
-
-        Ok(Formation {
-            position_loop: PositionLoop {
-                attitude,
-                max_tilt_rad,
-            },
-            attitude_poles,
-            gains,
-            design,
-            switch_designs,
-            design_poles,
-            bandwidth_ratio: ratio,
-            schedule: FormationSchedule::new(context.initial_offsets, changes),
-        })
+        Ok(changes)
     }
 
     /// Two poles in the open left half-plane, a conjugate pair or two real ones.

@@ -109,18 +109,6 @@ impl HostsPlan {
         let raw: RawHosts = toml::from_str(text).map_err(|e| syntax_error(path, text, &e))?;
         let checker = Checker { path, text };
         let with_keys = raw.keys.is_some();
-        // With keys every session is mutual TLS; without, `quic/` has no certificate to use.
-        let protocol_problem = |endpoint: &str| {
-            match (with_keys, endpoint.starts_with("quic/")) {
-            (true, false) => Some(format!(
-                "`{endpoint}` is not a quic/ endpoint: with `keys` every session is mutual TLS"
-            )),
-            (false, true) => Some(format!(
-                "`{endpoint}` is mutual TLS: name the fleet's keys directory with `keys = \"DIR\"` (see `coordinator keys`)"
-            )),
-            _ => None,
-        }
-        };
         for (index, endpoint) in raw.listen.iter().enumerate() {
             if !is_endpoint(endpoint) {
                 return Err(checker.error(
@@ -128,7 +116,7 @@ impl HostsPlan {
                     format!("`{endpoint}` is not an endpoint: write PROTOCOL/ADDRESS:PORT, e.g. quic/10.77.0.1:7447"),
                 ));
             }
-            if let Some(problem) = protocol_problem(endpoint) {
+            if let Some(problem) = protocol_problem(with_keys, endpoint) {
                 return Err(checker.error(&[Key("listen"), Index(index)], problem));
             }
         }
@@ -165,7 +153,7 @@ impl HostsPlan {
                     ),
                 ));
             }
-            if let Some(problem) = protocol_problem(&host.endpoint) {
+            if let Some(problem) = protocol_problem(with_keys, &host.endpoint) {
                 return Err(
                     checker.error(&at("endpoint"), format!("host `{}`: {problem}", host.name))
                 );
@@ -176,31 +164,7 @@ impl HostsPlan {
                     format!("host `{}` flies no agent", host.name),
                 ));
             }
-            let mut agents = Vec::with_capacity(host.agents.len());
-            for &agent in &host.agents {
-                if agent < 1 || agent as u64 > agent_count as u64 {
-                    return Err(checker.error(
-                        &at("agents"),
-                        format!(
-                            "host `{}`: agent {agent} is not in the fleet (agents 1 to {agent_count})",
-                            host.name
-                        ),
-                    ));
-                }
-                let agent = agent as usize;
-                if let Some(other) = placed_on[agent - 1] {
-                    return Err(checker.error(
-                        &at("agents"),
-                        format!(
-                            "agent {agent} is placed on host `{other}` and on host `{}`",
-                            host.name
-                        ),
-                    ));
-                }
-                placed_on[agent - 1] = Some(&host.name);
-                agents.push(agent);
-            }
-            agents.sort_unstable();
+            let agents = host_agents(&checker, &at("agents"), host, agent_count, &mut placed_on)?;
             hosts.push(Host {
                 name: host.name.clone(),
                 endpoint: host.endpoint.clone(),
@@ -221,6 +185,57 @@ impl HostsPlan {
     pub fn host_of(&self, agent_id: usize) -> Option<&Host> {
         self.hosts.iter().find(|h| h.agents.contains(&agent_id))
     }
+}
+
+/// Why `endpoint` does not fit the file's security: with keys every session is mutual TLS (a
+/// `quic/` endpoint); without, `quic/` has no certificate to use.
+fn protocol_problem(with_keys: bool, endpoint: &str) -> Option<String> {
+    match (with_keys, endpoint.starts_with("quic/")) {
+        (true, false) => Some(format!(
+            "`{endpoint}` is not a quic/ endpoint: with `keys` every session is mutual TLS"
+        )),
+        (false, true) => Some(format!(
+            "`{endpoint}` is mutual TLS: name the fleet's keys directory with \
+             `keys = \"DIR\"` (see `coordinator keys`)"
+        )),
+        _ => None,
+    }
+}
+
+/// `host`'s agents (at `key`), sorted: each in the fleet, and on no other host of `placed_on`.
+fn host_agents<'a>(
+    checker: &Checker,
+    key: &[Seg],
+    host: &'a RawHost,
+    agent_count: usize,
+    placed_on: &mut [Option<&'a str>],
+) -> Result<Vec<usize>, ScenarioError> {
+    let mut agents = Vec::with_capacity(host.agents.len());
+    for &agent in &host.agents {
+        if agent < 1 || agent as u64 > agent_count as u64 {
+            return Err(checker.error(
+                key,
+                format!(
+                    "host `{}`: agent {agent} is not in the fleet (agents 1 to {agent_count})",
+                    host.name
+                ),
+            ));
+        }
+        let agent = agent as usize;
+        if let Some(other) = placed_on[agent - 1] {
+            return Err(checker.error(
+                key,
+                format!(
+                    "agent {agent} is placed on host `{other}` and on host `{}`",
+                    host.name
+                ),
+            ));
+        }
+        placed_on[agent - 1] = Some(&host.name);
+        agents.push(agent);
+    }
+    agents.sort_unstable();
+    Ok(agents)
 }
 
 #[cfg(test)]

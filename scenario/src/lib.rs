@@ -509,6 +509,22 @@ impl Scenario {
     }
 }
 
+/// What [`Checker::consensus_plan`] found: the gains, Proposition 1 on every graph, and the
+/// graphs.
+struct ConsensusPlan {
+    gains: ConsensusGains<2>,
+    design: DesignReport,
+    /// The poles the gains were placed from, if any.
+    design_poles: Option<Vec<Complex<f64>>>,
+    /// min Re(lambda(H)) of the first graph.
+    min_re: f64,
+    graphs: TopologySchedule,
+    switch_designs: Vec<(f64, DesignReport)>,
+}
+
+/// Why a key of the consensus controller is refused with the Li (2013) one.
+const IS_CONSENSUS_ONLY: &str = "is built for the consensus controller only";
+
 /// A graph's keys as read: `preset`, `edges`, `cooperative_leader`.
 type GraphKeys<'a> = (
     &'a Option<RawPreset>,
@@ -518,43 +534,16 @@ type GraphKeys<'a> = (
 
 impl Checker<'_> {
     fn resolve(&self, raw: RawScenario) -> Result<Scenario, ScenarioError> {
-        use Seg::{Index, Key};
-        let duration_s = self.positive(&[Key("duration_s")], raw.duration_s)?;
-        let loop_rate_hz = self.positive(&[Key("loop_rate_hz")], raw.loop_rate_hz)?;
-        let record_rate_hz = self.positive(&[Key("record_rate_hz")], raw.record_rate_hz)?;
-        let ratio = loop_rate_hz / record_rate_hz;
-        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
-            return Err(self.error(
-                &[Key("record_rate_hz")],
-                format!("must divide loop_rate_hz ({loop_rate_hz} Hz) a whole number of times"),
-            ));
-        }
+        use Seg::Key;
+        let (duration_s, loop_rate_hz, record_rate_hz) = self.rates(&raw)?;
         let comm_range_m = raw
             .comm_range_m
             .map(|r| self.positive(&[Key("comm_range_m")], r))
             .transpose()?;
-
         let vehicle = self.vehicle(&raw.vehicle)?;
-
         let initial_states = self.agents(&raw.agents)?;
         let agent_count = initial_states.len();
-
-        let raw_topology = &raw.topology;
-        let topology = self.graph(
-            &[Key("topology")],
-            (
-                &raw_topology.preset,
-                &raw_topology.edges,
-                raw_topology.cooperative_leader,
-            ),
-            agent_count,
-            LEADER,
-            &[],
-        )?;
-        if let Err(e) = design::check_spanning_tree(&topology) {
-            return Err(self.error(&[Key("topology")], e.to_string()));
-        }
-
+        let topology = self.first_topology(&raw.topology, agent_count)?;
         let ground_z_m = raw
             .ground_z_m
             .map(|z| self.finite(&[Key("ground_z_m")], [z]).map(|[z]| z))
@@ -562,46 +551,21 @@ impl Checker<'_> {
         let mut warnings =
             self.start_checks(&raw, &initial_states, &topology, comm_range_m, ground_z_m)?;
 
+        let ConsensusPlan {
+            gains,
+            design,
+            design_poles,
+            min_re,
+            graphs,
+            switch_designs,
+        } = self.consensus_plan(&raw, &topology, duration_s, loop_rate_hz)?;
         let model = ChannelModel::double_integrator();
-        let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(&topology));
-        let min_re = design::min_real_part(&h_eigenvalues);
-        let (k, f, design_poles) = self.gains(&[Key("gains")], &raw.gains, &model, min_re)?;
-        let g = match raw.gains.g {
-            Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
-            // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
-            None => k[0],
-        };
-        let k_row = RowDVector::from_row_slice(&k);
-        let design = design::certify(&topology, &model, &k_row, f, 1.0 / loop_rate_hz)
-            .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?;
-
-        let (graphs, switch_designs) = self.switches(
-            raw_topology,
-            &topology,
-            &model,
-            &k_row,
-            f,
-            duration_s,
-            loop_rate_hz,
-        )?;
-        if !switch_designs.is_empty() && raw.controller == ControllerKind::Li2013 {
-            return Err(self.error(
-                &[Key("topology"), Key("switch")],
-                "topology switches are built for the consensus controller only",
-            ));
-        }
-
         let li2013 = match raw.controller {
             ControllerKind::Consensus => None,
             ControllerKind::Li2013 => Some(self.li2013(&raw.li2013, &model, &topology)?),
         };
 
         let references = self.references(&raw.reference)?;
-        let gains = ConsensusGains {
-            k: RowVector2::new(k[0], k[1]),
-            f,
-            g,
-        };
         let formation = match &raw.formation {
             None => {
                 self.no_formation_keys(&raw.agents, &references)?;
@@ -609,26 +573,14 @@ impl Checker<'_> {
             }
             Some(raw_formation) => {
                 self.formation_references(&references)?;
-                if raw.controller == ControllerKind::Li2013 {
-                    return Err(self.error(
-                        &[Key("formation")],
-                        "is built for the consensus controller only",
-                    ));
-                }
-                let mut initial_offsets = vec![[0.0; 3]; agent_count];
-                for (i, agent) in raw.agents.iter().enumerate() {
-                    if let Some(offset) = agent.formation_offset_m {
-                        let key = [Key("agents"), Index(i), Key("formation_offset_m")];
-                        initial_offsets[agent.id as usize - 1] = self.finite(&key, offset)?;
-                    }
-                }
+                self.consensus_only(&raw, true, &[Key("formation")], IS_CONSENSUS_ONLY)?;
                 let context = formation::FormationContext {
                     graphs: &graphs,
                     topology: &topology,
                     min_re_eigenvalue: min_re,
                     gains,
                     gains_poles: design_poles.clone(),
-                    initial_offsets,
+                    initial_offsets: self.initial_offsets(&raw.agents, agent_count)?,
                     duration_s,
                     loop_rate_hz,
                     max_tilt_from_vehicle_rad: vehicle.min_tilt_cos.acos(),
@@ -640,64 +592,191 @@ impl Checker<'_> {
             .min_separation_m
             .map(|m| self.positive(&[Key("min_separation_m")], m))
             .transpose()?;
-
         let blocks = self.blocks(&raw, agent_count, duration_s, &mut warnings)?;
-
         let soak = self.soak(&raw.soak)?;
         let network = self.network(&raw.network, graphs.union(), loop_rate_hz, duration_s)?;
-        let failover = raw
-            .failover
-            .as_ref()
-            .map(|f| self.failover(f, &graphs, loop_rate_hz))
-            .transpose()?;
-        if failover.is_some() && raw.controller == ControllerKind::Li2013 {
-            return Err(self.error(
-                &[Key("failover")],
-                "is built for the consensus controller only",
-            ));
-        }
-        let signals_after = raw
-            .signals_after
-            .map(|after| {
-                self.positive(&[Key("signals_after"), Key("after_s")], after.after_s)
-                    .map(|after_s| (after_s, after.mode))
-            })
-            .transpose()?;
-
-        let name = raw.name.unwrap_or_else(|| {
-            self.path
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "scenario".to_string())
-        });
+        let failover = self.failover_of(&raw, &graphs, loop_rate_hz)?;
         Ok(Scenario {
             source: self.path.to_path_buf(),
-            name,
-            description: raw.description,
+            name: self.name_of(&raw),
+            description: raw.description.clone(),
             duration_s,
             loop_rate_hz,
             record_rate_hz,
             comm_range_m,
             ground_z_m,
-            warnings,
             controller: raw.controller,
             vehicle,
-            topology,
-            graphs,
             switch_designs,
             gains,
             li2013,
-            references,
             initial_states,
             blocks,
+            warnings,
             design,
             design_poles,
             soak,
             network,
+            topology,
+            graphs,
+            references,
             failover,
-            signals_after,
+            signals_after: self.signals_after(&raw)?,
             formation,
             min_separation_m,
+        })
+    }
+
+    /// The consensus controller's gains (`[gains]`, eq. 24-28) and Proposition 1's verdict on
+    /// them, on the first graph and on each graph `[topology]` switches to.
+    fn consensus_plan(
+        &self,
+        raw: &RawScenario,
+        topology: &Topology,
+        duration_s: f64,
+        loop_rate_hz: f64,
+    ) -> Result<ConsensusPlan, ScenarioError> {
+        use Seg::Key;
+        let model = ChannelModel::double_integrator();
+        let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(topology));
+        let min_re = design::min_real_part(&h_eigenvalues);
+        let (k, f, design_poles) = self.gains(&[Key("gains")], &raw.gains, &model, min_re)?;
+        let g = match raw.gains.g {
+            Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
+            // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
+            None => k[0],
+        };
+        let k_row = RowDVector::from_row_slice(&k);
+        let design = design::certify(topology, &model, &k_row, f, 1.0 / loop_rate_hz)
+            .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?;
+        let (graphs, switch_designs) = self.switches(
+            &raw.topology,
+            topology,
+            &model,
+            &k_row,
+            f,
+            duration_s,
+            loop_rate_hz,
+        )?;
+        self.consensus_only(
+            raw,
+            !switch_designs.is_empty(),
+            &[Key("topology"), Key("switch")],
+            "topology switches are built for the consensus controller only",
+        )?;
+        Ok(ConsensusPlan {
+            gains: ConsensusGains {
+                k: RowVector2::new(k[0], k[1]),
+                f,
+                g,
+            },
+            design,
+            design_poles,
+            min_re,
+            graphs,
+            switch_designs,
+        })
+    }
+
+    /// `[failover]`, for the consensus controller only.
+    fn failover_of(
+        &self,
+        raw: &RawScenario,
+        graphs: &TopologySchedule,
+        loop_rate_hz: f64,
+    ) -> Result<Option<Failover>, ScenarioError> {
+        let failover = raw
+            .failover
+            .as_ref()
+            .map(|f| self.failover(f, graphs, loop_rate_hz))
+            .transpose()?;
+        let key = [Seg::Key("failover")];
+        self.consensus_only(raw, failover.is_some(), &key, IS_CONSENSUS_ONLY)?;
+        Ok(failover)
+    }
+
+    /// `duration_s`, `loop_rate_hz` and `record_rate_hz`, the last a whole divisor of the loop's.
+    fn rates(&self, raw: &RawScenario) -> Result<(f64, f64, f64), ScenarioError> {
+        use Seg::Key;
+        let duration_s = self.positive(&[Key("duration_s")], raw.duration_s)?;
+        let loop_rate_hz = self.positive(&[Key("loop_rate_hz")], raw.loop_rate_hz)?;
+        let record_rate_hz = self.positive(&[Key("record_rate_hz")], raw.record_rate_hz)?;
+        let ratio = loop_rate_hz / record_rate_hz;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
+            return Err(self.error(
+                &[Key("record_rate_hz")],
+                format!("must divide loop_rate_hz ({loop_rate_hz} Hz) a whole number of times"),
+            ));
+        }
+        Ok((duration_s, loop_rate_hz, record_rate_hz))
+    }
+
+    /// `[topology]`'s first graph, which must hold a spanning tree rooted at the leader.
+    fn first_topology(
+        &self,
+        raw: &RawTopology,
+        agent_count: usize,
+    ) -> Result<Topology, ScenarioError> {
+        let key = [Seg::Key("topology")];
+        let keys = (&raw.preset, &raw.edges, raw.cooperative_leader);
+        let topology = self.graph(&key, keys, agent_count, LEADER, &[])?;
+        design::check_spanning_tree(&topology).map_err(|e| self.error(&key, e.to_string()))?;
+        Ok(topology)
+    }
+
+    /// Refuses `key` (when `used`) with the Li (2013) controller, which the key is not built for.
+    fn consensus_only(
+        &self,
+        raw: &RawScenario,
+        used: bool,
+        key: &[Seg],
+        message: &str,
+    ) -> Result<(), ScenarioError> {
+        if used && raw.controller == ControllerKind::Li2013 {
+            return Err(self.error(key, message));
+        }
+        Ok(())
+    }
+
+    /// Each agent's `formation_offset_m` at the start (zero where not given), by id.
+    fn initial_offsets(
+        &self,
+        agents: &[RawAgent],
+        agent_count: usize,
+    ) -> Result<Vec<[f64; 3]>, ScenarioError> {
+        use Seg::{Index, Key};
+        let mut initial_offsets = vec![[0.0; 3]; agent_count];
+        for (i, agent) in agents.iter().enumerate() {
+            if let Some(offset) = agent.formation_offset_m {
+                let key = [Key("agents"), Index(i), Key("formation_offset_m")];
+                initial_offsets[agent.id as usize - 1] = self.finite(&key, offset)?;
+            }
+        }
+        Ok(initial_offsets)
+    }
+
+    /// `[signals_after]`: what a signal does after `after_s`.
+    fn signals_after(
+        &self,
+        raw: &RawScenario,
+    ) -> Result<Option<(f64, SignalsAfter)>, ScenarioError> {
+        use Seg::Key;
+        raw.signals_after
+            .as_ref()
+            .map(|after| {
+                self.positive(&[Key("signals_after"), Key("after_s")], after.after_s)
+                    .map(|after_s| (after_s, after.mode))
+            })
+            .transpose()
+    }
+
+    /// The scenario's `name`, or its file's stem.
+    fn name_of(&self, raw: &RawScenario) -> String {
+        raw.name.clone().unwrap_or_else(|| {
+            self.path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".to_string())
         })
     }
 

@@ -99,21 +99,9 @@ impl Checker<'_> {
         duration_s: f64,
     ) -> Result<NetworkSettings, ScenarioError> {
         use Seg::{Index, Key};
-        // A delay as long as the run delivers nothing before its end: no state would ever be
-        // used, and the run would read as one with a network that never lost a thing.
+        let run_ticks = (duration_s * loop_rate_hz).round();
         let within_run = |key: &[Seg], ms: f64, delay_ticks: u32| {
-            let run_ticks = (duration_s * loop_rate_hz).round();
-            if f64::from(delay_ticks) >= run_ticks {
-                Err(self.error(
-                    key,
-                    format!(
-                        "a delay of {ms} ms is as long as the run ({duration_s} s): nothing sent \
-                         would arrive before its end"
-                    ),
-                ))
-            } else {
-                Ok(delay_ticks)
-            }
+            self.within_run(key, ms, delay_ticks, run_ticks, duration_s)
         };
         let mut rounding = Vec::new();
         let mut ticks = |key: &[Seg], ms: f64| -> Result<u32, ScenarioError> {
@@ -153,34 +141,10 @@ impl Checker<'_> {
             raw.reference_delay_ms,
             ticks(&reference_key, raw.reference_delay_ms)?,
         )?;
-        let agent_count = topology.agent_count();
         let mut links: Vec<((usize, usize), LinkSettings)> = Vec::with_capacity(raw.links.len());
         for (n, link) in raw.links.iter().enumerate() {
             let key = |name| [Key("network"), Key("links"), Index(n), Key(name)];
-            for (name, id) in [("from", link.from), ("to", link.to)] {
-                if id < 1 || id as usize > agent_count {
-                    return Err(self.error(
-                        &key(name),
-                        format!("agent {id} is not in the fleet (agents 1 to {agent_count})"),
-                    ));
-                }
-            }
-            let (sender, receiver) = (link.from as usize - 1, link.to as usize - 1);
-            if !topology.hears(receiver).contains(&sender) {
-                return Err(self.error(
-                    &key("to"),
-                    format!(
-                        "agent {} does not hear agent {} in the topology: no such link",
-                        link.to, link.from
-                    ),
-                ));
-            }
-            if links.iter().any(|(k, _)| *k == (receiver, sender)) {
-                return Err(self.error(
-                    &key("to"),
-                    format!("the link {} -> {} is listed twice", link.from, link.to),
-                ));
-            }
+            let (receiver, sender) = self.link_ends(n, link, topology, &links)?;
             let settings = LinkSettings {
                 delay_ticks: match link.delay_ms {
                     Some(ms) => within_run(&key("delay_ms"), ms, ticks(&key("delay_ms"), ms)?)?,
@@ -215,6 +179,67 @@ impl Checker<'_> {
             },
             rounding,
         })
+    }
+
+    /// A delay as long as the run delivers nothing before its end: no state would ever be
+    /// used, and the run would read as one with a network that never lost a thing.
+    fn within_run(
+        &self,
+        key: &[Seg],
+        ms: f64,
+        delay_ticks: u32,
+        run_ticks: f64,
+        duration_s: f64,
+    ) -> Result<u32, ScenarioError> {
+        if f64::from(delay_ticks) >= run_ticks {
+            return Err(self.error(
+                key,
+                format!(
+                    "a delay of {ms} ms is as long as the run ({duration_s} s): nothing sent \
+                     would arrive before its end"
+                ),
+            ));
+        }
+        Ok(delay_ticks)
+    }
+
+    /// `[[network.links]]` entry `n`'s ends (receiver, sender), from 0: agents of the fleet,
+    /// a link of the topology, listed once.
+    fn link_ends(
+        &self,
+        n: usize,
+        link: &RawLink,
+        topology: &Topology,
+        links: &[((usize, usize), LinkSettings)],
+    ) -> Result<(usize, usize), ScenarioError> {
+        use Seg::{Index, Key};
+        let key = |name| [Key("network"), Key("links"), Index(n), Key(name)];
+        let agent_count = topology.agent_count();
+        for (name, id) in [("from", link.from), ("to", link.to)] {
+            if id < 1 || id as usize > agent_count {
+                return Err(self.error(
+                    &key(name),
+                    format!("agent {id} is not in the fleet (agents 1 to {agent_count})"),
+                ));
+            }
+        }
+        let (sender, receiver) = (link.from as usize - 1, link.to as usize - 1);
+        if !topology.hears(receiver).contains(&sender) {
+            return Err(self.error(
+                &key("to"),
+                format!(
+                    "agent {} does not hear agent {} in the topology: no such link",
+                    link.to, link.from
+                ),
+            ));
+        }
+        if links.iter().any(|(k, _)| *k == (receiver, sender)) {
+            return Err(self.error(
+                &key("to"),
+                format!("the link {} -> {} is listed twice", link.from, link.to),
+            ));
+        }
+        Ok((receiver, sender))
     }
 
     fn loss(

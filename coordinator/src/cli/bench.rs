@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use control::topology::Preset;
 
-use coordinator::supervise::parse_duration;
+use launch::supervise::parse_duration;
 
 use super::fleet_flags::{parse_core_list, start_realtime, AgentProcessArgs, CoreList};
 use super::output::{parse_json_target, JsonTarget};
@@ -42,7 +42,7 @@ pub enum BenchCommand {
 #[derive(clap::Args)]
 pub struct BenchPeerArgs {
     #[arg(value_enum)]
-    pub method: coordinator::bench::transport::Method,
+    pub method: benchmarks::transport::Method,
     #[arg(long)]
     pub tag: String,
     #[arg(long)]
@@ -67,7 +67,7 @@ pub struct BenchTransportArgs {
     pub payload_bytes: usize,
     /// Methods to run (default: all).
     #[arg(long, value_enum, value_delimiter = ',')]
-    pub methods: Vec<coordinator::bench::transport::Method>,
+    pub methods: Vec<benchmarks::transport::Method>,
     /// Measuring and echoing cores, e.g. 0,1 or 0-1 (each must be online on this machine).
     #[arg(long, value_parser = parse_core_list, default_value = "0,1")]
     pub cores: CoreList,
@@ -212,7 +212,7 @@ pub fn parse_disturbance_length(text: &str) -> Result<std::time::Duration, Strin
 
 /// `coordinator bench-peer` (hidden): the echoing side of `bench transport`.
 pub fn bench_peer(args: BenchPeerArgs) -> Result<ExitCode> {
-    coordinator::bench::transport::run_peer(&coordinator::bench::transport::PeerRequest {
+    benchmarks::transport::run_peer(&benchmarks::transport::PeerRequest {
         method: args.method,
         tag: args.tag,
         payload_bytes: args.payload_bytes,
@@ -224,7 +224,7 @@ pub fn bench_peer(args: BenchPeerArgs) -> Result<ExitCode> {
 
 /// `coordinator bench transport`.
 pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
-    use coordinator::bench::transport::{self as transport_bench, Method};
+    use benchmarks::transport::{self as transport_bench, Method};
     let BenchTransportArgs {
         samples,
         warmup,
@@ -268,7 +268,7 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         for (method, histogram) in &results {
             let path = dir.join(format!("transport-{}.hgrm", method.name()));
-            coordinator::records::writer::write_hgrm(&path, histogram)
+            records::writer::write_hgrm(&path, histogram)
                 .with_context(|| format!("writing {}", path.display()))?;
         }
         std::fs::write(
@@ -283,7 +283,7 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         let title = format!(
             "Round trip, {payload_bytes}-byte payload, cores {measure_core} and {echo_core}"
         );
-        if let Err(e) = coordinator::records::plots::draw_percentile_plot(&plot, &title, &series) {
+        if let Err(e) = plots::draw_percentile_plot(&plot, &title, &series) {
             eprintln!("warning: plot not drawn: {e}");
         }
     }
@@ -306,7 +306,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         json,
         out,
     } = args;
-    use coordinator::bench::fleet::{self as bench_fleet, FleetBench, FleetCase};
+    use benchmarks::fleet::{self as bench_fleet, FleetBench, FleetCase};
     let duration = duration.as_secs_f64();
     if duration <= 0.0 {
         bail!("--duration must be longer than zero");
@@ -344,7 +344,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         realtime,
         phase_groups: process.phase_groups_asked(),
         place_phase: !process.no_phase_placement,
-        agent_binary: coordinator::launch::agent_binary()
+        agent_binary: launch::agent_binary()
             .context("locating the agent binary beside the coordinator")?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
@@ -391,8 +391,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
 pub fn disturbance(
     pause: Option<std::time::Duration>,
     cpu_burst: Option<std::time::Duration>,
-) -> Option<coordinator::bench::disturbance::Disturbance> {
-    use coordinator::bench::disturbance::{Disturbance, DisturbanceKind};
+) -> Option<benchmarks::disturbance::Disturbance> {
+    use benchmarks::disturbance::{Disturbance, DisturbanceKind};
     pause
         .map(|length| Disturbance {
             kind: DisturbanceKind::Pause,
@@ -406,12 +406,12 @@ pub fn disturbance(
 
 /// The fleet bench's table, `fleet.json`, `--json` and the sweep's plot.
 fn write_fleet_report(
-    bench: &coordinator::bench::fleet::FleetBench,
-    results: &[coordinator::bench::fleet::CaseResult],
+    bench: &benchmarks::fleet::FleetBench,
+    results: &[benchmarks::fleet::CaseResult],
     out: &Path,
     json: Option<&JsonTarget>,
 ) -> Result<()> {
-    use coordinator::bench::fleet as bench_fleet;
+    use benchmarks::fleet as bench_fleet;
     if !matches!(json, Some(JsonTarget::Stdout)) {
         print!("{}", bench_fleet::fleet_table(results));
         if bench.disturbance.is_some() {

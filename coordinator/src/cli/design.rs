@@ -30,15 +30,12 @@ pub fn design(args: DesignArgs) -> Result<ExitCode> {
     // ones marked) before the error, which `main` prints with exit status 2.
     let show_refused = |refused: &control::design::RefusedDesign, message: &str| {
         if let Some(target) = &args.json {
-            let value = coordinator::design::refused_json(&args.scenario, refused, message);
+            let value = design::refused_json(&args.scenario, refused, message);
             if let Err(error) = target.write(&value) {
                 eprintln!("error: {error:#}");
             }
         } else {
-            print!(
-                "{}",
-                coordinator::design::refused_text(&args.scenario, refused)
-            );
+            print!("{}", design::refused_text(&args.scenario, refused));
         }
     };
     let mut scenario = match Scenario::load(&args.scenario) {
@@ -67,10 +64,10 @@ pub fn design(args: DesignArgs) -> Result<ExitCode> {
         };
     }
     if let Some(target) = &args.json {
-        target.write(&coordinator::design::design_json(&scenario))?;
+        target.write(&design::design_json(&scenario))?;
     }
     if !JsonTarget::is_stdout(&args.json) {
-        print!("{}", coordinator::design::design_text(&scenario));
+        print!("{}", design::design_text(&scenario));
     }
     Ok(ExitCode::SUCCESS)
 }

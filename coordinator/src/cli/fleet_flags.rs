@@ -3,10 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use ipc_types::names::FleetName;
 use runtime::rt::RealtimeSettings;
 use scenario::Scenario;
 
-use coordinator::supervise::{parse_duration, Injection};
+use launch::supervise::{parse_duration, Injection};
 
 /// Where and how the agent processes run: shared by `run`, `soak` and `bench fleet`.
 #[derive(clap::Args)]
@@ -118,7 +119,7 @@ pub struct FleetArgs {
     /// Fleet name (namespaces the iceoryx2 services): 1 to 64 letters, digits, `_` or `-`;
     /// default: the scenario's name with every other character made `-`.
     #[arg(long)]
-    pub fleet: Option<String>,
+    pub fleet: Option<FleetName>,
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     pub mcap: bool,
@@ -155,8 +156,8 @@ impl FleetArgs {
         mode: ipc_types::RunMode,
         restart: RestartArg,
         realtime: RealtimeSettings,
-    ) -> Result<coordinator::fleet::RunOptions> {
-        use coordinator::supervise::RestartPolicy;
+    ) -> Result<fleet::RunOptions> {
+        use launch::supervise::RestartPolicy;
         if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
             bail!(
                 "--time-scale must be a positive number, got {}",
@@ -177,11 +178,6 @@ impl FleetArgs {
         {
             bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
         }
-        if let Some(fleet) = &self.fleet {
-            if !ipc_types::names::is_valid_fleet_name(fleet) {
-                bail!("--fleet `{fleet}`: use 1 to 64 letters, digits, `_` or `-`");
-            }
-        }
         let soak = &scenario.soak;
         let restart = match restart {
             RestartArg::Never => RestartPolicy::Never,
@@ -195,7 +191,7 @@ impl FleetArgs {
                     .unwrap_or(std::time::Duration::from_millis(500)),
             },
         };
-        Ok(coordinator::fleet::RunOptions {
+        Ok(fleet::RunOptions {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
             realtime,
@@ -210,13 +206,12 @@ impl FleetArgs {
             injections: self.inject.clone(),
             agent_programs: self.agent_program.iter().cloned().collect(),
             mcap: self.mcap,
-            ..coordinator::fleet::RunOptions::new(
-                &self
-                    .fleet
+            ..fleet::RunOptions::new(
+                self.fleet
                     .clone()
-                    .unwrap_or_else(|| ipc_types::names::fleet_name_from(&scenario.name)),
+                    .unwrap_or_else(|| FleetName::from_scenario_name(&scenario.name)),
                 mode,
-                coordinator::launch::agent_binary()
+                launch::agent_binary()
                     .context("locating the agent binary beside the coordinator")?,
             )
         })
@@ -353,7 +348,7 @@ pub fn fleet_options(
     mode: ipc_types::RunMode,
     restart: RestartArg,
     quiet: bool,
-) -> Result<(coordinator::fleet::RunOptions, runtime::rt::RealtimeGuard)> {
+) -> Result<(fleet::RunOptions, runtime::rt::RealtimeGuard)> {
     let (realtime, cpu_dma_latency) = start_realtime(&fleet.process, mode, quiet)?;
     let options = fleet.options(scenario, mode, restart, realtime)?;
     check_injections(

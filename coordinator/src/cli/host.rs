@@ -64,13 +64,13 @@ pub struct HostArgs {
     pub cores: Option<CoreList>,
     /// The highest SCHED_FIFO priority an agent may run at here (1 to 99), or `none` for no
     /// real-time priority at all.
-    #[arg(long, value_name = "PRIORITY|none", default_value_t = MaxPriority(Some(coordinator::hosts::DEFAULT_MAX_FIFO_PRIORITY)), value_parser = parse_max_priority)]
+    #[arg(long, value_name = "PRIORITY|none", default_value_t = MaxPriority(Some(hosts::DEFAULT_MAX_FIFO_PRIORITY)), value_parser = parse_max_priority)]
     pub max_rt_priority: MaxPriority,
     /// Do not let agents lock their memory (a launch asking for it is refused).
     #[arg(long)]
     pub no_lock_memory: bool,
     /// The most agents this host flies at once.
-    #[arg(long, default_value_t = coordinator::hosts::DEFAULT_MAX_AGENTS, value_parser = parse_max_agents)]
+    #[arg(long, default_value_t = hosts::DEFAULT_MAX_AGENTS, value_parser = parse_max_agents)]
     pub max_agents: usize,
     /// Listen on plain TCP without keys: anyone who reaches the port can launch agents here,
     /// stop them and publish into the fleet. For a network of your own only.
@@ -90,30 +90,30 @@ pub fn host(args: HostArgs) -> Result<ExitCode> {
             .work_dir
             .unwrap_or_else(|| std::env::temp_dir().join(format!("quadfleet-host-{}", args.name)));
         if args.insecure {
-            eprintln!("{}", coordinator::hosts::INSECURE_WARNING);
+            eprintln!("{}", hosts::INSECURE_WARNING);
         }
-        let options = coordinator::hosts::serve::HostOptions {
+        let options = hosts::serve::HostOptions {
             name: args.name,
             listen: args.listen,
             keys: args.keys,
-            limits: coordinator::hosts::limits::HostLimits {
+            limits: hosts::limits::HostLimits {
                 cores: args.cores.map(|cores| cores.0),
                 max_fifo_priority: args.max_rt_priority.0,
                 lock_memory: !args.no_lock_memory,
                 max_agents: args.max_agents,
             },
             agent_binary: anyhow::Context::context(
-                coordinator::launch::agent_binary(),
+                launch::agent_binary(),
                 "locating the agent binary beside the coordinator",
             )?,
             work_dir,
         };
-        coordinator::hosts::serve::serve(&options)?;
+        hosts::serve::serve(&options)?;
         Ok(ExitCode::SUCCESS)
     }
     #[cfg(not(feature = "cross-host"))]
     {
         let _ = args;
-        anyhow::bail!("{}", coordinator::hosts::NOT_BUILT)
+        anyhow::bail!("{}", hosts::NOT_BUILT)
     }
 }

@@ -63,6 +63,6 @@ pub fn keys(args: KeysArgs) -> Result<ExitCode> {
     #[cfg(not(feature = "cross-host"))]
     {
         let _ = args;
-        anyhow::bail!("{}", coordinator::hosts::NOT_BUILT)
+        anyhow::bail!("{}", hosts::NOT_BUILT)
     }
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use scenario::Scenario;
 
-use coordinator::records::summary::{FaultEvent, Summary};
+use records::summary::{FaultEvent, Summary};
 
 /// Where `--json` sends its document: standard output (`--json`, `--json -`) or a file
 /// (`--json FILE`), the same for every command.
@@ -24,7 +24,7 @@ pub fn parse_new_file(text: &str) -> Result<PathBuf, String> {
             return Err(format!("the folder {} does not exist", dir.display()));
         }
     }
-    coordinator::records::refuse_run_file(&path).map_err(|e| e.to_string())?;
+    records::refuse_run_file(&path).map_err(|e| e.to_string())?;
     Ok(path)
 }
 
@@ -122,14 +122,14 @@ pub fn finish_plots(out: &Path, scenario: &Scenario, no_plots: bool, quiet: bool
     }
     // The records are on disk; Ctrl-C while drawing ends the command (`plot` redraws).
     runtime::rt::restore_default_termination();
-    match coordinator::records::plots::draw_run_plots(out, scenario) {
+    match plots::draw_run_plots(out, scenario) {
         Ok(plots) if !quiet => println!("plots: {}", plots_text(&plots)),
         Ok(_) => {}
         Err(e) => eprintln!("warning: plots not drawn: {e}"),
     }
 }
 
-pub fn plots_text(plots: &coordinator::records::plots::RunPlots) -> String {
+pub fn plots_text(plots: &plots::RunPlots) -> String {
     if plots.flat_channels.is_empty() {
         plots.files.len().to_string()
     } else {
@@ -137,7 +137,7 @@ pub fn plots_text(plots: &coordinator::records::plots::RunPlots) -> String {
     }
 }
 
-pub fn flat_text(plots: &coordinator::records::plots::RunPlots) -> String {
+pub fn flat_text(plots: &plots::RunPlots) -> String {
     format!(
         "{} stayed at 0 for every agent and the reference: not drawn",
         plots.flat_channels.join(", ")

@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use coordinator::fleet::{FleetObserver, FleetStatus};
-use coordinator::records::summary::FaultEvent;
+use fleet::{FleetObserver, FleetStatus};
+use records::summary::FaultEvent;
 
 /// Steps of the bar per unit of work (simulated seconds, cases).
 const STEPS_PER_UNIT: f64 = 10.0;

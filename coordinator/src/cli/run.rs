@@ -4,8 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use scenario::hosts::HostsPlan;
+use scenario::Scenario;
 
-use coordinator::supervise::parse_duration;
+use launch::supervise::parse_duration;
 
 use super::fleet_flags::{fleet_options, FleetArgs, RestartArg};
 use super::output::{
@@ -86,37 +88,14 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let (mut options, _cpu_dma_latency) =
         fleet_options(&args.fleet, &scenario, mode, args.restart, quiet)?;
-    if let Some(hosts) = &args.hosts {
-        let plan = scenario::hosts::HostsPlan::load(hosts, scenario.agent_count())?;
-        if !cfg!(feature = "cross-host") {
-            bail!(
-                "--hosts {}: {}",
-                hosts.display(),
-                coordinator::hosts::NOT_BUILT
-            );
-        }
-        match (&plan.keys, args.insecure) {
-            (None, false) => bail!(
-                "{}: names no `keys`, so its sessions would be plain TCP, which anyone who reaches a host's port can join: make the fleet's keys with `coordinator keys` and name them with `keys = \"DIR\"` (see docs/hosts.md), or pass --insecure",
-                hosts.display()
-            ),
-            (Some(_), true) => bail!(
-                "--insecure with {}, which names the fleet's keys: its sessions are mutual TLS (drop --insecure)",
-                hosts.display()
-            ),
-            (None, true) => eprintln!("{}", coordinator::hosts::INSECURE_WARNING),
-            (Some(_), false) => {}
-        }
-        if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
-            bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");
-        }
+    if let Some(plan) = hosts_plan(&args, &scenario)? {
         options.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
         options.hosts = Some(plan);
     }
-    coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
+    records::prepare_run_dir(out, &scenario.source, args.force)?;
     options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
-    let result = coordinator::fleet::run_fleet(&scenario, &options, out, &mut progress);
+    let result = fleet::run_fleet(&scenario, &options, out, &mut progress);
     progress.finish();
     let result = result.with_context(|| {
         format!(
@@ -135,7 +114,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
         print_summary_line(&result.summary);
         if let Some(timing) = &result.summary.timing {
-            print!("{}", coordinator::records::tables::timing_table(timing));
+            print!("{}", records::tables::timing_table(timing));
         }
         print_faults(&result.faults);
     }
@@ -147,7 +126,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         .summary
         .timing
         .as_ref()
-        .and_then(|t| coordinator::records::tables::fell_behind_warning(t, &scenario))
+        .and_then(|t| records::tables::fell_behind_warning(t, &scenario))
     {
         eprintln!("{warning}");
     }
@@ -159,9 +138,42 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         target.write(&result.summary)?;
     }
     let outcome = result.summary.outcome;
-    let failures = coordinator::records::summary::failure_count(&result.faults);
-    use coordinator::records::summary::RunOutcome;
-    match outcome {
+    print_outcome(&result);
+    Ok(ExitCode::from(outcome.exit_code()))
+}
+
+/// The hosts file of `--hosts`, checked against the build and `--insecure`.
+fn hosts_plan(args: &RunArgs, scenario: &Scenario) -> Result<Option<HostsPlan>> {
+    let Some(hosts_file) = &args.hosts else {
+        return Ok(None);
+    };
+    let plan = HostsPlan::load(hosts_file, scenario.agent_count())?;
+    if !cfg!(feature = "cross-host") {
+        bail!("--hosts {}: {}", hosts_file.display(), hosts::NOT_BUILT);
+    }
+    match (&plan.keys, args.insecure) {
+        (None, false) => bail!(
+            "{}: names no `keys`, so its sessions would be plain TCP, which anyone who reaches a host's port can join: make the fleet's keys with `coordinator keys` and name them with `keys = \"DIR\"` (see docs/hosts.md), or pass --insecure",
+            hosts_file.display()
+        ),
+        (Some(_), true) => bail!(
+            "--insecure with {}, which names the fleet's keys: its sessions are mutual TLS (drop --insecure)",
+            hosts_file.display()
+        ),
+        (None, true) => eprintln!("{}", hosts::INSECURE_WARNING),
+        (Some(_), false) => {}
+    }
+    if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
+        bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");
+    }
+    Ok(Some(plan))
+}
+
+/// What the outcome of a run means, when it is more than "completed".
+fn print_outcome(result: &fleet::RunResult) {
+    let failures = records::summary::failure_count(&result.faults);
+    use records::summary::RunOutcome;
+    match result.summary.outcome {
         RunOutcome::Completed | RunOutcome::Interrupted | RunOutcome::Diverged => {}
         RunOutcome::RecoveredAsPlanned => eprintln!(
             "recovered as planned: {failures} injected agent failure(s), each recovered (see \
@@ -182,5 +194,4 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 .join(", ")
         ),
     }
-    Ok(ExitCode::from(outcome.exit_code()))
 }

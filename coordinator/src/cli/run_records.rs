@@ -5,8 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 
-use coordinator::records::reader::RunDir;
-use coordinator::records::summary::Summary;
+use records::reader::RunDir;
+use records::summary::Summary;
 
 use super::output::{flat_text, parse_json_target, parse_new_file, JsonTarget};
 
@@ -29,7 +29,7 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
         struct Report<'a> {
             summary: &'a Summary,
             #[serde(skip_serializing_if = "Option::is_none")]
-            soak: Option<&'a coordinator::records::soak_report::SoakReport>,
+            soak: Option<&'a records::soak_report::SoakReport>,
         }
         let report = Report {
             summary: &run.summary,
@@ -38,7 +38,7 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
         target.write(&report)?;
     }
     if !JsonTarget::is_stdout(&args.json) {
-        print!("{}", coordinator::records::report::report_text(&run));
+        print!("{}", records::report::report_text(&run));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -54,7 +54,7 @@ pub struct PlotArgs {
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     let run = RunDir::open(&args.run)?;
     let scenario = run.scenario()?;
-    let plots = coordinator::records::plots::draw_run_plots(&args.run, &scenario)
+    let plots = plots::draw_run_plots(&args.run, &scenario)
         .with_context(|| format!("drawing the plots of {}", args.run.display()))?;
     for file in &plots.files {
         println!("{}", file.display());
@@ -83,7 +83,7 @@ pub struct CompareArgs {
 
 /// `coordinator compare`.
 pub fn compare(args: CompareArgs) -> Result<ExitCode> {
-    use coordinator::records::report::{compare_text, comparison};
+    use records::report::{compare_text, comparison};
     let a = RunDir::open(&args.run_a)?;
     let b = RunDir::open(&args.run_b)?;
     if let Some(target) = &args.json {
@@ -95,7 +95,7 @@ pub fn compare(args: CompareArgs) -> Result<ExitCode> {
     if let Some(path) = args.plot {
         let (scenario_a, scenario_b) = (a.scenario()?, b.scenario()?);
         let (label_a, label_b) = (a.label(), b.label());
-        coordinator::records::plots::draw_compare_plot(
+        plots::draw_compare_plot(
             &path,
             [
                 (&a.dir, &label_a, &scenario_a),

@@ -43,11 +43,11 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     let quiet = args.quiet || JsonTarget::is_stdout(&args.json);
     let out = &args.out;
     let scenario = load_scenario(&args.scenario)?;
-    coordinator::records::prepare_run_dir(out, &scenario.source, args.force)?;
+    records::prepare_run_dir(out, &scenario.source, args.force)?;
     runtime::rt::install_termination_handler();
     let started = std::time::Instant::now();
     let mut progress = Progress::new("simulate", scenario.duration_s, "s", quiet);
-    let summary = coordinator::simulate::simulate(&scenario, out, args.mcap, |t_s| {
+    let summary = simulation::simulate(&scenario, out, args.mcap, |t_s| {
         progress.set(t_s, &format!("t = {t_s:.1} s"));
     });
     progress.finish();

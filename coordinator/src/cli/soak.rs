@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use scenario::SoakThreshold;
 
-use coordinator::supervise::parse_duration;
+use launch::supervise::parse_duration;
 
 use super::fleet_flags::{check_injections, start_realtime, FleetArgs, RestartArg};
 use super::output::{load_scenario, parse_json_target, print_faults, JsonTarget};
@@ -78,9 +78,9 @@ impl SoakArgs {
 
 /// `coordinator soak`.
 pub fn soak(args: SoakArgs) -> Result<ExitCode> {
-    use coordinator::records::soak_report::Thresholds;
-    use coordinator::soak::SoakOptions;
+    use records::soak_report::Thresholds;
     use scenario::{RestartKind, SignalsAfter};
+    use soak::SoakOptions;
     let scenario = load_scenario(&args.scenario)?;
     if args.duration.is_zero() {
         bail!("--duration must be longer than zero");
@@ -123,7 +123,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             humantime::format_duration(options.duration)
         );
     }
-    coordinator::records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
+    records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
     if !args.quiet && !JsonTarget::is_stdout(&args.json) {
         println!(
             "soak of `{}` for {:.0} s, fleet `{}`, {} agents, intervals of {:.0} s",
@@ -144,12 +144,12 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         (!args.quiet && !JsonTarget::is_stdout(&args.json)).then(|| progress.borrow().printer());
     let hook = {
         let progress = progress.clone();
-        Box::new(move |status: &coordinator::fleet::FleetStatus| {
+        Box::new(move |status: &fleet::FleetStatus| {
             let line = status_line(status);
             progress.borrow_mut().set(status.sim_t_s, &line);
         })
     };
-    let report = coordinator::soak::run_soak(&scenario, &options, &args.out, Some(hook), printer)
+    let report = soak::run_soak(&scenario, &options, &args.out, Some(hook), printer)
         .with_context(|| format!("soak of fleet `{}`", options.run.fleet))?;
     progress.borrow().finish();
     if let Some(target) = &args.json {
@@ -167,7 +167,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
 }
 
 /// A finished soak's figures, the host probe's beside them.
-fn print_figures(report: &coordinator::records::soak_report::SoakReport) {
+fn print_figures(report: &records::soak_report::SoakReport) {
     if let Some(load) = &report.load {
         println!("load: {load}");
     }
@@ -206,12 +206,9 @@ fn print_figures(report: &coordinator::records::soak_report::SoakReport) {
 }
 
 /// A soak's last lines: its verdict, and why.
-pub fn print_verdict(
-    report: &coordinator::records::soak_report::SoakReport,
-    out: &std::path::Path,
-) {
-    use coordinator::records::soak_report::SoakVerdict;
-    let file = coordinator::records::RunFile::SoakReport.path(out);
+pub fn print_verdict(report: &records::soak_report::SoakReport, out: &std::path::Path) {
+    use records::soak_report::SoakVerdict;
+    let file = records::RunFile::SoakReport.path(out);
     match report.verdict() {
         SoakVerdict::Pass => println!("PASS: every threshold held ({})", file.display()),
         SoakVerdict::HostLimited => println!(

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use sweep::SweepMode;
 
 use anyhow::Result;
 use scenario::Scenario;
@@ -17,14 +18,14 @@ pub struct SweepArgs {
     pub scenario: PathBuf,
     /// The key and its values: KEY=START:STEP:END (END included) or KEY=V1,V2,...; KEY is
     /// dotted as in the file, e.g. network.delay_ms, network.loss.p, comm_range_m.
-    #[arg(long = "set", value_parser = coordinator::sweep::SweptKey::parse)]
-    pub swept: coordinator::sweep::SweptKey,
+    #[arg(long = "set", value_parser = sweep::SweptKey::parse)]
+    pub swept: sweep::SweptKey,
     /// Directory for the cases, the table and the plot.
     #[arg(long)]
     pub out: PathBuf,
     /// The figure plotted against the swept value.
     #[arg(long, value_enum, default_value = "final-spread")]
-    pub figure: coordinator::sweep::SweepFigure,
+    pub figure: sweep::SweepFigure,
     /// How each case flies: `simulate` (one process, fastest), `realtime` (a fleet of agent
     /// processes on their own clocks, as `run`) or `lockstep` (a fleet, byte-equal to
     /// simulate). The fleet flags below apply to realtime and lockstep only.
@@ -45,16 +46,9 @@ pub struct SweepArgs {
     pub force: bool,
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum SweepMode {
-    Simulate,
-    Realtime,
-    Lockstep,
-}
-
 /// `coordinator sweep`.
 pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
-    use coordinator::sweep::{prepare_sweep_dir, sweep, SWEEP_CSV, SWEEP_PLOT};
+    use sweep::{prepare_sweep_dir, sweep, SWEEP_CSV, SWEEP_PLOT};
     // Refused before the first case: a scenario that does not load as it is.
     let base = load_scenario(&args.scenario)?;
     prepare_sweep_dir(&args.out, args.force)?;
@@ -69,7 +63,7 @@ pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
     let mut flier = match args.mode {
         SweepMode::Simulate => {
             refuse_fleet_flags_in_simulate(&args.fleet)?;
-            coordinator::sweep::Flier::simulate()
+            sweep::Flier::simulate()
         }
         SweepMode::Realtime | SweepMode::Lockstep => fleet_flier(&args, &base)?,
     };
@@ -137,23 +131,20 @@ pub fn sweep(args: SweepArgs) -> Result<ExitCode> {
 
 /// A sweep that flies each case as a fleet (`--mode realtime` or `lockstep`): the fleet's
 /// flags checked once against the base scenario before the first case.
-pub fn fleet_flier<'a>(
-    args: &'a SweepArgs,
-    base: &Scenario,
-) -> Result<coordinator::sweep::Flier<'a>> {
-    use coordinator::sweep::{CaseFlight, Flier};
-    let (mode, name) = match args.mode {
-        SweepMode::Lockstep => (ipc_types::RunMode::Lockstep, "lockstep"),
-        _ => (ipc_types::RunMode::Realtime, "realtime"),
+pub fn fleet_flier<'a>(args: &'a SweepArgs, base: &Scenario) -> Result<sweep::Flier<'a>> {
+    use sweep::{CaseFlight, Flier};
+    let mode = match args.mode {
+        SweepMode::Lockstep => ipc_types::RunMode::Lockstep,
+        _ => ipc_types::RunMode::Realtime,
     };
     let quiet = JsonTarget::is_stdout(&args.json);
     let (options, cpu_dma_latency) = fleet_options(&args.fleet, base, mode, args.restart, quiet)?;
     Ok(Flier {
-        mode: name,
+        mode: args.mode,
         fly: Box::new(move |scenario, dir| {
             // Held for the whole sweep.
             let _ = &cpu_dma_latency;
-            let result = coordinator::fleet::run_fleet(scenario, &options, dir, &mut ())?;
+            let result = fleet::run_fleet(scenario, &options, dir, &mut ())?;
             Ok(CaseFlight::Flown(Box::new(result.summary)))
         }),
     })

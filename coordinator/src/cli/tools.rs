@@ -1,11 +1,12 @@
 //! `coordinator list`, `status`, `stop`, `clean` and `spin`: looking at and tidying up after fleets.
 
+use ipc_types::names::FleetName;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 
-use coordinator::supervise::parse_duration;
+use launch::supervise::parse_duration;
 
 use super::output::{parse_json_target, JsonTarget};
 
@@ -22,7 +23,7 @@ pub struct SpinArgs {
 /// `coordinator spin` (hidden): the in-built competing load of `soak --load`.
 pub fn spin(args: SpinArgs) -> Result<ExitCode> {
     runtime::rt::install_termination_handler();
-    coordinator::soak::spin(&args.cores, args.duration.as_secs_f64());
+    soak::spin(&args.cores, args.duration.as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -37,7 +38,7 @@ pub struct ListArgs {
 
 /// `coordinator list`.
 pub fn list(args: ListArgs) -> Result<ExitCode> {
-    let fleets = coordinator::tools::live_fleets();
+    let fleets = fleet_tools::live_fleets();
     if let Some(target) = &args.json {
         target.write(&fleets)?;
         if target == &JsonTarget::Stdout {
@@ -47,7 +48,7 @@ pub fn list(args: ListArgs) -> Result<ExitCode> {
     if fleets.is_empty() {
         println!("no fleet is running");
     } else {
-        use coordinator::tools::{agent_ranges, status::host_label};
+        use fleet_tools::{agent_ranges, status::host_label};
         println!(
             "{:<40} {:>7} {:>10} {:>16}  hosts",
             "fleet", "agents", "uptime", "coordinator pid"
@@ -85,7 +86,7 @@ pub fn list(args: ListArgs) -> Result<ExitCode> {
 #[derive(clap::Args)]
 pub struct StatusArgs {
     /// The fleet's name (see `coordinator list`).
-    pub fleet: String,
+    pub fleet: FleetName,
     /// Print the table once and exit.
     #[arg(long)]
     pub once: bool,
@@ -103,7 +104,7 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
     use std::io::IsTerminal;
     let refresh = args.refresh;
     runtime::rt::install_termination_handler();
-    let mut watcher = coordinator::tools::status::StatusWatcher::attach(&args.fleet)?;
+    let mut watcher = fleet_tools::status::StatusWatcher::attach(&args.fleet)?;
     // A moment of states first, for the jitter figure.
     let settle = std::time::Instant::now() + refresh.min(Duration::from_millis(300));
     while std::time::Instant::now() < settle {
@@ -138,7 +139,7 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
                 // Home and clear: the table is redrawn where it was.
                 print!("\x1b[H\x1b[2J");
             }
-            print!("{}", coordinator::tools::status::table_text(&table));
+            print!("{}", fleet_tools::status::table_text(&table));
         }
         if args.once {
             return Ok(ExitCode::SUCCESS);
@@ -162,12 +163,12 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
 #[derive(clap::Args)]
 pub struct StopArgs {
     /// The fleet's name (see `coordinator list`).
-    pub fleet: String,
+    pub fleet: FleetName,
 }
 
 /// `coordinator stop`.
 pub fn stop(args: StopArgs) -> Result<ExitCode> {
-    let pid = coordinator::tools::stop_fleet(&args.fleet, Duration::from_secs(15))?;
+    let pid = fleet_tools::stop_fleet(&args.fleet, Duration::from_secs(15))?;
     println!("stopped fleet `{}` (coordinator pid {pid})", args.fleet);
     Ok(ExitCode::SUCCESS)
 }

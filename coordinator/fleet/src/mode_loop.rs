@@ -1,0 +1,783 @@
+//! The coordinator's loop while the fleet flies: lockstep or realtime, range emulation,
+//! events, faults and restarts.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use control::plant::PlantState;
+use ipc_types::{AgentStateMsg, CommandKind, LinkMaskMsg};
+use runtime::schedule::LoopSchedule;
+use runtime::transport::{self, TransportError};
+use runtime::{host_pauses, rt};
+use scenario::Scenario;
+
+use comm_range::{LinkTracker, PositionHistory};
+use hosts::HostEvent;
+use launch::supervise::{
+    self, FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
+};
+use records::summary::{HandoverSummary, PhasePlacement};
+use records::writer::RunWriter;
+
+use super::children::{Children, Phase};
+use super::collector::RecordCollector;
+use super::error::RunError;
+use super::observer::{FleetObserver, FleetStatus};
+use super::ports::{poll_states, Ports};
+use ipc_types::RunMode;
+use launch::{spawn_agent, RunOptions};
+
+/// Send SetBlocked when the set of blocked agents at `tick` changed.
+pub(super) fn apply_events(
+    scenario: &Scenario,
+    ports: &mut Ports,
+    blocked: &mut [bool],
+    tick: u64,
+) -> Result<(), TransportError> {
+    let t_s = scenario.tick_time_s(tick);
+    let mut changed = false;
+    for (i, b) in blocked.iter_mut().enumerate() {
+        let now = scenario.is_blocked(i, t_s);
+        changed |= now != *b;
+        *b = now;
+    }
+    if changed {
+        ports.command(CommandKind::SetBlocked, tick, |c| {
+            for (i, b) in blocked.iter().enumerate() {
+                if *b {
+                    c.set_agent_flag(i);
+                }
+            }
+        })?;
+    }
+    Ok(())
+}
+
+/// Judge the links at `tick` on the agents' positions (each pair at a tick both ends have
+/// reached), write their events and bring the mask up to date; whether the mask changed.
+pub(super) fn update_links(
+    links: &mut LinkTracker,
+    mask: &mut LinkMaskMsg,
+    tick: u64,
+    positions: &PositionHistory,
+    writer: &mut RunWriter,
+) -> Result<bool, RunError> {
+    // Written as they come: the loop allocates nothing.
+    let mut written = Ok(());
+    links.update(
+        tick,
+        |a, b| positions.distance_m(a, b),
+        |event| {
+            if written.is_ok() {
+                written = writer.link_event(event);
+            }
+        },
+    );
+    written?;
+    // The mask is the range's and the processes' (the agents apply loss and the graph
+    // themselves), which a link down for another cause can change without an event.
+    let mut changed = false;
+    for &(a, b) in links.pairs() {
+        let up = links.is_up(a, b);
+        if mask.is_up(a, b) != up {
+            mask.set(a, b, up);
+            changed = true;
+        }
+    }
+    mask.tick = tick;
+    Ok(changed)
+}
+
+/// The coordinator's own period in realtime mode (wall clock).
+pub(super) const COORDINATOR_PERIOD_NS: u64 = 1_000_000;
+/// Coordinator periods between two looks for exited children (one waitpid per child each):
+/// a dead agent is noticed within this many milliseconds.
+pub(super) const EXIT_CHECK_PERIODS: u64 = 16;
+/// Coordinator periods between two Rejoin commands to an agent that has not rejoined yet.
+pub(super) const REJOIN_RESEND_PERIODS: u64 = 10;
+/// Coordinator periods between two hand-outs of the fleet's description to new tools.
+pub(super) const INFO_PERIODS: u64 = 100;
+/// A restarted agent that has not rejoined within this long has failed again.
+pub(super) const REJOIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// What both mode loops work on.
+pub(super) struct ModeLoop<'a> {
+    pub(super) scenario: &'a Scenario,
+    pub(super) options: &'a RunOptions,
+    pub(super) timing_dir: &'a Path,
+    pub(super) latest: &'a mut [Option<AgentStateMsg>],
+    pub(super) ports: &'a mut Ports,
+    pub(super) children: &'a mut Children,
+    pub(super) hosts: &'a mut hosts::Hosts,
+    pub(super) writer: &'a mut RunWriter,
+    pub(super) collector: &'a mut RecordCollector,
+    pub(super) links: &'a mut LinkTracker,
+    /// Each agent's recent positions, for the range.
+    pub(super) positions: PositionHistory,
+    pub(super) mask: &'a mut LinkMaskMsg,
+    pub(super) blocked: &'a mut [bool],
+    pub(super) observer: &'a mut dyn FleetObserver,
+    pub(super) faults: Vec<FaultEvent>,
+    pub(super) run_started: Instant,
+    pub(super) rejected_states: u64,
+    pub(super) injections: InjectionSchedule,
+    pub(super) worst_lateness_ns: Option<u64>,
+    /// The sequence of each agent's state last looked at for lateness.
+    pub(super) lateness_seen: Vec<u64>,
+    /// The leader's newest state, while it leads, and the change of leader once seen.
+    pub(super) leader_last: Option<AgentStateMsg>,
+    pub(super) handover: Option<HandoverSummary>,
+    /// Where in its period the realtime clock is to start, and why (`place_clock`).
+    pub(super) placement: Option<ClockPlacement>,
+}
+
+/// Where in its period a realtime fleet's clock is to start.
+pub(super) struct ClockPlacement {
+    pub(super) report: PhasePlacement,
+    /// The wall period and where in it the clock starts and a host probe stands (`None`: the
+    /// survey failed).
+    pub(super) placed: Option<(u64, host_pauses::Placement)>,
+}
+
+/// With `place_phase` (realtime): survey the host's pauses on the fleet's cores and choose
+/// where in its period the clock starts. Called before the agents are started, so that the
+/// survey sees the host and not 64 agents polling for their Start; the host's fixed pauses do
+/// not move meanwhile. A survey that fails leaves the start where it falls, and says why.
+pub(super) fn place_clock(scenario: &Scenario, options: &RunOptions) -> Option<ClockPlacement> {
+    if !options.place_phase || options.mode != RunMode::Realtime {
+        return None;
+    }
+    let n = scenario.agent_count();
+    let schedule = |index: usize| {
+        LoopSchedule::new(
+            0,
+            scenario.dt_s(),
+            options.time_scale,
+            options.phase_groups,
+            index,
+            n,
+        )
+    };
+    let period_ns = schedule(0).period_ns;
+    // The agents of this host only: the survey is of this host's cores.
+    let agents: Vec<host_pauses::AgentPhase> = (0..n)
+        .filter(|index| !options.agents_elsewhere.contains(&(index + 1)))
+        .map(|index| host_pauses::AgentPhase {
+            core_slot: rt::core_slot(&options.cores, index),
+            phase_ns: schedule(index).phase_ns,
+        })
+        .collect();
+    let priority = runtime::probe::priority_beside(options.realtime.fifo_priority);
+    Some(
+        match host_pauses::survey(&options.cores, priority, host_pauses::SURVEY_SPAN) {
+            Ok(survey) => {
+                let placement = host_pauses::place(&survey, period_ns, &agents);
+                ClockPlacement {
+                    report: PhasePlacement::of(&survey, &placement),
+                    placed: Some((period_ns, placement)),
+                }
+            }
+            Err(error) => ClockPlacement {
+                report: PhasePlacement::failed(&error),
+                placed: None,
+            },
+        },
+    )
+}
+
+/// The realtime clock every agent follows.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FleetClock {
+    pub(super) start_ns: u64,
+    pub(super) time_scale: f64,
+    pub(super) phase_groups: u32,
+}
+
+impl ModeLoop<'_> {
+    pub(super) fn poll_states(&mut self) -> Result<(), TransportError> {
+        self.rejected_states += poll_states(self.ports, self.latest)?;
+        self.watch_handover();
+        Ok(())
+    }
+
+    /// `[failover]`: note the leader's newest state, and the successor's first state as the
+    /// leader.
+    fn watch_handover(&mut self) {
+        let Some(failover) = self.scenario.failover else {
+            return;
+        };
+        let leader = self.scenario.graphs.leader_at(0);
+        if let Some(handover) = &mut self.handover {
+            // The old leader back as a follower: its first state without the flag.
+            if handover.old_leader_stepped_down_s.is_none() {
+                if let Some(msg) = self.latest[leader] {
+                    let after = self.scenario.tick_time_s(msg.tick) > handover.taken_over_s;
+                    if after && msg.flags & AgentStateMsg::FLAG_LEADER == 0 {
+                        handover.old_leader_stepped_down_s =
+                            Some(self.scenario.tick_time_s(msg.tick));
+                    }
+                }
+            }
+            return;
+        }
+        if let Some(msg) = self.latest[leader] {
+            self.leader_last = Some(msg);
+        }
+        let Some(successor) = self.latest[failover.successor] else {
+            return;
+        };
+        if successor.flags & AgentStateMsg::FLAG_LEADER == 0 {
+            return;
+        }
+        let last = self.leader_last;
+        self.handover = Some(HandoverSummary {
+            from: leader + 1,
+            to: failover.successor + 1,
+            leader_last_state_s: last.map_or(0.0, |m| self.scenario.tick_time_s(m.tick)),
+            taken_over_s: self.scenario.tick_time_s(successor.tick),
+            detection_latency_ns: last
+                .map(|m| successor.send_time_ns.saturating_sub(m.send_time_ns)),
+            old_leader_stepped_down_s: None,
+        });
+    }
+
+    pub(super) fn plants(&self) -> Vec<PlantState> {
+        self.latest
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                s.map_or(self.scenario.initial_states[i], |m| PlantState {
+                    values: m.plant,
+                })
+            })
+            .collect()
+    }
+
+    /// Agents killed as hung whose exit has not been noticed yet.
+    fn killed_not_ended(&self) -> usize {
+        let children = &self.children.children;
+        children
+            .iter()
+            .filter(|p| matches!(p.phase, Phase::Up) && p.kill_sent)
+            .count()
+    }
+
+    /// Each agent's newest plant state into `plants` and into the position history (in
+    /// place: the loop allocates nothing).
+    fn refresh_plants(&mut self, plants: &mut [PlantState]) {
+        for (agent, (plant, msg)) in plants.iter_mut().zip(self.latest.iter()).enumerate() {
+            if let Some(msg) = msg {
+                plant.values = msg.plant;
+                self.positions.record(agent, msg.tick, plant);
+            }
+        }
+    }
+
+    pub(super) fn status(&self, sim_t_s: f64) -> FleetStatus {
+        let pairs = self.links.pairs();
+        FleetStatus {
+            sim_t_s,
+            duration_s: self.scenario.duration_s,
+            wall_s: self.run_started.elapsed().as_secs_f64(),
+            links_up: pairs
+                .iter()
+                .filter(|(a, b)| self.links.is_up(*a, *b))
+                .count(),
+            links_total: pairs.len(),
+            agents_up: self
+                .children
+                .children
+                .iter()
+                .filter(|p| matches!(p.phase, Phase::Up) && !p.kill_sent)
+                .count(),
+            agent_count: self.scenario.agent_count(),
+            // An agent killed as hung is a failure from the kill on, not from its exit's notice.
+            failures: records::summary::failure_count(&self.faults) + self.killed_not_ended(),
+            worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
+        }
+    }
+
+    /// Returns whether a termination signal cut the run short.
+    pub(super) fn lockstep(&mut self) -> Result<bool, RunError> {
+        let scenario = self.scenario;
+        let ticks = scenario.tick_count();
+        let mut plants = self.plants();
+        self.ports.publish_info(rt::monotonic_ns())?;
+        self.ports.command(CommandKind::Start, 0, |_| {})?;
+        self.observer.started(rt::monotonic_ns(), None);
+        let progress_every = (scenario.loop_rate_hz as u64).max(1);
+        for tick in 0..=ticks {
+            // Wait for every agent's state of this tick.
+            let mut polls = 0u64;
+            loop {
+                self.poll_states()?;
+                if self
+                    .latest
+                    .iter()
+                    .all(|s| s.is_some_and(|s| s.tick == tick))
+                {
+                    break;
+                }
+                polls += 1;
+                if polls.is_multiple_of(1024) {
+                    if rt::termination_requested() {
+                        return Ok(true);
+                    }
+                    // Lockstep cannot go on without every agent.
+                    if let Some((agent_id, status)) = self.children.exited() {
+                        return Err(RunError::AgentDied { agent_id, status });
+                    }
+                }
+                if polls > 64 {
+                    std::thread::yield_now();
+                }
+            }
+            self.refresh_plants(&mut plants);
+            update_links(self.links, self.mask, tick, &self.positions, self.writer)?;
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
+            if tick == ticks {
+                break;
+            }
+            if tick.is_multiple_of(progress_every) {
+                self.ports.serve_info()?;
+                let status = self.status(scenario.tick_time_s(tick));
+                self.observer.progress(&status);
+            }
+            apply_events(scenario, self.ports, self.blocked, tick)?;
+            self.ports.publish_reference(scenario, tick)?;
+            self.ports.publish_links(self.mask)?;
+            self.ports.command(CommandKind::Tick, tick, |_| {})?;
+        }
+        // The last record tick may still be on its way.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while self.collector.next_tick <= ticks && Instant::now() < deadline {
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(false)
+    }
+
+    /// Starts the realtime fleet's clock: r(0) and the initial mask out before anyone starts,
+    /// then Start with the clock, placed where the host's pauses delay the agents least.
+    fn start_clock(&mut self, plants: &mut [PlantState]) -> Result<FleetClock, RunError> {
+        let scenario = self.scenario;
+        let options = self.options;
+        // Give every agent time to see Start before tick 0.
+        let earliest_ns = rt::monotonic_ns() + 100_000_000;
+        let clock = FleetClock {
+            start_ns: match self.placement.as_ref().and_then(|p| p.placed.as_ref()) {
+                Some((period_ns, placed)) => {
+                    host_pauses::align_start(earliest_ns, *period_ns, placed.start_phase_ns)
+                }
+                None => earliest_ns,
+            },
+            time_scale: options.time_scale,
+            phase_groups: options.phase_groups,
+        };
+        // Publish r(0) and the initial mask before anyone starts.
+        self.poll_states()?;
+        self.refresh_plants(plants);
+        update_links(self.links, self.mask, 0, &self.positions, self.writer)?;
+        self.ports.publish_links(self.mask)?;
+        apply_events(scenario, self.ports, self.blocked, 0)?;
+        self.ports.publish_reference(scenario, 0)?;
+        self.ports.publish_info(clock.start_ns)?;
+        self.ports.command(CommandKind::Start, 0, |c| {
+            c.start_time_ns = clock.start_ns;
+            c.time_scale = clock.time_scale;
+            c.phase_groups = clock.phase_groups;
+        })?;
+        let probe_phases_ns = self
+            .placement
+            .as_ref()
+            .and_then(|p| p.placed.as_ref())
+            .map(|(_, placed)| placed.probe_phases_ns.as_slice());
+        self.observer.started(clock.start_ns, probe_phases_ns);
+        Ok(clock)
+    }
+
+    /// Returns whether a termination signal cut the run short.
+    pub(super) fn realtime(&mut self) -> Result<bool, RunError> {
+        let scenario = self.scenario;
+        let ticks = scenario.tick_count();
+        let mut plants = self.plants();
+        let clock = self.start_clock(&mut plants)?;
+        let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
+        let give_up_ns = end_wall_ns + 10_000_000_000;
+        let mut iteration = 0u64;
+        let mut last_progress_s = -1.0;
+        while self.collector.next_tick <= ticks {
+            iteration += 1;
+            rt::sleep_until_ns(
+                clock.start_ns.saturating_sub(100_000_000) + iteration * COORDINATOR_PERIOD_NS,
+            );
+            let now_ns = rt::monotonic_ns();
+            if rt::termination_requested() {
+                return Ok(true);
+            }
+            if now_ns > give_up_ns {
+                return Err(RunError::FellBehind {
+                    seconds: (now_ns - end_wall_ns) as f64 * 1e-9,
+                });
+            }
+            let sim_t_s = (now_ns.saturating_sub(clock.start_ns)) as f64 * 1e-9 * clock.time_scale;
+            let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
+            self.poll_states()?;
+            self.track_lateness(&clock);
+            if iteration.is_multiple_of(EXIT_CHECK_PERIODS) {
+                self.supervise(tick, &clock, now_ns)?;
+            }
+            if iteration.is_multiple_of(REJOIN_RESEND_PERIODS) {
+                self.rejoin_restarted(&clock, tick)?;
+            }
+            if iteration.is_multiple_of(INFO_PERIODS) {
+                self.ports.serve_info()?;
+            }
+            let since_start = Duration::from_nanos(now_ns.saturating_sub(clock.start_ns));
+            // Faults are for the flight, not for the wait for the last records.
+            if tick < ticks {
+                for kind in self.injections.due(since_start) {
+                    self.inject(kind, tick);
+                }
+            }
+            self.refresh_plants(&mut plants);
+            let state_tick = self
+                .latest
+                .iter()
+                .flatten()
+                .map(|m| m.tick)
+                .max()
+                .unwrap_or(0);
+            if update_links(
+                self.links,
+                self.mask,
+                state_tick,
+                &self.positions,
+                self.writer,
+            )? {
+                self.ports.publish_links(self.mask)?;
+            }
+            apply_events(scenario, self.ports, self.blocked, tick)?;
+            self.ports.publish_reference(scenario, tick)?;
+            self.collector
+                .drain(&self.ports.records, self.writer, self.hosts)?;
+            if sim_t_s - last_progress_s >= 1.0 {
+                last_progress_s = sim_t_s;
+                let status = self.status(sim_t_s.min(scenario.duration_s));
+                self.observer.progress(&status);
+                self.writer.flush()?;
+            }
+        }
+        Ok(false)
+    }
+
+    /// An agent publishes its state of tick k once it has computed tick k-1: how far past
+    /// tick k-1's deadline that was.
+    pub(super) fn track_lateness(&mut self, clock: &FleetClock) {
+        let n = self.scenario.agent_count();
+        for (i, state) in self.latest.iter().enumerate() {
+            let Some(state) = state else { continue };
+            if state.tick == 0 || self.lateness_seen[i] == state.sequence {
+                continue;
+            }
+            self.lateness_seen[i] = state.sequence;
+            let schedule = LoopSchedule::new(
+                clock.start_ns,
+                self.scenario.dt_s(),
+                clock.time_scale,
+                clock.phase_groups,
+                i,
+                n,
+            );
+            let late_ns = state
+                .send_time_ns
+                .saturating_sub(schedule.deadline_ns(state.tick - 1));
+            self.worst_lateness_ns =
+                Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
+            self.observer.state_seen(i + 1, state.send_time_ns, late_ns);
+        }
+    }
+
+    pub(super) fn fault(&mut self, agent_id: usize, tick: u64, kind: FaultKind, detail: String) {
+        let event = FaultEvent {
+            wall_s: self.run_started.elapsed().as_secs_f64(),
+            sim_t_s: self.scenario.tick_time_s(tick),
+            agent: agent_id,
+            kind,
+            detail,
+        };
+        self.observer.fault(&event);
+        self.faults.push(event);
+    }
+
+    /// What the other hosts said since the last look: the agents that ended there, each with
+    /// how (their hung verdicts recorded as faults), and the processes they started.
+    fn host_events(&mut self, tick: u64) -> Vec<(usize, String)> {
+        let mut ended: Vec<(usize, String)> = Vec::new();
+        for event in self.hosts.events() {
+            match event {
+                // A host process that went took its agents with it.
+                HostEvent::Gone { host, agents } => ended.extend(agents.into_iter().map(|id| {
+                    let why = format!(
+                        "host `{host}` is gone (its host process ended or cannot be reached)"
+                    );
+                    (id, why)
+                })),
+                // Its agents start anew once their restarts are due.
+                HostEvent::Back { .. } => {}
+                HostEvent::AgentExited {
+                    agent_id,
+                    incarnation,
+                    status,
+                    hung,
+                } => {
+                    // An older process's end (one given up on) is old news.
+                    if self.children.get(agent_id).incarnation == incarnation {
+                        if let Some(why) = hung {
+                            self.fault(agent_id, tick, FaultKind::Hung, why);
+                        }
+                        ended.push((agent_id, status));
+                    }
+                }
+                HostEvent::Started {
+                    agent_id,
+                    incarnation,
+                    pid,
+                } => {
+                    self.observer
+                        .agent_started(agent_id, incarnation, pid.unwrap_or(0));
+                }
+                HostEvent::StartFailed {
+                    agent_id,
+                    incarnation,
+                    reason,
+                } => {
+                    if self.children.get(agent_id).incarnation == incarnation {
+                        ended.push((agent_id, format!("its host did not start it: {reason}")));
+                    }
+                }
+            }
+        }
+        ended
+    }
+
+    /// Notice agents that exited or hung, and restart those whose time has come.
+    pub(super) fn supervise(
+        &mut self,
+        tick: u64,
+        clock: &FleetClock,
+        now_ns: u64,
+    ) -> Result<(), RunError> {
+        let ticks = self.scenario.tick_count();
+        // Agents that ended, here or on another host, each with how.
+        let mut ended = self.host_events(tick);
+        // Hung: up, not finished, and silent for longer than the timeout.
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let process = self.children.get(agent_id);
+            if !matches!(process.phase, Phase::Up) || process.child.is_none() || process.kill_sent {
+                continue;
+            }
+            let Some(last) = self.latest[index] else {
+                continue;
+            };
+            let silent =
+                Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
+            if let Some(why) = supervise::hung(silent, last.tick, ticks, self.options.hang_timeout)
+            {
+                self.children.signal(agent_id, libc::SIGKILL);
+                self.children.get(agent_id).kill_sent = true;
+                self.fault(agent_id, tick, FaultKind::Hung, format!("{why}; killed"));
+                // Its exit is handled below, now or at the next look.
+            }
+        }
+        while let Some(exit) = self.children.exited() {
+            ended.push(exit);
+        }
+        for (agent_id, status) in ended {
+            self.agent_down(agent_id, tick, status);
+        }
+        // Restarts that are due.
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let process = self.children.get(agent_id);
+            let Phase::Down {
+                restart_at: Some(at),
+            } = process.phase
+            else {
+                continue;
+            };
+            if Instant::now() < at {
+                continue;
+            }
+            let Some(resume) = self.latest[index] else {
+                continue;
+            };
+            let incarnation = process.incarnation + 1;
+            let elsewhere = self.hosts.host_of(agent_id).is_some();
+            if elsewhere {
+                // Its host process gone: the restart waits until it is back.
+                if !self.hosts.host_present(agent_id) {
+                    continue;
+                }
+                self.hosts.start_agent(agent_id, incarnation)?;
+            } else {
+                let child = spawn_agent(
+                    self.scenario,
+                    self.options,
+                    self.timing_dir,
+                    agent_id,
+                    incarnation,
+                )
+                .map_err(|source| RunError::Restart { agent_id, source })?;
+                self.observer
+                    .agent_started(agent_id, incarnation, child.id());
+                self.children.get(agent_id).child = Some(child);
+            }
+            let process = self.children.get(agent_id);
+            process.kill_sent = false;
+            process.incarnation = incarnation;
+            process.restarts += 1;
+            process.phase = Phase::Rejoining {
+                since: Instant::now(),
+                resume,
+            };
+        }
+        Ok(())
+    }
+
+    /// Agent `agent_id`'s process ended (`status` says how): its links go down, and the
+    /// restart policy says whether and when its next process starts.
+    fn agent_down(&mut self, agent_id: usize, tick: u64, status: String) {
+        let process = self.children.get(agent_id);
+        if matches!(process.phase, Phase::Down { .. }) {
+            return;
+        }
+        let noticed = process
+            .faulted_at
+            .take()
+            .map(|at| {
+                format!(
+                    "; noticed {:.0} ms after the fault",
+                    at.elapsed().as_secs_f64() * 1e3
+                )
+            })
+            .unwrap_or_default();
+        let restarts = process.restarts;
+        let restart_in = self.options.restart.next_restart_after(restarts);
+        process.phase = Phase::Down {
+            restart_at: restart_in.map(|wait| Instant::now() + wait),
+        };
+        self.links.set_agent_down(agent_id - 1, true);
+        self.fault(
+            agent_id,
+            tick,
+            FaultKind::Exited,
+            format!("{status}{noticed}"),
+        );
+        match restart_in {
+            Some(wait) => {
+                let detail = format!("restart {} in {:.1} s", restarts + 1, wait.as_secs_f64());
+                self.fault(agent_id, tick, FaultKind::Restarted, detail);
+            }
+            None => {
+                let detail = match self.options.restart {
+                    RestartPolicy::Never => "restart policy `never`".to_string(),
+                    RestartPolicy::OnFailure { max_restarts, .. } => {
+                        format!("restarted {max_restarts} time(s) already, the limit")
+                    }
+                };
+                self.fault(agent_id, tick, FaultKind::GaveUp, detail);
+            }
+        }
+        // Its node and ports are stale now: remove them before a successor opens its own.
+        transport::clean_stale_resources();
+    }
+
+    /// Tell restarted agents to rejoin, until their state shows they have.
+    pub(super) fn rejoin_restarted(
+        &mut self,
+        clock: &FleetClock,
+        tick: u64,
+    ) -> Result<(), RunError> {
+        for index in 0..self.scenario.agent_count() {
+            let agent_id = index + 1;
+            let Phase::Rejoining { since, resume } = self.children.get(agent_id).phase else {
+                continue;
+            };
+            let rejoined = self.latest[index].is_some_and(|s| s.sequence > resume.sequence);
+            if rejoined {
+                self.children.get(agent_id).phase = Phase::Up;
+                self.links.set_agent_down(index, false);
+                let detail = format!(
+                    "flying again {:.0} ms after its restart, from its state of tick {}",
+                    since.elapsed().as_secs_f64() * 1e3,
+                    resume.tick
+                );
+                self.fault(agent_id, tick, FaultKind::Rejoined, detail);
+                continue;
+            }
+            if since.elapsed() > REJOIN_TIMEOUT {
+                // Counts as failing again: the exit check restarts or gives up.
+                self.children.get(agent_id).phase = Phase::Up;
+                let seconds = REJOIN_TIMEOUT.as_secs();
+                if self.hosts.host_of(agent_id).is_some() {
+                    // Its host ends the process when asked for the next one.
+                    self.fault(
+                        agent_id,
+                        tick,
+                        FaultKind::Hung,
+                        format!("not back within {seconds} s"),
+                    );
+                    self.agent_down(agent_id, tick, "given up on".to_string());
+                } else {
+                    self.children.get(agent_id).kill_sent = true;
+                    self.children.signal(agent_id, libc::SIGKILL);
+                    let detail = format!("not back within {seconds} s; killed");
+                    self.fault(agent_id, tick, FaultKind::Hung, detail);
+                }
+                continue;
+            }
+            self.ports.command(CommandKind::Rejoin, tick, |c| {
+                c.set_agent_flag(index);
+                c.start_time_ns = clock.start_ns;
+                c.time_scale = clock.time_scale;
+                c.phase_groups = clock.phase_groups;
+                c.resume = resume;
+            })?;
+        }
+        Ok(())
+    }
+
+    pub(super) fn inject(&mut self, kind: InjectionKind, tick: u64) {
+        let children = &self.children.children;
+        let eligible = |agent_id: usize| {
+            let process = &children[agent_id - 1];
+            matches!(process.phase, Phase::Up) && process.child.is_some()
+        };
+        let victim = match kind {
+            InjectionKind::KillLeader => {
+                let leader = self.scenario.graphs.leader_at(tick) + 1;
+                eligible(leader).then_some(leader)
+            }
+            _ => self
+                .injections
+                .victim(self.scenario.agent_count(), eligible),
+        };
+        let Some(agent_id) = victim else {
+            return;
+        };
+        let (signal, fault, what) = match kind {
+            InjectionKind::KillAgent | InjectionKind::KillLeader => {
+                (libc::SIGKILL, FaultKind::InjectedKill, "SIGKILL")
+            }
+            InjectionKind::HangAgent => (libc::SIGSTOP, FaultKind::InjectedHang, "SIGSTOP"),
+        };
+        if self.children.signal(agent_id, signal) {
+            self.children.get(agent_id).faulted_at = Some(Instant::now());
+            self.fault(agent_id, tick, fault, format!("{what} by --inject"));
+        }
+    }
+}

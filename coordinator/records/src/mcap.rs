@@ -1,0 +1,447 @@
+//! A run as an MCAP file (`run.mcap`), the log format Foxglove and the ROS 2 tools read: one
+//! channel per agent's state, the links, the reference and the timing, each JSON with a JSON
+//! schema, stamped with simulated time so that a run can be scrubbed through; and the fleet as
+//! a 3-D scene in Foxglove's own schemas (`/tf` frame transforms, `/scene` entities), which its
+//! 3D panel draws.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use serde_json::{json, Value};
+
+use control::vehicle::CHANNELS;
+
+use crate::summary::TimingReport;
+use crate::RecordRow;
+use comm_range::LinkEvent;
+
+pub const MCAP_FILE: &str = crate::RunFile::Mcap.name();
+
+/// The topics of a run's MCAP file.
+pub fn agent_topic(agent_id: usize) -> String {
+    format!("/agent_{agent_id}/state")
+}
+pub const LINKS_TOPIC: &str = "/links";
+pub const REFERENCE_TOPIC: &str = "/reference";
+pub const TIMING_TOPIC: &str = "/timing";
+/// `foxglove.FrameTransforms`: each agent's frame in the world frame.
+pub const TF_TOPIC: &str = "/tf";
+/// `foxglove.SceneUpdate`: a body per agent and the links, up and lost.
+pub const SCENE_TOPIC: &str = "/scene";
+pub const WORLD_FRAME: &str = "world";
+
+pub fn agent_frame(agent_id: usize) -> String {
+    format!("agent_{agent_id}")
+}
+
+/// Foxglove's schemas as `@foxglove/schemas` publishes them (see
+/// `coordinator/records/foxglove-schemas/README.md`).
+pub const FRAME_TRANSFORMS_SCHEMA: &str = include_str!("../foxglove-schemas/FrameTransforms.json");
+pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../foxglove-schemas/SceneUpdate.json");
+
+/// Why the MCAP file could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct McapError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+const STATE_SCHEMA: &str = r#"{
+  "title": "quadfleet.AgentState",
+  "description": "One quadrotor's state at a record tick (eq. 1-3) and its controller's integral states",
+  "type": "object",
+  "properties": {
+    "t_s": {"type": "number"},
+    "agent": {"type": "integer"},
+    "position_m": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
+    "velocity_m_s": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
+    "attitude_rad": {"type": "object", "properties": {"roll": {"type": "number"}, "pitch": {"type": "number"}, "yaw": {"type": "number"}}},
+    "attitude_rate_rad_s": {"type": "object", "properties": {"roll": {"type": "number"}, "pitch": {"type": "number"}, "yaw": {"type": "number"}}},
+    "integral": {"type": "array", "description": "xi per channel: z, roll, pitch, yaw, x, y", "items": {"type": "number"}},
+    "control_effort": {"type": "number"},
+    "thrust_saturations": {"type": "integer"}
+  }
+}"#;
+
+const LINK_SCHEMA: &str = r#"{
+  "title": "quadfleet.LinkEvent",
+  "description": "A link lost or restored, and why it was lost (the cause column of links.csv)",
+  "type": "object",
+  "properties": {
+    "t_s": {"type": "number"},
+    "agent_a": {"type": "integer"},
+    "agent_b": {"type": "integer"},
+    "event": {"type": "string", "enum": ["lost", "restored"]},
+    "cause": {"type": "string", "enum": ["range", "loss", "topology", "agent_down"]}
+  }
+}"#;
+
+const REFERENCE_SCHEMA: &str = r#"{
+  "title": "quadfleet.Reference",
+  "description": "r(t) per channel at a record tick",
+  "type": "object",
+  "properties": {
+    "t_s": {"type": "number"},
+    "z_m": {"type": "number"},
+    "roll_rad": {"type": "number"},
+    "pitch_rad": {"type": "number"},
+    "yaw_rad": {"type": "number"},
+    "x_m": {"type": "number"},
+    "y_m": {"type": "number"}
+  }
+}"#;
+
+const TIMING_SCHEMA: &str = r#"{
+  "title": "quadfleet.Timing",
+  "description": "The run's loop timing report (summary.json's timing), at the end of the run",
+  "type": "object"
+}"#;
+
+/// The agents' colours in the scene, in turn.
+const AGENT_COLOURS: [[f64; 3]; 6] = [
+    [0.12, 0.47, 0.71],
+    [1.0, 0.5, 0.05],
+    [0.17, 0.63, 0.17],
+    [0.58, 0.4, 0.74],
+    [0.55, 0.34, 0.29],
+    [0.89, 0.47, 0.76],
+];
+
+/// Streams a run into `run.mcap`.
+pub struct McapSink {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    state_channels: Vec<u16>,
+    links: u16,
+    reference: u16,
+    timing: u16,
+    tf: u16,
+    scene: u16,
+    /// The pairs that can be linked (over every graph of the run), and which are lost now.
+    pairs: Vec<(usize, usize)>,
+    lost: Vec<bool>,
+    sequence: u32,
+}
+
+/// The rotation of eq. 1-3's Z-Y-X Euler angles (yaw psi, then pitch theta, then roll phi) as
+/// a unit quaternion [x, y, z, w].
+pub fn quaternion_from_euler(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> [f64; 4] {
+    let (sr, cr) = (roll_rad / 2.0).sin_cos();
+    let (sp, cp) = (pitch_rad / 2.0).sin_cos();
+    let (sy, cy) = (yaw_rad / 2.0).sin_cos();
+    [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+}
+
+/// Foxglove's `time`: seconds and nanoseconds.
+fn foxglove_time(t_s: f64) -> Value {
+    let ns = (t_s.max(0.0) * 1e9).round() as u64;
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+/// A `foxglove.SceneEntity` with every list its schema requires, empty but for what is given.
+fn scene_entity(t_s: f64, frame_id: &str, id: &str, mut parts: Value) -> Value {
+    let mut entity = json!({
+        "timestamp": foxglove_time(t_s),
+        "frame_id": frame_id,
+        "id": id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": true,
+        "metadata": [],
+        "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
+        "triangles": [], "texts": [], "models": [],
+    });
+    if let (Some(entity), Some(parts)) = (entity.as_object_mut(), parts.as_object_mut()) {
+        entity.append(parts);
+    }
+    entity
+}
+
+fn identity_pose() -> Value {
+    json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+}
+
+impl McapSink {
+    /// `pairs`: every pair of agents that some graph of the run links.
+    pub fn create(
+        dir: &Path,
+        agent_count: usize,
+        pairs: Vec<(usize, usize)>,
+    ) -> Result<Self, McapError> {
+        let path = dir.join(MCAP_FILE);
+        let error = |e: &dyn std::fmt::Display| McapError {
+            path: path.clone(),
+            message: e.to_string(),
+        };
+        let file = File::create(&path).map_err(|e| error(&e))?;
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| error(&e))?;
+        let none = BTreeMap::new();
+        let channel = |writer: &mut mcap::Writer<_>, name: &str, schema: &str, topic: &str| {
+            let schema_id = writer
+                .add_schema(name, "jsonschema", schema.as_bytes())
+                .map_err(|e| error(&e))?;
+            writer
+                .add_channel(schema_id, topic, "json", &none)
+                .map_err(|e| error(&e))
+        };
+        let mut state_channels = Vec::with_capacity(agent_count);
+        for agent_id in 1..=agent_count {
+            state_channels.push(channel(
+                &mut writer,
+                "quadfleet.AgentState",
+                STATE_SCHEMA,
+                &agent_topic(agent_id),
+            )?);
+        }
+        let links = channel(&mut writer, "quadfleet.LinkEvent", LINK_SCHEMA, LINKS_TOPIC)?;
+        let reference = channel(
+            &mut writer,
+            "quadfleet.Reference",
+            REFERENCE_SCHEMA,
+            REFERENCE_TOPIC,
+        )?;
+        let timing = channel(&mut writer, "quadfleet.Timing", TIMING_SCHEMA, TIMING_TOPIC)?;
+        let tf = channel(
+            &mut writer,
+            "foxglove.FrameTransforms",
+            FRAME_TRANSFORMS_SCHEMA,
+            TF_TOPIC,
+        )?;
+        let scene = channel(
+            &mut writer,
+            "foxglove.SceneUpdate",
+            SCENE_UPDATE_SCHEMA,
+            SCENE_TOPIC,
+        )?;
+        Ok(Self {
+            path,
+            writer,
+            state_channels,
+            links,
+            reference,
+            timing,
+            tf,
+            scene,
+            lost: vec![false; pairs.len()],
+            pairs,
+            sequence: 0,
+        })
+    }
+
+    fn write(&mut self, channel_id: u16, t_s: f64, value: &Value) -> Result<(), McapError> {
+        let time_ns = (t_s.max(0.0) * 1e9).round() as u64;
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: time_ns,
+            publish_time: time_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let data = serde_json::to_vec(value).map_err(|e| McapError {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| McapError {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })
+    }
+
+    /// One record tick: each agent's state, and the reference.
+    pub fn record(
+        &mut self,
+        t_s: f64,
+        rows: &[RecordRow],
+        reference: [f64; CHANNELS],
+    ) -> Result<(), McapError> {
+        for row in rows {
+            let s = &row.state.plant.values;
+            let value = json!({
+                "t_s": t_s,
+                "agent": row.agent + 1,
+                "position_m": {"x": s[0], "y": s[1], "z": s[2]},
+                "velocity_m_s": {"x": s[3], "y": s[4], "z": s[5]},
+                "attitude_rad": {"roll": s[6], "pitch": s[7], "yaw": s[8]},
+                "attitude_rate_rad_s": {"roll": s[9], "pitch": s[10], "yaw": s[11]},
+                "integral": row.state.integral,
+                "control_effort": row.totals.control_effort,
+                "thrust_saturations": row.totals.thrust_saturations,
+            });
+            let Some(&channel) = self.state_channels.get(row.agent) else {
+                continue;
+            };
+            self.write(channel, t_s, &value)?;
+        }
+        let value = json!({
+            "t_s": t_s,
+            "z_m": reference[0],
+            "roll_rad": reference[1],
+            "pitch_rad": reference[2],
+            "yaw_rad": reference[3],
+            "x_m": reference[4],
+            "y_m": reference[5],
+        });
+        self.write(self.reference, t_s, &value)?;
+        self.scene_tick(t_s, rows)
+    }
+
+    /// The fleet at one record tick in Foxglove's schemas: each agent's frame (`/tf`), and a
+    /// body and label per agent with the links between them, green while up and red while
+    /// lost (`/scene`).
+    fn scene_tick(&mut self, t_s: f64, rows: &[RecordRow]) -> Result<(), McapError> {
+        let mut position = vec![None; self.state_channels.len()];
+        let transforms: Vec<Value> = rows
+            .iter()
+            .map(|row| {
+                let s = &row.state.plant.values;
+                if let Some(slot) = position.get_mut(row.agent) {
+                    *slot = Some([s[0], s[1], s[2]]);
+                }
+                let [x, y, z, w] = quaternion_from_euler(s[6], s[7], s[8]);
+                json!({
+                    "timestamp": foxglove_time(t_s),
+                    "parent_frame_id": WORLD_FRAME,
+                    "child_frame_id": agent_frame(row.agent + 1),
+                    "translation": {"x": s[0], "y": s[1], "z": s[2]},
+                    "rotation": {"x": x, "y": y, "z": z, "w": w},
+                })
+            })
+            .collect();
+        self.write(self.tf, t_s, &json!({ "transforms": transforms }))?;
+
+        let mut entities: Vec<Value> = rows
+            .iter()
+            .map(|row| {
+                let id = agent_frame(row.agent + 1);
+                let [r, g, b] = AGENT_COLOURS[row.agent % AGENT_COLOURS.len()];
+                let colour = json!({"r": r, "g": g, "b": b, "a": 1.0});
+                scene_entity(
+                    t_s,
+                    &id,
+                    &id,
+                    json!({
+                        "metadata": [{"key": "agent", "value": (row.agent + 1).to_string()}],
+                        // A quadrotor's size: 0.45 m across, 0.1 m tall.
+                        "cubes": [{"pose": identity_pose(), "size": {"x": 0.45, "y": 0.45, "z": 0.1}, "color": colour}],
+                        "texts": [{
+                            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.35}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                            "billboard": true, "font_size": 14.0, "scale_invariant": true,
+                            "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0},
+                            "text": (row.agent + 1).to_string(),
+                        }],
+                    }),
+                )
+            })
+            .collect();
+        let point = |p: [f64; 3]| json!({"x": p[0], "y": p[1], "z": p[2]});
+        let segments = |lost: bool| -> Vec<Value> {
+            self.pairs
+                .iter()
+                .zip(&self.lost)
+                .filter(|(_, &l)| l == lost)
+                .filter_map(|(&(a, b), _)| {
+                    Some([position.get(a).copied()??, position.get(b).copied()??])
+                })
+                .flat_map(|[a, b]| [point(a), point(b)])
+                .collect()
+        };
+        let line = |points: Vec<Value>, [r, g, b]: [f64; 3]| {
+            json!({
+                "type": 2, // LINE_LIST: one segment per pair of points
+                "pose": identity_pose(), "thickness": 3.0, "scale_invariant": true,
+                "points": points, "color": {"r": r, "g": g, "b": b, "a": 1.0},
+                "colors": [], "indices": [],
+            })
+        };
+        let lines = vec![
+            line(segments(false), [0.1, 0.7, 0.2]),
+            line(segments(true), [0.9, 0.1, 0.1]),
+        ];
+        entities.push(scene_entity(
+            t_s,
+            WORLD_FRAME,
+            "links",
+            json!({ "lines": lines }),
+        ));
+        self.write(
+            self.scene,
+            t_s,
+            &json!({"deletions": [], "entities": entities}),
+        )
+    }
+
+    pub fn link(&mut self, t_s: f64, event: &LinkEvent) -> Result<(), McapError> {
+        let value = json!({
+            "t_s": t_s,
+            "agent_a": event.agent_a + 1,
+            "agent_b": event.agent_b + 1,
+            "event": event.event_key(),
+            "cause": event.cause.key(),
+        });
+        let pair = (event.agent_a, event.agent_b);
+        if let Some(index) = self.pairs.iter().position(|&p| p == pair) {
+            self.lost[index] = event.lost;
+        }
+        self.write(self.links, t_s, &value)
+    }
+
+    /// The timing report (if any) and the file's summary section.
+    pub fn finish(mut self, end_t_s: f64, timing: Option<&TimingReport>) -> Result<(), McapError> {
+        if let Some(timing) = timing {
+            self.write(self.timing, end_t_s, &json!(timing))?;
+        }
+        self.writer.finish().map(|_| ()).map_err(|e| McapError {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{quaternion_from_euler, LINK_SCHEMA};
+
+    #[test]
+    fn the_link_schema_names_every_cause() {
+        let schema: serde_json::Value = serde_json::from_str(LINK_SCHEMA).expect("JSON");
+        let named = &schema["properties"]["cause"]["enum"];
+        let causes: Vec<&str> = comm_range::LinkCause::ALL.iter().map(|c| c.key()).collect();
+        let mut listed: Vec<&str> = named
+            .as_array()
+            .expect("an enum")
+            .iter()
+            .filter_map(|v| v.as_str())
+            .collect();
+        listed.sort_unstable();
+        let mut expected = causes.clone();
+        expected.sort_unstable();
+        assert_eq!(listed, expected);
+    }
+
+    #[test]
+    fn euler_angles_become_the_quaternions_foxglove_expects() {
+        let close = |a: [f64; 4], b: [f64; 4]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(close(
+            quaternion_from_euler(0.0, 0.0, 0.0),
+            [0.0, 0.0, 0.0, 1.0]
+        ));
+        // Foxglove's own example: 90 degrees about z is (0, 0, 0.707, 0.707).
+        let yaw = quaternion_from_euler(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        assert!(close(yaw, [0.0, 0.0, half, half]), "{yaw:?}");
+        let roll = quaternion_from_euler(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
+        assert!(close(roll, [half, 0.0, 0.0, half]), "{roll:?}");
+        let any = quaternion_from_euler(0.3, -0.2, 1.1);
+        let norm: f64 = any.iter().map(|v| v * v).sum();
+        assert!((norm - 1.0).abs() < 1e-12);
+    }
+}
