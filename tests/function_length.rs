@@ -58,6 +58,29 @@ fn long_functions(text: &str) -> Vec<(usize, String, usize)> {
     found
 }
 
+/// The files that are test modules of their parent (`#[cfg(test)] mod name;`): a
+/// `name.rs` beside the file that declares it, or under its folder.
+fn test_module_files(files: &[PathBuf]) -> Vec<PathBuf> {
+    let mut tests = Vec::new();
+    for file in files {
+        let text = std::fs::read_to_string(file).expect("source");
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+        // A `lib.rs`, `main.rs` or `mod.rs` holds its children beside it; `a.rs` under `a/`.
+        let home = if matches!(stem, "lib" | "main" | "mod") {
+            dir.to_path_buf()
+        } else {
+            dir.join(stem)
+        };
+        for declared in text.split("#[cfg(test)]\nmod ").skip(1) {
+            if let Some(name) = declared.split(';').next().filter(|n| !n.contains(' ')) {
+                tests.push(home.join(format!("{name}.rs")));
+            }
+        }
+    }
+    tests
+}
+
 /// The name of the function a line declares (`pub(crate) async unsafe fn name<...>(`).
 fn function_name(code: &str) -> Option<String> {
     let mut words = code.split_whitespace();
@@ -87,8 +110,9 @@ fn no_function_outside_tests_is_longer_than_100_lines() {
     rust_files(root, &mut files);
     files.sort();
     assert!(files.len() > 50, "sources found: {}", files.len());
+    let test_modules = test_module_files(&files);
     let mut found = Vec::new();
-    for file in &files {
+    for file in files.iter().filter(|f| !test_modules.contains(f)) {
         let text = std::fs::read_to_string(file).expect("source");
         for (line, name, length) in long_functions(&text) {
             let shown = file.strip_prefix(root).unwrap_or(file);

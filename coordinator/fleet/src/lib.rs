@@ -12,6 +12,8 @@ mod mode_loop;
 mod observer;
 mod ports;
 mod timing;
+#[cfg(test)]
+mod zero_alloc;
 
 pub use error::RunError;
 pub use observer::{FleetObserver, FleetStatus};

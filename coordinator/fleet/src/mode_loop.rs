@@ -100,6 +100,15 @@ pub(super) const INFO_PERIODS: u64 = 100;
 /// A restarted agent that has not rejoined within this long has failed again.
 pub(super) const REJOIN_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// When a period sends the link mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum LinksOut {
+    /// Every period (lockstep: each granted tick carries it).
+    Always,
+    /// When it changed (realtime: the agents keep the last one).
+    OnChange,
+}
+
 /// What both mode loops work on.
 pub(super) struct ModeLoop<'a> {
     pub(super) scenario: &'a Scenario,
@@ -297,6 +306,35 @@ impl ModeLoop<'_> {
         }
     }
 
+    /// One period of the coordinator's work, the same in both modes: the agents' newest
+    /// states into the range emulation (judged at `state_tick`), the link mask out, the
+    /// events and the reference of `tick` out, and the record rows in. Allocates nothing
+    /// (`tests` below count it).
+    pub(super) fn coordinate(
+        &mut self,
+        plants: &mut [PlantState],
+        state_tick: u64,
+        tick: u64,
+        links_out: LinksOut,
+    ) -> Result<(), RunError> {
+        self.refresh_plants(plants);
+        let changed = update_links(
+            self.links,
+            self.mask,
+            state_tick,
+            &self.positions,
+            self.writer,
+        )?;
+        if changed || links_out == LinksOut::Always {
+            self.ports.publish_links(self.mask)?;
+        }
+        apply_events(self.scenario, self.ports, self.blocked, tick)?;
+        self.ports.publish_reference(self.scenario, tick)?;
+        self.collector
+            .drain(&self.ports.records, self.writer, self.hosts)?;
+        Ok(())
+    }
+
     /// Returns whether a termination signal cut the run short.
     pub(super) fn lockstep(&mut self) -> Result<bool, RunError> {
         let scenario = self.scenario;
@@ -332,11 +370,12 @@ impl ModeLoop<'_> {
                     std::thread::yield_now();
                 }
             }
-            self.refresh_plants(&mut plants);
-            update_links(self.links, self.mask, tick, &self.positions, self.writer)?;
-            self.collector
-                .drain(&self.ports.records, self.writer, self.hosts)?;
             if tick == ticks {
+                // The last states are in: their records and link events, and no more ticks.
+                self.refresh_plants(&mut plants);
+                update_links(self.links, self.mask, tick, &self.positions, self.writer)?;
+                self.collector
+                    .drain(&self.ports.records, self.writer, self.hosts)?;
                 break;
             }
             if tick.is_multiple_of(progress_every) {
@@ -344,9 +383,8 @@ impl ModeLoop<'_> {
                 let status = self.status(scenario.tick_time_s(tick));
                 self.observer.progress(&status);
             }
-            apply_events(scenario, self.ports, self.blocked, tick)?;
-            self.ports.publish_reference(scenario, tick)?;
-            self.ports.publish_links(self.mask)?;
+            // Every agent is at `tick`: the mask goes out each tick, for the agents to step on.
+            self.coordinate(&mut plants, tick, tick, LinksOut::Always)?;
             self.ports.command(CommandKind::Tick, tick, |_| {})?;
         }
         // The last record tick may still be on its way.
@@ -442,7 +480,6 @@ impl ModeLoop<'_> {
                     self.inject(kind, tick);
                 }
             }
-            self.refresh_plants(&mut plants);
             let state_tick = self
                 .latest
                 .iter()
@@ -450,19 +487,7 @@ impl ModeLoop<'_> {
                 .map(|m| m.tick)
                 .max()
                 .unwrap_or(0);
-            if update_links(
-                self.links,
-                self.mask,
-                state_tick,
-                &self.positions,
-                self.writer,
-            )? {
-                self.ports.publish_links(self.mask)?;
-            }
-            apply_events(scenario, self.ports, self.blocked, tick)?;
-            self.ports.publish_reference(scenario, tick)?;
-            self.collector
-                .drain(&self.ports.records, self.writer, self.hosts)?;
+            self.coordinate(&mut plants, state_tick, tick, LinksOut::OnChange)?;
             if sim_t_s - last_progress_s >= 1.0 {
                 last_progress_s = sim_t_s;
                 let status = self.status(sim_t_s.min(scenario.duration_s));

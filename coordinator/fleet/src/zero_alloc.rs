@@ -1,0 +1,238 @@
+//! The coordinator's period allocates nothing of its own: 5,000 realtime periods of the real
+//! mode loop (its real iceoryx2 ports, every agent's state arriving before each period, the
+//! range judged, the reference sent, the record subscriber drained) under a global allocator
+//! that counts the allocations made on the loop's thread while a period runs.
+//!
+//! iceoryx2 0.10 allocates when a publisher loans a sample (an `Rc` per sample, see
+//! `agent/tests/zero_alloc.rs`): that cost is measured beside the periods with a probe of bare
+//! sends on the same kind of publisher, and the periods may allocate exactly that much per
+//! send they make and nothing more. Record ticks are not counted here: no agent publishes
+//! records, since the collector assembles a record tick's rows in a map it grows.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use comm_range::{LinkTracker, PositionHistory};
+use ipc_types::names::FleetName;
+use ipc_types::{names, AgentStateMsg, LinkMaskMsg, RunMode};
+use launch::supervise::InjectionSchedule;
+use launch::RunOptions;
+use records::writer::RunWriter;
+use runtime::transport::{self, FleetServices, FleetSizing};
+use scenario::Scenario;
+
+use super::children::Children;
+use super::collector::RecordCollector;
+use super::mode_loop::{FleetClock, LinksOut, ModeLoop};
+use super::open_ports;
+
+struct CountingAllocator;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note_allocation() {
+    if COUNTING.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: every call is passed on to the system allocator unchanged; only a counter is added.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note_allocation();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+const PERIODS: u64 = 5_000;
+/// Periods before the count starts: a subscriber connects to a new publisher on its first
+/// receives (iceoryx2 allocates the connection's name then), once per connection.
+const WARM_UP_PERIODS: u64 = 100;
+
+/// Three agents within range of each other all along, a reference that changes every tick.
+const SCENARIO: &str = r#"
+duration_s = 20.0
+loop_rate_hz = 1000.0
+comm_range_m = 50.0
+[topology]
+preset = "path"
+cooperative_leader = true
+[gains]
+k = [2.0, 2.0]
+f = 0.01
+[[reference.z]]
+kind = "ramp"
+slope = 0.1
+[[agents]]
+id = 1
+[[agents]]
+id = 2
+position_m = [1.0, 0.0, 0.0]
+[[agents]]
+id = 3
+position_m = [2.0, 0.0, 0.0]
+"#;
+
+#[test]
+fn five_thousand_realtime_periods_allocate_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scenario_path = dir.path().join("three.toml");
+    std::fs::write(&scenario_path, SCENARIO).expect("scenario");
+    let scenario = Scenario::load(&scenario_path).expect("valid scenario");
+    let n = scenario.agent_count();
+    let fleet = format!("coordzeroalloc{}", std::process::id());
+    let options = RunOptions::new(
+        FleetName::new(&fleet).expect("a fleet name"),
+        RunMode::Realtime,
+        "agent".into(),
+    );
+
+    // The coordinator's ports, and the agents' side of their state services.
+    let node = transport::create_node(&names::coordinator_node(&fleet)).expect("node");
+    let mut ports = open_ports(&node, &scenario, &options, dir.path()).expect("ports");
+    let agents_node = transport::create_node(&names::agent_node(&fleet, 1)).expect("agents");
+    let services = FleetServices {
+        node: &agents_node,
+        fleet: &fleet,
+        sizing: FleetSizing::from_scenario(&scenario),
+    };
+    let agents: Vec<_> = (1..=n)
+        .map(|id| {
+            let name = names::agent_state(&fleet, id);
+            let service = services.agent_state(id).expect("state service");
+            (
+                transport::publisher(&service, &name).expect("publisher"),
+                name,
+            )
+        })
+        .collect();
+
+    // The probe: what iceoryx2 allocates per send here (the reference's publisher).
+    let probe_sends = 1_000u64;
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    for tick in 0..probe_sends {
+        let _ = ports.publish_reference(&scenario, tick);
+    }
+    COUNTING.with(|c| c.set(false));
+    let probe_allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(
+        probe_allocations % probe_sends,
+        0,
+        "iceoryx2's allocations per send are not a whole number: {probe_allocations} in {probe_sends}"
+    );
+    let per_send = probe_allocations / probe_sends;
+    eprintln!("iceoryx2 allocates {per_send} per send");
+
+    let mut writer = RunWriter::create(dir.path(), &scenario).expect("writer");
+    let mut children = Children {
+        children: Vec::new(),
+    };
+    let mut hosts = hosts::Hosts::launch(&scenario, &options).expect("no other host");
+    let mut collector = RecordCollector::new(&scenario, None);
+    let mut links = LinkTracker::new(
+        &scenario.graphs,
+        scenario.comm_range_m,
+        &scenario.network.model,
+    );
+    let mut mask = Box::new(LinkMaskMsg::all_up(0));
+    let mut blocked = vec![false; n];
+    let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
+    let timing_dir = dir.path().join("timing");
+    let mut run = ModeLoop {
+        scenario: &scenario,
+        options: &options,
+        timing_dir: &timing_dir,
+        latest: &mut latest,
+        ports: &mut ports,
+        children: &mut children,
+        hosts: &mut hosts,
+        writer: &mut writer,
+        collector: &mut collector,
+        links: &mut links,
+        positions: PositionHistory::new(&scenario.initial_states),
+        mask: &mut mask,
+        blocked: &mut blocked,
+        observer: &mut (),
+        faults: Vec::new(),
+        run_started: Instant::now(),
+        rejected_states: 0,
+        injections: InjectionSchedule::new(&options.injections),
+        worst_lateness_ns: None,
+        lateness_seen: vec![u64::MAX; n],
+        leader_last: None,
+        handover: None,
+        placement: None,
+    };
+    let clock = FleetClock {
+        start_ns: runtime::rt::monotonic_ns(),
+        time_scale: 1.0,
+        phase_groups: 1,
+    };
+    let mut plants = run.plants();
+    for period in 0..WARM_UP_PERIODS + PERIODS {
+        if period == WARM_UP_PERIODS {
+            ALLOCATIONS.store(0, Ordering::Relaxed);
+        }
+        let tick = period + 1;
+        for (index, (publisher, name)) in agents.iter().enumerate() {
+            let mut state = AgentStateMsg {
+                agent_id: index as u32 + 1,
+                sequence: tick,
+                tick,
+                send_time_ns: runtime::rt::monotonic_ns(),
+                ..AgentStateMsg::zeroed()
+            };
+            // Each agent climbs at its place on the line: the range has real distances.
+            state.plant = scenario.initial_states[index].values;
+            state.plant[control::plant::idx::Z] += tick as f64 * 1e-4;
+            transport::send(publisher, state, name).expect("agent sends");
+        }
+        COUNTING.with(|c| c.set(period >= WARM_UP_PERIODS));
+        let polled = run.poll_states();
+        run.track_lateness(&clock);
+        let coordinated = run.coordinate(&mut plants, tick, tick, LinksOut::OnChange);
+        COUNTING.with(|c| c.set(false));
+        polled.expect("states polled");
+        coordinated.expect("period");
+    }
+    assert_eq!(run.rejected_states, 0, "every state was taken");
+    assert!(
+        run.latest
+            .iter()
+            .all(|s| s.is_some_and(|s| s.tick == WARM_UP_PERIODS + PERIODS)),
+        "every agent's last state was seen"
+    );
+    assert!(run
+        .links
+        .pairs()
+        .iter()
+        .all(|&(a, b)| run.links.is_up(a, b)));
+    // One reference a period; the mask never changed, so it was never sent.
+    let sends = PERIODS;
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        per_send * sends,
+        "allocations inside {PERIODS} periods, beyond iceoryx2's own {per_send} per send ({sends} sends)"
+    );
+}
