@@ -2,6 +2,7 @@
 //! ([`spawn_agent`], with the agent's typed command line). Both the fleet here and a host
 //! process that flies agents for another host's coordinator start from this.
 
+pub mod policy;
 pub mod supervise;
 
 use std::collections::BTreeMap;

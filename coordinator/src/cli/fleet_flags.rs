@@ -5,9 +5,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use ipc_types::names::FleetName;
 use runtime::rt::RealtimeSettings;
-use scenario::Scenario;
+use scenario::{RestartKind, Scenario};
 
-use launch::supervise::{parse_duration, Injection};
+use launch::policy::{RealtimeAsk, RealtimeError, DEFAULT_MAX_RESTARTS, DEFAULT_RESTART_BACKOFF};
+use launch::supervise::{parse_duration, Injection, MAX_BACKOFF};
 
 /// Where and how the agent processes run: shared by `run`, `soak` and `bench fleet`.
 #[derive(clap::Args)]
@@ -74,37 +75,19 @@ impl AgentProcessArgs {
     }
 
     /// The real-time settings a fleet in `mode` flies with, and the one line that says so
-    /// (`None`: nothing to say). Lockstep keeps no clock, so it takes none.
-    pub fn realtime(&self, mode: ipc_types::RunMode) -> Result<(RealtimeSettings, Option<String>)> {
-        if mode == ipc_types::RunMode::Lockstep {
-            if self.rt {
-                bail!("--rt needs --mode realtime: a lockstep fleet keeps no clock");
-            }
-            return Ok((RealtimeSettings::default(), None));
-        }
-        if self.no_rt {
-            return Ok((RealtimeSettings::default(), None));
-        }
-        let check = runtime::rt::realtime_permission(RealtimeSettings::all(self.rt_priority));
-        if self.rt && !check.refused.is_empty() {
-            bail!(
-                "--rt: not permitted here: {} (drop --rt to fly with what is permitted)",
-                check.refused.join("; ")
-            );
-        }
-        let line = if check.refused.is_empty() {
-            format!(
-                "real-time settings: {} (--no-rt to fly without)",
-                check.permitted.describe()
-            )
+    /// (`None`: nothing to say).
+    pub fn realtime(
+        &self,
+        mode: ipc_types::RunMode,
+    ) -> Result<(RealtimeSettings, Option<String>), RealtimeError> {
+        let ask = if self.rt {
+            RealtimeAsk::Require
+        } else if self.no_rt {
+            RealtimeAsk::Refuse
         } else {
-            format!(
-                "real-time settings: {}; not permitted here: {}",
-                check.permitted.describe(),
-                check.refused.join("; ")
-            )
+            RealtimeAsk::Permitted
         };
-        Ok((check.permitted, Some(line)))
+        launch::policy::realtime_settings(ask, self.rt_priority, mode)
     }
 }
 
@@ -123,13 +106,17 @@ pub struct FleetArgs {
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     pub mcap: bool,
-    /// Restarts allowed per agent with `--restart on-failure` [default: [soak] max_restarts,
-    /// else 10].
-    #[arg(long)]
+    #[arg(long, help = format!(
+        "Restarts allowed per agent with `--restart on-failure` [default: [soak] \
+         max_restarts, else {DEFAULT_MAX_RESTARTS}]"
+    ))]
     pub max_restarts: Option<u32>,
-    /// Wait before the first restart, doubled after each (at most 10 s; a bare number is
-    /// seconds) [default: [soak] restart_backoff_s, else 0.5s].
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, value_parser = parse_duration, help = format!(
+        "Wait before the first restart, doubled after each (at most {}; a bare number is \
+         seconds) [default: [soak] restart_backoff_s, else {}]",
+        humantime::format_duration(MAX_BACKOFF),
+        humantime::format_duration(DEFAULT_RESTART_BACKOFF)
+    ))]
     pub restart_backoff: Option<std::time::Duration>,
     /// An agent that publishes nothing this long is taken for hung and killed (realtime; a
     /// bare number is seconds).
@@ -157,7 +144,6 @@ impl FleetArgs {
         restart: RestartArg,
         realtime: RealtimeSettings,
     ) -> Result<fleet::RunOptions> {
-        use launch::supervise::RestartPolicy;
         if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
             bail!(
                 "--time-scale must be a positive number, got {}",
@@ -178,19 +164,12 @@ impl FleetArgs {
         {
             bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
         }
-        let soak = &scenario.soak;
-        let restart = match restart {
-            RestartArg::Never => RestartPolicy::Never,
-            RestartArg::OnFailure => RestartPolicy::OnFailure {
-                max_restarts: self.max_restarts.or(soak.max_restarts).unwrap_or(10),
-                backoff: self
-                    .restart_backoff
-                    .or(soak
-                        .restart_backoff_s
-                        .map(std::time::Duration::from_secs_f64))
-                    .unwrap_or(std::time::Duration::from_millis(500)),
-            },
-        };
+        let restart = launch::policy::restart_policy(
+            restart.into(),
+            self.max_restarts,
+            self.restart_backoff,
+            &scenario.soak,
+        );
         Ok(fleet::RunOptions {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
@@ -222,6 +201,33 @@ impl FleetArgs {
 pub enum RestartArg {
     Never,
     OnFailure,
+}
+
+impl RestartArg {
+    /// The value as the flag takes it (`on-failure`).
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self)
+            .map(|value| value.get_name().to_string())
+            .unwrap_or_default()
+    }
+}
+
+impl From<RestartArg> for RestartKind {
+    fn from(arg: RestartArg) -> RestartKind {
+        match arg {
+            RestartArg::Never => RestartKind::Never,
+            RestartArg::OnFailure => RestartKind::OnFailure,
+        }
+    }
+}
+
+impl From<RestartKind> for RestartArg {
+    fn from(kind: RestartKind) -> RestartArg {
+        match kind {
+            RestartKind::Never => RestartArg::Never,
+            RestartKind::OnFailure => RestartArg::OnFailure,
+        }
+    }
 }
 
 /// Cores as `--cores` takes them.

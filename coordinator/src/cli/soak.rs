@@ -1,5 +1,6 @@
 //! `coordinator soak`: a long flight judged against thresholds and the host probe.
 
+use launch::policy::{DEFAULT_SOAK_INTERVAL, DEFAULT_SOAK_RESTART};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -30,8 +31,10 @@ pub struct SoakArgs {
     /// there first (a directory holding an earlier run is always emptied of its files).
     #[arg(long)]
     pub force: bool,
-    /// Length of one interval (a bare number is seconds) [default: [soak] interval_s, else 10s].
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, value_parser = parse_duration, help = format!(
+        "Length of one interval (a bare number is seconds) [default: [soak] interval_s, else {}]",
+        humantime::format_duration(DEFAULT_SOAK_INTERVAL)
+    ))]
     pub interval: Option<std::time::Duration>,
     #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessP99Us.help())]
     pub max_lateness_p99_us: Option<f64>,
@@ -39,8 +42,10 @@ pub struct SoakArgs {
     pub max_overrun_rate: Option<f64>,
     #[arg(long, allow_negative_numbers = true, help = SoakThreshold::RssGrowthKib.help())]
     pub max_rss_growth_kib: Option<f64>,
-    /// What happens to a failed agent process [default: [soak] restart, else on-failure].
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help = format!(
+        "What happens to a failed agent process [default: [soak] restart, else {}]",
+        RestartArg::from(DEFAULT_SOAK_RESTART).name()
+    ))]
     pub restart: Option<RestartArg>,
     #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessVsProbe.help())]
     pub max_lateness_vs_probe: Option<f64>,
@@ -79,17 +84,17 @@ impl SoakArgs {
 /// `coordinator soak`.
 pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     use records::soak_report::Thresholds;
-    use scenario::{RestartKind, SignalsAfter};
+    use scenario::SignalsAfter;
     use soak::SoakOptions;
     let scenario = load_scenario(&args.scenario)?;
     if args.duration.is_zero() {
         bail!("--duration must be longer than zero");
     }
     let settings = scenario.soak.clone();
-    let restart = args.restart.unwrap_or(match settings.restart {
-        Some(RestartKind::Never) => RestartArg::Never,
-        Some(RestartKind::OnFailure) | None => RestartArg::OnFailure,
-    });
+    let restart = RestartArg::from(launch::policy::soak_restart(
+        args.restart.map(Into::into),
+        &settings,
+    ));
     let thresholds = Thresholds::resolve(|threshold| args.threshold(threshold), &settings)?;
     check_injections(&args.fleet.inject, args.duration, "--duration")?;
     let (realtime, _cpu_dma_latency) = start_realtime(
@@ -102,10 +107,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             .fleet
             .options(&scenario, ipc_types::RunMode::Realtime, restart, realtime)?,
         duration: args.duration,
-        interval: args
-            .interval
-            .or(settings.interval_s.map(std::time::Duration::from_secs_f64))
-            .unwrap_or(std::time::Duration::from_secs(10)),
+        interval: launch::policy::soak_interval(args.interval, &settings),
         thresholds,
         signals_after: settings.reference.unwrap_or(SignalsAfter::Repeat),
         load: args.load,
