@@ -1288,3 +1288,44 @@ fn the_quick_help_examples_run_as_written_in_order() {
         }
     }
 }
+
+/// A loop rate no agent can keep in real time (a 1 us tick) is refused before anything flies,
+/// naming the file and the key; lockstep, which keeps no clock, takes it.
+#[test]
+fn a_realtime_period_no_agent_can_keep_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_scenario(
+        dir.path(),
+        &GOOD.replace("duration_s = 1.0", "duration_s = 0.001\nloop_rate_hz = 1e6"),
+    );
+    let out_dir = dir.path().join("out");
+    let out_text = out_dir.display().to_string();
+    let fleet = common::fleet_name("period");
+    let out = coordinator(&["run", &path, "--out", &out_text, "--fleet", &fleet]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    for expected in [
+        "bad.toml",
+        "`loop_rate_hz` = 1000000",
+        "1.000 us",
+        "100 us or more",
+    ] {
+        assert!(
+            stderr.contains(expected),
+            "expected `{expected}` in: {stderr}"
+        );
+    }
+    assert!(!out_dir.exists(), "nothing was written");
+    let time_scaled = coordinator(&[
+        "run",
+        &path,
+        "--out",
+        &out_text,
+        "--fleet",
+        &fleet,
+        "--time-scale",
+        "0.01",
+    ]);
+    let stderr = String::from_utf8_lossy(&time_scaled.stderr);
+    assert!(!stderr.contains("100 us or more"), "{stderr}");
+}

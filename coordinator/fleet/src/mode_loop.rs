@@ -614,7 +614,13 @@ impl ModeLoop<'_> {
             {
                 self.children.signal(agent_id, libc::SIGKILL);
                 self.children.get(agent_id).kill_sent = true;
-                self.fault(agent_id, tick, FaultKind::Hung, format!("{why}; killed"));
+                // Drawn where it stopped: its last state's tick, not the kill's.
+                self.fault(
+                    agent_id,
+                    last.tick,
+                    FaultKind::Hung,
+                    format!("{why}; killed"),
+                );
                 // Its exit is handled below, now or at the next look.
             }
         }

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use ipc_types::RunMode;
 use runtime::rt::{self, RealtimeSettings};
-use scenario::{RestartKind, SoakSettings};
+use scenario::{RestartKind, Scenario, SoakSettings};
 
 use crate::supervise::RestartPolicy;
 
@@ -51,6 +51,39 @@ pub fn soak_interval(asked: Option<Duration>, soak: &SoakSettings) -> Duration {
     asked
         .or(soak.interval_s.map(Duration::from_secs_f64))
         .unwrap_or(DEFAULT_SOAK_INTERVAL)
+}
+
+/// The shortest wall period a realtime fleet is started with: below it every agent's tick
+/// overruns on any host this runtime flies on (a wake-up alone costs tens of microseconds).
+pub const MIN_REALTIME_PERIOD: Duration = Duration::from_micros(100);
+
+/// A realtime run whose wall period is shorter than [`MIN_REALTIME_PERIOD`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "{}: `loop_rate_hz` = {loop_rate_hz} at --time-scale {time_scale} is a wall period of \
+     {period_us:.3} us; a realtime fleet keeps periods of {} us or more (lower the rate or \
+     the time scale; simulate and lockstep take any rate)",
+    scenario.display(), MIN_REALTIME_PERIOD.as_micros()
+)]
+pub struct PeriodTooShort {
+    pub scenario: std::path::PathBuf,
+    pub loop_rate_hz: f64,
+    pub time_scale: f64,
+    pub period_us: f64,
+}
+
+/// Refuses a realtime run of `scenario` at `time_scale` whose wall period no agent can keep.
+pub fn check_realtime_period(scenario: &Scenario, time_scale: f64) -> Result<(), PeriodTooShort> {
+    let period_s = scenario.dt_s() / time_scale;
+    if period_s >= MIN_REALTIME_PERIOD.as_secs_f64() * (1.0 - 1e-9) {
+        return Ok(());
+    }
+    Err(PeriodTooShort {
+        scenario: scenario.source.clone(),
+        loop_rate_hz: scenario.loop_rate_hz,
+        time_scale,
+        period_us: period_s * 1e6,
+    })
 }
 
 /// How a run asks for the real-time settings (SCHED_FIFO for the agents, mlockall,

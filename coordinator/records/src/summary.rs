@@ -642,9 +642,11 @@ pub fn failure_count(faults: &[FaultEvent]) -> usize {
 /// One line of a run's fault record (`faults` in summary.json).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FaultEvent {
-    /// Wall-clock seconds since the fleet started.
+    /// Wall-clock seconds since the fleet started, when the coordinator saw the event (or
+    /// caused it).
     pub wall_s: f64,
-    /// Simulated time.
+    /// Simulated time of the event: for `hung`, the time of the agent's last state (where it
+    /// stopped), not of the kill that followed.
     pub sim_t_s: f64,
     /// Agent number, from 1.
     pub agent: usize,

@@ -164,6 +164,9 @@ impl FleetArgs {
         {
             bail!("--inject and --restart on-failure need --mode realtime: lockstep cannot go on without every agent");
         }
+        if mode == ipc_types::RunMode::Realtime {
+            launch::policy::check_realtime_period(scenario, self.time_scale)?;
+        }
         let restart = launch::policy::restart_policy(
             restart.into(),
             self.max_restarts,
