@@ -156,6 +156,10 @@ fn sweep_writes_its_table_and_plot_with_the_predicted_margin() {
     // Agent 5 is held by the obstacle from 50 s: about 4 m apart at 60 s.
     assert!(spread(0) < 10.0 && spread(1) < 10.0, "{rows:?}");
     assert!(spread(2) > 1000.0, "260 ms is past the margin: {rows:?}");
+    // How each run ended, in summary.json's words: a run that went to its end says no more
+    // than that (agent 5 sits 4 m from the others), and one that left the envelope diverged.
+    assert_eq!(rows[0]["outcome"], "completed", "{rows:?}");
+    assert_eq!(rows[2]["outcome"], "diverged", "{rows:?}");
     let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "{csv}");
     assert!(csv.starts_with("network.delay_ms,run,outcome,"), "{csv}");
@@ -1237,19 +1241,112 @@ fn compare_says_when_the_runs_did_not_fly_alike() {
     assert_eq!(json["unlike"], serde_json::json!([]), "{json}");
 }
 
-/// Every quick subcommand's help example runs as written, in the order the help gives, from a
-/// folder that holds the shipped `scenarios/` (a new user's checkout). Left out: the examples
-/// that fly fleets for minutes or wait for other hosts (`run`, `soak`, `host`, `bench`), those
-/// that need a fleet flying (`status`, `stop`) or `run`'s records (`compare`), and `clean`,
-/// which would tidy other tests' fleets.
-#[test]
-fn the_quick_help_examples_run_as_written_in_order() {
+/// The help examples of a subcommand (`coordinator bench fleet`: `["bench", "fleet"]`), each
+/// as its arguments.
+fn help_examples(subcommand: &[&str]) -> Vec<String> {
+    let mut args = subcommand.to_vec();
+    args.push("--help");
+    let help = coordinator(&args);
+    let help = String::from_utf8_lossy(&help.stdout).into_owned();
+    let examples: Vec<String> = help
+        .lines()
+        .filter_map(|line| line.trim().strip_prefix("Example: coordinator "))
+        // A shell redirection is the shell's: the command is what comes before it.
+        .map(|example| example.split(" > ").next().unwrap_or(example).to_string())
+        .collect();
+    assert!(
+        !examples.is_empty(),
+        "{subcommand:?} --help has no example:\n{help}"
+    );
+    examples
+}
+
+/// A folder that holds the shipped `scenarios/`, as a new user's checkout does.
+fn checkout_like() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     std::os::unix::fs::symlink(
         paths::workspace_root().join("scenarios"),
         dir.path().join("scenarios"),
     )
     .unwrap();
+    dir
+}
+
+/// Splits an example into its arguments, quotes kept together (`--sweep "agents=5 rate=1"`).
+fn example_args(example: &str) -> Vec<String> {
+    let mut args = Vec::new();
+    for (i, part) in example.split('"').enumerate() {
+        if i % 2 == 1 {
+            args.push(part.to_string());
+        } else {
+            args.extend(part.split_whitespace().map(str::to_string));
+        }
+    }
+    args
+}
+
+/// The examples of the commands that fly for minutes (`run`, `soak`, `bench`) start as
+/// written, in the order the help gives, and stop on Ctrl-C after a few seconds of flight with
+/// exit status 130, keeping what they made. In a domain of their own, so that their fleets
+/// (named after the scenario, as a new user's are) meet no other test's. Left out: `host`,
+/// whose example listens on another machine's address.
+#[test]
+fn the_long_help_examples_start_as_written_and_stop_on_ctrl_c() {
+    let dir = checkout_like();
+    let domain = format!("examples{}", std::process::id());
+    for subcommand in [
+        &["run"][..],
+        &["soak"],
+        &["bench", "transport"],
+        &["bench", "fleet"],
+    ] {
+        for example in help_examples(subcommand) {
+            let mut child = common::coordinator()
+                .args(example_args(&example))
+                .current_dir(dir.path())
+                .env("QUADFLEET_DOMAIN", &domain)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("coordinator");
+            std::thread::sleep(std::time::Duration::from_secs(4));
+            let early = child.try_wait().expect("status");
+            if early.is_none() {
+                // SAFETY: a signal to our own child, which has not been reaped.
+                unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+            }
+            let output = child.wait_with_output().expect("coordinator ends");
+            let said = String::from_utf8_lossy(&output.stdout).into_owned()
+                + &String::from_utf8_lossy(&output.stderr);
+            assert_eq!(
+                output.status.code(),
+                Some(130),
+                "`coordinator {example}` did not stop as Ctrl-C asks ({}):\n{said}",
+                output.status
+            );
+            assert!(
+                said.contains("interrupted"),
+                "`coordinator {example}`:\n{said}"
+            );
+        }
+    }
+    let runs = dir.path().join("runs");
+    for made in [
+        "rt/summary.json",
+        "soak/soak-report.json",
+        "bench-transport",
+    ] {
+        assert!(runs.join(made).exists(), "{made} kept after Ctrl-C");
+    }
+}
+
+/// Every quick subcommand's help example runs as written, in the order the help gives, from a
+/// folder that holds the shipped `scenarios/` (a new user's checkout). The long ones are
+/// started and stopped above; left out here too: those that need a fleet flying (`status`,
+/// `stop`) or `run`'s records (`compare`), and `clean`, which would tidy other tests' fleets.
+#[test]
+fn the_quick_help_examples_run_as_written_in_order() {
+    let dir = checkout_like();
     for subcommand in [
         "design",
         "simulate",
@@ -1260,22 +1357,9 @@ fn the_quick_help_examples_run_as_written_in_order() {
         "completions",
         "keys",
     ] {
-        let help = coordinator(&[subcommand, "--help"]);
-        let help = String::from_utf8_lossy(&help.stdout).into_owned();
-        let examples: Vec<&str> = help
-            .lines()
-            .filter_map(|line| line.trim().strip_prefix("Example: coordinator "))
-            .collect();
-        assert!(
-            !examples.is_empty(),
-            "{subcommand} --help has no example:\n{help}"
-        );
-        for example in examples {
-            // A shell redirection is the shell's: the command is what comes before it.
-            let command = example.split(" > ").next().unwrap_or(example);
-            let args: Vec<&str> = command.split_whitespace().collect();
+        for example in help_examples(&[subcommand]) {
             let output = common::coordinator()
-                .args(&args)
+                .args(example_args(&example))
                 .current_dir(dir.path())
                 .output()
                 .expect("coordinator");

@@ -400,7 +400,7 @@ fn a_sweep_flies_its_cases_as_fleets() {
     );
     let rows = realtime["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
-    assert_eq!(rows[0]["outcome"], "ok", "{realtime}");
+    assert_eq!(rows[0]["outcome"], "completed", "{realtime}");
     assert_eq!(rows[0]["links_lost"], 0, "{realtime}");
     assert_eq!(
         rows[1]["links_lost"], 4,

@@ -190,6 +190,8 @@ fn record_rate(rate_hz: f64) -> f64 {
 #[derive(Debug, Clone, Serialize)]
 pub struct CaseResult {
     pub case: CaseInfo,
+    /// Ctrl-C cut the case short: its figures are of the part flown.
+    pub interrupted: bool,
     #[serde(flatten)]
     pub timing: TimingReport,
     pub coordinator_cpu_percent: f64,
@@ -296,14 +298,11 @@ impl fleet::FleetObserver for CaseObserver<'_> {
     }
 }
 
-/// Run one case with its agents in `phase_groups` and return its figures (the run's `timing`,
-/// plus cyclictest's if run).
-pub fn run_case(
+/// The case's directory, with the scenario it flies written into it.
+fn case_scenario(
     case: FleetCase,
     bench: &FleetBench,
-    phase_groups: u32,
-    index: usize,
-) -> Result<CaseResult, FleetBenchError> {
+) -> Result<(std::path::PathBuf, Scenario), FleetBenchError> {
     let case_dir = bench
         .out_dir
         .join(format!("{}-agents-{}-hz", case.agents, case.rate_hz));
@@ -319,6 +318,18 @@ pub fn run_case(
         }
     })?;
     let scenario = Scenario::load(&scenario_path)?;
+    Ok((case_dir, scenario))
+}
+
+/// Run one case with its agents in `phase_groups` and return its figures (the run's `timing`,
+/// plus cyclictest's if run).
+pub fn run_case(
+    case: FleetCase,
+    bench: &FleetBench,
+    phase_groups: u32,
+    index: usize,
+) -> Result<CaseResult, FleetBenchError> {
+    let (case_dir, scenario) = case_scenario(case, bench)?;
     let options = RunOptions {
         cores: bench.cores.clone(),
         realtime: bench.realtime,
@@ -383,6 +394,7 @@ pub fn run_case(
         },
     });
     Ok(CaseResult {
+        interrupted: result.interrupted,
         case: CaseInfo {
             agents: case.agents,
             rate_hz: case.rate_hz,

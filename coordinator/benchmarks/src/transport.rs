@@ -723,6 +723,10 @@ fn measure_across_processes(
         handshake(endpoint.as_mut()).map_err(|e| fail(method, e))?;
         let mut histogram = new_histogram();
         for sequence in 1..=bench.warmup + bench.samples {
+            // Ctrl-C: the method is not measured to its end (the caller drops it).
+            if sequence % 1024 == 0 && rt::termination_requested() {
+                break;
+            }
             let sent_ns = rt::monotonic_ns();
             endpoint.send(sequence).map_err(|e| fail(method, e))?;
             loop {
@@ -847,12 +851,20 @@ pub fn run_transport_bench(
     let _dma = bench.hold_dma_latency.then(hold_dma_latency);
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
+        // Ctrl-C (when the caller routes it to the flag): keep the methods measured so far.
+        if rt::termination_requested() {
+            break;
+        }
         on_method(method);
         let histogram = if method.crosses_processes() {
             measure_across_processes(method, bench)?
         } else {
             measure_threads(method, bench)?
         };
+        // A method cut short by Ctrl-C is not reported as measured.
+        if rt::termination_requested() {
+            break;
+        }
         results.push((method, histogram));
     }
     transport::clean_stale_resources();

@@ -254,6 +254,8 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
     } else {
         methods
     };
+    // Ctrl-C stops after the method being measured; what was measured is kept.
+    runtime::rt::install_termination_handler();
     let results = transport_bench::run_transport_bench(&bench, &methods, |m| {
         eprintln!("measuring {} ({samples} round trips)", m.name());
     })?;
@@ -286,6 +288,15 @@ pub fn bench_transport(args: BenchTransportArgs) -> Result<ExitCode> {
         if let Err(e) = plots::draw_percentile_plot(&plot, &title, &series) {
             eprintln!("warning: plot not drawn: {e}");
         }
+    }
+    if results.len() < methods.len() {
+        eprintln!(
+            "interrupted: {} of {} methods measured (their figures are above and written); the \
+             rest not measured",
+            results.len(),
+            methods.len()
+        );
+        return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -377,7 +388,11 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         if let Some(placement) = &result.timing.phase_placement {
             progress.println(&placement.describe());
         }
+        let interrupted = result.interrupted;
         results.push(result);
+        if interrupted {
+            break;
+        }
         progress.set(
             (index + 1) as f64,
             &format!("{} of {} cases", index + 1, cases.len()),
@@ -385,7 +400,27 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     }
     progress.finish();
     write_fleet_report(&bench, &results, &out, json.as_ref())?;
-    Ok(ExitCode::SUCCESS)
+    Ok(said_if_interrupted(&results, cases.len(), duration))
+}
+
+/// Exit status 130 and a line when Ctrl-C cut a case short (the last of `results`).
+fn said_if_interrupted(
+    results: &[benchmarks::fleet::CaseResult],
+    cases: usize,
+    duration_s: f64,
+) -> ExitCode {
+    let Some(cut) = results.iter().find(|r| r.interrupted) else {
+        return ExitCode::SUCCESS;
+    };
+    eprintln!(
+        "interrupted: the case of {} agents at {} Hz flew {:.1} s of {duration_s} s (its \
+         figures are of that part); {} of {cases} cases flown",
+        cut.case.agents,
+        cut.case.rate_hz,
+        cut.timing.wall_s,
+        results.len(),
+    );
+    ExitCode::from(130)
 }
 
 pub fn disturbance(

@@ -9,7 +9,7 @@ use scenario::{Scenario, ScenarioError};
 use serde::Serialize;
 
 use plots::{clipped, draw_xy_plot, PlotError, PLOT_CLIP};
-use records::summary::{RunOutcome, Summary};
+use records::summary::Summary;
 use simulation::{simulate, SimulateError};
 
 /// What flying one case gave.
@@ -191,9 +191,10 @@ pub struct SweepRow {
     pub value: f64,
     /// The case's run directory, relative to the sweep's.
     pub run: String,
-    /// `ok`, `interrupted` (Ctrl-C; the last row), `diverged` when a state became non-finite
-    /// or left the physical envelope (the figures are then infinite: null in JSON); a fleet
-    /// case also `recovered_as_planned`, `recovered` or `failed` (summary.json's `outcome`).
+    /// How the case's run ended, in summary.json's words: `completed` (to its end, whatever
+    /// the spread), `interrupted` (Ctrl-C; the last row), `diverged` when a state became
+    /// non-finite or left the physical envelope (the figures are then infinite: null in JSON);
+    /// a fleet case also `recovered_as_planned`, `recovered` or `failed`.
     pub outcome: &'static str,
     pub final_spread_m: f64,
     pub peak_spread_m: f64,
@@ -389,10 +390,9 @@ pub fn sweep(
         let row = match flight {
             CaseFlight::Flown(summary) => {
                 interrupted = summary.interrupted;
-                let outcome = match summary.outcome {
-                    RunOutcome::Completed => "ok",
-                    other => other.key(),
-                };
+                // How the run ended, in summary.json's word: `completed` says the run went to
+                // its end, not that the fleet held together (the spread columns say that).
+                let outcome = summary.outcome.key();
                 SweepRow::from_summary(value, run, &summary, outcome)
             }
             // The run stopped at the tick its state diverged; its records up to then are in
