@@ -112,6 +112,29 @@ pub struct LaunchRequest {
     pub flight_key: String,
 }
 
+impl LaunchRequest {
+    /// A launch every check takes: agents 4 and 5 of a five-agent Case 2 on one core, at
+    /// SCHED_FIFO 80 with locked memory. For the tests of what reads a launch, which change
+    /// the one field they are about.
+    pub fn example() -> LaunchRequest {
+        LaunchRequest {
+            fleet: "case2".to_string(),
+            scenario_file_name: "case2.toml".to_string(),
+            scenario_toml: "name = \"case2\"".to_string(),
+            agents: vec![4, 5],
+            agents_elsewhere: vec![1, 2, 3],
+            report_interval_s: 10.0,
+            time_scale: 1.0,
+            cores: vec![0],
+            fifo_priority: Some(80),
+            lock_memory: true,
+            incarnation: 0,
+            hang_timeout_s: Some(0.5),
+            flight_key: "0123456789abcdef0123456789abcdef".to_string(),
+        }
+    }
+}
+
 /// A new flight key: 128 random bits, in hex.
 pub fn new_flight_key() -> std::io::Result<String> {
     use std::io::Read;
@@ -499,19 +522,8 @@ mod tests {
     #[test]
     fn requests_and_replies_read_back() {
         let request = HostRequest::Launch(LaunchRequest {
-            fleet: "case2".to_string(),
-            scenario_file_name: "case2.toml".to_string(),
-            scenario_toml: "name = \"x\"".to_string(),
-            agents: vec![4, 5],
-            agents_elsewhere: vec![1, 2, 3],
-            report_interval_s: 10.0,
-            time_scale: 1.0,
-            cores: vec![0, 1],
-            fifo_priority: Some(80),
-            lock_memory: true,
             incarnation: 2,
-            hang_timeout_s: Some(0.5),
-            flight_key: "00ff".to_string(),
+            ..LaunchRequest::example()
         });
         let bytes = serde_json::to_vec(&request).expect("serialises");
         assert_eq!(

@@ -212,33 +212,18 @@ fn check_flight_key(launch: &LaunchRequest) -> Result<(), String> {
 mod tests {
     use super::*;
 
-    fn launch() -> LaunchRequest {
-        LaunchRequest {
-            fleet: "case2".to_string(),
-            scenario_file_name: "case2.toml".to_string(),
-            scenario_toml: "name = \"case2\"".to_string(),
-            agents: vec![4, 5],
-            agents_elsewhere: vec![1, 2, 3],
-            report_interval_s: 10.0,
-            time_scale: 1.0,
-            cores: vec![0],
-            fifo_priority: Some(80),
-            lock_memory: true,
-            incarnation: 0,
-            hang_timeout_s: Some(0.5),
-            flight_key: "0123456789abcdef0123456789abcdef".to_string(),
-        }
-    }
-
     fn refused(limits: &HostLimits, change: impl FnOnce(&mut LaunchRequest)) -> String {
-        let mut request = launch();
+        let mut request = LaunchRequest::example();
         change(&mut request);
         check_launch(limits, &request, 0).expect_err("refused")
     }
 
     #[test]
     fn a_launch_within_the_limits_is_taken() {
-        assert_eq!(check_launch(&HostLimits::default(), &launch(), 0), Ok(()));
+        assert_eq!(
+            check_launch(&HostLimits::default(), &LaunchRequest::example(), 0),
+            Ok(())
+        );
     }
 
     #[test]

@@ -87,14 +87,29 @@ fn split_legend<'a>(root: &Area<'a>) -> (Area<'a>, Area<'a>) {
     root.split_horizontally(width.saturating_sub(LEGEND_WIDTH))
 }
 
+/// The width a legend's label may take, in pixels (right of its mark).
+const LEGEND_TEXT_WIDTH: u32 = LEGEND_WIDTH - 48;
+
 fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Result<(), DrawError> {
-    let shown = if entries.len() > LEGEND_LINES {
-        LEGEND_LINES - 1
-    } else {
-        entries.len()
+    let font = ("sans-serif", 16).into_font();
+    let width_of = |text: &str| {
+        area.estimate_text_size(text, &font.clone().into())
+            .map_or(0, |(w, _)| w)
     };
-    for (i, entry) in entries.iter().take(shown).enumerate() {
-        let y = 50 + 24 * i as i32;
+    let mut row = 0usize;
+    for (i, entry) in entries.iter().enumerate() {
+        let lines = wrap_label(&entry.label, LEGEND_TEXT_WIDTH, width_of);
+        // The last row says what did not fit.
+        if row + lines.len() >= LEGEND_LINES && i + 1 < entries.len() {
+            let y = 50 + 24 * row as i32;
+            area.draw(&Text::new(
+                format!("... and {} more", entries.len() - i),
+                (42, y - 9),
+                font.clone(),
+            ))?;
+            break;
+        }
+        let y = 50 + 24 * row as i32;
         match entry.mark {
             Mark::Line => area.draw(&PathElement::new(
                 vec![(8, y), (34, y)],
@@ -110,21 +125,34 @@ fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Result<(), DrawError
                 }
             }
         }
-        area.draw(&Text::new(
-            entry.label.clone(),
-            (42, y - 9),
-            ("sans-serif", 16),
-        ))?;
-    }
-    if shown < entries.len() {
-        let y = 50 + 24 * shown as i32;
-        area.draw(&Text::new(
-            format!("... and {} more", entries.len() - shown),
-            (42, y - 9),
-            ("sans-serif", 16),
-        ))?;
+        for line in lines {
+            let y = 50 + 24 * row as i32;
+            area.draw(&Text::new(line, (42, y - 9), font.clone()))?;
+            row += 1;
+        }
     }
     Ok(())
+}
+
+/// `label` in lines no wider than `max_px` (by `width_of`), broken between words; a word
+/// wider than the line stands alone.
+fn wrap_label(label: &str, max_px: u32, width_of: impl Fn(&str) -> u32) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for word in label.split_whitespace() {
+        let candidate = if line.is_empty() {
+            word.to_string()
+        } else {
+            format!("{line} {word}")
+        };
+        if line.is_empty() || width_of(&candidate) <= max_px {
+            line = candidate;
+        } else {
+            lines.push(std::mem::replace(&mut line, word.to_string()));
+        }
+    }
+    lines.push(line);
+    lines
 }
 
 /// A tick label without float noise: integers as integers, others to three significant digits.
@@ -200,6 +228,20 @@ struct Series {
 }
 
 impl Series {
+    /// The first agent before `agent` whose curve of `channel` is the same (every point within
+    /// a thousandth of the plot's span, which no pixel tells apart), if any.
+    fn same_curve_before(&self, agent: usize, channel: usize) -> Option<usize> {
+        let of = |a: usize| self.agents[a].iter().map(move |(_, v)| v[channel]);
+        let (lo, hi) = range_of(self.agents.iter().flatten().map(|(_, v)| v[channel]));
+        let tolerance = 1e-3 * (hi - lo).max(f64::MIN_POSITIVE);
+        (0..agent).find(|&earlier| {
+            self.agents[earlier].len() == self.agents[agent].len()
+                && of(earlier)
+                    .zip(of(agent))
+                    .all(|(a, b)| (a - b).abs() <= tolerance)
+        })
+    }
+
     /// The times of the records (every agent has a point at each).
     fn record_times(&self) -> Vec<f64> {
         self.agents
@@ -521,11 +563,13 @@ fn draw_channel(
             points.iter().map(|(t, v)| (*t, v[channel])),
             color.stroke_width(2),
         ))?;
-        legend.push(LegendEntry::new(
-            format!("agent {}", agent + 1),
-            color,
-            Mark::Line,
-        ));
+        // A curve drawn over another agent's (followers of a star) would leave a legend
+        // line with nothing to show: say whose it hides under.
+        let label = match series.same_curve_before(agent, channel) {
+            Some(earlier) => format!("agent {} (under agent {})", agent + 1, earlier + 1),
+            None => format!("agent {}", agent + 1),
+        };
+        legend.push(LegendEntry::new(label, color, Mark::Line));
     }
     chart.draw_series(LineSeries::new(reference, BLACK.stroke_width(1)))?;
     legend.push(LegendEntry::new(
@@ -673,9 +717,17 @@ fn draw_snapshots(
             color,
             Mark::Dot,
         ));
-        // A link is down at t if its last event at or before t was a loss.
+        // A link is lost at t if the graph then has it and its last event at or before t
+        // was a loss: one a topology switch removed on purpose is not lost.
+        let graph = scenario
+            .graphs
+            .at((t * scenario.loop_rate_hz).round() as u64);
+        let in_graph = graph.link_pairs();
         let down = links_down_at(links, t);
-        for (a, b) in down {
+        for (a, b) in down
+            .into_iter()
+            .filter(|&(a, b)| in_graph.contains(&(a - 1, b - 1)))
+        {
             if let (Some(za), Some(zb)) = (altitude_at(a - 1, t), altitude_at(b - 1, t)) {
                 chart.draw_series(DashedLineSeries::new(
                     [(a as f64, za), (b as f64, zb)],
@@ -781,6 +833,32 @@ fn links_down_at(links: &[(f64, usize, usize, bool)], t: f64) -> Vec<(usize, usi
     down
 }
 
+/// A top view's chart: x and y in metres.
+type TopChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Every agent's path in x-y, faint; their legend lines.
+fn draw_paths(chart: &mut TopChart, series: &Series) -> Result<Vec<LegendEntry>, DrawError> {
+    let (x, y) = (channel_index::X, channel_index::Y);
+    let mut legend = Vec::new();
+    for (agent, points) in series.agents.iter().enumerate() {
+        let color = Palette99::pick(agent).to_rgba();
+        chart.draw_series(LineSeries::new(
+            points.iter().map(|(_, v)| (v[x], v[y])),
+            color.mix(0.5).stroke_width(1),
+        ))?;
+        legend.push(LegendEntry::new(
+            format!("agent {} path", agent + 1),
+            color,
+            Mark::Line,
+        ));
+    }
+    Ok(legend)
+}
+
 /// Formation flight seen from above: every agent's path in x-y, and the formation at chosen
 /// times (each agent a dot, the graph's links joining them, lost ones dashed red), on axes of
 /// one scale so that the shape is not distorted.
@@ -821,19 +899,7 @@ fn draw_top_view(
         .x_label_formatter(&|v| tick_text(*v))
         .y_label_formatter(&|v| tick_text(*v))
         .draw()?;
-    let mut legend = Vec::new();
-    for (agent, points) in series.agents.iter().enumerate() {
-        let color = Palette99::pick(agent).to_rgba();
-        chart.draw_series(LineSeries::new(
-            points.iter().map(|(_, v)| (v[x], v[y])),
-            color.mix(0.5).stroke_width(1),
-        ))?;
-        legend.push(LegendEntry::new(
-            format!("agent {} path", agent + 1),
-            color,
-            Mark::Line,
-        ));
-    }
+    let mut legend = draw_paths(&mut chart, series)?;
     let record_times = series.record_times();
     let position_at = |agent: usize, t: f64| -> Option<(f64, f64)> {
         series.agents[agent]
@@ -841,8 +907,14 @@ fn draw_top_view(
             .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
             .map(|p| (p.1[x], p.1[y]))
     };
-    let grey = RGBColor(90, 90, 90).to_rgba();
-    for (t, note) in formation_times(scenario, &record_times, links) {
+    // Each drawn time its own colour for the formation's links, its legend line and its label;
+    // the agents keep theirs (their dots and paths).
+    let agent_count = series.agents.len();
+    for (k, (t, note)) in formation_times(scenario, &record_times, links)
+        .into_iter()
+        .enumerate()
+    {
+        let shade = Palette99::pick(agent_count + k).to_rgba();
         let tick = (t * scenario.loop_rate_hz).round() as u64;
         let graph = scenario.graphs.at(tick);
         let down = links_down_at(links, t);
@@ -853,7 +925,7 @@ fn draw_top_view(
             if down.contains(&(a + 1, b + 1)) {
                 chart.draw_series(DashedLineSeries::new([pa, pb], 6, 4, RED.stroke_width(2)))?;
             } else {
-                chart.draw_series(LineSeries::new([pa, pb], grey.stroke_width(1)))?;
+                chart.draw_series(LineSeries::new([pa, pb], shade.stroke_width(2)))?;
             }
         }
         let dots: Vec<(usize, (f64, f64))> = (0..series.agents.len())
@@ -864,19 +936,24 @@ fn draw_top_view(
                 .map(|&(a, p)| Circle::new(p, 4, Palette99::pick(a).to_rgba().filled())),
         )?;
         if let Some(&(_, p)) = dots.first() {
-            chart.draw_series(std::iter::once(Text::new(
-                format!("{} s", tick_text((t * 10.0).round() / 10.0)),
-                p,
-                ("sans-serif", 14),
-            )))?;
+            // Each time's label a line below the one before: formations drawn on top of each
+            // other keep their labels apart.
+            let label = format!("{} s", tick_text((t * 10.0).round() / 10.0));
+            chart.draw_series(std::iter::once(
+                EmptyElement::at(p)
+                    + Text::new(
+                        label,
+                        (6, 4 + 15 * k as i32),
+                        ("sans-serif", 14).into_font().color(&shade),
+                    ),
+            ))?;
         }
         legend.push(LegendEntry::new(
             format!("t = {} s{note}", tick_text((t * 10.0).round() / 10.0)),
-            grey,
-            Mark::Dot,
+            shade,
+            Mark::Line,
         ));
     }
-    legend.push(LegendEntry::new("link up", grey, Mark::Line));
     legend.push(LegendEntry::new("link lost", RED.to_rgba(), Mark::Dashed));
     draw_legend(&legend_area, &legend)?;
     root.present()?;
@@ -1024,6 +1101,20 @@ pub fn draw_xy_plot(
             ))?;
             legend.push(LegendEntry::new(label.clone(), BLACK.to_rgba(), Mark::Line));
         }
+        // A log axis has a foot: what lies below it (a spread of 0, or of a micrometre) is
+        // drawn on it, and said so.
+        let below = series
+            .iter()
+            .flat_map(|(_, p)| p.iter())
+            .filter(|p| p.1 < y_min || p.1.is_nan())
+            .count();
+        if below > 0 {
+            legend.push(LegendEntry::new(
+                format!("{below} below {} drawn on the axis", tick_text(y_min)),
+                BLACK.to_rgba(),
+                Mark::Dot,
+            ));
+        }
         draw_legend(&legend_area, &legend)?;
         root.present()?;
         Ok(())
@@ -1125,6 +1216,39 @@ fn draw_compare(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_curve_under_another_agents_is_named() {
+        let curve = |z: f64| {
+            (0..5)
+                .map(|i| (i as f64, [z + i as f64, 0.0, 0.0, 0.0, 0.0, 0.0]))
+                .collect()
+        };
+        let series = Series {
+            agents: vec![curve(0.0), curve(10.0), curve(10.0), curve(3.0)],
+            clipped: false,
+        };
+        assert_eq!(series.same_curve_before(1, 0), None);
+        assert_eq!(series.same_curve_before(2, 0), Some(1));
+        assert_eq!(series.same_curve_before(3, 0), None);
+        // Every agent's roll is 0: each lies under agent 1's.
+        assert_eq!(series.same_curve_before(3, 1), Some(0));
+    }
+
+    #[test]
+    fn legend_labels_wrap_between_words_to_the_column() {
+        // One pixel per character.
+        let width = |text: &str| text.len() as u32;
+        assert_eq!(
+            wrap_label("t = 12.5 s (shape change)", 12, width),
+            ["t = 12.5 s", "(shape", "change)"]
+        );
+        assert_eq!(wrap_label("agent 1", 12, width), ["agent 1"]);
+        assert_eq!(
+            wrap_label("unbreakable-word here", 5, width),
+            ["unbreakable-word", "here"]
+        );
+    }
 
     #[test]
     fn a_log_axis_spans_whole_decades() {
