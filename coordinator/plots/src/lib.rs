@@ -717,17 +717,7 @@ fn draw_snapshots(
             color,
             Mark::Dot,
         ));
-        // A link is lost at t if the graph then has it and its last event at or before t
-        // was a loss: one a topology switch removed on purpose is not lost.
-        let graph = scenario
-            .graphs
-            .at((t * scenario.loop_rate_hz).round() as u64);
-        let in_graph = graph.link_pairs();
-        let down = links_down_at(links, t);
-        for (a, b) in down
-            .into_iter()
-            .filter(|&(a, b)| in_graph.contains(&(a - 1, b - 1)))
-        {
+        for (a, b) in lost_at(scenario, links, t) {
             if let (Some(za), Some(zb)) = (altitude_at(a - 1, t), altitude_at(b - 1, t)) {
                 chart.draw_series(DashedLineSeries::new(
                     [(a as f64, za), (b as f64, zb)],
@@ -833,6 +823,23 @@ fn links_down_at(links: &[(f64, usize, usize, bool)], t: f64) -> Vec<(usize, usi
     down
 }
 
+/// The links lost at `t` (pairs of agent ids): those the graph in force then has whose last
+/// event at or before `t` was a loss. A link a topology switch removed on purpose is not lost.
+fn lost_at(
+    scenario: &Scenario,
+    links: &[(f64, usize, usize, bool)],
+    t: f64,
+) -> Vec<(usize, usize)> {
+    let graph = scenario
+        .graphs
+        .at((t * scenario.loop_rate_hz).round() as u64);
+    let in_graph = graph.link_pairs();
+    links_down_at(links, t)
+        .into_iter()
+        .filter(|&(a, b)| in_graph.contains(&(a - 1, b - 1)))
+        .collect()
+}
+
 /// A top view's chart: x and y in metres.
 type TopChart<'a, 'b> = ChartContext<
     'a,
@@ -917,7 +924,7 @@ fn draw_top_view(
         let shade = Palette99::pick(agent_count + k).to_rgba();
         let tick = (t * scenario.loop_rate_hz).round() as u64;
         let graph = scenario.graphs.at(tick);
-        let down = links_down_at(links, t);
+        let down = lost_at(scenario, links, t);
         for (a, b) in graph.link_pairs() {
             let (Some(pa), Some(pb)) = (position_at(a, t), position_at(b, t)) else {
                 continue;
@@ -1038,6 +1045,15 @@ pub fn draw_percentile_plot(
     draw().map_err(draw_error(path))
 }
 
+/// How many points of `series` lie below a log axis's foot `y_min` (or are not numbers).
+fn below_axis(series: &[(String, Vec<(f64, f64)>)], y_min: f64) -> usize {
+    series
+        .iter()
+        .flat_map(|(_, p)| p.iter())
+        .filter(|p| p.1 < y_min || p.1.is_nan())
+        .count()
+}
+
 /// Lines of (x, y) points, y on a log scale, e.g. a figure against fleet size; `markers` are
 /// labelled vertical lines (a predicted limit).
 pub fn draw_xy_plot(
@@ -1103,11 +1119,7 @@ pub fn draw_xy_plot(
         }
         // A log axis has a foot: what lies below it (a spread of 0, or of a micrometre) is
         // drawn on it, and said so.
-        let below = series
-            .iter()
-            .flat_map(|(_, p)| p.iter())
-            .filter(|p| p.1 < y_min || p.1.is_nan())
-            .count();
+        let below = below_axis(series, y_min);
         if below > 0 {
             legend.push(LegendEntry::new(
                 format!("{below} below {} drawn on the axis", tick_text(y_min)),
@@ -1216,6 +1228,37 @@ fn draw_compare(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_link_a_switch_removed_is_not_drawn_as_lost() {
+        // A ring of three that becomes a path at 1 s: the 1-3 link goes on purpose.
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("switch.toml");
+        let text = "duration_s = 2.0\n[topology]\npreset = \"ring\"\n\
+                    [[topology.switch]]\nat_s = 1.0\npreset = \"path\"\n\
+                    [gains]\nk = [2.0, 2.0]\nf = 0.01\n\
+                    [[agents]]\nid = 1\n[[agents]]\nid = 2\nposition_m = [1.0, 0.0, 0.0]\n\
+                    [[agents]]\nid = 3\nposition_m = [2.0, 0.0, 0.0]\n";
+        std::fs::write(&path, text).expect("scenario");
+        let scenario = Scenario::load(&path).expect("valid scenario");
+        // Both go down at 1 s (links.csv names the first's cause topology, the second's range).
+        let events = [(1.0, 1, 3, true), (1.0, 2, 3, true)];
+        assert_eq!(lost_at(&scenario, &events, 1.5), [(2, 3)]);
+        // Before the switch the ring has the 1-3 link: lost then, it is drawn lost.
+        let early = [(0.5, 1, 3, true)];
+        assert_eq!(lost_at(&scenario, &early, 0.75), [(1, 3)]);
+        assert!(lost_at(&scenario, &events, 0.5).is_empty());
+    }
+
+    #[test]
+    fn points_below_a_log_axis_are_counted() {
+        let series = vec![(
+            "spread".to_string(),
+            vec![(0.0, 0.0), (1.0, 5.0), (2.0, 1e-6)],
+        )];
+        assert_eq!(below_axis(&series, 0.01), 2);
+        assert_eq!(below_axis(&series, 1e-9), 1);
+    }
 
     #[test]
     fn a_curve_under_another_agents_is_named() {
