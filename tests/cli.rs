@@ -223,6 +223,11 @@ fn bad_sweep_values_are_refused_naming_the_flag_or_key() {
             && stderr.contains("paper-case2-cooperative.toml"),
         "{stderr}"
     );
+    // The line it quotes is of the file with the key set, and the error says so.
+    assert!(
+        stderr.contains("paper-case2-cooperative.toml with network.loss.p = 0.1:"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("case-000"), "{stderr}");
     assert!(!std::path::Path::new(out).join("case-000").exists());
     // A fleet's flag without a fleet to fly: refused before any case.

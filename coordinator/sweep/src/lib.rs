@@ -351,7 +351,10 @@ pub fn sweep(
     let mut cases = Vec::with_capacity(swept.values.len());
     for &value in &swept.values {
         let case_text = set_key(&text, path, &swept.key, value)?;
-        Scenario::from_toml(path, &case_text).map_err(|source| SweepError::Case {
+        // Checked under a name that says it is the user's file with the key set: its lines are
+        // those of the derived text, not of the file.
+        let derived = PathBuf::from(format!("{} with {} = {value}", path.display(), swept.key));
+        Scenario::from_toml(&derived, &case_text).map_err(|source| SweepError::Case {
             key: swept.key.clone(),
             value,
             source: Box::new(source),
