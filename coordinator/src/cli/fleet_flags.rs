@@ -358,13 +358,15 @@ pub fn fleet_options(
     restart: RestartArg,
     quiet: bool,
 ) -> Result<(fleet::RunOptions, runtime::rt::RealtimeGuard)> {
-    let (realtime, cpu_dma_latency) = start_realtime(&fleet.process, mode, quiet)?;
-    let options = fleet.options(scenario, mode, restart, realtime)?;
+    // Every flag checked before the real-time settings are taken and said.
+    let mut options = fleet.options(scenario, mode, restart, RealtimeSettings::default())?;
     check_injections(
         &options.injections,
         std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),
         "the scenario's duration_s over --time-scale",
     )?;
+    let (realtime, cpu_dma_latency) = start_realtime(&fleet.process, mode, quiet)?;
+    options.realtime = realtime;
     Ok((options, cpu_dma_latency))
 }
 

@@ -97,15 +97,13 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     ));
     let thresholds = Thresholds::resolve(|threshold| args.threshold(threshold), &settings)?;
     check_injections(&args.fleet.inject, args.duration, "--duration")?;
-    let (realtime, _cpu_dma_latency) = start_realtime(
-        &args.fleet.process,
-        ipc_types::RunMode::Realtime,
-        args.quiet || JsonTarget::is_stdout(&args.json),
-    )?;
-    let options = SoakOptions {
-        run: args
-            .fleet
-            .options(&scenario, ipc_types::RunMode::Realtime, restart, realtime)?,
+    let mut options = SoakOptions {
+        run: args.fleet.options(
+            &scenario,
+            ipc_types::RunMode::Realtime,
+            restart,
+            runtime::rt::RealtimeSettings::default(),
+        )?,
         duration: args.duration,
         interval: launch::policy::soak_interval(args.interval, &settings),
         thresholds,
@@ -125,6 +123,13 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             humantime::format_duration(options.duration)
         );
     }
+    // Every flag checked before the real-time settings are taken and said.
+    let (realtime, _cpu_dma_latency) = start_realtime(
+        &args.fleet.process,
+        ipc_types::RunMode::Realtime,
+        args.quiet || JsonTarget::is_stdout(&args.json),
+    )?;
+    options.run.realtime = realtime;
     records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
     if !args.quiet && !JsonTarget::is_stdout(&args.json) {
         println!(
