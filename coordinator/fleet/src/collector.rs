@@ -1,6 +1,6 @@
 //! The record stream: every agent's row of every record tick, in order, into the run's files.
 
-use std::collections::BTreeMap;
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use control::plant::PlantState;
@@ -22,7 +22,11 @@ pub(super) struct RecordCollector {
     pub(super) agent_count: usize,
     pub(super) record_every: u64,
     pub(super) next_tick: u64,
-    pub(super) pending: BTreeMap<u64, (Instant, Vec<Option<AgentStateMsg>>)>,
+    /// The record ticks begun and not written yet, by tick.
+    pending: VecDeque<PendingTick>,
+    /// Slot rows of written ticks, for the next ticks to take: the loop allocates nothing once
+    /// the first record ticks have come.
+    spare_slots: Vec<Vec<Option<AgentStateMsg>>>,
     pub(super) rows: Vec<RecordRow>,
     pub(super) give_up_after: Option<Duration>,
     /// Agent rows missing from the written record ticks.
@@ -35,6 +39,17 @@ pub(super) struct RecordCollector {
     unanswered_since: Option<Instant>,
     ask_again_at: Option<Instant>,
 }
+
+/// A record tick begun: when its first row came, and each agent's row so far.
+struct PendingTick {
+    tick: u64,
+    first_seen: Instant,
+    slots: Vec<Option<AgentStateMsg>>,
+}
+
+/// Record ticks the collector holds without growing (more, on a host cut from the network,
+/// grow it once).
+const PENDING_TICKS: usize = 64;
 
 /// At most this many record ticks are asked of the other hosts in one question.
 const ASK_TICKS_MAX: u64 = 1024;
@@ -50,7 +65,8 @@ impl RecordCollector {
             agent_count: scenario.agent_count(),
             record_every: scenario.record_every_ticks(),
             next_tick: 0,
-            pending: BTreeMap::new(),
+            pending: VecDeque::with_capacity(PENDING_TICKS),
+            spare_slots: Vec::with_capacity(PENDING_TICKS),
             rows: Vec::with_capacity(scenario.agent_count()),
             give_up_after,
             missing_rows: 0,
@@ -91,7 +107,13 @@ impl RecordCollector {
                 }
             }
         }
-        while let Some((&tick, (first_seen, slots))) = self.pending.first_key_value() {
+        while let Some(PendingTick {
+            tick,
+            first_seen,
+            slots,
+        }) = self.pending.front()
+        {
+            let tick = *tick;
             let complete = tick == self.next_tick && slots.iter().all(Option::is_some);
             let overdue = self
                 .give_up_after
@@ -112,14 +134,14 @@ impl RecordCollector {
                     if self.ask_again_at.is_some_and(|at| Instant::now() < at) {
                         break;
                     }
-                    let newest = self.pending.last_key_value().map_or(tick, |(t, _)| *t);
+                    let newest = self.pending.back().map_or(tick, |p| p.tick);
                     let through = newest.min(tick + (ASK_TICKS_MAX - 1) * self.record_every);
                     hosts.ask_rows(tick, through);
                     self.asked_through = Some(through);
                     break;
                 }
             }
-            let Some((_, (_, slots))) = self.pending.pop_first() else {
+            let Some(PendingTick { slots, .. }) = self.pending.pop_front() else {
                 break;
             };
             // Record ticks nobody sent at all are skipped.
@@ -137,6 +159,7 @@ impl RecordCollector {
                         thrust_saturations: msg.thrust_saturations,
                     },
                 }));
+            self.spare_slots.push(slots);
             writer.record_tick(&self.rows)?;
             self.next_tick = tick + self.record_every;
         }
@@ -158,12 +181,22 @@ impl RecordCollector {
         {
             return false;
         }
-        let agent_count = self.agent_count;
-        let (_, slots) = self
-            .pending
-            .entry(msg.tick)
-            .or_insert_with(|| (Instant::now(), vec![None; agent_count]));
-        slots[index - 1].replace(msg).is_none()
+        // Kept in tick order, each tick once.
+        let at = self.pending.partition_point(|p| p.tick < msg.tick);
+        if self.pending.get(at).is_none_or(|p| p.tick != msg.tick) {
+            let mut slots = self
+                .spare_slots
+                .pop()
+                .unwrap_or_else(|| vec![None; self.agent_count]);
+            slots.fill(None);
+            let begun = PendingTick {
+                tick: msg.tick,
+                first_seen: Instant::now(),
+                slots,
+            };
+            self.pending.insert(at, begun);
+        }
+        self.pending[at].slots[index - 1].replace(msg).is_none()
     }
 }
 

@@ -1,13 +1,13 @@
 //! The coordinator's period allocates nothing of its own: 5,000 realtime periods of the real
-//! mode loop (its real iceoryx2 ports, every agent's state arriving before each period, the
-//! range judged, the reference sent, the record subscriber drained) under a global allocator
-//! that counts the allocations made on the loop's thread while a period runs.
+//! mode loop (its real iceoryx2 ports, every agent's state arriving before each period and its
+//! record at each record tick, the range judged, the reference sent, the record ticks
+//! assembled and written to trajectory.csv) under a global allocator that counts the
+//! allocations made on the loop's thread while a period runs.
 //!
 //! iceoryx2 0.10 allocates when a publisher loans a sample (an `Rc` per sample, see
 //! `agent/tests/zero_alloc.rs`): that cost is measured beside the periods with a probe of bare
 //! sends on the same kind of publisher, and the periods may allocate exactly that much per
-//! send they make and nothing more. Record ticks are not counted here: no agent publishes
-//! records, since the collector assembles a record tick's rows in a map it grows.
+//! send they make and nothing more.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -126,6 +126,12 @@ fn five_thousand_realtime_periods_allocate_nothing() {
             )
         })
         .collect();
+    let records_name = names::records(&fleet);
+    let records_service = services.records().expect("records service");
+    let records: Vec<_> = (1..=n)
+        .map(|_| transport::publisher(&records_service, &records_name).expect("publisher"))
+        .collect();
+    let record_every = scenario.record_every_ticks();
 
     // The probe: what iceoryx2 allocates per send here (the reference's publisher).
     let probe_sends = 1_000u64;
@@ -194,7 +200,7 @@ fn five_thousand_realtime_periods_allocate_nothing() {
         if period == WARM_UP_PERIODS {
             ALLOCATIONS.store(0, Ordering::Relaxed);
         }
-        let tick = period + 1;
+        let tick = period;
         for (index, (publisher, name)) in agents.iter().enumerate() {
             let mut state = AgentStateMsg {
                 agent_id: index as u32 + 1,
@@ -207,6 +213,9 @@ fn five_thousand_realtime_periods_allocate_nothing() {
             state.plant = scenario.initial_states[index].values;
             state.plant[control::plant::idx::Z] += tick as f64 * 1e-4;
             transport::send(publisher, state, name).expect("agent sends");
+            if tick.is_multiple_of(record_every) {
+                transport::send(&records[index], state, &records_name).expect("record sends");
+            }
         }
         COUNTING.with(|c| c.set(period >= WARM_UP_PERIODS));
         let polled = run.poll_states();
@@ -220,7 +229,7 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     assert!(
         run.latest
             .iter()
-            .all(|s| s.is_some_and(|s| s.tick == WARM_UP_PERIODS + PERIODS)),
+            .all(|s| s.is_some_and(|s| s.tick == WARM_UP_PERIODS + PERIODS - 1)),
         "every agent's last state was seen"
     );
     assert!(run
@@ -228,6 +237,10 @@ fn five_thousand_realtime_periods_allocate_nothing() {
         .pairs()
         .iter()
         .all(|&(a, b)| run.links.is_up(a, b)));
+    // Every record tick was assembled and written, the last one included.
+    let last_record = (WARM_UP_PERIODS + PERIODS - 1) / record_every * record_every;
+    assert_eq!(run.collector.next_tick, last_record + record_every);
+    assert_eq!(run.collector.missing_rows, 0);
     // One reference a period; the mask never changed, so it was never sent.
     let sends = PERIODS;
     assert_eq!(

@@ -410,9 +410,9 @@ impl RunWriter {
         Ok(())
     }
 
-    /// Write one record tick: every agent's row, in agent order.
+    /// Write one record tick: every agent's row, in agent order. Straight into the buffered
+    /// file, without a line built first: a fleet's coordinator calls it from its loop.
     pub fn record_tick(&mut self, rows: &[RecordRow]) -> Result<(), OutputError> {
-        let path = self.dir.join(TRAJECTORY_FILE);
         let Some(first) = rows.first() else {
             return Ok(());
         };
@@ -420,16 +420,19 @@ impl RunWriter {
         let reference = self.scenario.reference_at(t_s);
         for row in rows {
             let s = &row.state.plant.values;
-            let mut line = format!("{t_s},{}", row.agent + 1);
-            for v in s.iter().chain(&row.state.integral) {
-                line.push(',');
-                line.push_str(&v.to_string());
-            }
-            line.push_str(&format!(
-                ",{},{}",
-                row.totals.control_effort, row.totals.thrust_saturations
-            ));
-            writeln!(self.trajectory, "{line}").map_err(io_error(&path))?;
+            let file = &mut self.trajectory;
+            let written = (|| {
+                write!(file, "{t_s},{}", row.agent + 1)?;
+                for v in s.iter().chain(&row.state.integral) {
+                    write!(file, ",{v}")?;
+                }
+                writeln!(
+                    file,
+                    ",{},{}",
+                    row.totals.control_effort, row.totals.thrust_saturations
+                )
+            })();
+            written.map_err(|e| io_error(&self.dir.join(TRAJECTORY_FILE))(e))?;
             let dz = self.scenario.formation_offset(row.agent, row.tick)[2];
             self.squared_error_sum[row.agent] += (s[idx::Z] - dz - reference[0]).powi(2);
             self.watch[row.agent].see(t_s, &row.state.plant, self.scenario.ground_z_m);
