@@ -8,50 +8,15 @@
 //! beside the ticks, with a probe of bare sends on the same kind of publisher in this run, and
 //! the ticks may allocate exactly that much per send they make and nothing more.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use agent::agent_loop::{AgentLoop, Flow};
 use agent::process::AgentOptions;
 use ipc_types::{names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, RunMode};
+use runtime::counting_alloc::{allocations, count_on_this_thread, reset, CountingAllocator};
 use runtime::timing::Figure;
 use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
-
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note_allocation() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: every call is passed on to the system allocator unchanged; only a counter is added.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -141,8 +106,8 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
     // The probe: what iceoryx2 allocates per send here (neighbour 1's publisher, same type).
     let probe_sends = 1_000u64;
     let (probe_publisher, probe_name) = &neighbours[0];
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
+    let before = allocations();
+    count_on_this_thread(true);
     for sequence in 0..probe_sends {
         let state = AgentStateMsg {
             agent_id: 1,
@@ -151,8 +116,8 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         };
         let _ = transport::send(probe_publisher, state, probe_name);
     }
-    COUNTING.with(|c| c.set(false));
-    let probe_allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    count_on_this_thread(false);
+    let probe_allocations = allocations() - before;
     assert_eq!(
         probe_allocations % probe_sends,
         0,
@@ -160,7 +125,7 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
     );
     let per_send = probe_allocations / probe_sends;
     eprintln!("iceoryx2 allocates {per_send} per send");
-    ALLOCATIONS.store(0, Ordering::Relaxed);
+    reset();
 
     let mut start = CommandMsg::new(CommandKind::Start, RunMode::Realtime, 0, 0);
     start.start_time_ns = runtime::rt::monotonic_ns();
@@ -182,9 +147,9 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
         if tick % 100 == 0 {
             transport::send(&links, mask, &links_name).expect("mask sends");
         }
-        COUNTING.with(|c| c.set(true));
+        count_on_this_thread(true);
         let flow = agent.tick(tick);
-        COUNTING.with(|c| c.set(false));
+        count_on_this_thread(false);
         assert_eq!(flow.expect("tick"), Flow::Continue, "tick {tick}");
     }
 
@@ -197,7 +162,7 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
     // Each tick publishes its state; every record tick also its record.
     let sends = TICKS + TICKS / scenario.record_every_ticks();
     assert_eq!(
-        ALLOCATIONS.load(Ordering::Relaxed),
+        allocations(),
         per_send * sends,
         "allocations inside {TICKS} ticks, beyond iceoryx2's own {per_send} per send ({sends} sends)"
     );

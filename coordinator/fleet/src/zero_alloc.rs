@@ -9,9 +9,6 @@
 //! sends on the same kind of publisher, and the periods may allocate exactly that much per
 //! send they make and nothing more.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use comm_range::{LinkTracker, PositionHistory};
@@ -20,6 +17,7 @@ use ipc_types::{names, AgentStateMsg, LinkMaskMsg, RunMode};
 use launch::supervise::InjectionSchedule;
 use launch::RunOptions;
 use records::writer::RunWriter;
+use runtime::counting_alloc::{allocations, count_on_this_thread, reset, CountingAllocator};
 use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
 
@@ -27,39 +25,6 @@ use super::children::Children;
 use super::collector::RecordCollector;
 use super::mode_loop::{FleetClock, LinksOut, ModeLoop};
 use super::open_ports;
-
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note_allocation() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: every call is passed on to the system allocator unchanged; only a counter is added.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -135,13 +100,13 @@ fn five_thousand_realtime_periods_allocate_nothing() {
 
     // The probe: what iceoryx2 allocates per send here (the reference's publisher).
     let probe_sends = 1_000u64;
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
+    let before = allocations();
+    count_on_this_thread(true);
     for tick in 0..probe_sends {
         let _ = ports.publish_reference(&scenario, tick);
     }
-    COUNTING.with(|c| c.set(false));
-    let probe_allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    count_on_this_thread(false);
+    let probe_allocations = allocations() - before;
     assert_eq!(
         probe_allocations % probe_sends,
         0,
@@ -198,7 +163,7 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     let mut plants = run.plants();
     for period in 0..WARM_UP_PERIODS + PERIODS {
         if period == WARM_UP_PERIODS {
-            ALLOCATIONS.store(0, Ordering::Relaxed);
+            reset();
         }
         let tick = period;
         for (index, (publisher, name)) in agents.iter().enumerate() {
@@ -217,11 +182,11 @@ fn five_thousand_realtime_periods_allocate_nothing() {
                 transport::send(&records[index], state, &records_name).expect("record sends");
             }
         }
-        COUNTING.with(|c| c.set(period >= WARM_UP_PERIODS));
+        count_on_this_thread(period >= WARM_UP_PERIODS);
         let polled = run.poll_states();
         run.track_lateness(&clock);
         let coordinated = run.coordinate(&mut plants, tick, tick, LinksOut::OnChange);
-        COUNTING.with(|c| c.set(false));
+        count_on_this_thread(false);
         polled.expect("states polled");
         coordinated.expect("period");
     }
@@ -244,7 +209,7 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     // One reference a period; the mask never changed, so it was never sent.
     let sends = PERIODS;
     assert_eq!(
-        ALLOCATIONS.load(Ordering::Relaxed),
+        allocations(),
         per_send * sends,
         "allocations inside {PERIODS} periods, beyond iceoryx2's own {per_send} per send ({sends} sends)"
     );
