@@ -61,24 +61,25 @@ fn within(value: f64, low: f64, high: f64) -> bool {
     value.is_finite() && value >= low && value <= high
 }
 
-/// Check every field of `launch` against its bounds and this host's `limits`; the reason of
-/// the first that fails. `flying` is how many agents this host flies already for the fleet
-/// (a restart replaces one of them).
+/// Check every field of `launch` against its bounds and this host's `limits`: the fleet's
+/// name, parsed, or the reason of the first field that fails. `flying` is how many agents this
+/// host flies already for the fleet (a restart replaces one of them).
 pub fn check_launch(
     limits: &HostLimits,
     launch: &LaunchRequest,
     flying: usize,
-) -> Result<(), String> {
-    check_names(launch)?;
+) -> Result<FleetName, String> {
+    let fleet = check_names(launch)?;
     check_agents(limits, launch, flying)?;
     check_periods(launch)?;
     check_resources(limits, launch)?;
-    check_flight_key(launch)
+    check_flight_key(launch)?;
+    Ok(fleet)
 }
 
 /// The fleet's name, the scenario's file name and its size.
-fn check_names(launch: &LaunchRequest) -> Result<(), String> {
-    FleetName::new(&launch.fleet).map_err(|e| e.to_string())?;
+fn check_names(launch: &LaunchRequest) -> Result<FleetName, String> {
+    let fleet = FleetName::new(&launch.fleet).map_err(|e| e.to_string())?;
     if !is_scenario_file_name(&launch.scenario_file_name) {
         return Err(format!(
             "`{}` is not a scenario file name (a plain NAME.toml)",
@@ -91,7 +92,7 @@ fn check_names(launch: &LaunchRequest) -> Result<(), String> {
             launch.scenario_toml.len()
         ));
     }
-    Ok(())
+    Ok(fleet)
 }
 
 /// The agents to fly here (ids, each once, within `--max-agents`) and those said to fly
@@ -222,7 +223,7 @@ mod tests {
     fn a_launch_within_the_limits_is_taken() {
         assert_eq!(
             check_launch(&HostLimits::default(), &LaunchRequest::example(), 0),
-            Ok(())
+            Ok(FleetName::new("case2").expect("a fleet name"))
         );
     }
 

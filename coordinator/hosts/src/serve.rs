@@ -332,7 +332,7 @@ fn answer(
                     );
                     HostReply::Refused { reason }
                 }
-                Ok(()) => launch_or_restart(session, options, flight, &launch),
+                Ok(fleet) => launch_or_restart(session, options, flight, &launch, fleet),
             }
         }
         HostRequest::Rows {
@@ -377,12 +377,13 @@ fn answer(
 }
 
 /// Start a fleet's agents (a fleet this host does not fly yet) or an agent's next process
-/// (the fleet it flies): the launch's fields were checked.
+/// (the fleet it flies): the launch's fields were checked, its fleet's name parsed (`fleet`).
 fn launch_or_restart(
     session: &session::Session,
     options: &HostOptions,
     flight: &mut Option<Flight>,
     launch: &LaunchRequest,
+    fleet: FleetName,
 ) -> HostReply {
     match flight {
         Some(current) if current.fleet != launch.fleet => HostReply::Refused {
@@ -398,7 +399,7 @@ fn launch_or_restart(
             }
             Err(reason) => HostReply::Refused { reason },
         },
-        None => match launch_fleet(session, options, launch) {
+        None => match launch_fleet(session, options, launch, fleet) {
             Ok(started) => {
                 let pids = started
                     .agents
@@ -437,6 +438,7 @@ fn launch_fleet(
     session: &session::Session,
     options: &HostOptions,
     launch: &LaunchRequest,
+    fleet: FleetName,
 ) -> Result<Flight, String> {
     // Every field was checked by `check_launch`: the fleet and file names are plain names.
     let file_name = &launch.scenario_file_name;
@@ -466,7 +468,7 @@ fn launch_fleet(
     )
     .map_err(|e| e.to_string())?;
     let mut run = RunOptions::new(
-        FleetName::new(&launch.fleet).map_err(|e| e.to_string())?,
+        fleet,
         ipc_types::RunMode::Realtime,
         options.agent_binary.clone(),
     );
