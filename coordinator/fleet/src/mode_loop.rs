@@ -317,22 +317,36 @@ impl ModeLoop<'_> {
         tick: u64,
         links_out: LinksOut,
     ) -> Result<(), RunError> {
-        self.refresh_plants(plants);
-        let changed = update_links(
-            self.links,
-            self.mask,
-            state_tick,
-            &self.positions,
-            self.writer,
-        )?;
+        let changed = self.judge_links(plants, state_tick)?;
         if changed || links_out == LinksOut::Always {
             self.ports.publish_links(self.mask)?;
         }
         apply_events(self.scenario, self.ports, self.blocked, tick)?;
         self.ports.publish_reference(self.scenario, tick)?;
+        self.collect_records()
+    }
+
+    /// The agents' newest states into the range emulation, judged at `state_tick`; whether
+    /// the mask changed.
+    fn judge_links(
+        &mut self,
+        plants: &mut [PlantState],
+        state_tick: u64,
+    ) -> Result<bool, RunError> {
+        self.refresh_plants(plants);
+        update_links(
+            self.links,
+            self.mask,
+            state_tick,
+            &self.positions,
+            self.writer,
+        )
+    }
+
+    /// The record rows that came, into the run's files.
+    fn collect_records(&mut self) -> Result<(), RunError> {
         self.collector
-            .drain(&self.ports.records, self.writer, self.hosts)?;
-        Ok(())
+            .drain(&self.ports.records, self.writer, self.hosts)
     }
 
     /// Returns whether a termination signal cut the run short.
@@ -372,10 +386,8 @@ impl ModeLoop<'_> {
             }
             if tick == ticks {
                 // The last states are in: their records and link events, and no more ticks.
-                self.refresh_plants(&mut plants);
-                update_links(self.links, self.mask, tick, &self.positions, self.writer)?;
-                self.collector
-                    .drain(&self.ports.records, self.writer, self.hosts)?;
+                self.judge_links(&mut plants, tick)?;
+                self.collect_records()?;
                 break;
             }
             if tick.is_multiple_of(progress_every) {
@@ -400,7 +412,6 @@ impl ModeLoop<'_> {
     /// Starts the realtime fleet's clock: r(0) and the initial mask out before anyone starts,
     /// then Start with the clock, placed where the host's pauses delay the agents least.
     fn start_clock(&mut self, plants: &mut [PlantState]) -> Result<FleetClock, RunError> {
-        let scenario = self.scenario;
         let options = self.options;
         // Give every agent time to see Start before tick 0.
         let earliest_ns = rt::monotonic_ns() + 100_000_000;
@@ -416,11 +427,7 @@ impl ModeLoop<'_> {
         };
         // Publish r(0) and the initial mask before anyone starts.
         self.poll_states()?;
-        self.refresh_plants(plants);
-        update_links(self.links, self.mask, 0, &self.positions, self.writer)?;
-        self.ports.publish_links(self.mask)?;
-        apply_events(scenario, self.ports, self.blocked, 0)?;
-        self.ports.publish_reference(scenario, 0)?;
+        self.coordinate(plants, 0, 0, LinksOut::Always)?;
         self.ports.publish_info(clock.start_ns)?;
         self.ports.command(CommandKind::Start, 0, |c| {
             c.start_time_ns = clock.start_ns;

@@ -136,13 +136,13 @@ pub struct FleetArgs {
 
 impl FleetArgs {
     /// Run options from the flags, the scenario's [soak] table for what the flags leave open,
-    /// then the defaults.
+    /// then the defaults; without the real-time settings, which [`start_realtime`] takes once
+    /// every flag has been checked.
     pub fn options(
         &self,
         scenario: &Scenario,
         mode: ipc_types::RunMode,
         restart: RestartArg,
-        realtime: RealtimeSettings,
     ) -> Result<fleet::RunOptions> {
         if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
             bail!(
@@ -176,7 +176,6 @@ impl FleetArgs {
         Ok(fleet::RunOptions {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
-            realtime,
             phase_groups: self.process.phase_groups(
                 runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), self.time_scale, 1, 0, 1)
                     .period_ns,
@@ -359,7 +358,7 @@ pub fn fleet_options(
     quiet: bool,
 ) -> Result<(fleet::RunOptions, runtime::rt::RealtimeGuard)> {
     // Every flag checked before the real-time settings are taken and said.
-    let mut options = fleet.options(scenario, mode, restart, RealtimeSettings::default())?;
+    let mut options = fleet.options(scenario, mode, restart)?;
     check_injections(
         &options.injections,
         std::time::Duration::from_secs_f64(scenario.duration_s / options.time_scale),

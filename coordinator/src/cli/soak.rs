@@ -98,12 +98,9 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     let thresholds = Thresholds::resolve(|threshold| args.threshold(threshold), &settings)?;
     check_injections(&args.fleet.inject, args.duration, "--duration")?;
     let mut options = SoakOptions {
-        run: args.fleet.options(
-            &scenario,
-            ipc_types::RunMode::Realtime,
-            restart,
-            runtime::rt::RealtimeSettings::default(),
-        )?,
+        run: args
+            .fleet
+            .options(&scenario, ipc_types::RunMode::Realtime, restart)?,
         duration: args.duration,
         interval: launch::policy::soak_interval(args.interval, &settings),
         thresholds,
