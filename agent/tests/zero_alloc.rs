@@ -13,7 +13,9 @@ use std::time::Duration;
 use agent::agent_loop::{AgentLoop, Flow};
 use agent::process::AgentOptions;
 use ipc_types::{names, AgentStateMsg, CommandKind, CommandMsg, LinkMaskMsg, RunMode};
-use runtime::counting_alloc::{allocations, count_on_this_thread, reset, CountingAllocator};
+use runtime::counting_alloc::{
+    allocations, count_on_this_thread, per_call, reset, CountingAllocator,
+};
 use runtime::timing::Figure;
 use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
@@ -106,24 +108,15 @@ fn ten_thousand_realtime_ticks_allocate_nothing() {
     // The probe: what iceoryx2 allocates per send here (neighbour 1's publisher, same type).
     let probe_sends = 1_000u64;
     let (probe_publisher, probe_name) = &neighbours[0];
-    let before = allocations();
-    count_on_this_thread(true);
-    for sequence in 0..probe_sends {
+    let per_send = per_call(probe_sends, |sequence| {
         let state = AgentStateMsg {
             agent_id: 1,
             sequence,
             ..AgentStateMsg::zeroed()
         };
         let _ = transport::send(probe_publisher, state, probe_name);
-    }
-    count_on_this_thread(false);
-    let probe_allocations = allocations() - before;
-    assert_eq!(
-        probe_allocations % probe_sends,
-        0,
-        "iceoryx2's allocations per send are not a whole number: {probe_allocations} in {probe_sends}"
-    );
-    let per_send = probe_allocations / probe_sends;
+    })
+    .unwrap_or_else(|why| panic!("iceoryx2's {why}"));
     eprintln!("iceoryx2 allocates {per_send} per send");
     reset();
 

@@ -257,8 +257,9 @@ pub mod names {
         fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
             write!(
                 f,
-                "`{}` is not a fleet name: use 1 to 64 letters, digits, `_` or `-`",
-                self.name
+                "`{}` is not a fleet name: use 1 to {} letters, digits, `_` or `-`",
+                self.name,
+                FleetName::MAX_LEN
             )
         }
     }
@@ -266,12 +267,17 @@ pub mod names {
     impl std::error::Error for FleetNameError {}
 
     impl FleetName {
+        /// The longest fleet name, in characters.
+        pub const MAX_LEN: usize = 64;
+
+        /// Whether `c` may stand in a fleet name.
+        fn allowed(c: char) -> bool {
+            c.is_ascii_alphanumeric() || c == '_' || c == '-'
+        }
+
         pub fn new(name: &str) -> Result<FleetName, FleetNameError> {
-            let valid = !name.is_empty()
-                && name.len() <= 64
-                && name
-                    .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            let valid =
+                !name.is_empty() && name.len() <= Self::MAX_LEN && name.chars().all(Self::allowed);
             if valid {
                 Ok(FleetName(name.to_string()))
             } else {
@@ -286,14 +292,8 @@ pub mod names {
         pub fn from_scenario_name(name: &str) -> FleetName {
             let mut fleet: String = name
                 .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
-                        c
-                    } else {
-                        '-'
-                    }
-                })
-                .take(64)
+                .map(|c| if Self::allowed(c) { c } else { '-' })
+                .take(Self::MAX_LEN)
                 .collect();
             if fleet.is_empty() {
                 fleet.push_str("fleet");

@@ -31,6 +31,25 @@ pub fn reset() {
     ALLOCATIONS.store(0, Ordering::Relaxed);
 }
 
+/// The allocations each of `calls` calls of `call` makes on this thread (given the call's
+/// number): the probe that measures what a library allocates per send beside the loop that
+/// sends. `Err` says the count is not a whole number per call.
+pub fn per_call(calls: u64, mut call: impl FnMut(u64)) -> Result<u64, String> {
+    let before = allocations();
+    count_on_this_thread(true);
+    for number in 0..calls {
+        call(number);
+    }
+    count_on_this_thread(false);
+    let counted = allocations() - before;
+    if !counted.is_multiple_of(calls) {
+        return Err(format!(
+            "allocations per call are not a whole number: {counted} in {calls}"
+        ));
+    }
+    Ok(counted / calls.max(1))
+}
+
 fn note_allocation() {
     if COUNTING.with(Cell::get) {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);

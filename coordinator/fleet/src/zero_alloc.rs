@@ -17,7 +17,9 @@ use ipc_types::{names, AgentStateMsg, LinkMaskMsg, RunMode};
 use launch::supervise::InjectionSchedule;
 use launch::RunOptions;
 use records::writer::RunWriter;
-use runtime::counting_alloc::{allocations, count_on_this_thread, reset, CountingAllocator};
+use runtime::counting_alloc::{
+    allocations, count_on_this_thread, per_call, reset, CountingAllocator,
+};
 use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
 
@@ -99,20 +101,10 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     let record_every = scenario.record_every_ticks();
 
     // The probe: what iceoryx2 allocates per send here (the reference's publisher).
-    let probe_sends = 1_000u64;
-    let before = allocations();
-    count_on_this_thread(true);
-    for tick in 0..probe_sends {
+    let per_send = per_call(1_000, |tick| {
         let _ = ports.publish_reference(&scenario, tick);
-    }
-    count_on_this_thread(false);
-    let probe_allocations = allocations() - before;
-    assert_eq!(
-        probe_allocations % probe_sends,
-        0,
-        "iceoryx2's allocations per send are not a whole number: {probe_allocations} in {probe_sends}"
-    );
-    let per_send = probe_allocations / probe_sends;
+    })
+    .unwrap_or_else(|why| panic!("iceoryx2's {why}"));
     eprintln!("iceoryx2 allocates {per_send} per send");
 
     let mut writer = RunWriter::create(dir.path(), &scenario).expect("writer");

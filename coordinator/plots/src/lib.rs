@@ -91,11 +91,8 @@ fn split_legend<'a>(root: &Area<'a>) -> (Area<'a>, Area<'a>) {
 const LEGEND_TEXT_WIDTH: u32 = LEGEND_WIDTH - 48;
 
 fn draw_legend(area: &Area<'_>, entries: &[LegendEntry]) -> Result<(), DrawError> {
-    let font = ("sans-serif", 16).into_font();
-    let width_of = |text: &str| {
-        area.estimate_text_size(text, &font.clone().into())
-            .map_or(0, |(w, _)| w)
-    };
+    let font: TextStyle = ("sans-serif", 16).into();
+    let width_of = |text: &str| area.estimate_text_size(text, &font).map_or(0, |(w, _)| w);
     let mut row = 0usize;
     for (i, entry) in entries.iter().enumerate() {
         let lines = wrap_label(&entry.label, LEGEND_TEXT_WIDTH, width_of);
@@ -228,18 +225,22 @@ struct Series {
 }
 
 impl Series {
-    /// The first agent before `agent` whose curve of `channel` is the same (every point within
-    /// a thousandth of the plot's span, which no pixel tells apart), if any.
-    fn same_curve_before(&self, agent: usize, channel: usize) -> Option<usize> {
+    /// For each agent, the first agent before it whose curve of `channel` is the same (every
+    /// point within a thousandth of the plot's span, which no pixel tells apart), if any.
+    fn same_curves(&self, channel: usize) -> Vec<Option<usize>> {
         let of = |a: usize| self.agents[a].iter().map(move |(_, v)| v[channel]);
         let (lo, hi) = range_of(self.agents.iter().flatten().map(|(_, v)| v[channel]));
         let tolerance = 1e-3 * (hi - lo).max(f64::MIN_POSITIVE);
-        (0..agent).find(|&earlier| {
-            self.agents[earlier].len() == self.agents[agent].len()
-                && of(earlier)
-                    .zip(of(agent))
-                    .all(|(a, b)| (a - b).abs() <= tolerance)
-        })
+        (0..self.agents.len())
+            .map(|agent| {
+                (0..agent).find(|&earlier| {
+                    self.agents[earlier].len() == self.agents[agent].len()
+                        && of(earlier)
+                            .zip(of(agent))
+                            .all(|(a, b)| (a - b).abs() <= tolerance)
+                })
+            })
+            .collect()
     }
 
     /// The times of the records (every agent has a point at each).
@@ -557,15 +558,16 @@ fn draw_channel(
     );
     let mut chart = time_chart(&data_area, &caption, 24, t_end, (lo, hi), unit)?;
     let mut legend = Vec::new();
+    // A curve drawn over another agent's (followers of a star) would leave a legend line
+    // with nothing to show: say whose it hides under.
+    let under = series.same_curves(channel);
     for (agent, points) in series.agents.iter().enumerate() {
         let color = Palette99::pick(agent).to_rgba();
         chart.draw_series(LineSeries::new(
             points.iter().map(|(t, v)| (*t, v[channel])),
             color.stroke_width(2),
         ))?;
-        // A curve drawn over another agent's (followers of a star) would leave a legend
-        // line with nothing to show: say whose it hides under.
-        let label = match series.same_curve_before(agent, channel) {
+        let label = match under[agent] {
             Some(earlier) => format!("agent {} (under agent {})", agent + 1, earlier + 1),
             None => format!("agent {}", agent + 1),
         };
@@ -1271,11 +1273,9 @@ mod tests {
             agents: vec![curve(0.0), curve(10.0), curve(10.0), curve(3.0)],
             clipped: false,
         };
-        assert_eq!(series.same_curve_before(1, 0), None);
-        assert_eq!(series.same_curve_before(2, 0), Some(1));
-        assert_eq!(series.same_curve_before(3, 0), None);
+        assert_eq!(series.same_curves(0), [None, None, Some(1), None]);
         // Every agent's roll is 0: each lies under agent 1's.
-        assert_eq!(series.same_curve_before(3, 1), Some(0));
+        assert_eq!(series.same_curves(1), [None, Some(0), Some(0), Some(0)]);
     }
 
     #[test]
