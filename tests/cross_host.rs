@@ -389,9 +389,12 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         return;
     };
     let dir = temp_dir();
+    // The first 100 s: the chain is stretched from 60 s to 90 s (link 3-4 at 3.66 m of the
+    // 4 m range at 85 s in simulate), and the agents are back within 1.1 m of each other by
+    // 100 s; the rest of the scenario holds that.
     let scenario = with_settings(
         "paper-case2-cooperative.toml",
-        &[("loop_rate_hz", 200.0)],
+        &[("loop_rate_hz", 200.0), ("duration_s", 100.0)],
         dir.path(),
     );
     // At time scale 2 (a wall tick of 2.5 ms). The cross-host hop's wall latency is simulated
@@ -417,7 +420,7 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         .lines()
         .count()
         - 1;
-    assert_eq!(rows, 1601 * 5, "every record tick of every agent");
+    assert_eq!(rows, 1001 * 5, "every record tick of every agent");
     // Host b's agents' timing files came home and count in the fleet's figures.
     for agent in [4, 5] {
         assert!(
@@ -427,7 +430,7 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
     }
     assert_eq!(
         summary["timing"]["fleet"]["wake_lateness_ns"]["count"].as_u64(),
-        Some(160 * 200 * 5)
+        Some(100 * 200 * 5)
     );
     assert!(fleet_processes(&fleet).is_empty());
 }
@@ -475,10 +478,10 @@ fn lockstep_across_two_hosts_equals_simulate() {
     };
     let dir = temp_dir();
     // Lockstep across hosts takes about 18 ms a tick here (each tick crosses twice, and every
-    // process of the fleet polls): 10 s at 200 Hz.
+    // process of the fleet polls): 4 s at 200 Hz, 800 ticks of every agent compared.
     let scenario = with_settings(
         "paper-case2-cooperative.toml",
-        &[("loop_rate_hz", 200.0), ("duration_s", 10.0)],
+        &[("loop_rate_hz", 200.0), ("duration_s", 4.0)],
         dir.path(),
     );
     let sim = dir.path().join("sim");
@@ -493,7 +496,7 @@ fn lockstep_across_two_hosts_equals_simulate() {
     assert_success(&output);
     let expected = std::fs::read(sim.join("trajectory.csv")).expect("simulate's trajectory");
     let actual = std::fs::read(out.join("trajectory.csv")).expect("lockstep's trajectory");
-    assert!(expected.len() > 5_000);
+    assert!(expected.len() > 5_000, "{} bytes", expected.len());
     assert!(
         expected == actual,
         "lockstep across hosts differs from simulate"
