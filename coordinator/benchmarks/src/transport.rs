@@ -19,6 +19,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
 use runtime::rt;
 use runtime::transport::{self, Ipc};
@@ -132,6 +133,9 @@ pub enum EndpointError {
     NeverAnswered,
     #[error("the other side went silent")]
     Silent,
+    /// A signal (Ctrl-C) cut a wait short: the caller stops measuring.
+    #[error("interrupted")]
+    Interrupted,
     #[error("{address}: {source}")]
     Bind {
         address: String,
@@ -338,9 +342,13 @@ impl<const W: usize> Endpoint for Iceoryx2Endpoint<W> {
                 return Ok(sample.payload().0[0]);
             }
             if let Some((_, listener)) = &self.event {
-                listener
-                    .timed_wait(|_| {}, Duration::from_millis(100))
-                    .map_err(EndpointError::backend)?;
+                match listener.timed_wait(|_| {}, Duration::from_millis(100)) {
+                    Ok(_) => {}
+                    Err(ListenerWaitError::InterruptSignal) => {
+                        return Err(EndpointError::Interrupted)
+                    }
+                    Err(error) => return Err(EndpointError::backend(error)),
+                }
             }
             if let Some(nap) = self.nap {
                 std::thread::sleep(nap);
@@ -683,7 +691,12 @@ pub fn run_peer(request: &PeerRequest) -> Result<(), BenchError> {
     )
     .map_err(|e| fail(method, e))?;
     loop {
-        let sequence = endpoint.receive().map_err(|e| fail(method, e))?;
+        let sequence = match endpoint.receive() {
+            Ok(sequence) => sequence,
+            // Ctrl-C reaches the echo too: it ends as the measuring side does.
+            Err(EndpointError::Interrupted) => return Ok(()),
+            Err(e) => return Err(fail(method, e)),
+        };
         if sequence == STOP {
             return Ok(());
         }
@@ -722,7 +735,7 @@ fn measure_across_processes(
         .map_err(|e| fail(method, e))?;
         handshake(endpoint.as_mut()).map_err(|e| fail(method, e))?;
         let mut histogram = new_histogram();
-        for sequence in 1..=bench.warmup + bench.samples {
+        'measure: for sequence in 1..=bench.warmup + bench.samples {
             // Ctrl-C: the method is not measured to its end (the caller drops it).
             if sequence % 1024 == 0 && rt::termination_requested() {
                 break;
@@ -730,9 +743,11 @@ fn measure_across_processes(
             let sent_ns = rt::monotonic_ns();
             endpoint.send(sequence).map_err(|e| fail(method, e))?;
             loop {
-                let got = endpoint.receive().map_err(|e| fail(method, e))?;
-                if got == sequence {
-                    break;
+                match endpoint.receive() {
+                    Ok(got) if got == sequence => break,
+                    Ok(_) => {}
+                    Err(EndpointError::Interrupted) => break 'measure,
+                    Err(e) => return Err(fail(method, e)),
                 }
             }
             if sequence > bench.warmup {
