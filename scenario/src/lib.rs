@@ -26,7 +26,7 @@ use control::vehicle::{channel_index, consensus_law, AgentConfig, AgentLaw, CHAN
 use file::{RawGains, RawPreset, RawSignal};
 pub use formation::{Formation, MIN_COMFORTABLE_BANDWIDTH_RATIO};
 pub use network::NetworkSettings;
-pub use soak::SoakThreshold;
+pub use soak::{SoakThreshold, ThresholdValues};
 
 /// Why [`Scenario::with_poles`] cannot fly the poles asked for.
 #[derive(Debug, thiserror::Error)]
@@ -159,19 +159,16 @@ pub enum RestartKind {
 pub struct SoakSettings {
     pub reference: Option<SignalsAfter>,
     pub interval_s: Option<f64>,
-    pub max_lateness_p99_us: Option<f64>,
-    pub max_overrun_rate: Option<f64>,
-    pub max_rss_growth_kib: Option<f64>,
-    pub max_lateness_vs_probe: Option<f64>,
-    pub max_overrun_vs_probe: Option<f64>,
+    /// `max_lateness_p99_us`, `max_overrun_rate`, ...: one key per [`SoakThreshold`].
+    pub thresholds: ThresholdValues,
     pub restart: Option<RestartKind>,
     pub max_restarts: Option<u32>,
     pub restart_backoff_s: Option<f64>,
 }
 
-impl SoakSettings {
-    /// The value `[soak]` gives `threshold`, if any.
-    pub fn threshold(&self, threshold: SoakThreshold) -> Option<f64> {
+impl RawSoak {
+    /// The value the file gives `threshold` (its key is `threshold.key()`), if any.
+    fn threshold(&self, threshold: SoakThreshold) -> Option<f64> {
         match threshold {
             SoakThreshold::LatenessP99Us => self.max_lateness_p99_us,
             SoakThreshold::OverrunRate => self.max_overrun_rate,
@@ -1072,15 +1069,9 @@ impl Checker<'_> {
                     .transpose()
             };
         // The thresholds' rules are theirs, shared with `coordinator soak`'s flags.
-        let threshold = |threshold: SoakThreshold, value: Option<f64>| {
-            value
-                .map(|v| {
-                    threshold.check(v).map_err(|message| {
-                        self.error(&[Key("soak"), Key(threshold.key())], message)
-                    })
-                })
-                .transpose()
-        };
+        let thresholds = ThresholdValues::checked(|threshold| raw.threshold(threshold)).map_err(
+            |(threshold, message)| self.error(&[Key("soak"), Key(threshold.key())], message),
+        )?;
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let at_least_zero = |v: f64| v.is_finite() && v >= 0.0;
         Ok(SoakSettings {
@@ -1091,17 +1082,7 @@ impl Checker<'_> {
                 positive,
                 "must be a positive number",
             )?,
-            max_lateness_p99_us: threshold(SoakThreshold::LatenessP99Us, raw.max_lateness_p99_us)?,
-            max_overrun_rate: threshold(SoakThreshold::OverrunRate, raw.max_overrun_rate)?,
-            max_rss_growth_kib: threshold(SoakThreshold::RssGrowthKib, raw.max_rss_growth_kib)?,
-            max_lateness_vs_probe: threshold(
-                SoakThreshold::LatenessVsProbe,
-                raw.max_lateness_vs_probe,
-            )?,
-            max_overrun_vs_probe: threshold(
-                SoakThreshold::OverrunVsProbe,
-                raw.max_overrun_vs_probe,
-            )?,
+            thresholds,
             restart: raw.restart,
             max_restarts: raw.max_restarts,
             restart_backoff_s: checked(

@@ -16,6 +16,37 @@ pub enum SoakThreshold {
     OverrunVsProbe,
 }
 
+/// A value for some of the thresholds, by threshold: what `[soak]` gives, or the flags.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ThresholdValues([Option<f64>; SoakThreshold::ALL.len()]);
+
+impl ThresholdValues {
+    /// The value given for `threshold`, if any.
+    pub fn get(&self, threshold: SoakThreshold) -> Option<f64> {
+        self.0[threshold as usize]
+    }
+
+    pub fn set(&mut self, threshold: SoakThreshold, value: Option<f64>) {
+        self.0[threshold as usize] = value;
+    }
+
+    /// The values `value` gives, each checked by its threshold's rule; the first that breaks
+    /// it is returned with what it must be (the caller names where it came from).
+    pub fn checked(
+        value: impl Fn(SoakThreshold) -> Option<f64>,
+    ) -> Result<Self, (SoakThreshold, String)> {
+        let mut values = Self::default();
+        for threshold in SoakThreshold::ALL {
+            let checked = value(threshold)
+                .map(|v| threshold.check(v))
+                .transpose()
+                .map_err(|message| (threshold, message))?;
+            values.set(threshold, checked);
+        }
+        Ok(values)
+    }
+}
+
 impl SoakThreshold {
     pub const ALL: [SoakThreshold; 5] = [
         SoakThreshold::LatenessP99Us,
@@ -44,6 +75,16 @@ impl SoakThreshold {
             SoakThreshold::RssGrowthKib => "--max-rss-growth-kib",
             SoakThreshold::LatenessVsProbe => "--max-lateness-vs-probe",
             SoakThreshold::OverrunVsProbe => "--max-overrun-vs-probe",
+        }
+    }
+
+    /// The flag's value in its help, by unit.
+    pub fn value_name(self) -> &'static str {
+        match self {
+            SoakThreshold::LatenessP99Us => "MICROSECONDS",
+            SoakThreshold::OverrunRate => "FRACTION",
+            SoakThreshold::RssGrowthKib => "KIB",
+            SoakThreshold::LatenessVsProbe | SoakThreshold::OverrunVsProbe => "RATIO",
         }
     }
 
@@ -139,5 +180,18 @@ mod tests {
         assert!(!SoakThreshold::LatenessP99Us.is_valid(0.0));
         assert!(SoakThreshold::RssGrowthKib.is_valid(0.0));
         assert!(!SoakThreshold::LatenessVsProbe.is_valid(0.9));
+    }
+
+    #[test]
+    fn values_are_kept_by_threshold_and_checked_by_its_rule() {
+        let given = |threshold| (threshold == SoakThreshold::OverrunRate).then_some(0.5);
+        let values = ThresholdValues::checked(given).expect("valid");
+        for threshold in SoakThreshold::ALL {
+            assert_eq!(values.get(threshold), given(threshold), "{threshold:?}");
+        }
+        let (threshold, message) =
+            ThresholdValues::checked(|_| Some(1.5)).expect_err("1.5 is no overrun rate");
+        assert_eq!(threshold, SoakThreshold::OverrunRate);
+        assert!(message.contains("from 0 to 1, got 1.5"), "{message}");
     }
 }

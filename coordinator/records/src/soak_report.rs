@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use scenario::{SoakSettings, SoakThreshold};
+use scenario::{SoakSettings, SoakThreshold, ThresholdValues};
 
 use crate::summary::{FaultEvent, Summary};
 
@@ -48,24 +48,23 @@ pub struct ThresholdError {
 }
 
 impl Thresholds {
-    /// The thresholds a soak is judged by: each from its flag (`flag`), else the scenario's
+    /// The thresholds a soak is judged by: each from its flag (`flags`), else the scenario's
     /// `[soak]`, else its default. A flag is checked by the same rule as the file's key (the
     /// file's were checked when it was read).
     pub fn resolve(
-        flag: impl Fn(SoakThreshold) -> Option<f64>,
+        flags: &ThresholdValues,
         settings: &SoakSettings,
     ) -> Result<Self, ThresholdError> {
-        for threshold in SoakThreshold::ALL {
-            if let Some(v) = flag(threshold) {
-                threshold.check(v).map_err(|message| ThresholdError {
-                    flag: threshold.flag(),
-                    message,
-                })?;
-            }
-        }
+        let flags = ThresholdValues::checked(|threshold| flags.get(threshold)).map_err(
+            |(threshold, message)| ThresholdError {
+                flag: threshold.flag(),
+                message,
+            },
+        )?;
         Ok(Self::from_values(|threshold| {
-            flag(threshold)
-                .or(settings.threshold(threshold))
+            flags
+                .get(threshold)
+                .or(settings.thresholds.get(threshold))
                 .unwrap_or(threshold.default_value())
         }))
     }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use scenario::SoakThreshold;
+use scenario::{SoakThreshold, ThresholdValues};
 
 use launch::supervise::parse_duration;
 
@@ -36,21 +36,13 @@ pub struct SoakArgs {
         humantime::format_duration(DEFAULT_SOAK_INTERVAL)
     ))]
     pub interval: Option<std::time::Duration>,
-    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessP99Us.help())]
-    pub max_lateness_p99_us: Option<f64>,
-    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::OverrunRate.help())]
-    pub max_overrun_rate: Option<f64>,
-    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::RssGrowthKib.help())]
-    pub max_rss_growth_kib: Option<f64>,
     #[arg(long, value_enum, help = format!(
         "What happens to a failed agent process [default: [soak] restart, else {}]",
         RestartArg::from(DEFAULT_SOAK_RESTART).name()
     ))]
     pub restart: Option<RestartArg>,
-    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::LatenessVsProbe.help())]
-    pub max_lateness_vs_probe: Option<f64>,
-    #[arg(long, allow_negative_numbers = true, help = SoakThreshold::OverrunVsProbe.help())]
-    pub max_overrun_vs_probe: Option<f64>,
+    #[command(flatten)]
+    pub thresholds: ThresholdFlags,
     /// No host probe beside the fleet (periodic threads with the fleet's period, priority and
     /// cores, one per core): the fleet is then judged by the absolute limits alone.
     #[arg(long)]
@@ -68,16 +60,44 @@ pub struct SoakArgs {
     pub quiet: bool,
 }
 
-impl SoakArgs {
-    /// The value given on the command line for `threshold`, if any.
-    pub fn threshold(&self, threshold: SoakThreshold) -> Option<f64> {
-        match threshold {
-            SoakThreshold::LatenessP99Us => self.max_lateness_p99_us,
-            SoakThreshold::OverrunRate => self.max_overrun_rate,
-            SoakThreshold::RssGrowthKib => self.max_rss_growth_kib,
-            SoakThreshold::LatenessVsProbe => self.max_lateness_vs_probe,
-            SoakThreshold::OverrunVsProbe => self.max_overrun_vs_probe,
+/// The threshold flags (`--max-overrun-rate`, ...), one per [`SoakThreshold`], which gives
+/// each its name and its help: the flags cannot drift from the `[soak]` keys they override.
+#[derive(Debug, Clone, Default)]
+pub struct ThresholdFlags(pub ThresholdValues);
+
+impl clap::FromArgMatches for ThresholdFlags {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut values = ThresholdValues::default();
+        for threshold in SoakThreshold::ALL {
+            values.set(threshold, matches.get_one::<f64>(threshold.key()).copied());
         }
+        Ok(Self(values))
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(matches)?;
+        Ok(())
+    }
+}
+
+impl clap::Args for ThresholdFlags {
+    fn augment_args(command: clap::Command) -> clap::Command {
+        SoakThreshold::ALL
+            .into_iter()
+            .fold(command, |command, threshold| {
+                command.arg(
+                    clap::Arg::new(threshold.key())
+                        .long(threshold.flag().trim_start_matches("--"))
+                        .value_name(threshold.value_name())
+                        .value_parser(clap::value_parser!(f64))
+                        .allow_negative_numbers(true)
+                        .help(threshold.help()),
+                )
+            })
+    }
+
+    fn augment_args_for_update(command: clap::Command) -> clap::Command {
+        Self::augment_args(command)
     }
 }
 
@@ -95,7 +115,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         args.restart.map(Into::into),
         &settings,
     ));
-    let thresholds = Thresholds::resolve(|threshold| args.threshold(threshold), &settings)?;
+    let thresholds = Thresholds::resolve(&args.thresholds.0, &settings)?;
     check_injections(&args.fleet.inject, args.duration, "--duration")?;
     let mut options = SoakOptions {
         run: args
