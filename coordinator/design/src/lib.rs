@@ -623,3 +623,94 @@ fn switches_text(scenario: &Scenario) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(file: &str) -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../scenarios")
+            .join(file);
+        Scenario::load(&path).unwrap_or_else(|e| panic!("{file}: {e}"))
+    }
+
+    /// The text and the JSON are two views of one design: the same H, gains and certificate.
+    #[test]
+    fn the_text_and_the_json_report_the_same_design() {
+        let case2 = scenario("paper-case2-cooperative.toml");
+        let json = design_json(&case2);
+        let text = design_text(&case2);
+        assert_eq!(json["agents"], 5);
+        assert_eq!(json["cooperative_leader"], true);
+        assert!(text.starts_with("scenario paper-case2-cooperative (5 agents, cooperative leader)"));
+        let eigenvalues = json["eigenvalues"].as_array().expect("eigenvalues");
+        assert_eq!(eigenvalues.len(), 5);
+        for (z, value) in case2.design.eigenvalues.iter().zip(eigenvalues) {
+            assert_eq!(value, &json!([z.re, z.im]));
+            assert!(text.contains(&complex_text(z)), "{z} in\n{text}");
+        }
+        // Proposition 1 needs every eigenvalue of H in the right half plane.
+        let min_re = json["min_re_eigenvalue"].as_f64().expect("min Re");
+        assert!(min_re > 0.0);
+        assert!(text.contains(&format!("min Re(lambda) = {min_re:.4}")));
+        let k = &case2.gains.k;
+        assert_eq!(json["gains"]["k"], json!([k[0], k[1]]));
+        assert!(
+            text.contains(&format!("K = [{:.4} {:.4}]", k[0], k[1])),
+            "{text}"
+        );
+        assert_eq!(json["loop_rate_hz"], 1.0 / case2.dt_s());
+    }
+
+    #[test]
+    fn both_delay_conventions_have_a_margin() {
+        let case2 = scenario("paper-case2-cooperative.toml");
+        let json = design_json(&case2);
+        let reported = json["network"]["delay_margins"]
+            .as_array()
+            .expect("margins");
+        let conventions: Vec<&str> = reported
+            .iter()
+            .map(|m| m["convention"].as_str().expect("convention"))
+            .collect();
+        assert_eq!(conventions, ["relative", "neighbour"]);
+        for (margin, computed) in reported.iter().zip(margins(&case2)) {
+            assert_eq!(margin["sampled_ticks"], json!(computed.sampled_ticks));
+            assert!(computed.sampled_ticks.is_some_and(|ticks| ticks > 0));
+        }
+        assert_eq!(json["network"]["ideal"], true);
+        assert!(design_text(&case2).contains("\nnetwork: ideal"));
+    }
+
+    /// What a scenario adds to the paper's design gets its own part of the report: the
+    /// non-cooperative leader, the switches, the formation's position loop, Li et al.'s gains.
+    #[test]
+    fn each_scenario_kind_gets_its_part_of_the_report() {
+        let noncooperative = scenario("paper-case2-noncooperative.toml");
+        assert_eq!(design_json(&noncooperative)["cooperative_leader"], false);
+        assert!(design_text(&noncooperative).contains("non-cooperative leader"));
+
+        let switch = scenario("paper-case2-switch.toml");
+        let switches = design_json(&switch)["switches"].clone();
+        assert_eq!(
+            switches.as_array().map(Vec::len),
+            Some(switch.switch_designs.len())
+        );
+        assert!(!switch.switch_designs.is_empty());
+        assert!(design_text(&switch).contains("topology switches"));
+
+        let formation = scenario("formation-v-cooperative.toml");
+        assert!(design_json(&formation)["formation"].is_object());
+        assert!(design_text(&formation).contains("\nformation flight: x and y"));
+        assert!(design_json(&scenario("paper-case2-cooperative.toml"))
+            .get("formation")
+            .is_none());
+
+        let li2013 = scenario("paper-case2-li2013.toml");
+        let li = &design_json(&li2013)["li2013"];
+        let coupling = li["coupling"].as_f64().expect("coupling");
+        assert!(coupling >= li["min_coupling"].as_f64().expect("min coupling"));
+        assert!(design_text(&li2013).contains("Li et al. 2013 followers"));
+    }
+}
