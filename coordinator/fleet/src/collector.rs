@@ -12,7 +12,7 @@ use scenario::Scenario;
 use hosts::Hosts;
 
 use super::error::RunError;
-use records::writer::RunWriter;
+use records::sink::RecordSink;
 use records::RecordRow;
 
 /// Collects record samples (which may arrive out of order between agents) into complete
@@ -84,7 +84,7 @@ impl RecordCollector {
     pub(super) fn drain(
         &mut self,
         subscriber: &Sub<AgentStateMsg>,
-        writer: &mut RunWriter,
+        sink: &mut RecordSink,
         hosts: &mut Hosts,
     ) -> Result<(), RunError> {
         transport::drain(subscriber, "records", |msg| {
@@ -160,7 +160,7 @@ impl RecordCollector {
                     },
                 }));
             self.spare_slots.push(slots);
-            writer.record_tick(&self.rows)?;
+            sink.record_tick(&self.rows)?;
             self.next_tick = tick + self.record_every;
         }
         Ok(())

@@ -35,4 +35,6 @@ pub enum RunError {
     Transport(#[from] TransportError),
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error(transparent)]
+    Records(#[from] records::sink::SinkError),
 }

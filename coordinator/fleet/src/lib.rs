@@ -21,7 +21,7 @@ pub use observer::{FleetObserver, FleetStatus};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ipc_types::{names, AgentStateMsg, CommandKind, LinkMaskMsg, RunMode};
+use ipc_types::{names, AgentStateMsg, CommandKind, RunMode};
 use runtime::rt;
 use runtime::transport::{self, FleetServices, FleetSizing};
 use scenario::Scenario;
@@ -30,13 +30,13 @@ pub use launch::RunOptions;
 
 use children::{spawn_agents, Children, Phase};
 use collector::RecordCollector;
-use mode_loop::{place_clock, ClockPlacement, ModeLoop};
+use mode_loop::{place_clock, ClockPlacement, LoopParts, ModeLoop};
 use ports::{fleet_info, poll_states, Ports, ServiceNames};
 use timing::{cpu_times, peak_rss_kib, timing_report};
 
-use comm_range::{LinkTracker, PositionHistory};
 use control::network::LinkCounts;
-use launch::supervise::{FaultEvent, InjectionSchedule};
+use launch::supervise::FaultEvent;
+use records::sink::RecordSink;
 use records::summary::{LinkNetworkSummary, Summary};
 use records::timing_path;
 use records::writer::{OutputError, RunWriter};
@@ -122,7 +122,7 @@ pub fn run_fleet(
         ports: &mut ports,
         children: &mut children,
         hosts: &mut hosts,
-        writer,
+        sink: RecordSink::start(writer, scenario.agent_count())?,
         collector: RecordCollector::new(
             scenario,
             (options.mode == RunMode::Realtime).then_some(RECORD_WAIT),
@@ -225,7 +225,8 @@ struct Flight<'a> {
     ports: &'a mut Ports,
     children: &'a mut Children,
     hosts: &'a mut hosts::Hosts,
-    writer: RunWriter,
+    /// The run's records, written off the loop; the writer comes back when it lands.
+    sink: RecordSink,
     collector: RecordCollector,
 }
 
@@ -252,17 +253,8 @@ impl Flight<'_> {
         observer: &mut dyn FleetObserver,
     ) -> Flown {
         let scenario = self.scenario;
-        let n = scenario.agent_count();
-        let run_started = Instant::now();
         let cpu_before = cpu_times(&self.children.pids());
-        let mut links = LinkTracker::new(
-            &scenario.graphs,
-            scenario.comm_range_m,
-            &scenario.network.model,
-        );
-        let mut mask = Box::new(LinkMaskMsg::all_up(0));
-        let mut blocked = vec![false; n];
-        let mut run = ModeLoop {
+        let parts = LoopParts {
             scenario,
             options: self.options,
             timing_dir: self.timing_dir,
@@ -270,23 +262,11 @@ impl Flight<'_> {
             ports: self.ports,
             children: self.children,
             hosts: self.hosts,
-            writer: &mut self.writer,
+            sink: &mut self.sink,
             collector: &mut self.collector,
-            links: &mut links,
-            positions: PositionHistory::new(&scenario.initial_states),
-            mask: &mut mask,
-            blocked: &mut blocked,
             observer,
-            faults: Vec::new(),
-            run_started,
-            rejected_states,
-            injections: InjectionSchedule::new(&self.options.injections),
-            worst_lateness_ns: None,
-            lateness_seen: vec![u64::MAX; n],
-            leader_last: None,
-            handover: None,
-            placement,
         };
+        let mut run = ModeLoop::new(parts, rejected_states, placement);
         let outcome = match self.options.mode {
             RunMode::Lockstep => run.lockstep(),
             RunMode::Realtime => run.realtime(),
@@ -298,7 +278,7 @@ impl Flight<'_> {
             placement: run.placement.take().map(|p| p.report),
             rejected_states: run.rejected_states,
             latest_state_past_deadline_ns: run.worst_lateness_ns,
-            wall_s: run_started.elapsed().as_secs_f64(),
+            wall_s: run.run_started.elapsed().as_secs_f64(),
             cpu_before,
         }
     }
@@ -326,19 +306,16 @@ impl Flight<'_> {
         let host_problems = self.hosts.stop(self.timing_dir);
         let _ = self
             .collector
-            .drain(&self.ports.records, &mut self.writer, self.hosts);
+            .drain(&self.ports.records, &mut self.sink, self.hosts);
         transport::clean_stale_resources();
-        self.writer.set_faults(&flown.faults);
-        self.writer.set_handover(flown.handover);
-        let interrupted = match flown.outcome {
-            Ok(interrupted) => interrupted,
-            Err(error) => {
-                let _ = self.writer.flush();
-                return Err(error);
-            }
-        };
+        // Everything handed over is written (and flushed) before the writer comes back.
+        let written = self.sink.finish();
+        let interrupted = flown.outcome?;
+        let mut writer = written?;
+        writer.set_faults(&flown.faults);
+        writer.set_handover(flown.handover);
         if interrupted {
-            self.writer.set_interrupted();
+            writer.set_interrupted();
         }
         let (mut timing, hgrm_written) = timing_report(
             self.scenario,
@@ -358,10 +335,9 @@ impl Flight<'_> {
         timing.phase_placement = flown.placement;
         timing.agents_down_at_end = agents_down_at_end.clone();
         if !self.scenario.network.model.is_ideal() {
-            self.writer
-                .set_network(network_counts(self.timing_dir, &incarnations));
+            writer.set_network(network_counts(self.timing_dir, &incarnations));
         }
-        let summary = self.writer.finish(Some(timing))?;
+        let summary = writer.finish(Some(timing))?;
         hgrm_written?;
         Ok(RunResult {
             summary,

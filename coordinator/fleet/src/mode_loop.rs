@@ -16,8 +16,8 @@ use hosts::HostEvent;
 use launch::supervise::{
     self, FaultEvent, FaultKind, InjectionKind, InjectionSchedule, RestartPolicy,
 };
+use records::sink::RecordSink;
 use records::summary::{HandoverSummary, PhasePlacement};
-use records::writer::RunWriter;
 
 use super::children::{Children, Phase};
 use super::collector::RecordCollector;
@@ -60,7 +60,7 @@ pub(super) fn update_links(
     mask: &mut LinkMaskMsg,
     tick: u64,
     positions: &PositionHistory,
-    writer: &mut RunWriter,
+    sink: &mut RecordSink,
 ) -> Result<bool, RunError> {
     // Written as they come: the loop allocates nothing.
     let mut written = Ok(());
@@ -69,7 +69,7 @@ pub(super) fn update_links(
         |a, b| positions.distance_m(a, b),
         |event| {
             if written.is_ok() {
-                written = writer.link_event(event);
+                written = sink.link_event(event);
             }
         },
     );
@@ -109,7 +109,23 @@ pub(super) enum LinksOut {
     OnChange,
 }
 
-/// What both mode loops work on.
+/// What a mode loop borrows from its flight: the run's settings and the fleet's parts.
+pub(super) struct LoopParts<'a> {
+    pub(super) scenario: &'a Scenario,
+    pub(super) options: &'a RunOptions,
+    pub(super) timing_dir: &'a Path,
+    /// Each agent's newest state, from its ready state on.
+    pub(super) latest: &'a mut [Option<AgentStateMsg>],
+    pub(super) ports: &'a mut Ports,
+    pub(super) children: &'a mut Children,
+    pub(super) hosts: &'a mut hosts::Hosts,
+    /// The run's records, written off the loop.
+    pub(super) sink: &'a mut RecordSink,
+    pub(super) collector: &'a mut RecordCollector,
+    pub(super) observer: &'a mut dyn FleetObserver,
+}
+
+/// What both mode loops work on: the borrowed parts and the state of the run they fly.
 pub(super) struct ModeLoop<'a> {
     pub(super) scenario: &'a Scenario,
     pub(super) options: &'a RunOptions,
@@ -118,13 +134,14 @@ pub(super) struct ModeLoop<'a> {
     pub(super) ports: &'a mut Ports,
     pub(super) children: &'a mut Children,
     pub(super) hosts: &'a mut hosts::Hosts,
-    pub(super) writer: &'a mut RunWriter,
+    /// The run's records, written off the loop.
+    pub(super) sink: &'a mut RecordSink,
     pub(super) collector: &'a mut RecordCollector,
-    pub(super) links: &'a mut LinkTracker,
+    pub(super) links: LinkTracker,
     /// Each agent's recent positions, for the range.
     pub(super) positions: PositionHistory,
-    pub(super) mask: &'a mut LinkMaskMsg,
-    pub(super) blocked: &'a mut [bool],
+    pub(super) mask: Box<LinkMaskMsg>,
+    pub(super) blocked: Vec<bool>,
     pub(super) observer: &'a mut dyn FleetObserver,
     pub(super) faults: Vec<FaultEvent>,
     pub(super) run_started: Instant,
@@ -138,6 +155,60 @@ pub(super) struct ModeLoop<'a> {
     pub(super) handover: Option<HandoverSummary>,
     /// Where in its period the realtime clock is to start, and why (`place_clock`).
     pub(super) placement: Option<ClockPlacement>,
+}
+
+impl<'a> ModeLoop<'a> {
+    /// A run about to fly on `parts`: every link up, nobody blocked, no fault yet, the clock
+    /// of the run started now. `rejected_states` counts the implausible states seen at
+    /// start-up.
+    pub(super) fn new(
+        parts: LoopParts<'a>,
+        rejected_states: u64,
+        placement: Option<ClockPlacement>,
+    ) -> Self {
+        let LoopParts {
+            scenario,
+            options,
+            timing_dir,
+            latest,
+            ports,
+            children,
+            hosts,
+            sink,
+            collector,
+            observer,
+        } = parts;
+        let n = scenario.agent_count();
+        ModeLoop {
+            scenario,
+            options,
+            timing_dir,
+            latest,
+            ports,
+            children,
+            hosts,
+            sink,
+            collector,
+            links: LinkTracker::new(
+                &scenario.graphs,
+                scenario.comm_range_m,
+                &scenario.network.model,
+            ),
+            positions: PositionHistory::new(&scenario.initial_states),
+            mask: Box::new(LinkMaskMsg::all_up(0)),
+            blocked: vec![false; n],
+            observer,
+            faults: Vec::new(),
+            run_started: Instant::now(),
+            rejected_states,
+            injections: InjectionSchedule::new(&options.injections),
+            worst_lateness_ns: None,
+            lateness_seen: vec![u64::MAX; n],
+            leader_last: None,
+            handover: None,
+            placement,
+        }
+    }
 }
 
 /// Where in its period a realtime fleet's clock is to start.
@@ -319,9 +390,9 @@ impl ModeLoop<'_> {
     ) -> Result<(), RunError> {
         let changed = self.judge_links(plants, state_tick)?;
         if changed || links_out == LinksOut::Always {
-            self.ports.publish_links(self.mask)?;
+            self.ports.publish_links(&self.mask)?;
         }
-        apply_events(self.scenario, self.ports, self.blocked, tick)?;
+        apply_events(self.scenario, self.ports, &mut self.blocked, tick)?;
         self.ports.publish_reference(self.scenario, tick)?;
         self.collect_records()
     }
@@ -335,18 +406,18 @@ impl ModeLoop<'_> {
     ) -> Result<bool, RunError> {
         self.refresh_plants(plants);
         update_links(
-            self.links,
-            self.mask,
+            &mut self.links,
+            &mut self.mask,
             state_tick,
             &self.positions,
-            self.writer,
+            self.sink,
         )
     }
 
     /// The record rows that came, into the run's files.
     fn collect_records(&mut self) -> Result<(), RunError> {
         self.collector
-            .drain(&self.ports.records, self.writer, self.hosts)
+            .drain(&self.ports.records, self.sink, self.hosts)
     }
 
     /// Returns whether a termination signal cut the run short.
@@ -403,7 +474,7 @@ impl ModeLoop<'_> {
         let deadline = Instant::now() + Duration::from_secs(5);
         while self.collector.next_tick <= ticks && Instant::now() < deadline {
             self.collector
-                .drain(&self.ports.records, self.writer, self.hosts)?;
+                .drain(&self.ports.records, self.sink, self.hosts)?;
             std::thread::sleep(Duration::from_millis(1));
         }
         Ok(false)
@@ -499,7 +570,7 @@ impl ModeLoop<'_> {
                 last_progress_s = sim_t_s;
                 let status = self.status(sim_t_s.min(scenario.duration_s));
                 self.observer.progress(&status);
-                self.writer.flush()?;
+                self.sink.flush()?;
             }
         }
         Ok(false)

@@ -9,13 +9,10 @@
 //! sends on the same kind of publisher, and the periods may allocate exactly that much per
 //! send they make and nothing more.
 
-use std::time::Instant;
-
-use comm_range::{LinkTracker, PositionHistory};
 use ipc_types::names::FleetName;
-use ipc_types::{names, AgentStateMsg, LinkMaskMsg, RunMode};
-use launch::supervise::InjectionSchedule;
+use ipc_types::{names, AgentStateMsg, RunMode};
 use launch::RunOptions;
+use records::sink::RecordSink;
 use records::writer::RunWriter;
 use runtime::counting_alloc::{
     allocations, count_on_this_thread, per_call, reset, CountingAllocator,
@@ -25,7 +22,7 @@ use scenario::Scenario;
 
 use super::children::Children;
 use super::collector::RecordCollector;
-use super::mode_loop::{FleetClock, LinksOut, ModeLoop};
+use super::mode_loop::{FleetClock, LinksOut, LoopParts, ModeLoop};
 use super::open_ports;
 
 #[global_allocator]
@@ -107,22 +104,16 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     .unwrap_or_else(|why| panic!("iceoryx2's {why}"));
     eprintln!("iceoryx2 allocates {per_send} per send");
 
-    let mut writer = RunWriter::create(dir.path(), &scenario).expect("writer");
+    let writer = RunWriter::create(dir.path(), &scenario).expect("writer");
+    let mut sink = RecordSink::start(writer, n).expect("writer thread");
     let mut children = Children {
         children: Vec::new(),
     };
     let mut hosts = hosts::Hosts::launch(&scenario, &options).expect("no other host");
     let mut collector = RecordCollector::new(&scenario, None);
-    let mut links = LinkTracker::new(
-        &scenario.graphs,
-        scenario.comm_range_m,
-        &scenario.network.model,
-    );
-    let mut mask = Box::new(LinkMaskMsg::all_up(0));
-    let mut blocked = vec![false; n];
     let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
     let timing_dir = dir.path().join("timing");
-    let mut run = ModeLoop {
+    let parts = LoopParts {
         scenario: &scenario,
         options: &options,
         timing_dir: &timing_dir,
@@ -130,23 +121,11 @@ fn five_thousand_realtime_periods_allocate_nothing() {
         ports: &mut ports,
         children: &mut children,
         hosts: &mut hosts,
-        writer: &mut writer,
+        sink: &mut sink,
         collector: &mut collector,
-        links: &mut links,
-        positions: PositionHistory::new(&scenario.initial_states),
-        mask: &mut mask,
-        blocked: &mut blocked,
         observer: &mut (),
-        faults: Vec::new(),
-        run_started: Instant::now(),
-        rejected_states: 0,
-        injections: InjectionSchedule::new(&options.injections),
-        worst_lateness_ns: None,
-        lateness_seen: vec![u64::MAX; n],
-        leader_last: None,
-        handover: None,
-        placement: None,
     };
+    let mut run = ModeLoop::new(parts, 0, None);
     let clock = FleetClock {
         start_ns: runtime::rt::monotonic_ns(),
         time_scale: 1.0,
