@@ -127,22 +127,12 @@ pub(super) struct LoopParts<'a> {
 
 /// What both mode loops work on: the borrowed parts and the state of the run they fly.
 pub(super) struct ModeLoop<'a> {
-    pub(super) scenario: &'a Scenario,
-    pub(super) options: &'a RunOptions,
-    pub(super) timing_dir: &'a Path,
-    pub(super) latest: &'a mut [Option<AgentStateMsg>],
-    pub(super) ports: &'a mut Ports,
-    pub(super) children: &'a mut Children,
-    pub(super) hosts: &'a mut hosts::Hosts,
-    /// The run's records, written off the loop.
-    pub(super) sink: &'a mut RecordSink,
-    pub(super) collector: &'a mut RecordCollector,
+    pub(super) parts: LoopParts<'a>,
     pub(super) links: LinkTracker,
     /// Each agent's recent positions, for the range.
     pub(super) positions: PositionHistory,
     pub(super) mask: Box<LinkMaskMsg>,
     pub(super) blocked: Vec<bool>,
-    pub(super) observer: &'a mut dyn FleetObserver,
     pub(super) faults: Vec<FaultEvent>,
     pub(super) run_started: Instant,
     pub(super) rejected_states: u64,
@@ -166,29 +156,9 @@ impl<'a> ModeLoop<'a> {
         rejected_states: u64,
         placement: Option<ClockPlacement>,
     ) -> Self {
-        let LoopParts {
-            scenario,
-            options,
-            timing_dir,
-            latest,
-            ports,
-            children,
-            hosts,
-            sink,
-            collector,
-            observer,
-        } = parts;
+        let scenario = parts.scenario;
         let n = scenario.agent_count();
         ModeLoop {
-            scenario,
-            options,
-            timing_dir,
-            latest,
-            ports,
-            children,
-            hosts,
-            sink,
-            collector,
             links: LinkTracker::new(
                 &scenario.graphs,
                 scenario.comm_range_m,
@@ -197,16 +167,16 @@ impl<'a> ModeLoop<'a> {
             positions: PositionHistory::new(&scenario.initial_states),
             mask: Box::new(LinkMaskMsg::all_up(0)),
             blocked: vec![false; n],
-            observer,
             faults: Vec::new(),
             run_started: Instant::now(),
             rejected_states,
-            injections: InjectionSchedule::new(&options.injections),
+            injections: InjectionSchedule::new(&parts.options.injections),
             worst_lateness_ns: None,
             lateness_seen: vec![u64::MAX; n],
             leader_last: None,
             handover: None,
             placement,
+            parts,
         }
     }
 }
@@ -275,7 +245,7 @@ pub(super) struct FleetClock {
 
 impl ModeLoop<'_> {
     pub(super) fn poll_states(&mut self) -> Result<(), TransportError> {
-        self.rejected_states += poll_states(self.ports, self.latest)?;
+        self.rejected_states += poll_states(self.parts.ports, self.parts.latest)?;
         self.watch_handover();
         Ok(())
     }
@@ -283,27 +253,27 @@ impl ModeLoop<'_> {
     /// `[failover]`: note the leader's newest state, and the successor's first state as the
     /// leader.
     fn watch_handover(&mut self) {
-        let Some(failover) = self.scenario.failover else {
+        let Some(failover) = self.parts.scenario.failover else {
             return;
         };
-        let leader = self.scenario.graphs.leader_at(0);
+        let leader = self.parts.scenario.graphs.leader_at(0);
         if let Some(handover) = &mut self.handover {
             // The old leader back as a follower: its first state without the flag.
             if handover.old_leader_stepped_down_s.is_none() {
-                if let Some(msg) = self.latest[leader] {
-                    let after = self.scenario.tick_time_s(msg.tick) > handover.taken_over_s;
+                if let Some(msg) = self.parts.latest[leader] {
+                    let after = self.parts.scenario.tick_time_s(msg.tick) > handover.taken_over_s;
                     if after && msg.flags & AgentStateMsg::FLAG_LEADER == 0 {
                         handover.old_leader_stepped_down_s =
-                            Some(self.scenario.tick_time_s(msg.tick));
+                            Some(self.parts.scenario.tick_time_s(msg.tick));
                     }
                 }
             }
             return;
         }
-        if let Some(msg) = self.latest[leader] {
+        if let Some(msg) = self.parts.latest[leader] {
             self.leader_last = Some(msg);
         }
-        let Some(successor) = self.latest[failover.successor] else {
+        let Some(successor) = self.parts.latest[failover.successor] else {
             return;
         };
         if successor.flags & AgentStateMsg::FLAG_LEADER == 0 {
@@ -313,8 +283,8 @@ impl ModeLoop<'_> {
         self.handover = Some(HandoverSummary {
             from: leader + 1,
             to: failover.successor + 1,
-            leader_last_state_s: last.map_or(0.0, |m| self.scenario.tick_time_s(m.tick)),
-            taken_over_s: self.scenario.tick_time_s(successor.tick),
+            leader_last_state_s: last.map_or(0.0, |m| self.parts.scenario.tick_time_s(m.tick)),
+            taken_over_s: self.parts.scenario.tick_time_s(successor.tick),
             detection_latency_ns: last
                 .map(|m| successor.send_time_ns.saturating_sub(m.send_time_ns)),
             old_leader_stepped_down_s: None,
@@ -322,11 +292,12 @@ impl ModeLoop<'_> {
     }
 
     pub(super) fn plants(&self) -> Vec<PlantState> {
-        self.latest
+        self.parts
+            .latest
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                s.map_or(self.scenario.initial_states[i], |m| PlantState {
+                s.map_or(self.parts.scenario.initial_states[i], |m| PlantState {
                     values: m.plant,
                 })
             })
@@ -335,7 +306,7 @@ impl ModeLoop<'_> {
 
     /// Agents killed as hung whose exit has not been noticed yet.
     fn killed_not_ended(&self) -> usize {
-        let children = &self.children.children;
+        let children = &self.parts.children.children;
         children
             .iter()
             .filter(|p| matches!(p.phase, Phase::Up) && p.kill_sent)
@@ -345,7 +316,7 @@ impl ModeLoop<'_> {
     /// Each agent's newest plant state into `plants` and into the position history (in
     /// place: the loop allocates nothing).
     fn refresh_plants(&mut self, plants: &mut [PlantState]) {
-        for (agent, (plant, msg)) in plants.iter_mut().zip(self.latest.iter()).enumerate() {
+        for (agent, (plant, msg)) in plants.iter_mut().zip(self.parts.latest.iter()).enumerate() {
             if let Some(msg) = msg {
                 plant.values = msg.plant;
                 self.positions.record(agent, msg.tick, plant);
@@ -357,7 +328,7 @@ impl ModeLoop<'_> {
         let pairs = self.links.pairs();
         FleetStatus {
             sim_t_s,
-            duration_s: self.scenario.duration_s,
+            duration_s: self.parts.scenario.duration_s,
             wall_s: self.run_started.elapsed().as_secs_f64(),
             links_up: pairs
                 .iter()
@@ -365,12 +336,13 @@ impl ModeLoop<'_> {
                 .count(),
             links_total: pairs.len(),
             agents_up: self
+                .parts
                 .children
                 .children
                 .iter()
                 .filter(|p| matches!(p.phase, Phase::Up) && !p.kill_sent)
                 .count(),
-            agent_count: self.scenario.agent_count(),
+            agent_count: self.parts.scenario.agent_count(),
             // An agent killed as hung is a failure from the kill on, not from its exit's notice.
             failures: records::summary::failure_count(&self.faults) + self.killed_not_ended(),
             worst_lateness_ms: self.worst_lateness_ns.map(|ns| ns as f64 / 1e6),
@@ -390,10 +362,17 @@ impl ModeLoop<'_> {
     ) -> Result<(), RunError> {
         let changed = self.judge_links(plants, state_tick)?;
         if changed || links_out == LinksOut::Always {
-            self.ports.publish_links(&self.mask)?;
+            self.parts.ports.publish_links(&self.mask)?;
         }
-        apply_events(self.scenario, self.ports, &mut self.blocked, tick)?;
-        self.ports.publish_reference(self.scenario, tick)?;
+        apply_events(
+            self.parts.scenario,
+            self.parts.ports,
+            &mut self.blocked,
+            tick,
+        )?;
+        self.parts
+            .ports
+            .publish_reference(self.parts.scenario, tick)?;
         self.collect_records()
     }
 
@@ -410,24 +389,25 @@ impl ModeLoop<'_> {
             &mut self.mask,
             state_tick,
             &self.positions,
-            self.sink,
+            self.parts.sink,
         )
     }
 
     /// The record rows that came, into the run's files.
     fn collect_records(&mut self) -> Result<(), RunError> {
-        self.collector
-            .drain(&self.ports.records, self.sink, self.hosts)
+        self.parts
+            .collector
+            .drain(&self.parts.ports.records, self.parts.sink, self.parts.hosts)
     }
 
     /// Returns whether a termination signal cut the run short.
     pub(super) fn lockstep(&mut self) -> Result<bool, RunError> {
-        let scenario = self.scenario;
+        let scenario = self.parts.scenario;
         let ticks = scenario.tick_count();
         let mut plants = self.plants();
-        self.ports.publish_info(rt::monotonic_ns())?;
-        self.ports.command(CommandKind::Start, 0, |_| {})?;
-        self.observer.started(rt::monotonic_ns(), None);
+        self.parts.ports.publish_info(rt::monotonic_ns())?;
+        self.parts.ports.command(CommandKind::Start, 0, |_| {})?;
+        self.parts.observer.started(rt::monotonic_ns(), None);
         let progress_every = (scenario.loop_rate_hz as u64).max(1);
         for tick in 0..=ticks {
             // Wait for every agent's state of this tick.
@@ -435,6 +415,7 @@ impl ModeLoop<'_> {
             loop {
                 self.poll_states()?;
                 if self
+                    .parts
                     .latest
                     .iter()
                     .all(|s| s.is_some_and(|s| s.tick == tick))
@@ -447,7 +428,7 @@ impl ModeLoop<'_> {
                         return Ok(true);
                     }
                     // Lockstep cannot go on without every agent.
-                    if let Some((agent_id, status)) = self.children.exited() {
+                    if let Some((agent_id, status)) = self.parts.children.exited() {
                         return Err(RunError::AgentDied { agent_id, status });
                     }
                 }
@@ -462,19 +443,22 @@ impl ModeLoop<'_> {
                 break;
             }
             if tick.is_multiple_of(progress_every) {
-                self.ports.serve_info()?;
+                self.parts.ports.serve_info()?;
                 let status = self.status(scenario.tick_time_s(tick));
-                self.observer.progress(&status);
+                self.parts.observer.progress(&status);
             }
             // Every agent is at `tick`: the mask goes out each tick, for the agents to step on.
             self.coordinate(&mut plants, tick, tick, LinksOut::Always)?;
-            self.ports.command(CommandKind::Tick, tick, |_| {})?;
+            self.parts.ports.command(CommandKind::Tick, tick, |_| {})?;
         }
         // The last record tick may still be on its way.
         let deadline = Instant::now() + Duration::from_secs(5);
-        while self.collector.next_tick <= ticks && Instant::now() < deadline {
-            self.collector
-                .drain(&self.ports.records, self.sink, self.hosts)?;
+        while self.parts.collector.next_tick <= ticks && Instant::now() < deadline {
+            self.parts.collector.drain(
+                &self.parts.ports.records,
+                self.parts.sink,
+                self.parts.hosts,
+            )?;
             std::thread::sleep(Duration::from_millis(1));
         }
         Ok(false)
@@ -483,7 +467,7 @@ impl ModeLoop<'_> {
     /// Starts the realtime fleet's clock: r(0) and the initial mask out before anyone starts,
     /// then Start with the clock, placed where the host's pauses delay the agents least.
     fn start_clock(&mut self, plants: &mut [PlantState]) -> Result<FleetClock, RunError> {
-        let options = self.options;
+        let options = self.parts.options;
         // Give every agent time to see Start before tick 0.
         let earliest_ns = rt::monotonic_ns() + 100_000_000;
         let clock = FleetClock {
@@ -499,8 +483,8 @@ impl ModeLoop<'_> {
         // Publish r(0) and the initial mask before anyone starts.
         self.poll_states()?;
         self.coordinate(plants, 0, 0, LinksOut::Always)?;
-        self.ports.publish_info(clock.start_ns)?;
-        self.ports.command(CommandKind::Start, 0, |c| {
+        self.parts.ports.publish_info(clock.start_ns)?;
+        self.parts.ports.command(CommandKind::Start, 0, |c| {
             c.start_time_ns = clock.start_ns;
             c.time_scale = clock.time_scale;
             c.phase_groups = clock.phase_groups;
@@ -510,13 +494,13 @@ impl ModeLoop<'_> {
             .as_ref()
             .and_then(|p| p.placed.as_ref())
             .map(|(_, placed)| placed.probe_phases_ns.as_slice());
-        self.observer.started(clock.start_ns, probe_phases_ns);
+        self.parts.observer.started(clock.start_ns, probe_phases_ns);
         Ok(clock)
     }
 
     /// Returns whether a termination signal cut the run short.
     pub(super) fn realtime(&mut self) -> Result<bool, RunError> {
-        let scenario = self.scenario;
+        let scenario = self.parts.scenario;
         let ticks = scenario.tick_count();
         let mut plants = self.plants();
         let clock = self.start_clock(&mut plants)?;
@@ -524,7 +508,7 @@ impl ModeLoop<'_> {
         let give_up_ns = end_wall_ns + 10_000_000_000;
         let mut iteration = 0u64;
         let mut last_progress_s = -1.0;
-        while self.collector.next_tick <= ticks {
+        while self.parts.collector.next_tick <= ticks {
             iteration += 1;
             rt::sleep_until_ns(
                 clock.start_ns.saturating_sub(100_000_000) + iteration * COORDINATOR_PERIOD_NS,
@@ -549,7 +533,7 @@ impl ModeLoop<'_> {
                 self.rejoin_restarted(&clock, tick)?;
             }
             if iteration.is_multiple_of(INFO_PERIODS) {
-                self.ports.serve_info()?;
+                self.parts.ports.serve_info()?;
             }
             let since_start = Duration::from_nanos(now_ns.saturating_sub(clock.start_ns));
             // Faults are for the flight, not for the wait for the last records.
@@ -559,6 +543,7 @@ impl ModeLoop<'_> {
                 }
             }
             let state_tick = self
+                .parts
                 .latest
                 .iter()
                 .flatten()
@@ -569,8 +554,8 @@ impl ModeLoop<'_> {
             if sim_t_s - last_progress_s >= 1.0 {
                 last_progress_s = sim_t_s;
                 let status = self.status(sim_t_s.min(scenario.duration_s));
-                self.observer.progress(&status);
-                self.sink.flush()?;
+                self.parts.observer.progress(&status);
+                self.parts.sink.flush()?;
             }
         }
         Ok(false)
@@ -579,8 +564,8 @@ impl ModeLoop<'_> {
     /// An agent publishes its state of tick k once it has computed tick k-1: how far past
     /// tick k-1's deadline that was.
     pub(super) fn track_lateness(&mut self, clock: &FleetClock) {
-        let n = self.scenario.agent_count();
-        for (i, state) in self.latest.iter().enumerate() {
+        let n = self.parts.scenario.agent_count();
+        for (i, state) in self.parts.latest.iter().enumerate() {
             let Some(state) = state else { continue };
             if state.tick == 0 || self.lateness_seen[i] == state.sequence {
                 continue;
@@ -588,7 +573,7 @@ impl ModeLoop<'_> {
             self.lateness_seen[i] = state.sequence;
             let schedule = LoopSchedule::new(
                 clock.start_ns,
-                self.scenario.dt_s(),
+                self.parts.scenario.dt_s(),
                 clock.time_scale,
                 clock.phase_groups,
                 i,
@@ -599,19 +584,21 @@ impl ModeLoop<'_> {
                 .saturating_sub(schedule.deadline_ns(state.tick - 1));
             self.worst_lateness_ns =
                 Some(self.worst_lateness_ns.map_or(late_ns, |w| w.max(late_ns)));
-            self.observer.state_seen(i + 1, state.send_time_ns, late_ns);
+            self.parts
+                .observer
+                .state_seen(i + 1, state.send_time_ns, late_ns);
         }
     }
 
     pub(super) fn fault(&mut self, agent_id: usize, tick: u64, kind: FaultKind, detail: String) {
         let event = FaultEvent {
             wall_s: self.run_started.elapsed().as_secs_f64(),
-            sim_t_s: self.scenario.tick_time_s(tick),
+            sim_t_s: self.parts.scenario.tick_time_s(tick),
             agent: agent_id,
             kind,
             detail,
         };
-        self.observer.fault(&event);
+        self.parts.observer.fault(&event);
         self.faults.push(event);
     }
 
@@ -619,7 +606,7 @@ impl ModeLoop<'_> {
     /// how (their hung verdicts recorded as faults), and the processes they started.
     fn host_events(&mut self, tick: u64) -> Vec<(usize, String)> {
         let mut ended: Vec<(usize, String)> = Vec::new();
-        for event in self.hosts.events() {
+        for event in self.parts.hosts.events() {
             match event {
                 // A host process that went took its agents with it.
                 HostEvent::Gone { host, agents } => ended.extend(agents.into_iter().map(|id| {
@@ -637,7 +624,7 @@ impl ModeLoop<'_> {
                     hung,
                 } => {
                     // An older process's end (one given up on) is old news.
-                    if self.children.get(agent_id).incarnation == incarnation {
+                    if self.parts.children.get(agent_id).incarnation == incarnation {
                         if let Some(why) = hung {
                             self.fault(agent_id, tick, FaultKind::Hung, why);
                         }
@@ -649,7 +636,8 @@ impl ModeLoop<'_> {
                     incarnation,
                     pid,
                 } => {
-                    self.observer
+                    self.parts
+                        .observer
                         .agent_started(agent_id, incarnation, pid.unwrap_or(0));
                 }
                 HostEvent::StartFailed {
@@ -657,7 +645,7 @@ impl ModeLoop<'_> {
                     incarnation,
                     reason,
                 } => {
-                    if self.children.get(agent_id).incarnation == incarnation {
+                    if self.parts.children.get(agent_id).incarnation == incarnation {
                         ended.push((agent_id, format!("its host did not start it: {reason}")));
                     }
                 }
@@ -673,25 +661,26 @@ impl ModeLoop<'_> {
         clock: &FleetClock,
         now_ns: u64,
     ) -> Result<(), RunError> {
-        let ticks = self.scenario.tick_count();
+        let ticks = self.parts.scenario.tick_count();
         // Agents that ended, here or on another host, each with how.
         let mut ended = self.host_events(tick);
         // Hung: up, not finished, and silent for longer than the timeout.
-        for index in 0..self.scenario.agent_count() {
+        for index in 0..self.parts.scenario.agent_count() {
             let agent_id = index + 1;
-            let process = self.children.get(agent_id);
+            let process = self.parts.children.get(agent_id);
             if !matches!(process.phase, Phase::Up) || process.child.is_none() || process.kill_sent {
                 continue;
             }
-            let Some(last) = self.latest[index] else {
+            let Some(last) = self.parts.latest[index] else {
                 continue;
             };
             let silent =
                 Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
-            if let Some(why) = supervise::hung(silent, last.tick, ticks, self.options.hang_timeout)
+            if let Some(why) =
+                supervise::hung(silent, last.tick, ticks, self.parts.options.hang_timeout)
             {
-                self.children.signal(agent_id, libc::SIGKILL);
-                self.children.get(agent_id).kill_sent = true;
+                self.parts.children.signal(agent_id, libc::SIGKILL);
+                self.parts.children.get(agent_id).kill_sent = true;
                 // Drawn where it stopped: its last state's tick, not the kill's.
                 self.fault(
                     agent_id,
@@ -702,16 +691,16 @@ impl ModeLoop<'_> {
                 // Its exit is handled below, now or at the next look.
             }
         }
-        while let Some(exit) = self.children.exited() {
+        while let Some(exit) = self.parts.children.exited() {
             ended.push(exit);
         }
         for (agent_id, status) in ended {
             self.agent_down(agent_id, tick, status);
         }
         // Restarts that are due.
-        for index in 0..self.scenario.agent_count() {
+        for index in 0..self.parts.scenario.agent_count() {
             let agent_id = index + 1;
-            let process = self.children.get(agent_id);
+            let process = self.parts.children.get(agent_id);
             let Phase::Down {
                 restart_at: Some(at),
             } = process.phase
@@ -721,31 +710,32 @@ impl ModeLoop<'_> {
             if Instant::now() < at {
                 continue;
             }
-            let Some(resume) = self.latest[index] else {
+            let Some(resume) = self.parts.latest[index] else {
                 continue;
             };
             let incarnation = process.incarnation + 1;
-            let elsewhere = self.hosts.host_of(agent_id).is_some();
+            let elsewhere = self.parts.hosts.host_of(agent_id).is_some();
             if elsewhere {
                 // Its host process gone: the restart waits until it is back.
-                if !self.hosts.host_present(agent_id) {
+                if !self.parts.hosts.host_present(agent_id) {
                     continue;
                 }
-                self.hosts.start_agent(agent_id, incarnation)?;
+                self.parts.hosts.start_agent(agent_id, incarnation)?;
             } else {
                 let child = spawn_agent(
-                    self.scenario,
-                    self.options,
-                    self.timing_dir,
+                    self.parts.scenario,
+                    self.parts.options,
+                    self.parts.timing_dir,
                     agent_id,
                     incarnation,
                 )
                 .map_err(|source| RunError::Restart { agent_id, source })?;
-                self.observer
+                self.parts
+                    .observer
                     .agent_started(agent_id, incarnation, child.id());
-                self.children.get(agent_id).child = Some(child);
+                self.parts.children.get(agent_id).child = Some(child);
             }
-            let process = self.children.get(agent_id);
+            let process = self.parts.children.get(agent_id);
             process.kill_sent = false;
             process.incarnation = incarnation;
             process.restarts += 1;
@@ -760,7 +750,7 @@ impl ModeLoop<'_> {
     /// Agent `agent_id`'s process ended (`status` says how): its links go down, and the
     /// restart policy says whether and when its next process starts.
     fn agent_down(&mut self, agent_id: usize, tick: u64, status: String) {
-        let process = self.children.get(agent_id);
+        let process = self.parts.children.get(agent_id);
         if matches!(process.phase, Phase::Down { .. }) {
             return;
         }
@@ -775,7 +765,7 @@ impl ModeLoop<'_> {
             })
             .unwrap_or_default();
         let restarts = process.restarts;
-        let restart_in = self.options.restart.next_restart_after(restarts);
+        let restart_in = self.parts.options.restart.next_restart_after(restarts);
         process.phase = Phase::Down {
             restart_at: restart_in.map(|wait| Instant::now() + wait),
         };
@@ -792,7 +782,7 @@ impl ModeLoop<'_> {
                 self.fault(agent_id, tick, FaultKind::Restarted, detail);
             }
             None => {
-                let detail = match self.options.restart {
+                let detail = match self.parts.options.restart {
                     RestartPolicy::Never => "restart policy `never`".to_string(),
                     RestartPolicy::OnFailure { max_restarts, .. } => {
                         format!("restarted {max_restarts} time(s) already, the limit")
@@ -811,14 +801,14 @@ impl ModeLoop<'_> {
         clock: &FleetClock,
         tick: u64,
     ) -> Result<(), RunError> {
-        for index in 0..self.scenario.agent_count() {
+        for index in 0..self.parts.scenario.agent_count() {
             let agent_id = index + 1;
-            let Phase::Rejoining { since, resume } = self.children.get(agent_id).phase else {
+            let Phase::Rejoining { since, resume } = self.parts.children.get(agent_id).phase else {
                 continue;
             };
-            let rejoined = self.latest[index].is_some_and(|s| s.sequence > resume.sequence);
+            let rejoined = self.parts.latest[index].is_some_and(|s| s.sequence > resume.sequence);
             if rejoined {
-                self.children.get(agent_id).phase = Phase::Up;
+                self.parts.children.get(agent_id).phase = Phase::Up;
                 self.links.set_agent_down(index, false);
                 let detail = format!(
                     "flying again {:.0} ms after its restart, from its state of tick {}",
@@ -830,9 +820,9 @@ impl ModeLoop<'_> {
             }
             if since.elapsed() > REJOIN_TIMEOUT {
                 // Counts as failing again: the exit check restarts or gives up.
-                self.children.get(agent_id).phase = Phase::Up;
+                self.parts.children.get(agent_id).phase = Phase::Up;
                 let seconds = REJOIN_TIMEOUT.as_secs();
-                if self.hosts.host_of(agent_id).is_some() {
+                if self.parts.hosts.host_of(agent_id).is_some() {
                     // Its host ends the process when asked for the next one.
                     self.fault(
                         agent_id,
@@ -842,14 +832,14 @@ impl ModeLoop<'_> {
                     );
                     self.agent_down(agent_id, tick, "given up on".to_string());
                 } else {
-                    self.children.get(agent_id).kill_sent = true;
-                    self.children.signal(agent_id, libc::SIGKILL);
+                    self.parts.children.get(agent_id).kill_sent = true;
+                    self.parts.children.signal(agent_id, libc::SIGKILL);
                     let detail = format!("not back within {seconds} s; killed");
                     self.fault(agent_id, tick, FaultKind::Hung, detail);
                 }
                 continue;
             }
-            self.ports.command(CommandKind::Rejoin, tick, |c| {
+            self.parts.ports.command(CommandKind::Rejoin, tick, |c| {
                 c.set_agent_flag(index);
                 c.start_time_ns = clock.start_ns;
                 c.time_scale = clock.time_scale;
@@ -861,19 +851,19 @@ impl ModeLoop<'_> {
     }
 
     pub(super) fn inject(&mut self, kind: InjectionKind, tick: u64) {
-        let children = &self.children.children;
+        let children = &self.parts.children.children;
         let eligible = |agent_id: usize| {
             let process = &children[agent_id - 1];
             matches!(process.phase, Phase::Up) && process.child.is_some()
         };
         let victim = match kind {
             InjectionKind::KillLeader => {
-                let leader = self.scenario.graphs.leader_at(tick) + 1;
+                let leader = self.parts.scenario.graphs.leader_at(tick) + 1;
                 eligible(leader).then_some(leader)
             }
             _ => self
                 .injections
-                .victim(self.scenario.agent_count(), eligible),
+                .victim(self.parts.scenario.agent_count(), eligible),
         };
         let Some(agent_id) = victim else {
             return;
@@ -884,8 +874,8 @@ impl ModeLoop<'_> {
             }
             InjectionKind::HangAgent => (libc::SIGSTOP, FaultKind::InjectedHang, "SIGSTOP"),
         };
-        if self.children.signal(agent_id, signal) {
-            self.children.get(agent_id).faulted_at = Some(Instant::now());
+        if self.parts.children.signal(agent_id, signal) {
+            self.parts.children.get(agent_id).faulted_at = Some(Instant::now());
             self.fault(agent_id, tick, fault, format!("{what} by --inject"));
         }
     }

@@ -163,7 +163,8 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     }
     assert_eq!(run.rejected_states, 0, "every state was taken");
     assert!(
-        run.latest
+        run.parts
+            .latest
             .iter()
             .all(|s| s.is_some_and(|s| s.tick == WARM_UP_PERIODS + PERIODS - 1)),
         "every agent's last state was seen"
@@ -175,8 +176,8 @@ fn five_thousand_realtime_periods_allocate_nothing() {
         .all(|&(a, b)| run.links.is_up(a, b)));
     // Every record tick was assembled and written, the last one included.
     let last_record = (WARM_UP_PERIODS + PERIODS - 1) / record_every * record_every;
-    assert_eq!(run.collector.next_tick, last_record + record_every);
-    assert_eq!(run.collector.missing_rows, 0);
+    assert_eq!(run.parts.collector.next_tick, last_record + record_every);
+    assert_eq!(run.parts.collector.missing_rows, 0);
     // One reference a period; the mask never changed, so it was never sent.
     let sends = PERIODS;
     assert_eq!(
