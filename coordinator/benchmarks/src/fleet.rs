@@ -16,6 +16,7 @@ use serde::Serialize;
 
 use crate::disturbance::{Disturbance, DisturbanceKind, DisturbanceRun, Recovery};
 use runtime::probe::{self, ProbeSettings};
+use runtime::rt;
 use runtime::schedule::LoopSchedule;
 
 use fleet::{run_fleet, RunError, RunOptions};
@@ -48,6 +49,9 @@ pub struct FleetBench {
     pub disturbance: Option<Disturbance>,
     /// Run cyclictest beside each case when it is installed.
     pub cyclictest: bool,
+    /// Where cyclictest does not run: measure the bare wake-up's CPU with the in-built probe's
+    /// threads instead, as many as the agents (`CpuFloor`).
+    pub floor_probe: bool,
     /// The in-built host probe beside each case (`runtime::probe`).
     pub probe: bool,
 }
@@ -210,6 +214,67 @@ pub struct CaseResult {
     /// With `--pause` or `--cpu-burst`: how the fleet came through it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disturbance: Option<Recovery>,
+    /// What an agent's tick costs against a bare wake-up's, in the same run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_floor: Option<CpuFloor>,
+}
+
+/// The floor under a fleet's tick: threads that do nothing but sleep to the fleet's deadlines
+/// (cyclictest's, else the in-built probe's), as many as the agents, with the fleet's period,
+/// cores and priority, run after the case; their CPU (user and system) read from their own
+/// accounting (`getrusage`), against the agents' CPU per tick in the case.
+#[derive(Debug, Clone, Serialize)]
+pub struct CpuFloor {
+    /// `cyclictest` or `probe`.
+    pub measured_by: &'static str,
+    pub threads: usize,
+    /// The bare threads' CPU per wake-up.
+    pub wakeup_cpu_ns: f64,
+    /// Wake-ups the bare threads did, and were due: a host that cannot wake them all does
+    /// fewer, and the CPU per wake-up is then of those it did.
+    pub wakeups: u64,
+    pub wakeups_due: u64,
+    /// The agents' CPU per agent tick in the case.
+    pub agent_tick_cpu_ns: f64,
+    /// `agent_tick_cpu_ns / wakeup_cpu_ns`: what the tick costs beyond waking up.
+    pub ratio: f64,
+}
+
+/// Bare threads' wake-ups and the CPU they took.
+#[derive(Debug, Clone, Copy)]
+struct BareWakeups {
+    measured_by: &'static str,
+    cpu_s: f64,
+    wakeups: u64,
+    /// How long the threads ran.
+    ran_s: f64,
+}
+
+impl CpuFloor {
+    fn of(bare: BareWakeups, case: FleetCase, timing: &TimingReport) -> Option<Self> {
+        let agent_cpu_s: f64 = timing
+            .agents
+            .iter()
+            .filter_map(|a| a.cpu_percent)
+            .sum::<f64>()
+            / 100.0
+            * timing.wall_s;
+        let ticks = timing.fleet.ticks;
+        if bare.wakeups == 0 || ticks == 0 {
+            return None;
+        }
+        let wakeup_cpu_ns = bare.cpu_s * 1e9 / bare.wakeups as f64;
+        let agent_tick_cpu_ns = agent_cpu_s * 1e9 / ticks as f64;
+        Some(Self {
+            measured_by: bare.measured_by,
+            threads: case.agents,
+            wakeup_cpu_ns,
+            wakeups: bare.wakeups,
+            wakeups_due: (case.agents as f64 * case.rate_hz * bare.ran_s).round() as u64,
+            agent_tick_cpu_ns,
+            ratio: agent_tick_cpu_ns / wakeup_cpu_ns.max(1.0),
+        })
+    }
 }
 
 /// Which case, and where its records are.
@@ -387,12 +452,25 @@ pub fn run_case(
         });
     };
     let wall_s = timing.wall_s.max(1e-9);
-    let cyclictest = bench.cyclictest.then(|| match run_cyclictest(case, bench) {
-        Ok(measured) => measured,
-        Err(error) => Cyclictest::Failed {
-            error: error.to_string(),
-        },
-    });
+    let (cyclictest, bare) = match bench.cyclictest.then(|| run_cyclictest(case, bench)) {
+        Some(Ok((measured, bare))) => (Some(measured), Some(bare)),
+        Some(Err(error)) => {
+            let failed = Cyclictest::Failed {
+                error: error.to_string(),
+            };
+            (Some(failed), None)
+        }
+        None => (None, None),
+    };
+    let bare = match bare {
+        Some(bare) => Some(bare),
+        // Not after a case Ctrl-C cut short.
+        None if bench.floor_probe && !result.interrupted => {
+            Some(probe_floor(case, bench, period_ns)?)
+        }
+        None => None,
+    };
+    let cpu_floor = bare.and_then(|bare| CpuFloor::of(bare, case, &timing));
     Ok(CaseResult {
         interrupted: result.interrupted,
         case: CaseInfo {
@@ -407,14 +485,56 @@ pub fn run_case(
         probe_lateness_ns,
         probe_overrun_rate,
         disturbance: recovery,
+        cpu_floor,
         timing,
     })
 }
 
+/// The in-built probe's threads alone, one per agent, for the case's length: the floor's
+/// wake-ups and their CPU (this process's, in which nothing else runs meanwhile).
+fn probe_floor(
+    case: FleetCase,
+    bench: &FleetBench,
+    period_ns: u64,
+) -> Result<BareWakeups, FleetBenchError> {
+    let duration = Duration::from_secs_f64(bench.duration_s);
+    let cpu_before = own_cpu_s();
+    let started = std::time::Instant::now();
+    let probe = probe::start(&ProbeSettings {
+        period_ns,
+        threads: case.agents,
+        cores: bench.cores.clone(),
+        // The agents' own priority: these threads stand in for them.
+        realtime_priority: bench.realtime.fifo_priority,
+        report_interval: duration,
+    })
+    .map_err(FleetBenchError::Probe)?;
+    let until = std::time::Instant::now() + duration;
+    while std::time::Instant::now() < until && !rt::termination_requested() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let wakeups = probe.stop().map_or(0, |lateness| lateness.len());
+    Ok(BareWakeups {
+        measured_by: "probe",
+        cpu_s: own_cpu_s() - cpu_before,
+        wakeups,
+        ran_s: started.elapsed().as_secs_f64(),
+    })
+}
+
 fn own_cpu_s() -> f64 {
+    cpu_s(libc::RUSAGE_SELF)
+}
+
+/// The CPU (user and system) of this process's reaped children.
+fn children_cpu_s() -> f64 {
+    cpu_s(libc::RUSAGE_CHILDREN)
+}
+
+fn cpu_s(who: libc::c_int) -> f64 {
     // SAFETY: getrusage fills the struct we pass.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    unsafe { libc::getrusage(who, &mut usage) };
     let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
@@ -445,7 +565,12 @@ pub fn cyclictest_available() -> bool {
 
 /// cyclictest with the agents' interval, thread count, cores, priority and idle-latency
 /// setting, for as long as the fleet ran; its histogram turned into percentiles.
-fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Cyclictest, CyclictestError> {
+/// cyclictest with the case's threads, period, cores and priority: its lateness, and its
+/// wake-ups with the CPU they took (its rusage, the only child reaped meanwhile).
+fn run_cyclictest(
+    case: FleetCase,
+    bench: &FleetBench,
+) -> Result<(Cyclictest, BareWakeups), CyclictestError> {
     let interval_us = (1e6 / case.rate_hz).round().max(1.0) as u64;
     let mut command = Command::new("cyclictest");
     command
@@ -470,7 +595,9 @@ fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Cyclictest, Cyc
     if !bench.realtime.hold_cpu_dma_latency {
         command.arg("--laptop");
     }
+    let cpu_before = children_cpu_s();
     let output = command.output().map_err(CyclictestError::Start)?;
+    let cpu_s = children_cpu_s() - cpu_before;
     if !output.status.success() {
         return Err(CyclictestError::Failed {
             status: output.status,
@@ -483,11 +610,18 @@ fn run_cyclictest(case: FleetCase, bench: &FleetBench) -> Result<Cyclictest, Cyc
         .join(format!("{}-agents-{}-hz", case.agents, case.rate_hz))
         .join("cyclictest-lateness.hgrm");
     write_hgrm(&path, &histogram).map_err(|source| CyclictestError::Write { path, source })?;
-    Ok(Cyclictest::Measured {
+    let measured = Cyclictest::Measured {
         lateness_ns: Percentiles::of(&histogram),
         unit: "ns",
         command: format!("{command:?}"),
-    })
+    };
+    let bare = BareWakeups {
+        measured_by: "cyclictest",
+        cpu_s,
+        wakeups: histogram.len(),
+        ran_s: bench.duration_s.ceil(),
+    };
+    Ok((measured, bare))
 }
 
 /// cyclictest's `--histogram` output: `latency_us count_thread0 count_thread1 ...` per line,
@@ -600,6 +734,35 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             rss,
             probe,
             cyclic
+        ));
+    }
+    out
+}
+
+/// Where the floor was measured: a row per case, the agents' CPU per tick against a bare
+/// wake-up's.
+pub fn floor_table(cases: &[CaseResult]) -> String {
+    let mut out = format!(
+        "{:>6} {:>7} | {:>18} | {:>20} {:>16} | {:>14}\n",
+        "agents",
+        "rate Hz",
+        "agent tick CPU us",
+        "bare wake-up CPU us",
+        "wake-ups done",
+        "tick / wake-up"
+    );
+    for case in cases {
+        let Some(floor) = &case.cpu_floor else {
+            continue;
+        };
+        out.push_str(&format!(
+            "{:>6} {:>7} | {:>18.1} | {:>20} {:>15.1}% | {:>13.2}x\n",
+            case.case.agents,
+            case.case.rate_hz,
+            floor.agent_tick_cpu_ns / 1e3,
+            format!("{:.1} ({})", floor.wakeup_cpu_ns / 1e3, floor.measured_by),
+            100.0 * floor.wakeups as f64 / floor.wakeups_due.max(1) as f64,
+            floor.ratio
         ));
     }
     out
@@ -762,6 +925,7 @@ mod tests {
             fleet_prefix: String::new(),
             disturbance: None,
             cyclictest: false,
+            floor_probe: false,
             probe: false,
         };
         for topology in [Preset::Path, Preset::Ring, Preset::Star, Preset::Complete] {

@@ -109,7 +109,10 @@ pub struct BenchFleetArgs {
     #[command(flatten)]
     pub process: AgentProcessArgs,
     /// Do not run cyclictest after each case, even if it is installed (it doubles the wall
-    /// time: it runs after the case, with the same settings, not beside it).
+    /// time: it runs after the case, with the same settings, not beside it). It also measures
+    /// the floor: the CPU of a bare wake-up at the fleet's thread count, rate and cores, against
+    /// the agents' CPU per tick (the in-built probe's threads measure it where cyclictest is
+    /// not installed); this flag skips that too.
     #[arg(long)]
     pub no_cyclictest: bool,
     /// No host probe beside each case (threads with the fleet's period, priority and cores,
@@ -340,7 +343,9 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         );
     } else if !no_cyclictest {
         eprintln!(
-            "cyclictest not found (Debian package rt-tests): the kernel's own figure is not shown"
+            "cyclictest not found (Debian package rt-tests): the kernel's own figure is not \
+             shown; the bare wake-up's CPU is measured with the in-built probe's threads after \
+             each case instead (--no-cyclictest skips it)"
         );
     }
     let bench = FleetBench {
@@ -360,6 +365,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
         cyclictest,
+        floor_probe: !cyclictest && !no_cyclictest,
         probe: !no_probe,
         disturbance: disturbance(pause, cpu_burst),
     };
@@ -449,6 +455,9 @@ fn write_fleet_report(
     use benchmarks::fleet as bench_fleet;
     if !matches!(json, Some(JsonTarget::Stdout)) {
         print!("{}", bench_fleet::fleet_table(results));
+        if results.iter().any(|r| r.cpu_floor.is_some()) {
+            print!("{}", bench_fleet::floor_table(results));
+        }
         if bench.disturbance.is_some() {
             print!("{}", bench_fleet::recovery_table(results));
         }
