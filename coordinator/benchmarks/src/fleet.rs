@@ -452,24 +452,7 @@ pub fn run_case(
         });
     };
     let wall_s = timing.wall_s.max(1e-9);
-    let (cyclictest, bare) = match bench.cyclictest.then(|| run_cyclictest(case, bench)) {
-        Some(Ok((measured, bare))) => (Some(measured), Some(bare)),
-        Some(Err(error)) => {
-            let failed = Cyclictest::Failed {
-                error: error.to_string(),
-            };
-            (Some(failed), None)
-        }
-        None => (None, None),
-    };
-    let bare = match bare {
-        Some(bare) => Some(bare),
-        // Not after a case Ctrl-C cut short.
-        None if bench.floor_probe && !result.interrupted => {
-            Some(probe_floor(case, bench, period_ns)?)
-        }
-        None => None,
-    };
+    let (cyclictest, bare) = host_figures(case, bench, period_ns, result.interrupted)?;
     let cpu_floor = bare.and_then(|bare| CpuFloor::of(bare, case, &timing));
     Ok(CaseResult {
         interrupted: result.interrupted,
@@ -488,6 +471,36 @@ pub fn run_case(
         cpu_floor,
         timing,
     })
+}
+
+/// What the host gives after a case: cyclictest's lateness and the floor's bare wake-ups
+/// (cyclictest's, else the probe's). Neither after a case Ctrl-C cut short: the user is
+/// waiting for the bench to end.
+fn host_figures(
+    case: FleetCase,
+    bench: &FleetBench,
+    period_ns: u64,
+    interrupted: bool,
+) -> Result<(Option<Cyclictest>, Option<BareWakeups>), FleetBenchError> {
+    if interrupted {
+        return Ok((None, None));
+    }
+    let (cyclictest, bare) = match bench.cyclictest.then(|| run_cyclictest(case, bench)) {
+        Some(Ok((measured, bare))) => (Some(measured), Some(bare)),
+        Some(Err(error)) => {
+            let failed = Cyclictest::Failed {
+                error: error.to_string(),
+            };
+            (Some(failed), None)
+        }
+        None => (None, None),
+    };
+    let bare = match bare {
+        Some(bare) => Some(bare),
+        None if bench.floor_probe => Some(probe_floor(case, bench, period_ns)?),
+        None => None,
+    };
+    Ok((cyclictest, bare))
 }
 
 /// The in-built probe's threads alone, one per agent, for the case's length: the floor's

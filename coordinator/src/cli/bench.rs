@@ -335,19 +335,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     };
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
-    let cyclictest = !no_cyclictest && bench_fleet::cyclictest_available();
-    if cyclictest {
-        eprintln!(
-            "cyclictest runs after each case with its threads, period, cores and priority (it \
-             about doubles the wall time; --no-cyclictest skips it)"
-        );
-    } else if !no_cyclictest {
-        eprintln!(
-            "cyclictest not found (Debian package rt-tests): the kernel's own figure is not \
-             shown; the bare wake-up's CPU is measured with the in-built probe's threads after \
-             each case instead (--no-cyclictest skips it)"
-        );
-    }
+    let cyclictest = cyclictest_beside(no_cyclictest);
     let bench = FleetBench {
         topology: match topology {
             TopologyArg::Path => Preset::Path,
@@ -407,6 +395,24 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     progress.finish();
     write_fleet_report(&bench, &results, &out, json.as_ref())?;
     Ok(said_if_interrupted(&results, cases.len(), duration))
+}
+
+/// Whether cyclictest runs after each case, said once before the cases.
+fn cyclictest_beside(no_cyclictest: bool) -> bool {
+    let cyclictest = !no_cyclictest && benchmarks::fleet::cyclictest_available();
+    if cyclictest {
+        eprintln!(
+            "cyclictest runs after each case with its threads, period, cores and priority (it \
+             about doubles the wall time; --no-cyclictest skips it)"
+        );
+    } else if !no_cyclictest {
+        eprintln!(
+            "cyclictest not found (Debian package rt-tests): the kernel's own figure is not \
+             shown; the bare wake-up's CPU is measured with the in-built probe's threads after \
+             each case instead (--no-cyclictest skips it)"
+        );
+    }
+    cyclictest
 }
 
 /// Exit status 130 and a line when Ctrl-C cut a case short (the last of `results`).
