@@ -24,37 +24,47 @@ impl RunAgent for AgentCli {
     }
 
     fn run_with(self, after_tick: impl FnMut(u64)) -> ExitCode {
-        if self.exit_with_parent {
-            if let Err(e) = runtime::rt::exit_with_parent() {
-                eprintln!("agent {}: NOT applied: {e}", self.id);
-            }
+        runtime::transport_log::install();
+        let code = run_agent(self, after_tick);
+        if let Some(line) = runtime::transport_log::summary() {
+            eprintln!("{line}");
         }
-        let options = AgentOptions {
-            fleet: self.fleet,
-            agent_id: self.id,
-            scenario: self.scenario,
-            core: self.core,
-            realtime: runtime::rt::RealtimeSettings {
-                fifo_priority: self.rt_priority,
-                lock_memory: self.lock_memory,
-                hold_cpu_dma_latency: self.cpu_dma_latency,
-            },
-            timing_file: self.timing_file,
-            link_counts_file: self.link_counts_file,
-            coordinator_timeout: Duration::from_secs_f64(self.coordinator_timeout_s.max(0.0)),
-            interval_log: self.interval_log,
-            report_interval: Duration::from_secs_f64(self.report_interval_s.max(0.001)),
-            rejoin: self.rejoin,
-            watch_coordinator: !self.exit_with_parent,
-            agents_elsewhere: self.agents_elsewhere,
-        };
-        match run_agent_with(&options, |line| eprintln!("{line}"), after_tick) {
-            Ok(AgentExit::Stopped) => ExitCode::SUCCESS,
-            Ok(AgentExit::Terminated) => ExitCode::from(130),
-            Err(error) => {
-                eprintln!("error: {error}");
-                ExitCode::from(2)
-            }
+        code
+    }
+}
+
+/// The agent's whole life, as the command line says.
+fn run_agent(cli: AgentCli, after_tick: impl FnMut(u64)) -> ExitCode {
+    if cli.exit_with_parent {
+        if let Err(e) = runtime::rt::exit_with_parent() {
+            eprintln!("agent {}: NOT applied: {e}", cli.id);
+        }
+    }
+    let options = AgentOptions {
+        fleet: cli.fleet,
+        agent_id: cli.id,
+        scenario: cli.scenario,
+        core: cli.core,
+        realtime: runtime::rt::RealtimeSettings {
+            fifo_priority: cli.rt_priority,
+            lock_memory: cli.lock_memory,
+            hold_cpu_dma_latency: cli.cpu_dma_latency,
+        },
+        timing_file: cli.timing_file,
+        link_counts_file: cli.link_counts_file,
+        coordinator_timeout: Duration::from_secs_f64(cli.coordinator_timeout_s.max(0.0)),
+        interval_log: cli.interval_log,
+        report_interval: Duration::from_secs_f64(cli.report_interval_s.max(0.001)),
+        rejoin: cli.rejoin,
+        watch_coordinator: !cli.exit_with_parent,
+        agents_elsewhere: cli.agents_elsewhere,
+    };
+    match run_agent_with(&options, |line| eprintln!("{line}"), after_tick) {
+        Ok(AgentExit::Stopped) => ExitCode::SUCCESS,
+        Ok(AgentExit::Terminated) => ExitCode::from(130),
+        Err(error) => {
+            eprintln!("error: {error}");
+            ExitCode::from(2)
         }
     }
 }

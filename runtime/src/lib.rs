@@ -17,3 +17,4 @@ pub mod rt;
 pub mod schedule;
 pub mod timing;
 pub mod transport;
+pub mod transport_log;

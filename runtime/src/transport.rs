@@ -165,9 +165,10 @@ fn domain_config(domain: Option<&str>) -> Config {
 /// iceoryx2 falls back to its global configuration in a few places (cleaning a dead node whose
 /// details are gone); initialise that one quietly with the defaults instead of letting it warn
 /// about a missing config file in every process.
-fn quiet_global_config() {
+pub(crate) fn quiet_global_config() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
+        crate::transport_log::install();
         let level = match iceoryx2_log::get_log_level() {
             0 => LogLevel::Trace,
             1 => LogLevel::Debug,
