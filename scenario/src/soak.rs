@@ -149,8 +149,8 @@ impl SoakThreshold {
                  host probe's p99 on its core, plus one period"
             }
             SoakThreshold::OverrunVsProbe => {
-                "When the host probe misses --max-overrun-rate too, the fleet is host-limited \
-                 (not failed) while its overrun rate stays within this many times the probe's"
+                "A fleet that misses --max-overrun-rate is host-limited (not failed) while its \
+                 overrun rate stays within this many times the host probe's beside it"
             }
         };
         format!(
