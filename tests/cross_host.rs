@@ -397,16 +397,17 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         &[("loop_rate_hz", 200.0), ("duration_s", 100.0)],
         dir.path(),
     );
-    // At time scale 2 (a wall tick of 2.5 ms). The cross-host hop's wall latency is simulated
-    // delay times the time scale, and the cooperative leader's margin at the range is small
-    // (3.66 m of 4 m for link 3-4 in simulate): at time scale 4 a debug build lost link 3-4
-    // (or 4-5) for about 15 s around 85 s in some runs, at 10 it lost 3-4 at 80.9 s.
+    // In real time. The cross-host hop's wall latency is simulated delay times the time
+    // scale, and the cooperative leader's margin at the range is small (3.66 m of 4 m for link
+    // 3-4 in simulate): at time scale 4 a debug build lost link 3-4 (or 4-5) for about 15 s
+    // around 85 s in some runs, at 10 it lost 3-4 at 80.9 s, and at 2 once in a stalling hour
+    // (the host's probe overran 4.6 % of its deadlines beside the suite's soak).
     let (output, out, fleet) = fly_split(
         &hosts,
         dir.path(),
         &scenario,
         "xcoop",
-        &["--time-scale", "2"],
+        &["--time-scale", "1"],
     );
     assert_success(&output);
     let summary = summary(&out);

@@ -707,7 +707,9 @@ mod tests {
         let survey = survey(&[0], None, Duration::from_millis(20)).expect("survey core 0");
         assert_eq!(survey.cores, vec![0]);
         assert_eq!(survey.pauses.len(), 1);
-        assert!(survey.paused_fraction() < 1.0);
+        // A fraction of the span: all of it when a host stall (50-120 ms here) covers the
+        // 20 ms survey.
+        assert!((0.0..=1.0).contains(&survey.paused_fraction()));
         for pause in &survey.pauses[0] {
             assert!(pause.length_ns > LATE_NS);
         }
