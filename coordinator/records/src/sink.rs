@@ -31,7 +31,7 @@ pub struct RecordSink {
     spare: Receiver<Vec<RecordRow>>,
     /// The writer's first error, after which it writes nothing more.
     failed: Receiver<OutputError>,
-    writer: Option<JoinHandle<RunWriter>>,
+    writer: JoinHandle<RunWriter>,
 }
 
 /// The writer thread is gone, or could not start.
@@ -64,7 +64,7 @@ impl RecordSink {
             entries,
             spare,
             failed,
-            writer: Some(thread),
+            writer: thread,
         })
     }
 
@@ -90,12 +90,17 @@ impl RecordSink {
 
     /// Wait until everything handed over is written, and take the writer back (to finish the
     /// run's summary). The writer's error, if it had one, comes back instead.
-    pub fn finish(mut self) -> Result<RunWriter, SinkError> {
-        let thread = self.writer.take().ok_or(SinkError::WriterGone)?;
+    pub fn finish(self) -> Result<RunWriter, SinkError> {
+        let RecordSink {
+            entries,
+            failed,
+            writer,
+            ..
+        } = self;
         // Closing the queue ends the thread once it has written what is in it.
-        drop(self.entries);
-        let writer = thread.join().map_err(|_| SinkError::WriterGone)?;
-        match self.failed.try_recv() {
+        drop(entries);
+        let writer = writer.join().map_err(|_| SinkError::WriterGone)?;
+        match failed.try_recv() {
             Ok(error) => Err(error.into()),
             Err(_) => Ok(writer),
         }
