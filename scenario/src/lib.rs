@@ -1069,9 +1069,10 @@ impl Checker<'_> {
                     .transpose()
             };
         // The thresholds' rules are theirs, shared with `coordinator soak`'s flags.
-        let thresholds = ThresholdValues::checked(|threshold| raw.threshold(threshold)).map_err(
-            |(threshold, message)| self.error(&[Key("soak"), Key(threshold.key())], message),
-        )?;
+        let thresholds = ThresholdValues::from_fn(|threshold| raw.threshold(threshold));
+        thresholds.check().map_err(|(threshold, message)| {
+            self.error(&[Key("soak"), Key(threshold.key())], message)
+        })?;
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let at_least_zero = |v: f64| v.is_finite() && v >= 0.0;
         Ok(SoakSettings {

@@ -26,24 +26,22 @@ impl ThresholdValues {
         self.0[threshold as usize]
     }
 
-    pub fn set(&mut self, threshold: SoakThreshold, value: Option<f64>) {
-        self.0[threshold as usize] = value;
+    /// The values `value` gives, by threshold (not checked yet: see [`ThresholdValues::check`]).
+    pub fn from_fn(value: impl Fn(SoakThreshold) -> Option<f64>) -> Self {
+        Self(SoakThreshold::ALL.map(value))
     }
 
-    /// The values `value` gives, each checked by its threshold's rule; the first that breaks
-    /// it is returned with what it must be (the caller names where it came from).
-    pub fn checked(
-        value: impl Fn(SoakThreshold) -> Option<f64>,
-    ) -> Result<Self, (SoakThreshold, String)> {
-        let mut values = Self::default();
+    /// Each value given, checked by its threshold's rule: the first that breaks it, with what
+    /// it must be (the caller names where it came from).
+    pub fn check(&self) -> Result<(), (SoakThreshold, String)> {
         for threshold in SoakThreshold::ALL {
-            let checked = value(threshold)
-                .map(|v| threshold.check(v))
-                .transpose()
-                .map_err(|message| (threshold, message))?;
-            values.set(threshold, checked);
+            if let Some(value) = self.get(threshold) {
+                threshold
+                    .check(value)
+                    .map_err(|message| (threshold, message))?;
+            }
         }
-        Ok(values)
+        Ok(())
     }
 }
 
@@ -185,12 +183,14 @@ mod tests {
     #[test]
     fn values_are_kept_by_threshold_and_checked_by_its_rule() {
         let given = |threshold| (threshold == SoakThreshold::OverrunRate).then_some(0.5);
-        let values = ThresholdValues::checked(given).expect("valid");
+        let values = ThresholdValues::from_fn(given);
+        values.check().expect("valid");
         for threshold in SoakThreshold::ALL {
             assert_eq!(values.get(threshold), given(threshold), "{threshold:?}");
         }
-        let (threshold, message) =
-            ThresholdValues::checked(|_| Some(1.5)).expect_err("1.5 is no overrun rate");
+        let (threshold, message) = ThresholdValues::from_fn(|_| Some(1.5))
+            .check()
+            .expect_err("1.5 is no overrun rate");
         assert_eq!(threshold, SoakThreshold::OverrunRate);
         assert!(message.contains("from 0 to 1, got 1.5"), "{message}");
     }

@@ -55,12 +55,12 @@ impl Thresholds {
         flags: &ThresholdValues,
         settings: &SoakSettings,
     ) -> Result<Self, ThresholdError> {
-        let flags = ThresholdValues::checked(|threshold| flags.get(threshold)).map_err(
-            |(threshold, message)| ThresholdError {
+        flags
+            .check()
+            .map_err(|(threshold, message)| ThresholdError {
                 flag: threshold.flag(),
                 message,
-            },
-        )?;
+            })?;
         Ok(Self::from_values(|threshold| {
             flags
                 .get(threshold)

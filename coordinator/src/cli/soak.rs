@@ -67,11 +67,9 @@ pub struct ThresholdFlags(pub ThresholdValues);
 
 impl clap::FromArgMatches for ThresholdFlags {
     fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
-        let mut values = ThresholdValues::default();
-        for threshold in SoakThreshold::ALL {
-            values.set(threshold, matches.get_one::<f64>(threshold.key()).copied());
-        }
-        Ok(Self(values))
+        Ok(Self(ThresholdValues::from_fn(|threshold| {
+            matches.get_one::<f64>(threshold.key()).copied()
+        })))
     }
 
     fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
