@@ -24,12 +24,7 @@ impl RunAgent for AgentCli {
     }
 
     fn run_with(self, after_tick: impl FnMut(u64)) -> ExitCode {
-        runtime::transport_log::install();
-        let code = run_agent(self, after_tick);
-        if let Some(line) = runtime::transport_log::summary() {
-            eprintln!("{line}");
-        }
-        code
+        runtime::transport_log::said_briefly(|| run_agent(self, after_tick))
     }
 }
 

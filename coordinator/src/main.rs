@@ -52,18 +52,13 @@ fn main() -> ExitCode {
         eprintln!("error: {error}");
         return ExitCode::from(2);
     }
-    runtime::transport_log::install();
-    let code = match dispatch(cli.command) {
+    runtime::transport_log::said_briefly(|| match dispatch(cli.command) {
         Ok(code) => code,
         Err(error) => {
             eprintln!("error: {}", cli::output::error_text(&error));
             ExitCode::from(2)
         }
-    };
-    if let Some(line) = runtime::transport_log::summary() {
-        eprintln!("{line}");
-    }
-    code
+    })
 }
 
 fn dispatch(command: Command) -> Result<ExitCode> {

@@ -1,10 +1,10 @@
-//! iceoryx2's own log (the transport's), said briefly: its first warning or error in a line of words (without
-//! the `Debug` dump of the object it came from, which iceoryx2's console logger prints and
-//! which ran to thousands of characters), the rest counted, and [`summary`] says how many.
-//! `QUADFLEET_ICEORYX2_LOG=all` prints every one, origin included.
+//! iceoryx2's own log (the transport's), said briefly: its first warning or error in a line
+//! of words (without the `Debug` dump of the object it came from, which iceoryx2's console
+//! logger prints and which ran to thousands of characters), the rest counted, and [`summary`]
+//! says how many. `QUADFLEET_ICEORYX2_LOG=all` prints every one, origin included.
 
 use std::fmt::Arguments;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use iceoryx2_log::{Log, LogLevel};
 
@@ -17,12 +17,10 @@ static SAID: AtomicU64 = AtomicU64::new(0);
 /// A line of the first message is at most this long.
 const LINE_CHARS: usize = 300;
 
-struct Summarised {
-    all: bool,
-}
+/// Every message shown (`QUADFLEET_ICEORYX2_LOG=all`), read once by [`install`].
+static SHOW_ALL: AtomicBool = AtomicBool::new(false);
 
-static SUMMARISED: Summarised = Summarised { all: false };
-static EVERY: Summarised = Summarised { all: true };
+struct Summarised;
 
 impl Log for Summarised {
     fn log(&self, level: LogLevel, origin: Arguments, message: Arguments) {
@@ -30,7 +28,7 @@ impl Log for Summarised {
             return;
         }
         let seen = SAID.fetch_add(1, Ordering::Relaxed);
-        if self.all {
+        if SHOW_ALL.load(Ordering::Relaxed) {
             eprintln!("iceoryx2 {}: {origin}: {message}", word(level));
         } else if seen == 0 {
             // The first only: formatting it allocates, which a loop may not do every tick.
@@ -64,15 +62,27 @@ fn first_line(message: &str) -> String {
 /// change nothing).
 pub fn install() {
     let all = std::env::var(ALL_VARIABLE).is_ok_and(|v| v == "all");
-    let _ = iceoryx2_log::set_logger(if all { &EVERY } else { &SUMMARISED });
+    if iceoryx2_log::set_logger(&Summarised) {
+        SHOW_ALL.store(all, Ordering::Relaxed);
+    }
+}
+
+/// Run a process's `body` with iceoryx2's log taken over, then say how many of its messages
+/// were not shown: the frame of the coordinator's and the agent's `main`.
+pub fn said_briefly<T>(body: impl FnOnce() -> T) -> T {
+    install();
+    let result = body();
+    if let Some(line) = summary() {
+        eprintln!("{line}");
+    }
+    result
 }
 
 /// How many of iceoryx2's warnings and errors were counted and not shown, in a line; `None`
 /// when every one was shown.
 pub fn summary() -> Option<String> {
     let said = SAID.load(Ordering::Relaxed);
-    let all = std::env::var(ALL_VARIABLE).is_ok_and(|v| v == "all");
-    (said > 1 && !all).then(|| {
+    (said > 1 && !SHOW_ALL.load(Ordering::Relaxed)).then(|| {
         format!(
             "iceoryx2 logged {} more warnings or errors after the first (not shown; \
              {ALL_VARIABLE}=all shows them)",
