@@ -252,13 +252,7 @@ struct BareWakeups {
 
 impl CpuFloor {
     fn of(bare: BareWakeups, case: FleetCase, timing: &TimingReport) -> Option<Self> {
-        let agent_cpu_s: f64 = timing
-            .agents
-            .iter()
-            .filter_map(|a| a.cpu_percent)
-            .sum::<f64>()
-            / 100.0
-            * timing.wall_s;
+        let agent_cpu_s: f64 = timing.agents.iter().filter_map(|a| a.cpu_s).sum();
         let ticks = timing.fleet.ticks;
         if bare.wakeups == 0 || ticks == 0 {
             return None;
@@ -577,9 +571,9 @@ pub fn cyclictest_available() -> bool {
 }
 
 /// cyclictest with the agents' interval, thread count, cores, priority and idle-latency
-/// setting, for as long as the fleet ran; its histogram turned into percentiles.
-/// cyclictest with the case's threads, period, cores and priority: its lateness, and its
-/// wake-ups with the CPU they took (its rusage, the only child reaped meanwhile).
+/// setting, for as long as the fleet ran: its lateness (its histogram turned into
+/// percentiles), and its wake-ups with the CPU they took (its rusage, the only child reaped
+/// meanwhile).
 fn run_cyclictest(
     case: FleetCase,
     bench: &FleetBench,
