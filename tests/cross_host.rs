@@ -531,8 +531,20 @@ fn a_killed_host_process_is_reported_with_its_agents() {
         "an agent failure: {}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let faults = summary(&out)["faults"].to_string();
-    assert!(faults.contains("host `b` is gone"), "{faults}");
+    // Named as gone when its session ends, or as silent with nothing said when the silence
+    // rule comes first (a killed QUIC peer's session lasts until its lease runs out).
+    let summary = summary(&out);
+    let faults = summary["faults"].to_string();
+    assert!(
+        faults.contains("host `b` is gone") || faults.contains("host `b` said nothing of it"),
+        "{faults}"
+    );
+    for agent in [4, 5] {
+        assert!(
+            fault_kinds(&summary, agent).contains(&"exited".to_string()),
+            "{faults}"
+        );
+    }
     assert!(
         fleet_processes(&fleet).is_empty(),
         "host b's agents are left"
@@ -1045,13 +1057,20 @@ fn a_host_process_started_again_gets_its_agents_back() {
     run.host = Reaped(Some(
         hosts.start_host(&run.domains[1], &dir.path().join("host-b")),
     ));
-    let summary = assert_recovered(run, 4, &["exited", "restarted", "rejoined"]);
-    assert_eq!(
-        fault_kinds(&summary, 5)[..3],
-        ["exited", "restarted", "rejoined"]
-    );
+    let summary = assert_recovered(run, 4, &[]);
     let faults = summary["faults"].to_string();
-    assert!(faults.contains("host `b` is gone"), "{faults}");
+    for agent in [4, 5] {
+        // Gone, or given up on as silent first (see a_killed_host_process_is_reported_...).
+        let mut kinds = fault_kinds(&summary, agent);
+        if kinds.first().is_some_and(|k| k == "hung") {
+            kinds.remove(0);
+        }
+        assert_eq!(kinds[..3], ["exited", "restarted", "rejoined"], "{faults}");
+    }
+    assert!(
+        faults.contains("host `b` is gone") || faults.contains("host `b` said nothing of it"),
+        "{faults}"
+    );
 }
 
 /// An agent on host b that stops publishing (SIGSTOP: hung, as far as anyone can tell): host b,
@@ -1077,4 +1096,84 @@ fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
         faults.contains("killed by its host (on host `b`)"),
         "{faults}"
     );
+}
+
+/// Host b's process frozen (SIGSTOP) for 3 s mid-run: its agents fly on, but nothing of theirs
+/// crosses and host b says nothing. The coordinator gives up on agents 4 and 5 once their
+/// silence passes the hang timeout (and its host's grace), naming host b; without a restart
+/// policy the run fails (exit 1), it does not end `completed`.
+#[test]
+fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(12) else {
+        return;
+    };
+    let dir = temp_dir();
+    let run = start_a_minute(&hosts, dir.path(), "xquiet", &["--hang-timeout", "1s"]);
+    wait_for_records(&run.out, 50, Duration::from_secs(60));
+    let host_pid = run.host.pid().expect("host b runs") as libc::pid_t;
+    // SAFETY: kill(2) on this test's own child.
+    unsafe { libc::kill(host_pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: as above.
+    unsafe { libc::kill(host_pid, libc::SIGCONT) };
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let summary = summary(&run.out);
+    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
+    assert_eq!(output.status.code(), Some(1), "failed: {context}");
+    assert_eq!(summary["outcome"], "failed", "{context}");
+    for agent in [4, 5] {
+        assert_eq!(
+            fault_kinds(&summary, agent),
+            ["hung", "exited", "gave_up"],
+            "agent {agent}: {context}"
+        );
+    }
+    let faults = summary["faults"].to_string();
+    assert!(faults.contains("host `b` said nothing of it"), "{faults}");
+    assert!(fault_kinds(&summary, 3).is_empty(), "{context}");
+    drop(run.host);
+    assert!(fleet_processes(&run.fleet).is_empty(), "processes left");
+}
+
+/// `--inject kill-agent-every` with agents 4 and 5 on host b and `--restart on-failure`: the
+/// victims go round agents 2-5, on both hosts; host b sends agents 4 and 5 their SIGKILL when
+/// the coordinator asks, each is restarted and rejoins, and the run recovered as planned.
+#[test]
+fn injected_faults_reach_the_agents_of_another_host() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = TwoHosts::new(13) else {
+        return;
+    };
+    let dir = temp_dir();
+    let mut flags = RESTART_ON_FAILURE.to_vec();
+    flags.extend(["--inject", "kill-agent-every=2s"]);
+    let run = start_a_minute(&hosts, dir.path(), "xinject", &flags);
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let summary = summary(&run.out);
+    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
+    assert_eq!(output.status.code(), Some(0), "{context}");
+    assert_eq!(summary["outcome"], "recovered_as_planned", "{context}");
+    for agent in [2, 4, 5] {
+        assert_eq!(
+            fault_kinds(&summary, agent)[..4],
+            ["injected_kill", "exited", "restarted", "rejoined"],
+            "agent {agent}: {context}"
+        );
+    }
+    let faults = summary["faults"].to_string();
+    assert!(
+        faults.contains("SIGKILL by --inject (on host `b`)"),
+        "{faults}"
+    );
+    drop(run.host);
+    assert!(fleet_processes(&run.fleet).is_empty(), "processes left");
 }

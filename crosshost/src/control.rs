@@ -168,6 +168,15 @@ pub enum HostRequest {
         fleet: String,
         flight_key: String,
     },
+    /// Send process `incarnation` of agent `agent` a signal: a fault the coordinator injects
+    /// on purpose (`--inject`), which only the agent's own host can cause.
+    Signal {
+        fleet: String,
+        flight_key: String,
+        agent: usize,
+        incarnation: u32,
+        signal: InjectedSignal,
+    },
     /// The record rows of ticks `from_tick..=to_tick` that this host's agents published, as the
     /// host kept them: what the link lost on the way (a cut network overflows its inbox).
     Rows {
@@ -176,6 +185,33 @@ pub enum HostRequest {
         from_tick: u64,
         to_tick: u64,
     },
+}
+
+/// The signals a coordinator may ask a host to send its agents: the injected faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum InjectedSignal {
+    /// SIGKILL: the process dies.
+    Kill,
+    /// SIGSTOP: the process hangs without dying.
+    Stop,
+}
+
+impl InjectedSignal {
+    /// The signal's number.
+    pub const fn number(self) -> i32 {
+        match self {
+            InjectedSignal::Kill => libc::SIGKILL,
+            InjectedSignal::Stop => libc::SIGSTOP,
+        }
+    }
+
+    /// Its name, as the faults spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            InjectedSignal::Kill => "SIGKILL",
+            InjectedSignal::Stop => "SIGSTOP",
+        }
+    }
 }
 
 /// A file an agent wrote on the host (its timing histograms, interval log, link counts).
@@ -202,6 +238,8 @@ pub enum HostReply {
     },
     /// Rows: the rows kept, as [`encode_states`] wrote them.
     Rows { states: String },
+    /// The signal was sent.
+    Signalled,
     /// The host would not or could not do it.
     Refused { reason: String },
 }

@@ -235,6 +235,8 @@ struct Flown {
     /// Whether a termination signal cut it short, or why it could not go on.
     outcome: Result<bool, RunError>,
     faults: Vec<FaultEvent>,
+    /// What the flight could not do as asked, for the summary's `warnings`.
+    warnings: Vec<String>,
     handover: Option<records::summary::HandoverSummary>,
     placement: Option<records::summary::PhasePlacement>,
     rejected_states: u64,
@@ -274,6 +276,7 @@ impl Flight<'_> {
         Flown {
             outcome,
             faults: std::mem::take(&mut run.faults),
+            warnings: std::mem::take(&mut run.warnings),
             handover: run.handover.take(),
             placement: run.placement.take().map(|p| p.report),
             rejected_states: run.rejected_states,
@@ -313,6 +316,7 @@ impl Flight<'_> {
         let interrupted = flown.outcome?;
         let mut writer = written?;
         writer.set_faults(&flown.faults);
+        writer.set_run_warnings(&flown.warnings);
         writer.set_handover(flown.handover);
         if interrupted {
             writer.set_interrupted();

@@ -100,6 +100,13 @@ pub(super) const INFO_PERIODS: u64 = 100;
 /// A restarted agent that has not rejoined within this long has failed again.
 pub(super) const REJOIN_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How much longer than the hang timeout another host's agent may be silent before the
+/// coordinator gives up on it itself. Its host judges it at the hang timeout (it hears its
+/// agents whatever the network does, so it can tell hung from cut) and its report takes a few
+/// milliseconds to come; the coordinator's own verdict, which cannot, is for the silence nobody
+/// explained: a host process stopped, or the network to it down.
+pub(super) const HOST_VERDICT_GRACE: Duration = Duration::from_millis(500);
+
 /// When a period sends the link mask.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum LinksOut {
@@ -134,12 +141,16 @@ pub(super) struct ModeLoop<'a> {
     pub(super) mask: Box<LinkMaskMsg>,
     pub(super) blocked: Vec<bool>,
     pub(super) faults: Vec<FaultEvent>,
+    /// What the flight could not do as asked (an injected fault another host did not cause).
+    pub(super) warnings: Vec<String>,
     pub(super) run_started: Instant,
     pub(super) rejected_states: u64,
     pub(super) injections: InjectionSchedule,
     pub(super) worst_lateness_ns: Option<u64>,
     /// The sequence of each agent's state last looked at for lateness.
     pub(super) lateness_seen: Vec<u64>,
+    /// When each agent's newest state reached the coordinator.
+    pub(super) heard: Vec<Heard>,
     /// The leader's newest state, while it leads, and the change of leader once seen.
     pub(super) leader_last: Option<AgentStateMsg>,
     pub(super) handover: Option<HandoverSummary>,
@@ -168,17 +179,28 @@ impl<'a> ModeLoop<'a> {
             mask: Box::new(LinkMaskMsg::all_up(0)),
             blocked: vec![false; n],
             faults: Vec::new(),
+            warnings: Vec::new(),
             run_started: Instant::now(),
             rejected_states,
             injections: InjectionSchedule::new(&parts.options.injections),
             worst_lateness_ns: None,
             lateness_seen: vec![u64::MAX; n],
+            heard: vec![Heard::default(); n],
             leader_last: None,
             handover: None,
             placement,
             parts,
         }
     }
+}
+
+/// When the coordinator last got a new state of an agent, by its own clock: another host's
+/// agent is judged silent by this, not by the state's send time, since two hosts' clocks need
+/// not agree.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Heard {
+    sequence: u64,
+    at_ns: u64,
 }
 
 /// Where in its period a realtime fleet's clock is to start.
@@ -427,8 +449,11 @@ impl ModeLoop<'_> {
                     if rt::termination_requested() {
                         return Ok(true);
                     }
-                    // Lockstep cannot go on without every agent.
-                    if let Some((agent_id, status)) = self.parts.children.exited() {
+                    // Lockstep cannot go on without every agent, here or elsewhere.
+                    let ended = self.parts.children.exited();
+                    if let Some((agent_id, status)) =
+                        ended.or_else(|| self.host_events(tick).into_iter().next())
+                    {
                         return Err(RunError::AgentDied { agent_id, status });
                     }
                 }
@@ -525,6 +550,7 @@ impl ModeLoop<'_> {
             let sim_t_s = (now_ns.saturating_sub(clock.start_ns)) as f64 * 1e-9 * clock.time_scale;
             let tick = ((sim_t_s * scenario.loop_rate_hz) as u64).min(ticks);
             self.poll_states()?;
+            self.note_arrivals(now_ns);
             self.track_lateness(&clock);
             if iteration.is_multiple_of(EXIT_CHECK_PERIODS) {
                 self.supervise(tick, &clock, now_ns)?;
@@ -559,6 +585,20 @@ impl ModeLoop<'_> {
             }
         }
         Ok(false)
+    }
+
+    /// Note, at `now_ns`, which agents' states are new since the last look.
+    fn note_arrivals(&mut self, now_ns: u64) {
+        for (heard, state) in self.heard.iter_mut().zip(self.parts.latest.iter()) {
+            if let Some(state) = state {
+                if state.sequence != heard.sequence || heard.at_ns == 0 {
+                    *heard = Heard {
+                        sequence: state.sequence,
+                        at_ns: now_ns,
+                    };
+                }
+            }
+        }
     }
 
     /// An agent publishes its state of tick k once it has computed tick k-1: how far past
@@ -624,8 +664,11 @@ impl ModeLoop<'_> {
                     hung,
                 } => {
                     // An older process's end (one given up on) is old news.
-                    if self.parts.children.get(agent_id).incarnation == incarnation {
-                        if let Some(why) = hung {
+                    let process = self.parts.children.get(agent_id);
+                    if process.incarnation == incarnation {
+                        // Unless the coordinator gave up on its silence first.
+                        let judged = matches!(process.phase, Phase::Down { .. });
+                        if let (Some(why), false) = (hung, judged) {
                             self.fault(agent_id, tick, FaultKind::Hung, why);
                         }
                         ended.push((agent_id, status));
@@ -649,6 +692,26 @@ impl ModeLoop<'_> {
                         ended.push((agent_id, format!("its host did not start it: {reason}")));
                     }
                 }
+                HostEvent::Signalled {
+                    agent_id,
+                    kind,
+                    host,
+                } => {
+                    let (fault, what) = injected(kind);
+                    let detail = format!("{what} by --inject (on host `{host}`)");
+                    self.fault(agent_id, tick, fault, detail);
+                }
+                HostEvent::SignalFailed {
+                    agent_id,
+                    kind,
+                    reason,
+                } => {
+                    let (_, what) = injected(kind);
+                    self.parts.children.get(agent_id).faulted_at = None;
+                    self.warnings.push(format!(
+                        "--inject: {what} of agent {agent_id} was not done: {reason}"
+                    ));
+                }
             }
         }
         ended
@@ -668,12 +731,16 @@ impl ModeLoop<'_> {
         for index in 0..self.parts.scenario.agent_count() {
             let agent_id = index + 1;
             let process = self.parts.children.get(agent_id);
-            if !matches!(process.phase, Phase::Up) || process.child.is_none() || process.kill_sent {
+            if !matches!(process.phase, Phase::Up) || process.kill_sent {
                 continue;
             }
             let Some(last) = self.parts.latest[index] else {
                 continue;
             };
+            if process.child.is_none() {
+                self.judge_silence_elsewhere(index, last.tick, clock, now_ns);
+                continue;
+            }
             let silent =
                 Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
             if let Some(why) =
@@ -745,6 +812,44 @@ impl ModeLoop<'_> {
             };
         }
         Ok(())
+    }
+
+    /// Another host's agent (index `index`, newest state of tick `last_tick`) that has reached
+    /// the coordinator with nothing for longer than the hang timeout and its host's grace, its
+    /// host having said nothing of it, is given up on: whatever silenced it (its host process
+    /// stopped, the network to it down, a stop this coordinator did not send), the fleet flies
+    /// without it and the restart policy applies (a restart asks its host to end the old process).
+    fn judge_silence_elsewhere(
+        &mut self,
+        index: usize,
+        last_tick: u64,
+        clock: &FleetClock,
+        now_ns: u64,
+    ) {
+        let agent_id = index + 1;
+        let heard_ns = self.heard[index].at_ns.max(clock.start_ns);
+        let silent = Duration::from_nanos(now_ns.saturating_sub(heard_ns));
+        let timeout = self.parts.options.hang_timeout + HOST_VERDICT_GRACE;
+        let ticks = self.parts.scenario.tick_count();
+        let Some(why) = supervise::hung(silent, last_tick, ticks, timeout) else {
+            return;
+        };
+        let host = self
+            .parts
+            .hosts
+            .host_of(agent_id)
+            .unwrap_or("?")
+            .to_string();
+        let detail = format!(
+            "{why}, and host `{host}` said nothing of it: its host process or the network to it \
+             is silent"
+        );
+        self.fault(agent_id, last_tick, FaultKind::Hung, detail);
+        self.agent_down(
+            agent_id,
+            last_tick,
+            format!("given up on (on host `{host}`)"),
+        );
     }
 
     /// Agent `agent_id`'s process ended (`status` says how): its links go down, and the
@@ -852,9 +957,11 @@ impl ModeLoop<'_> {
 
     pub(super) fn inject(&mut self, kind: InjectionKind, tick: u64) {
         let children = &self.parts.children.children;
+        let hosts = &*self.parts.hosts;
         let eligible = |agent_id: usize| {
             let process = &children[agent_id - 1];
-            matches!(process.phase, Phase::Up) && process.child.is_some()
+            let reachable = process.child.is_some() || hosts.host_present(agent_id);
+            matches!(process.phase, Phase::Up) && reachable
         };
         let victim = match kind {
             InjectionKind::KillLeader => {
@@ -868,15 +975,35 @@ impl ModeLoop<'_> {
         let Some(agent_id) = victim else {
             return;
         };
-        let (signal, fault, what) = match kind {
-            InjectionKind::KillAgent | InjectionKind::KillLeader => {
-                (libc::SIGKILL, FaultKind::InjectedKill, "SIGKILL")
+        let (fault, what) = injected(kind);
+        if self.parts.hosts.host_of(agent_id).is_some() {
+            // Its host sends the signal; the fault is recorded when it says it did.
+            let incarnation = self.parts.children.get(agent_id).incarnation;
+            match self.parts.hosts.inject(agent_id, incarnation, kind) {
+                Ok(()) => self.parts.children.get(agent_id).faulted_at = Some(Instant::now()),
+                Err(error) => self.warnings.push(format!(
+                    "--inject: {what} of agent {agent_id} was not done: {error}"
+                )),
             }
-            InjectionKind::HangAgent => (libc::SIGSTOP, FaultKind::InjectedHang, "SIGSTOP"),
+            return;
+        }
+        let signal = match kind {
+            InjectionKind::KillAgent | InjectionKind::KillLeader => libc::SIGKILL,
+            InjectionKind::HangAgent => libc::SIGSTOP,
         };
         if self.parts.children.signal(agent_id, signal) {
             self.parts.children.get(agent_id).faulted_at = Some(Instant::now());
             self.fault(agent_id, tick, fault, format!("{what} by --inject"));
         }
+    }
+}
+
+/// The fault an injection records and the signal it sends, by name.
+fn injected(kind: InjectionKind) -> (FaultKind, &'static str) {
+    match kind {
+        InjectionKind::KillAgent | InjectionKind::KillLeader => {
+            (FaultKind::InjectedKill, "SIGKILL")
+        }
+        InjectionKind::HangAgent => (FaultKind::InjectedHang, "SIGSTOP"),
     }
 }

@@ -1,5 +1,7 @@
 //! What the coordinator hears from the other hosts while the fleet flies.
 
+use launch::supervise::InjectionKind;
+
 /// What the coordinator hears from the other hosts while the fleet flies.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HostEvent {
@@ -25,6 +27,18 @@ pub enum HostEvent {
     StartFailed {
         agent_id: usize,
         incarnation: u32,
+        reason: String,
+    },
+    /// A host caused the injected fault `kind` to an agent, as asked.
+    Signalled {
+        agent_id: usize,
+        kind: InjectionKind,
+        host: String,
+    },
+    /// A host did not cause the injected fault `kind` to an agent (why).
+    SignalFailed {
+        agent_id: usize,
+        kind: InjectionKind,
         reason: String,
     },
 }

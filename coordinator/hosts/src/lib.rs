@@ -121,6 +121,28 @@ impl Hosts {
         }
     }
 
+    /// Ask agent `agent_id`'s host to cause the injected fault `kind` to its process
+    /// `incarnation`; the answer comes as a [`HostEvent`].
+    pub fn inject(
+        &mut self,
+        agent_id: usize,
+        incarnation: u32,
+        kind: launch::supervise::InjectionKind,
+    ) -> Result<(), HostsError> {
+        #[cfg(feature = "cross-host")]
+        {
+            match &mut self.remote {
+                Some(remote) => remote.inject(agent_id, incarnation, kind),
+                None => Err(HostsError::NotBuilt),
+            }
+        }
+        #[cfg(not(feature = "cross-host"))]
+        {
+            let _ = (agent_id, incarnation, kind);
+            Err(HostsError::NotBuilt)
+        }
+    }
+
     /// Ask the other hosts for the record rows their agents published for ticks
     /// `from_tick..=to_tick`; the answer is [`Hosts::take_rows`]. Nothing is asked while an
     /// earlier question is out, or without other hosts.

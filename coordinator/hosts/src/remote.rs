@@ -8,12 +8,13 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use crosshost::control::{
-    self, CoordinatorToken, HostChange, HostReply, HostRequest, HostWatch, LaunchRequest,
-    PendingAnswer,
+    self, CoordinatorToken, HostChange, HostReply, HostRequest, HostWatch, InjectedSignal,
+    LaunchRequest, PendingAnswer,
 };
 use crosshost::keys::{Member, MemberKeys};
 use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints, Security};
+use launch::supervise::InjectionKind;
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
@@ -44,6 +45,8 @@ pub struct RemoteFleet {
     launches: Vec<LaunchRequest>,
     /// Restarts asked of a host, not answered yet: agent, incarnation, answer.
     starting: Vec<(usize, u32, PendingAnswer)>,
+    /// Injected faults asked of a host, not answered yet: agent, fault, answer.
+    signalling: Vec<(usize, InjectionKind, PendingAnswer)>,
     /// Record rows asked of the hosts, not all answered yet, and what the answered ones sent.
     rows_asked: Vec<PendingAnswer>,
     rows_answer: RowsAnswer,
@@ -110,6 +113,7 @@ impl RemoteFleet {
             gone: Vec::new(),
             launches,
             starting: Vec::new(),
+            signalling: Vec::new(),
             rows_asked: Vec::new(),
             rows_answer: RowsAnswer::empty(),
             _coordinator: coordinator,
@@ -224,19 +228,87 @@ impl RemoteFleet {
                 },
             });
         }
+        self.signal_answers(&mut events);
         events
+    }
+
+    /// The answers to the injected faults asked of the hosts, as they come.
+    fn signal_answers(&mut self, events: &mut Vec<HostEvent>) {
+        let mut index = 0;
+        while index < self.signalling.len() {
+            let Some(answer) = self.signalling[index].2.poll() else {
+                index += 1;
+                continue;
+            };
+            let (agent_id, kind, _) = self.signalling.swap_remove(index);
+            let host = self.host_of(agent_id).unwrap_or("?").to_string();
+            events.push(match answer {
+                Ok(HostReply::Signalled) => HostEvent::Signalled {
+                    agent_id,
+                    kind,
+                    host,
+                },
+                Ok(HostReply::Refused { reason }) => HostEvent::SignalFailed {
+                    agent_id,
+                    kind,
+                    reason: format!("host `{host}` refused: {reason}"),
+                },
+                Ok(other) => HostEvent::SignalFailed {
+                    agent_id,
+                    kind,
+                    reason: format!("host `{host}` answered {other:?} to a signal"),
+                },
+                Err(error) => HostEvent::SignalFailed {
+                    agent_id,
+                    kind,
+                    reason: error.to_string(),
+                },
+            });
+        }
+    }
+
+    /// Ask agent `agent_id`'s host to cause fault `kind` to its process `incarnation`
+    /// (`--inject`: SIGKILL or SIGSTOP); the answer comes with [`RemoteFleet::events`].
+    pub fn inject(
+        &mut self,
+        agent_id: usize,
+        incarnation: u32,
+        kind: InjectionKind,
+    ) -> Result<(), HostsError> {
+        let signal = match kind {
+            InjectionKind::KillAgent | InjectionKind::KillLeader => InjectedSignal::Kill,
+            InjectionKind::HangAgent => InjectedSignal::Stop,
+        };
+        let host = &self.hosts[self.host_index(agent_id)?];
+        let request = HostRequest::Signal {
+            fleet: self.fleet.to_string(),
+            flight_key: self.flight_key.clone(),
+            agent: agent_id,
+            incarnation,
+            signal,
+        };
+        let answer = control::ask_later(&self.session, &host.name, &request, ANSWER_TIMEOUT)
+            .map_err(|error| host_error(host, error.to_string()))?;
+        self.signalling.push((agent_id, kind, answer));
+        Ok(())
+    }
+
+    /// Which of the hosts agent `agent_id` flies on, or the error that it flies on none.
+    fn host_index(&self, agent_id: usize) -> Result<usize, HostsError> {
+        self.hosts
+            .iter()
+            .position(|h| h.agents.contains(&agent_id))
+            .ok_or_else(|| HostsError::Host {
+                host: "?".to_string(),
+                endpoint: String::new(),
+                message: format!("agent {agent_id} flies on no host"),
+            })
     }
 
     /// Ask agent `agent_id`'s host to start its process `incarnation` (a restart that rejoins);
     /// the answer comes with [`RemoteFleet::events`].
     pub fn start_agent(&mut self, agent_id: usize, incarnation: u32) -> Result<(), HostsError> {
-        let Some(index) = self.hosts.iter().position(|h| h.agents.contains(&agent_id)) else {
-            return Err(HostsError::Host {
-                host: "?".to_string(),
-                endpoint: String::new(),
-                message: format!("agent {agent_id} flies on no host"),
-            });
-        };
+        let index = self.host_index(agent_id)?;
         let request = HostRequest::Launch(LaunchRequest {
             agents: vec![agent_id],
             incarnation,

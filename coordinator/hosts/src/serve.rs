@@ -17,7 +17,7 @@ use std::process::Child;
 use std::time::{Duration, Instant};
 
 use crosshost::control::{
-    self, AgentExit, HostFile, HostReply, HostRequest, HostServer, LaunchRequest,
+    self, AgentExit, HostFile, HostReply, HostRequest, HostServer, InjectedSignal, LaunchRequest,
 };
 use crosshost::keys::{KeysError, Member, MemberKeys};
 use crosshost::link::FleetLink;
@@ -354,6 +354,23 @@ fn answer(
                 reason: format!("not flying fleet `{fleet}`"),
             },
         },
+        HostRequest::Signal {
+            fleet,
+            flight_key,
+            agent,
+            incarnation,
+            signal,
+        } => match flight {
+            Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
+                not_the_flights(&options.name, "a signal", &fleet)
+            }
+            Some(current) if current.fleet == fleet => {
+                signal_agent(&options.name, current, agent, incarnation, signal)
+            }
+            _ => HostReply::Refused {
+                reason: format!("not flying fleet `{fleet}`"),
+            },
+        },
         HostRequest::Stop { fleet, flight_key } => match flight.take() {
             Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
                 *flight = Some(current);
@@ -413,6 +430,38 @@ fn launch_or_restart(
             Err(reason) => HostReply::Refused { reason },
         },
     }
+}
+
+/// Send process `incarnation` of agent `agent_id` of `flight` the injected `signal`, if it
+/// runs here.
+fn signal_agent(
+    host: &str,
+    flight: &Flight,
+    agent_id: usize,
+    incarnation: u32,
+    signal: InjectedSignal,
+) -> HostReply {
+    let running = flight
+        .agents
+        .iter()
+        .filter(|a| a.agent_id == agent_id && a.incarnation == incarnation)
+        .find_map(|a| a.child.as_ref());
+    let Some(child) = running else {
+        return HostReply::Refused {
+            reason: format!(
+                "process {incarnation} of agent {agent_id} of fleet `{}` does not run here",
+                flight.fleet
+            ),
+        };
+    };
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe { libc::kill(child.id() as libc::pid_t, signal.number()) };
+    eprintln!(
+        "host `{host}`: sent agent {agent_id} of fleet `{}` {}, as its coordinator asked (--inject)",
+        flight.fleet,
+        signal.name()
+    );
+    HostReply::Signalled
 }
 
 /// How many agents this host flies for `fleet` now.

@@ -136,7 +136,7 @@ pub enum RunOutcome {
     /// on its own and the restart policy brought it back. Exit status 3.
     Recovered,
     /// An agent was down at the end (no restart, or the restarts ran out) and no successor
-    /// took its place. Exit status 1.
+    /// took its place, or record rows never came and no failure says why. Exit status 1.
     Failed,
     /// Ctrl-C ended the run early. Exit status 130.
     Interrupted,
@@ -146,19 +146,27 @@ pub enum RunOutcome {
 }
 
 impl RunOutcome {
-    /// The outcome from the faults of a run that was not interrupted and the agents whose
-    /// process was down at its end.
+    /// The outcome from the faults of a run that was not interrupted, the agents whose
+    /// process was down at its end and the record rows that never came
+    /// (`timing.missing_record_rows`).
     pub fn judge(
         faults: &[FaultEvent],
         agents_down_at_end: &[usize],
         handover: Option<&HandoverSummary>,
+        missing_record_rows: u64,
     ) -> RunOutcome {
         let replaced = |agent: usize| handover.is_some_and(|h| h.from == agent);
         if agents_down_at_end.iter().any(|&agent| !replaced(agent)) {
             return RunOutcome::Failed;
         }
         if failure_count(faults) == 0 {
-            return RunOutcome::Completed;
+            // Rows missing with no failure to explain them: something silenced agents
+            // unnoticed, and the run did not fly as its records would have it.
+            return if missing_record_rows == 0 {
+                RunOutcome::Completed
+            } else {
+                RunOutcome::Failed
+            };
         }
         // Each failure (an `exited` line) is planned when an injection of the same agent
         // came after its previous failure.
@@ -682,7 +690,9 @@ mod tests {
     #[test]
     fn outcomes_tell_a_planned_recovery_from_a_failure() {
         use FaultKind::*;
-        assert_eq!(RunOutcome::judge(&[], &[], None), RunOutcome::Completed);
+        assert_eq!(RunOutcome::judge(&[], &[], None, 0), RunOutcome::Completed);
+        // Rows that never came, and no fault to say why: not completed.
+        assert_eq!(RunOutcome::judge(&[], &[], None, 12), RunOutcome::Failed);
         let injected = [
             fault(3, InjectedKill),
             fault(3, Exited),
@@ -690,27 +700,39 @@ mod tests {
             fault(3, Rejoined),
         ];
         assert_eq!(
-            RunOutcome::judge(&injected, &[], None),
+            RunOutcome::judge(&injected, &[], None, 0),
             RunOutcome::RecoveredAsPlanned
         );
         // The same agent failing again on its own is not planned.
         let again = [&injected[..], &[fault(3, Exited), fault(3, Restarted)]].concat();
-        assert_eq!(RunOutcome::judge(&again, &[], None), RunOutcome::Recovered);
+        assert_eq!(
+            RunOutcome::judge(&again, &[], None, 0),
+            RunOutcome::Recovered
+        );
         let hung = [
             fault(2, Hung),
             fault(2, Exited),
             fault(2, Restarted),
             fault(2, Rejoined),
         ];
-        assert_eq!(RunOutcome::judge(&hung, &[], None), RunOutcome::Recovered);
-        assert_eq!(RunOutcome::judge(&injected, &[3], None), RunOutcome::Failed);
+        assert_eq!(
+            RunOutcome::judge(&hung, &[], None, 0),
+            RunOutcome::Recovered
+        );
+        assert_eq!(
+            RunOutcome::judge(&injected, &[3], None, 0),
+            RunOutcome::Failed
+        );
         // A killed leader whose successor took over is recovered; without one it is a failure.
         let leader = [fault(1, InjectedKill), fault(1, Exited)];
         assert_eq!(
-            RunOutcome::judge(&leader, &[1], Some(&handover(1))),
+            RunOutcome::judge(&leader, &[1], Some(&handover(1)), 0),
             RunOutcome::RecoveredAsPlanned
         );
-        assert_eq!(RunOutcome::judge(&leader, &[1], None), RunOutcome::Failed);
+        assert_eq!(
+            RunOutcome::judge(&leader, &[1], None, 0),
+            RunOutcome::Failed
+        );
         assert_eq!(RunOutcome::Recovered.exit_code(), 3);
         assert_eq!(RunOutcome::Failed.key(), "failed");
     }

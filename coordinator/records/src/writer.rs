@@ -144,6 +144,8 @@ pub struct RunWriter {
     handover: Option<HandoverSummary>,
     mcap: Option<McapSink>,
     interrupted: bool,
+    /// What the run could not do as asked ([`RunWriter::set_run_warnings`]).
+    run_warnings: Vec<String>,
     /// Per agent: what its altitude and envelope did, for the physics warnings.
     watch: Vec<PhysicsWatch>,
     /// Why the run stopped early on a diverged state.
@@ -387,6 +389,7 @@ impl RunWriter {
             handover: None,
             mcap: None,
             interrupted: false,
+            run_warnings: Vec::new(),
             watch: vec![PhysicsWatch::default(); n],
             diverged: None,
             formation: scenario.formation.as_ref().map(|_| FormationWatch::new(n)),
@@ -491,6 +494,12 @@ impl RunWriter {
     /// The run stopped because a state diverged: `outcome` says so, `warnings` say how.
     pub fn set_diverged(&mut self, message: String) {
         self.diverged = Some(message);
+    }
+
+    /// What the run could not do as asked (an injected fault another host did not cause, say),
+    /// for summary.json's `warnings`.
+    pub fn set_run_warnings(&mut self, warnings: &[String]) {
+        self.run_warnings = warnings.to_vec();
     }
 
     /// The faults to report in summary.json.
@@ -603,7 +612,8 @@ impl RunWriter {
             RunOutcome::Interrupted
         } else {
             let down = timing.as_ref().map_or(&[][..], |t| &t.agents_down_at_end);
-            RunOutcome::judge(&self.faults, down, self.handover.as_ref())
+            let missing = timing.as_ref().map_or(0, |t| t.missing_record_rows);
+            RunOutcome::judge(&self.faults, down, self.handover.as_ref(), missing)
         };
         let agents = self.agent_summaries();
         let link_losses = self.link_losses();
@@ -649,6 +659,7 @@ impl RunWriter {
                         .enumerate()
                         .flat_map(|(agent, watch)| watch.warnings(agent + 1, scenario.ground_z_m)),
                 )
+                .chain(self.run_warnings.iter().cloned())
                 .collect(),
             formation: self.formation.as_ref().map(|f| f.summary(scenario)),
             separation: self.separation.as_ref().map(SeparationWatch::summary),

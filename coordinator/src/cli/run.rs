@@ -163,8 +163,8 @@ fn hosts_plan(args: &RunArgs, scenario: &Scenario) -> Result<Option<HostsPlan>> 
         (None, true) => eprintln!("{}", hosts::INSECURE_WARNING),
         (Some(_), false) => {}
     }
-    if !args.fleet.inject.is_empty() || !args.fleet.agent_program.is_empty() {
-        bail!("--hosts flies some agents elsewhere: --inject and --agent-program act on this host's agents only and are not taken with --hosts yet");
+    if !args.fleet.agent_program.is_empty() {
+        bail!("--hosts flies some agents elsewhere: --agent-program runs a program of this host's and is not taken with --hosts (a host starts only its own agent binary)");
     }
     Ok(Some(plan))
 }
@@ -182,6 +182,15 @@ fn print_outcome(result: &fleet::RunResult) {
         RunOutcome::Recovered => eprintln!(
             "the run completed and every agent recovered, but not every one of the {failures} \
              agent failure(s) was injected (see `faults` in summary.json); exit status 3"
+        ),
+        RunOutcome::Failed if result.agents_down_at_end.is_empty() => eprintln!(
+            "the run flew to its end, but {} record row(s) never came and no agent failure \
+             explains them (see `timing.missing_record_rows` in summary.json); exit status 1",
+            result
+                .summary
+                .timing
+                .as_ref()
+                .map_or(0, |t| t.missing_record_rows)
         ),
         RunOutcome::Failed => eprintln!(
             "the run completed, but {failures} agent failure(s) happened and agent(s) {} were \
