@@ -338,10 +338,14 @@ pub fn ask_later(
         reason,
     };
     let payload = serde_json::to_vec(request).map_err(|e| zenoh_error(e.to_string()))?;
+    // Dropped, not waited on, when the way to the host is full: a request's default (block)
+    // held a flying coordinator's loop for Zenoh's 5 s `wait_before_close` when a host died
+    // without closing its session. A dropped request is answered by the timeout.
     let replies = session
         .get(request_key(host))
         .payload(payload)
         .timeout(timeout)
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
         .wait()
         .map_err(|e| zenoh_error(e.to_string()))?;
     Ok(PendingAnswer {
