@@ -17,14 +17,21 @@ use common::*;
 /// Fleets across hosts are timing-sensitive: one at a time in this binary.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// Two network namespaces `a` (the coordinator's) and `b`, joined by a veth pair, and the
-/// fleet's keys (`coordinator keys`: the coordinator, host b, and a host c that is in no
-/// hosts file); the namespaces are removed on drop.
-struct TwoHosts {
-    namespaces: [String; 2],
-    veth: [String; 2],
-    addresses: [String; 2],
+/// Network namespaces, one per host: `a` (the coordinator's), then `b`, `c`, ... (the hosts),
+/// each joined to a bridge in `a` by a veth pair of its own, and the fleet's keys (`coordinator
+/// keys`: the coordinator, every host, and a host `c` even where no namespace is `c`: a member
+/// of the fleet in no hosts file); the namespaces are removed on drop.
+struct NetHosts {
+    namespaces: Vec<String>,
+    /// The bridge in `a`, then each host's own end of its veth pair.
+    veth: Vec<String>,
+    addresses: Vec<String>,
     keys: tempfile::TempDir,
+}
+
+/// The name of the host in namespace `side` (1: `b`, 2: `c`, ...).
+fn host_name(side: usize) -> String {
+    char::from(b'a' + side as u8).to_string()
 }
 
 /// Make a fleet's keys in `dir` with `coordinator keys`.
@@ -70,9 +77,14 @@ fn ip(args: &[&str]) -> bool {
         .is_ok_and(|s| s.success())
 }
 
-impl TwoHosts {
-    /// Make them, or say why not (`None`: the caller skips).
-    fn new(subnet: u8) -> Option<TwoHosts> {
+impl NetHosts {
+    /// The coordinator's namespace and host b's, or say why not (`None`: the caller skips).
+    fn new(subnet: u8) -> Option<NetHosts> {
+        NetHosts::with_hosts(subnet, 1)
+    }
+
+    /// The coordinator's namespace and `host_count` hosts' (`b`, `c`, ...), or say why not.
+    fn with_hosts(subnet: u8, host_count: usize) -> Option<NetHosts> {
         // SAFETY: geteuid has no preconditions.
         if unsafe { libc::geteuid() } != 0 {
             eprintln!("SKIPPED: network namespaces need root (CI runs as root)");
@@ -80,56 +92,78 @@ impl TwoHosts {
         }
         remove_stale_namespaces();
         let tag = format!("qf{}s{subnet}", std::process::id() % 100_000);
-        let namespaces = [format!("{tag}a"), format!("{tag}b")];
-        let veth = [format!("{tag}va"), format!("{tag}vb")];
+        let sides = 0..=host_count;
+        let namespaces: Vec<String> = sides
+            .clone()
+            .map(|side| format!("{tag}{}", host_name(side)))
+            .collect();
+        let veth: Vec<String> = sides.clone().map(|side| format!("{tag}v{side}")).collect();
         let octet = 100 + (std::process::id() % 100) as u8;
-        let addresses = [
-            format!("10.{octet}.{subnet}.1"),
-            format!("10.{octet}.{subnet}.2"),
-        ];
+        let addresses: Vec<String> = sides
+            .map(|side| format!("10.{octet}.{subnet}.{}", side + 1))
+            .collect();
         let keys = tempfile::tempdir().expect("keys dir");
-        make_keys(keys.path(), &["b", "c"]);
-        let hosts = TwoHosts {
-            namespaces: namespaces.clone(),
-            veth: veth.clone(),
-            addresses: addresses.clone(),
+        let mut members: Vec<String> = (1..=host_count).map(host_name).collect();
+        if !members.iter().any(|m| m == "c") {
+            members.push("c".to_string());
+        }
+        make_keys(
+            keys.path(),
+            &members.iter().map(String::as_str).collect::<Vec<_>>(),
+        );
+        let hosts = NetHosts {
+            namespaces,
+            veth,
+            addresses,
             keys,
         };
-        let made = ip(&["netns", "add", &namespaces[0]])
-            && ip(&["netns", "add", &namespaces[1]])
-            && ip(&[
-                "link",
-                "add",
-                &veth[0],
-                "netns",
-                &namespaces[0],
-                "type",
-                "veth",
-                "peer",
-                "name",
-                &veth[1],
-                "netns",
-                &namespaces[1],
-            ]);
-        if !made {
-            eprintln!("SKIPPED: `ip netns add` or the veth pair failed here");
+        if !hosts.join_up() {
+            eprintln!("SKIPPED: `ip netns add`, the bridge or a veth pair failed here");
             return None;
         }
-        for side in 0..2 {
-            let ns = &namespaces[side];
-            let up = ip(&[
+        Some(hosts)
+    }
+
+    /// Make the namespaces, the bridge in `a` (holding `a`'s address) and each host's veth
+    /// pair into it, each end up; whether all of it worked.
+    fn join_up(&self) -> bool {
+        let a = &self.namespaces[0];
+        let bridge = &self.veth[0];
+        let mut made = self.namespaces.iter().all(|ns| ip(&["netns", "add", ns]))
+            && ip(&["-n", a, "link", "add", bridge, "type", "bridge"])
+            && ip(&[
                 "-n",
-                ns,
+                a,
                 "addr",
                 "add",
-                &format!("{}/24", addresses[side]),
+                &format!("{}/24", self.addresses[0]),
                 "dev",
-                &veth[side],
-            ]) && ip(&["-n", ns, "link", "set", &veth[side], "up"])
-                && ip(&["-n", ns, "link", "set", "lo", "up"]);
-            assert!(up, "configuring {ns}");
+                bridge,
+            ])
+            && ip(&["-n", a, "link", "set", bridge, "up"])
+            && ip(&["-n", a, "link", "set", "lo", "up"]);
+        for side in 1..self.namespaces.len() {
+            let (ns, end) = (&self.namespaces[side], &self.veth[side]);
+            let peer = format!("{end}p");
+            made =
+                made && ip(&[
+                    "link", "add", end, "netns", ns, "type", "veth", "peer", "name", &peer,
+                    "netns", a,
+                ]) && ip(&["-n", a, "link", "set", &peer, "master", bridge])
+                    && ip(&["-n", a, "link", "set", &peer, "up"])
+                    && ip(&[
+                        "-n",
+                        ns,
+                        "addr",
+                        "add",
+                        &format!("{}/24", self.addresses[side]),
+                        "dev",
+                        end,
+                    ])
+                    && ip(&["-n", ns, "link", "set", end, "up"])
+                    && ip(&["-n", ns, "link", "set", "lo", "up"]);
         }
-        Some(hosts)
+        made
     }
 
     /// Take host b's end of the veth pair down (`up` false) or up again.
@@ -175,13 +209,18 @@ impl TwoHosts {
 
     /// Start `coordinator host --name b EXTRA` in namespace b.
     fn start_host_with(&self, domain: &str, work_dir: &Path, extra: &[&str]) -> Child {
-        self.coordinator(1, domain)
+        self.start_host_on(1, domain, work_dir, extra)
+    }
+
+    /// Start `coordinator host --name NAME EXTRA` in the namespace of host `side`.
+    fn start_host_on(&self, side: usize, domain: &str, work_dir: &Path, extra: &[&str]) -> Child {
+        self.coordinator(side, domain)
             .args([
                 "host",
                 "--name",
-                "b",
+                &host_name(side),
                 "--listen",
-                &self.endpoint(1),
+                &self.endpoint(side),
                 "--work-dir",
             ])
             .arg(work_dir)
@@ -210,10 +249,11 @@ impl TwoHosts {
     }
 }
 
-impl Drop for TwoHosts {
+impl Drop for NetHosts {
     fn drop(&mut self) {
         for ns in &self.namespaces {
-            // Deleting a namespace takes its end of the veth pair, and so the pair.
+            // Deleting a namespace takes its ends of the veth pairs (and so the pairs) and the
+            // bridge.
             ip(&["netns", "del", ns]);
         }
     }
@@ -263,17 +303,25 @@ struct SplitRun {
     domains: EndedDomains,
 }
 
-/// Two iceoryx2 domains made for one test run; what their ended processes left (the domain's
-/// directory, its files in /dev/shm) is removed on drop, so that the tests leave nothing behind.
-struct EndedDomains([String; 2]);
+/// The iceoryx2 domains made for one test run, one per namespace; what their ended processes
+/// left (the domain's directory, its files in /dev/shm) is removed on drop, so that the tests
+/// leave nothing behind.
+struct EndedDomains(Vec<String>);
 
 impl EndedDomains {
     /// The domains of the coordinator's host and of host b for the run labelled `label`.
     fn for_run(label: &str) -> Self {
-        EndedDomains([
-            format!("a{}{label}", std::process::id()),
-            format!("b{}{label}", std::process::id()),
-        ])
+        EndedDomains::for_hosts(label, 1)
+    }
+
+    /// The domains of the coordinator's host and of `host_count` hosts (`b`, `c`, ...).
+    fn for_hosts(label: &str, host_count: usize) -> Self {
+        let pid = std::process::id();
+        EndedDomains(
+            (0..=host_count)
+                .map(|side| format!("{}{pid}{label}", host_name(side)))
+                .collect(),
+        )
     }
 }
 
@@ -296,7 +344,7 @@ impl Drop for EndedDomains {
 /// Start host b's process and `coordinator run SCENARIO --hosts ...` (agents 4 and 5 on b,
 /// `extra` flags added), each in its namespace and its own iceoryx2 domain.
 fn start_split(
-    hosts: &TwoHosts,
+    hosts: &NetHosts,
     dir: &Path,
     scenario: &Path,
     label: &str,
@@ -331,7 +379,7 @@ fn start_split(
 
 /// Fly `scenario` with agents 4 and 5 on host b to the end; the run's output.
 fn fly_split(
-    hosts: &TwoHosts,
+    hosts: &NetHosts,
     dir: &Path,
     scenario: &Path,
     label: &str,
@@ -350,7 +398,7 @@ fn fly_split(
 
 /// Start a minute of Case 2 (cooperative, 200 Hz) at four times real time, split as
 /// [`start_split`] does with `extra` flags added: the fault tests' run.
-fn start_a_minute(hosts: &TwoHosts, dir: &Path, label: &str, extra: &[&str]) -> SplitRun {
+fn start_a_minute(hosts: &NetHosts, dir: &Path, label: &str, extra: &[&str]) -> SplitRun {
     let scenario = with_settings(
         "paper-case2-cooperative.toml",
         &[("loop_rate_hz", 200.0), ("duration_s", 60.0)],
@@ -385,7 +433,7 @@ fn assert_success(output: &std::process::Output) {
 #[test]
 fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(1) else {
+    let Some(hosts) = NetHosts::new(1) else {
         return;
     };
     let dir = temp_dir();
@@ -441,7 +489,7 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
 #[test]
 fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_leader() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(2) else {
+    let Some(hosts) = NetHosts::new(2) else {
         return;
     };
     let dir = temp_dir();
@@ -474,7 +522,7 @@ fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_lead
 #[test]
 fn lockstep_across_two_hosts_equals_simulate() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(3) else {
+    let Some(hosts) = NetHosts::new(3) else {
         return;
     };
     let dir = temp_dir();
@@ -510,7 +558,7 @@ fn lockstep_across_two_hosts_equals_simulate() {
 #[test]
 fn a_killed_host_process_is_reported_with_its_agents() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(4) else {
+    let Some(hosts) = NetHosts::new(4) else {
         return;
     };
     let dir = temp_dir();
@@ -604,14 +652,17 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
 #[test]
 fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(8) else {
+    let Some(hosts) = NetHosts::new(8) else {
         return;
     };
     let dir = temp_dir();
     let other_ca = dir.path().join("other-keys");
     make_keys(&other_ca, &["b"]);
     let domain = format!("b{}xstranger", std::process::id());
-    let _domains = EndedDomains([format!("a{}xstranger", std::process::id()), domain.clone()]);
+    let _domains = EndedDomains(vec![
+        format!("a{}xstranger", std::process::id()),
+        domain.clone(),
+    ]);
     let _host = Reaped(Some(hosts.start_host(&domain, &dir.path().join("host-b"))));
     let plain_endpoint = hosts.endpoint(1).replace("quic/", "tcp/");
     let ask = |endpoint: &str, keys: Option<(&Path, &str)>| {
@@ -686,7 +737,7 @@ fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
 #[test]
 fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(9) else {
+    let Some(hosts) = NetHosts::new(9) else {
         return;
     };
     let dir = temp_dir();
@@ -731,7 +782,7 @@ fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
 
 /// `coordinator run` of Case 2 with agents 4 and 5 on host b, expected to be refused before
 /// anything flies (exit 2): its error output.
-fn refused_run(hosts: &TwoHosts, domains: &EndedDomains, dir: &Path, fleet: &str) -> String {
+fn refused_run(hosts: &NetHosts, domains: &EndedDomains, dir: &Path, fleet: &str) -> String {
     let output = hosts
         .coordinator(0, &domains[0])
         .arg("run")
@@ -755,7 +806,7 @@ fn refused_run(hosts: &TwoHosts, domains: &EndedDomains, dir: &Path, fleet: &str
 #[test]
 fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(10) else {
+    let Some(hosts) = NetHosts::new(10) else {
         return;
     };
     let dir = temp_dir();
@@ -780,7 +831,7 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 #[test]
 fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(11) else {
+    let Some(hosts) = NetHosts::new(11) else {
         return;
     };
     let dir = temp_dir();
@@ -840,7 +891,7 @@ fn a_hosts_file_without_keys_is_refused_unless_insecure() {
 }
 
 /// `coordinator TOOL ... --json` on `side` of a split run, parsed.
-fn tool_json(hosts: &TwoHosts, run: &SplitRun, side: usize, args: &[&str]) -> serde_json::Value {
+fn tool_json(hosts: &NetHosts, run: &SplitRun, side: usize, args: &[&str]) -> serde_json::Value {
     let output = hosts
         .coordinator(side, &run.domains[side])
         .args(args)
@@ -856,7 +907,7 @@ fn tool_json(hosts: &TwoHosts, run: &SplitRun, side: usize, args: &[&str]) -> se
 
 /// While the fleet flies: `status` on the coordinator's host says each agent's host, `list`
 /// says which agents fly where, and `list` on host b says what that machine is to the fleet.
-fn assert_status_and_list_name_the_hosts(hosts: &TwoHosts, run: &SplitRun) {
+fn assert_status_and_list_name_the_hosts(hosts: &NetHosts, run: &SplitRun) {
     let status = tool_json(hosts, run, 0, &["status", &run.fleet, "--once", "--json"]);
     let placed: Vec<serde_json::Value> = status["agents"]
         .as_array()
@@ -918,7 +969,7 @@ fn assert_status_and_list_name_the_hosts(hosts: &TwoHosts, run: &SplitRun) {
 #[test]
 fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_else() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(5) else {
+    let Some(hosts) = NetHosts::new(5) else {
         return;
     };
     let dir = temp_dir();
@@ -1025,7 +1076,7 @@ fn assert_recovered(run: SplitRun, agent_id: u64, first_faults: &[&str]) -> serd
 #[test]
 fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(6) else {
+    let Some(hosts) = NetHosts::new(6) else {
         return;
     };
     let dir = temp_dir();
@@ -1040,12 +1091,12 @@ fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
 }
 
 /// Host b's process killed mid-run and started again, with `--restart on-failure`: its agents
-/// are reported gone, their restarts wait until host b is back, then host b starts them and they
+/// are reported gone (or silent), restarted until host b's new process starts them, and they
 /// rejoin; the run recovered and nothing is left running.
 #[test]
 fn a_host_process_started_again_gets_its_agents_back() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(7) else {
+    let Some(hosts) = NetHosts::new(7) else {
         return;
     };
     let dir = temp_dir();
@@ -1061,11 +1112,18 @@ fn a_host_process_started_again_gets_its_agents_back() {
     let faults = summary["faults"].to_string();
     for agent in [4, 5] {
         // Gone, or given up on as silent first (see a_killed_host_process_is_reported_...).
+        // Then restarted, until a restart reaches host b's new process: one asked while the
+        // dead process's session lasts goes to it, and fails when that session ends.
         let mut kinds = fault_kinds(&summary, agent);
         if kinds.first().is_some_and(|k| k == "hung") {
             kinds.remove(0);
         }
-        assert_eq!(kinds[..3], ["exited", "restarted", "rejoined"], "{faults}");
+        assert_eq!(kinds[..2], ["exited", "restarted"], "{faults}");
+        assert_eq!(
+            kinds.last().map(String::as_str),
+            Some("rejoined"),
+            "{faults}"
+        );
     }
     assert!(
         faults.contains("host `b` is gone") || faults.contains("host `b` said nothing of it"),
@@ -1079,7 +1137,7 @@ fn a_host_process_started_again_gets_its_agents_back() {
 #[test]
 fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(8) else {
+    let Some(hosts) = NetHosts::new(8) else {
         return;
     };
     let dir = temp_dir();
@@ -1105,7 +1163,7 @@ fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
 #[test]
 fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(12) else {
+    let Some(hosts) = NetHosts::new(12) else {
         return;
     };
     let dir = temp_dir();
@@ -1146,7 +1204,7 @@ fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
 #[test]
 fn injected_faults_reach_the_agents_of_another_host() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = TwoHosts::new(13) else {
+    let Some(hosts) = NetHosts::new(13) else {
         return;
     };
     let dir = temp_dir();
@@ -1176,4 +1234,127 @@ fn injected_faults_reach_the_agents_of_another_host() {
     );
     drop(run.host);
     assert!(fleet_processes(&run.fleet).is_empty(), "processes left");
+}
+
+/// The altitude of every agent at every record tick of a run's `trajectory.csv`.
+fn altitudes(out: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(out.join("trajectory.csv")).expect("trajectory.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let z = header
+        .iter()
+        .position(|c| *c == "z_m")
+        .expect("a z_m column");
+    lines
+        .map(|line| {
+            line.split(',')
+                .nth(z)
+                .and_then(|v| v.parse().ok())
+                .expect("z_m")
+        })
+        .collect()
+}
+
+/// Case 2 with every agent on a computer of its own (agent k on the host of namespace k, b to
+/// f; the coordinator's namespace flies none), every state crossing two links. Lockstep is
+/// byte-equal to `simulate`. In realtime every row comes, no link is lost and no agent fails;
+/// the altitudes follow `simulate`'s, within 0.5 m (what the delay across hosts moves them is
+/// printed: six computers on this machine's two cores leave the links short of CPU, and it
+/// was up to 0.19 m here, see docs/hosts.md).
+#[test]
+fn case2_with_every_agent_on_a_host_of_its_own() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = NetHosts::with_hosts(14, 5) else {
+        return;
+    };
+    let dir = temp_dir();
+    let domains = EndedDomains::for_hosts("xeach", 5);
+    let _host_processes: Vec<Reaped> = (1..=5)
+        .map(|side| {
+            let work_dir = dir.path().join(format!("host-{}", host_name(side)));
+            Reaped(Some(hosts.start_host_on(
+                side,
+                &domains[side],
+                &work_dir,
+                &[],
+            )))
+        })
+        .collect();
+    let hosts_file = dir.path().join("hosts.toml");
+    let mut plan = format!(
+        "listen = [\"{}\"]\nkeys = \"{}\"\n",
+        hosts.endpoint(0),
+        hosts.keys.path().display()
+    );
+    for side in 1..=5 {
+        plan += &format!(
+            "\n[[host]]\nname = \"{}\"\nendpoint = \"{}\"\nagents = [{side}]\n",
+            host_name(side),
+            hosts.endpoint(side)
+        );
+    }
+    std::fs::write(&hosts_file, plan).expect("hosts file");
+    let fly = |scenario: &Path, label: &str, extra: &[&str]| {
+        let out = dir.path().join(label);
+        let output = hosts
+            .coordinator(0, &domains[0])
+            .arg("run")
+            .arg(scenario)
+            .arg("--hosts")
+            .arg(&hosts_file)
+            .args(["--fleet", &fleet_name(label), "--out"])
+            .arg(&out)
+            .args(["--quiet", "--no-plots", "--hang-timeout", "5s"])
+            .args(extra)
+            .output()
+            .expect("coordinator run");
+        assert_success(&output);
+        out
+    };
+    // Lockstep: 2 s at 200 Hz, 400 ticks of every agent.
+    let short = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 2.0)],
+        dir.path(),
+    );
+    let sim = dir.path().join("sim-short");
+    simulate(&short, &sim);
+    let lockstep = fly(&short, "xeachlock", &["--mode", "lockstep"]);
+    let expected = std::fs::read(sim.join("trajectory.csv")).expect("simulate's trajectory");
+    let actual = std::fs::read(lockstep.join("trajectory.csv")).expect("lockstep's trajectory");
+    assert!(
+        expected == actual,
+        "lockstep on five hosts differs from simulate"
+    );
+    // Realtime: the climb of the first 20 s, at twice real time.
+    let climb = dir.path().join("climb");
+    std::fs::create_dir_all(&climb).expect("climb dir");
+    let climb = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0), ("duration_s", 20.0)],
+        &climb,
+    );
+    let sim = dir.path().join("sim-climb");
+    simulate(&climb, &sim);
+    let realtime = fly(&climb, "xeachrt", &["--time-scale", "1"]);
+    let (expected, actual) = (altitudes(&sim), altitudes(&realtime));
+    assert_eq!(
+        expected.len(),
+        actual.len(),
+        "every record tick of every agent"
+    );
+    let worst = expected
+        .iter()
+        .zip(&actual)
+        .map(|(e, a)| (e - a).abs())
+        .fold(0.0, f64::max);
+    eprintln!("realtime on five hosts: altitude at most {worst:.4} m from simulate's");
+    assert!(worst < 0.5, "altitude {worst} m from simulate's");
+    let summary = summary(&realtime);
+    assert!(
+        summary["first_link_loss_s"].is_null(),
+        "links lost: {}",
+        summary["links_lost"]
+    );
+    assert!(summary["faults"].is_null(), "faults: {}", summary["faults"]);
 }

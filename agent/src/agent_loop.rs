@@ -188,6 +188,8 @@ pub struct AgentLoop {
     links_in: Inbox<LinkMaskMsg>,
     commands_in: Inbox<CommandMsg>,
     reference: [f64; CHANNELS],
+    /// The tick the newest reference is of.
+    reference_tick: Option<u64>,
     /// Every agent's formation offset over the run (empty outside formation flight).
     formation: FormationSchedule,
     /// 8 KiB: boxed once here, read in place.
@@ -305,6 +307,7 @@ impl AgentLoop {
             links_in,
             commands_in,
             reference: [0.0; CHANNELS],
+            reference_tick: None,
             formation: scenario
                 .formation
                 .as_ref()
@@ -777,6 +780,7 @@ impl AgentLoop {
                 transport::latest(&reference_in.subscriber, &reference_in.name)?
             {
                 self.reference = reference.values;
+                self.reference_tick = Some(reference.tick);
             }
         }
         // The mask is large: read it in place rather than through `latest`'s copy.
@@ -910,6 +914,18 @@ impl AgentLoop {
         }
     }
 
+    /// Lockstep: whether every input of tick `tick` is in (each heard neighbour's state, the
+    /// link mask, and the reference when this agent reads it).
+    fn inputs_are_of(&self, tick: u64) -> bool {
+        let reference_in = self.reference_in.is_none() || self.reference_tick == Some(tick);
+        reference_in
+            && self.links.tick == tick
+            && self
+                .neighbours
+                .iter()
+                .all(|n| n.last.is_some_and(|last| last.tick == tick))
+    }
+
     /// Ticks advance only when the coordinator grants them, after every agent published the
     /// previous one: the schedule `coordinator simulate` follows in one process.
     fn run_lockstep(&mut self) -> Result<AgentExit, LoopError> {
@@ -934,15 +950,13 @@ impl AgentLoop {
             let wake_ns = rt::monotonic_ns();
             // A neighbour's send reaches its subscribers one after the other: the coordinator
             // may have seen its state of this tick (and granted the tick) before this agent's
-            // copy is in the queue. Wait for every heard neighbour's state of this tick.
+            // copy is in the queue. Across hosts the services cross on links of their own, so
+            // the grant may also come before the tick's mask and reference. Wait for every
+            // heard neighbour's state, the mask and the reference of this tick.
             let mut waits = 0u32;
             loop {
                 self.refresh_inputs(wake_ns, Some(granted))?;
-                if self
-                    .neighbours
-                    .iter()
-                    .all(|n| n.last.is_some_and(|last| last.tick == granted))
-                {
+                if self.inputs_are_of(granted) {
                     break;
                 }
                 if rt::termination_requested() {

@@ -648,13 +648,22 @@ impl ModeLoop<'_> {
         let mut ended: Vec<(usize, String)> = Vec::new();
         for event in self.parts.hosts.events() {
             match event {
-                // A host process that went took its agents with it.
-                HostEvent::Gone { host, agents } => ended.extend(agents.into_iter().map(|id| {
-                    let why = format!(
-                        "host `{host}` is gone (its host process ended or cannot be reached)"
-                    );
-                    (id, why)
-                })),
+                // A host process that went took its agents with it: those flying. One being
+                // restarted already may have been started by the host's next process (a host
+                // killed outright is gone only when its session's lease runs out, after the
+                // silence rule gave up on its agents); if not, its rejoin times out.
+                HostEvent::Gone { host, agents } => {
+                    let children = &mut *self.parts.children;
+                    let flying = agents
+                        .into_iter()
+                        .filter(|&id| matches!(children.get(id).phase, Phase::Up));
+                    ended.extend(flying.map(|id| {
+                        let why = format!(
+                            "host `{host}` is gone (its host process ended or cannot be reached)"
+                        );
+                        (id, why)
+                    }));
+                }
                 // Its agents start anew once their restarts are due.
                 HostEvent::Back { .. } => {}
                 HostEvent::AgentExited {

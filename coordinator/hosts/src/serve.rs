@@ -276,7 +276,10 @@ fn open_session(options: &HostOptions) -> Result<session::Session, HostError> {
     Ok(session::open(&Endpoints {
         listen: options.listen.clone(),
         connect: Vec::new(),
-        router: false,
+        // A router, as the coordinator's session is: Zenoh routes between routers (the
+        // coordinator's in the middle), so that one host's agents hear another's. As a peer a
+        // host took the others for peers it reaches itself, and nothing of theirs came.
+        router: true,
         security,
     })?)
 }
