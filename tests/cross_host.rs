@@ -1358,3 +1358,80 @@ fn case2_with_every_agent_on_a_host_of_its_own() {
     );
     assert!(summary["faults"].is_null(), "faults: {}", summary["faults"]);
 }
+
+/// `soak --hosts`: a 10 s soak of Case 2 with agents 4 and 5 on host b. It passes (or is
+/// host-limited, never failed), and its whole-run figures count host b's agents' ticks too:
+/// their files came home at the end.
+#[test]
+fn a_soak_across_two_hosts_counts_every_agent() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = NetHosts::new(15) else {
+        return;
+    };
+    let dir = temp_dir();
+    let domains = EndedDomains::for_run("xsoak");
+    let _host = Reaped(Some(
+        hosts.start_host(&domains[1], &dir.path().join("host-b")),
+    ));
+    let scenario = with_settings(
+        "paper-case2-cooperative.toml",
+        &[("loop_rate_hz", 200.0)],
+        dir.path(),
+    );
+    let out = dir.path().join("soak");
+    let fleet = fleet_name("xsoak");
+    let output = hosts
+        .coordinator(0, &domains[0])
+        .arg("soak")
+        .arg(&scenario)
+        .args([
+            "--duration",
+            "10s",
+            "--interval",
+            "2s",
+            "--hang-timeout",
+            "5s",
+        ])
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir.path()))
+        .args(["--fleet", &fleet, "--out"])
+        .arg(&out)
+        // A loop that falls behind, not a noisy host (see tests/soak.rs).
+        .args([
+            "--max-lateness-p99-us",
+            "50000",
+            "--max-overrun-rate",
+            "0.05",
+        ])
+        .args(["--quiet", "--json", "-"])
+        .output()
+        .expect("coordinator soak");
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap_or_default();
+    let context = format!(
+        "status {}\n{}\nreport: {report}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    match output.status.code() {
+        Some(0) => assert_eq!(report["verdict"], "pass", "{context}"),
+        Some(4) => assert_eq!(report["verdict"], "host_limited", "{context}"),
+        _ => panic!("the soak across hosts failed: {context}"),
+    }
+    assert!(
+        report["faults"].as_array().is_none_or(Vec::is_empty),
+        "{context}"
+    );
+    // 10 s at 200 Hz, every agent's ticks, host b's among them.
+    let ticks = report["ticks"].as_u64().expect("ticks");
+    assert!(
+        (5 * 2000..=5 * 2001).contains(&ticks),
+        "{ticks} ticks: {context}"
+    );
+    for agent in [4, 5] {
+        assert!(
+            out.join(format!("timing/agent-{agent}.hlog")).is_file(),
+            "agent {agent}'s interval log came home"
+        );
+    }
+    assert!(fleet_processes(&fleet).is_empty());
+}

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use ipc_types::names::FleetName;
 use runtime::rt::RealtimeSettings;
+use scenario::hosts::HostsPlan;
 use scenario::{RestartKind, Scenario};
 
 use launch::policy::{RealtimeAsk, RealtimeError, DEFAULT_MAX_RESTARTS, DEFAULT_RESTART_BACKOFF};
@@ -88,6 +89,57 @@ impl AgentProcessArgs {
             RealtimeAsk::Permitted
         };
         launch::policy::realtime_settings(ask, self.rt_priority, mode)
+    }
+}
+
+/// Where the fleet's agents fly: shared by `run` and `soak`.
+#[derive(clap::Args)]
+pub struct HostsArgs {
+    /// Fly the agents a hosts file places on other hosts there (each runs `coordinator host`);
+    /// the rest fly here (feature `cross-host`; see docs/hosts.md).
+    #[arg(long, value_name = "HOSTS_FILE")]
+    pub hosts: Option<PathBuf>,
+    /// Take a hosts file without `keys`: its sessions are plain TCP, which anyone who reaches a
+    /// host's port can join. For a network of your own only.
+    #[arg(long, requires = "hosts")]
+    pub insecure: bool,
+}
+
+impl HostsArgs {
+    /// Place the agents the hosts file of `--hosts` puts elsewhere on those hosts in `options`,
+    /// the file checked against the build, its keys against `--insecure`, and `fleet`'s flags
+    /// against what a host can do. Nothing to do without `--hosts`.
+    pub fn place(
+        &self,
+        fleet: &FleetArgs,
+        scenario: &Scenario,
+        options: &mut fleet::RunOptions,
+    ) -> Result<()> {
+        let Some(hosts_file) = &self.hosts else {
+            return Ok(());
+        };
+        let plan = HostsPlan::load(hosts_file, scenario.agent_count())?;
+        if !cfg!(feature = "cross-host") {
+            bail!("--hosts {}: {}", hosts_file.display(), hosts::NOT_BUILT);
+        }
+        match (&plan.keys, self.insecure) {
+            (None, false) => bail!(
+                "{}: names no `keys`, so its sessions would be plain TCP, which anyone who reaches a host's port can join: make the fleet's keys with `coordinator keys` and name them with `keys = \"DIR\"` (see docs/hosts.md), or pass --insecure",
+                hosts_file.display()
+            ),
+            (Some(_), true) => bail!(
+                "--insecure with {}, which names the fleet's keys: its sessions are mutual TLS (drop --insecure)",
+                hosts_file.display()
+            ),
+            (None, true) => eprintln!("{}", hosts::INSECURE_WARNING),
+            (Some(_), false) => {}
+        }
+        if !fleet.agent_program.is_empty() {
+            bail!("--hosts flies some agents elsewhere: --agent-program runs a program of this host's and is not taken with --hosts (a host starts only its own agent binary)");
+        }
+        options.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
+        options.hosts = Some(plan);
+        Ok(())
     }
 }
 

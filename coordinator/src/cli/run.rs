@@ -3,13 +3,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
-use scenario::hosts::HostsPlan;
-use scenario::Scenario;
+use anyhow::{Context, Result};
 
 use launch::supervise::parse_duration;
 
-use super::fleet_flags::{fleet_options, FleetArgs, RestartArg};
+use super::fleet_flags::{fleet_options, FleetArgs, HostsArgs, RestartArg};
 use super::output::{
     finish_plots, load_scenario, parse_json_target, print_faults, print_run_warnings,
     print_summary_line, JsonTarget,
@@ -42,14 +40,8 @@ pub struct RunArgs {
     /// `on-failure` restarts it (see --max-restarts, --restart-backoff).
     #[arg(long, value_enum, default_value_t = RestartArg::Never)]
     pub restart: RestartArg,
-    /// Fly the agents a hosts file places on other hosts there (each runs `coordinator host`);
-    /// the rest fly here (feature `cross-host`; see docs/hosts.md).
-    #[arg(long, value_name = "HOSTS_FILE")]
-    pub hosts: Option<PathBuf>,
-    /// Take a hosts file without `keys`: its sessions are plain TCP, which anyone who reaches a
-    /// host's port can join. For a network of your own only.
-    #[arg(long, requires = "hosts")]
-    pub insecure: bool,
+    #[command(flatten)]
+    pub hosts: HostsArgs,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -88,10 +80,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let (mut options, _cpu_dma_latency) =
         fleet_options(&args.fleet, &scenario, mode, args.restart, quiet)?;
-    if let Some(plan) = hosts_plan(&args, &scenario)? {
-        options.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
-        options.hosts = Some(plan);
-    }
+    args.hosts.place(&args.fleet, &scenario, &mut options)?;
     records::prepare_run_dir(out, &scenario.source, args.force)?;
     options.report_interval = args.report_interval;
     let mut progress = Progress::new("run", scenario.duration_s, "s", quiet);
@@ -140,33 +129,6 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let outcome = result.summary.outcome;
     print_outcome(&result);
     Ok(ExitCode::from(outcome.exit_code()))
-}
-
-/// The hosts file of `--hosts`, checked against the build and `--insecure`.
-fn hosts_plan(args: &RunArgs, scenario: &Scenario) -> Result<Option<HostsPlan>> {
-    let Some(hosts_file) = &args.hosts else {
-        return Ok(None);
-    };
-    let plan = HostsPlan::load(hosts_file, scenario.agent_count())?;
-    if !cfg!(feature = "cross-host") {
-        bail!("--hosts {}: {}", hosts_file.display(), hosts::NOT_BUILT);
-    }
-    match (&plan.keys, args.insecure) {
-        (None, false) => bail!(
-            "{}: names no `keys`, so its sessions would be plain TCP, which anyone who reaches a host's port can join: make the fleet's keys with `coordinator keys` and name them with `keys = \"DIR\"` (see docs/hosts.md), or pass --insecure",
-            hosts_file.display()
-        ),
-        (Some(_), true) => bail!(
-            "--insecure with {}, which names the fleet's keys: its sessions are mutual TLS (drop --insecure)",
-            hosts_file.display()
-        ),
-        (None, true) => eprintln!("{}", hosts::INSECURE_WARNING),
-        (Some(_), false) => {}
-    }
-    if !args.fleet.agent_program.is_empty() {
-        bail!("--hosts flies some agents elsewhere: --agent-program runs a program of this host's and is not taken with --hosts (a host starts only its own agent binary)");
-    }
-    Ok(Some(plan))
 }
 
 /// What the outcome of a run means, when it is more than "completed".

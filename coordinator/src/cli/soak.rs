@@ -9,7 +9,7 @@ use scenario::{SoakThreshold, ThresholdValues};
 
 use launch::supervise::parse_duration;
 
-use super::fleet_flags::{check_injections, start_realtime, FleetArgs, RestartArg};
+use super::fleet_flags::{check_injections, start_realtime, FleetArgs, HostsArgs, RestartArg};
 use super::output::{load_scenario, parse_json_target, print_faults, JsonTarget};
 use super::progress::{status_line, Progress};
 
@@ -27,6 +27,10 @@ pub struct SoakArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub fleet: FleetArgs,
+    // With --hosts, the interval lines, the memory watch, --load and the probe are this
+    // host's (docs/hosts.md).
+    #[command(flatten)]
+    pub hosts: HostsArgs,
     /// Take an --out directory that holds files but no finished run: remove the run files
     /// there first (a directory holding an earlier run is always emptied of its files).
     #[arg(long)]
@@ -138,6 +142,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
             humantime::format_duration(options.duration)
         );
     }
+    args.hosts.place(&args.fleet, &scenario, &mut options.run)?;
     // Every flag checked before the real-time settings are taken and said.
     let (realtime, _cpu_dma_latency) = start_realtime(
         &args.fleet.process,
