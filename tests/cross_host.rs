@@ -1045,17 +1045,24 @@ fn agent_process(fleet: &str, agent_id: usize) -> Option<u32> {
     })
 }
 
+/// Wait for a run's `coordinator` to end: its exit status, the summary in `out`, and what a
+/// failed assertion prints with it (the coordinator's stderr and the faults).
+fn landed(coordinator: Child, out: &Path) -> (Option<i32>, serde_json::Value, String) {
+    let output = coordinator.wait_with_output().expect("coordinator output");
+    let summary = summary(out);
+    let context = format!(
+        "{}\nfaults: {}",
+        String::from_utf8_lossy(&output.stderr),
+        summary["faults"]
+    );
+    (output.status.code(), summary, context)
+}
+
 /// Fly `run` to its end and check it recovered: exit status 3, every agent up at the end, and
 /// agent `agent_id`'s faults beginning with `first_faults`. The run's summary.
 fn assert_recovered(run: SplitRun, agent_id: u64, first_faults: &[&str]) -> serde_json::Value {
-    let output = run
-        .coordinator
-        .wait_with_output()
-        .expect("coordinator output");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    let summary = summary(&run.out);
-    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
-    assert_eq!(output.status.code(), Some(3), "recovered: {context}");
+    let (status, summary, context) = landed(run.coordinator, &run.out);
+    assert_eq!(status, Some(3), "recovered: {context}");
     assert_eq!(summary["outcome"], "recovered", "{context}");
     let kinds = fault_kinds(&summary, agent_id);
     assert!(kinds.len() >= first_faults.len(), "{context}");
@@ -1175,14 +1182,8 @@ fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
     std::thread::sleep(Duration::from_secs(3));
     // SAFETY: as above.
     unsafe { libc::kill(host_pid, libc::SIGCONT) };
-    let output = run
-        .coordinator
-        .wait_with_output()
-        .expect("coordinator output");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    let summary = summary(&run.out);
-    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
-    assert_eq!(output.status.code(), Some(1), "failed: {context}");
+    let (status, summary, context) = landed(run.coordinator, &run.out);
+    assert_eq!(status, Some(1), "failed: {context}");
     assert_eq!(summary["outcome"], "failed", "{context}");
     for agent in [4, 5] {
         assert_eq!(
@@ -1211,14 +1212,8 @@ fn injected_faults_reach_the_agents_of_another_host() {
     let mut flags = RESTART_ON_FAILURE.to_vec();
     flags.extend(["--inject", "kill-agent-every=2s"]);
     let run = start_a_minute(&hosts, dir.path(), "xinject", &flags);
-    let output = run
-        .coordinator
-        .wait_with_output()
-        .expect("coordinator output");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    let summary = summary(&run.out);
-    let context = format!("{stderr}\nfaults: {}", summary["faults"]);
-    assert_eq!(output.status.code(), Some(0), "{context}");
+    let (status, summary, context) = landed(run.coordinator, &run.out);
+    assert_eq!(status, Some(0), "{context}");
     assert_eq!(summary["outcome"], "recovered_as_planned", "{context}");
     for agent in [2, 4, 5] {
         assert_eq!(

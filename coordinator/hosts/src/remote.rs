@@ -44,9 +44,9 @@ pub struct RemoteFleet {
     /// Each host's launch, the template of its agents' restarts.
     launches: Vec<LaunchRequest>,
     /// Restarts asked of a host, not answered yet: agent, incarnation, answer.
-    starting: Vec<(usize, u32, PendingAnswer)>,
+    starting: Vec<((usize, u32), PendingAnswer)>,
     /// Injected faults asked of a host, not answered yet: agent, fault, answer.
-    signalling: Vec<(usize, InjectionKind, PendingAnswer)>,
+    signalling: Vec<((usize, InjectionKind), PendingAnswer)>,
     /// Record rows asked of the hosts, not all answered yet, and what the answered ones sent.
     rows_asked: Vec<PendingAnswer>,
     rows_answer: RowsAnswer,
@@ -198,13 +198,7 @@ impl RemoteFleet {
                 }
             }
         }
-        let mut index = 0;
-        while index < self.starting.len() {
-            let Some(answer) = self.starting[index].2.poll() else {
-                index += 1;
-                continue;
-            };
-            let (agent_id, incarnation, _) = self.starting.swap_remove(index);
+        for ((agent_id, incarnation), answer) in answered(&mut self.starting) {
             events.push(match answer {
                 Ok(HostReply::Launched { pids }) => HostEvent::Started {
                     agent_id,
@@ -234,13 +228,7 @@ impl RemoteFleet {
 
     /// The answers to the injected faults asked of the hosts, as they come.
     fn signal_answers(&mut self, events: &mut Vec<HostEvent>) {
-        let mut index = 0;
-        while index < self.signalling.len() {
-            let Some(answer) = self.signalling[index].2.poll() else {
-                index += 1;
-                continue;
-            };
-            let (agent_id, kind, _) = self.signalling.swap_remove(index);
+        for ((agent_id, kind), answer) in answered(&mut self.signalling) {
             let host = self.host_of(agent_id).unwrap_or("?").to_string();
             events.push(match answer {
                 Ok(HostReply::Signalled) => HostEvent::Signalled {
@@ -289,7 +277,7 @@ impl RemoteFleet {
         };
         let answer = control::ask_later(&self.session, &host.name, &request, ANSWER_TIMEOUT)
             .map_err(|error| host_error(host, error.to_string()))?;
-        self.signalling.push((agent_id, kind, answer));
+        self.signalling.push(((agent_id, kind), answer));
         Ok(())
     }
 
@@ -317,7 +305,7 @@ impl RemoteFleet {
         let host = &self.hosts[index];
         let answer = control::ask_later(&self.session, &host.name, &request, ANSWER_TIMEOUT)
             .map_err(|error| host_error(host, error.to_string()))?;
-        self.starting.push((agent_id, incarnation, answer));
+        self.starting.push(((agent_id, incarnation), answer));
         Ok(())
     }
 
@@ -450,6 +438,22 @@ impl Drop for RemoteFleet {
 }
 
 /// An error of this host, the coordinator's, rather than of one it asks.
+/// The answers among `pending` that came, or can no longer come, each with what it was asked
+/// for; taken out of `pending`, the rest left waiting.
+fn answered<K>(
+    pending: &mut Vec<(K, PendingAnswer)>,
+) -> Vec<(K, Result<HostReply, control::AskError>)> {
+    let mut answers = Vec::new();
+    let mut index = 0;
+    while index < pending.len() {
+        match pending[index].1.poll() {
+            Some(answer) => answers.push((pending.swap_remove(index).0, answer)),
+            None => index += 1,
+        }
+    }
+    answers
+}
+
 fn this_host(message: String) -> HostsError {
     HostsError::Host {
         host: "this host".to_string(),
