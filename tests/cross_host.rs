@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-/// Fleets across hosts are timing-sensitive: one at a time in this binary.
+/// Fleets across hosts are timing-sensitive: one at a time in this binary (a test in which
+/// nothing flies runs beside them). Each test has a subnet of its own (`NetHosts::new`).
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Network namespaces, one per host: `a` (the coordinator's), then `b`, `c`, ... (the hosts),
@@ -830,7 +831,8 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 /// 2, and nothing flies.
 #[test]
 fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // Nothing flies (a handshake refused for 30 s): not one of the timing-sensitive fleets the
+    // lock keeps apart, so it waits beside them.
     let Some(hosts) = NetHosts::new(11) else {
         return;
     };
@@ -1144,7 +1146,7 @@ fn a_host_process_started_again_gets_its_agents_back() {
 #[test]
 fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(hosts) = NetHosts::new(8) else {
+    let Some(hosts) = NetHosts::new(16) else {
         return;
     };
     let dir = temp_dir();
