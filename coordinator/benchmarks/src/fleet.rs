@@ -47,11 +47,8 @@ pub struct FleetBench {
     pub fleet_prefix: String,
     /// Disturb each case in its middle and measure the recovery.
     pub disturbance: Option<Disturbance>,
-    /// Run cyclictest beside each case when it is installed.
-    pub cyclictest: bool,
-    /// Where cyclictest does not run: measure the bare wake-up's CPU with the in-built probe's
-    /// threads instead, as many as the agents (`CpuFloor`).
-    pub floor_probe: bool,
+    /// What measures the host after each case: cyclictest, the in-built probe, or nothing.
+    pub floor: FloorMeasure,
     /// The in-built host probe beside each case (`runtime::probe`).
     pub probe: bool,
 }
@@ -467,6 +464,19 @@ pub fn run_case(
     })
 }
 
+/// What measures the host after each case of a fleet bench (the floor of `CpuFloor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FloorMeasure {
+    /// cyclictest, with the case's threads, period, cores and priority: the kernel's own
+    /// lateness, and the bare wake-ups' CPU from its threads.
+    Cyclictest,
+    /// cyclictest is not installed: the bare wake-ups' CPU from the in-built probe's threads,
+    /// as many as the agents; no kernel lateness.
+    Probe,
+    /// Nothing (`--no-cyclictest`).
+    Skipped,
+}
+
 /// What the host gives after a case: cyclictest's lateness and the floor's bare wake-ups
 /// (cyclictest's, else the probe's). Neither after a case Ctrl-C cut short: the user is
 /// waiting for the bench to end.
@@ -479,22 +489,19 @@ fn host_figures(
     if interrupted {
         return Ok((None, None));
     }
-    let (cyclictest, bare) = match bench.cyclictest.then(|| run_cyclictest(case, bench)) {
-        Some(Ok((measured, bare))) => (Some(measured), Some(bare)),
-        Some(Err(error)) => {
-            let failed = Cyclictest::Failed {
-                error: error.to_string(),
-            };
-            (Some(failed), None)
-        }
-        None => (None, None),
-    };
-    let bare = match bare {
-        Some(bare) => Some(bare),
-        None if bench.floor_probe => Some(probe_floor(case, bench, period_ns)?),
-        None => None,
-    };
-    Ok((cyclictest, bare))
+    Ok(match bench.floor {
+        FloorMeasure::Cyclictest => match run_cyclictest(case, bench) {
+            Ok((measured, bare)) => (Some(measured), Some(bare)),
+            Err(error) => {
+                let failed = Cyclictest::Failed {
+                    error: error.to_string(),
+                };
+                (Some(failed), None)
+            }
+        },
+        FloorMeasure::Probe => (None, Some(probe_floor(case, bench, period_ns)?)),
+        FloorMeasure::Skipped => (None, None),
+    })
 }
 
 /// The in-built probe's threads alone, one per agent, for the case's length: the floor's
@@ -931,8 +938,7 @@ mod tests {
             out_dir: PathBuf::new(),
             fleet_prefix: String::new(),
             disturbance: None,
-            cyclictest: false,
-            floor_probe: false,
+            floor: FloorMeasure::Skipped,
             probe: false,
         };
         for topology in [Preset::Path, Preset::Ring, Preset::Star, Preset::Complete] {

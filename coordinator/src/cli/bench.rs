@@ -335,7 +335,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     };
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
-    let cyclictest = cyclictest_beside(no_cyclictest);
+    let floor = floor_measure(no_cyclictest);
     let bench = FleetBench {
         topology: match topology {
             TopologyArg::Path => Preset::Path,
@@ -352,8 +352,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
             .context("locating the agent binary beside the coordinator")?,
         out_dir: out.clone(),
         fleet_prefix: format!("bench{}", std::process::id()),
-        cyclictest,
-        floor_probe: !cyclictest && !no_cyclictest,
+        floor,
         probe: !no_probe,
         disturbance: disturbance(pause, cpu_burst),
     };
@@ -397,22 +396,26 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     Ok(said_if_interrupted(&results, cases.len(), duration))
 }
 
-/// Whether cyclictest runs after each case, said once before the cases.
-fn cyclictest_beside(no_cyclictest: bool) -> bool {
-    let cyclictest = !no_cyclictest && benchmarks::fleet::cyclictest_available();
-    if cyclictest {
+/// What measures the host after each case, said once before the cases.
+fn floor_measure(no_cyclictest: bool) -> benchmarks::fleet::FloorMeasure {
+    use benchmarks::fleet::FloorMeasure;
+    if no_cyclictest {
+        return FloorMeasure::Skipped;
+    }
+    if benchmarks::fleet::cyclictest_available() {
         eprintln!(
             "cyclictest runs after each case with its threads, period, cores and priority (it \
              about doubles the wall time; --no-cyclictest skips it)"
         );
-    } else if !no_cyclictest {
+        FloorMeasure::Cyclictest
+    } else {
         eprintln!(
             "cyclictest not found (Debian package rt-tests): the kernel's own figure is not \
              shown; the bare wake-up's CPU is measured with the in-built probe's threads after \
              each case instead (--no-cyclictest skips it)"
         );
+        FloorMeasure::Probe
     }
-    cyclictest
 }
 
 /// Exit status 130 and a line when Ctrl-C cut a case short (the last of `results`).
