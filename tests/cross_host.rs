@@ -487,6 +487,10 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
 
 /// Without the cooperative leader the stretched chain loses link 4-5 (or its neighbours, see
 /// tests/runtime_realtime.rs) around 80 s, across hosts as on one.
+///
+/// At time scale 5, not 10: a state crossing hosts is a tick or two of wall time late, which a
+/// time scale multiplies into simulated delay. At 10 the chain parted at 65.5-68 s in two of
+/// four runs on a quiet host (the delay loosens the chain's grip), at 5 at 76-81 s in four.
 #[test]
 fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_leader() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -504,7 +508,7 @@ fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_lead
         dir.path(),
         &scenario,
         "xnoncoop",
-        &["--time-scale", "10"],
+        &["--time-scale", "5"],
     );
     assert_success(&output);
     let loss = [(4, 5), (3, 4), (2, 3)]
