@@ -6,7 +6,24 @@
 //! sum_j a_ij (x_i - x_j) over the neighbours it currently hears, and, for the agent the
 //! reference reaches (the leader), the reference sample r.
 
-use nalgebra::{RowSVector, SVector};
+use nalgebra::{RowSVector, RowVector2, SVector};
+
+/// Number of tracked channels: the paper's altitude, roll, pitch and yaw, then the horizontal
+/// position x and y of formation flight. References, integral states and the messages that
+/// carry them are indexed by these.
+pub const CHANNELS: usize = 6;
+/// Channel names as used in files.
+pub const CHANNEL_NAMES: [&str; CHANNELS] = ["z", "phi", "theta", "psi", "x", "y"];
+
+/// Index of each channel in a reference or integral array.
+pub mod channel_index {
+    pub const Z: usize = 0;
+    pub const PHI: usize = 1;
+    pub const THETA: usize = 2;
+    pub const PSI: usize = 3;
+    pub const X: usize = 4;
+    pub const Y: usize = 5;
+}
 
 /// Channel state x_i (for the quadrotor: [value, rate]).
 pub type ChannelState<const N: usize> = SVector<f64, N>;
@@ -59,6 +76,14 @@ impl<const N: usize> ConsensusLaw<N> {
             rate -= (self.c * own)[0] - r;
         }
         rate
+    }
+}
+
+/// The law of eq. 20-21 on a channel with output y = value (C = [1 0]).
+pub fn consensus_law(gains: ConsensusGains<2>) -> ConsensusLaw<2> {
+    ConsensusLaw {
+        gains,
+        c: RowVector2::new(1.0, 0.0),
     }
 }
 

@@ -8,7 +8,8 @@
 //! [`linearization::feedback_linearize`] (eq. 7-11), [`channel::ConsensusLaw::input`] and
 //! [`channel::ConsensusLaw::integral_rate`] (eq. 20, 21), [`design::cooperative_leader_matrix`]
 //! (eq. 18-19), [`design::mode_matrix`] (eq. 27), [`design::analyse`] (eq. 24),
-//! [`design::place_poles`] (eq. 28); [`vehicle::step_agent`] steps one agent by one tick.
+//! [`design::place_poles`] (eq. 28); [`vehicle::step_agent`] steps one agent by one tick under
+//! any [`law::TrackingLaw`] (the paper's is [`law::PaperLaw`]).
 //! [`network`] emulates the delays and losses the paper leaves to future work (section 6);
 //! [`position`] is formation flight's outer loop (x and y through the attitude).
 //!
@@ -59,6 +60,7 @@
 pub mod channel;
 pub mod delay_margin;
 pub mod design;
+pub mod law;
 pub mod linearization;
 pub mod network;
 pub mod plant;

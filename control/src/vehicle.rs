@@ -1,29 +1,17 @@
 //! One agent, one tick: the single function both the in-process simulator and the agent
 //! process call (read inputs, control, plant).
 
-use nalgebra::{RowVector2, Vector2};
+use std::sync::Arc;
 
-use crate::channel::{ChannelState, ConsensusGains, ConsensusLaw, Li2013Gains};
+use nalgebra::Vector2;
+
+use crate::channel::{ChannelState, ConsensusGains};
+use crate::law::{ChannelView, PaperLaw, TrackingLaw};
 use crate::linearization::feedback_linearize;
 use crate::plant::{hold_blocked, idx, rk4_step, Actuation, PlantState, VehicleParams};
 use crate::position::{attitude_for_acceleration, PositionLoop};
 
-/// Number of tracked channels: the paper's altitude, roll, pitch and yaw, then the horizontal
-/// position x and y of formation flight. References, integral states and the messages that
-/// carry them are indexed by these.
-pub const CHANNELS: usize = 6;
-/// Channel names as used in files.
-pub const CHANNEL_NAMES: [&str; CHANNELS] = ["z", "phi", "theta", "psi", "x", "y"];
-
-/// Index of each channel in a reference or integral array.
-pub mod channel_index {
-    pub const Z: usize = 0;
-    pub const PHI: usize = 1;
-    pub const THETA: usize = 2;
-    pub const PSI: usize = 3;
-    pub const X: usize = 4;
-    pub const Y: usize = 5;
-}
+pub use crate::channel::{channel_index, consensus_law, CHANNELS, CHANNEL_NAMES};
 
 /// The channels the consensus law tracks in the paper: altitude and attitude (eq. 29-32).
 pub const ATTITUDE_CONSENSUS: [usize; 4] = [
@@ -77,21 +65,13 @@ pub fn formation_channel_state(
     channel_state(plant, channel) - Vector2::new(shift, 0.0)
 }
 
-/// Which law an agent flies with.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AgentLaw {
-    /// The paper's consensus tracking with a cooperative leader (eq. 20-21), per channel.
-    Consensus([ConsensusLaw<2>; CHANNELS]),
-    /// A follower under the Li et al. 2013 benchmark law, per channel.
-    Li2013([Li2013Gains<2>; CHANNELS]),
-}
-
 /// Everything fixed about one agent during a run (whether it leads may change: the reference
 /// is handed to [`step_agent`] tick by tick).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct AgentConfig {
     pub vehicle: VehicleParams,
-    pub law: AgentLaw,
+    /// The law this agent flies (shared: a fleet in one process holds one per kind).
+    pub law: Arc<dyn TrackingLaw>,
     pub dt_s: f64,
     /// The ground plane the vehicle rests on instead of sinking through (`None`: no ground).
     pub ground_z_m: Option<f64>,
@@ -106,7 +86,7 @@ impl AgentConfig {
     pub fn consensus(vehicle: VehicleParams, gains: ConsensusGains<2>, dt_s: f64) -> Self {
         Self {
             vehicle,
-            law: AgentLaw::Consensus([consensus_law(gains); CHANNELS]),
+            law: Arc::new(PaperLaw::uniform(consensus_law(gains))),
             dt_s,
             ground_z_m: None,
             position: None,
@@ -120,14 +100,6 @@ impl AgentConfig {
             Some(_) => FORMATION_CONSENSUS,
             None => ATTITUDE_CONSENSUS,
         }
-    }
-}
-
-/// The law of eq. 20-21 on a channel with output y = value (C = [1 0]).
-pub fn consensus_law(gains: ConsensusGains<2>) -> ConsensusLaw<2> {
-    ConsensusLaw {
-        gains,
-        c: RowVector2::new(1.0, 0.0),
     }
 }
 
@@ -264,20 +236,15 @@ pub fn step_agent<'a>(
     let mut law_output = [0.0; CHANNELS];
     let mut integral_rate = [0.0; CHANNELS];
     for &c in &tracked {
-        let leader_reference = input.reference.map(|r| r[c]);
-        match &config.law {
-            AgentLaw::Consensus(laws) => {
-                let law = &laws[c];
-                law_output[c] = law.input(
-                    &own[c],
-                    &disagreement[c],
-                    state.integral[c],
-                    leader_reference,
-                );
-                integral_rate[c] = law.integral_rate(&own[c], &disagreement[c], leader_reference);
-            }
-            AgentLaw::Li2013(gains) => law_output[c] = gains[c].input(&disagreement[c]),
-        }
+        let command = config.law.command(&ChannelView {
+            channel: c,
+            own: &own[c],
+            disagreement: &disagreement[c],
+            integral: state.integral[c],
+            leader_reference: input.reference.map(|r| r[c]),
+        });
+        law_output[c] = command.input;
+        integral_rate[c] = command.integral_rate;
     }
 
     let mut virtual_input = [
@@ -365,8 +332,11 @@ pub fn step_down(
     transfer_leader_terms(config, state, reference, offset_m, 1.0);
 }
 
-/// Move the leader's terms of eq. 20 into (`sign` = 1) or out of (-1) F xi_i, per tracked
-/// channel.
+/// Move the leader's terms of eq. 20 into (`sign` = 1) or out of (-1) the law's own state,
+/// per tracked channel. Written for a law affine in its own state, as the paper's is (its
+/// input holds F xi_i): the leader's terms are what the reference adds to the input, F is what
+/// a unit of state adds. A law whose input does not depend on its state (Li et al. 2013, most
+/// nonlinear laws) has nothing to absorb them in, and its input jumps.
 fn transfer_leader_terms(
     config: &AgentConfig,
     state: &mut AgentState,
@@ -374,17 +344,26 @@ fn transfer_leader_terms(
     offset_m: &[f64; 3],
     sign: f64,
 ) {
-    let AgentLaw::Consensus(laws) = &config.law else {
-        return;
-    };
+    let zero = ChannelState::<2>::zeros();
     for c in config.consensus_channels() {
-        let law = &laws[c];
         let own = formation_channel_state(&state.plant, c, offset_m);
-        let zero = ChannelState::<2>::zeros();
-        let leader_terms =
-            law.input(&own, &zero, 0.0, Some(reference[c])) - law.input(&own, &zero, 0.0, None);
-        if law.gains.f != 0.0 {
-            state.integral[c] += sign * leader_terms / law.gains.f;
+        let input = |integral: f64, leader_reference: Option<f64>| {
+            config
+                .law
+                .command(&ChannelView {
+                    channel: c,
+                    own: &own,
+                    disagreement: &zero,
+                    integral,
+                    leader_reference,
+                })
+                .input
+        };
+        let without = input(0.0, None);
+        let leader_terms = input(0.0, Some(reference[c])) - without;
+        let per_unit_of_state = input(1.0, None) - without;
+        if per_unit_of_state != 0.0 {
+            state.integral[c] += sign * leader_terms / per_unit_of_state;
         }
     }
 }
@@ -392,6 +371,7 @@ fn transfer_leader_terms(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::RowVector2;
 
     /// z = 1 m, roll 0.1, pitch -0.1, yaw 0.2 rad.
     const ATTITUDE_STEP: [f64; CHANNELS] = [1.0, 0.1, -0.1, 0.2, 0.0, 0.0];

@@ -484,7 +484,7 @@ formation_offset_m = [-1.5, 0.0, 0.0]
     fn the_li2013_controller_flies_no_formation() {
         let text = FORMATION.replace(
             "duration_s = 30.0",
-            "duration_s = 30.0\ncontroller = \"li2013\"",
+            "duration_s = 30.0\n[law]\nkind = \"li2013\"",
         );
         let err = refusal(&text);
         assert!(

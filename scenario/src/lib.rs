@@ -8,8 +8,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Complex, RowDVector, RowVector2};
 use serde::Deserialize;
 
-use control::channel::{ConsensusGains, Li2013Gains};
+use std::sync::Arc;
+
+use control::channel::ConsensusGains;
 use control::design::{self, ChannelModel, DesignReport};
+use control::law::{Li2013Law, PaperLaw, TrackingLaw, PAPER_LAW};
 use control::plant::{PlantState, VehicleParams};
 use control::reference::{References, Signal};
 
@@ -17,14 +20,17 @@ mod check;
 mod file;
 mod formation;
 pub mod hosts;
+pub mod laws;
 mod network;
 mod soak;
 pub use check::ScenarioError;
 use check::{syntax_error, Checker, Seg};
 use control::topology::{Preset, Topology, TopologySchedule, LEADER};
-use control::vehicle::{channel_index, consensus_law, AgentConfig, AgentLaw, CHANNELS};
+use control::vehicle::{channel_index, consensus_law, AgentConfig, CHANNELS};
 use file::{RawGains, RawPreset, RawSignal};
 pub use formation::{Formation, MIN_COMFORTABLE_BANDWIDTH_RATIO};
+pub use laws::Li2013Design;
+use laws::{LawChoice, LawParams, RawLaw};
 pub use network::NetworkSettings;
 pub use soak::{SoakThreshold, ThresholdValues};
 
@@ -40,17 +46,6 @@ pub enum PolesError {
 /// Two agents closer than this at the start are taken to be at the same point.
 const SAME_POINT_M: f64 = 1e-3;
 
-/// Which distributed law the fleet flies with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum ControllerKind {
-    /// The paper's law (eq. 20-21).
-    #[default]
-    Consensus,
-    /// The followers use Li et al. 2013; the leader keeps the paper's law to track r.
-    Li2013,
-}
-
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScenario {
@@ -64,14 +59,15 @@ struct RawScenario {
     record_rate_hz: f64,
     comm_range_m: Option<f64>,
     ground_z_m: Option<f64>,
-    #[serde(default)]
-    controller: ControllerKind,
+    /// Replaced by `[law] kind`; kept to say so.
+    controller: Option<toml::Value>,
     #[serde(default)]
     vehicle: RawVehicle,
     topology: RawTopology,
     gains: RawGains,
-    #[serde(default)]
-    li2013: RawLi2013,
+    /// Replaced by `[law] kind = "li2013"`; kept to say so.
+    li2013: Option<toml::Value>,
+    law: Option<RawLaw>,
     #[serde(default)]
     reference: RawReferences,
     agents: Vec<RawAgent>,
@@ -252,15 +248,6 @@ struct RawSwitch {
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawLi2013 {
-    k: Option<[f64; 2]>,
-    coupling: Option<f64>,
-    rho: Option<f64>,
-    kappa: Option<f64>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawReferences {
     #[serde(default)]
     z: Vec<RawSignal>,
@@ -312,14 +299,6 @@ pub struct BlockEvent {
     pub end_s: f64,
 }
 
-/// Gains of the Li et al. 2013 benchmark, with where they came from.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Li2013Design {
-    pub gains: Li2013Gains<2>,
-    /// 1 / min Re(lambda) of the followers' block of H: the least coupling Li et al. allow.
-    pub min_coupling: f64,
-}
-
 /// A checked scenario, ready to run.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -336,7 +315,8 @@ pub struct Scenario {
     /// What the file asks for that is allowed but probably not meant (agents that start out of
     /// range of every neighbour, two at one point), each as `file:line: \`key\`: message`.
     pub warnings: Vec<String>,
-    pub controller: ControllerKind,
+    /// The law the fleet flies (`[law]`).
+    pub law: LawChoice,
     pub vehicle: VehicleParams,
     /// The graph the run starts with (the one the gains are designed on).
     pub topology: Topology,
@@ -345,8 +325,9 @@ pub struct Scenario {
     pub graphs: TopologySchedule,
     /// Proposition 1 for the gains on each switched-to graph, with its start time.
     pub switch_designs: Vec<(f64, DesignReport)>,
+    /// The paper's gains (`[gains]`, eq. 24-28): its law's, and the leader's under Li et al.
+    /// 2013.
     pub gains: ConsensusGains<2>,
-    pub li2013: Option<Li2013Design>,
     pub references: References,
     pub initial_states: Vec<PlantState>,
     pub blocks: Vec<BlockEvent>,
@@ -486,16 +467,33 @@ impl Scenario {
         let is_leader = agent == LEADER;
         let mut config = AgentConfig::consensus(self.vehicle, self.gains, self.dt_s());
         config.ground_z_m = self.ground_z_m;
-        if let (Some(li), false) = (&self.li2013, is_leader) {
-            config.law = AgentLaw::Li2013([li.gains; CHANNELS]);
-        }
-        if let (Some(formation), AgentLaw::Consensus(laws)) = (&self.formation, &mut config.law) {
-            for c in [channel_index::X, channel_index::Y] {
-                laws[c] = consensus_law(formation.gains);
-            }
+        config.law = match &self.law {
+            LawChoice::Li2013(li) if !is_leader => Arc::new(Li2013Law {
+                channels: [li.gains; CHANNELS],
+            }),
+            LawChoice::Registered(law) => law.clone(),
+            LawChoice::Paper | LawChoice::Li2013(_) => Arc::new(self.paper_law()),
+        };
+        if let Some(formation) = &self.formation {
             config.position = Some(formation.position_loop);
         }
         config
+    }
+
+    /// The paper's law (eq. 20-21) with `[gains]`, and formation flight's gains on x and y.
+    pub fn paper_law(&self) -> PaperLaw {
+        let mut law = PaperLaw::uniform(consensus_law(self.gains));
+        if let Some(formation) = &self.formation {
+            for c in [channel_index::X, channel_index::Y] {
+                law.channels[c] = consensus_law(formation.gains);
+            }
+        }
+        law
+    }
+
+    /// The law agent `agent` (0-based) flies.
+    pub fn law_of(&self, agent: usize) -> Arc<dyn TrackingLaw> {
+        self.agent_config(agent).law
     }
 
     /// Agent `agent`'s formation offset [dx, dy, dz] at `tick` (zero without `[formation]`).
@@ -556,11 +554,16 @@ impl Checker<'_> {
             graphs,
             switch_designs,
         } = self.consensus_plan(&raw, &topology, duration_s, loop_rate_hz)?;
-        let model = ChannelModel::double_integrator();
-        let li2013 = match raw.controller {
-            ControllerKind::Consensus => None,
-            ControllerKind::Li2013 => Some(self.li2013(&raw.li2013, &model, &topology)?),
-        };
+        self.replaced_keys(&raw)?;
+        let law = self.law(
+            raw.law.as_ref(),
+            &LawParams {
+                checker: self,
+                paper_gains: gains,
+                topology: &topology,
+                dt_s: 1.0 / loop_rate_hz,
+            },
+        )?;
 
         let references = self.references(&raw.reference)?;
         let formation = match &raw.formation {
@@ -602,11 +605,10 @@ impl Checker<'_> {
             record_rate_hz,
             comm_range_m,
             ground_z_m,
-            controller: raw.controller,
+            law,
             vehicle,
             switch_designs,
             gains,
-            li2013,
             initial_states,
             blocks,
             warnings,
@@ -721,7 +723,8 @@ impl Checker<'_> {
         Ok(topology)
     }
 
-    /// Refuses `key` (when `used`) with the Li (2013) controller, which the key is not built for.
+    /// Refuses `key` (when `used`) with a law other than the paper's, which the key is not
+    /// built for.
     fn consensus_only(
         &self,
         raw: &RawScenario,
@@ -729,8 +732,28 @@ impl Checker<'_> {
         key: &[Seg],
         message: &str,
     ) -> Result<(), ScenarioError> {
-        if used && raw.controller == ControllerKind::Li2013 {
-            return Err(self.error(key, message));
+        let kind = raw.law.as_ref().map_or(PAPER_LAW, |law| law.kind.as_str());
+        if used && kind != PAPER_LAW {
+            return Err(self.error(key, format!("{message} (this file flies `{kind}`)")));
+        }
+        Ok(())
+    }
+
+    /// The keys `[law]` replaced, refused with what to write instead.
+    fn replaced_keys(&self, raw: &RawScenario) -> Result<(), ScenarioError> {
+        use Seg::Key;
+        if raw.controller.is_some() {
+            return Err(self.error(
+                &[Key("controller")],
+                "is replaced by `[law]`: write `[law]` with `kind = \"consensus\"` (the \
+                 default) or `kind = \"li2013\"`",
+            ));
+        }
+        if raw.li2013.is_some() {
+            return Err(self.error(
+                &[Key("li2013")],
+                "is replaced by `[law]` with `kind = \"li2013\"` and the same keys",
+            ));
         }
         Ok(())
     }
@@ -1338,46 +1361,6 @@ impl Checker<'_> {
         }
     }
 
-    fn li2013(
-        &self,
-        raw: &RawLi2013,
-        model: &ChannelModel,
-        topology: &Topology,
-    ) -> Result<Li2013Design, ScenarioError> {
-        use Seg::Key;
-        let followers_min_re = design::follower_block_min_re(topology).unwrap_or(1.0);
-        if followers_min_re <= 0.0 {
-            return Err(self.error(
-                &[Key("topology")],
-                "the followers' block of H is singular: Li et al. 2013 needs every follower \
-                 reached from the leader",
-            ));
-        }
-        let min_coupling = 1.0 / followers_min_re;
-        let k = match raw.k {
-            Some(k) => self.finite(&[Key("li2013"), Key("k")], k)?,
-            None => {
-                let k = design::li2013_feedback(model);
-                [k[0], k[1]]
-            }
-        };
-        let coupling = match raw.coupling {
-            Some(c) => self.positive(&[Key("li2013"), Key("coupling")], c)?,
-            None => min_coupling,
-        };
-        let rho = self.positive(&[Key("li2013"), Key("rho")], raw.rho.unwrap_or(1.0))?;
-        let kappa = self.positive(&[Key("li2013"), Key("kappa")], raw.kappa.unwrap_or(0.1))?;
-        Ok(Li2013Design {
-            gains: Li2013Gains {
-                k: RowVector2::new(k[0], k[1]),
-                coupling,
-                rho,
-                kappa,
-            },
-            min_coupling,
-        })
-    }
-
     fn signals(
         &self,
         channel: &'static str,
@@ -1453,6 +1436,62 @@ position_m = [1.0, 0.0, 0.0]
         assert!(err.contains("test.toml"), "{err}");
         assert!(err.contains("durration"), "{err}");
         assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn the_law_is_chosen_by_kind_and_its_keys_are_checked_where_they_are() {
+        let paper = load(MINIMAL).expect("valid");
+        assert_eq!(paper.law.kind(), "consensus");
+        let li = MINIMAL.replace("[gains]", "[law]\nkind = \"li2013\"\nrho = 2.0\n[gains]");
+        let li = load(&li).expect("valid");
+        let LawChoice::Li2013(design) = &li.law else {
+            panic!("{:?}", li.law)
+        };
+        assert_eq!(design.gains.rho, 2.0);
+        // Line 7 of the text (it starts with an empty line): `rhoo`.
+        let misspelt = MINIMAL.replace("[gains]", "[law]\nkind = \"li2013\"\nrhoo = 2.0\n[gains]");
+        let err = load(&misspelt).expect_err("unknown key").to_string();
+        assert!(
+            err.starts_with("test.toml:7: `law.rhoo`: unknown field"),
+            "{err}"
+        );
+        let negative = MINIMAL.replace("[gains]", "[law]\nkind = \"li2013\"\nrho = -1.0\n[gains]");
+        let err = load(&negative).expect_err("negative rho").to_string();
+        assert!(
+            err.starts_with("test.toml:7: `law.rho`: must be a positive"),
+            "{err}"
+        );
+        let extra = MINIMAL.replace("[gains]", "[law]\nkind = \"consensus\"\nk = 1.0\n[gains]");
+        let err = load(&extra)
+            .expect_err("a key the paper's law has not")
+            .to_string();
+        assert!(
+            err.starts_with("test.toml:7: `law.k`: unknown field"),
+            "{err}"
+        );
+        let unknown = MINIMAL.replace("[gains]", "[law]\nkind = \"finite\"\n[gains]");
+        let err = load(&unknown).expect_err("unknown kind").to_string();
+        assert!(
+            err.starts_with("test.toml:6: `law.kind`: `finite` is not a law this program knows")
+                && err.contains("`consensus`, `li2013`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn the_keys_law_replaced_say_what_to_write() {
+        let old = MINIMAL.replace(
+            "duration_s = 1.0",
+            "duration_s = 1.0\ncontroller = \"li2013\"",
+        );
+        let err = load(&old).expect_err("controller").to_string();
+        assert!(
+            err.starts_with("test.toml:3: `controller`: is replaced by `[law]`"),
+            "{err}"
+        );
+        let old = format!("{MINIMAL}[li2013]\nrho = 1.0\n");
+        let err = load(&old).expect_err("[li2013]").to_string();
+        assert!(err.contains("`li2013`: is replaced by `[law]`"), "{err}");
     }
 
     #[test]

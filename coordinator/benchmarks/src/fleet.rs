@@ -35,6 +35,8 @@ pub struct FleetCase {
 pub struct FleetBench {
     pub topology: Preset,
     pub duration_s: f64,
+    /// `[law] kind` of the generated scenarios (its keys at their defaults).
+    pub law: String,
     pub cores: Vec<usize>,
     pub realtime: runtime::rt::RealtimeSettings,
     /// The agents' phase groups (`None`: the default for each case's size and rate).
@@ -145,6 +147,9 @@ fn scenario_text(case: FleetCase, bench: &FleetBench) -> String {
         record = record_rate(case.rate_hz),
         topology = bench.topology.key(),
     );
+    if bench.law != control::law::PAPER_LAW {
+        text.push_str(&format!("\n[law]\nkind = \"{}\"\n", bench.law));
+    }
     for id in 1..=case.agents {
         text.push_str(&format!(
             "\n[[agents]]\nid = {id}\nposition_m = [{}.0, 0.0, 0.0]\n",
@@ -930,6 +935,7 @@ mod tests {
         let bench = |topology| FleetBench {
             topology,
             duration_s: 1.0,
+            law: control::law::PAPER_LAW.to_string(),
             cores: Vec::new(),
             realtime: runtime::rt::RealtimeSettings::default(),
             phase_groups: None,

@@ -8,6 +8,7 @@ use control::design::{
 };
 use control::network::{DelayConvention, LinkSettings, Loss, OnLoss};
 use nalgebra::Complex;
+use scenario::laws::LawChoice;
 use scenario::{Formation, Scenario, MIN_COMFORTABLE_BANDWIDTH_RATIO};
 use serde_json::{json, Value};
 
@@ -115,6 +116,97 @@ fn network_json(scenario: &Scenario, margins: &[DelayMargin]) -> Value {
     })
 }
 
+/// What `design` can say of the law a scenario flies.
+#[derive(Debug)]
+pub enum LawCertificate {
+    /// The paper's law: Proposition 1, the sampled loop and the delay margins of `[gains]`.
+    Paper,
+    /// Li et al. 2013's followers: their coupling against its least value.
+    Li2013,
+    /// A registered law that is eq. 20-21 with gains of its own, checked by Proposition 1 and
+    /// the sampled loop on the first graph (the text names the slowest pole, or the refusal).
+    OwnGains {
+        gains: control::channel::ConsensusGains<2>,
+        verdict: Result<DesignReport, Box<RefusedDesign>>,
+    },
+    /// A law with no linear model: nothing here certifies it.
+    Uncertified,
+}
+
+/// What `design` can certify of `scenario`'s law.
+pub fn law_certificate(scenario: &Scenario) -> LawCertificate {
+    match &scenario.law {
+        LawChoice::Paper => LawCertificate::Paper,
+        LawChoice::Li2013(_) => LawCertificate::Li2013,
+        LawChoice::Registered(law) => match law.linear_model() {
+            Some(gains) if gains == scenario.gains => LawCertificate::Paper,
+            Some(gains) => {
+                let k = nalgebra::RowDVector::from_row_slice(&[gains.k[0], gains.k[1]]);
+                let verdict = control::design::certify(
+                    &scenario.topology,
+                    &ChannelModel::double_integrator(),
+                    &k,
+                    gains.f,
+                    scenario.dt_s(),
+                );
+                LawCertificate::OwnGains { gains, verdict }
+            }
+            None => LawCertificate::Uncertified,
+        },
+    }
+}
+
+fn law_json(scenario: &Scenario) -> Value {
+    let kind = scenario.law.kind();
+    match law_certificate(scenario) {
+        LawCertificate::Paper => json!({ "kind": kind, "certified_by": "proposition-1" }),
+        LawCertificate::Li2013 => json!({ "kind": kind, "certified_by": "li2013-coupling" }),
+        LawCertificate::OwnGains { gains, verdict } => json!({
+            "kind": kind,
+            "certified_by": verdict.is_ok().then_some("proposition-1"),
+            "gains": { "k": [gains.k[0], gains.k[1]], "f": gains.f, "g": gains.g },
+            "stable": verdict.is_ok(),
+            "refused": verdict.err().map(|refused| refused.to_string()),
+        }),
+        LawCertificate::Uncertified => json!({ "kind": kind, "certified_by": null }),
+    }
+}
+
+/// The law's line of the text: what below certifies it, if anything does.
+fn law_text(scenario: &Scenario) -> String {
+    let kind = scenario.law.kind();
+    match law_certificate(scenario) {
+        LawCertificate::Paper => {
+            format!("law {kind}: eq. 20-21, certified by Proposition 1 below\n\n")
+        }
+        LawCertificate::Li2013 => format!(
+            "law {kind}: Li et al. 2013 followers (their coupling at the end); the leader flies \
+             eq. 20-21, certified by Proposition 1 below\n\n"
+        ),
+        LawCertificate::OwnGains { gains, verdict } => {
+            let gains_text = format!(
+                "K = [{:.4} {:.4}], F = {:.4}, G = {:.4}",
+                gains.k[0], gains.k[1], gains.f, gains.g
+            );
+            match verdict {
+                Ok(report) => format!(
+                    "law {kind}: eq. 20-21 with its own gains {gains_text}: stable by \
+                     Proposition 1, slowest pole {}; what follows is for `[gains]`\n\n",
+                    complex_text(&slowest_pole(&report))
+                ),
+                Err(refused) => format!(
+                    "law {kind}: eq. 20-21 with its own gains {gains_text}: NOT certified: \
+                     {refused}\n\n"
+                ),
+            }
+        }
+        LawCertificate::Uncertified => format!(
+            "law {kind}: cannot be certified here (it has no linear model); what follows is \
+             the paper's law with `[gains]`, not this law\n\n"
+        ),
+    }
+}
+
 /// The design of `scenario` as JSON.
 pub fn design_json(scenario: &Scenario) -> Value {
     let report: &DesignReport = &scenario.design;
@@ -136,6 +228,7 @@ pub fn design_json(scenario: &Scenario) -> Value {
         "loop_rate_hz": 1.0 / scenario.dt_s(),
         "modes": modes_json(report, scenario.dt_s()),
     });
+    value["law"] = law_json(scenario);
     value["network"] = network_json(scenario, &margins(scenario));
     value["switches"] = json!(scenario
         .switch_designs
@@ -159,7 +252,7 @@ pub fn design_json(scenario: &Scenario) -> Value {
     if let Some(formation) = &scenario.formation {
         value["formation"] = formation_json(scenario, formation);
     }
-    if let Some(li) = &scenario.li2013 {
+    if let LawChoice::Li2013(li) = &scenario.law {
         value["li2013"] = json!({
             "k": [li.gains.k[0], li.gains.k[1]],
             "coupling": li.gains.coupling,
@@ -409,6 +502,7 @@ pub fn design_text(scenario: &Scenario) -> String {
             "non-cooperative"
         }
     ));
+    out.push_str(&law_text(scenario));
     out.push_str(&h_text(report));
     if let Some(poles) = &scenario.design_poles {
         let p: Vec<String> = poles.iter().map(complex_text).collect();
@@ -431,7 +525,7 @@ pub fn design_text(scenario: &Scenario) -> String {
         out.push_str(&formation_text(scenario, formation));
     }
     out.push_str(&network_text(scenario, &margins(scenario)));
-    if let Some(li) = &scenario.li2013 {
+    if let LawChoice::Li2013(li) = &scenario.law {
         out.push_str(&format!(
             "\nLi et al. 2013 followers: K = [{:.4} {:.4}] (Riccati), c = {:.4} (>= {:.4}), rho = {}, kappa = {}\n",
             li.gains.k[0], li.gains.k[1], li.gains.coupling, li.min_coupling, li.gains.rho, li.gains.kappa

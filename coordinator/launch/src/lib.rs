@@ -126,12 +126,38 @@ pub fn spawn_agent(
     command.spawn()
 }
 
-/// The `agent` binary beside this program's (the coordinator and the agents are built into
-/// one folder).
+/// The agent binary beside this program's (the coordinator and the agents are built into one
+/// folder): `agent`, or for a coordinator of a build of its own named `NAME-coordinator`,
+/// `NAME-agent` (the agents must know the laws the coordinator was built with).
 pub fn agent_binary() -> std::io::Result<PathBuf> {
     let exe = std::env::current_exe()?;
     let dir = exe
         .parent()
         .ok_or_else(|| std::io::Error::other(format!("{} has no directory", exe.display())))?;
-    Ok(dir.join("agent"))
+    let own_name = exe.file_name().and_then(|name| name.to_str()).unwrap_or("");
+    Ok(dir.join(agent_binary_name(own_name)))
+}
+
+/// The agent program's name beside a coordinator named `coordinator_name`.
+fn agent_binary_name(coordinator_name: &str) -> String {
+    match coordinator_name.strip_suffix("-coordinator") {
+        Some(build) if !build.is_empty() => format!("{build}-agent"),
+        _ => "agent".to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agent_binary_name;
+
+    #[test]
+    fn a_coordinator_of_its_own_build_starts_that_builds_agent() {
+        assert_eq!(agent_binary_name("coordinator"), "agent");
+        assert_eq!(
+            agent_binary_name("finite-time-coordinator"),
+            "finite-time-agent"
+        );
+        assert_eq!(agent_binary_name("-coordinator"), "agent");
+        assert_eq!(agent_binary_name("launch-0123abcd"), "agent");
+    }
 }

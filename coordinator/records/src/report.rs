@@ -17,7 +17,7 @@ fn number(value: Option<f64>, digits: usize) -> String {
 pub fn report_text(run: &RunDir) -> String {
     let s = &run.summary;
     let mut out = format!(
-        "run {}: scenario `{}`, {} agents, {} s at {} Hz, controller {}\n",
+        "run {}: scenario `{}`, {} agents, {} s at {} Hz, law {}\n",
         run.dir.display(),
         s.scenario,
         s.agent_count,

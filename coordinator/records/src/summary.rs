@@ -19,7 +19,8 @@ pub struct Summary {
     pub scenario: String,
     /// The scenario file the run was started from.
     pub source: String,
-    /// `consensus` or `li2013`.
+    /// The law the fleet flew (`[law] kind`): `consensus` (the paper's), `li2013`, or one the
+    /// program was built with.
     pub controller: String,
     pub agent_count: usize,
     /// Simulated seconds the scenario asked for (an interrupted run stopped earlier: see

@@ -623,7 +623,7 @@ impl RunWriter {
         Summary {
             scenario: scenario.name.clone(),
             source: scenario.source.display().to_string(),
-            controller: format!("{:?}", scenario.controller).to_lowercase(),
+            controller: scenario.law.kind().to_string(),
             agent_count: scenario.agent_count(),
             duration_s: scenario.duration_s,
             loop_rate_hz: scenario.loop_rate_hz,

@@ -106,6 +106,10 @@ pub struct BenchFleetArgs {
     /// Grid of cases, e.g. "agents=5,16,32,64 rate=250,500,1000,2000".
     #[arg(long)]
     pub sweep: Option<String>,
+    /// The law the agents fly (`[law] kind`, with its keys at their defaults): the paper's
+    /// `consensus`, `li2013`, or one this program was built with (docs/laws.md).
+    #[arg(long, default_value = control::law::PAPER_LAW)]
+    pub law: String,
     #[command(flatten)]
     pub process: AgentProcessArgs,
     /// Do not run cyclictest after each case, even if it is installed (it doubles the wall
@@ -312,6 +316,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         rate,
         duration,
         sweep,
+        law,
         process,
         no_cyclictest,
         no_probe,
@@ -333,6 +338,13 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         Some(text) => bench_fleet::parse_sweep(text, default)?,
         None => vec![default],
     };
+    let known_laws = scenario::laws::known_kinds();
+    if !known_laws.contains(&law.as_str()) {
+        bail!(
+            "--law `{law}`: not a law this program knows; it knows {}",
+            known_laws.join(", ")
+        );
+    }
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
     let floor = floor_measure(no_cyclictest);
@@ -344,6 +356,7 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
             TopologyArg::Complete => Preset::Complete,
         },
         duration_s: duration,
+        law,
         cores: process.cores.clone().unwrap_or_default().0,
         realtime,
         phase_groups: process.phase_groups_asked(),
