@@ -28,6 +28,8 @@ struct NetHosts {
     veth: Vec<String>,
     addresses: Vec<String>,
     keys: tempfile::TempDir,
+    /// The coordinator program every side runs: `coordinator`, or a build of its own.
+    program: &'static str,
 }
 
 /// The name of the host in namespace `side` (1: `b`, 2: `c`, ...).
@@ -117,6 +119,7 @@ impl NetHosts {
             veth,
             addresses,
             keys,
+            program: "coordinator",
         };
         if !hosts.join_up() {
             eprintln!("SKIPPED: `ip netns add`, the bridge or a veth pair failed here");
@@ -190,7 +193,7 @@ impl NetHosts {
 
     /// `coordinator ARGS` inside namespace `side`, in iceoryx2 domain `domain`.
     fn coordinator(&self, side: usize, domain: &str) -> Command {
-        self.in_namespace(side, domain, "coordinator")
+        self.in_namespace(side, domain, self.program)
     }
 
     /// This workspace's binary `program` inside namespace `side`, in iceoryx2 domain `domain`.
@@ -1434,5 +1437,57 @@ fn a_soak_across_two_hosts_counts_every_agent() {
             "agent {agent}'s interval log came home"
         );
     }
+    assert!(fleet_processes(&fleet).is_empty());
+}
+
+/// A law of a build of its own (examples/custom-law) flies across hosts: host b's
+/// `finite-time-coordinator host` starts `finite-time-agent`, which knows the law, and the
+/// lockstep fleet is byte-equal to `simulate` of the same build.
+#[test]
+fn a_law_of_a_build_of_its_own_flies_across_hosts() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mut hosts) = NetHosts::new(17) else {
+        return;
+    };
+    hosts.program = "finite-time-coordinator";
+    let dir = temp_dir();
+    let law_scenario = quadfleet::paths::workspace_root()
+        .join("examples/custom-law/scenarios/case2-finite-time.toml");
+    let text = std::fs::read_to_string(law_scenario)
+        .expect("the example's scenario")
+        .replace("duration_s = 160.0", "duration_s = 20.0")
+        // 4,000 lockstep ticks: each waits for a round trip to host b.
+        .replace("loop_rate_hz = 1000.0", "loop_rate_hz = 200.0");
+    let scenario = dir.path().join("case2-finite-time.toml");
+    std::fs::write(&scenario, text).expect("write the scenario");
+    let (output, out, fleet) = fly_split(
+        &hosts,
+        dir.path(),
+        &scenario,
+        "xlaw",
+        &["--mode", "lockstep"],
+    );
+    assert_success(&output);
+    let simulated = dir.path().join("simulated");
+    let simulate = Command::new(quadfleet::paths::binary("finite-time-coordinator"))
+        .arg("simulate")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&simulated)
+        .args(["--no-plots", "--quiet"])
+        .output()
+        .expect("finite-time-coordinator simulate");
+    assert!(
+        simulate.status.success(),
+        "{}",
+        String::from_utf8_lossy(&simulate.stderr)
+    );
+    assert_eq!(summary(&out)["controller"], "finite-time");
+    let flown = std::fs::read(out.join("trajectory.csv")).expect("trajectory.csv");
+    let expected = std::fs::read(simulated.join("trajectory.csv")).expect("simulated");
+    assert!(
+        flown == expected,
+        "the lockstep fleet across hosts is not byte-equal to simulate"
+    );
     assert!(fleet_processes(&fleet).is_empty());
 }
