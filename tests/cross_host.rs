@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-/// Fleets across hosts are timing-sensitive: one at a time in this binary (a test in which
-/// nothing flies runs beside them). Each test has a subnet of its own (`NetHosts::new`).
+/// Fleets across hosts are timing-sensitive: one at a time in this binary. Each test has a
+/// subnet of its own (`NetHosts::new`).
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Network namespaces, one per host: `a` (the coordinator's), then `b`, `c`, ... (the hosts),
@@ -838,8 +838,10 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 /// 2, and nothing flies.
 #[test]
 fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
-    // Nothing flies (a handshake refused for 30 s): not one of the timing-sensitive fleets the
-    // lock keeps apart, so it waits beside them.
+    // Nothing flies, but its 30 s of refused handshakes ran beside the flights once, and in two
+    // full runs then a flight failed each time (the cut-network test lost host b's timing
+    // files once, which it never did alone in five runs): one at a time, as the flights.
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(hosts) = NetHosts::new(11) else {
         return;
     };
@@ -1023,7 +1025,13 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
     let missed = |agent: usize| {
         summary["timing"]["agents"][agent - 1]["overwritten_samples"]
             .as_u64()
-            .expect("overwritten_samples")
+            .unwrap_or_else(|| {
+                panic!(
+                    "no overwritten_samples of agent {agent}: timing {}\ncoordinator:\n{}",
+                    summary["timing"],
+                    String::from_utf8_lossy(&output.stderr)
+                )
+            })
     };
     eprintln!("missed: {:?}", [1, 2, 3, 4, 5].map(missed));
     assert!(
