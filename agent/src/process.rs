@@ -118,6 +118,7 @@ const COORDINATOR_WATCH_PERIOD: Duration = Duration::from_millis(200);
 fn watch_coordinator(coordinator_node: String) {
     let spawned = std::thread::Builder::new()
         .name("coordinator-watch".to_string())
+        .stack_size(runtime::timing::HELPER_STACK_BYTES)
         .spawn(move || {
             let mut seen = false;
             loop {

@@ -10,8 +10,16 @@ use hdrhistogram::Histogram;
 
 /// Highest value a histogram holds: 60 s in nanoseconds (larger values saturate).
 const HIGHEST_NS: u64 = 60_000_000_000;
-/// Significant digits: 0.1 % resolution.
-const SIGNIFICANT_DIGITS: u8 = 3;
+/// Significant digits: 1 % resolution (a p99 of 1.2 ms is known to 12 us). At 3 digits (0.1 %)
+/// a histogram's counts took 476 KiB, and an agent's two sets of five, resident under
+/// `mlockall`, 4.8 of its 21 MiB; at 2 digits each takes about 30 KiB.
+const SIGNIFICANT_DIGITS: u8 = 2;
+
+/// The stack of a thread beside the loop (the interval log's writer, the coordinator watch).
+/// Rust's default is 2 MiB, and `mlockall` makes every byte of it resident: an agent's largest
+/// mapping after its binary. What these threads run (deflating a histogram, listing nodes)
+/// needs far less.
+pub const HELPER_STACK_BYTES: usize = 256 * 1024;
 
 /// What the loop measures, each into a histogram of its own (nanoseconds).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -524,6 +532,7 @@ pub fn prepare_interval_reporter(path: &Path) -> Result<PreparedReporter, Timing
     let file_path = path.to_path_buf();
     let handle = std::thread::Builder::new()
         .name("interval-log".to_string())
+        .stack_size(HELPER_STACK_BYTES)
         .spawn(move || {
             // Deflating four histograms takes milliseconds: at the loop's SCHED_FIFO priority,
             // 64 agents doing it at each interval's end would stall the fleet for tens of them.
