@@ -192,8 +192,9 @@ fn a_realtime_fleet_of_agent_processes_flies_the_law() {
     let summary = summary(&flown);
     assert_eq!(summary["outcome"], "completed", "{summary}");
     assert_eq!(summary["controller"], "finite-time");
-    // The agents flew the law, not the paper's: their altitudes follow the simulated ones
-    // (states a tick or two late at most, and a host's stalls, move them a little).
+    // The agents flew the law, not the paper's (which flies up to 17 m from it at 200 Hz): their
+    // altitudes follow the simulated ones (states a tick or two late, and a host's stalls, move
+    // them a little).
     let flown_rows = altitudes(&flown);
     let simulated_rows = altitudes(&simulated);
     assert_eq!(flown_rows.len(), simulated_rows.len());
