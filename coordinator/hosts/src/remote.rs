@@ -377,6 +377,11 @@ impl RemoteFleet {
             })
             .collect();
         for (host, answer) in self.ask_stop(STOP_TIMEOUT) {
+            // An answer lost on the way is asked for once more: the host keeps it.
+            let answer = match answer {
+                Err(control::AskError::NoAnswer { .. }) => self.ask_stop_again(&host),
+                answer => answer,
+            };
             match answer {
                 Ok(HostReply::Stopped { files, .. }) => {
                     for file in files {
@@ -406,10 +411,7 @@ impl RemoteFleet {
     /// Ask every host still there to stop the fleet, waiting up to `timeout` for each; each
     /// host's answer.
     fn ask_stop(&self, timeout: Duration) -> Vec<(String, Result<HostReply, control::AskError>)> {
-        let request = HostRequest::Stop {
-            fleet: self.fleet.to_string(),
-            flight_key: self.flight_key.clone(),
-        };
+        let request = self.stop_request();
         self.hosts
             .iter()
             .filter(|host| !self.gone.contains(&host.name))
@@ -418,6 +420,19 @@ impl RemoteFleet {
                 (host.name.clone(), answer)
             })
             .collect()
+    }
+
+    /// Ask `host` once more for its answer to Stop.
+    fn ask_stop_again(&self, host: &str) -> Result<HostReply, control::AskError> {
+        control::ask(&self.session, host, &self.stop_request(), STOP_TIMEOUT)
+    }
+
+    /// Stop this fleet's flight.
+    fn stop_request(&self) -> HostRequest {
+        HostRequest::Stop {
+            fleet: self.fleet.to_string(),
+            flight_key: self.flight_key.clone(),
+        }
     }
 
     /// Stop the hosts' agents of a run that failed on its way, answers unread.

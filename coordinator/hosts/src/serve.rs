@@ -249,12 +249,27 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
         transport::domain().unwrap_or_else(|| "default".to_string())
     );
     let mut flight: Option<Flight> = None;
+    let mut landed: Option<Landed> = None;
     while !rt::termination_requested() {
         look_after(options, &server, &session, &mut flight);
         let Some((query, request)) = server.next(Duration::from_millis(100)) else {
             continue;
         };
-        let reply = answer(options, &session, &mut flight, request);
+        let reply = match landed_again(&landed, &flight, &request) {
+            Some(reply) => reply,
+            None => {
+                let stopping = stop_of_flight(&flight, &request);
+                let reply = answer(options, &session, &mut flight, request);
+                if let Some((fleet, flight_key)) = stopping {
+                    landed = Some(Landed {
+                        fleet,
+                        flight_key,
+                        reply: reply.clone(),
+                    });
+                }
+                reply
+            }
+        };
         control::answer(&query, &reply);
     }
     if let Some(current) = flight.take() {
@@ -262,6 +277,40 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
     }
     transport::clean_stale_resources();
     Ok(())
+}
+
+/// The answer to the last flight's Stop, kept for the same Stop asked again: an answer lost on
+/// the way (a session reconnecting after a cut) would otherwise take the agents' timing files
+/// with it, the flight being gone when the coordinator asks again.
+struct Landed {
+    fleet: String,
+    flight_key: String,
+    reply: HostReply,
+}
+
+/// The fleet and flight key of `request` when it is a Stop of the flight flying now.
+fn stop_of_flight(flight: &Option<Flight>, request: &HostRequest) -> Option<(String, String)> {
+    match (flight, request) {
+        (Some(current), HostRequest::Stop { fleet, flight_key })
+            if current.fleet == *fleet && current.flight_key == *flight_key =>
+        {
+            Some((fleet.clone(), flight_key.clone()))
+        }
+        _ => None,
+    }
+}
+
+/// The kept answer, when `request` is the landed flight's Stop again and nothing flies now.
+fn landed_again(
+    landed: &Option<Landed>,
+    flight: &Option<Flight>,
+    request: &HostRequest,
+) -> Option<HostReply> {
+    let (Some(landed), None, HostRequest::Stop { fleet, flight_key }) = (landed, flight, request)
+    else {
+        return None;
+    };
+    (landed.fleet == *fleet && landed.flight_key == *flight_key).then(|| landed.reply.clone())
 }
 
 /// The host's session: mutual TLS with its keys, letting in the fleet's coordinator only.
@@ -719,5 +768,39 @@ fn land(mut flight: Flight) -> HostReply {
     HostReply::Stopped {
         exits: std::mem::take(&mut flight.exits),
         files,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_landed_flights_stop_asked_again_gets_the_same_answer() {
+        let reply = HostReply::Stopped {
+            exits: vec![(4, "exit status: 0".to_string())],
+            files: vec![HostFile {
+                name: "agent-4.timing".to_string(),
+                bytes: vec![1, 2, 3],
+            }],
+        };
+        let landed = Some(Landed {
+            fleet: "case2".to_string(),
+            flight_key: "key-1".to_string(),
+            reply: reply.clone(),
+        });
+        let stop = |fleet: &str, flight_key: &str| HostRequest::Stop {
+            fleet: fleet.to_string(),
+            flight_key: flight_key.to_string(),
+        };
+        assert_eq!(
+            landed_again(&landed, &None, &stop("case2", "key-1")),
+            Some(reply)
+        );
+        // Another flight's key, another fleet, another request: not this answer.
+        assert_eq!(landed_again(&landed, &None, &stop("case2", "key-2")), None);
+        assert_eq!(landed_again(&landed, &None, &stop("other", "key-1")), None);
+        assert_eq!(landed_again(&landed, &None, &HostRequest::Hello), None);
+        assert_eq!(landed_again(&None, &None, &stop("case2", "key-1")), None);
     }
 }
