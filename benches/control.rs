@@ -42,7 +42,10 @@ fn simulate_case2(c: &mut Criterion) {
     let mut group = c.benchmark_group("simulate");
     group.sample_size(10);
     group.bench_function("case2_5_agents_160_s_at_1_khz", |b| {
-        b.iter(|| simulation::simulate(&scenario, dir.path(), false, |_| {}).expect("simulate"))
+        b.iter(|| {
+            simulation::simulate(&scenario, dir.path(), &Default::default(), |_| {})
+                .expect("simulate")
+        })
     });
     group.finish();
 }

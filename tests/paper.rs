@@ -11,7 +11,8 @@ use scenario::Scenario;
 fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
     let scenario = Scenario::load(&paths::scenario(name)).expect("shipped scenario loads");
     let dir = tempfile::tempdir().expect("temp dir");
-    let summary = simulation::simulate(&scenario, dir.path(), false, |_| {}).expect("simulates");
+    let summary = simulation::simulate(&scenario, dir.path(), &Default::default(), |_| {})
+        .expect("simulates");
     (summary, dir)
 }
 

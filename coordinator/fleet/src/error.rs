@@ -9,6 +9,8 @@ use records::writer::OutputError;
 /// Why a fleet run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    #[error(transparent)]
+    Live(#[from] live::ServeError),
     #[error("fleet `{fleet}` is already running (coordinator pid {pid}); pick another --fleet or stop it")]
     FleetRunning { fleet: String, pid: u32 },
     #[error("the agent binary {} does not exist (build the workspace: cargo build --release --workspace)", .0.display())]

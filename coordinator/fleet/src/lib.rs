@@ -81,10 +81,16 @@ pub fn run_fleet(
     }
     let node = transport::create_node(&coordinator_node)?;
     let mut ports = open_ports(&node, scenario, options, out_dir)?;
+    let live = options
+        .live
+        .as_ref()
+        .map(|server| server.serve(fleet))
+        .transpose()?;
     let mut writer = RunWriter::create(out_dir, scenario)?;
-    if options.mcap {
-        writer.enable_mcap()?;
-    }
+    writer.enable_messages(
+        options.mcap,
+        live.map(|tap| Box::new(tap) as Box<dyn records::mcap::MessageTap>),
+    )?;
     // After the writer made the directory, so that its absolute path exists.
     ports.info_msg = fleet_info(scenario, options, out_dir);
     ports.publish_info(0)?;
@@ -93,6 +99,7 @@ pub fn run_fleet(
         path: timing_dir.clone(),
         source,
     })?;
+    writer.follow_interval_logs(&timing_dir);
     let placement = place_clock(scenario, options);
     let mut hosts = hosts::Hosts::launch(scenario, options)?;
     let mut children = spawn_agents(

@@ -53,6 +53,8 @@ pub struct RunOptions {
     pub agent_programs: BTreeMap<usize, PathBuf>,
     /// Also write the run as `run.mcap`.
     pub mcap: bool,
+    /// Serve the run live to Foxglove (`--live`), bound before the run starts.
+    pub live: Option<live::LiveServer>,
     /// Agents that fly on other hosts (`run --hosts`); `None`: every agent flies here.
     pub hosts: Option<scenario::hosts::HostsPlan>,
     /// Agents that fly on another host than the agents this process starts.
@@ -78,6 +80,7 @@ impl RunOptions {
             injections: Vec::new(),
             agent_programs: BTreeMap::new(),
             mcap: false,
+            live: None,
             hosts: None,
             agents_elsewhere: Vec::new(),
         }

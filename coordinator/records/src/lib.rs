@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use control::vehicle::{AgentState, TickTotals, CHANNELS};
 
+pub mod intervals;
 pub mod mcap;
 pub mod reader;
 pub mod report;

@@ -13,7 +13,7 @@ use serde_json::{json, Value};
 
 use control::vehicle::CHANNELS;
 
-use crate::summary::TimingReport;
+use crate::summary::{LiveSummary, TimingInterval, TimingReport};
 use crate::RecordRow;
 use comm_range::LinkEvent;
 
@@ -26,6 +26,8 @@ pub fn agent_topic(agent_id: usize) -> String {
 pub const LINKS_TOPIC: &str = "/links";
 pub const REFERENCE_TOPIC: &str = "/reference";
 pub const TIMING_TOPIC: &str = "/timing";
+/// Each agent's loop timing per interval of its interval log: [`TimingInterval`].
+pub const INTERVALS_TOPIC: &str = "/timing/intervals";
 /// `foxglove.FrameTransforms`: each agent's frame in the world frame.
 pub const TF_TOPIC: &str = "/tf";
 /// `foxglove.SceneUpdate`: a body per agent and the links, up and lost.
@@ -100,6 +102,19 @@ const TIMING_SCHEMA: &str = r#"{
   "type": "object"
 }"#;
 
+const INTERVAL_SCHEMA: &str = r#"{
+  "title": "quadfleet.TimingInterval",
+  "description": "One agent's loop timing over one interval of its interval log",
+  "type": "object",
+  "properties": {
+    "t_s": {"type": "number"},
+    "agent": {"type": "integer"},
+    "ticks": {"type": "integer"},
+    "wake_lateness_p99_us": {"type": "number"},
+    "overruns": {"type": "integer"}
+  }
+}"#;
+
 /// The agents' colours in the scene, in turn.
 const AGENT_COLOURS: [[f64; 3]; 6] = [
     [0.12, 0.47, 0.71],
@@ -110,20 +125,142 @@ const AGENT_COLOURS: [[f64; 3]; 6] = [
     [0.89, 0.47, 0.76],
 ];
 
-/// Streams a run into `run.mcap`.
-pub struct McapSink {
+/// One channel of a run's messages, as `run.mcap` and the live view both carry it: JSON
+/// messages with a JSON schema.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelSpec {
+    pub topic: String,
+    pub schema_name: &'static str,
+    pub schema: &'static str,
+}
+
+/// Where a run's messages go besides `run.mcap`: the live view (the `live` crate). Called on
+/// the records' writer thread, never on a fleet's loop; it must not wait on its readers.
+pub trait MessageTap: Send {
+    /// Once, before any message: the channels, in the order `message` numbers them.
+    fn start(&mut self, channels: &[ChannelSpec]);
+    /// One message on channel `channel`, stamped `time_ns` (simulated time).
+    fn message(&mut self, channel: usize, time_ns: u64, json: &[u8]);
+    /// The run is over: what the tap delivered and dropped, for summary.json.
+    fn finish(self: Box<Self>) -> LiveSummary;
+}
+
+/// The channels' places in [`run_channels`].
+struct ChannelIndex {
+    states: std::ops::Range<usize>,
+    links: usize,
+    reference: usize,
+    timing: usize,
+    intervals: usize,
+    tf: usize,
+    scene: usize,
+}
+
+impl ChannelIndex {
+    fn new(agent_count: usize) -> Self {
+        let after = agent_count;
+        Self {
+            states: 0..agent_count,
+            links: after,
+            reference: after + 1,
+            timing: after + 2,
+            intervals: after + 3,
+            tf: after + 4,
+            scene: after + 5,
+        }
+    }
+}
+
+/// Every channel of a run of `agent_count` agents, in [`ChannelIndex`]'s order: the one list
+/// `run.mcap` and the live view are made from.
+pub fn run_channels(agent_count: usize) -> Vec<ChannelSpec> {
+    let spec = |topic: &str, schema_name, schema| ChannelSpec {
+        topic: topic.to_string(),
+        schema_name,
+        schema,
+    };
+    let mut channels: Vec<ChannelSpec> = (1..=agent_count)
+        .map(|agent_id| spec(&agent_topic(agent_id), "quadfleet.AgentState", STATE_SCHEMA))
+        .collect();
+    channels.extend([
+        spec(LINKS_TOPIC, "quadfleet.LinkEvent", LINK_SCHEMA),
+        spec(REFERENCE_TOPIC, "quadfleet.Reference", REFERENCE_SCHEMA),
+        spec(TIMING_TOPIC, "quadfleet.Timing", TIMING_SCHEMA),
+        spec(INTERVALS_TOPIC, "quadfleet.TimingInterval", INTERVAL_SCHEMA),
+        spec(
+            TF_TOPIC,
+            "foxglove.FrameTransforms",
+            FRAME_TRANSFORMS_SCHEMA,
+        ),
+        spec(SCENE_TOPIC, "foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+    ]);
+    channels
+}
+
+/// A run's messages, built once and written to `run.mcap` and handed to a live view, each
+/// where asked.
+pub struct RunMessages {
     path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    state_channels: Vec<u16>,
-    links: u16,
-    reference: u16,
-    timing: u16,
-    tf: u16,
-    scene: u16,
+    file: Option<McapFile>,
+    tap: Option<Box<dyn MessageTap>>,
+    channels: ChannelIndex,
     /// The pairs that can be linked (over every graph of the run), and which are lost now.
     pairs: Vec<(usize, usize)>,
     lost: Vec<bool>,
+}
+
+/// `run.mcap` being written, and its channels' ids in [`run_channels`]' order.
+struct McapFile {
+    writer: mcap::Writer<BufWriter<File>>,
+    channel_ids: Vec<u16>,
     sequence: u32,
+}
+
+impl McapFile {
+    fn create(path: &Path, channels: &[ChannelSpec]) -> Result<Self, McapError> {
+        let error = |e: &dyn std::fmt::Display| McapError {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        let file = File::create(path).map_err(|e| error(&e))?;
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| error(&e))?;
+        let none = BTreeMap::new();
+        let mut schema_ids = BTreeMap::new();
+        let mut channel_ids = Vec::with_capacity(channels.len());
+        for channel in channels {
+            let schema_id = match schema_ids.get(channel.schema_name) {
+                Some(&id) => id,
+                None => {
+                    let id = writer
+                        .add_schema(channel.schema_name, "jsonschema", channel.schema.as_bytes())
+                        .map_err(|e| error(&e))?;
+                    schema_ids.insert(channel.schema_name, id);
+                    id
+                }
+            };
+            channel_ids.push(
+                writer
+                    .add_channel(schema_id, &channel.topic, "json", &none)
+                    .map_err(|e| error(&e))?,
+            );
+        }
+        Ok(Self {
+            writer,
+            channel_ids,
+            sequence: 0,
+        })
+    }
+
+    fn write(&mut self, channel: usize, time_ns: u64, data: &[u8]) -> Result<(), mcap::McapError> {
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel_ids[channel],
+            sequence: self.sequence,
+            log_time: time_ns,
+            publish_time: time_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, data)
+    }
 }
 
 /// The rotation of eq. 1-3's Z-Y-X Euler angles (yaw psi, then pitch theta, then roll phi) as
@@ -168,92 +305,52 @@ fn identity_pose() -> Value {
     json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
 }
 
-impl McapSink {
-    /// `pairs`: every pair of agents that some graph of the run links.
+impl RunMessages {
+    /// `pairs`: every pair of agents that some graph of the run links. `mcap`: write
+    /// `run.mcap` into `dir`; `tap`: hand every message to it too.
     pub fn create(
         dir: &Path,
         agent_count: usize,
         pairs: Vec<(usize, usize)>,
+        mcap: bool,
+        mut tap: Option<Box<dyn MessageTap>>,
     ) -> Result<Self, McapError> {
         let path = dir.join(MCAP_FILE);
-        let error = |e: &dyn std::fmt::Display| McapError {
-            path: path.clone(),
-            message: e.to_string(),
+        let channels = run_channels(agent_count);
+        let file = if mcap {
+            Some(McapFile::create(&path, &channels)?)
+        } else {
+            None
         };
-        let file = File::create(&path).map_err(|e| error(&e))?;
-        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| error(&e))?;
-        let none = BTreeMap::new();
-        let channel = |writer: &mut mcap::Writer<_>, name: &str, schema: &str, topic: &str| {
-            let schema_id = writer
-                .add_schema(name, "jsonschema", schema.as_bytes())
-                .map_err(|e| error(&e))?;
-            writer
-                .add_channel(schema_id, topic, "json", &none)
-                .map_err(|e| error(&e))
-        };
-        let mut state_channels = Vec::with_capacity(agent_count);
-        for agent_id in 1..=agent_count {
-            state_channels.push(channel(
-                &mut writer,
-                "quadfleet.AgentState",
-                STATE_SCHEMA,
-                &agent_topic(agent_id),
-            )?);
+        if let Some(tap) = &mut tap {
+            tap.start(&channels);
         }
-        let links = channel(&mut writer, "quadfleet.LinkEvent", LINK_SCHEMA, LINKS_TOPIC)?;
-        let reference = channel(
-            &mut writer,
-            "quadfleet.Reference",
-            REFERENCE_SCHEMA,
-            REFERENCE_TOPIC,
-        )?;
-        let timing = channel(&mut writer, "quadfleet.Timing", TIMING_SCHEMA, TIMING_TOPIC)?;
-        let tf = channel(
-            &mut writer,
-            "foxglove.FrameTransforms",
-            FRAME_TRANSFORMS_SCHEMA,
-            TF_TOPIC,
-        )?;
-        let scene = channel(
-            &mut writer,
-            "foxglove.SceneUpdate",
-            SCENE_UPDATE_SCHEMA,
-            SCENE_TOPIC,
-        )?;
         Ok(Self {
             path,
-            writer,
-            state_channels,
-            links,
-            reference,
-            timing,
-            tf,
-            scene,
+            file,
+            tap,
+            channels: ChannelIndex::new(agent_count),
             lost: vec![false; pairs.len()],
             pairs,
-            sequence: 0,
         })
     }
 
-    fn write(&mut self, channel_id: u16, t_s: f64, value: &Value) -> Result<(), McapError> {
+    fn write(&mut self, channel: usize, t_s: f64, value: &Value) -> Result<(), McapError> {
         let time_ns = (t_s.max(0.0) * 1e9).round() as u64;
-        let header = mcap::records::MessageHeader {
-            channel_id,
-            sequence: self.sequence,
-            log_time: time_ns,
-            publish_time: time_ns,
-        };
-        self.sequence = self.sequence.wrapping_add(1);
         let data = serde_json::to_vec(value).map_err(|e| McapError {
             path: self.path.clone(),
             message: e.to_string(),
         })?;
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| McapError {
-                path: self.path.clone(),
-                message: e.to_string(),
-            })
+        if let Some(tap) = &mut self.tap {
+            tap.message(channel, time_ns, &data);
+        }
+        let Some(file) = &mut self.file else {
+            return Ok(());
+        };
+        file.write(channel, time_ns, &data).map_err(|e| McapError {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })
     }
 
     /// One record tick: each agent's state, and the reference.
@@ -276,10 +373,10 @@ impl McapSink {
                 "control_effort": row.totals.control_effort,
                 "thrust_saturations": row.totals.thrust_saturations,
             });
-            let Some(&channel) = self.state_channels.get(row.agent) else {
+            if !self.channels.states.contains(&row.agent) {
                 continue;
-            };
-            self.write(channel, t_s, &value)?;
+            }
+            self.write(self.channels.states.start + row.agent, t_s, &value)?;
         }
         let value = json!({
             "t_s": t_s,
@@ -290,7 +387,7 @@ impl McapSink {
             "x_m": reference[4],
             "y_m": reference[5],
         });
-        self.write(self.reference, t_s, &value)?;
+        self.write(self.channels.reference, t_s, &value)?;
         self.scene_tick(t_s, rows)
     }
 
@@ -298,7 +395,7 @@ impl McapSink {
     /// body and label per agent with the links between them, green while up and red while
     /// lost (`/scene`).
     fn scene_tick(&mut self, t_s: f64, rows: &[RecordRow]) -> Result<(), McapError> {
-        let mut position = vec![None; self.state_channels.len()];
+        let mut position = vec![None; self.channels.states.len()];
         let transforms: Vec<Value> = rows
             .iter()
             .map(|row| {
@@ -316,7 +413,7 @@ impl McapSink {
                 })
             })
             .collect();
-        self.write(self.tf, t_s, &json!({ "transforms": transforms }))?;
+        self.write(self.channels.tf, t_s, &json!({ "transforms": transforms }))?;
 
         let mut entities: Vec<Value> = rows
             .iter()
@@ -373,7 +470,7 @@ impl McapSink {
             json!({ "lines": lines }),
         ));
         self.write(
-            self.scene,
+            self.channels.scene,
             t_s,
             &json!({"deletions": [], "entities": entities}),
         )
@@ -391,18 +488,37 @@ impl McapSink {
         if let Some(index) = self.pairs.iter().position(|&p| p == pair) {
             self.lost[index] = event.lost;
         }
-        self.write(self.links, t_s, &value)
+        self.write(self.channels.links, t_s, &value)
     }
 
-    /// The timing report (if any) and the file's summary section.
-    pub fn finish(mut self, end_t_s: f64, timing: Option<&TimingReport>) -> Result<(), McapError> {
-        if let Some(timing) = timing {
-            self.write(self.timing, end_t_s, &json!(timing))?;
-        }
-        self.writer.finish().map(|_| ()).map_err(|e| McapError {
+    /// One agent's timing over one interval of its loop (its interval log), at simulated
+    /// time `t_s` (the interval's end): a plottable series per agent.
+    pub fn interval(&mut self, t_s: f64, interval: &TimingInterval) -> Result<(), McapError> {
+        let value = serde_json::to_value(interval).map_err(|e| McapError {
             path: self.path.clone(),
             message: e.to_string(),
-        })
+        })?;
+        self.write(self.channels.intervals, t_s, &value)
+    }
+
+    /// The timing report (if any), the file's summary section, and what the live view (if
+    /// any) delivered.
+    pub fn finish(
+        mut self,
+        end_t_s: f64,
+        timing: Option<&TimingReport>,
+    ) -> Result<Option<LiveSummary>, McapError> {
+        if let Some(timing) = timing {
+            self.write(self.channels.timing, end_t_s, &json!(timing))?;
+        }
+        let live = self.tap.take().map(|tap| tap.finish());
+        if let Some(mut file) = self.file {
+            file.writer.finish().map_err(|e| McapError {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        Ok(live)
     }
 }
 

@@ -451,6 +451,7 @@ mod tests {
             warnings: Vec::new(),
             formation: None,
             separation: None,
+            live: None,
         }
     }
 

@@ -81,6 +81,51 @@ pub struct Summary {
     /// The separation the scenario asks for (`min_separation_m`) and its breaches.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub separation: Option<SeparationSummary>,
+    /// The live view (`--live`): where it was served, and what its viewers got and missed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveSummary>,
+}
+
+/// `summary.json`'s `live`: the Foxglove live view of the run. It never holds the run up: a
+/// message it cannot take at once is dropped and counted, here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LiveSummary {
+    /// Where the WebSocket server listened (`ADDR:PORT`).
+    pub address: String,
+    /// Messages the run handed to the view.
+    pub messages: u64,
+    /// Of those, dropped before any viewer was looked at: the view's own queue was full (its
+    /// thread behind the run).
+    pub dropped: u64,
+    /// Every viewer that connected, in order.
+    pub clients: Vec<LiveClientSummary>,
+}
+
+/// One viewer of the live view.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LiveClientSummary {
+    /// Its address (`ADDR:PORT`).
+    pub address: String,
+    /// Messages sent to it (on the channels it subscribed to).
+    pub sent: u64,
+    /// Messages of its subscriptions it missed: its queue was full, it not reading fast enough.
+    pub dropped: u64,
+}
+
+/// One agent's loop timing over one interval of its interval log, as `run.mcap` and the live
+/// view carry it (`/timing/intervals`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TimingInterval {
+    /// Simulated time at the interval's end.
+    pub t_s: f64,
+    /// The agent, numbered from 1.
+    pub agent: usize,
+    /// Ticks the interval holds.
+    pub ticks: u64,
+    /// p99 of the wake-up lateness over the interval, in microseconds.
+    pub wake_lateness_p99_us: f64,
+    /// Deadlines missed in the interval.
+    pub overruns: u64,
 }
 
 /// `summary.json`'s `formation`. An agent's formation error at a record tick is the distance

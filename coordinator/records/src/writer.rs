@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use control::plant::idx;
 use scenario::Scenario;
 
-use crate::mcap::{McapError, McapSink};
+use crate::intervals::IntervalSeries;
+use crate::mcap::{McapError, MessageTap, RunMessages};
 use crate::summary::{
     AgentFormationSummary, AgentSummary, FaultEvent, FormationSummary, HandoverSummary,
     LinkLossSummary, LinkNetworkSummary, RunOutcome, SeparationSummary, Summary, TimingReport,
@@ -142,7 +143,10 @@ pub struct RunWriter {
     faults: Vec<FaultEvent>,
     network: Vec<LinkNetworkSummary>,
     handover: Option<HandoverSummary>,
-    mcap: Option<McapSink>,
+    /// `run.mcap` and the live view, where asked for.
+    messages: Option<RunMessages>,
+    /// The agents' interval logs, followed for the messages' timing series (fleet runs).
+    intervals: Option<IntervalSeries>,
     interrupted: bool,
     /// What the run could not do as asked ([`RunWriter::set_run_warnings`]).
     run_warnings: Vec<String>,
@@ -387,7 +391,8 @@ impl RunWriter {
             faults: Vec::new(),
             network: Vec::new(),
             handover: None,
-            mcap: None,
+            messages: None,
+            intervals: None,
             interrupted: false,
             run_warnings: Vec::new(),
             watch: vec![PhysicsWatch::default(); n],
@@ -403,14 +408,30 @@ impl RunWriter {
         &self.dir
     }
 
-    /// Also write the run as `run.mcap`.
-    pub fn enable_mcap(&mut self) -> Result<(), OutputError> {
-        self.mcap = Some(McapSink::create(
-            &self.dir,
-            self.scenario.agent_count(),
-            self.scenario.graphs.union().link_pairs(),
-        )?);
+    /// Also write the run as `run.mcap` (`mcap`), and hand the same messages to `live`.
+    pub fn enable_messages(
+        &mut self,
+        mcap: bool,
+        live: Option<Box<dyn MessageTap>>,
+    ) -> Result<(), OutputError> {
+        if mcap || live.is_some() {
+            self.messages = Some(RunMessages::create(
+                &self.dir,
+                self.scenario.agent_count(),
+                self.scenario.graphs.union().link_pairs(),
+                mcap,
+                live,
+            )?);
+        }
         Ok(())
+    }
+
+    /// Follow the agents' interval logs in `timing_dir` as the run goes, for the messages'
+    /// timing series (`/timing/intervals`); nothing without [`RunWriter::enable_messages`].
+    pub fn follow_interval_logs(&mut self, timing_dir: &Path) {
+        if self.messages.is_some() {
+            self.intervals = Some(IntervalSeries::new(timing_dir, self.scenario.agent_count()));
+        }
     }
 
     /// Write one record tick: every agent's row, in agent order. Straight into the buffered
@@ -457,8 +478,13 @@ impl RunWriter {
             formation.see(&self.scenario, rows);
         }
         self.max_disagreement_m = self.max_disagreement_m.max(altitude_spread(rows));
-        if let Some(mcap) = &mut self.mcap {
-            mcap.record(t_s, rows, reference)?;
+        if let Some(messages) = &mut self.messages {
+            messages.record(t_s, rows, reference)?;
+            if let Some(intervals) = &mut self.intervals {
+                for interval in intervals.read_new(t_s) {
+                    messages.interval(t_s, &interval)?;
+                }
+            }
         }
         self.record_ticks += 1;
         self.last_rows.clear();
@@ -478,9 +504,9 @@ impl RunWriter {
             event.cause.key()
         )
         .map_err(io_error(&path))?;
-        if let Some(mcap) = &mut self.mcap {
+        if let Some(messages) = &mut self.messages {
             let t_s = self.scenario.tick_time_s(event.tick);
-            mcap.link(t_s, &event)?;
+            messages.link(t_s, &event)?;
         }
         self.link_events.push(event);
         Ok(())
@@ -528,13 +554,13 @@ impl RunWriter {
     /// Flush the records and write `summary.json`, with `timing` if the run measured any.
     pub fn finish(mut self, timing: Option<TimingReport>) -> Result<Summary, OutputError> {
         self.flush()?;
-        let summary = self.summary(timing);
-        if let Some(mcap) = self.mcap.take() {
+        let mut summary = self.summary(timing);
+        if let Some(messages) = self.messages.take() {
             let end_t_s = self
                 .last_rows
                 .first()
                 .map_or(0.0, |r| self.scenario.tick_time_s(r.tick));
-            mcap.finish(end_t_s, summary.timing.as_ref())?;
+            summary.live = messages.finish(end_t_s, summary.timing.as_ref())?;
         }
         let path = self.dir.join(SUMMARY_FILE);
         let text = serde_json::to_string_pretty(&summary).map_err(|source| OutputError::Json {
@@ -663,6 +689,7 @@ impl RunWriter {
                 .collect(),
             formation: self.formation.as_ref().map(|f| f.summary(scenario)),
             separation: self.separation.as_ref().map(SeparationWatch::summary),
+            live: None,
         }
     }
 }

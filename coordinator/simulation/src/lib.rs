@@ -13,6 +13,8 @@ use comm_range::LinkTracker;
 #[derive(Debug, thiserror::Error)]
 pub enum SimulateError {
     #[error(transparent)]
+    Live(#[from] live::ServeError),
+    #[error(transparent)]
     Output(#[from] OutputError),
     /// The records up to the tick before are on disk.
     #[error(
@@ -32,12 +34,24 @@ use records::summary::{LinkNetworkSummary, Summary};
 use records::writer::{OutputError, RunWriter};
 use records::RecordRow;
 
+/// What a simulation writes besides its records, and how fast it goes.
+#[derive(Debug, Clone, Default)]
+pub struct SimulateOutputs {
+    /// Also write the run as `run.mcap`.
+    pub mcap: bool,
+    /// Serve the run live to Foxglove (`--live`).
+    pub live: Option<live::LiveServer>,
+    /// Simulated seconds per wall second to keep to (a live view's pace); `None`: as fast as
+    /// the machine goes.
+    pub pace: Option<f64>,
+}
+
 /// Run `scenario` to its end, writing its records into `out_dir`. `on_progress` is called
 /// with the simulated time now and then.
 pub fn simulate(
     scenario: &Scenario,
     out_dir: &Path,
-    mcap: bool,
+    outputs: &SimulateOutputs,
     mut on_progress: impl FnMut(f64),
 ) -> Result<Summary, SimulateError> {
     let n = scenario.agent_count();
@@ -47,10 +61,15 @@ pub fn simulate(
         scenario.comm_range_m,
         &scenario.network.model,
     );
+    let live = (outputs.live.as_ref())
+        .map(|server| server.serve(&scenario.name))
+        .transpose()?;
     let mut writer = RunWriter::create(out_dir, scenario)?;
-    if mcap {
-        writer.enable_mcap()?;
-    }
+    writer.enable_messages(
+        outputs.mcap,
+        live.map(|tap| Box::new(tap) as Box<dyn records::mcap::MessageTap>),
+    )?;
+    let started = std::time::Instant::now();
     let mut rows = Vec::with_capacity(n);
     let record_every = scenario.record_every_ticks();
     let progress_every = (scenario.loop_rate_hz as u64).max(1);
@@ -76,6 +95,9 @@ pub fn simulate(
                 totals: fleet.totals[agent],
             }));
             writer.record_tick(&rows)?;
+            if let Some(pace) = outputs.pace {
+                keep_pace(started, scenario.tick_time_s(tick), pace);
+            }
         }
         if tick == ticks {
             break;
@@ -99,6 +121,15 @@ pub fn simulate(
         writer.set_network(network_counts(&fleet.inboxes));
     }
     Ok(writer.finish(None)?)
+}
+
+/// Wait until `t_s` of simulated time is due at `pace` simulated seconds per wall second
+/// from `started`.
+fn keep_pace(started: std::time::Instant, t_s: f64, pace: f64) {
+    let due = std::time::Duration::from_secs_f64((t_s / pace).max(0.0));
+    if let Some(wait) = due.checked_sub(started.elapsed()) {
+        std::thread::sleep(wait);
+    }
 }
 
 /// Every agent of the fleet, each with what it hears through the emulated network.
@@ -259,7 +290,8 @@ mod tests {
             g: 1e7,
         };
         let dir = tempfile::tempdir().expect("temp dir");
-        let error = simulate(&scenario, dir.path(), false, |_| {}).expect_err("diverges");
+        let error =
+            simulate(&scenario, dir.path(), &Default::default(), |_| {}).expect_err("diverges");
         let SimulateError::Diverged { agent, tick, .. } = &error else {
             panic!("{error}");
         };
@@ -290,7 +322,7 @@ mod tests {
         let ideal = simulate(
             &shipped("paper-case2-cooperative.toml"),
             dir.path(),
-            false,
+            &Default::default(),
             |_| {},
         )
         .expect("runs");
@@ -298,7 +330,7 @@ mod tests {
 
         let dir = tempfile::tempdir().expect("temp dir");
         let scenario = shipped("paper-case2-cooperative-bursts.toml");
-        let summary = simulate(&scenario, dir.path(), false, |_| {}).expect("runs");
+        let summary = simulate(&scenario, dir.path(), &Default::default(), |_| {}).expect("runs");
         assert_eq!(summary.network.len(), 8, "two directions of four links");
         let ticks = scenario.tick_count() as f64;
         let loss_rate = scenario.network.model.default_link.loss.loss_rate();

@@ -158,6 +158,8 @@ pub struct FleetArgs {
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     pub mcap: bool,
+    #[command(flatten)]
+    pub live: super::live::LiveArgs,
     #[arg(long, help = format!(
         "Restarts allowed per agent with `--restart on-failure` [default: [soak] \
          max_restarts, else {DEFAULT_MAX_RESTARTS}]"
@@ -418,6 +420,7 @@ pub fn fleet_options(
     )?;
     let (realtime, cpu_dma_latency) = start_realtime(&fleet.process, mode, quiet)?;
     options.realtime = realtime;
+    options.live = fleet.live.bind(quiet)?;
     Ok((options, cpu_dma_latency))
 }
 
@@ -430,6 +433,7 @@ pub fn refuse_fleet_flags_in_simulate(fleet: &FleetArgs) -> Result<()> {
         ("--agent-program", !fleet.agent_program.is_empty()),
         ("--cores", fleet.process.cores.is_some()),
         ("--mcap", fleet.mcap),
+        ("--live", fleet.live.live.is_some()),
     ];
     if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
         bail!("{flag} flies a fleet: add --mode realtime or --mode lockstep to `sweep`");

@@ -8,6 +8,7 @@ pub mod design;
 pub mod fleet_flags;
 pub mod host;
 pub mod keys;
+pub mod live;
 pub mod output;
 pub mod progress;
 pub mod run;

@@ -25,6 +25,11 @@ pub struct SimulateArgs {
     /// Also write the run as run.mcap (Foxglove, ROS 2 tools).
     #[arg(long)]
     pub mcap: bool,
+    #[command(flatten)]
+    pub live: super::live::LiveArgs,
+    /// With --live: simulated seconds per wall second to keep to [default: 1, real time].
+    #[arg(long, requires = "live", value_parser = parse_time_scale)]
+    pub time_scale: Option<f64>,
     /// Print summary.json at the end instead of the text: on stdout (`--json`, `--json -`) or
     /// into FILE (`--json FILE`).
     #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-", value_parser = parse_json_target)]
@@ -43,11 +48,17 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
     let quiet = args.quiet || JsonTarget::is_stdout(&args.json);
     let out = &args.out;
     let scenario = load_scenario(&args.scenario)?;
+    let live = args.live.bind(quiet)?;
     records::prepare_run_dir(out, &scenario.source, args.force)?;
+    let outputs = simulation::SimulateOutputs {
+        mcap: args.mcap,
+        pace: live.is_some().then(|| args.time_scale.unwrap_or(1.0)),
+        live,
+    };
     runtime::rt::install_termination_handler();
     let started = std::time::Instant::now();
     let mut progress = Progress::new("simulate", scenario.duration_s, "s", quiet);
-    let summary = simulation::simulate(&scenario, out, args.mcap, |t_s| {
+    let summary = simulation::simulate(&scenario, out, &outputs, |t_s| {
         progress.set(t_s, &format!("t = {t_s:.1} s"));
     });
     progress.finish();
@@ -81,4 +92,14 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--time-scale`: a positive number.
+fn parse_time_scale(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(scale) if scale.is_finite() && scale > 0.0 => Ok(scale),
+        _ => Err(format!(
+            "`{text}`: give a positive number of simulated seconds per wall second"
+        )),
+    }
 }

@@ -150,6 +150,7 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
         args.quiet || JsonTarget::is_stdout(&args.json),
     )?;
     options.run.realtime = realtime;
+    options.run.live = (args.fleet.live).bind(args.quiet || JsonTarget::is_stdout(&args.json))?;
     records::prepare_run_dir(&args.out, &scenario.source, args.force)?;
     if !args.quiet && !JsonTarget::is_stdout(&args.json) {
         println!(

@@ -27,6 +27,8 @@ pub enum CaseError {
     Output(#[from] records::writer::OutputError),
     #[error(transparent)]
     Fleet(#[from] fleet::RunError),
+    #[error(transparent)]
+    Live(#[from] live::ServeError),
 }
 
 /// Flies one case's scenario into its directory.
@@ -53,13 +55,14 @@ impl Flier<'_> {
     pub fn simulate() -> Flier<'static> {
         Flier {
             mode: SweepMode::Simulate,
-            fly: Box::new(
-                |scenario, dir| match simulate(scenario, dir, false, |_| {}) {
+            fly: Box::new(|scenario, dir| {
+                match simulate(scenario, dir, &Default::default(), |_| {}) {
                     Ok(summary) => Ok(CaseFlight::Flown(Box::new(summary))),
                     Err(SimulateError::Diverged { .. }) => Ok(CaseFlight::Diverged),
                     Err(SimulateError::Output(e)) => Err(e.into()),
-                },
-            ),
+                    Err(SimulateError::Live(e)) => Err(e.into()),
+                }
+            }),
         }
     }
 }
