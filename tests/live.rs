@@ -378,3 +378,49 @@ fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
     }
     assert!(fleet_processes(&fleet).is_empty());
 }
+
+/// `replay RUN_DIR --live`: a finished run served again, in the same schemas, its directory
+/// left as it was.
+#[test]
+fn a_finished_run_is_replayed_to_foxglove_s_client() {
+    let dir = temp_dir();
+    let out = dir.path().join("run");
+    simulate(&scenario("paper-case2-noncooperative.toml"), &out);
+    let before = std::fs::read(out.join("trajectory.csv")).expect("trajectory");
+    let port = free_port();
+    let watched = dir.path().join("received.jsonl");
+    let mut replay = coordinator()
+        .arg("replay")
+        .arg(&out)
+        .args(["--quiet", "--time-scale", "80"])
+        .arg("--live")
+        .arg(format!("127.0.0.1:{port}"))
+        .spawn()
+        .expect("replay");
+    let Some(mut client) = foxglove_client(port, &watched) else {
+        let _ = replay.wait();
+        return;
+    };
+    assert!(replay.wait().expect("replay").success());
+    assert!(
+        client.wait().expect("client").success(),
+        "the client failed"
+    );
+    let received = received(&watched);
+    all_valid(&received, "/scene", &published("SceneUpdate.json"));
+    all_valid(&received, "/tf", &published("FrameTransforms.json"));
+    // The chain parts in the records: the replay says so where the run did.
+    all_valid(&received, "/links", &advertised_schema(&received, "/links"));
+    let last = received
+        .messages
+        .iter()
+        .rev()
+        .find(|m| m["topic"] == "/agent_1/state")
+        .expect("agent 1's states");
+    assert_eq!(last["data"]["t_s"], 160.0, "replayed to the end");
+    assert_eq!(
+        std::fs::read(out.join("trajectory.csv")).expect("trajectory"),
+        before
+    );
+    assert!(!out.join("run.mcap").exists(), "replay wrote into the run");
+}

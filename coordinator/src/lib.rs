@@ -86,6 +86,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Stop(args) => cli::tools::stop(args),
         Command::Clean => cli::tools::clean(),
         Command::Report(args) => cli::run_records::report(args),
+        Command::Replay(args) => cli::replay::replay(args),
         Command::Plot(args) => cli::run_records::plot(args),
         Command::Compare(args) => cli::run_records::compare(args),
         Command::Completions(args) => {

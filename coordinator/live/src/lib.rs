@@ -24,6 +24,7 @@ use tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tungstenite::{Message, WebSocket};
 
 pub mod protocol;
+pub mod replay;
 
 /// Where `--live` listens when given no address.
 pub const DEFAULT_ADDRESS: &str = "127.0.0.1:8765";

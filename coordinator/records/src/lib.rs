@@ -15,6 +15,7 @@ use control::vehicle::{AgentState, TickTotals, CHANNELS};
 pub mod intervals;
 pub mod mcap;
 pub mod reader;
+pub mod replay;
 pub mod report;
 pub mod sink;
 pub mod soak_report;

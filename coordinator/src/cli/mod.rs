@@ -11,6 +11,7 @@ pub mod keys;
 pub mod live;
 pub mod output;
 pub mod progress;
+pub mod replay;
 pub mod run;
 pub mod run_records;
 pub mod simulate;
@@ -25,6 +26,7 @@ use completions::CompletionsArgs;
 use design::DesignArgs;
 use host::HostArgs;
 use keys::KeysArgs;
+use replay::ReplayArgs;
 use run::RunArgs;
 use run_records::{CompareArgs, PlotArgs, ReportArgs};
 use simulate::SimulateArgs;
@@ -120,6 +122,12 @@ pub enum Command {
     ///
     /// Example: coordinator clean
     Clean,
+    /// Serve a finished run to Foxglove's live view again, at the pace it flew (or
+    /// --time-scale), on --live ADDR:PORT (default 127.0.0.1:8765). Nothing in the run
+    /// directory is written.
+    ///
+    /// Example: coordinator replay runs/case2-cooperative --live
+    Replay(ReplayArgs),
     /// Print a finished run's summary as tables: links, tracking, timing, faults, soak verdict.
     ///
     /// Example: coordinator report runs/case2-cooperative

@@ -95,7 +95,7 @@ pub fn simulate(args: SimulateArgs) -> Result<ExitCode> {
 }
 
 /// `--time-scale`: a positive number.
-fn parse_time_scale(text: &str) -> Result<f64, String> {
+pub fn parse_time_scale(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(scale) if scale.is_finite() && scale > 0.0 => Ok(scale),
         _ => Err(format!(
