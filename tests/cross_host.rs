@@ -12,6 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use common::live::*;
 use common::*;
 
 /// Fleets across hosts are timing-sensitive: one at a time in this binary. Each test has a
@@ -433,7 +434,8 @@ fn assert_success(output: &std::process::Output) {
 }
 
 /// Case 2 in real time with agents 1-3 here and 4-5 on host b reproduces the one-host result:
-/// the cooperative leader keeps every link; every agent's records and timing come home.
+/// the cooperative leader keeps every link; every agent's records and timing come home; the
+/// coordinator's live view shows every host's agents to Foxglove's client.
 #[test]
 fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -454,13 +456,33 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
     // 3-4 in simulate): at time scale 4 a debug build lost link 3-4 (or 4-5) for about 15 s
     // around 85 s in some runs, at 10 it lost 3-4 at 80.9 s, and at 2 once in a stalling hour
     // (the host's probe overran 4.6 % of its deadlines beside the suite's soak).
-    let (output, out, fleet) = fly_split(
+    // Watched live: the coordinator serves the whole fleet on its own host's address, to
+    // Foxglove's client beside it in namespace a.
+    let live_at = format!("{}:8765", hosts.addresses[0]);
+    let run = start_split(
         &hosts,
         dir.path(),
         &scenario,
         "xcoop",
-        &["--time-scale", "1"],
+        &[
+            "--hang-timeout",
+            "5s",
+            "--time-scale",
+            "1",
+            "--live",
+            &live_at,
+        ],
     );
+    let watched = dir.path().join("received.jsonl");
+    let mut node = Command::new("ip");
+    node.args(["netns", "exec", &hosts.namespaces[0], "node"]);
+    let client = foxglove_client_at(node, &format!("ws://{live_at}"), &watched);
+    let output = run
+        .coordinator
+        .wait_with_output()
+        .expect("coordinator output");
+    drop(run.host);
+    let (out, fleet) = (run.out, run.fleet);
     assert_success(&output);
     let summary = summary(&out);
     assert!(
@@ -468,6 +490,31 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         "links lost: {}",
         summary["links_lost"]
     );
+    if let Some(mut client) = client {
+        assert!(
+            client.wait().expect("client").success(),
+            "the client failed"
+        );
+        let received = received(&watched);
+        all_valid(&received, "/scene", &published("SceneUpdate.json"));
+        // Host b's agents are in the view to the end of the flight, as the coordinator's own.
+        for agent in [1, 4, 5] {
+            let topic = format!("/agent_{agent}/state");
+            all_valid(&received, &topic, &advertised_schema(&received, &topic));
+            let last_t_s = received
+                .messages
+                .iter()
+                .filter(|m| m["topic"] == topic.as_str())
+                .filter_map(|m| m["data"]["t_s"].as_f64())
+                .fold(0.0, f64::max);
+            assert_eq!(last_t_s, 100.0, "agent {agent} watched to the end");
+        }
+        assert_eq!(
+            summary["live"]["clients"][0]["dropped"], 0,
+            "a reading client missed nothing: {}",
+            summary["live"]
+        );
+    }
     let rows = std::fs::read_to_string(out.join("trajectory.csv"))
         .expect("trajectory")
         .lines()

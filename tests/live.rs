@@ -4,119 +4,120 @@
 //! a port already taken stops a run before anything flies.
 //!
 //! The Foxglove client needs Node.js and `npm ci --prefix tests/live_client` (`.ci/run` does
-//! both); without them its tests say SKIPPED and pass without watching.
+//! both, and sets `QUADFLEET_REQUIRE_LIVE_CLIENT` so that a missing client fails there);
+//! elsewhere, without them, its tests say SKIPPED and pass without watching.
 
 mod common;
 
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
 use std::time::Duration;
 
+use common::live::*;
 use common::*;
 
-/// A free port on 127.0.0.1 (free when asked; the tests each ask for their own).
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
+/// One message path of the shipped layout (`docs/foxglove-layout.json`): the topic, the
+/// `{field==value}` filter Foxglove applies to its messages, and the fields down to the value
+/// it plots (none for a panel that shows whole messages).
+struct LayoutPath {
+    text: String,
+    topic: String,
+    filter: Option<(String, serde_json::Value)>,
+    field: Vec<String>,
 }
 
-fn client_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/live_client")
-}
-
-/// Start the Foxglove client on `port`, writing what it receives into `out`; `None` (and
-/// SKIPPED said) where Node.js or the client's packages are missing.
-fn foxglove_client(port: u16, out: &Path) -> Option<Child> {
-    if !client_dir()
-        .join("node_modules/@foxglove/ws-protocol")
-        .is_dir()
-    {
-        eprintln!(
-            "SKIPPED: the Foxglove client is not installed (npm ci --prefix tests/live_client)"
-        );
-        return None;
-    }
-    let child = Command::new("node")
-        .current_dir(client_dir())
-        .arg("client.mjs")
-        .arg(format!("ws://127.0.0.1:{port}"))
-        .arg(out)
-        .stdout(Stdio::null())
-        .spawn();
-    match child {
-        Ok(child) => Some(child),
-        Err(error) => {
-            eprintln!("SKIPPED: cannot start node: {error}");
-            None
+impl LayoutPath {
+    fn parse(text: &str) -> Self {
+        let topic_end = text.find(['{', '.']).unwrap_or(text.len());
+        let (topic, mut rest) = text.split_at(topic_end);
+        let mut filter = None;
+        if let Some(inner) = rest.strip_prefix('{') {
+            let (condition, after) = inner.split_once('}').expect("a closed filter");
+            let (field, value) = condition.split_once("==").expect("a field==value filter");
+            let value = serde_json::from_str(value).expect("a JSON filter value");
+            filter = Some((field.to_string(), value));
+            rest = after;
+        }
+        let field = rest
+            .strip_prefix('.')
+            .map(|path| path.split('.').map(str::to_string).collect())
+            .unwrap_or_default();
+        Self {
+            text: text.to_string(),
+            topic: topic.to_string(),
+            filter,
+            field,
         }
     }
-}
 
-/// What the Foxglove client wrote: the channels it was offered and each message it got.
-struct Received {
-    channels: Vec<serde_json::Value>,
-    messages: Vec<serde_json::Value>,
-}
-
-fn received(path: &Path) -> Received {
-    let text = std::fs::read_to_string(path).expect("the client's output");
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|line| serde_json::from_str(line).expect("a JSON line"))
-        .collect();
-    let channels = lines
-        .iter()
-        .find_map(|l| l["channels"].as_array().cloned())
-        .expect("channels advertised");
-    let messages = lines
-        .into_iter()
-        .filter(|l| l["topic"].is_string())
-        .collect();
-    Received { channels, messages }
-}
-
-/// Foxglove's published schema `name` (`coordinator/records/foxglove-schemas`).
-fn published(name: &str) -> serde_json::Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("coordinator/records/foxglove-schemas")
-        .join(name);
-    serde_json::from_str(&std::fs::read_to_string(path).expect("schema")).expect("JSON")
-}
-
-/// Every message on `topic` valid against `schema`, and at least one of them; how many.
-fn all_valid(received: &Received, topic: &str, schema: &serde_json::Value) -> usize {
-    let validator = jsonschema::validator_for(schema).expect("a valid JSON schema");
-    let mut count = 0;
-    for message in received.messages.iter().filter(|m| m["topic"] == topic) {
-        if let Some(error) = validator.iter_errors(&message["data"]).next() {
-            panic!("{topic}: {error} in {}", message["data"]);
-        }
-        count += 1;
+    /// Whether some message received gives this path a number to plot.
+    fn plots_from(&self, received: &Received) -> bool {
+        received.messages.iter().any(|m| {
+            m["topic"] == self.topic.as_str()
+                && self
+                    .filter
+                    .as_ref()
+                    .is_none_or(|(field, value)| &m["data"][field] == value)
+                && self
+                    .field
+                    .iter()
+                    .fold(&m["data"], |value, key| &value[key])
+                    .is_number()
+        })
     }
-    assert!(count > 0, "no message on {topic}");
-    count
 }
 
-/// The schema a channel was advertised with, as JSON.
-fn advertised_schema(received: &Received, topic: &str) -> serde_json::Value {
-    let channel = received
-        .channels
-        .iter()
-        .find(|c| c["topic"] == topic)
-        .unwrap_or_else(|| panic!("{topic} not advertised"));
-    assert_eq!(channel["encoding"], "json");
-    assert_eq!(channel["schemaEncoding"], "jsonschema");
-    serde_json::from_str(channel["schema"].as_str().expect("schema text")).expect("JSON")
+/// The shipped layout's panels that it lays out, each known to Foxglove by its config's key,
+/// and every message path they read.
+fn layout_paths() -> Vec<LayoutPath> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove-layout.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).expect("the layout")).expect("JSON");
+    let configs = layout["configById"].as_object().expect("configById");
+    let mut laid_out = Vec::new();
+    let mut tree = vec![&layout["layout"]];
+    while let Some(node) = tree.pop() {
+        match node.as_str() {
+            Some(panel) => laid_out.push(panel.to_string()),
+            None => tree.extend([&node["first"], &node["second"]]),
+        }
+    }
+    laid_out.sort();
+    let mut configured: Vec<String> = configs.keys().cloned().collect();
+    configured.sort();
+    assert_eq!(laid_out, configured, "every configured panel is laid out");
+    let mut paths = Vec::new();
+    for (panel, config) in configs {
+        match panel.split_once('!').map(|(kind, _)| kind) {
+            Some("Plot") => paths.extend(
+                config["paths"]
+                    .as_array()
+                    .expect("a plot's paths")
+                    .iter()
+                    .map(|p| LayoutPath::parse(p["value"].as_str().expect("a path"))),
+            ),
+            Some("Table") => paths.push(LayoutPath::parse(
+                config["topicPath"].as_str().expect("a table's topic"),
+            )),
+            Some("3D") => paths.extend(
+                config["topics"]
+                    .as_object()
+                    .expect("a 3D panel's topics")
+                    .keys()
+                    .map(|topic| LayoutPath::parse(topic)),
+            ),
+            _ => panic!("a panel the layout test does not know: {panel}"),
+        }
+    }
+    paths
 }
 
 /// `simulate --live`, watched by Foxglove's own client: the scene channels carry Foxglove's
 /// published schemas and every message on them validates against them; every other channel's
 /// messages validate against the schema it was advertised with; agent 5 is seen stopping at
-/// the obstacle (the non-cooperative Case 2's lost chain is the links going red).
+/// the obstacle, drawn while it holds it (the non-cooperative Case 2's lost chain is the links
+/// going red), and the reference where it is.
 #[test]
 fn foxglove_s_client_watches_a_simulation_in_foxglove_s_schemas() {
     let dir = temp_dir();
@@ -159,18 +160,53 @@ fn foxglove_s_client_watches_a_simulation_in_foxglove_s_schemas() {
     }
     // The non-cooperative chain parts around 80 s: a red link (the second line entity) with
     // points in it is drawn after that.
+    let scene_at = |t_s: f64| {
+        let time_ns = format!("{}", (t_s * 1e9) as u64);
+        received
+            .messages
+            .iter()
+            .find(|m| m["topic"] == "/scene" && m["time_ns"] == time_ns.as_str())
+            .unwrap_or_else(|| panic!("no scene at {t_s} s"))
+    };
+    let entity = |scene: &serde_json::Value, id: &str| {
+        scene["data"]["entities"]
+            .as_array()
+            .and_then(|e| e.iter().find(|e| e["id"] == id).cloned())
+            .unwrap_or_else(|| panic!("no entity {id} in the scene"))
+    };
     let red_after_loss = received.messages.iter().any(|m| {
         m["topic"] == "/scene"
-            && m["data"]["entities"]
+            && entity(m, "links")["lines"][1]["points"]
                 .as_array()
-                .and_then(|e| e.last())
-                .is_some_and(|links| {
-                    links["lines"][1]["points"]
-                        .as_array()
-                        .is_some_and(|p| !p.is_empty())
-                })
+                .is_some_and(|p| !p.is_empty())
     });
     assert!(red_after_loss, "no lost link was drawn red");
+    // The obstacle holds agent 5 over 50-85 s: drawn over it then, not after; the reference
+    // is drawn where /reference says it is.
+    let cubes = |t_s| {
+        entity(scene_at(t_s), "obstacle_5")["cubes"]
+            .as_array()
+            .map(Vec::len)
+    };
+    assert_eq!(
+        cubes(60.0),
+        Some(1),
+        "the obstacle is drawn while it holds agent 5"
+    );
+    assert_eq!(
+        cubes(100.0),
+        Some(0),
+        "the obstacle is gone once it lets go"
+    );
+    let reference_at_100 = received
+        .messages
+        .iter()
+        .find(|m| m["topic"] == "/reference" && m["data"]["t_s"] == 100.0)
+        .expect("the reference at 100 s");
+    assert_eq!(
+        entity(scene_at(100.0), "reference")["spheres"][0]["pose"]["position"]["z"],
+        reference_at_100["data"]["z_m"]
+    );
     let summary = summary(&dir.path().join("run"));
     let live = &summary["live"];
     assert_eq!(live["address"], format!("127.0.0.1:{port}"));
@@ -330,7 +366,8 @@ fn a_live_port_already_taken_stops_the_run_before_anything_flies() {
 }
 
 /// A fleet of agent processes in real time, watched: the scene, every agent's state and each
-/// agent's timing per interval (lateness p99, overruns) as a series.
+/// agent's timing per interval (lateness p99, overruns) as a series; the shipped layout
+/// (`docs/foxglove-layout.json`) finds every topic and value it shows.
 #[test]
 fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
     let dir = temp_dir();
@@ -374,6 +411,23 @@ fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
                 .iter()
                 .any(|m| m["topic"] == intervals && m["data"]["agent"] == agent),
             "no timing interval of agent {agent}"
+        );
+    }
+    // The shipped layout shows this run: each of its topics is advertised, each plotted path
+    // has numbers behind it.
+    for path in layout_paths() {
+        assert!(
+            received
+                .channels
+                .iter()
+                .any(|c| c["topic"] == path.topic.as_str()),
+            "the layout reads {}, which is not advertised",
+            path.text
+        );
+        assert!(
+            path.field.is_empty() || path.plots_from(&received),
+            "the layout plots {}, which no message gives",
+            path.text
         );
     }
     assert!(fleet_processes(&fleet).is_empty());

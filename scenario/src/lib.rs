@@ -439,9 +439,12 @@ impl Scenario {
     /// (it stays where it is).
     pub fn is_blocked(&self, agent: usize, t_s: f64) -> bool {
         let tick = (t_s * self.loop_rate_hz).round() as u64;
-        if self.graphs.at(tick).left().contains(&agent) {
-            return true;
-        }
+        self.graphs.at(tick).left().contains(&agent) || self.is_held_by_obstacle(agent, t_s)
+    }
+
+    /// Whether a `[[events]]` block (the paper's virtual obstacle) holds agent `agent` at run
+    /// time `t_s`.
+    pub fn is_held_by_obstacle(&self, agent: usize, t_s: f64) -> bool {
         let t_s = self.signal_time_s(t_s);
         self.blocks
             .iter()

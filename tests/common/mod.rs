@@ -10,6 +10,8 @@ use std::time::{Duration, Instant};
 
 use quadfleet::paths;
 
+pub mod live;
+
 /// A fleet name unique to this test process and `label`.
 pub fn fleet_name(label: &str) -> String {
     format!("t{}-{label}", std::process::id())

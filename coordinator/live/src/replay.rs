@@ -38,13 +38,7 @@ pub fn replay(
     let scenario = run.scenario()?;
     let records = read_records(dir, &scenario)?;
     let tap = server.serve(&scenario.name)?;
-    let mut messages = RunMessages::create(
-        dir,
-        scenario.agent_count(),
-        scenario.graphs.union().link_pairs(),
-        false,
-        Some(Box::new(tap)),
-    )?;
+    let mut messages = RunMessages::create(dir, &scenario, false, Some(Box::new(tap)))?;
     let started = Instant::now();
     let mut events = records.link_events.iter().peekable();
     let mut end_t_s = 0.0;

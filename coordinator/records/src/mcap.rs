@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use control::vehicle::CHANNELS;
+use control::vehicle::{channel_index, CHANNELS};
+use scenario::Scenario;
 
 use crate::summary::{LiveSummary, TimingInterval, TimingReport};
 use crate::RecordRow;
@@ -30,7 +31,8 @@ pub const TIMING_TOPIC: &str = "/timing";
 pub const INTERVALS_TOPIC: &str = "/timing/intervals";
 /// `foxglove.FrameTransforms`: each agent's frame in the world frame.
 pub const TF_TOPIC: &str = "/tf";
-/// `foxglove.SceneUpdate`: a body per agent and the links, up and lost.
+/// `foxglove.SceneUpdate`: a body per agent, the reference, the obstacle while it holds an
+/// agent, and the links, up and lost.
 pub const SCENE_TOPIC: &str = "/scene";
 pub const WORLD_FRAME: &str = "world";
 
@@ -207,6 +209,10 @@ pub struct RunMessages {
     /// The pairs that can be linked (over every graph of the run), and which are lost now.
     pairs: Vec<(usize, usize)>,
     lost: Vec<bool>,
+    /// The run's scenario: when its obstacle holds which agent.
+    scenario: Scenario,
+    /// The agents some obstacle holds during the run (0-based, sorted).
+    obstacle_agents: Vec<usize>,
 }
 
 /// `run.mcap` being written, and its channels' ids in [`run_channels`]' order.
@@ -301,21 +307,70 @@ fn scene_entity(t_s: f64, frame_id: &str, id: &str, mut parts: Value) -> Value {
     entity
 }
 
-fn identity_pose() -> Value {
-    json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+fn point([x, y, z]: [f64; 3]) -> Value {
+    json!({"x": x, "y": y, "z": z})
+}
+
+/// A pose at `position`, not turned.
+fn pose_at(position: [f64; 3]) -> Value {
+    json!({"position": point(position), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+}
+
+/// Agent `agent` (0-based) in its own frame: a body the size of a quadrotor and its number.
+fn agent_entity(t_s: f64, agent: usize) -> Value {
+    let id = agent_frame(agent + 1);
+    let [r, g, b] = AGENT_COLOURS[agent % AGENT_COLOURS.len()];
+    scene_entity(
+        t_s,
+        &id,
+        &id,
+        json!({
+            "metadata": [{"key": "agent", "value": (agent + 1).to_string()}],
+            // A quadrotor's size: 0.45 m across, 0.1 m tall.
+            "cubes": [{"pose": pose_at([0.0; 3]), "size": {"x": 0.45, "y": 0.45, "z": 0.1}, "color": {"r": r, "g": g, "b": b, "a": 1.0}}],
+            "texts": [{
+                "pose": pose_at([0.0, 0.0, 0.35]),
+                "billboard": true, "font_size": 14.0, "scale_invariant": true,
+                "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0},
+                "text": (agent + 1).to_string(),
+            }],
+        }),
+    )
+}
+
+/// The reference r(t) where it is (its x, y and z channels), a red ball labelled `r(t)`.
+fn reference_entity(t_s: f64, reference: [f64; CHANNELS]) -> Value {
+    let [x, y, z] = [channel_index::X, channel_index::Y, channel_index::Z].map(|c| reference[c]);
+    scene_entity(
+        t_s,
+        WORLD_FRAME,
+        "reference",
+        json!({
+            "spheres": [{"pose": pose_at([x, y, z]), "size": {"x": 0.3, "y": 0.3, "z": 0.3}, "color": {"r": 0.84, "g": 0.15, "b": 0.16, "a": 0.6}}],
+            "texts": [{
+                "pose": pose_at([x, y, z + 0.35]),
+                "billboard": true, "font_size": 14.0, "scale_invariant": true,
+                "color": {"r": 0.84, "g": 0.15, "b": 0.16, "a": 1.0}, "text": "r(t)",
+            }],
+        }),
+    )
 }
 
 impl RunMessages {
-    /// `pairs`: every pair of agents that some graph of the run links. `mcap`: write
-    /// `run.mcap` into `dir`; `tap`: hand every message to it too.
+    /// The messages of a run of `scenario`. `mcap`: write `run.mcap` into `dir`; `tap`: hand
+    /// every message to it too.
     pub fn create(
         dir: &Path,
-        agent_count: usize,
-        pairs: Vec<(usize, usize)>,
+        scenario: &Scenario,
         mcap: bool,
         mut tap: Option<Box<dyn MessageTap>>,
     ) -> Result<Self, McapError> {
         let path = dir.join(MCAP_FILE);
+        let agent_count = scenario.agent_count();
+        let pairs = scenario.graphs.union().link_pairs();
+        let mut obstacle_agents: Vec<usize> = scenario.blocks.iter().map(|b| b.agent).collect();
+        obstacle_agents.sort_unstable();
+        obstacle_agents.dedup();
         let channels = run_channels(agent_count);
         let file = if mcap {
             Some(McapFile::create(&path, &channels)?)
@@ -332,6 +387,8 @@ impl RunMessages {
             channels: ChannelIndex::new(agent_count),
             lost: vec![false; pairs.len()],
             pairs,
+            scenario: scenario.clone(),
+            obstacle_agents,
         })
     }
 
@@ -388,13 +445,19 @@ impl RunMessages {
             "y_m": reference[5],
         });
         self.write(self.channels.reference, t_s, &value)?;
-        self.scene_tick(t_s, rows)
+        self.scene_tick(t_s, rows, reference)
     }
 
     /// The fleet at one record tick in Foxglove's schemas: each agent's frame (`/tf`), and a
-    /// body and label per agent with the links between them, green while up and red while
+    /// body and label per agent, the reference r(t) as a red ball, a grey slab over each agent
+    /// while the obstacle holds it, and the links between agents, green while up and red while
     /// lost (`/scene`).
-    fn scene_tick(&mut self, t_s: f64, rows: &[RecordRow]) -> Result<(), McapError> {
+    fn scene_tick(
+        &mut self,
+        t_s: f64,
+        rows: &[RecordRow],
+        reference: [f64; CHANNELS],
+    ) -> Result<(), McapError> {
         let mut position = vec![None; self.channels.states.len()];
         let transforms: Vec<Value> = rows
             .iter()
@@ -417,29 +480,49 @@ impl RunMessages {
 
         let mut entities: Vec<Value> = rows
             .iter()
-            .map(|row| {
-                let id = agent_frame(row.agent + 1);
-                let [r, g, b] = AGENT_COLOURS[row.agent % AGENT_COLOURS.len()];
-                let colour = json!({"r": r, "g": g, "b": b, "a": 1.0});
+            .map(|row| agent_entity(t_s, row.agent))
+            .collect();
+        entities.push(reference_entity(t_s, reference));
+        entities.extend(self.obstacle_entities(t_s, &position));
+        entities.push(self.links_entity(t_s, &position));
+        self.write(
+            self.channels.scene,
+            t_s,
+            &json!({"deletions": [], "entities": entities}),
+        )
+    }
+
+    /// An entity per agent the obstacle ever holds, every tick, with a slab over the agent
+    /// only while it holds it: Foxglove keeps an entity until one of the same id replaces it.
+    fn obstacle_entities(&self, t_s: f64, position: &[Option<[f64; 3]>]) -> Vec<Value> {
+        self.obstacle_agents
+            .iter()
+            .map(|&agent| {
+                let held = self.scenario.is_held_by_obstacle(agent, t_s);
+                let slab = match position.get(agent).copied().flatten() {
+                    Some([x, y, z]) if held => vec![json!({
+                        "pose": pose_at([x, y, z + 0.3]),
+                        "size": {"x": 1.2, "y": 1.2, "z": 0.08},
+                        "color": {"r": 0.45, "g": 0.45, "b": 0.45, "a": 0.7},
+                    })],
+                    _ => Vec::new(),
+                };
                 scene_entity(
                     t_s,
-                    &id,
-                    &id,
+                    WORLD_FRAME,
+                    &format!("obstacle_{}", agent + 1),
                     json!({
-                        "metadata": [{"key": "agent", "value": (row.agent + 1).to_string()}],
-                        // A quadrotor's size: 0.45 m across, 0.1 m tall.
-                        "cubes": [{"pose": identity_pose(), "size": {"x": 0.45, "y": 0.45, "z": 0.1}, "color": colour}],
-                        "texts": [{
-                            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.35}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                            "billboard": true, "font_size": 14.0, "scale_invariant": true,
-                            "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0},
-                            "text": (row.agent + 1).to_string(),
-                        }],
+                        "metadata": [{"key": "holds agent", "value": (agent + 1).to_string()}],
+                        "cubes": slab,
                     }),
                 )
             })
-            .collect();
-        let point = |p: [f64; 3]| json!({"x": p[0], "y": p[1], "z": p[2]});
+            .collect()
+    }
+
+    /// The links between agents at their positions: a green line list of those up, a red one
+    /// of those lost.
+    fn links_entity(&self, t_s: f64, position: &[Option<[f64; 3]>]) -> Value {
         let segments = |lost: bool| -> Vec<Value> {
             self.pairs
                 .iter()
@@ -454,7 +537,7 @@ impl RunMessages {
         let line = |points: Vec<Value>, [r, g, b]: [f64; 3]| {
             json!({
                 "type": 2, // LINE_LIST: one segment per pair of points
-                "pose": identity_pose(), "thickness": 3.0, "scale_invariant": true,
+                "pose": pose_at([0.0; 3]), "thickness": 3.0, "scale_invariant": true,
                 "points": points, "color": {"r": r, "g": g, "b": b, "a": 1.0},
                 "colors": [], "indices": [],
             })
@@ -463,17 +546,7 @@ impl RunMessages {
             line(segments(false), [0.1, 0.7, 0.2]),
             line(segments(true), [0.9, 0.1, 0.1]),
         ];
-        entities.push(scene_entity(
-            t_s,
-            WORLD_FRAME,
-            "links",
-            json!({ "lines": lines }),
-        ));
-        self.write(
-            self.channels.scene,
-            t_s,
-            &json!({"deletions": [], "entities": entities}),
-        )
+        scene_entity(t_s, WORLD_FRAME, "links", json!({ "lines": lines }))
     }
 
     pub fn link(&mut self, t_s: f64, event: &LinkEvent) -> Result<(), McapError> {

@@ -6,7 +6,7 @@ use serde::Serialize;
 use std::path::PathBuf;
 
 use crate::reader::RunDir;
-use crate::summary::{AgentSummary, Summary};
+use crate::summary::{AgentSummary, LiveSummary, Summary};
 use crate::tables::timing_table;
 
 fn number(value: Option<f64>, digits: usize) -> String {
@@ -71,6 +71,9 @@ pub fn report_text(run: &RunDir) -> String {
             ));
         }
     }
+    if let Some(live) = &s.live {
+        out.push_str(&format!("\n{}\n", live_text(live)));
+    }
     if let Some(soak) = &run.soak {
         let verdict = soak.verdict().word();
         out.push_str(&format!(
@@ -87,6 +90,37 @@ pub fn report_text(run: &RunDir) -> String {
         }
     }
     out
+}
+
+/// What the live view delivered, in a line: each viewer's messages sent and missed.
+pub fn live_text(live: &LiveSummary) -> String {
+    let viewers: Vec<String> = live
+        .clients
+        .iter()
+        .map(|c| {
+            format!(
+                "{} missed {} of {}",
+                c.address,
+                c.dropped,
+                c.sent + c.dropped
+            )
+        })
+        .collect();
+    let mut text = format!(
+        "live view on {}: {} messages, {} viewer(s){}{}",
+        live.address,
+        live.messages,
+        live.clients.len(),
+        if viewers.is_empty() { "" } else { "; " },
+        viewers.join(", ")
+    );
+    if live.dropped > 0 {
+        text.push_str(&format!(
+            "; {} dropped before any viewer (the view's thread fell behind)",
+            live.dropped
+        ));
+    }
+    text
 }
 
 /// One compared figure: its name and each run's value.

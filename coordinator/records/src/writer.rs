@@ -415,13 +415,7 @@ impl RunWriter {
         live: Option<Box<dyn MessageTap>>,
     ) -> Result<(), OutputError> {
         if mcap || live.is_some() {
-            self.messages = Some(RunMessages::create(
-                &self.dir,
-                self.scenario.agent_count(),
-                self.scenario.graphs.union().link_pairs(),
-                mcap,
-                live,
-            )?);
+            self.messages = Some(RunMessages::create(&self.dir, &self.scenario, mcap, live)?);
         }
         Ok(())
     }

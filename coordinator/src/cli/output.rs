@@ -112,6 +112,9 @@ pub fn print_summary_line(summary: &Summary) {
             agent.id, agent.final_tracking_error_m, agent.rms_tracking_error_m
         );
     }
+    if let Some(live) = &summary.live {
+        println!("{}", records::report::live_text(live));
+    }
 }
 
 /// Plots are drawn after the records are safe on disk; failing to draw them is reported but

@@ -185,6 +185,9 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     } else {
         print_figures(&report);
         print_faults(&report.faults);
+        if options.run.live.is_some() {
+            print_live(&args.out);
+        }
         print_verdict(&report, &args.out);
     }
     Ok(if report.interrupted {
@@ -192,6 +195,19 @@ pub fn soak(args: SoakArgs) -> Result<ExitCode> {
     } else {
         ExitCode::from(report.verdict().exit_status())
     })
+}
+
+/// What the soak's live view delivered, from its summary.json (the soak report does not
+/// carry it).
+fn print_live(out: &std::path::Path) {
+    match records::reader::RunDir::open(out) {
+        Ok(run) => {
+            if let Some(live) = &run.summary.live {
+                println!("{}", records::report::live_text(live));
+            }
+        }
+        Err(e) => eprintln!("warning: the live view's figures not read: {e}"),
+    }
 }
 
 /// A finished soak's figures, the host probe's beside them.
