@@ -126,6 +126,15 @@ pub fn domain() -> Option<String> {
         .filter(|domain| is_valid_domain(domain))
 }
 
+/// Connections of gone publishers a subscriber keeps until their last samples are read.
+/// iceoryx2's default, 128, makes every subscriber allocate 128 connection slots of about
+/// 3.6 KiB up front (476 KiB a subscriber, resident under `mlockall`: an agent's four took
+/// 1.9 MiB, the coordinator's one per agent 119 MiB at 256 agents). A fleet's publishers go
+/// away one process at a time (a kill, a restart); beyond this many at once iceoryx2 first
+/// drops expired connections already read, then (warning) unread ones. At least
+/// `subscriber_max_borrowed_samples` (2), which keeps a borrowed sample's connection.
+pub const EXPIRED_CONNECTIONS_PER_SUBSCRIBER: usize = 8;
+
 /// The iceoryx2 configuration every process of a fleet uses, set in code.
 pub fn fleet_config() -> Config {
     domain_config(domain().as_deref())
@@ -155,6 +164,8 @@ fn domain_config(domain: Option<&str>) -> Config {
             config.global.set_root_path(&root);
         }
     }
+    config.defaults.publish_subscribe.subscriber_expired_connection_buffer =
+        EXPIRED_CONNECTIONS_PER_SUBSCRIBER;
     // Clean what crashed processes left whenever a node or port is created or opened.
     config.global.node.cleanup_dead_nodes_on_creation = true;
     config.global.node.cleanup_dead_nodes_on_destruction = true;
