@@ -164,8 +164,10 @@ fn domain_config(domain: Option<&str>) -> Config {
             config.global.set_root_path(&root);
         }
     }
-    config.defaults.publish_subscribe.subscriber_expired_connection_buffer =
-        EXPIRED_CONNECTIONS_PER_SUBSCRIBER;
+    config
+        .defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS_PER_SUBSCRIBER;
     // Clean what crashed processes left whenever a node or port is created or opened.
     config.global.node.cleanup_dead_nodes_on_creation = true;
     config.global.node.cleanup_dead_nodes_on_destruction = true;
