@@ -69,7 +69,7 @@ pub fn run_agent_with(
         report(&format!("agent {agent_id}: NOT applied: {e}"));
     }
     let transport_error = |source| AgentError::Transport { agent_id, source };
-    let node = transport::create_node(&names::agent_node(&options.fleet, agent_id))
+    let node = transport::create_agent_node(&names::agent_node(&options.fleet, agent_id))
         .map_err(transport_error)?;
     if options.watch_coordinator {
         watch_coordinator(names::coordinator_node(&options.fleet));

@@ -152,6 +152,8 @@ fn domain_root(domain: &str) -> String {
 
 /// The configuration of domain `domain` (`None`: the default one).
 fn domain_config(domain: Option<&str>) -> Config {
+    // Before anything of iceoryx2's: its defaults read the global configuration.
+    quiet_global_config();
     let mut config = Config::default();
     if let Some(domain) = domain {
         // Both the file prefix and the root path: shared memory, sockets and the service and
@@ -199,12 +201,31 @@ pub(crate) fn quiet_global_config() {
 /// Create a node; our own code handles SIGINT/SIGTERM (iceoryx2's handling would only start
 /// at its first wait call).
 pub fn create_node(name: &str) -> Result<Node<Ipc>, TransportError> {
-    quiet_global_config();
+    create_node_with(name, &fleet_config())
+}
+
+/// Create an agent's node: as [`create_node`], but the agent does not look for dead nodes
+/// itself. With every agent checking every node of the fleet when it created its node and
+/// again when it opened each service the whole fleet shares (reference, links, commands,
+/// records), a fleet's start-up grew with the square of its size: at 128 agents each agent
+/// checked about 520 nodes, four file operations apiece. The processes that start agents clean
+/// instead ([`clean_stale_resources`]): the coordinator before a fleet starts, after an agent
+/// ends and before its restart, and at the end; a host before it starts agents and when a
+/// fleet ends.
+pub fn create_agent_node(name: &str) -> Result<Node<Ipc>, TransportError> {
+    let mut config = fleet_config();
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
+    config.global.service.cleanup_dead_nodes_on_open = false;
+    create_node_with(name, &config)
+}
+
+fn create_node_with(name: &str, config: &Config) -> Result<Node<Ipc>, TransportError> {
     let node_name =
         NodeName::new(name).map_err(|source| Iceoryx2Error::NodeName { source }.on(name))?;
     NodeBuilder::new()
         .name(&node_name)
-        .config(&fleet_config())
+        .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|source| Iceoryx2Error::Node { source }.on(name))

@@ -619,7 +619,9 @@ fn start_agents(
                 flight.scenario.agent_count()
             ));
         }
+        let mut older_processes = false;
         for older in flight.agents.iter_mut().filter(|a| a.agent_id == agent_id) {
+            older_processes = true;
             if let Some(child) = older.child.take() {
                 let status = end_child(child);
                 flight
@@ -628,6 +630,11 @@ fn start_agents(
             }
         }
         flight.agents.retain(|a| a.agent_id != agent_id);
+        if older_processes {
+            // Their nodes and ports are stale now (agents do not clean them): remove them
+            // before the successor opens its own.
+            transport::clean_stale_resources();
+        }
         let services = flight
             .services
             .as_ref()
