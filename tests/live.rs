@@ -12,10 +12,28 @@ mod common;
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 use common::live::*;
 use common::*;
+
+/// Run `command`, a command with `--live 127.0.0.1:PORT`, watched by Foxglove's client on
+/// `port` until both end, each successfully: what the client received (`None` where the
+/// client cannot run, see [`client_missing`]).
+fn watched(mut command: Command, port: u16, out: &Path) -> Option<Received> {
+    let mut watched = command.spawn().expect("the watched command");
+    let Some(mut client) = foxglove_client(port, out) else {
+        let _ = watched.wait();
+        return None;
+    };
+    assert!(watched.wait().expect("the watched command").success());
+    assert!(
+        client.wait().expect("client").success(),
+        "the client failed"
+    );
+    Some(received(out))
+}
 
 /// One message path of the shipped layout (`docs/foxglove-layout.json`): the topic, the
 /// `{field==value}` filter Foxglove applies to its messages, and the fields down to the value
@@ -122,28 +140,20 @@ fn layout_paths() -> Vec<LayoutPath> {
 fn foxglove_s_client_watches_a_simulation_in_foxglove_s_schemas() {
     let dir = temp_dir();
     let port = free_port();
-    let watched = dir.path().join("received.jsonl");
+    let received_path = dir.path().join("received.jsonl");
     let scenario = scenario("paper-case2-noncooperative.toml");
-    let mut simulation = coordinator()
+    let mut simulation = coordinator();
+    simulation
         .arg("simulate")
         .arg(&scenario)
         .arg("--out")
         .arg(dir.path().join("run"))
         .args(["--no-plots", "--quiet", "--time-scale", "40"])
         .arg("--live")
-        .arg(format!("127.0.0.1:{port}"))
-        .spawn()
-        .expect("simulate");
-    let Some(mut client) = foxglove_client(port, &watched) else {
-        let _ = simulation.wait();
+        .arg(format!("127.0.0.1:{port}"));
+    let Some(received) = watched(simulation, port, &received_path) else {
         return;
     };
-    assert!(simulation.wait().expect("simulate").success());
-    assert!(
-        client.wait().expect("client").success(),
-        "the client failed"
-    );
-    let received = received(&watched);
     for (topic, schema) in [
         ("/tf", "FrameTransforms.json"),
         ("/scene", "SceneUpdate.json"),
@@ -372,7 +382,7 @@ fn a_live_port_already_taken_stops_the_run_before_anything_flies() {
 fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
     let dir = temp_dir();
     let port = free_port();
-    let watched = dir.path().join("received.jsonl");
+    let received_path = dir.path().join("received.jsonl");
     let fleet = fleet_name("live-fleet");
     let out = dir.path().join("run");
     let scenario = with_settings(
@@ -380,22 +390,15 @@ fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
         &[("loop_rate_hz", 200.0), ("duration_s", 40.0)],
         dir.path(),
     );
-    let mut run = FleetRun::run(&scenario, &fleet, &out)
+    let run = FleetRun::run(&scenario, &fleet, &out)
         .args(["--time-scale", "10", "--hang-timeout", "5s"])
         .args(["--report-interval", "500ms"])
         .arg("--live")
         .arg(format!("127.0.0.1:{port}"))
-        .spawn();
-    let Some(mut client) = foxglove_client(port, &watched) else {
-        let _ = run.wait();
+        .command();
+    let Some(received) = watched(run, port, &received_path) else {
         return;
     };
-    assert!(run.wait().expect("run").success());
-    assert!(
-        client.wait().expect("client").success(),
-        "the client failed"
-    );
-    let received = received(&watched);
     all_valid(&received, "/scene", &published("SceneUpdate.json"));
     all_valid(&received, "/tf", &published("FrameTransforms.json"));
     let intervals = "/timing/intervals";
@@ -442,25 +445,17 @@ fn a_finished_run_is_replayed_to_foxglove_s_client() {
     simulate(&scenario("paper-case2-noncooperative.toml"), &out);
     let before = std::fs::read(out.join("trajectory.csv")).expect("trajectory");
     let port = free_port();
-    let watched = dir.path().join("received.jsonl");
-    let mut replay = coordinator()
+    let received_path = dir.path().join("received.jsonl");
+    let mut replay = coordinator();
+    replay
         .arg("replay")
         .arg(&out)
         .args(["--quiet", "--time-scale", "80"])
         .arg("--live")
-        .arg(format!("127.0.0.1:{port}"))
-        .spawn()
-        .expect("replay");
-    let Some(mut client) = foxglove_client(port, &watched) else {
-        let _ = replay.wait();
+        .arg(format!("127.0.0.1:{port}"));
+    let Some(received) = watched(replay, port, &received_path) else {
         return;
     };
-    assert!(replay.wait().expect("replay").success());
-    assert!(
-        client.wait().expect("client").success(),
-        "the client failed"
-    );
-    let received = received(&watched);
     all_valid(&received, "/scene", &published("SceneUpdate.json"));
     all_valid(&received, "/tf", &published("FrameTransforms.json"));
     // The chain parts in the records: the replay says so where the run did.
