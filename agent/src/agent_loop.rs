@@ -34,10 +34,13 @@ use scenario::Scenario;
 use crate::options::{AgentExit, AgentOptions};
 
 /// How often an agent waiting for Start or Rejoin looks for it. Well inside the coordinator's
-/// 100 ms between Start and tick 0; at 200 us, 128 waiting SCHED_FIFO agents kept both cores
-/// busy and starved the coordinator that was to start them (the fleet began 0.6 s late; without
-/// the real-time settings it did not start within 30 s).
-const WAIT_POLL_PERIOD: Duration = Duration::from_millis(2);
+/// 100 ms between Start and tick 0; every look is a SCHED_FIFO wake-up with a connection
+/// update, and the agents up first look while the rest start: at 200 us, 128 waiting agents
+/// kept both cores busy and starved the coordinator that was to start them (the fleet began
+/// 0.6 s late; without the real-time settings it did not start within 30 s); at 2 ms, 256 took
+/// 9.8-10.2 s to fly, at 10 ms 6.5-8.2 s, at 25 ms 7.6-8.1 s (readiness, a neighbour's state
+/// seen at a look, came later).
+const WAIT_POLL_PERIOD: Duration = Duration::from_millis(10);
 /// How long an agent holds its vehicle once the coordinator is gone, before it exits.
 const COORDINATOR_LOST_HOLD_NS: u64 = 1_000_000_000;
 
