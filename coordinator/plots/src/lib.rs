@@ -5,27 +5,19 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use control::plant::idx;
 use control::vehicle::{channel_index, CHANNELS};
 use plotters::prelude::*;
 use scenario::Scenario;
 
 use records::summary::{FaultKind, Summary};
-use records::{RunFile, RunPlot, LINKS_FILE, SUMMARY_FILE, TRAJECTORY_FILE};
+use records::{RunFile, RunPlot, SUMMARY_FILE};
 
 /// Why the plots of a run could not be drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    #[error("{}: {source}", path.display())]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{}:{line}: {message}", path.display())]
-    Parse {
-        path: PathBuf,
-        line: usize,
-        message: String,
-    },
+    #[error(transparent)]
+    Records(#[from] records::replay::ReplayError),
     #[error("no TrueType font found (looked for {0}); install fonts-dejavu-core")]
     NoFont(String),
     #[error("drawing {}: {source}", path.display())]
@@ -216,7 +208,7 @@ pub fn clipped(value: f64) -> f64 {
     }
 }
 
-/// The columns of `trajectory.csv` the plots use.
+/// What the plots draw of `trajectory.csv`.
 struct Series {
     /// Per agent: (t_s, [z, phi, theta, psi, x, y]) in channel order, each value [`clipped`].
     agents: Vec<Vec<(f64, [f64; CHANNELS])>>,
@@ -261,67 +253,20 @@ impl Series {
     }
 }
 
-fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| PlotError::Parse {
-                path: path.to_path_buf(),
-                line: 1,
-                message: format!("no column `{name}`"),
-            })
-    };
-    use records::writer::TrajectoryColumn as Column;
-    let cols = [
-        column(Column::Time.name())?,
-        column(Column::Agent.name())?,
-        // The channels in `control`'s order: z, roll, pitch, yaw, x, y.
-        column(Column::Z.name())?,
-        column(Column::Phi.name())?,
-        column(Column::Theta.name())?,
-        column(Column::Psi.name())?,
-        column(Column::X.name())?,
-        column(Column::Y.name())?,
-    ];
+/// The run in `dir`'s agents over time, from its records ([`records::replay::read_rows`]).
+fn read_series(dir: &Path, scenario: &Scenario) -> Result<Series, PlotError> {
     let mut agents: Vec<Vec<(f64, [f64; CHANNELS])>> = Vec::new();
     let mut any_clipped = false;
-    for (number, line) in lines.enumerate() {
-        let fields: Vec<&str> = line.split(',').collect();
-        let value = |c: usize| -> Result<f64, PlotError> {
-            fields
-                .get(c)
-                .and_then(|f| f.parse::<f64>().ok())
-                .ok_or_else(|| PlotError::Parse {
-                    path: path.to_path_buf(),
-                    line: number + 2,
-                    message: format!("bad value in column {}", c + 1),
-                })
-        };
-        let agent = value(cols[1])? as usize;
-        if agent == 0 {
-            continue;
+    for row in records::replay::read_rows(dir, scenario)?.iter().flatten() {
+        if agents.len() <= row.agent {
+            agents.resize(row.agent + 1, Vec::new());
         }
-        if agents.len() < agent {
-            agents.resize(agent, Vec::new());
-        }
-        let read = [
-            value(cols[2])?,
-            value(cols[3])?,
-            value(cols[4])?,
-            value(cols[5])?,
-            value(cols[6])?,
-            value(cols[7])?,
-        ];
+        let s = &row.state.plant.values;
+        // The channels in `control`'s order: z, roll, pitch, yaw, x, y.
+        let read = [idx::Z, idx::PHI, idx::THETA, idx::PSI, idx::X, idx::Y].map(|i| s[i]);
         let drawn = read.map(clipped);
         any_clipped |= read.iter().zip(&drawn).any(|(r, d)| r != d);
-        agents[agent - 1].push((value(cols[0])?, drawn));
+        agents[row.agent].push((scenario.tick_time_s(row.tick), drawn));
     }
     Ok(Series {
         agents,
@@ -329,30 +274,22 @@ fn read_trajectory(path: &Path) -> Result<Series, PlotError> {
     })
 }
 
-/// (t_s, a, b, lost) from `links.csv`.
-fn read_links(path: &Path) -> Result<Vec<(f64, usize, usize, bool)>, PlotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut events = Vec::new();
-    for (number, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let parsed = (|| {
-            Some((
-                f.first()?.parse().ok()?,
-                f.get(1)?.parse().ok()?,
-                f.get(2)?.parse().ok()?,
-                *f.get(3)? == "lost",
-            ))
-        })();
-        events.push(parsed.ok_or_else(|| PlotError::Parse {
-            path: path.to_path_buf(),
-            line: number + 1,
-            message: "expected t_s,agent_a,agent_b,event".to_string(),
-        })?);
-    }
-    Ok(events)
+/// (t_s, a, b, lost) of the run in `dir`'s link events, agents numbered from 1.
+fn read_links(
+    dir: &Path,
+    scenario: &Scenario,
+) -> Result<Vec<(f64, usize, usize, bool)>, PlotError> {
+    Ok(records::replay::read_link_events(dir, scenario)?
+        .into_iter()
+        .map(|e| {
+            (
+                scenario.tick_time_s(e.tick),
+                e.agent_a + 1,
+                e.agent_b + 1,
+                e.lost,
+            )
+        })
+        .collect())
 }
 
 fn draw_error(path: &Path) -> impl Fn(DrawError) -> PlotError + '_ {
@@ -376,8 +313,8 @@ const CHANNEL_PLOTS: [(&str, &str); CHANNELS] = [
 /// zero for every agent (and in the reference) is not drawn: an empty figure says nothing.
 pub fn draw_run_plots(dir: &Path, scenario: &Scenario) -> Result<RunPlots, PlotError> {
     register_font()?;
-    let series = read_trajectory(&dir.join(TRAJECTORY_FILE))?;
-    let links = read_links(&dir.join(LINKS_FILE))?;
+    let series = read_series(dir, scenario)?;
+    let links = read_links(dir, scenario)?;
     let notes = read_run_notes(&dir.join(SUMMARY_FILE));
     let mut plots = RunPlots::default();
     // A plot not drawn this time must not be mistaken for this run's (one drawn earlier).
@@ -1144,8 +1081,8 @@ pub fn draw_compare_plot(
 ) -> Result<(), PlotError> {
     register_font()?;
     let mut series = Vec::with_capacity(2);
-    for (dir, _, _) in &runs {
-        series.push(read_trajectory(&dir.join(TRAJECTORY_FILE))?);
+    for (dir, _, scenario) in &runs {
+        series.push(read_series(dir, scenario)?);
     }
     draw_compare(path, &runs, &series).map_err(draw_error(path))
 }

@@ -1,5 +1,6 @@
 //! A finished run's records read back as the rows and link events that wrote them
-//! (`trajectory.csv`, `links.csv`), for `coordinator replay`.
+//! (`trajectory.csv`, `links.csv`): the one reader of those files, for `coordinator replay`
+//! and the plots.
 
 use std::path::{Path, PathBuf};
 
@@ -36,6 +37,14 @@ pub struct Records {
 
 /// Read `trajectory.csv` and `links.csv` of the run in `dir`, which flew `scenario`.
 pub fn read_records(dir: &Path, scenario: &Scenario) -> Result<Records, ReplayError> {
+    Ok(Records {
+        ticks: read_rows(dir, scenario)?,
+        link_events: read_link_events(dir, scenario)?,
+    })
+}
+
+/// Every record tick's rows of the run in `dir` (`trajectory.csv`), in order.
+pub fn read_rows(dir: &Path, scenario: &Scenario) -> Result<Vec<Vec<RecordRow>>, ReplayError> {
     let trajectory = dir.join(TRAJECTORY_FILE);
     let mut ticks: Vec<Vec<RecordRow>> = Vec::new();
     for (line, fields) in data_lines(&trajectory)? {
@@ -74,16 +83,15 @@ pub fn read_records(dir: &Path, scenario: &Scenario) -> Result<Records, ReplayEr
             _ => ticks.push(vec![row]),
         }
     }
-    Ok(Records {
-        ticks,
-        link_events: read_link_events(&dir.join(LINKS_FILE), scenario)?,
-    })
+    Ok(ticks)
 }
 
-fn read_link_events(path: &Path, scenario: &Scenario) -> Result<Vec<LinkEvent>, ReplayError> {
+/// The link events of the run in `dir` (`links.csv`), in order.
+pub fn read_link_events(dir: &Path, scenario: &Scenario) -> Result<Vec<LinkEvent>, ReplayError> {
+    let path = dir.join(LINKS_FILE);
     let mut events = Vec::new();
-    for (line, fields) in data_lines(path)? {
-        let bad = |what: &str| parse_error(path, line, what);
+    for (line, fields) in data_lines(&path)? {
+        let bad = |what: &str| parse_error(&path, line, what);
         let t_s: f64 = field(&fields, 0).parse().map_err(|_| bad("t_s"))?;
         let agent = |index: usize, name: &str| {
             field(&fields, index)
