@@ -123,7 +123,7 @@ impl LiveServer {
             messages: 0,
             dropped: 0,
             shared,
-            threads: vec![accept, fan_out],
+            threads: Some((accept, fan_out)),
         })
     }
 }
@@ -182,7 +182,8 @@ pub struct LiveTap {
     messages: u64,
     dropped: u64,
     shared: Arc<Shared>,
-    threads: Vec<JoinHandle<()>>,
+    /// The accepting thread and the fan-out thread, until [`MessageTap::finish`] joins them.
+    threads: Option<(JoinHandle<()>, JoinHandle<()>)>,
 }
 
 impl MessageTap for LiveTap {
@@ -209,11 +210,8 @@ impl MessageTap for LiveTap {
     fn finish(mut self: Box<Self>) -> LiveSummary {
         // The fan-out thread ends once it has handed on what is queued; then the viewers.
         self.queue = None;
-        let mut threads = std::mem::take(&mut self.threads).into_iter();
-        if let Some(accept) = threads.next() {
-            for thread in threads {
-                let _ = thread.join();
-            }
+        if let Some((accept, fan_out)) = self.threads.take() {
+            let _ = fan_out.join();
             self.shared.stop.store(true, Ordering::Release);
             let _ = accept.join();
         }
@@ -248,7 +246,7 @@ fn accept_viewers(listener: &TcpListener, shared: &Arc<Shared>) {
                     .spawn(move || serve_viewer(stream, address, &shared));
                 viewer_threads.extend(spawned.ok());
             }
-            Err(e) if e.kind() == ErrorKind::WouldBlock => std::thread::sleep(POLL * 5),
+            // Nobody waiting (the listener does not block), or a failed accept: look again.
             Err(_) => std::thread::sleep(POLL * 5),
         }
     }
