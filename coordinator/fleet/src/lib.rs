@@ -81,16 +81,9 @@ pub fn run_fleet(
     }
     let node = transport::create_node(&coordinator_node)?;
     let mut ports = open_ports(&node, scenario, options, out_dir)?;
-    let live = options
-        .live
-        .as_ref()
-        .map(|server| server.serve(fleet))
-        .transpose()?;
+    let live = live::tap(options.live.as_ref(), fleet)?;
     let mut writer = RunWriter::create(out_dir, scenario)?;
-    writer.enable_messages(
-        options.mcap,
-        live.map(|tap| Box::new(tap) as Box<dyn records::mcap::MessageTap>),
-    )?;
+    writer.enable_messages(options.mcap, live)?;
     // After the writer made the directory, so that its absolute path exists.
     ports.info_msg = fleet_info(scenario, options, out_dir);
     ports.publish_info(0)?;

@@ -44,6 +44,43 @@ const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Once the run is over, a viewer gets this long to take what is queued for it.
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(1);
 
+/// The tap of the live view on `server` (none without `--live`), for the records' writer of
+/// the run `name`.
+pub fn tap(
+    server: Option<&LiveServer>,
+    name: &str,
+) -> Result<Option<Box<dyn MessageTap>>, ServeError> {
+    Ok(match server {
+        Some(server) => Some(Box::new(server.serve(name)?)),
+        None => None,
+    })
+}
+
+/// A run kept to a pace for its viewers: `time_scale` simulated seconds per wall second from
+/// when it was made.
+#[derive(Debug, Clone, Copy)]
+pub struct Pace {
+    started: Instant,
+    time_scale: f64,
+}
+
+impl Pace {
+    pub fn new(time_scale: f64) -> Self {
+        Self {
+            started: Instant::now(),
+            time_scale,
+        }
+    }
+
+    /// Wait until simulated time `t_s` is due.
+    pub fn wait_for(&self, t_s: f64) {
+        let due = Duration::from_secs_f64((t_s / self.time_scale).max(0.0));
+        if let Some(wait) = due.checked_sub(self.started.elapsed()) {
+            std::thread::sleep(wait);
+        }
+    }
+}
+
 /// Why the live view could not listen.
 #[derive(Debug, thiserror::Error)]
 pub enum BindError {

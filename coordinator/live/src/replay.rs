@@ -2,7 +2,6 @@
 //! pace it flew (or `--time-scale`), from its records.
 
 use std::path::Path;
-use std::time::{Duration, Instant};
 
 use records::mcap::{McapError, RunMessages};
 use records::reader::{RunDir, RunDirError};
@@ -39,7 +38,7 @@ pub fn replay(
     let records = read_records(dir, &scenario)?;
     let tap = server.serve(&scenario.name)?;
     let mut messages = RunMessages::create(dir, &scenario, false, Some(Box::new(tap)))?;
-    let started = Instant::now();
+    let pace = crate::Pace::new(time_scale);
     let mut events = records.link_events.iter().peekable();
     let mut end_t_s = 0.0;
     for rows in &records.ticks {
@@ -47,10 +46,7 @@ pub fn replay(
             continue;
         };
         let t_s = scenario.tick_time_s(tick);
-        let due = Duration::from_secs_f64((t_s / time_scale).max(0.0));
-        if let Some(wait) = due.checked_sub(started.elapsed()) {
-            std::thread::sleep(wait);
-        }
+        pace.wait_for(t_s);
         while let Some(event) = events.next_if(|e| e.tick <= tick) {
             messages.link(scenario.tick_time_s(event.tick), event)?;
         }

@@ -61,15 +61,10 @@ pub fn simulate(
         scenario.comm_range_m,
         &scenario.network.model,
     );
-    let live = (outputs.live.as_ref())
-        .map(|server| server.serve(&scenario.name))
-        .transpose()?;
+    let live = live::tap(outputs.live.as_ref(), &scenario.name)?;
     let mut writer = RunWriter::create(out_dir, scenario)?;
-    writer.enable_messages(
-        outputs.mcap,
-        live.map(|tap| Box::new(tap) as Box<dyn records::mcap::MessageTap>),
-    )?;
-    let started = std::time::Instant::now();
+    writer.enable_messages(outputs.mcap, live)?;
+    let pace = outputs.pace.map(live::Pace::new);
     let mut rows = Vec::with_capacity(n);
     let record_every = scenario.record_every_ticks();
     let progress_every = (scenario.loop_rate_hz as u64).max(1);
@@ -95,8 +90,8 @@ pub fn simulate(
                 totals: fleet.totals[agent],
             }));
             writer.record_tick(&rows)?;
-            if let Some(pace) = outputs.pace {
-                keep_pace(started, scenario.tick_time_s(tick), pace);
+            if let Some(pace) = &pace {
+                pace.wait_for(scenario.tick_time_s(tick));
             }
         }
         if tick == ticks {
@@ -121,15 +116,6 @@ pub fn simulate(
         writer.set_network(network_counts(&fleet.inboxes));
     }
     Ok(writer.finish(None)?)
-}
-
-/// Wait until `t_s` of simulated time is due at `pace` simulated seconds per wall second
-/// from `started`.
-fn keep_pace(started: std::time::Instant, t_s: f64, pace: f64) {
-    let due = std::time::Duration::from_secs_f64((t_s / pace).max(0.0));
-    if let Some(wait) = due.checked_sub(started.elapsed()) {
-        std::thread::sleep(wait);
-    }
 }
 
 /// Every agent of the fleet, each with what it hears through the emulated network.
