@@ -418,6 +418,9 @@ impl RunMessages {
         reference: [f64; CHANNELS],
     ) -> Result<(), McapError> {
         for row in rows {
+            if !self.channels.states.contains(&row.agent) {
+                continue;
+            }
             let s = &row.state.plant.values;
             let value = json!({
                 "t_s": t_s,
@@ -430,9 +433,6 @@ impl RunMessages {
                 "control_effort": row.totals.control_effort,
                 "thrust_saturations": row.totals.thrust_saturations,
             });
-            if !self.channels.states.contains(&row.agent) {
-                continue;
-            }
             self.write(self.channels.states.start + row.agent, t_s, &value)?;
         }
         let value = json!({
