@@ -302,14 +302,16 @@ pub struct RefusedDesign {
 
 /// Every check a flown design must pass, in order: Lemma 2's spanning tree, Proposition 1
 /// (eq. 24-27) and the sampled loop at the fleet's tick. A refusal keeps the report.
+/// `spectrum` is the graph's own ([`Spectrum::of`] `topology`).
 pub fn certify(
     topology: &Topology,
+    spectrum: &Spectrum,
     model: &ChannelModel,
     k: &RowDVector<f64>,
     f: f64,
     dt_s: f64,
 ) -> Result<DesignReport, Box<RefusedDesign>> {
-    let report = survey(topology, model, k, f);
+    let report = survey(spectrum, model, k, f);
     let verdict = check_spanning_tree(topology)
         .and_then(|()| check_stable(&report))
         .and_then(|()| check_sampled(&report, model, dt_s));
@@ -351,6 +353,29 @@ fn complex_matrix_eigenvalues(m: &DMatrix<Complex<f64>>) -> Vec<Complex<f64>> {
     eigenvalues(&real)
 }
 
+/// H (eq. 18-19) of one graph and its eigenvalues, decomposed once: the gains placed at its
+/// min Re (eq. 28) and every check of Proposition 1 on that graph read the same one. At 256
+/// agents the decomposition was most of what loading a scenario cost, and each agent loads it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spectrum {
+    pub h: DMatrix<f64>,
+    pub eigenvalues: Vec<Complex<f64>>,
+    pub min_re_eigenvalue: f64,
+}
+
+impl Spectrum {
+    pub fn of(topology: &Topology) -> Spectrum {
+        let h = cooperative_leader_matrix(topology);
+        let eigenvalues = eigenvalues(&h);
+        let min_re_eigenvalue = min_real_part(&eigenvalues);
+        Spectrum {
+            h,
+            eigenvalues,
+            min_re_eigenvalue,
+        }
+    }
+}
+
 /// The closed-loop poles belonging to one eigenvalue of H.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModePoles {
@@ -370,6 +395,15 @@ pub struct DesignReport {
 }
 
 impl DesignReport {
+    /// The graph's H and eigenvalues this report was made on.
+    pub fn spectrum(&self) -> Spectrum {
+        Spectrum {
+            h: self.h.clone(),
+            eigenvalues: self.eigenvalues.clone(),
+            min_re_eigenvalue: self.min_re_eigenvalue,
+        }
+    }
+
     /// Every closed-loop pole, over all modes.
     pub fn poles(&self) -> impl Iterator<Item = Complex<f64>> + '_ {
         self.modes.iter().flat_map(|m| m.poles.iter().copied())
@@ -402,7 +436,7 @@ pub fn analyse(
     f: f64,
 ) -> Result<DesignReport, DesignError> {
     check_spanning_tree(topology)?;
-    let report = survey(topology, model, k, f);
+    let report = survey(&Spectrum::of(topology), model, k, f);
     check_stable(&report)?;
     Ok(report)
 }
@@ -410,15 +444,13 @@ pub fn analyse(
 /// H, its eigenvalues and the closed-loop poles of every mode (eq. 27), whether or not they
 /// pass: what [`analyse`] checks and a refused design shows.
 pub fn survey(
-    topology: &Topology,
+    spectrum: &Spectrum,
     model: &ChannelModel,
     k: &RowDVector<f64>,
     f: f64,
 ) -> DesignReport {
-    let h = cooperative_leader_matrix(topology);
-    let eigenvalues = eigenvalues(&h);
-    let min_re_eigenvalue = min_real_part(&eigenvalues);
-    let modes = eigenvalues
+    let modes = spectrum
+        .eigenvalues
         .iter()
         .map(|&eigenvalue| ModePoles {
             eigenvalue,
@@ -426,9 +458,9 @@ pub fn survey(
         })
         .collect();
     DesignReport {
-        h,
-        eigenvalues,
-        min_re_eigenvalue,
+        h: spectrum.h.clone(),
+        eigenvalues: spectrum.eigenvalues.clone(),
+        min_re_eigenvalue: spectrum.min_re_eigenvalue,
         k: k.clone(),
         f,
         modes,

@@ -502,7 +502,7 @@ mod tests {
     /// A lone leader (H = 1) in formation flight, its position gains placed at lambda = 1,
     /// its inner loop eight times faster; and the settling time the design predicts.
     fn formation_leader() -> (AgentConfig, f64) {
-        use crate::design::{place_poles, survey, ChannelModel};
+        use crate::design::{place_poles, survey, ChannelModel, Spectrum};
         use crate::position::{AttitudeTracking, PositionLoop};
         use crate::topology::{Preset, Topology};
         use nalgebra::Complex;
@@ -528,7 +528,7 @@ mod tests {
             max_tilt_rad: 25f64.to_radians(),
         });
         let lone = Topology::from_preset(Preset::Path, 1, true);
-        let predicted = survey(&lone, &model, &k, f)
+        let predicted = survey(&Spectrum::of(&lone), &model, &k, f)
             .settling_time_s()
             .expect("stable");
         (config, predicted)

@@ -56,6 +56,21 @@ pub struct LinkCounters {
     pub woken_by_carrier: AtomicU64,
 }
 
+impl std::fmt::Display for LinkCounters {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let read = |counter: &AtomicU64| counter.load(Ordering::Relaxed);
+        write!(
+            f,
+            "{} rounds, {} woken by arrivals from other hosts; {} failed rounds, {} failed \
+             discoveries",
+            read(&self.rounds),
+            read(&self.woken_by_carrier),
+            read(&self.failed_rounds),
+            read(&self.failed_discoveries)
+        )
+    }
+}
+
 /// The fleet's link to the other hosts, running until dropped.
 pub struct FleetLink {
     stop: Arc<AtomicBool>,

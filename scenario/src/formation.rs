@@ -18,7 +18,7 @@ use nalgebra::{Complex, DMatrix, RowDVector, RowVector2};
 use serde::Deserialize;
 
 use control::channel::ConsensusGains;
-use control::design::{self, ChannelModel, DesignReport};
+use control::design::{self, ChannelModel, DesignReport, Spectrum};
 use control::position::{
     bandwidth_ratio, AttitudeTracking, FormationSchedule, PositionLoop, Shape,
 };
@@ -75,8 +75,10 @@ pub struct Formation {
 pub(crate) struct FormationContext<'a> {
     pub graphs: &'a TopologySchedule,
     pub topology: &'a Topology,
-    /// min Re(lambda(H)) of `topology`, as the rest of the file found it.
-    pub min_re_eigenvalue: f64,
+    /// H and its eigenvalues on `topology`, then on each graph `graphs` switches to, as the
+    /// rest of the file found them.
+    pub spectrum: &'a Spectrum,
+    pub switch_spectra: &'a [Spectrum],
     /// The scenario's `[gains]`, the x and y channels' when `[formation.gains]` is absent.
     pub gains: ConsensusGains<2>,
     pub gains_poles: Option<Vec<Complex<f64>>>,
@@ -118,8 +120,12 @@ impl Checker<'_> {
         let gains_table = [Key("formation"), Key("gains")];
         let (gains, design_poles) = match &raw.gains {
             Some(raw_gains) => {
-                let (k, f, poles) =
-                    self.gains(&gains_table, raw_gains, &model, context.min_re_eigenvalue)?;
+                let (k, f, poles) = self.gains(
+                    &gains_table,
+                    raw_gains,
+                    &model,
+                    context.spectrum.min_re_eigenvalue,
+                )?;
                 let g = match raw_gains.g {
                     Some(g) => self.finite(&[Key("formation"), Key("gains"), Key("g")], [g])?[0],
                     None => k[0],
@@ -134,16 +140,24 @@ impl Checker<'_> {
             None => (context.gains, context.gains_poles.clone()),
         };
         let k_row = RowDVector::from_row_slice(&[gains.k[0], gains.k[1]]);
-        let certify = |graph: &Topology, prefix: String| {
-            design::certify(graph, &model, &k_row, gains.f, dt_s)
+        let certify = |graph: &Topology, spectrum: &Spectrum, prefix: String| {
+            design::certify(graph, spectrum, &model, &k_row, gains.f, dt_s)
                 .map_err(|refused| self.refused(&gains_table, prefix, refused))
         };
-        let design = certify(context.topology, "the x and y channels: ".to_string())?;
+        let design = certify(
+            context.topology,
+            context.spectrum,
+            "the x and y channels: ".to_string(),
+        )?;
         let mut switch_designs = Vec::new();
-        for (start_tick, graph) in &context.graphs.phases()[1..] {
+        for ((start_tick, graph), spectrum) in context.graphs.phases()[1..]
+            .iter()
+            .zip(context.switch_spectra)
+        {
             let at_s = *start_tick as f64 * dt_s;
             let report = certify(
                 graph,
+                spectrum,
                 format!("the x and y channels on the graph from {at_s} s: "),
             )?;
             switch_designs.push((at_s, report));

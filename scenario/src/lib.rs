@@ -369,13 +369,16 @@ impl Scenario {
     /// Re(lambda(H)); G follows K_1 as in the paper.
     pub fn with_poles(&self, poles: &[Complex<f64>]) -> Result<Scenario, PolesError> {
         let model = ChannelModel::double_integrator();
-        let (k, f) = design::place_poles(&model, self.design.min_re_eigenvalue, poles)?;
-        let design = design::certify(&self.topology, &model, &k, f, self.dt_s())
+        let spectrum = self.design.spectrum();
+        let (k, f) = design::place_poles(&model, spectrum.min_re_eigenvalue, poles)?;
+        let design = design::certify(&self.topology, &spectrum, &model, &k, f, self.dt_s())
             .map_err(PolesError::Refused)?;
         let mut switch_designs = Vec::with_capacity(self.switch_designs.len());
-        for ((at_s, _), (_, graph)) in self.switch_designs.iter().zip(&self.graphs.phases()[1..]) {
-            let report =
-                design::certify(graph, &model, &k, f, self.dt_s()).map_err(PolesError::Refused)?;
+        for ((at_s, before), (_, graph)) in
+            self.switch_designs.iter().zip(&self.graphs.phases()[1..])
+        {
+            let report = design::certify(graph, &before.spectrum(), &model, &k, f, self.dt_s())
+                .map_err(PolesError::Refused)?;
             switch_designs.push((*at_s, report));
         }
         let mut scenario = self.clone();
@@ -514,8 +517,6 @@ struct ConsensusPlan {
     design: DesignReport,
     /// The poles the gains were placed from, if any.
     design_poles: Option<Vec<Complex<f64>>>,
-    /// min Re(lambda(H)) of the first graph.
-    min_re: f64,
     graphs: TopologySchedule,
     switch_designs: Vec<(f64, DesignReport)>,
 }
@@ -553,7 +554,6 @@ impl Checker<'_> {
             gains,
             design,
             design_poles,
-            min_re,
             graphs,
             switch_designs,
         } = self.consensus_plan(&raw, &topology, duration_s, loop_rate_hz)?;
@@ -577,10 +577,13 @@ impl Checker<'_> {
             Some(raw_formation) => {
                 self.formation_references(&references)?;
                 self.consensus_only(&raw, true, &[Key("formation")], IS_CONSENSUS_ONLY)?;
+                let switch_spectra: Vec<_> =
+                    switch_designs.iter().map(|(_, r)| r.spectrum()).collect();
                 let context = formation::FormationContext {
                     graphs: &graphs,
                     topology: &topology,
-                    min_re_eigenvalue: min_re,
+                    spectrum: &design.spectrum(),
+                    switch_spectra: &switch_spectra,
                     gains,
                     gains_poles: design_poles.clone(),
                     initial_offsets: self.initial_offsets(&raw.agents, agent_count)?,
@@ -640,16 +643,20 @@ impl Checker<'_> {
     ) -> Result<ConsensusPlan, ScenarioError> {
         use Seg::Key;
         let model = ChannelModel::double_integrator();
-        let h_eigenvalues = design::eigenvalues(&design::cooperative_leader_matrix(topology));
-        let min_re = design::min_real_part(&h_eigenvalues);
-        let (k, f, design_poles) = self.gains(&[Key("gains")], &raw.gains, &model, min_re)?;
+        let spectrum = design::Spectrum::of(topology);
+        let (k, f, design_poles) = self.gains(
+            &[Key("gains")],
+            &raw.gains,
+            &model,
+            spectrum.min_re_eigenvalue,
+        )?;
         let g = match raw.gains.g {
             Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
             // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
             None => k[0],
         };
         let k_row = RowDVector::from_row_slice(&k);
-        let design = design::certify(topology, &model, &k_row, f, 1.0 / loop_rate_hz)
+        let design = design::certify(topology, &spectrum, &model, &k_row, f, 1.0 / loop_rate_hz)
             .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?;
         let (graphs, switch_designs) = self.switches(
             &raw.topology,
@@ -674,7 +681,6 @@ impl Checker<'_> {
             },
             design,
             design_poles,
-            min_re,
             graphs,
             switch_designs,
         })
@@ -1315,10 +1321,17 @@ impl Checker<'_> {
             )?;
             previous_leader = leader;
             previous_left = graph.left().to_vec();
-            let report =
-                design::certify(&graph, model, k, f, 1.0 / loop_rate_hz).map_err(|refused| {
-                    self.refused(&base, "with the gains of the first graph: ".into(), refused)
-                })?;
+            let report = design::certify(
+                &graph,
+                &design::Spectrum::of(&graph),
+                model,
+                k,
+                f,
+                1.0 / loop_rate_hz,
+            )
+            .map_err(|refused| {
+                self.refused(&base, "with the gains of the first graph: ".into(), refused)
+            })?;
             switches.push(((at_s * loop_rate_hz).round() as u64, graph));
             designs.push((at_s, report));
         }

@@ -144,6 +144,7 @@ pub fn law_certificate(scenario: &Scenario) -> LawCertificate {
                 let k = nalgebra::RowDVector::from_row_slice(&[gains.k[0], gains.k[1]]);
                 let verdict = control::design::certify(
                     &scenario.topology,
+                    &scenario.design.spectrum(),
                     &ChannelModel::double_integrator(),
                     &k,
                     gains.f,

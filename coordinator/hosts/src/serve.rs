@@ -429,6 +429,13 @@ fn answer(
                 not_the_flights(&options.name, "a stop", &fleet)
             }
             Some(current) if current.fleet == fleet => {
+                if let Some(link) = &current.link {
+                    eprintln!(
+                        "host `{}`: link of `{fleet}`: {}",
+                        options.name,
+                        link.counters()
+                    );
+                }
                 let reply = land(current);
                 transport::clean_stale_resources();
                 eprintln!("host `{}`: fleet `{fleet}` stopped", options.name);
