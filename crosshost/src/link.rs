@@ -233,6 +233,14 @@ where
     iceoryx2::port::listener::Listener<S>: FileDescriptorBased,
 {
     fn wait(&self, timeout: Duration) -> bool {
+        // The listener's state first: a wake-up that came while the last was being taken leaves
+        // the state "notified" with the descriptor already read empty, and from then on every
+        // notifier sets the state only, never the descriptor (iceoryx2-cal 0.10,
+        // `event::common`): a link that only polled the descriptor was woken by 110 of some
+        // 4,000 arrivals a second, then by none. Taking the wake-ups resets the state.
+        if self.try_wait(|_| {}).is_ok_and(|count| count > 0) {
+            return true;
+        }
         // Not the listener's own timed_wait: its timeout is a socket option (SO_RCVTIMEO),
         // which the kernel counts in whole jiffies plus one. A 1 ms wait took 8 ms here (HZ
         // 250), and a state crossing hosts waited that long at each end. ppoll's timeout is a
