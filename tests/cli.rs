@@ -360,11 +360,21 @@ fn every_duration_flag_says_a_bare_number_is_seconds() {
     for (command, flags) in [
         (
             vec!["run"],
-            vec!["--hang-timeout", "--report-interval", "--restart-backoff"],
+            vec![
+                "--hang-timeout",
+                "--report-interval",
+                "--restart-backoff",
+                "--startup-timeout",
+            ],
         ),
         (
             vec!["soak"],
-            vec!["--duration", "--interval", "--hang-timeout"],
+            vec![
+                "--duration",
+                "--interval",
+                "--hang-timeout",
+                "--startup-timeout",
+            ],
         ),
         (vec!["status"], vec!["--refresh"]),
         (vec!["bench", "fleet"], vec!["--duration"]),
@@ -414,6 +424,10 @@ fn bad_fleet_flags_are_refused_with_what_is_wrong() {
                 "500 parsecs",
             ],
             "--hang-timeout",
+        ),
+        (
+            vec!["run", scenario, "--out", out, "--startup-timeout", "0"],
+            "--startup-timeout must be longer than 0 s",
         ),
         (
             vec![

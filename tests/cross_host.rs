@@ -685,11 +685,14 @@ fn run_with_plain_host(
 /// on the port).
 #[test]
 fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
-    let (output, fleet, _dir) = run_with_plain_host("nobody", "xnobody", &["--insecure"]);
+    let [timeout_flag, timeout] = REFUSED_STARTUP_TIMEOUT;
+    let (output, fleet, _dir) =
+        run_with_plain_host("nobody", "xnobody", &["--insecure", timeout_flag, timeout]);
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
-        stderr.contains("host `nobody` (tcp/127.0.0.1:9)") && stderr.contains("did not answer"),
+        stderr.contains("host `nobody` (tcp/127.0.0.1:9)")
+            && stderr.contains("did not answer within 10 s"),
         "{stderr}"
     );
     assert!(
@@ -835,6 +838,10 @@ fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
     assert!(fleet_processes(&run.fleet).is_empty());
 }
 
+/// How long the refusal tests wait for a host that never answers (the default is 30 s; a host
+/// that does answer, with a refusal, does so within a second or two).
+const REFUSED_STARTUP_TIMEOUT: [&str; 2] = ["--startup-timeout", "10s"];
+
 /// `coordinator run` of Case 2 with agents 4 and 5 on host b, expected to be refused before
 /// anything flies (exit 2): its error output.
 fn refused_run(hosts: &NetHosts, domains: &EndedDomains, dir: &Path, fleet: &str) -> String {
@@ -847,6 +854,7 @@ fn refused_run(hosts: &NetHosts, domains: &EndedDomains, dir: &Path, fleet: &str
         .args(["--fleet", fleet, "--out"])
         .arg(dir.join("run"))
         .args(["--quiet", "--no-plots"])
+        .args(REFUSED_STARTUP_TIMEOUT)
         .output()
         .expect("run coordinator");
     let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
@@ -881,11 +889,11 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 }
 
 /// A host holding another fleet's keys never gets through the handshake: the coordinator
-/// names it within the start-up timeout (30 s), says what a refused handshake looks like, exits
+/// names it within the start-up timeout (`--startup-timeout`, 10 s here), says what a refused handshake looks like, exits
 /// 2, and nothing flies.
 #[test]
 fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
-    // Nothing flies, but its 30 s of refused handshakes ran beside the flights once, and in two
+    // Nothing flies, but its seconds of refused handshakes ran beside the flights once, and in two
     // full runs then a flight failed each time (the cut-network test lost host b's timing
     // files once, which it never did alone in five runs): one at a time, as the flights.
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

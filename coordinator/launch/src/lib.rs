@@ -17,6 +17,10 @@ use runtime::rt;
 use scenario::Scenario;
 
 use crate::supervise::{Injection, RestartPolicy};
+
+/// How long a run waits for every agent to come up, and for every host to answer, before it
+/// is refused.
+pub const DEFAULT_STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
 use records::timing_path;
 
 /// How to run a fleet.
@@ -32,7 +36,7 @@ pub struct RunOptions {
     /// is held by the caller, once for the machine.
     pub realtime: rt::RealtimeSettings,
     pub agent_binary: PathBuf,
-    /// How long to wait for every agent to come up.
+    /// How long to wait for every agent to come up and every host to answer.
     pub startup_timeout: Duration,
     /// Spread the agents' loop phases over one period (realtime).
     pub phase_groups: u32,
@@ -71,7 +75,7 @@ impl RunOptions {
             cores: Vec::new(),
             realtime: rt::RealtimeSettings::default(),
             agent_binary,
-            startup_timeout: Duration::from_secs(30),
+            startup_timeout: DEFAULT_STARTUP_TIMEOUT,
             phase_groups: 1,
             place_phase: false,
             report_interval: Duration::from_secs(10),

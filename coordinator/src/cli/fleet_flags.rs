@@ -176,6 +176,12 @@ pub struct FleetArgs {
     /// bare number is seconds).
     #[arg(long, value_parser = parse_duration, default_value = "500ms")]
     pub hang_timeout: std::time::Duration,
+    #[arg(long, value_parser = parse_duration, help = format!(
+        "Refuse the run when an agent has not come up, or a host (--hosts) has not answered, \
+         this long after the command (a bare number is seconds) [default: {}]",
+        humantime::format_duration(launch::DEFAULT_STARTUP_TIMEOUT)
+    ))]
+    pub startup_timeout: Option<std::time::Duration>,
     /// Cause faults during the run, at wall times from the fleet's start (at --time-scale 2,
     /// kill-agent-at=10s strikes at t = 20 s of the scenario): kill-agent-every=30s, kill-agent-at=45s,
     /// hang-agent-every=1m, hang-agent-at=10s (repeatable; victims go round the followers),
@@ -203,6 +209,12 @@ impl FleetArgs {
                 "--time-scale must be a positive number, got {}",
                 self.time_scale
             );
+        }
+        if self
+            .startup_timeout
+            .is_some_and(|timeout| timeout.is_zero())
+        {
+            bail!("--startup-timeout must be longer than 0 s");
         }
         for (id, _) in &self.agent_program {
             if *id == 0 || *id > scenario.agent_count() {
@@ -238,6 +250,9 @@ impl FleetArgs {
             place_phase: !self.process.no_phase_placement,
             restart,
             hang_timeout: self.hang_timeout,
+            startup_timeout: self
+                .startup_timeout
+                .unwrap_or(launch::DEFAULT_STARTUP_TIMEOUT),
             injections: self.inject.clone(),
             agent_programs: self.agent_program.iter().cloned().collect(),
             mcap: self.mcap,
