@@ -19,7 +19,7 @@ fn simulate(name: &str) -> (Summary, tempfile::TempDir) {
 #[test]
 fn design_reproduces_min_eigenvalue_and_poles_of_h_b() {
     let scenario = Scenario::load(&paths::scenario("paper-case2-cooperative.toml")).unwrap();
-    let design = &scenario.design;
+    let design = &scenario.certificate().design;
     assert!(
         (design.min_re_eigenvalue - 0.0810).abs() < 5e-5,
         "{}",

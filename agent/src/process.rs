@@ -55,7 +55,8 @@ pub fn run_agent_with(
     mut report: impl FnMut(&str),
     after_tick: impl FnMut(u64),
 ) -> Result<AgentExit, AgentError> {
-    let scenario = Scenario::load(&options.scenario)?;
+    // The coordinator certified this file's design before it started any agent.
+    let scenario = Scenario::load_trusting_design(&options.scenario)?;
     let agent_id = options.agent_id;
     if agent_id == 0 || agent_id > scenario.agent_count() {
         return Err(AgentError::UnknownAgent {

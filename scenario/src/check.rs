@@ -45,6 +45,9 @@ pub(crate) enum Seg<'a> {
 pub(crate) struct Checker<'a> {
     pub(crate) path: &'a Path,
     pub(crate) text: &'a str,
+    /// Leave the consensus gains' certificate to whoever asks for it
+    /// ([`crate::Scenario::load_trusting_design`]).
+    pub(crate) trust_design: bool,
 }
 
 impl Checker<'_> {

@@ -107,7 +107,11 @@ impl HostsPlan {
     ) -> Result<HostsPlan, ScenarioError> {
         use Seg::{Index, Key};
         let raw: RawHosts = toml::from_str(text).map_err(|e| syntax_error(path, text, &e))?;
-        let checker = Checker { path, text };
+        let checker = Checker {
+            path,
+            text,
+            trust_design: false,
+        };
         let with_keys = raw.keys.is_some();
         for (index, endpoint) in raw.listen.iter().enumerate() {
             if !is_endpoint(endpoint) {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Complex, RowDVector, RowVector2};
 use serde::Deserialize;
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use control::channel::ConsensusGains;
 use control::design::{self, ChannelModel, DesignReport};
@@ -299,6 +299,38 @@ pub struct BlockEvent {
     pub end_s: f64,
 }
 
+/// Proposition 1 (eq. 24-27) and the sampled loop's check for the consensus gains, on the run's
+/// first graph and on each graph it switches to.
+#[derive(Debug, Clone)]
+pub struct Certificate {
+    /// On the first graph (`topology`).
+    pub design: DesignReport,
+    /// On each switched-to graph, with its start time.
+    pub switch_designs: Vec<(f64, DesignReport)>,
+}
+
+impl Certificate {
+    /// The reports of `gains` on `topology` and on each graph `graphs` switches to, passing
+    /// or not.
+    fn survey(
+        topology: &Topology,
+        graphs: &TopologySchedule,
+        gains: &ConsensusGains<2>,
+        dt_s: f64,
+    ) -> Certificate {
+        let model = ChannelModel::double_integrator();
+        let k = RowDVector::from_row_slice(&[gains.k[0], gains.k[1]]);
+        let report = |graph| design::survey(&design::Spectrum::of(graph), &model, &k, gains.f);
+        Certificate {
+            design: report(topology),
+            switch_designs: graphs.phases()[1..]
+                .iter()
+                .map(|(start_tick, graph)| (*start_tick as f64 * dt_s, report(graph)))
+                .collect(),
+        }
+    }
+}
+
 /// A checked scenario, ready to run.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -323,16 +355,16 @@ pub struct Scenario {
     /// The graph at every tick: `topology`, then each `[[topology.switch]]`; its union is who
     /// may ever hear whom.
     pub graphs: TopologySchedule,
-    /// Proposition 1 for the gains on each switched-to graph, with its start time.
-    pub switch_designs: Vec<(f64, DesignReport)>,
     /// The paper's gains (`[gains]`, eq. 24-28): its law's, and the leader's under Li et al.
     /// 2013.
     pub gains: ConsensusGains<2>,
     pub references: References,
     pub initial_states: Vec<PlantState>,
     pub blocks: Vec<BlockEvent>,
-    /// Proposition 1 for the consensus gains on this graph.
-    pub design: DesignReport,
+    /// Proposition 1 for the consensus gains on every graph ([`Scenario::certificate`]): made
+    /// and checked by [`Scenario::load`], made when first asked after
+    /// [`Scenario::load_trusting_design`].
+    certificate: OnceLock<Certificate>,
     /// The desired poles the gains were placed from, if any.
     pub design_poles: Option<Vec<Complex<f64>>>,
     pub soak: SoakSettings,
@@ -358,37 +390,67 @@ impl Scenario {
         Self::from_toml(path, &text)
     }
 
+    /// As [`Scenario::load`], without certifying the consensus gains (Proposition 1, the
+    /// sampled loop): for an agent, which flies the file its coordinator loaded and certified.
+    /// H's eigendecomposition on every graph was most of an agent's start-up at 256 agents.
+    /// [`Scenario::certificate`] still makes the reports when asked.
+    pub fn load_trusting_design(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(path, &text, true)
+    }
+
     /// Parse scenario text; `path` is used in messages and for the default name.
     pub fn from_toml(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
+        Self::parse(path, text, false)
+    }
+
+    fn parse(path: &Path, text: &str, trust_design: bool) -> Result<Scenario, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| syntax_error(path, text, &e))?;
-        let checker = Checker { path, text };
+        let checker = Checker {
+            path,
+            text,
+            trust_design,
+        };
         checker.resolve(raw)
+    }
+
+    /// Proposition 1 for the consensus gains on every graph of the run.
+    pub fn certificate(&self) -> &Certificate {
+        self.certificate.get_or_init(|| {
+            Certificate::survey(&self.topology, &self.graphs, &self.gains, self.dt_s())
+        })
     }
 
     /// The same scenario with its consensus gains placed from `poles` (eq. 28) at min
     /// Re(lambda(H)); G follows K_1 as in the paper.
     pub fn with_poles(&self, poles: &[Complex<f64>]) -> Result<Scenario, PolesError> {
         let model = ChannelModel::double_integrator();
-        let spectrum = self.design.spectrum();
+        let before = self.certificate();
+        let spectrum = before.design.spectrum();
         let (k, f) = design::place_poles(&model, spectrum.min_re_eigenvalue, poles)?;
         let design = design::certify(&self.topology, &spectrum, &model, &k, f, self.dt_s())
             .map_err(PolesError::Refused)?;
-        let mut switch_designs = Vec::with_capacity(self.switch_designs.len());
+        let mut switch_designs = Vec::with_capacity(before.switch_designs.len());
         for ((at_s, before), (_, graph)) in
-            self.switch_designs.iter().zip(&self.graphs.phases()[1..])
+            before.switch_designs.iter().zip(&self.graphs.phases()[1..])
         {
             let report = design::certify(graph, &before.spectrum(), &model, &k, f, self.dt_s())
                 .map_err(PolesError::Refused)?;
             switch_designs.push((*at_s, report));
         }
         let mut scenario = self.clone();
-        scenario.switch_designs = switch_designs;
         scenario.gains = ConsensusGains {
             k: RowVector2::new(k[0], k[1]),
             f,
             g: k[0],
         };
-        scenario.design = design;
+        scenario.certificate = OnceLock::from(Certificate {
+            design,
+            switch_designs,
+        });
         scenario.design_poles = Some(poles.to_vec());
         Ok(scenario)
     }
@@ -514,11 +576,41 @@ impl Scenario {
 /// graphs.
 struct ConsensusPlan {
     gains: ConsensusGains<2>,
-    design: DesignReport,
+    /// `None` when the design is trusted.
+    certificate: Option<Certificate>,
     /// The poles the gains were placed from, if any.
     design_poles: Option<Vec<Complex<f64>>>,
+    /// H and its eigenvalues on the first graph, when they were needed (a certificate, gains
+    /// placed from poles).
+    spectrum: Option<design::Spectrum>,
     graphs: TopologySchedule,
-    switch_designs: Vec<(f64, DesignReport)>,
+}
+
+/// H and its eigenvalues on the first graph and on each graph `graphs` switches to: from the
+/// certificate when there is one, else decomposed here (`first`: the first graph's, if
+/// already decomposed).
+fn phase_spectra(
+    certificate: Option<&Certificate>,
+    first: Option<&design::Spectrum>,
+    graphs: &TopologySchedule,
+) -> (design::Spectrum, Vec<design::Spectrum>) {
+    if let Some(certificate) = certificate {
+        let switches = certificate
+            .switch_designs
+            .iter()
+            .map(|(_, report)| report.spectrum())
+            .collect();
+        return (certificate.design.spectrum(), switches);
+    }
+    let phases = graphs.phases();
+    let switches = phases[1..]
+        .iter()
+        .map(|(_, graph)| design::Spectrum::of(graph))
+        .collect();
+    let first = first
+        .cloned()
+        .unwrap_or_else(|| design::Spectrum::of(&phases[0].1));
+    (first, switches)
 }
 
 /// Why a key of the consensus controller is refused with the Li (2013) one.
@@ -552,10 +644,10 @@ impl Checker<'_> {
 
         let ConsensusPlan {
             gains,
-            design,
+            certificate,
             design_poles,
+            spectrum,
             graphs,
-            switch_designs,
         } = self.consensus_plan(&raw, &topology, duration_s, loop_rate_hz)?;
         self.replaced_keys(&raw)?;
         let law = self.law(
@@ -577,12 +669,12 @@ impl Checker<'_> {
             Some(raw_formation) => {
                 self.formation_references(&references)?;
                 self.consensus_only(&raw, true, &[Key("formation")], IS_CONSENSUS_ONLY)?;
-                let switch_spectra: Vec<_> =
-                    switch_designs.iter().map(|(_, r)| r.spectrum()).collect();
+                let (first, switch_spectra) =
+                    phase_spectra(certificate.as_ref(), spectrum.as_ref(), &graphs);
                 let context = formation::FormationContext {
                     graphs: &graphs,
                     topology: &topology,
-                    spectrum: &design.spectrum(),
+                    spectrum: &first,
                     switch_spectra: &switch_spectra,
                     gains,
                     gains_poles: design_poles.clone(),
@@ -613,12 +705,11 @@ impl Checker<'_> {
             ground_z_m,
             law,
             vehicle,
-            switch_designs,
             gains,
             initial_states,
             blocks,
             warnings,
-            design,
+            certificate: certificate.map_or_else(OnceLock::new, OnceLock::from),
             design_poles,
             soak,
             network,
@@ -643,21 +734,24 @@ impl Checker<'_> {
     ) -> Result<ConsensusPlan, ScenarioError> {
         use Seg::Key;
         let model = ChannelModel::double_integrator();
-        let spectrum = design::Spectrum::of(topology);
-        let (k, f, design_poles) = self.gains(
-            &[Key("gains")],
-            &raw.gains,
-            &model,
-            spectrum.min_re_eigenvalue,
-        )?;
+        // A trusted design needs H's eigenvalues only to place gains from poles (eq. 28).
+        let spectrum = (!self.trust_design || raw.gains.poles.is_some())
+            .then(|| design::Spectrum::of(topology));
+        let min_re = spectrum.as_ref().map_or(f64::NAN, |s| s.min_re_eigenvalue);
+        let (k, f, design_poles) = self.gains(&[Key("gains")], &raw.gains, &model, min_re)?;
         let g = match raw.gains.g {
             Some(g) => self.finite(&[Key("gains"), Key("g")], [g])?[0],
             // The paper's choice (section 4): G = K_1, so the leader's steady state is y = r.
             None => k[0],
         };
         let k_row = RowDVector::from_row_slice(&k);
-        let design = design::certify(topology, &spectrum, &model, &k_row, f, 1.0 / loop_rate_hz)
-            .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?;
+        let design = match &spectrum {
+            Some(spectrum) if !self.trust_design => Some(
+                design::certify(topology, spectrum, &model, &k_row, f, 1.0 / loop_rate_hz)
+                    .map_err(|refused| self.refused(&[Key("gains")], String::new(), refused))?,
+            ),
+            _ => None,
+        };
         let (graphs, switch_designs) = self.switches(
             &raw.topology,
             topology,
@@ -669,7 +763,7 @@ impl Checker<'_> {
         )?;
         self.consensus_only(
             raw,
-            !switch_designs.is_empty(),
+            graphs.phases().len() > 1,
             &[Key("topology"), Key("switch")],
             "topology switches are built for the consensus controller only",
         )?;
@@ -679,10 +773,13 @@ impl Checker<'_> {
                 f,
                 g,
             },
-            design,
+            certificate: design.map(|design| Certificate {
+                design,
+                switch_designs,
+            }),
             design_poles,
+            spectrum,
             graphs,
-            switch_designs,
         })
     }
 
@@ -1321,19 +1418,21 @@ impl Checker<'_> {
             )?;
             previous_leader = leader;
             previous_left = graph.left().to_vec();
-            let report = design::certify(
-                &graph,
-                &design::Spectrum::of(&graph),
-                model,
-                k,
-                f,
-                1.0 / loop_rate_hz,
-            )
-            .map_err(|refused| {
-                self.refused(&base, "with the gains of the first graph: ".into(), refused)
-            })?;
+            if !self.trust_design {
+                let report = design::certify(
+                    &graph,
+                    &design::Spectrum::of(&graph),
+                    model,
+                    k,
+                    f,
+                    1.0 / loop_rate_hz,
+                )
+                .map_err(|refused| {
+                    self.refused(&base, "with the gains of the first graph: ".into(), refused)
+                })?;
+                designs.push((at_s, report));
+            }
             switches.push(((at_s * loop_rate_hz).round() as u64, graph));
-            designs.push((at_s, report));
         }
         Ok((
             TopologySchedule::switching(initial.clone(), switches),
@@ -1554,6 +1653,42 @@ position_m = [1.0, 0.0, 0.0]
         );
     }
 
+    /// An agent's load leaves the design to its coordinator: the same scenario otherwise, and
+    /// the certificate, made when asked, the checked load's.
+    #[test]
+    fn a_load_trusting_the_design_skips_only_the_certificate() {
+        // `load_trusting_design` is this parse of the file's text.
+        let trusting = |text: &str| Scenario::parse(Path::new("test.toml"), text, true);
+        let switching = format!(
+            "{MINIMAL}[[topology.switch]]\nat_s = 0.5\npreset = \"star\"\n[[agents]]\nid = 3\n"
+        );
+        let checked = load(&switching).expect("valid");
+        let trusted = trusting(&switching).expect("valid");
+        assert!(
+            trusted.certificate.get().is_none(),
+            "nothing certified on load"
+        );
+        assert_eq!(trusted.gains, checked.gains);
+        assert_eq!(trusted.graphs.phases(), checked.graphs.phases());
+        let (made, certified) = (trusted.certificate(), checked.certificate());
+        assert_eq!(made.design, certified.design);
+        assert_eq!(made.switch_designs, certified.switch_designs);
+        assert_eq!(certified.switch_designs.len(), 1);
+        // What a coordinator refuses, an agent does not check.
+        let unstable = MINIMAL.replace("k = [2.0, 2.0]", "k = [2.0, -2.0]");
+        assert!(load(&unstable).is_err());
+        assert!(trusting(&unstable).is_ok());
+        // Gains placed from poles still need H's eigenvalues, and get the same gains.
+        let poles = MINIMAL.replace(
+            "k = [2.0, 2.0]\nf = 0.01",
+            "poles = [[-1.0, 0.5], [-1.0, -0.5], [-0.2, 0.0]]",
+        );
+        assert_eq!(
+            trusting(&poles).expect("valid").gains,
+            load(&poles).expect("valid").gains
+        );
+    }
+
     #[test]
     fn wrong_type_is_named() {
         let text = MINIMAL.replace("duration_s = 1.0", "duration_s = \"long\"");
@@ -1687,7 +1822,7 @@ position_m = [1.0, 0.0, 0.0]
             &format!("preset = \"path\"\n{switch}"),
         );
         let scenario = load(&text).expect("loads");
-        assert_eq!(scenario.switch_designs.len(), 1);
+        assert_eq!(scenario.certificate().switch_designs.len(), 1);
         assert!(!scenario.graphs.hears_at(499, 0, 1));
         assert!(scenario.graphs.hears_at(500, 0, 1));
         assert!(scenario.graphs.union().hears(0).contains(&1));

@@ -25,7 +25,7 @@ pub fn margins(scenario: &Scenario) -> [DelayMargin; 2] {
         delay_margin(
             &scenario.topology,
             &model,
-            &scenario.design,
+            &scenario.certificate().design,
             convention,
             scenario.dt_s(),
         )
@@ -144,7 +144,7 @@ pub fn law_certificate(scenario: &Scenario) -> LawCertificate {
                 let k = nalgebra::RowDVector::from_row_slice(&[gains.k[0], gains.k[1]]);
                 let verdict = control::design::certify(
                     &scenario.topology,
-                    &scenario.design.spectrum(),
+                    &scenario.certificate().design.spectrum(),
                     &ChannelModel::double_integrator(),
                     &k,
                     gains.f,
@@ -210,7 +210,7 @@ fn law_text(scenario: &Scenario) -> String {
 
 /// The design of `scenario` as JSON.
 pub fn design_json(scenario: &Scenario) -> Value {
-    let report: &DesignReport = &scenario.design;
+    let report: &DesignReport = &scenario.certificate().design;
     let mut value = json!({
         "scenario": scenario.name,
         "agents": scenario.agent_count(),
@@ -232,6 +232,7 @@ pub fn design_json(scenario: &Scenario) -> Value {
     value["law"] = law_json(scenario);
     value["network"] = network_json(scenario, &margins(scenario));
     value["switches"] = json!(scenario
+        .certificate()
         .switch_designs
         .iter()
         .zip(&scenario.graphs.phases()[1..])
@@ -490,7 +491,7 @@ pub fn refused_text(scenario_path: &std::path::Path, refused: &RefusedDesign) ->
 
 /// The design of `scenario` as a readable text.
 pub fn design_text(scenario: &Scenario) -> String {
-    let report = &scenario.design;
+    let report = &scenario.certificate().design;
     let mut out = String::new();
     let topology = &scenario.topology;
     out.push_str(&format!(
@@ -673,12 +674,12 @@ fn slowest_pole(report: &DesignReport) -> Complex<f64> {
 
 /// The switched-to graphs, each checked with the gains, and the dwell time between switches.
 fn switches_text(scenario: &Scenario) -> String {
-    if scenario.switch_designs.is_empty() {
+    if scenario.certificate().switch_designs.is_empty() {
         return String::new();
     }
     let mut out = String::from("\ntopology switches (each graph with the same gains):\n");
     let phases = &scenario.graphs.phases()[1..];
-    for ((at_s, report), (_, graph)) in scenario.switch_designs.iter().zip(phases) {
+    for ((at_s, report), (_, graph)) in scenario.certificate().switch_designs.iter().zip(phases) {
         let eigen: Vec<String> = report.eigenvalues.iter().map(complex_text).collect();
         let left: Vec<String> = graph.left().iter().map(|a| (a + 1).to_string()).collect();
         out.push_str(&format!(
@@ -702,8 +703,8 @@ fn switches_text(scenario: &Scenario) -> String {
     }
     if let Some(ticks) = scenario.graphs.min_dwell_ticks(scenario.tick_count()) {
         let dwell_s = ticks as f64 * scenario.dt_s();
-        let slowest = std::iter::once(&scenario.design)
-            .chain(scenario.switch_designs.iter().map(|(_, r)| r))
+        let slowest = std::iter::once(&scenario.certificate().design)
+            .chain(scenario.certificate().switch_designs.iter().map(|(_, r)| r))
             .map(|r| -slowest_pole(r).re)
             .fold(f64::INFINITY, f64::min);
         out.push_str(&format!(
@@ -741,7 +742,13 @@ mod tests {
         assert!(text.starts_with("scenario paper-case2-cooperative (5 agents, cooperative leader)"));
         let eigenvalues = json["eigenvalues"].as_array().expect("eigenvalues");
         assert_eq!(eigenvalues.len(), 5);
-        for (z, value) in case2.design.eigenvalues.iter().zip(eigenvalues) {
+        for (z, value) in case2
+            .certificate()
+            .design
+            .eigenvalues
+            .iter()
+            .zip(eigenvalues)
+        {
             assert_eq!(value, &json!([z.re, z.im]));
             assert!(text.contains(&complex_text(z)), "{z} in\n{text}");
         }
@@ -790,9 +797,9 @@ mod tests {
         let switches = design_json(&switch)["switches"].clone();
         assert_eq!(
             switches.as_array().map(Vec::len),
-            Some(switch.switch_designs.len())
+            Some(switch.certificate().switch_designs.len())
         );
-        assert!(!switch.switch_designs.is_empty());
+        assert!(!switch.certificate().switch_designs.is_empty());
         assert!(design_text(&switch).contains("topology switches"));
 
         let formation = scenario("formation-v-cooperative.toml");
