@@ -383,11 +383,7 @@ pub struct Scenario {
 impl Scenario {
     /// Read, parse, check and resolve a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml(path, &text)
+        Self::read_and_parse(path, false)
     }
 
     /// As [`Scenario::load`], without certifying the consensus gains (Proposition 1, the
@@ -395,11 +391,15 @@ impl Scenario {
     /// H's eigendecomposition on every graph was most of an agent's start-up at 256 agents.
     /// [`Scenario::certificate`] still makes the reports when asked.
     pub fn load_trusting_design(path: &Path) -> Result<Scenario, ScenarioError> {
+        Self::read_and_parse(path, true)
+    }
+
+    fn read_and_parse(path: &Path, trust_design: bool) -> Result<Scenario, ScenarioError> {
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(path, &text, true)
+        Self::parse(path, &text, trust_design)
     }
 
     /// Parse scenario text; `path` is used in messages and for the default name.

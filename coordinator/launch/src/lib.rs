@@ -17,11 +17,11 @@ use runtime::rt;
 use scenario::Scenario;
 
 use crate::supervise::{Injection, RestartPolicy};
+use records::timing_path;
 
 /// How long a run waits for every agent to come up, and for every host to answer, before it
 /// is refused.
 pub const DEFAULT_STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
-use records::timing_path;
 
 /// How to run a fleet.
 #[derive(Debug, Clone)]
