@@ -1428,7 +1428,7 @@ fn case2_with_every_agent_on_a_host_of_its_own() {
 
 /// `soak --hosts`: a 10 s soak of Case 2 with agents 4 and 5 on host b. It passes (or is
 /// host-limited, never failed), and its whole-run figures count host b's agents' ticks too:
-/// their files came home at the end.
+/// their files came home at the end, with the probe that host b ran beside them.
 #[test]
 fn a_soak_across_two_hosts_counts_every_agent() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -1500,6 +1500,26 @@ fn a_soak_across_two_hosts_counts_every_agent() {
             "agent {agent}'s interval log came home"
         );
     }
+    // Each host's agents with the probe that ran beside them there: the verdict's figures.
+    let hosts = report["hosts"].as_array().expect("hosts in the report");
+    let names: Vec<&str> = hosts.iter().filter_map(|h| h["host"].as_str()).collect();
+    assert_eq!(names, ["(coordinator)", "b"], "{context}");
+    for (host, agents) in hosts.iter().zip([[1, 2, 3].as_slice(), &[4, 5]]) {
+        assert_eq!(host["agents"], serde_json::json!(agents), "{context}");
+        let host_ticks = host["figures"]["ticks"].as_u64().unwrap_or(0);
+        let expected = agents.len() as u64 * 2000;
+        assert!(
+            (expected..=expected + agents.len() as u64).contains(&host_ticks),
+            "{host}: {context}"
+        );
+        // At 200 Hz for about 10 s, each probe thread woke near 2,000 times.
+        let wake_ups = host["probe"]["wake_ups"].as_u64().unwrap_or(0);
+        assert!(wake_ups > 1000, "{host}: {context}");
+    }
+    assert!(
+        out.join("timing/host-b.probe").is_file(),
+        "host b's probe came home"
+    );
     assert!(fleet_processes(&fleet).is_empty());
 }
 

@@ -110,6 +110,10 @@ pub struct LaunchRequest {
     /// restart, a stop or a question for rows of the fleet only with it, so that another
     /// process holding the fleet's keys cannot stop or steer a fleet it did not launch.
     pub flight_key: String,
+    /// Run the host probe beside the agents (one thread per core of theirs, one priority above
+    /// them, at the fleet's period) and send its lateness home with their timing files.
+    #[serde(default)]
+    pub probe: bool,
 }
 
 impl LaunchRequest {
@@ -131,6 +135,7 @@ impl LaunchRequest {
             incarnation: 0,
             hang_timeout_s: Some(0.5),
             flight_key: "0123456789abcdef0123456789abcdef".to_string(),
+            probe: false,
         }
     }
 }

@@ -14,12 +14,14 @@
 //! fleet's start to the phase the placement gave it, beside the most exposed agent of its
 //! core; otherwise it keeps the phase it started at.
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crossbeam::channel::{Receiver, Sender};
+use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
 use hdrhistogram::Histogram;
 
 use crate::host_pauses::align_start;
@@ -184,6 +186,56 @@ pub fn overruns(lateness_ns: &Histogram<u64>, period_ns: u64) -> u64 {
     lateness_ns.count_between(period_ns.saturating_add(1), u64::MAX)
 }
 
+/// Why a probe's lateness file could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum ProbeFileError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: not a probe's lateness file: {message}", path.display())]
+    Format { path: PathBuf, message: String },
+}
+
+/// The file's first bytes, before the histogram in HdrHistogram's V2 encoding.
+const LATENESS_FILE_MAGIC: &[u8] = b"QFPROBE1";
+
+/// Write a probe's wake-up lateness to `path`: how the probe beside another host's agents
+/// comes home with their timing files.
+pub fn write_lateness(path: &Path, lateness_ns: &Histogram<u64>) -> Result<(), ProbeFileError> {
+    let mut bytes = LATENESS_FILE_MAGIC.to_vec();
+    V2Serializer::new()
+        .serialize(lateness_ns, &mut bytes)
+        .map_err(|e| ProbeFileError::Format {
+            path: path.to_path_buf(),
+            message: format!("{e:?}"),
+        })?;
+    std::fs::write(path, bytes).map_err(|source| ProbeFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Read back what [`write_lateness`] wrote.
+pub fn read_lateness(path: &Path) -> Result<Histogram<u64>, ProbeFileError> {
+    let bytes = std::fs::read(path).map_err(|source| ProbeFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let format = |message: String| ProbeFileError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let encoded = bytes
+        .strip_prefix(LATENESS_FILE_MAGIC)
+        .ok_or_else(|| format("bad magic".to_string()))?;
+    Deserializer::new()
+        .deserialize(&mut &encoded[..])
+        .map_err(|e| format(format!("{e:?}")))
+}
+
 /// The first deadline after `now_ns` that lies `phase_ns` after a tick of a clock that
 /// started at `start_ns` with `period_ns`.
 fn first_placed_deadline(now_ns: u64, start_ns: u64, phase_ns: u64, period_ns: u64) -> u64 {
@@ -308,6 +360,23 @@ mod tests {
         // 0.99 ms late still met the next deadline; 1.01 ms and 120 ms did not.
         assert_eq!(overruns(&lateness, 1_000_000), 2);
         assert_eq!(overruns(&lateness, 200_000_000), 0);
+    }
+
+    #[test]
+    fn a_lateness_file_reads_back_what_was_written_and_refuses_another_file() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("host-b.probe");
+        let mut lateness = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+        for late_ns in [12_000, 15_000, 2_500_000] {
+            lateness.record(late_ns).expect("within bounds");
+        }
+        write_lateness(&path, &lateness).expect("write");
+        let read = read_lateness(&path).expect("read");
+        assert_eq!(read, lateness);
+        assert_eq!(overruns(&read, 1_000_000), 1);
+        std::fs::write(&path, b"QFTIMING2 not a probe").expect("overwrite");
+        let error = read_lateness(&path).expect_err("another file");
+        assert!(error.to_string().contains("bad magic"), "{error}");
     }
 
     #[test]

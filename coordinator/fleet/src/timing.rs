@@ -6,7 +6,9 @@ use runtime::procfs;
 use runtime::timing::LoopTimings;
 use scenario::Scenario;
 
-use records::summary::{AgentTiming, LoopFigures, TimingReport};
+use records::summary::{
+    AgentTiming, HostTiming, LoopFigures, ProbeFigures, TimingReport, COORDINATOR_HOST,
+};
 use records::timing_path;
 use records::writer::write_hgrm;
 use records::writer::OutputError;
@@ -42,6 +44,7 @@ pub(super) fn timing_report(
     // The `.hgrm` files are written here; a failure is reported once the summary is safe.
     let mut hgrm_written = Ok(());
     let mut fleet = LoopTimings::new();
+    let mut hosts = HostsTimings::new(options, scenario.agent_count());
     let mut agents = Vec::new();
     let mut missing = Vec::new();
     for agent_id in 1..=scenario.agent_count() {
@@ -72,6 +75,7 @@ pub(super) fn timing_report(
             continue;
         }
         fleet.merge(&timings);
+        hosts.merge(agent_id, &timings);
         for (figure, histogram) in timings.figures() {
             let path = records::histogram_path(timing_dir, agent_id, figure.key());
             if let Err(source) = write_hgrm(&path, histogram) {
@@ -125,6 +129,67 @@ pub(super) fn timing_report(
         record_rows_from_hosts: 0,
         agents_down_at_end: Vec::new(),
         phase_placement: None,
+        hosts: hosts.report(timing_dir, scenario, options),
     };
     (report, hgrm_written)
+}
+
+/// A fleet across hosts: each host's agents' figures, merged as the agents' files are read.
+struct HostsTimings {
+    /// Per host, the coordinator's own first: its name, its agents, their figures so far.
+    hosts: Vec<(String, Vec<usize>, LoopTimings)>,
+}
+
+impl HostsTimings {
+    /// No host but the coordinator's without `--hosts`: nothing to report.
+    fn new(options: &RunOptions, agent_count: usize) -> Self {
+        let Some(plan) = &options.hosts else {
+            return Self { hosts: Vec::new() };
+        };
+        let here: Vec<usize> = (1..=agent_count)
+            .filter(|id| !plan.hosts.iter().any(|h| h.agents.contains(id)))
+            .collect();
+        let mut hosts = Vec::new();
+        if !here.is_empty() {
+            hosts.push((COORDINATOR_HOST.to_string(), here, LoopTimings::new()));
+        }
+        for host in &plan.hosts {
+            hosts.push((host.name.clone(), host.agents.clone(), LoopTimings::new()));
+        }
+        Self { hosts }
+    }
+
+    fn merge(&mut self, agent_id: usize, timings: &LoopTimings) {
+        if let Some(host) = self.hosts.iter_mut().find(|h| h.1.contains(&agent_id)) {
+            host.2.merge(timings);
+        }
+    }
+
+    /// Each host's entry, with the probe its host sent home (none for the coordinator's host:
+    /// a soak puts its own probe there).
+    fn report(
+        self,
+        timing_dir: &Path,
+        scenario: &Scenario,
+        options: &RunOptions,
+    ) -> Vec<HostTiming> {
+        let period_ns =
+            runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), options.time_scale, 1, 0, 1)
+                .period_ns;
+        self.hosts
+            .into_iter()
+            .map(|(host, agents, timings)| {
+                let probe =
+                    runtime::probe::read_lateness(&records::host_probe_path(timing_dir, &host))
+                        .ok()
+                        .map(|lateness| ProbeFigures::of(&lateness, period_ns));
+                HostTiming {
+                    host,
+                    agents,
+                    figures: LoopFigures::of(&timings),
+                    probe,
+                }
+            })
+            .collect()
+    }
 }

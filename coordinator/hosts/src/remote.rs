@@ -514,6 +514,7 @@ fn launch_requests(
             hang_timeout_s: (options.mode == ipc_types::RunMode::Realtime)
                 .then_some(options.hang_timeout.as_secs_f64()),
             flight_key: flight_key.to_string(),
+            probe: options.host_probes,
         })
         .collect();
     Ok(launches)

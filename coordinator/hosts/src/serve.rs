@@ -1,7 +1,8 @@
 //! `coordinator host`: the process on every host but the coordinator's. It answers the
 //! coordinator's requests, and for the fleet it is asked to fly it creates the fleet's services
 //! in this host's iceoryx2 domain, opens the link, starts the agents it was given, and at the
-//! end stops and reaps them and sends their timing files back.
+//! end stops and reaps them and sends their timing files back (with the host probe's, when the
+//! coordinator asked for one beside them).
 //!
 //! One fleet at a time. An agent that ends on its own is reported to the coordinator, which
 //! applies its restart policy and asks this host to start its next process (a launch with a
@@ -24,7 +25,9 @@ use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints, Security};
 use ipc_types::names::FleetName;
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
+use runtime::probe::{self, Probe, ProbeSettings};
 use runtime::rt;
+use runtime::schedule::LoopSchedule;
 use runtime::transport::{self, FleetServices, FleetSizing, Ipc, Service};
 use scenario::Scenario;
 
@@ -159,10 +162,63 @@ struct Flight {
     /// When the host last looked for the fleet's coordinator, with every agent ended.
     coordinator_checked: Option<Instant>,
     kept: KeptRecords,
+    probe: Option<HostProbe>,
     // Dropped in this order: the link before the services it bridges, the node last.
     link: Option<FleetLink>,
     services: Option<HeldServices>,
     _node: iceoryx2::node::Node<Ipc>,
+}
+
+/// The host probe beside this host's agents (`LaunchRequest::probe`): threads with the fleet's
+/// period, priority and this host's cores that do nothing else, so that the coordinator can
+/// judge the agents here against what this host gives a bare thread.
+struct HostProbe {
+    probe: Probe,
+    /// Where its lateness goes at the end, among the agents' timing files.
+    file: PathBuf,
+    /// Counted from the first tick that every agent here flew: what came before is their
+    /// start-up, not the flight.
+    counting: bool,
+}
+
+impl HostProbe {
+    fn start(launch: &LaunchRequest, scenario: &Scenario, file: PathBuf) -> Result<Self, String> {
+        let period_ns = LoopSchedule::new(0, scenario.dt_s(), launch.time_scale, 1, 0, 1).period_ns;
+        let probe = probe::start(&ProbeSettings {
+            period_ns,
+            threads: launch.cores.len().max(1),
+            cores: launch.cores.clone(),
+            realtime_priority: probe::priority_beside(launch.fifo_priority),
+            report_interval: Duration::from_secs_f64(launch.report_interval_s.max(1e-3)),
+        })
+        .map_err(|e| format!("the host probe: {e}"))?;
+        if !probe.not_applied.is_empty() {
+            eprintln!("probe: NOT applied: {}", probe.not_applied.join("; "));
+        }
+        Ok(Self {
+            probe,
+            file,
+            counting: false,
+        })
+    }
+
+    /// Start counting once every agent of `agents` has flown a tick.
+    fn count_from_the_flight(&mut self, agents: &[HostAgent]) {
+        if !self.counting && agents.iter().all(|a| a.watch.heard.is_some()) {
+            self.probe.restart(rt::monotonic_ns(), None);
+            self.counting = true;
+        }
+    }
+
+    /// Stop the threads and leave what they measured in their file.
+    fn finish(self) {
+        let Some(lateness) = self.probe.stop() else {
+            return;
+        };
+        if let Err(error) = probe::write_lateness(&self.file, &lateness) {
+            eprintln!("warning: the host probe's figures are lost: {error}");
+        }
+    }
 }
 
 /// At most this many record rows are kept (176 bytes each, 46 MB): a fleet's last rows, for the
@@ -346,6 +402,9 @@ fn look_after(
     };
     current.kept.take_new(&current.agents);
     kill_hung(current);
+    if let Some(probe) = &mut current.probe {
+        probe.count_from_the_flight(&current.agents);
+    }
     for exit in reap_exited(current) {
         eprintln!(
             "host `{}`: agent {} of fleet `{}` ended: {}",
@@ -586,8 +645,15 @@ fn launch_fleet(
     run.realtime.lock_memory = launch.lock_memory;
     run.report_interval = Duration::from_secs_f64(launch.report_interval_s.max(1e-3));
     let kept = KeptRecords::new(&services, &launch.fleet).map_err(|e| e.to_string())?;
+    let probe = if launch.probe {
+        let file = records::host_probe_path(&timing_dir, &options.name);
+        Some(HostProbe::start(launch, &scenario, file)?)
+    } else {
+        None
+    };
     let mut flight = Flight {
         kept,
+        probe,
         fleet: launch.fleet.clone(),
         flight_key: launch.flight_key.clone(),
         timing_dir,
@@ -762,6 +828,9 @@ fn land(mut flight: Flight) -> HostReply {
                 .exits
                 .push((agent.agent_id, format!("{status} (ended by the host)")));
         }
+    }
+    if let Some(probe) = flight.probe.take() {
+        probe.finish();
     }
     // The agents' last records cross before the link goes.
     std::thread::sleep(Duration::from_millis(200));

@@ -63,6 +63,9 @@ pub struct RunOptions {
     pub hosts: Option<scenario::hosts::HostsPlan>,
     /// Agents that fly on another host than the agents this process starts.
     pub agents_elsewhere: Vec<usize>,
+    /// Ask each other host (`hosts`) to run the host probe beside its agents; its figures
+    /// come home in `timing.hosts` (`soak`, `bench fleet`).
+    pub host_probes: bool,
 }
 
 impl RunOptions {
@@ -87,6 +90,7 @@ impl RunOptions {
             live: None,
             hosts: None,
             agents_elsewhere: Vec::new(),
+            host_probes: false,
         }
     }
 }

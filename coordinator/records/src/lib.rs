@@ -294,6 +294,12 @@ pub fn timing_path(dir: &Path, agent_id: usize, incarnation: u32, ext: &str) -> 
     dir.join(format!("{}.{ext}", process_key(agent_id, incarnation)))
 }
 
+/// Where the probe that ran beside host `host`'s agents left its wake-up lateness, in the
+/// timing directory its host sends home (`host-b.probe`; `runtime::probe::write_lateness`).
+pub fn host_probe_path(dir: &Path, host: &str) -> PathBuf {
+    dir.join(format!("host-{host}.probe"))
+}
+
 /// Where the merged histogram of one figure of agent `agent_id` goes (`agent-3-wake_lateness.hgrm`).
 pub fn histogram_path(dir: &Path, agent_id: usize, figure_key: &str) -> PathBuf {
     dir.join(format!("agent-{agent_id}-{figure_key}.hgrm"))

@@ -84,6 +84,10 @@ pub fn report_text(run: &RunDir) -> String {
             number(soak.probe_overrun_rate, 5),
             number(Some(soak.rss_growth_kib), 0),
         ));
+        for host in &soak.hosts {
+            out.push_str(&crate::tables::host_line(host));
+            out.push('\n');
+        }
         for line in soak.reason_lines() {
             out.push_str(&line);
             out.push('\n');

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use scenario::{SoakSettings, SoakThreshold, ThresholdValues};
 
-use crate::summary::{FaultEvent, Summary};
+use crate::summary::{FaultEvent, HostTiming, Summary};
 
 /// What a soak must stay within.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -228,6 +228,11 @@ pub struct SoakReport {
     pub shm_files_before: usize,
     pub shm_files_after: usize,
     pub agents_down_at_end: Vec<usize>,
+    /// A fleet across hosts: each host's agents and the host probe beside them there (the
+    /// coordinator's own host with this soak's probe), as the verdict judged them. Empty on
+    /// one host.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostTiming>,
     pub faults: Vec<FaultEvent>,
     pub intervals: Vec<IntervalLine>,
     /// The fleet run's own summary (timing, links, tracking).

@@ -438,6 +438,64 @@ pub struct TimingReport {
     /// (absent: not placed, `--no-phase-placement` or lockstep).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phase_placement: Option<PhasePlacement>,
+    /// A fleet across hosts (`--hosts`): each host's agents, with the probe that ran beside
+    /// them where one did (`soak`, `bench fleet`); the coordinator's own host first, as
+    /// `(coordinator)`. Empty on one host.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostTiming>,
+}
+
+/// The name `timing.hosts` gives the coordinator's own host.
+pub const COORDINATOR_HOST: &str = "(coordinator)";
+
+/// One host's entry of the timing report of a fleet across hosts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HostTiming {
+    /// The hosts file's name of the host, or `(coordinator)`.
+    pub host: String,
+    /// The agents that flew there (numbers from 1).
+    pub agents: Vec<usize>,
+    /// Their figures merged.
+    pub figures: LoopFigures,
+    /// The host probe beside them: threads with the fleet's period, priority and that host's
+    /// cores that do nothing else (absent: no probe ran there, or its file did not come home).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probe: Option<ProbeFigures>,
+}
+
+impl HostTiming {
+    /// Deadline overruns per tick of the host's agents (`None` with no tick).
+    pub fn overrun_rate(&self) -> Option<f64> {
+        (self.figures.ticks > 0)
+            .then(|| self.figures.deadline_overruns as f64 / self.figures.ticks as f64)
+    }
+}
+
+/// What a host probe measured over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct ProbeFigures {
+    /// Its threads' wake-ups, each deadline counted.
+    pub wake_ups: u64,
+    /// Wake-ups later than one period: the host's counterpart of the agents' overruns.
+    pub overruns: u64,
+    /// How late its threads woke after each deadline.
+    pub lateness_ns: Percentiles,
+}
+
+impl ProbeFigures {
+    /// The figures of a probe's lateness over a run of wall period `period_ns`.
+    pub fn of(lateness_ns: &Histogram<u64>, period_ns: u64) -> Self {
+        Self {
+            wake_ups: lateness_ns.len(),
+            overruns: runtime::probe::overruns(lateness_ns, period_ns),
+            lateness_ns: Percentiles::of(lateness_ns),
+        }
+    }
+
+    /// Overruns per wake-up (`None` with no wake-up: a rate of nothing is not zero).
+    pub fn overrun_rate(&self) -> Option<f64> {
+        (self.wake_ups > 0).then(|| self.overruns as f64 / self.wake_ups as f64)
+    }
 }
 
 /// `timing.phase_placement`: where in its period the fleet's clock started, chosen from a

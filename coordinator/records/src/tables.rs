@@ -3,7 +3,9 @@
 use runtime::timing::Figure;
 use scenario::Scenario;
 
-use crate::summary::{LoopFigures, RunModeName, TimingReport, DEFAULT_MAX_OVERRUN_RATE};
+use crate::summary::{
+    HostTiming, LoopFigures, RunModeName, TimingReport, DEFAULT_MAX_OVERRUN_RATE,
+};
 
 /// The timing report of a run as a table, in microseconds.
 pub fn timing_table(timing: &TimingReport) -> String {
@@ -53,6 +55,10 @@ pub fn timing_table(timing: &TimingReport) -> String {
             figures.deadline_overruns, figures.caught_up_ticks, cpu, rss
         ));
     }
+    for host in &timing.hosts {
+        out.push_str(&host_line(host));
+        out.push('\n');
+    }
     if let Some(ns) = timing.latest_state_past_deadline_ns {
         out.push_str(&format!(
             "latest state {:.2} ms past its deadline (as the coordinator saw the states, once a \
@@ -61,6 +67,34 @@ pub fn timing_table(timing: &TimingReport) -> String {
         ));
     }
     out
+}
+
+/// One host of a fleet across hosts in a line: its agents' ticks, overruns and lateness, with
+/// the host probe's beside them where one ran there.
+pub fn host_line(host: &HostTiming) -> String {
+    let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
+    let rate = |rate: Option<f64>| rate.map_or("-".to_string(), |r| format!("{r:.5}"));
+    let us =
+        |ns: Option<u64>| ns.map_or("-".to_string(), |ns| format!("{:.1} us", ns as f64 / 1e3));
+    let probe = match &host.probe {
+        Some(probe) => format!(
+            "host probe overruns {} of {} (rate {}), lateness p99 {}",
+            probe.overruns,
+            probe.wake_ups,
+            rate(probe.overrun_rate()),
+            us(probe.lateness_ns.p99)
+        ),
+        None => "no host probe".to_string(),
+    };
+    format!(
+        "host `{}` (agents {}): overruns {} of {} ticks (rate {}), lateness p99 {} | {probe}",
+        host.host,
+        control::design::agent_list(&agents),
+        host.figures.deadline_overruns,
+        host.figures.ticks,
+        rate(host.overrun_rate()),
+        us(host.figures.wake_lateness_ns.p99),
+    )
 }
 
 /// A warning when a realtime run did not keep its clock: more of its ticks overran their
@@ -128,6 +162,7 @@ mod tests {
             record_rows_from_hosts: 0,
             agents_down_at_end: Vec::new(),
             phase_placement: None,
+            hosts: Vec::new(),
         }
     }
 

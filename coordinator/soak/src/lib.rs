@@ -12,6 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
+use hdrhistogram::Histogram;
 use runtime::probe::{self, Probe, ProbeSettings};
 use runtime::procfs;
 use runtime::schedule::LoopSchedule;
@@ -20,7 +21,9 @@ use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
 use records::soak_report::{CoreInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds};
-use records::summary::{FaultEvent, FaultKind, TimingReport};
+use records::summary::{
+    FaultEvent, FaultKind, HostTiming, ProbeFigures, Summary, TimingReport, COORDINATOR_HOST,
+};
 use records::{process_key, timing_path, RunFile};
 use verdict::host_stall_p99_ns;
 
@@ -209,6 +212,8 @@ struct Monitor {
     flight: Duration,
     /// The host's own lateness, beside the fleet.
     probe: Option<Probe>,
+    /// Everything the probe measured since the fleet's start, all threads merged.
+    probe_whole_run: Option<Histogram<u64>>,
     /// An interval whose probe p99 is over this is the host's stall.
     host_stall_p99_ns: u64,
     /// The fleet's wall period: a probe wake-up later than this is an overrun.
@@ -358,7 +363,7 @@ impl Monitor {
     }
 
     /// The host probe's wake-ups and lateness since the last line, per core and over all.
-    fn probe_figures(&self, line: &mut IntervalLine, per_core: &mut [CoreInterval]) {
+    fn probe_figures(&mut self, line: &mut IntervalLine, per_core: &mut [CoreInterval]) {
         let Some(probe) = &self.probe else {
             return;
         };
@@ -366,6 +371,13 @@ impl Monitor {
             let Some(histogram) = histogram else { continue };
             *line.probe_wake_ups.get_or_insert(0) += histogram.len();
             *line.probe_overruns.get_or_insert(0) += probe::overruns(&histogram, self.period_ns);
+            match &mut self.probe_whole_run {
+                // One probe's threads share their bounds: adding cannot fail.
+                Some(whole_run) => {
+                    let _ = whole_run.add(&histogram);
+                }
+                None => self.probe_whole_run = Some(histogram.clone()),
+            }
             if let Some(core) = per_core.get_mut(slot) {
                 core.probe_lateness_p99_ns = Some(histogram.value_at_quantile(0.99));
                 core.probe_lateness_max_ns = Some(histogram.max());
@@ -634,6 +646,7 @@ pub fn run_soak(
         flight: options.duration,
         cores: options.run.cores.clone(),
         probe,
+        probe_whole_run: None,
         host_stall_p99_ns: host_stall_p99_ns(&options.thresholds),
         period_ns: schedule.period_ns,
         next_line: Instant::now(),
@@ -651,6 +664,8 @@ pub fn run_soak(
     };
     let mut run_options = options.run.clone();
     run_options.report_interval = options.interval;
+    // Across hosts, every host runs its own probe beside its agents.
+    run_options.host_probes = options.probe;
     let started = Instant::now();
     let result = run_fleet(&derived, &run_options, out_dir, &mut link);
     drop(link);
@@ -721,6 +736,23 @@ struct Context {
     period_ns: u64,
 }
 
+/// A fleet across hosts: the run's hosts (`timing.hosts`), the coordinator's own with this
+/// soak's probe beside its agents (the other hosts' probes came home with their files).
+fn hosts_with_this_probe(summary: &Summary, monitor: &Monitor, period_ns: u64) -> Vec<HostTiming> {
+    let mut hosts = summary
+        .timing
+        .as_ref()
+        .map(|timing| timing.hosts.clone())
+        .unwrap_or_default();
+    if let (Some(here), Some(lateness)) = (
+        hosts.iter_mut().find(|h| h.host == COORDINATOR_HOST),
+        &monitor.probe_whole_run,
+    ) {
+        here.probe = Some(ProbeFigures::of(lateness, period_ns));
+    }
+    hosts
+}
+
 /// The finished soak's figures and verdict.
 fn soak_report(
     scenario: &Scenario,
@@ -766,6 +798,7 @@ fn soak_report(
         .collect();
     let max_lateness_ns = fleet.wake_lateness_ns.max.unwrap_or(0);
     let (coordinator_rss_growth_kib, rss_growth_kib, rss_growth_process) = monitor.rss_growths();
+    let hosts = hosts_with_this_probe(&summary, monitor, context.period_ns);
     let thresholds = options.thresholds;
     let judgement = verdict::judge(&verdict::SoakFigures {
         thresholds: &thresholds,
@@ -780,6 +813,7 @@ fn soak_report(
         rss_growth_kib,
         rss_growth_process: rss_growth_process.as_deref(),
         agents_down_at_end: &result.agents_down_at_end,
+        hosts: &hosts,
     });
     let shm_files_after = iceoryx2_shm_files();
     let report = SoakReport {
@@ -811,6 +845,7 @@ fn soak_report(
         shm_files_before: context.shm_files_before,
         shm_files_after,
         agents_down_at_end: result.agents_down_at_end.clone(),
+        hosts,
         faults: result.faults.clone(),
         intervals: monitor.lines.clone(),
         summary,

@@ -4,6 +4,7 @@
 //! runtime's.
 
 use records::soak_report::{IntervalLine, SoakVerdict, Thresholds};
+use records::summary::HostTiming;
 
 /// What the verdict is drawn from: the soak's figures, with the probe's beside them.
 #[derive(Debug, Clone)]
@@ -24,6 +25,9 @@ pub struct SoakFigures<'a> {
     pub rss_growth_process: Option<&'a str>,
     /// Agents (1-based) down at the end.
     pub agents_down_at_end: &'a [usize],
+    /// A fleet across hosts: each host's agents with the probe beside them there (the
+    /// coordinator's own host with this soak's probe). Empty on one host.
+    pub hosts: &'a [HostTiming],
 }
 
 /// The verdict and the reasons for it, each in words.
@@ -150,36 +154,83 @@ fn judge_lateness(
 /// The absolute overrun limit, with the probe's rate beside it: the host explains overruns up
 /// to `max_overrun_vs_probe` times its own rate, so a fleet within that of the probe that
 /// misses the limit is host-limited, whether the probe itself crossed the limit or stopped just
-/// short of it (a host overrunning 4.6 % beside a limit of 5 % is a host at the limit).
+/// short of it (a host overrunning 4.6 % beside a limit of 5 % is a host at the limit). A fleet
+/// across hosts is judged host by host, each host's agents against the probe on that host.
 fn judge_overruns(
     figures: &SoakFigures,
     failures: &mut Vec<String>,
     host_limits: &mut Vec<String>,
 ) {
-    let thresholds = figures.thresholds;
-    let rate = figures.overrun_rate;
-    if rate <= thresholds.max_overrun_rate {
+    if figures.hosts.is_empty() {
+        let fleet = OverrunFigures {
+            subject: String::new(),
+            overruns: figures.deadline_overruns,
+            ticks: figures.ticks,
+            rate: figures.overrun_rate,
+            probe_rate: figures.probe_overrun_rate,
+        };
+        fleet.judge(figures.thresholds, failures, host_limits);
         return;
     }
-    let stated = format!(
-        "{} deadline overruns in {} ticks: rate {rate:.5} (limit {})",
-        figures.deadline_overruns, figures.ticks, thresholds.max_overrun_rate
-    );
-    let Some(probe) = figures.probe_overrun_rate else {
-        failures.push(stated);
-        return;
-    };
-    let ratio = thresholds.max_overrun_vs_probe;
-    if rate <= ratio * probe {
-        host_limits.push(format!(
-            "{stated}; the host probe beside it overran at rate {probe:.5}, and the fleet \
-             stayed within {ratio} x that"
-        ));
-    } else {
-        failures.push(format!(
-            "{stated}; the host probe beside it: rate {probe:.5}, and the fleet overran more \
-             than {ratio} x that"
-        ));
+    for host in figures.hosts {
+        let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
+        let on_host = OverrunFigures {
+            subject: format!(
+                "host `{}` (agents {}): ",
+                host.host,
+                control::design::agent_list(&agents)
+            ),
+            overruns: host.figures.deadline_overruns,
+            ticks: host.figures.ticks,
+            rate: host.overrun_rate().unwrap_or(0.0),
+            probe_rate: host.probe.and_then(|p| p.overrun_rate()),
+        };
+        on_host.judge(figures.thresholds, failures, host_limits);
+    }
+}
+
+/// The overruns of some agents (the fleet's, or one host's) and of the probe beside them.
+struct OverrunFigures {
+    /// Whose they are, as the verdict's lines begin (empty: the fleet's).
+    subject: String,
+    overruns: u64,
+    ticks: u64,
+    rate: f64,
+    /// None without a probe beside them.
+    probe_rate: Option<f64>,
+}
+
+impl OverrunFigures {
+    fn judge(
+        &self,
+        thresholds: &Thresholds,
+        failures: &mut Vec<String>,
+        host_limits: &mut Vec<String>,
+    ) {
+        let rate = self.rate;
+        if rate <= thresholds.max_overrun_rate {
+            return;
+        }
+        let stated = format!(
+            "{}{} deadline overruns in {} ticks: rate {rate:.5} (limit {})",
+            self.subject, self.overruns, self.ticks, thresholds.max_overrun_rate
+        );
+        let Some(probe) = self.probe_rate else {
+            failures.push(stated);
+            return;
+        };
+        let ratio = thresholds.max_overrun_vs_probe;
+        if rate <= ratio * probe {
+            host_limits.push(format!(
+                "{stated}; the host probe beside it overran at rate {probe:.5}, and the fleet \
+                 stayed within {ratio} x that"
+            ));
+        } else {
+            failures.push(format!(
+                "{stated}; the host probe beside it: rate {probe:.5}, and the fleet overran more \
+                 than {ratio} x that"
+            ));
+        }
     }
 }
 
@@ -243,6 +294,7 @@ mod tests {
             rss_growth_kib: 0.0,
             rss_growth_process: None,
             agents_down_at_end: &[],
+            hosts: &[],
         }
     }
 
@@ -276,6 +328,66 @@ mod tests {
         assert_eq!(own.verdict, SoakVerdict::Fail, "{own:?}");
         assert_eq!(
             overrunning(0.04, 0.0, &thresholds).verdict,
+            SoakVerdict::Pass
+        );
+    }
+
+    #[test]
+    fn across_hosts_each_hosts_agents_are_judged_against_the_probe_on_that_host() {
+        use records::summary::{HostTiming, LoopFigures, ProbeFigures, COORDINATOR_HOST};
+        let thresholds = Thresholds {
+            max_overrun_rate: 0.05,
+            ..Thresholds::default()
+        };
+        let host = |name: &str, agents: Vec<usize>, overruns: u64, probe_overruns: Option<u64>| {
+            HostTiming {
+                host: name.to_string(),
+                agents,
+                figures: LoopFigures {
+                    ticks: 100_000,
+                    deadline_overruns: overruns,
+                    ..LoopFigures::default()
+                },
+                probe: probe_overruns.map(|overruns| ProbeFigures {
+                    wake_ups: 100_000,
+                    overruns,
+                    ..ProbeFigures::default()
+                }),
+            }
+        };
+        let judged = |hosts: &[HostTiming]| {
+            let mut soak = figures(&thresholds, &[]);
+            // The whole fleet's rate, which on one host would be judged alone.
+            soak.overrun_rate = 0.2;
+            soak.probe_overrun_rate = Some(0.0);
+            soak.hosts = hosts;
+            judge(&soak)
+        };
+        // Host b stalled (its probe overran as often as its agents); the coordinator's host
+        // kept its clock: host-limited, whatever the fleet's rate against this host's probe.
+        let stalled_b = [
+            host(COORDINATOR_HOST, vec![1, 2, 3], 10, Some(0)),
+            host("b", vec![4, 5], 30_000, Some(28_000)),
+        ];
+        let verdict = judged(&stalled_b);
+        assert_eq!(verdict.verdict, SoakVerdict::HostLimited, "{verdict:?}");
+        assert!(
+            verdict.host_limits[0].starts_with("host `b` (agents 4, 5): 30000 deadline overruns"),
+            "{verdict:?}"
+        );
+        // Host b's agents overran where its probe did not: the runtime's, named by host.
+        let behind_b = [
+            host(COORDINATOR_HOST, vec![1, 2, 3], 10, Some(0)),
+            host("b", vec![4, 5], 30_000, Some(100)),
+        ];
+        let verdict = judged(&behind_b);
+        assert_eq!(verdict.verdict, SoakVerdict::Fail, "{verdict:?}");
+        assert!(verdict.failures[0].starts_with("host `b`"), "{verdict:?}");
+        // A host whose probe did not come home is held to the absolute limit.
+        let verdict = judged(&[host("b", vec![4, 5], 30_000, None)]);
+        assert_eq!(verdict.verdict, SoakVerdict::Fail, "{verdict:?}");
+        assert_eq!(
+            judged(&[host("b", vec![4, 5], 30, None)]).verdict,
             SoakVerdict::Pass
         );
     }

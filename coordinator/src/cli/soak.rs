@@ -27,8 +27,8 @@ pub struct SoakArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub fleet: FleetArgs,
-    // With --hosts, the interval lines, the memory watch, --load and the probe are this
-    // host's (docs/hosts.md).
+    // With --hosts, the interval lines, the memory watch and --load are this host's; every
+    // host runs a probe beside its agents (docs/hosts.md).
     #[command(flatten)]
     pub hosts: HostsArgs,
     /// Take an --out directory that holds files but no finished run: remove the run files
@@ -246,6 +246,9 @@ fn print_figures(report: &records::soak_report::SoakReport) {
                 format!(" (ending at {})", at.join(", "))
             }
         );
+    }
+    for host in &report.hosts {
+        println!("{}", records::tables::host_line(host));
     }
 }
 
