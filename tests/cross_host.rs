@@ -1523,6 +1523,73 @@ fn a_soak_across_two_hosts_counts_every_agent() {
     assert!(fleet_processes(&fleet).is_empty());
 }
 
+/// `bench fleet --hosts --spread-over-hosts`: six agents on a ring, three here and three on
+/// host b, for 3 s at 200 Hz. `fleet.json` has a row per host with the host probe that ran
+/// beside its agents there, and the table a line per host.
+#[test]
+fn a_fleet_bench_across_two_hosts_puts_each_hosts_agents_beside_its_own_probe() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = NetHosts::new(18) else {
+        return;
+    };
+    let dir = temp_dir();
+    let domains = EndedDomains::for_run("xbench");
+    let _host = Reaped(Some(
+        hosts.start_host(&domains[1], &dir.path().join("host-b")),
+    ));
+    let out = dir.path().join("bench");
+    let output = hosts
+        .coordinator(0, &domains[0])
+        .args(["bench", "fleet", "--agents", "6", "--topology", "ring"])
+        .args(["--rate", "200", "--duration", "3s", "--no-cyclictest"])
+        .arg("--hosts")
+        .arg(hosts.hosts_file(dir.path()))
+        .arg("--spread-over-hosts")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("coordinator bench fleet");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let context = format!(
+        "status {}\n{stdout}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(output.status.success(), "{context}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("fleet.json")).expect("fleet.json"))
+            .expect("fleet.json reads");
+    let rows = report["cases"][0]["hosts"].as_array().expect("hosts rows");
+    let placed: Vec<(&str, &serde_json::Value)> = rows
+        .iter()
+        .map(|h| (h["host"].as_str().unwrap_or(""), &h["agents"]))
+        .collect();
+    assert_eq!(
+        placed,
+        [
+            ("(coordinator)", &serde_json::json!([1, 2, 3])),
+            ("b", &serde_json::json!([4, 5, 6]))
+        ],
+        "{context}"
+    );
+    for row in rows {
+        // 3 s at 200 Hz: each of the host's three agents about 600 ticks, its probe threads
+        // about 600 wake-ups each.
+        let ticks = row["figures"]["ticks"].as_u64().unwrap_or(0);
+        assert!((1700..=1810).contains(&ticks), "{row}: {context}");
+        let wake_ups = row["probe"]["wake_ups"].as_u64().unwrap_or(0);
+        assert!(wake_ups > 300, "{row}: {context}");
+    }
+    for host in ["(coordinator)", "b"] {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.contains(&format!("| {host:<14}")) && l.contains(" of ")),
+            "no table line of host {host}: {context}"
+        );
+    }
+}
+
 /// A law of a build of its own (examples/custom-law) flies across hosts: host b's
 /// `finite-time-coordinator host` starts `finite-time-agent`, which knows the law, and the
 /// lockstep fleet is byte-equal to `simulate` of the same build.

@@ -189,6 +189,34 @@ impl HostsPlan {
     pub fn host_of(&self, agent_id: usize) -> Option<&Host> {
         self.hosts.iter().find(|h| h.agents.contains(&agent_id))
     }
+
+    /// The same hosts with a fleet of `agent_count` agents dealt out evenly in blocks of
+    /// consecutive ids, the coordinator's own host first, then each host in the file's order
+    /// (the first blocks one larger where the count does not divide); the file's own `agents`
+    /// are set aside. A host left without an agent (fewer agents than hosts) is left out. How
+    /// `bench fleet --spread-over-hosts` puts fleets of every size of a sweep over the hosts.
+    pub fn spread(&self, agent_count: usize) -> HostsPlan {
+        let shares = self.hosts.len() + 1;
+        let block = |share: usize| {
+            let size = agent_count / shares + usize::from(share < agent_count % shares);
+            let first = share * (agent_count / shares) + share.min(agent_count % shares) + 1;
+            (first..first + size).collect::<Vec<usize>>()
+        };
+        let hosts = self
+            .hosts
+            .iter()
+            .enumerate()
+            .map(|(index, host)| Host {
+                agents: block(index + 1),
+                ..host.clone()
+            })
+            .filter(|host| !host.agents.is_empty())
+            .collect();
+        HostsPlan {
+            hosts,
+            ..self.clone()
+        }
+    }
 }
 
 /// Why `endpoint` does not fit the file's security: with keys every session is mutual TLS (a
@@ -248,6 +276,30 @@ mod tests {
 
     fn read(text: &str) -> Result<HostsPlan, String> {
         HostsPlan::from_toml(Path::new("hosts.toml"), text, 5).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn spread_deals_every_agent_once_in_consecutive_blocks() {
+        let plan = read(
+            "[[host]]\nname = \"b\"\nendpoint = \"tcp/10.77.0.2:7447\"\nagents = [5]\n\
+             [[host]]\nname = \"c\"\nendpoint = \"tcp/10.77.0.3:7447\"\nagents = [4]\n",
+        )
+        .expect("valid");
+        let agents = |plan: &HostsPlan| -> Vec<Vec<usize>> {
+            plan.hosts.iter().map(|h| h.agents.clone()).collect()
+        };
+        // 64 over the coordinator's host and two more: 22, 21, 21.
+        let spread = plan.spread(64);
+        assert_eq!(
+            agents(&spread),
+            [(23..=43).collect::<Vec<_>>(), (44..=64).collect()]
+        );
+        assert_eq!(spread.hosts[0].name, "b");
+        assert_eq!(agents(&plan.spread(6)), [vec![3, 4], vec![5, 6]]);
+        // Fewer agents than hosts: the last host flies none and is left out.
+        let two = plan.spread(2);
+        assert_eq!(agents(&two), [vec![2]]);
+        assert_eq!(two.hosts[0].name, "b");
     }
 
     #[test]

@@ -11,6 +11,7 @@ use std::time::Duration;
 use control::design;
 use control::topology::{Preset, Topology};
 use hdrhistogram::Histogram;
+use scenario::hosts::HostsPlan;
 use scenario::Scenario;
 use serde::Serialize;
 
@@ -20,7 +21,7 @@ use runtime::rt;
 use runtime::schedule::LoopSchedule;
 
 use fleet::{run_fleet, RunError, RunOptions};
-use records::summary::{Percentiles, TimingReport};
+use records::summary::{Percentiles, ProbeFigures, TimingReport, COORDINATOR_HOST};
 use records::writer::write_hgrm;
 
 /// One fleet configuration to measure.
@@ -253,9 +254,13 @@ struct BareWakeups {
 }
 
 impl CpuFloor {
+    /// The floor of `bare` threads, one per agent of this host, against the CPU per tick of
+    /// this host's agents (those whose CPU it read: not another host's).
     fn of(bare: BareWakeups, case: FleetCase, timing: &TimingReport) -> Option<Self> {
-        let agent_cpu_s: f64 = timing.agents.iter().filter_map(|a| a.cpu_s).sum();
-        let ticks = timing.fleet.ticks;
+        let here = timing.agents.iter().filter(|a| a.cpu_s.is_some());
+        let (agent_cpu_s, ticks, threads) = here.fold((0.0, 0, 0), |(cpu, ticks, n), a| {
+            (cpu + a.cpu_s.unwrap_or(0.0), ticks + a.figures.ticks, n + 1)
+        });
         if bare.wakeups == 0 || ticks == 0 {
             return None;
         }
@@ -263,10 +268,10 @@ impl CpuFloor {
         let agent_tick_cpu_ns = agent_cpu_s * 1e9 / ticks as f64;
         Some(Self {
             measured_by: bare.measured_by,
-            threads: case.agents,
+            threads,
             wakeup_cpu_ns,
             wakeups: bare.wakeups,
-            wakeups_due: (case.agents as f64 * case.rate_hz * bare.ran_s).round() as u64,
+            wakeups_due: (threads as f64 * case.rate_hz * bare.ran_s).round() as u64,
             agent_tick_cpu_ns,
             ratio: agent_tick_cpu_ns / wakeup_cpu_ns.max(1.0),
         })
@@ -383,15 +388,17 @@ fn case_scenario(
 }
 
 /// Run one case with its agents in `phase_groups` and return its figures (the run's `timing`,
-/// plus cyclictest's if run).
+/// plus cyclictest's if run). With `hosts`, the agents it places elsewhere fly on those hosts,
+/// each with a host probe beside them (when the bench runs one).
 pub fn run_case(
     case: FleetCase,
     bench: &FleetBench,
     phase_groups: u32,
     index: usize,
+    hosts: Option<HostsPlan>,
 ) -> Result<CaseResult, FleetBenchError> {
     let (case_dir, scenario) = case_scenario(case, bench)?;
-    let options = RunOptions {
+    let mut options = RunOptions {
         cores: bench.cores.clone(),
         realtime: bench.realtime,
         startup_timeout: Duration::from_secs(60),
@@ -403,6 +410,10 @@ pub fn run_case(
             bench.agent_binary.clone(),
         )
     };
+    if let Some(plan) = hosts {
+        options.fly_on_hosts(plan);
+        options.host_probes = bench.probe;
+    }
     let period_ns = LoopSchedule::new(0, scenario.dt_s(), 1.0, 1, 0, 1).period_ns;
     let probe = if bench.probe {
         let probe = probe::start(&ProbeSettings {
@@ -441,14 +452,24 @@ pub fn run_case(
         source,
     })?;
     let coordinator_cpu_s = own_cpu_s() - coordinator_cpu_before;
-    let Some(timing) = result.summary.timing else {
+    let Some(mut timing) = result.summary.timing else {
         return Err(FleetBenchError::Io {
             path: case_dir,
             source: std::io::Error::other("the run ended before the fleet started"),
         });
     };
+    // Across hosts, this host's row gets the probe that ran here (the others' came home).
+    if let (Some(here), Some(lateness)) = (
+        timing.hosts.iter_mut().find(|h| h.host == COORDINATOR_HOST),
+        &probe_lateness,
+    ) {
+        here.probe = Some(ProbeFigures::of(lateness, period_ns));
+    }
     let wall_s = timing.wall_s.max(1e-9);
-    let (cyclictest, bare) = host_figures(case, bench, period_ns, result.interrupted)?;
+    // Bare threads as many as this host's agents: another host's wake-ups are not this one's.
+    let threads_here = case.agents - options.agents_elsewhere.len();
+    let (cyclictest, bare) =
+        host_figures(case, threads_here, bench, period_ns, result.interrupted)?;
     let cpu_floor = bare.and_then(|bare| CpuFloor::of(bare, case, &timing));
     Ok(CaseResult {
         interrupted: result.interrupted,
@@ -487,6 +508,7 @@ pub enum FloorMeasure {
 /// waiting for the bench to end.
 fn host_figures(
     case: FleetCase,
+    threads: usize,
     bench: &FleetBench,
     period_ns: u64,
     interrupted: bool,
@@ -495,7 +517,7 @@ fn host_figures(
         return Ok((None, None));
     }
     Ok(match bench.floor {
-        FloorMeasure::Cyclictest => match run_cyclictest(case, bench) {
+        FloorMeasure::Cyclictest => match run_cyclictest(case, threads, bench) {
             Ok((measured, bare)) => (Some(measured), Some(bare)),
             Err(error) => {
                 let failed = Cyclictest::Failed {
@@ -504,7 +526,7 @@ fn host_figures(
                 (Some(failed), None)
             }
         },
-        FloorMeasure::Probe => (None, Some(probe_floor(case, bench, period_ns)?)),
+        FloorMeasure::Probe => (None, Some(probe_floor(threads, bench, period_ns)?)),
         FloorMeasure::Skipped => (None, None),
     })
 }
@@ -512,7 +534,7 @@ fn host_figures(
 /// The in-built probe's threads alone, one per agent, for the case's length: the floor's
 /// wake-ups and their CPU (this process's, in which nothing else runs meanwhile).
 fn probe_floor(
-    case: FleetCase,
+    threads: usize,
     bench: &FleetBench,
     period_ns: u64,
 ) -> Result<BareWakeups, FleetBenchError> {
@@ -521,7 +543,7 @@ fn probe_floor(
     let started = std::time::Instant::now();
     let probe = probe::start(&ProbeSettings {
         period_ns,
-        threads: case.agents,
+        threads,
         cores: bench.cores.clone(),
         // The agents' own priority: these threads stand in for them.
         realtime_priority: bench.realtime.fifo_priority,
@@ -588,6 +610,7 @@ pub fn cyclictest_available() -> bool {
 /// meanwhile).
 fn run_cyclictest(
     case: FleetCase,
+    threads: usize,
     bench: &FleetBench,
 ) -> Result<(Cyclictest, BareWakeups), CyclictestError> {
     let interval_us = (1e6 / case.rate_hz).round().max(1.0) as u64;
@@ -596,7 +619,7 @@ fn run_cyclictest(
         .arg("-q")
         .arg(format!("--duration={}", bench.duration_s.ceil() as u64))
         .arg(format!("--interval={interval_us}"))
-        .arg(format!("--threads={}", case.agents))
+        .arg(format!("--threads={threads}"))
         // Tracked up to 100 ms; beyond, cyclictest counts overflows (recorded at its max).
         .arg("--histogram=100000");
     if !bench.cores.is_empty() {
@@ -754,6 +777,72 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             probe,
             cyclic
         ));
+    }
+    out
+}
+
+/// A fleet across hosts (`--hosts`): a row per host of each case, its agents' overruns and
+/// lateness against the host probe's on that host (the ratios are the fleet's over the
+/// probe's).
+pub fn hosts_table(cases: &[CaseResult]) -> String {
+    let mut out = format!(
+        "{:>6} {:>7} | {:<14} {:>9} | {:>9} {:>16} {:>12} | {:>24} {:>20}\n",
+        "agents",
+        "rate Hz",
+        "host",
+        "agents",
+        "overruns",
+        "% host / probe",
+        "p99 us",
+        "probe overruns (ratio)",
+        "probe p99 (ratio)"
+    );
+    for case in cases {
+        for host in &case.timing.hosts {
+            let rate = host.overrun_rate().unwrap_or(0.0);
+            let p99_ns = host.figures.wake_lateness_ns.p99;
+            let (probe_overruns, probe_rate, probe_p99) = match &host.probe {
+                Some(probe) => {
+                    let probe_rate = probe.overrun_rate().unwrap_or(0.0);
+                    let ratio = |fleet: f64, probe: f64| {
+                        if probe > 0.0 {
+                            format!("{:.2}x", fleet / probe)
+                        } else {
+                            "-".to_string()
+                        }
+                    };
+                    let p99 = probe.lateness_ns.p99;
+                    (
+                        format!(
+                            "{} of {} ({})",
+                            probe.overruns,
+                            probe.wake_ups,
+                            ratio(rate, probe_rate)
+                        ),
+                        format!("{:.3}", 100.0 * probe_rate),
+                        format!(
+                            "{} us ({})",
+                            ns_to_us(p99),
+                            ratio(p99_ns.unwrap_or(0) as f64, p99.unwrap_or(0) as f64)
+                        ),
+                    )
+                }
+                None => ("no probe".to_string(), "-".to_string(), "-".to_string()),
+            };
+            let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
+            out.push_str(&format!(
+                "{:>6} {:>7} | {:<14} {:>9} | {:>9} {:>16} {:>12} | {:>24} {:>20}\n",
+                case.case.agents,
+                case.case.rate_hz,
+                host.host,
+                design::agent_list(&agents),
+                host.figures.deadline_overruns,
+                format!("{:.3} / {probe_rate}", 100.0 * rate),
+                ns_to_us(p99_ns),
+                probe_overruns,
+                probe_p99,
+            ));
+        }
     }
     out
 }

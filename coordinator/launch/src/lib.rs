@@ -93,6 +93,12 @@ impl RunOptions {
             host_probes: false,
         }
     }
+
+    /// Fly the agents that `plan` puts on other hosts there, the rest here.
+    pub fn fly_on_hosts(&mut self, plan: scenario::hosts::HostsPlan) {
+        self.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
+        self.hosts = Some(plan);
+    }
 }
 
 /// Start process number `incarnation` of agent `agent_id` (from 1 on, it rejoins), its files

@@ -9,7 +9,7 @@ use control::topology::Preset;
 
 use launch::supervise::parse_duration;
 
-use super::fleet_flags::{parse_core_list, start_realtime, AgentProcessArgs, CoreList};
+use super::fleet_flags::{parse_core_list, start_realtime, AgentProcessArgs, CoreList, HostsArgs};
 use super::output::{parse_json_target, JsonTarget};
 use super::progress::Progress;
 
@@ -139,6 +139,13 @@ pub struct BenchFleetArgs {
     /// Directory for each case's scenario, records and .hgrm files, and the plots.
     #[arg(long, default_value = "runs/bench-fleet")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub hosts: HostsArgs,
+    /// With --hosts: deal each case's agents evenly over this host and the hosts file's hosts,
+    /// in blocks of consecutive ids (this host's first), instead of the file's `agents`: how a
+    /// sweep of sizes flies over the same hosts.
+    #[arg(long, requires = "hosts")]
+    pub spread_over_hosts: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -324,6 +331,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         cpu_burst,
         json,
         out,
+        hosts,
+        spread_over_hosts,
     } = args;
     use benchmarks::fleet::{self as bench_fleet, FleetBench, FleetCase};
     let duration = duration.as_secs_f64();
@@ -345,6 +354,17 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
             known_laws.join(", ")
         );
     }
+    // Every case's placement read before the first flies: a file that does not fit one of
+    // them stops the bench before anything ran.
+    let plans = cases
+        .iter()
+        .map(|case| match spread_over_hosts {
+            true => Ok(hosts
+                .plan(ipc_types::MAX_AGENTS)?
+                .map(|plan| plan.spread(case.agents))),
+            false => hosts.plan(case.agents),
+        })
+        .collect::<Result<Vec<_>>>()?;
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
     let floor = floor_measure(no_cyclictest);
@@ -390,7 +410,8 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         ));
         let period_ns = (1e9 / case.rate_hz).round() as u64;
         let phase_groups = process.phase_groups(period_ns, case.agents);
-        let result = bench_fleet::run_case(*case, &bench, phase_groups, index)?;
+        let result =
+            bench_fleet::run_case(*case, &bench, phase_groups, index, plans[index].clone())?;
         if let Some(placement) = &result.timing.phase_placement {
             progress.println(&placement.describe());
         }
@@ -482,6 +503,9 @@ fn write_fleet_report(
         }
         if bench.disturbance.is_some() {
             print!("{}", bench_fleet::recovery_table(results));
+        }
+        if results.iter().any(|r| !r.timing.hosts.is_empty()) {
+            print!("{}", bench_fleet::hosts_table(results));
         }
     }
     let report = bench_fleet::fleet_report(bench, results);

@@ -106,19 +106,13 @@ pub struct HostsArgs {
 }
 
 impl HostsArgs {
-    /// Place the agents the hosts file of `--hosts` puts elsewhere on those hosts in `options`,
-    /// the file checked against the build, its keys against `--insecure`, and `fleet`'s flags
-    /// against what a host can do. Nothing to do without `--hosts`.
-    pub fn place(
-        &self,
-        fleet: &FleetArgs,
-        scenario: &Scenario,
-        options: &mut fleet::RunOptions,
-    ) -> Result<()> {
+    /// The hosts file of `--hosts` read for a fleet of `agent_count` agents, checked against
+    /// the build and its keys against `--insecure`; `None` without `--hosts`.
+    pub fn plan(&self, agent_count: usize) -> Result<Option<HostsPlan>> {
         let Some(hosts_file) = &self.hosts else {
-            return Ok(());
+            return Ok(None);
         };
-        let plan = HostsPlan::load(hosts_file, scenario.agent_count())?;
+        let plan = HostsPlan::load(hosts_file, agent_count)?;
         if !cfg!(feature = "cross-host") {
             bail!("--hosts {}: {}", hosts_file.display(), hosts::NOT_BUILT);
         }
@@ -134,11 +128,25 @@ impl HostsArgs {
             (None, true) => eprintln!("{}", hosts::INSECURE_WARNING),
             (Some(_), false) => {}
         }
+        Ok(Some(plan))
+    }
+
+    /// Place the agents the hosts file of `--hosts` puts elsewhere on those hosts in `options`
+    /// ([`HostsArgs::plan`]), `fleet`'s flags checked against what a host can do. Nothing to
+    /// do without `--hosts`.
+    pub fn place(
+        &self,
+        fleet: &FleetArgs,
+        scenario: &Scenario,
+        options: &mut fleet::RunOptions,
+    ) -> Result<()> {
+        let Some(plan) = self.plan(scenario.agent_count())? else {
+            return Ok(());
+        };
         if !fleet.agent_program.is_empty() {
             bail!("--hosts flies some agents elsewhere: --agent-program runs a program of this host's and is not taken with --hosts (a host starts only its own agent binary)");
         }
-        options.agents_elsewhere = plan.hosts.iter().flat_map(|h| h.agents.clone()).collect();
-        options.hosts = Some(plan);
+        options.fly_on_hosts(plan);
         Ok(())
     }
 }
