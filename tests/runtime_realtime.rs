@@ -207,6 +207,57 @@ fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
     assert!(caught_up >= 3 * 150, "caught up {caught_up} ticks: {case}");
 }
 
+/// 64 agents at 2 kHz on one core need more CPU than the core gives (each wake-up alone costs
+/// 10-16 us of CPU on these hosts: at least 1.3 cores): the fleet says so within a second of
+/// flying, and the bench's line and `fleet.json` name it with its figures.
+#[test]
+fn a_fleet_over_its_cores_capacity_says_so() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir();
+    let json = dir.path().join("fleet.json");
+    let output = coordinator_output(&[
+        "bench",
+        "fleet",
+        "--agents",
+        "64",
+        "--topology",
+        "ring",
+        "--rate",
+        "2000",
+        "--duration",
+        "2s",
+        "--cores",
+        "0",
+        "--no-cyclictest",
+        "--no-probe",
+        "--json",
+        json.to_str().unwrap(),
+        "--out",
+        dir.path().join("bench").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let capacity = &report["cases"][0]["capacity"];
+    assert_eq!(capacity["over_capacity"], true, "{capacity}\n{stdout}");
+    assert_eq!(capacity["cores"], 1, "{capacity}");
+    assert_eq!(capacity["agents"], 64, "{capacity}");
+    assert!(
+        capacity["needed_cores"].as_f64().unwrap_or(0.0) > 1.0,
+        "{capacity}"
+    );
+    assert!(
+        stdout.contains("64 agents at 2000 Hz: OVER CAPACITY: the fleet needs"),
+        "{stdout}"
+    );
+    assert!(
+        stderr.contains("OVER CAPACITY"),
+        "said while flying: {stderr}"
+    );
+}
+
 #[test]
 fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -101,9 +101,53 @@ pub fn open_fds(pid: Pid) -> Option<u64> {
     Some(std::fs::read_dir(pid.file("fd")).ok()?.count() as u64)
 }
 
+/// The time `cores` (every core when empty) spent busy since boot, in seconds (`/proc/stat`:
+/// user, nice, system, irq, softirq and steal, which the hypervisor took), and how many cores
+/// that was.
+pub fn cores_busy_seconds(cores: &[usize]) -> Option<(f64, usize)> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    parse_cores_busy(&text, cores).map(|(ticks, count)| (ticks / clock_ticks_per_s(), count))
+}
+
+fn parse_cores_busy(text: &str, cores: &[usize]) -> Option<(f64, usize)> {
+    let mut busy = 0.0;
+    let mut counted = 0;
+    for line in text.lines() {
+        let mut fields = line.split_whitespace();
+        let Some(core) = fields.next().and_then(|name| name.strip_prefix("cpu")) else {
+            continue;
+        };
+        // `cpu` alone is the sum of them all.
+        let Ok(core) = core.parse::<usize>() else {
+            continue;
+        };
+        if !cores.is_empty() && !cores.contains(&core) {
+            continue;
+        }
+        let times: Vec<f64> = fields.filter_map(|f| f.parse().ok()).collect();
+        // user nice system idle iowait irq softirq steal
+        let at = |i: usize| times.get(i).copied().unwrap_or(0.0);
+        busy += at(0) + at(1) + at(2) + at(5) + at(6) + at(7);
+        counted += 1;
+    }
+    (counted > 0).then_some((busy, counted))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn busy_time_counts_the_named_cores_and_the_hypervisors_steal() {
+        let text = "cpu  300 0 100 900 0 0 0 10 0 0\n\
+                    cpu0 100 0 50 400 9 0 0 5 0 0\n\
+                    cpu1 200 0 50 500 0 1 2 5 0 0\n\
+                    intr 12345\n";
+        assert_eq!(parse_cores_busy(text, &[0]), Some((155.0, 1)));
+        assert_eq!(parse_cores_busy(text, &[]), Some((413.0, 2)));
+        assert_eq!(parse_cores_busy(text, &[7]), None);
+        assert!(cores_busy_seconds(&[]).is_some_and(|(busy, cores)| busy > 0.0 && cores > 0));
+    }
 
     #[test]
     fn a_command_name_with_spaces_and_parentheses_does_not_shift_the_fields() {

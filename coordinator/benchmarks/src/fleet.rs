@@ -336,6 +336,12 @@ struct CaseObserver<'a> {
 }
 
 impl fleet::FleetObserver for CaseObserver<'_> {
+    fn capacity(&mut self, capacity: &records::summary::Capacity) {
+        if capacity.over_capacity {
+            eprintln!("{}", capacity.describe());
+        }
+    }
+
     fn started(&mut self, start_ns: u64, probe_phases_ns: Option<&[u64]>) {
         self.start_ns = start_ns;
         if let Some(probe) = self.probe {
@@ -777,6 +783,23 @@ pub fn fleet_table(cases: &[CaseResult]) -> String {
             probe,
             cyclic
         ));
+    }
+    out
+}
+
+/// Whether each case's fleet fitted its cores, a line per case: what its ticks need against
+/// what the cores less the host's share gave, measured in its first second of flight.
+pub fn capacity_lines(cases: &[CaseResult]) -> String {
+    let mut out = String::new();
+    for case in cases {
+        if let Some(capacity) = &case.timing.capacity {
+            out.push_str(&format!(
+                "{} agents at {} Hz: {}\n",
+                case.case.agents,
+                case.case.rate_hz,
+                capacity.describe()
+            ));
+        }
     }
     out
 }

@@ -5,6 +5,7 @@
 //! sees, applies the scenario's events, collects every record tick, and at the end stops and
 //! reaps every child and gathers their timing histograms.
 
+mod capacity;
 mod children;
 mod collector;
 mod error;
@@ -243,6 +244,7 @@ struct Flown {
     latest_state_past_deadline_ns: Option<u64>,
     wall_s: f64,
     cpu_before: Vec<(usize, Option<f64>)>,
+    capacity: Option<records::summary::Capacity>,
 }
 
 impl Flight<'_> {
@@ -283,6 +285,7 @@ impl Flight<'_> {
             latest_state_past_deadline_ns: run.worst_lateness_ns,
             wall_s: run.run_started.elapsed().as_secs_f64(),
             cpu_before,
+            capacity: run.capacity.as_ref().and_then(|watch| watch.measured()),
         }
     }
 
@@ -337,6 +340,7 @@ impl Flight<'_> {
         timing.missing_record_rows = self.collector.missing_rows;
         timing.record_rows_from_hosts = self.collector.rows_from_hosts;
         timing.phase_placement = flown.placement;
+        timing.capacity = flown.capacity;
         timing.agents_down_at_end = agents_down_at_end.clone();
         if !self.scenario.network.model.is_ideal() {
             writer.set_network(network_counts(self.timing_dir, &incarnations));

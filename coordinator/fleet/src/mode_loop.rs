@@ -19,6 +19,7 @@ use launch::supervise::{
 use records::sink::RecordSink;
 use records::summary::{HandoverSummary, PhasePlacement};
 
+use super::capacity::CapacityWatch;
 use super::children::{Children, Phase};
 use super::collector::RecordCollector;
 use super::error::RunError;
@@ -156,6 +157,8 @@ pub(super) struct ModeLoop<'a> {
     pub(super) handover: Option<HandoverSummary>,
     /// Where in its period the realtime clock is to start, and why (`place_clock`).
     pub(super) placement: Option<ClockPlacement>,
+    /// Realtime: whether this host's agents fit their cores, from the first second of flight.
+    pub(super) capacity: Option<CapacityWatch>,
 }
 
 impl<'a> ModeLoop<'a> {
@@ -189,6 +192,7 @@ impl<'a> ModeLoop<'a> {
             leader_last: None,
             handover: None,
             placement,
+            capacity: None,
             parts,
         }
     }
@@ -529,6 +533,7 @@ impl ModeLoop<'_> {
         let ticks = scenario.tick_count();
         let mut plants = self.plants();
         let clock = self.start_clock(&mut plants)?;
+        self.capacity = self.watch_capacity(&clock);
         let end_wall_ns = clock.start_ns + (scenario.duration_s / clock.time_scale * 1e9) as u64;
         let give_up_ns = end_wall_ns + 10_000_000_000;
         let mut iteration = 0u64;
@@ -552,6 +557,7 @@ impl ModeLoop<'_> {
             self.poll_states()?;
             self.note_arrivals(now_ns);
             self.track_lateness(&clock);
+            self.judge_capacity();
             if iteration.is_multiple_of(EXIT_CHECK_PERIODS) {
                 self.supervise(tick, &clock, now_ns)?;
             }
@@ -585,6 +591,35 @@ impl ModeLoop<'_> {
             }
         }
         Ok(false)
+    }
+
+    /// Measure whether this host's agents fit their cores, from the fleet's start on.
+    fn watch_capacity(&self, clock: &FleetClock) -> Option<CapacityWatch> {
+        let pids = self.parts.children.pids();
+        let n = self.parts.scenario.agent_count();
+        let here = (1..=n).map(|id| pids.iter().any(|p| p.0 == id)).collect();
+        let wall_rate_hz = self.parts.scenario.loop_rate_hz * clock.time_scale;
+        CapacityWatch::start(
+            clock.start_ns,
+            pids.into_iter().map(|p| p.1).collect(),
+            here,
+            self.parts.options.cores.clone(),
+            wall_rate_hz,
+        )
+    }
+
+    /// Leave the agents' wake-ups for the capacity measure; say its result when it comes.
+    fn judge_capacity(&mut self) {
+        let Some(watch) = &mut self.capacity else {
+            return;
+        };
+        watch.count(self.parts.latest);
+        if let Some(capacity) = watch.take_new() {
+            self.parts.observer.capacity(&capacity);
+            if capacity.over_capacity {
+                self.warnings.push(capacity.describe());
+            }
+        }
     }
 
     /// Note, at `now_ns`, which agents' states are new since the last look.

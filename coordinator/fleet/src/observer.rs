@@ -1,6 +1,7 @@
 //! What a caller of [`run_fleet`](super::run_fleet) hears while the fleet flies.
 
 use launch::supervise::FaultEvent;
+use records::summary::Capacity;
 
 /// What a caller of [`run_fleet`] hears while the fleet flies (progress bars, soak monitors).
 pub trait FleetObserver {
@@ -17,6 +18,9 @@ pub trait FleetObserver {
     /// Realtime: an agent's newest state, sent at `send_time_ns` (CLOCK_MONOTONIC), `late_ns`
     /// past its tick's deadline (the coordinator looks at the newest state once a millisecond).
     fn state_seen(&mut self, _agent_id: usize, _send_time_ns: u64, _late_ns: u64) {}
+    /// Realtime, within a second of flying: what this host's agents' ticks cost against what
+    /// their cores give (`capacity.over_capacity` when they need more).
+    fn capacity(&mut self, _capacity: &Capacity) {}
 }
 
 /// Observes nothing.

@@ -130,6 +130,7 @@ pub(super) fn timing_report(
         agents_down_at_end: Vec::new(),
         phase_placement: None,
         hosts: hosts.report(timing_dir, scenario, options),
+        capacity: None,
     };
     (report, hgrm_written)
 }

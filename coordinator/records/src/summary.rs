@@ -443,6 +443,90 @@ pub struct TimingReport {
     /// `(coordinator)`. Empty on one host.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub hosts: Vec<HostTiming>,
+    /// Realtime: what this host's agents' ticks cost against what their cores give, measured
+    /// over the first second of flight (absent: lockstep, or the fleet flew too briefly).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capacity: Option<Capacity>,
+}
+
+/// What a fleet's ticks cost against what its cores give: the agents' CPU per wake-up times
+/// the agents times the rate, beside the cores less what else ran on them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Capacity {
+    /// The agents measured (this host's).
+    pub agents: usize,
+    pub rate_hz: f64,
+    /// How long the measure ran (wall seconds, from just after the fleet's start).
+    pub window_s: f64,
+    /// The agents' CPU per wake-up (a tick, or a late wake-up that caught up on several: a
+    /// fleet over capacity wakes less often than its rate, and this is what each wake-up took).
+    pub cpu_per_tick_us: f64,
+    /// What the agents need to run every tick: CPU per tick x agents x rate, in cores.
+    pub needed_cores: f64,
+    /// The cores the agents were given (every online core when not pinned).
+    pub cores: usize,
+    /// What else used those cores meanwhile (the coordinator, other processes, interrupts, the
+    /// hypervisor's steal), in cores.
+    pub host_share_cores: f64,
+    /// The fleet needs more than the cores less the host's share.
+    pub over_capacity: bool,
+}
+
+impl Capacity {
+    /// The measure of `agents` agents at `rate_hz` that used `agents_cpu_s` and woke
+    /// `wake_ups` times in `window_s`, on `cores` cores that were busy `cores_busy_s` in all.
+    pub fn measured(
+        agents: usize,
+        rate_hz: f64,
+        window_s: f64,
+        agents_cpu_s: f64,
+        wake_ups: u64,
+        cores: usize,
+        cores_busy_s: f64,
+    ) -> Option<Capacity> {
+        if wake_ups == 0 || window_s <= 0.0 {
+            return None;
+        }
+        let cpu_per_tick_s = agents_cpu_s / wake_ups as f64;
+        let needed_cores = cpu_per_tick_s * agents as f64 * rate_hz;
+        let host_share_cores = ((cores_busy_s - agents_cpu_s) / window_s).clamp(0.0, cores as f64);
+        Some(Capacity {
+            agents,
+            rate_hz,
+            window_s,
+            cpu_per_tick_us: cpu_per_tick_s * 1e6,
+            needed_cores,
+            cores,
+            host_share_cores,
+            over_capacity: needed_cores > cores as f64 - host_share_cores,
+        })
+    }
+
+    /// In a line: `over capacity: the fleet needs 2.31 cores at 1000 Hz (64 agents x 36.1 us
+    /// a tick); its 2 cores give 1.79 (2 less the host's share of 0.21)`.
+    pub fn describe(&self) -> String {
+        let has = self.cores as f64 - self.host_share_cores;
+        let cores = match self.cores {
+            1 => "1 core gives".to_string(),
+            n => format!("{n} cores give"),
+        };
+        format!(
+            "{}: the fleet needs {:.2} cores at {} Hz ({} agents x {:.1} us a tick); its \
+             {cores} {has:.2} ({} less the host's share of {:.2}), measured over {:.1} s",
+            if self.over_capacity {
+                "OVER CAPACITY"
+            } else {
+                "capacity"
+            },
+            self.needed_cores,
+            self.rate_hz,
+            self.agents,
+            self.cpu_per_tick_us,
+            self.cores,
+            self.host_share_cores,
+            self.window_s,
+        )
+    }
 }
 
 /// The name `timing.hosts` gives the coordinator's own host.
@@ -769,6 +853,30 @@ pub struct FaultEvent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn capacity_is_the_cpu_per_wake_up_for_every_tick_against_the_cores_less_the_hosts_share() {
+        // 64 agents at 1 kHz over 0.8 s: 51,200 wake-ups in 1.28 CPU s (25 us each), on two
+        // cores busy 1.5 s in all: the host took 0.275 of a core; 1.6 needed, 1.725 left.
+        let fits = Capacity::measured(64, 1000.0, 0.8, 1.28, 51_200, 2, 1.5).expect("measured");
+        assert!((fits.cpu_per_tick_us - 25.0).abs() < 1e-9);
+        assert!((fits.needed_cores - 1.6).abs() < 1e-9);
+        assert!((fits.host_share_cores - 0.275).abs() < 1e-9);
+        assert!(!fits.over_capacity, "{fits:?}");
+        // Over capacity the agents wake less often than their rate; each wake-up's cost still
+        // says what every tick would need: 1.5 CPU s for 40,000 wake-ups is 2.4 cores.
+        let over = Capacity::measured(64, 1000.0, 0.8, 1.5, 40_000, 2, 1.58).expect("measured");
+        assert!((over.needed_cores - 2.4).abs() < 1e-9);
+        assert!(over.over_capacity);
+        assert!(
+            over.describe().starts_with(
+                "OVER CAPACITY: the fleet needs 2.40 cores at 1000 Hz (64 agents x 37.5 us a tick); its 2 cores give 1.90 (2 less the host's share of 0.10)"
+            ),
+            "{}",
+            over.describe()
+        );
+        assert_eq!(Capacity::measured(64, 1000.0, 0.8, 1.5, 0, 2, 1.6), None);
+    }
 
     fn fault(agent: usize, kind: FaultKind) -> FaultEvent {
         FaultEvent {

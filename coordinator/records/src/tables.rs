@@ -59,6 +59,10 @@ pub fn timing_table(timing: &TimingReport) -> String {
         out.push_str(&host_line(host));
         out.push('\n');
     }
+    if let Some(capacity) = &timing.capacity {
+        out.push_str(&capacity.describe());
+        out.push('\n');
+    }
     if let Some(ns) = timing.latest_state_past_deadline_ns {
         out.push_str(&format!(
             "latest state {:.2} ms past its deadline (as the coordinator saw the states, once a \
@@ -163,6 +167,7 @@ mod tests {
             agents_down_at_end: Vec::new(),
             phase_placement: None,
             hosts: Vec::new(),
+            capacity: None,
         }
     }
 

@@ -22,7 +22,8 @@ use scenario::{Scenario, ScenarioError, SignalsAfter};
 use fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
 use records::soak_report::{CoreInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds};
 use records::summary::{
-    FaultEvent, FaultKind, HostTiming, ProbeFigures, Summary, TimingReport, COORDINATOR_HOST,
+    Capacity, FaultEvent, FaultKind, HostTiming, ProbeFigures, Summary, TimingReport,
+    COORDINATOR_HOST,
 };
 use records::{process_key, timing_path, RunFile};
 use verdict::host_stall_p99_ns;
@@ -156,6 +157,8 @@ enum MonitorMsg {
         start_ns: u64,
         probe_phases_ns: Option<Vec<u64>>,
     },
+    /// Within a second of flying: whether the fleet fits its cores.
+    Capacity(Capacity),
 }
 
 /// Hears the fleet's status about once a simulated second (a progress bar, say).
@@ -184,6 +187,10 @@ impl FleetObserver for MonitorLink {
 
     fn fault(&mut self, event: &FaultEvent) {
         let _ = self.to_monitor.send(MonitorMsg::Fault(event.clone()));
+    }
+
+    fn capacity(&mut self, capacity: &Capacity) {
+        let _ = self.to_monitor.send(MonitorMsg::Capacity(*capacity));
     }
 
     fn started(&mut self, start_ns: u64, probe_phases_ns: Option<&[u64]>) {
@@ -261,6 +268,11 @@ impl Monitor {
                 let fleet_start =
                     Instant::now() + Duration::from_nanos(start_ns.saturating_sub(now_ns));
                 self.next_line = fleet_start + self.interval + LINE_OFFSET;
+            }
+            MonitorMsg::Capacity(capacity) => {
+                if let (Some(print), true) = (&self.print, capacity.over_capacity) {
+                    print(&capacity.describe());
+                }
             }
             MonitorMsg::Fault(event) => {
                 if let Some(print) = &self.print {
@@ -814,6 +826,7 @@ fn soak_report(
         rss_growth_process: rss_growth_process.as_deref(),
         agents_down_at_end: &result.agents_down_at_end,
         hosts: &hosts,
+        capacity: summary.timing.as_ref().and_then(|t| t.capacity),
     });
     let shm_files_after = iceoryx2_shm_files();
     let report = SoakReport {

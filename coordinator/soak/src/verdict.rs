@@ -4,7 +4,7 @@
 //! runtime's.
 
 use records::soak_report::{IntervalLine, SoakVerdict, Thresholds};
-use records::summary::HostTiming;
+use records::summary::{Capacity, HostTiming};
 
 /// What the verdict is drawn from: the soak's figures, with the probe's beside them.
 #[derive(Debug, Clone)]
@@ -28,6 +28,8 @@ pub struct SoakFigures<'a> {
     /// A fleet across hosts: each host's agents with the probe beside them there (the
     /// coordinator's own host with this soak's probe). Empty on one host.
     pub hosts: &'a [HostTiming],
+    /// Whether the fleet fitted its cores, measured in its first second of flight.
+    pub capacity: Option<Capacity>,
 }
 
 /// The verdict and the reasons for it, each in words.
@@ -70,6 +72,7 @@ pub fn judge(figures: &SoakFigures) -> Judgement {
             control::design::agent_list(&zero_based)
         ));
     }
+    judge_capacity(figures, &mut failures, &mut host_limits);
     let verdict = if !failures.is_empty() {
         SoakVerdict::Fail
     } else if !host_limits.is_empty() {
@@ -81,6 +84,27 @@ pub fn judge(figures: &SoakFigures) -> Judgement {
         verdict,
         failures,
         host_limits,
+    }
+}
+
+/// A soak that broke a limit while its fleet needed more than its cores gave says so: the
+/// fleet's own size when it needs more than all of its cores (a failure: fewer agents, a lower
+/// rate or more cores), the host's when only the host's share of them left too little.
+fn judge_capacity(
+    figures: &SoakFigures,
+    failures: &mut Vec<String>,
+    host_limits: &mut Vec<String>,
+) {
+    let Some(capacity) = figures.capacity.filter(|c| c.over_capacity) else {
+        return;
+    };
+    if failures.is_empty() && host_limits.is_empty() {
+        return;
+    }
+    if capacity.needed_cores > capacity.cores as f64 {
+        failures.push(capacity.describe());
+    } else {
+        host_limits.push(capacity.describe());
     }
 }
 
@@ -295,6 +319,7 @@ mod tests {
             rss_growth_process: None,
             agents_down_at_end: &[],
             hosts: &[],
+            capacity: None,
         }
     }
 
@@ -390,6 +415,47 @@ mod tests {
             judged(&[host("b", vec![4, 5], 30, None)]).verdict,
             SoakVerdict::Pass
         );
+    }
+
+    #[test]
+    fn a_soak_that_broke_a_limit_over_capacity_says_whose_the_shortfall_was() {
+        let thresholds = Thresholds {
+            max_overrun_rate: 0.05,
+            ..Thresholds::default()
+        };
+        let over = |needed_cores: f64, host_share_cores: f64| Capacity {
+            agents: 64,
+            rate_hz: 1000.0,
+            window_s: 0.8,
+            cpu_per_tick_us: needed_cores / 64e3 * 1e6,
+            needed_cores,
+            cores: 2,
+            host_share_cores,
+            over_capacity: needed_cores > 2.0 - host_share_cores,
+        };
+        let judged = |rate: f64, probe: f64, capacity: Capacity| {
+            let mut soak = figures(&thresholds, &[]);
+            soak.overrun_rate = rate;
+            soak.probe_overrun_rate = Some(probe);
+            soak.capacity = Some(capacity);
+            judge(&soak)
+        };
+        // More than both cores: the fleet's size, a failure, said with the figures.
+        let too_big = judged(0.2, 0.01, over(2.4, 0.1));
+        assert_eq!(too_big.verdict, SoakVerdict::Fail);
+        assert!(
+            too_big
+                .failures
+                .iter()
+                .any(|f| f.starts_with("OVER CAPACITY: the fleet needs 2.40 cores")),
+            "{too_big:?}"
+        );
+        // Within the cores but not beside the host's share, with the probe as late: the host's.
+        let crowded = judged(0.2, 0.18, over(1.8, 0.5));
+        assert_eq!(crowded.verdict, SoakVerdict::HostLimited, "{crowded:?}");
+        assert_eq!(crowded.host_limits.len(), 2, "{crowded:?}");
+        // A soak that kept every limit passes whatever the measure said.
+        assert_eq!(judged(0.01, 0.0, over(2.4, 0.1)).verdict, SoakVerdict::Pass);
     }
 
     #[test]

@@ -498,6 +498,7 @@ fn write_fleet_report(
     use benchmarks::fleet as bench_fleet;
     if !matches!(json, Some(JsonTarget::Stdout)) {
         print!("{}", bench_fleet::fleet_table(results));
+        print!("{}", bench_fleet::capacity_lines(results));
         if results.iter().any(|r| r.cpu_floor.is_some()) {
             print!("{}", bench_fleet::floor_table(results));
         }

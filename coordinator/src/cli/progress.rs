@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use fleet::{FleetObserver, FleetStatus};
-use records::summary::FaultEvent;
+use records::summary::{Capacity, FaultEvent};
 
 /// Steps of the bar per unit of work (simulated seconds, cases).
 const STEPS_PER_UNIT: f64 = 10.0;
@@ -135,5 +135,11 @@ impl FleetObserver for Progress {
             event.kind.key(),
             event.detail
         ));
+    }
+
+    fn capacity(&mut self, capacity: &Capacity) {
+        if capacity.over_capacity {
+            self.println(&capacity.describe());
+        }
     }
 }
