@@ -48,32 +48,11 @@ pub(super) fn timing_report(
     let mut agents = Vec::new();
     let mut missing = Vec::new();
     for agent_id in 1..=scenario.agent_count() {
-        // Every process the agent had, merged.
         let last_incarnation = incarnations.get(agent_id - 1).copied().unwrap_or(0);
-        let mut timings = LoopTimings::new();
-        let mut found = 0;
-        for incarnation in 0..=last_incarnation {
-            let path = timing_path(timing_dir, agent_id, incarnation, "timing");
-            if let Ok(part) = LoopTimings::read_from(&path) {
-                timings.merge(&part);
-                found += 1;
-                continue;
-            }
-            // A killed process wrote no timing file: its interval log has what it measured
-            // up to its last full interval.
-            let log = timing_path(timing_dir, agent_id, incarnation, "hlog");
-            if let Ok(bytes) = std::fs::read(&log) {
-                let part = runtime::timing::parse_interval_log(&bytes);
-                if part.intervals > 0 {
-                    timings.merge(&part.timings);
-                    found += 1;
-                }
-            }
-        }
-        if found == 0 {
+        let Some(timings) = agent_timings(timing_dir, agent_id, last_incarnation) else {
             missing.push(agent_id);
             continue;
-        }
+        };
         fleet.merge(&timings);
         hosts.merge(agent_id, &timings);
         for (figure, histogram) in timings.figures() {
@@ -133,6 +112,31 @@ pub(super) fn timing_report(
         capacity: None,
     };
     (report, hgrm_written)
+}
+
+/// Every process agent `agent_id` had (`0..=last_incarnation`), its figures merged: a killed
+/// process wrote no timing file, and its interval log has what it measured up to its last
+/// full interval. `None` when no process left either.
+fn agent_timings(timing_dir: &Path, agent_id: usize, last_incarnation: u32) -> Option<LoopTimings> {
+    let mut timings = LoopTimings::new();
+    let mut found = 0;
+    for incarnation in 0..=last_incarnation {
+        let path = timing_path(timing_dir, agent_id, incarnation, "timing");
+        if let Ok(part) = LoopTimings::read_from(&path) {
+            timings.merge(&part);
+            found += 1;
+            continue;
+        }
+        let log = timing_path(timing_dir, agent_id, incarnation, "hlog");
+        if let Ok(bytes) = std::fs::read(&log) {
+            let part = runtime::timing::parse_interval_log(&bytes);
+            if part.intervals > 0 {
+                timings.merge(&part.timings);
+                found += 1;
+            }
+        }
+    }
+    (found > 0).then_some(timings)
 }
 
 /// A fleet across hosts: each host's agents' figures, merged as the agents' files are read.

@@ -156,6 +156,17 @@ pub enum TopologyArg {
     Complete,
 }
 
+impl TopologyArg {
+    fn preset(self) -> Preset {
+        match self {
+            TopologyArg::Path => Preset::Path,
+            TopologyArg::Ring => Preset::Ring,
+            TopologyArg::Star => Preset::Star,
+            TopologyArg::Complete => Preset::Complete,
+        }
+    }
+}
+
 /// Why a number flag was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NumberError {
@@ -347,34 +358,13 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
         Some(text) => bench_fleet::parse_sweep(text, default)?,
         None => vec![default],
     };
-    let known_laws = scenario::laws::known_kinds();
-    if !known_laws.contains(&law.as_str()) {
-        bail!(
-            "--law `{law}`: not a law this program knows; it knows {}",
-            known_laws.join(", ")
-        );
-    }
-    // Every case's placement read before the first flies: a file that does not fit one of
-    // them stops the bench before anything ran.
-    let plans = cases
-        .iter()
-        .map(|case| match spread_over_hosts {
-            true => Ok(hosts
-                .plan(ipc_types::MAX_AGENTS)?
-                .map(|plan| plan.spread(case.agents))),
-            false => hosts.plan(case.agents),
-        })
-        .collect::<Result<Vec<_>>>()?;
+    check_law(&law)?;
+    let plans = case_plans(&cases, &hosts, spread_over_hosts)?;
     let (realtime, _cpu_dma_latency) =
         start_realtime(&process, ipc_types::RunMode::Realtime, false)?;
     let floor = floor_measure(no_cyclictest);
     let bench = FleetBench {
-        topology: match topology {
-            TopologyArg::Path => Preset::Path,
-            TopologyArg::Ring => Preset::Ring,
-            TopologyArg::Star => Preset::Star,
-            TopologyArg::Complete => Preset::Complete,
-        },
+        topology: topology.preset(),
         duration_s: duration,
         law,
         cores: process.cores.clone().unwrap_or_default().0,
@@ -428,6 +418,36 @@ pub fn bench_fleet(args: BenchFleetArgs) -> Result<ExitCode> {
     progress.finish();
     write_fleet_report(&bench, &results, &out, json.as_ref())?;
     Ok(said_if_interrupted(&results, cases.len(), duration))
+}
+
+/// `--law KIND`: a law this program knows.
+fn check_law(law: &str) -> Result<()> {
+    let known_laws = scenario::laws::known_kinds();
+    if !known_laws.contains(&law) {
+        bail!(
+            "--law `{law}`: not a law this program knows; it knows {}",
+            known_laws.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Where each case's agents fly (`--hosts`), every case's placement read before the first
+/// flies: a file that does not fit one of them stops the bench before anything ran.
+fn case_plans(
+    cases: &[benchmarks::fleet::FleetCase],
+    hosts: &HostsArgs,
+    spread_over_hosts: bool,
+) -> Result<Vec<Option<scenario::hosts::HostsPlan>>> {
+    cases
+        .iter()
+        .map(|case| match spread_over_hosts {
+            true => Ok(hosts
+                .plan(ipc_types::MAX_AGENTS)?
+                .map(|plan| plan.spread(case.agents))),
+            false => hosts.plan(case.agents),
+        })
+        .collect()
 }
 
 /// What measures the host after each case, said once before the cases.
