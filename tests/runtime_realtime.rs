@@ -151,30 +151,31 @@ fn a_realtime_fleet_loses_the_packets_simulate_loses_and_counts_them() {
     assert_clean(&fleet);
 }
 
+/// `coordinator bench fleet ARGS` without cyclictest and the probe, its output and its
+/// `fleet.json`.
+fn bench_fleet(args: &[&str]) -> (std::process::Output, serde_json::Value) {
+    let dir = temp_dir();
+    let json = dir.path().join("fleet.json");
+    let out = dir.path().join("bench");
+    let mut all = vec!["bench", "fleet"];
+    all.extend_from_slice(args);
+    all.extend(["--no-cyclictest", "--no-probe", "--json"]);
+    all.extend([json.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let output = coordinator_output(&all);
+    let report = std::fs::read_to_string(&json)
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok())
+        .unwrap_or_default();
+    (output, report)
+}
+
 /// The whole fleet stopped (SIGSTOP) for 200 ms in the middle of a `bench fleet` case: every
 /// agent catches up on the ticks it missed in one go and is back on its deadlines within the
 /// case; the real-time settings are said in one line for the fleet, not per agent.
 #[test]
 fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = temp_dir();
-    let json = dir.path().join("fleet.json");
-    let output = coordinator_output(&[
-        "bench",
-        "fleet",
-        "--agents",
-        "3",
-        "--duration",
-        "3s",
-        "--pause",
-        "200ms",
-        "--no-cyclictest",
-        "--no-probe",
-        "--json",
-        json.to_str().unwrap(),
-        "--out",
-        dir.path().join("bench").to_str().unwrap(),
-    ]);
+    let (output, report) = bench_fleet(&["--agents", "3", "--duration", "3s", "--pause", "200ms"]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{stderr}");
     assert_eq!(
@@ -188,8 +189,6 @@ fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
     // The table's figures carry their unit in the header.
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("wake lateness p50/p99/max us"), "{stdout}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let case = &report["cases"][0];
     let recovery = &case["disturbance"];
     assert_eq!(recovery["kind"], "pause");
@@ -213,11 +212,7 @@ fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
 #[test]
 fn a_fleet_over_its_cores_capacity_says_so() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = temp_dir();
-    let json = dir.path().join("fleet.json");
-    let output = coordinator_output(&[
-        "bench",
-        "fleet",
+    let (output, report) = bench_fleet(&[
         "--agents",
         "64",
         "--topology",
@@ -228,18 +223,10 @@ fn a_fleet_over_its_cores_capacity_says_so() {
         "2s",
         "--cores",
         "0",
-        "--no-cyclictest",
-        "--no-probe",
-        "--json",
-        json.to_str().unwrap(),
-        "--out",
-        dir.path().join("bench").to_str().unwrap(),
     ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success(), "{stderr}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let capacity = &report["cases"][0]["capacity"];
     assert_eq!(capacity["over_capacity"], true, "{capacity}\n{stdout}");
     assert_eq!(capacity["cores"], 1, "{capacity}");
