@@ -84,6 +84,27 @@ pub fn agent_list(indices: &[usize]) -> String {
     numbers.join(", ")
 }
 
+/// Agent ids (from 1, ascending) for people: runs of consecutive ids as ranges (`1-3,7`).
+pub fn agent_ranges(agents: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut index = 0;
+    while index < agents.len() {
+        let start = agents[index];
+        let mut end = start;
+        while index + 1 < agents.len() && agents[index + 1] == end + 1 {
+            index += 1;
+            end = agents[index];
+        }
+        parts.push(if end > start {
+            format!("{start}-{end}")
+        } else {
+            start.to_string()
+        });
+        index += 1;
+    }
+    parts.join(",")
+}
+
 pub fn complex_text(z: &Complex<f64>) -> String {
     if z.im.abs() < 1e-12 {
         format!("{:.4}", z.re)
@@ -655,6 +676,14 @@ mod sampled_tests {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn agent_ranges_join_runs_of_consecutive_ids() {
+        assert_eq!(agent_ranges(&[1, 2, 3, 7]), "1-3,7");
+        assert_eq!(agent_ranges(&[4, 5]), "4-5");
+        assert_eq!(agent_ranges(&[2, 4, 6]), "2,4,6");
+        assert_eq!(agent_ranges(&[]), "");
+    }
     use crate::topology::Preset;
 
     fn paper_poles() -> Vec<Complex<f64>> {

@@ -852,13 +852,12 @@ pub fn hosts_table(cases: &[CaseResult]) -> String {
                 }
                 None => ("no probe".to_string(), "-".to_string(), "-".to_string()),
             };
-            let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
             out.push_str(&format!(
                 "{:>6} {:>7} | {:<14} {:>9} | {:>9} {:>16} {:>12} | {:>24} {:>20}\n",
                 case.case.agents,
                 case.case.rate_hz,
                 host.host,
-                design::agent_list(&agents),
+                design::agent_ranges(&host.agents),
                 host.figures.deadline_overruns,
                 format!("{:.3} / {probe_rate}", 100.0 * rate),
                 ns_to_us(p99_ns),

@@ -82,27 +82,6 @@ fn hosts_of(fleet: &str) -> Vec<HostAgents> {
     hosts
 }
 
-/// `agents` for people: runs of consecutive ids as ranges (`1-3,7`).
-pub fn agent_ranges(agents: &[usize]) -> String {
-    let mut parts: Vec<String> = Vec::new();
-    let mut index = 0;
-    while index < agents.len() {
-        let start = agents[index];
-        let mut end = start;
-        while index + 1 < agents.len() && agents[index + 1] == end + 1 {
-            index += 1;
-            end = agents[index];
-        }
-        parts.push(if end > start {
-            format!("{start}-{end}")
-        } else {
-            start.to_string()
-        });
-        index += 1;
-    }
-    parts.join(",")
-}
-
 /// Seconds since process `pid` started, to the hundredth.
 fn process_uptime_s(pid: u32) -> Option<f64> {
     let age_s = runtime::procfs::process_age_s(runtime::procfs::Pid::Of(pid))?;
@@ -148,17 +127,4 @@ pub fn stop_fleet(fleet: &str, wait: Duration) -> Result<u32, StopError> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok(pid)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::agent_ranges;
-
-    #[test]
-    fn agent_ranges_join_runs_of_consecutive_ids() {
-        assert_eq!(agent_ranges(&[1, 2, 3, 7]), "1-3,7");
-        assert_eq!(agent_ranges(&[4, 5]), "4-5");
-        assert_eq!(agent_ranges(&[2, 4, 6]), "2,4,6");
-        assert_eq!(agent_ranges(&[]), "");
-    }
 }

@@ -76,7 +76,6 @@ pub fn timing_table(timing: &TimingReport) -> String {
 /// One host of a fleet across hosts in a line: its agents' ticks, overruns and lateness, with
 /// the host probe's beside them where one ran there.
 pub fn host_line(host: &HostTiming) -> String {
-    let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
     let rate = |rate: Option<f64>| rate.map_or("-".to_string(), |r| format!("{r:.5}"));
     let us =
         |ns: Option<u64>| ns.map_or("-".to_string(), |ns| format!("{:.1} us", ns as f64 / 1e3));
@@ -93,7 +92,7 @@ pub fn host_line(host: &HostTiming) -> String {
     format!(
         "host `{}` (agents {}): overruns {} of {} ticks (rate {}), lateness p99 {} | {probe}",
         host.host,
-        control::design::agent_list(&agents),
+        control::design::agent_ranges(&host.agents),
         host.figures.deadline_overruns,
         host.figures.ticks,
         rate(host.overrun_rate()),

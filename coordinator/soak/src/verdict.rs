@@ -197,12 +197,11 @@ fn judge_overruns(
         return;
     }
     for host in figures.hosts {
-        let agents: Vec<usize> = host.agents.iter().map(|a| a - 1).collect();
         let on_host = OverrunFigures {
             subject: format!(
                 "host `{}` (agents {}): ",
                 host.host,
-                control::design::agent_list(&agents)
+                control::design::agent_ranges(&host.agents)
             ),
             overruns: host.figures.deadline_overruns,
             ticks: host.figures.ticks,
@@ -397,7 +396,7 @@ mod tests {
         let verdict = judged(&stalled_b);
         assert_eq!(verdict.verdict, SoakVerdict::HostLimited, "{verdict:?}");
         assert!(
-            verdict.host_limits[0].starts_with("host `b` (agents 4, 5): 30000 deadline overruns"),
+            verdict.host_limits[0].starts_with("host `b` (agents 4-5): 30000 deadline overruns"),
             "{verdict:?}"
         );
         // Host b's agents overran where its probe did not: the runtime's, named by host.

@@ -48,7 +48,8 @@ pub fn list(args: ListArgs) -> Result<ExitCode> {
     if fleets.is_empty() {
         println!("no fleet is running");
     } else {
-        use fleet_tools::{agent_ranges, status::host_label};
+        use control::design::agent_ranges;
+        use fleet_tools::status::host_label;
         println!(
             "{:<40} {:>7} {:>10} {:>16}  hosts",
             "fleet", "agents", "uptime", "coordinator pid"
