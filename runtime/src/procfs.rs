@@ -101,16 +101,32 @@ pub fn open_fds(pid: Pid) -> Option<u64> {
     Some(std::fs::read_dir(pid.file("fd")).ok()?.count() as u64)
 }
 
-/// The time `cores` (every core when empty) spent busy since boot, in seconds (`/proc/stat`:
-/// user, nice, system, irq, softirq and steal, which the hypervisor took), and how many cores
-/// that was.
-pub fn cores_busy_seconds(cores: &[usize]) -> Option<(f64, usize)> {
-    let text = std::fs::read_to_string("/proc/stat").ok()?;
-    parse_cores_busy(&text, cores).map(|(ticks, count)| (ticks / clock_ticks_per_s(), count))
+/// The time every thread of process `pid` has spent on a CPU, in seconds, to the nanosecond
+/// (`/proc/<pid>/task/*/schedstat`; `stat`'s times count whole clock ticks, 10 ms here, which
+/// over a second of 64 agents is as large as what they used).
+pub fn on_cpu_seconds(pid: Pid) -> Option<f64> {
+    let tasks = std::fs::read_dir(pid.file("task")).ok()?;
+    let mut on_cpu_ns = 0u64;
+    for task in tasks.flatten() {
+        let Ok(text) = std::fs::read_to_string(task.path().join("schedstat")) else {
+            continue;
+        };
+        on_cpu_ns += text.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(on_cpu_ns as f64 * 1e-9)
 }
 
-fn parse_cores_busy(text: &str, cores: &[usize]) -> Option<(f64, usize)> {
-    let mut busy = 0.0;
+/// The time `cores` (every core when empty) spent idle since boot, in seconds (`/proc/stat`:
+/// idle and iowait, which the kernel keeps to the microsecond on a tickless core, where its
+/// busy times are sampled at its ticks and miss a core's short wake-ups), and how many cores
+/// that was.
+pub fn cores_idle_seconds(cores: &[usize]) -> Option<(f64, usize)> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    parse_cores_idle(&text, cores).map(|(ticks, count)| (ticks / clock_ticks_per_s(), count))
+}
+
+fn parse_cores_idle(text: &str, cores: &[usize]) -> Option<(f64, usize)> {
+    let mut idle = 0.0;
     let mut counted = 0;
     for line in text.lines() {
         let mut fields = line.split_whitespace();
@@ -125,12 +141,11 @@ fn parse_cores_busy(text: &str, cores: &[usize]) -> Option<(f64, usize)> {
             continue;
         }
         let times: Vec<f64> = fields.filter_map(|f| f.parse().ok()).collect();
-        // user nice system idle iowait irq softirq steal
-        let at = |i: usize| times.get(i).copied().unwrap_or(0.0);
-        busy += at(0) + at(1) + at(2) + at(5) + at(6) + at(7);
+        // user nice system idle iowait ...
+        idle += times.get(3).copied().unwrap_or(0.0) + times.get(4).copied().unwrap_or(0.0);
         counted += 1;
     }
-    (counted > 0).then_some((busy, counted))
+    (counted > 0).then_some((idle, counted))
 }
 
 #[cfg(test)]
@@ -138,15 +153,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn busy_time_counts_the_named_cores_and_the_hypervisors_steal() {
-        let text = "cpu  300 0 100 900 0 0 0 10 0 0\n\
+    fn idle_time_counts_the_named_cores_idle_and_waiting() {
+        let text = "cpu  300 0 100 900 9 0 0 10 0 0\n\
                     cpu0 100 0 50 400 9 0 0 5 0 0\n\
                     cpu1 200 0 50 500 0 1 2 5 0 0\n\
                     intr 12345\n";
-        assert_eq!(parse_cores_busy(text, &[0]), Some((155.0, 1)));
-        assert_eq!(parse_cores_busy(text, &[]), Some((413.0, 2)));
-        assert_eq!(parse_cores_busy(text, &[7]), None);
-        assert!(cores_busy_seconds(&[]).is_some_and(|(busy, cores)| busy > 0.0 && cores > 0));
+        assert_eq!(parse_cores_idle(text, &[0]), Some((409.0, 1)));
+        assert_eq!(parse_cores_idle(text, &[]), Some((909.0, 2)));
+        assert_eq!(parse_cores_idle(text, &[7]), None);
+        assert!(cores_idle_seconds(&[]).is_some_and(|(_, cores)| cores > 0));
     }
 
     #[test]
@@ -180,6 +195,7 @@ mod tests {
         assert!(status_kib(Pid::This, "VmRSS").is_some_and(|kib| kib > 0));
         assert!(open_fds(Pid::This).is_some_and(|fds| fds > 0));
         assert!(cpu_seconds(Pid::This).is_some());
+        assert!(on_cpu_seconds(Pid::This).is_some_and(|s| s > 0.0));
         assert!(process_age_s(Pid::This).is_some_and(|s| s >= 0.0));
     }
 }

@@ -1,6 +1,7 @@
 //! Whether a realtime fleet fits its cores, said within a second of flying: this host's agents'
 //! CPU per wake-up times the agents times the rate, against the cores less what else ran on
-//! them ([`Capacity`]). The measure runs on a thread of its own so that the coordinator's loop
+//! them, the cores' idle time and the agents' own time being what they could have had
+//! ([`Capacity`]). The measure runs on a thread of its own so that the coordinator's loop
 //! reads nothing of /proc: the loop only leaves its agents' wake-up count (the sum of their
 //! states' sequence numbers, one per published state) where the thread reads it.
 
@@ -104,23 +105,23 @@ struct Sample {
     agents_cpu_s: f64,
     agents: usize,
     wake_ups: u64,
-    cores_busy_s: f64,
+    cores_idle_s: f64,
     cores: usize,
 }
 
 impl Sample {
     fn take(pids: &[u32], cores: &[usize], wake_ups: &AtomicU64) -> Option<Sample> {
-        let (cores_busy_s, core_count) = procfs::cores_busy_seconds(cores)?;
+        let (cores_idle_s, core_count) = procfs::cores_idle_seconds(cores)?;
         let cpu: Vec<f64> = pids
             .iter()
-            .filter_map(|&pid| procfs::cpu_seconds(procfs::Pid::Of(pid)))
+            .filter_map(|&pid| procfs::on_cpu_seconds(procfs::Pid::Of(pid)))
             .collect();
         Some(Sample {
             at_ns: rt::monotonic_ns(),
             agents_cpu_s: cpu.iter().sum(),
             agents: cpu.len(),
             wake_ups: wake_ups.load(Ordering::Relaxed),
-            cores_busy_s,
+            cores_idle_s,
             cores: core_count,
         })
     }
@@ -138,7 +139,7 @@ impl Sample {
             self.agents_cpu_s - before.agents_cpu_s,
             self.wake_ups.saturating_sub(before.wake_ups),
             self.cores,
-            self.cores_busy_s - before.cores_busy_s,
+            self.cores_idle_s - before.cores_idle_s,
         )
     }
 }

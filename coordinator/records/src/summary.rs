@@ -474,7 +474,9 @@ pub struct Capacity {
 
 impl Capacity {
     /// The measure of `agents` agents at `rate_hz` that used `agents_cpu_s` and woke
-    /// `wake_ups` times in `window_s`, on `cores` cores that were busy `cores_busy_s` in all.
+    /// `wake_ups` times in `window_s`, on `cores` cores that were idle `cores_idle_s` in all:
+    /// what the agents could have had is their own time and the idle time, the rest was the
+    /// host's.
     pub fn measured(
         agents: usize,
         rate_hz: f64,
@@ -482,14 +484,15 @@ impl Capacity {
         agents_cpu_s: f64,
         wake_ups: u64,
         cores: usize,
-        cores_busy_s: f64,
+        cores_idle_s: f64,
     ) -> Option<Capacity> {
         if wake_ups == 0 || window_s <= 0.0 {
             return None;
         }
         let cpu_per_tick_s = agents_cpu_s / wake_ups as f64;
         let needed_cores = cpu_per_tick_s * agents as f64 * rate_hz;
-        let host_share_cores = ((cores_busy_s - agents_cpu_s) / window_s).clamp(0.0, cores as f64);
+        let available_cores = (agents_cpu_s + cores_idle_s) / window_s;
+        let host_share_cores = (cores as f64 - available_cores).clamp(0.0, cores as f64);
         Some(Capacity {
             agents,
             rate_hz,
@@ -857,15 +860,15 @@ mod tests {
     #[test]
     fn capacity_is_the_cpu_per_wake_up_for_every_tick_against_the_cores_less_the_hosts_share() {
         // 64 agents at 1 kHz over 0.8 s: 51,200 wake-ups in 1.28 CPU s (25 us each), on two
-        // cores busy 1.5 s in all: the host took 0.275 of a core; 1.6 needed, 1.725 left.
-        let fits = Capacity::measured(64, 1000.0, 0.8, 1.28, 51_200, 2, 1.5).expect("measured");
+        // cores idle 0.1 s in all: the host took 0.275 of a core; 1.6 needed, 1.725 left.
+        let fits = Capacity::measured(64, 1000.0, 0.8, 1.28, 51_200, 2, 0.1).expect("measured");
         assert!((fits.cpu_per_tick_us - 25.0).abs() < 1e-9);
         assert!((fits.needed_cores - 1.6).abs() < 1e-9);
         assert!((fits.host_share_cores - 0.275).abs() < 1e-9);
         assert!(!fits.over_capacity, "{fits:?}");
         // Over capacity the agents wake less often than their rate; each wake-up's cost still
         // says what every tick would need: 1.5 CPU s for 40,000 wake-ups is 2.4 cores.
-        let over = Capacity::measured(64, 1000.0, 0.8, 1.5, 40_000, 2, 1.58).expect("measured");
+        let over = Capacity::measured(64, 1000.0, 0.8, 1.5, 40_000, 2, 0.02).expect("measured");
         assert!((over.needed_cores - 2.4).abs() < 1e-9);
         assert!(over.over_capacity);
         assert!(
