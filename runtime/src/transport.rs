@@ -330,8 +330,18 @@ impl FleetServices<'_> {
         self.broadcast(&names::reference(self.fleet))
     }
 
+    /// The link mask: each one is the whole mask (8 KiB for 256 agents), so a reader wants only
+    /// the newest, and every subscriber's buffer holds one. A buffer of four made the
+    /// coordinator's data segment 3.2 MiB, resident in every agent under `mlockall`.
     pub fn links(&self) -> Result<Service<ipc_types::LinkMaskMsg>, TransportError> {
-        self.broadcast(&names::links(self.fleet))
+        open_service(
+            self.node,
+            &names::links(self.fleet),
+            1 + SPARE_PORTS,
+            self.sizing.agent_count + SPARE_PORTS,
+            1,
+            1,
+        )
     }
 
     pub fn commands(&self) -> Result<Service<ipc_types::CommandMsg>, TransportError> {
