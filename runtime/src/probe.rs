@@ -42,6 +42,26 @@ pub struct ProbeSettings {
     pub report_interval: Duration,
 }
 
+impl ProbeSettings {
+    /// The probe beside a fleet of wall period `period_ns` spread over `cores`, its agents at
+    /// `fleet_priority`: one thread per core ([`priority_beside`] theirs), handing over its
+    /// histograms every `report_interval`.
+    pub fn beside_fleet(
+        period_ns: u64,
+        cores: &[usize],
+        fleet_priority: Option<i32>,
+        report_interval: Duration,
+    ) -> Self {
+        Self {
+            period_ns,
+            threads: cores.len().max(1),
+            cores: cores.to_vec(),
+            realtime_priority: priority_beside(fleet_priority),
+            report_interval,
+        }
+    }
+}
+
 /// The probe's SCHED_FIFO priority beside a fleet at `fleet_priority`: one above, so that the
 /// probe measures what the host does to a real-time thread (interrupts, the hypervisor,
 /// tasks above the fleet) and not the fleet's own run queue. At the fleet's priority it waited

@@ -38,6 +38,12 @@ pub struct LoopSchedule {
     pub phase_ns: u64,
 }
 
+/// The fleet's wall period: a tick of `dt_s` simulated seconds at `time_scale` simulated
+/// seconds per wall second, in nanoseconds (at least 1).
+pub fn wall_period_ns(dt_s: f64, time_scale: f64) -> u64 {
+    ((dt_s / time_scale) * 1e9).round().max(1.0) as u64
+}
+
 impl LoopSchedule {
     pub fn new(
         start_ns: u64,
@@ -47,7 +53,7 @@ impl LoopSchedule {
         index: usize,
         agent_count: usize,
     ) -> Self {
-        let period_ns = ((dt_s / time_scale) * 1e9).round().max(1.0) as u64;
+        let period_ns = wall_period_ns(dt_s, time_scale);
         let agents = agent_count.max(1) as u64;
         let groups = u64::from(phase_groups).max(1);
         let group = if agents >= groups {

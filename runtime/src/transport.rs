@@ -327,21 +327,14 @@ impl FleetServices<'_> {
     }
 
     pub fn reference(&self) -> Result<Service<ipc_types::ReferenceMsg>, TransportError> {
-        self.broadcast(&names::reference(self.fleet))
+        self.broadcast(&names::reference(self.fleet), 4)
     }
 
     /// The link mask: each one is the whole mask (8 KiB for 256 agents), so a reader wants only
     /// the newest, and every subscriber's buffer holds one. A buffer of four made the
     /// coordinator's data segment 3.2 MiB, resident in every agent under `mlockall`.
     pub fn links(&self) -> Result<Service<ipc_types::LinkMaskMsg>, TransportError> {
-        open_service(
-            self.node,
-            &names::links(self.fleet),
-            1 + SPARE_PORTS,
-            self.sizing.agent_count + SPARE_PORTS,
-            1,
-            1,
-        )
+        self.broadcast(&names::links(self.fleet), 1)
     }
 
     pub fn commands(&self) -> Result<Service<ipc_types::CommandMsg>, TransportError> {
@@ -385,14 +378,18 @@ impl FleetServices<'_> {
         )
     }
 
-    /// Coordinator to every agent, latest value.
-    fn broadcast<T: Debug + ZeroCopySend>(&self, name: &str) -> Result<Service<T>, TransportError> {
+    /// Coordinator to every agent, latest value, each subscriber buffering at most `buffer`.
+    fn broadcast<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+        buffer: usize,
+    ) -> Result<Service<T>, TransportError> {
         open_service(
             self.node,
             name,
             1 + SPARE_PORTS,
             self.sizing.agent_count + SPARE_PORTS,
-            4,
+            buffer,
             1,
         )
     }

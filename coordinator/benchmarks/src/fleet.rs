@@ -18,10 +18,10 @@ use serde::Serialize;
 use crate::disturbance::{Disturbance, DisturbanceKind, DisturbanceRun, Recovery};
 use runtime::probe::{self, ProbeSettings};
 use runtime::rt;
-use runtime::schedule::LoopSchedule;
+use runtime::schedule::wall_period_ns;
 
 use fleet::{run_fleet, RunError, RunOptions};
-use records::summary::{Percentiles, ProbeFigures, TimingReport, COORDINATOR_HOST};
+use records::summary::{HostTiming, Percentiles, TimingReport};
 use records::writer::write_hgrm;
 
 /// One fleet configuration to measure.
@@ -420,15 +420,14 @@ pub fn run_case(
         options.fly_on_hosts(plan);
         options.host_probes = bench.probe;
     }
-    let period_ns = LoopSchedule::new(0, scenario.dt_s(), 1.0, 1, 0, 1).period_ns;
+    let period_ns = wall_period_ns(scenario.dt_s(), 1.0);
     let probe = if bench.probe {
-        let probe = probe::start(&ProbeSettings {
+        let probe = probe::start(&ProbeSettings::beside_fleet(
             period_ns,
-            threads: bench.cores.len().max(1),
-            cores: bench.cores.clone(),
-            realtime_priority: probe::priority_beside(bench.realtime.fifo_priority),
-            report_interval: Duration::from_secs_f64(bench.duration_s.max(1.0)),
-        })
+            &bench.cores,
+            bench.realtime.fifo_priority,
+            Duration::from_secs_f64(bench.duration_s.max(1.0)),
+        ))
         .map_err(FleetBenchError::Probe)?;
         Some(probe)
     } else {
@@ -465,11 +464,8 @@ pub fn run_case(
         });
     };
     // Across hosts, this host's row gets the probe that ran here (the others' came home).
-    if let (Some(here), Some(lateness)) = (
-        timing.hosts.iter_mut().find(|h| h.host == COORDINATOR_HOST),
-        &probe_lateness,
-    ) {
-        here.probe = Some(ProbeFigures::of(lateness, period_ns));
+    if let Some(lateness) = &probe_lateness {
+        HostTiming::set_probe_here(&mut timing.hosts, lateness, period_ns);
     }
     let wall_s = timing.wall_s.max(1e-9);
     // Bare threads as many as this host's agents: another host's wake-ups are not this one's.

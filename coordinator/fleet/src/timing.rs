@@ -178,9 +178,7 @@ impl HostsTimings {
         scenario: &Scenario,
         options: &RunOptions,
     ) -> Vec<HostTiming> {
-        let period_ns =
-            runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), options.time_scale, 1, 0, 1)
-                .period_ns;
+        let period_ns = runtime::schedule::wall_period_ns(scenario.dt_s(), options.time_scale);
         self.hosts
             .into_iter()
             .map(|(host, agents, timings)| {

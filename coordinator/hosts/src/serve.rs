@@ -27,7 +27,7 @@ use ipc_types::names::FleetName;
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
 use runtime::probe::{self, Probe, ProbeSettings};
 use runtime::rt;
-use runtime::schedule::LoopSchedule;
+use runtime::schedule::wall_period_ns;
 use runtime::transport::{self, FleetServices, FleetSizing, Ipc, Service};
 use scenario::Scenario;
 
@@ -183,14 +183,13 @@ struct HostProbe {
 
 impl HostProbe {
     fn start(launch: &LaunchRequest, scenario: &Scenario, file: PathBuf) -> Result<Self, String> {
-        let period_ns = LoopSchedule::new(0, scenario.dt_s(), launch.time_scale, 1, 0, 1).period_ns;
-        let probe = probe::start(&ProbeSettings {
+        let period_ns = wall_period_ns(scenario.dt_s(), launch.time_scale);
+        let probe = probe::start(&ProbeSettings::beside_fleet(
             period_ns,
-            threads: launch.cores.len().max(1),
-            cores: launch.cores.clone(),
-            realtime_priority: probe::priority_beside(launch.fifo_priority),
-            report_interval: Duration::from_secs_f64(launch.report_interval_s.max(1e-3)),
-        })
+            &launch.cores,
+            launch.fifo_priority,
+            Duration::from_secs_f64(launch.report_interval_s.max(1e-3)),
+        ))
         .map_err(|e| format!("the host probe: {e}"))?;
         if !probe.not_applied.is_empty() {
             eprintln!("probe: NOT applied: {}", probe.not_applied.join("; "));

@@ -551,6 +551,14 @@ pub struct HostTiming {
 }
 
 impl HostTiming {
+    /// Give the coordinator's own host's entry of `hosts` (if any) the probe that ran beside its
+    /// agents here: the other hosts' probes come home with their files, this one does not.
+    pub fn set_probe_here(hosts: &mut [HostTiming], lateness_ns: &Histogram<u64>, period_ns: u64) {
+        if let Some(here) = hosts.iter_mut().find(|h| h.host == COORDINATOR_HOST) {
+            here.probe = Some(ProbeFigures::of(lateness_ns, period_ns));
+        }
+    }
+
     /// Deadline overruns per tick of the host's agents (`None` with no tick).
     pub fn overrun_rate(&self) -> Option<f64> {
         (self.figures.ticks > 0)

@@ -112,8 +112,7 @@ pub fn fell_behind_warning(timing: &TimingReport, scenario: &Scenario) -> Option
         return None;
     }
     let time_scale = timing.time_scale;
-    let schedule = runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), time_scale, 1, 0, 1);
-    let period_us = schedule.period_ns as f64 / 1e3;
+    let period_us = runtime::schedule::wall_period_ns(scenario.dt_s(), time_scale) as f64 / 1e3;
     let loop_rate_hz = scenario.loop_rate_hz;
     let worst_ms = timing.fleet.wake_lateness_ns.max.unwrap_or(0) as f64 / 1e6;
     let advice = if time_scale > 1.0 {

@@ -15,16 +15,13 @@ use crossbeam::channel::{Receiver, RecvTimeoutError, Sender};
 use hdrhistogram::Histogram;
 use runtime::probe::{self, Probe, ProbeSettings};
 use runtime::procfs;
-use runtime::schedule::LoopSchedule;
+use runtime::schedule::wall_period_ns;
 use runtime::timing::{Figure, IntervalLogFollower};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
 use records::soak_report::{CoreInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds};
-use records::summary::{
-    Capacity, FaultEvent, FaultKind, HostTiming, ProbeFigures, Summary, TimingReport,
-    COORDINATOR_HOST,
-};
+use records::summary::{Capacity, FaultEvent, FaultKind, HostTiming, Summary, TimingReport};
 use records::{process_key, timing_path, RunFile};
 use verdict::host_stall_p99_ns;
 
@@ -642,8 +639,8 @@ pub fn run_soak(
     } else {
         None
     };
-    let schedule = LoopSchedule::new(0, derived.dt_s(), options.run.time_scale, 1, 0, 1);
-    let probe = start_probe(options, schedule.period_ns, printer.as_ref())?;
+    let period_ns = wall_period_ns(derived.dt_s(), options.run.time_scale);
+    let probe = start_probe(options, period_ns, printer.as_ref())?;
     let (to_monitor, from_run) = crossbeam::channel::unbounded();
     let monitor = Monitor {
         timing_dir,
@@ -660,7 +657,7 @@ pub fn run_soak(
         probe,
         probe_whole_run: None,
         host_stall_p99_ns: host_stall_p99_ns(&options.thresholds),
-        period_ns: schedule.period_ns,
+        period_ns,
         next_line: Instant::now(),
     };
     let monitor = std::thread::Builder::new()
@@ -702,7 +699,7 @@ pub fn run_soak(
             wall_s,
             shm_files_before,
             load: load_what,
-            period_ns: schedule.period_ns,
+            period_ns,
         },
     );
     let path = RunFile::SoakReport.path(out_dir);
@@ -723,13 +720,12 @@ fn start_probe(
     if !options.probe {
         return Ok(None);
     }
-    let probe = probe::start(&ProbeSettings {
+    let probe = probe::start(&ProbeSettings::beside_fleet(
         period_ns,
-        threads: options.run.cores.len().max(1),
-        cores: options.run.cores.clone(),
-        realtime_priority: probe::priority_beside(options.run.realtime.fifo_priority),
-        report_interval: options.interval,
-    })
+        &options.run.cores,
+        options.run.realtime.fifo_priority,
+        options.interval,
+    ))
     .map_err(SoakError::Probe)?;
     if let (Some(print), false) = (printer, probe.not_applied.is_empty()) {
         print(&format!(
@@ -756,11 +752,8 @@ fn hosts_with_this_probe(summary: &Summary, monitor: &Monitor, period_ns: u64) -
         .as_ref()
         .map(|timing| timing.hosts.clone())
         .unwrap_or_default();
-    if let (Some(here), Some(lateness)) = (
-        hosts.iter_mut().find(|h| h.host == COORDINATOR_HOST),
-        &monitor.probe_whole_run,
-    ) {
-        here.probe = Some(ProbeFigures::of(lateness, period_ns));
+    if let Some(lateness) = &monitor.probe_whole_run {
+        HostTiming::set_probe_here(&mut hosts, lateness, period_ns);
     }
     hosts
 }

@@ -251,8 +251,7 @@ impl FleetArgs {
             time_scale: self.time_scale,
             cores: self.process.cores.clone().unwrap_or_default().0,
             phase_groups: self.process.phase_groups(
-                runtime::schedule::LoopSchedule::new(0, scenario.dt_s(), self.time_scale, 1, 0, 1)
-                    .period_ns,
+                runtime::schedule::wall_period_ns(scenario.dt_s(), self.time_scale),
                 scenario.agent_count(),
             ),
             place_phase: !self.process.no_phase_placement,
