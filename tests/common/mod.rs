@@ -6,11 +6,113 @@
 use std::ffi::{OsStr, OsString};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
+use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use quadfleet::paths;
 
 pub mod live;
+
+/// What a test's flight needs of the machine. Tests of one binary run side by side where they
+/// cannot disturb each other and apart where they could; each flying test takes its turn with
+/// [`fly`] and holds it to its end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flight {
+    /// A realtime flight whose result hangs on its timing (a link kept at the margin of its
+    /// range, a loss at a given time, overruns against a probe): no other realtime flight
+    /// beside it.
+    Alone,
+    /// A realtime flight that waits for a fault and its handling (seconds of timeouts): beside
+    /// others of its kind, up to [`BESIDE_AT_ONCE`].
+    Beside,
+    /// No clock kept (lockstep, `simulate`, replay): one at a time, beside realtime flights
+    /// only where those run at SCHED_FIFO (as root), which a normal-priority process cannot
+    /// take the cores from.
+    OffClock,
+}
+
+/// Realtime flights of kind [`Flight::Beside`] at once.
+const BESIDE_AT_ONCE: usize = 3;
+
+struct Flying {
+    alone: bool,
+    alone_waiting: usize,
+    beside: usize,
+    off_clock: usize,
+}
+
+impl Flying {
+    fn may_start(&self, flight: Flight) -> bool {
+        match flight {
+            Flight::Alone => !self.alone && self.beside == 0,
+            // An alone flight waiting goes first: the alone flights are the suite's longest path.
+            Flight::Beside => {
+                !self.alone && self.alone_waiting == 0 && self.beside < BESIDE_AT_ONCE
+            }
+            Flight::OffClock => self.off_clock == 0 && (!self.alone || realtime_is_fifo()),
+        }
+    }
+
+    fn count(&mut self, flight: Flight, starting: bool) {
+        let counter = match flight {
+            Flight::Alone => {
+                self.alone = starting;
+                return;
+            }
+            Flight::Beside => &mut self.beside,
+            Flight::OffClock => &mut self.off_clock,
+        };
+        if starting {
+            *counter += 1;
+        } else {
+            *counter -= 1;
+        }
+    }
+}
+
+static FLYING: Mutex<Flying> = Mutex::new(Flying {
+    alone: false,
+    alone_waiting: 0,
+    beside: 0,
+    off_clock: 0,
+});
+static FLYING_CHANGED: Condvar = Condvar::new();
+
+/// Whether realtime flights get SCHED_FIFO here: as root they do (the real-time settings are
+/// applied where permitted).
+fn realtime_is_fifo() -> bool {
+    // SAFETY: geteuid(2) has no failure and no side effect.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// A test's turn on the machine, until dropped.
+pub struct Turn(Flight);
+
+/// Wait for a turn to fly `flight`.
+pub fn fly(flight: Flight) -> Turn {
+    let mut flying = FLYING.lock().unwrap_or_else(|e| e.into_inner());
+    if flight == Flight::Alone {
+        flying.alone_waiting += 1;
+    }
+    while !flying.may_start(flight) {
+        flying = FLYING_CHANGED
+            .wait(flying)
+            .unwrap_or_else(|e| e.into_inner());
+    }
+    if flight == Flight::Alone {
+        flying.alone_waiting -= 1;
+    }
+    flying.count(flight, true);
+    Turn(flight)
+}
+
+impl Drop for Turn {
+    fn drop(&mut self) {
+        let mut flying = FLYING.lock().unwrap_or_else(|e| e.into_inner());
+        flying.count(self.0, false);
+        FLYING_CHANGED.notify_all();
+    }
+}
 
 /// A fleet name unique to this test process and `label`.
 pub fn fleet_name(label: &str) -> String {

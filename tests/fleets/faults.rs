@@ -3,13 +3,11 @@
 //! `never`, a coordinator killed with SIGKILL, and a process built from another version of the
 //! message types.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use quadfleet::paths;
 
 /// Four agents on a path at 250 Hz for 8 s, with a range no flight reaches: every lost link
@@ -124,6 +122,7 @@ fn agents_in_last_record(out: &Path) -> Vec<usize> {
 
 #[test]
 fn crashed_agent_is_restarted_and_rejoins() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("crash");
     let (output, out) = run_with(
@@ -162,6 +161,7 @@ fn crashed_agent_is_restarted_and_rejoins() {
 
 #[test]
 fn hung_agent_is_killed_and_restarted() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("hang");
     let (output, out) = run_with(
@@ -188,6 +188,7 @@ fn hung_agent_is_killed_and_restarted() {
 
 #[test]
 fn garbage_messages_are_rejected_and_counted_while_the_fleet_flies() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("garbage");
     // A host stall must not pass for a hang here: this test expects no fault at all.
@@ -226,6 +227,7 @@ fn garbage_messages_are_rejected_and_counted_while_the_fleet_flies() {
 
 #[test]
 fn with_restart_never_the_fleet_flies_on_without_the_agent() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("never");
     let (output, out) = run_with(
@@ -282,6 +284,7 @@ fn final_errors(out: &Path) -> Vec<(u64, f64)> {
 /// behind the reference.
 #[test]
 fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let kill = ["--inject", "kill-leader-at=4s", "--restart", "never"];
     let with = shortened("paper-case2-failover.toml", 16.0, dir.path());
@@ -333,6 +336,7 @@ fn a_killed_leader_is_replaced_by_its_successor_and_the_fleet_keeps_tracking() {
 /// tracking at the end.
 #[test]
 fn a_restarted_leader_steps_down_for_the_successor_that_took_over() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let with = shortened("paper-case2-failover.toml", 16.0, dir.path());
     let fleet = fleet_name("failback");
@@ -370,6 +374,7 @@ fn a_restarted_leader_steps_down_for_the_successor_that_took_over() {
 
 #[test]
 fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("coordkill");
     let scenario = fault_scenario(dir.path());
@@ -409,6 +414,7 @@ fn a_killed_coordinator_takes_every_agent_with_it_and_the_next_run_starts_clean(
 
 #[test]
 fn a_process_built_from_another_version_of_the_messages_is_refused() {
+    let _turn = fly(Flight::Beside);
     use iceoryx2::prelude::*;
 
     /// The agent state as an older contract had it.
@@ -449,6 +455,7 @@ fn a_process_built_from_another_version_of_the_messages_is_refused() {
 
 #[test]
 fn an_agent_started_by_hand_notices_its_coordinator_is_gone() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let fleet = fleet_name("byhand");
     let scenario = fault_scenario(dir.path());

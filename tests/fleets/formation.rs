@@ -1,9 +1,7 @@
 //! Formation flight: x and y tracked through the attitude, offsets and shape changes, in
 //! `simulate`, lockstep (byte-equal) and realtime fleets of real agent processes.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use std::path::Path;
 
 /// Per agent (from 1), the (x, y, z) of each record at time `t_s` in trajectory.csv.
@@ -65,6 +63,7 @@ const COLUMN: [[f64; 3]; 5] = [
 
 #[test]
 fn simulate_flies_the_v_under_both_leaders_and_reports_its_formation() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let mut first_45_loss = Vec::new();
     for name in [
@@ -102,6 +101,7 @@ fn simulate_flies_the_v_under_both_leaders_and_reports_its_formation() {
 
 #[test]
 fn the_plots_of_a_formation_flight_hold_a_top_view_and_the_position_channels() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let out = dir.path().join("run");
     let shape = shortened("formation-shape-change.toml", 45.0, dir.path());
@@ -129,6 +129,7 @@ fn the_plots_of_a_formation_flight_hold_a_top_view_and_the_position_channels() {
 
 #[test]
 fn lockstep_equals_simulate_with_formations_and_shape_changes() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let shape = shortened("formation-shape-change.toml", 50.0, dir.path());
     let sim = dir.path().join("sim");
@@ -152,6 +153,7 @@ fn lockstep_equals_simulate_with_formations_and_shape_changes() {
 
 #[test]
 fn a_shape_change_is_flown_in_realtime() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name("formation-rt");
@@ -222,6 +224,7 @@ fn formation_keys_without_a_formation_are_refused_naming_the_key() {
 /// the agents take off and end where trajectory.csv has them, metres along x and y away.
 #[test]
 fn the_foxglove_scene_moves_with_the_formation() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let out = dir.path().join("sim");
     let shape = shortened("formation-shape-change.toml", 45.0, dir.path());

@@ -1,12 +1,10 @@
 //! `--mcap` writes a run as MCAP with a channel per agent state, the links, the reference and
 //! the timing; read back here with the mcap crate, channel by channel.
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use common::*;
+use crate::common::*;
 
 /// Per topic: (schema name, schema encoding, message encoding).
 type Encodings = BTreeMap<String, (String, String, String)>;
@@ -52,6 +50,7 @@ fn simulate_noncooperative_with_mcap(out: &Path) {
 
 #[test]
 fn simulate_writes_every_record_and_link_event_as_mcap() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let out = dir.path().join("sim");
     simulate_noncooperative_with_mcap(&out);
@@ -84,6 +83,7 @@ fn simulate_writes_every_record_and_link_event_as_mcap() {
 
 #[test]
 fn a_fleet_run_adds_its_timing_to_the_mcap_file() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let scenario = shortened("paper-case2-cooperative.toml", 5.0, dir.path());
     let out = dir.path().join("run");
@@ -104,6 +104,7 @@ fn a_fleet_run_adds_its_timing_to_the_mcap_file() {
 /// trajectory and the lost 4-5 link shows red once it is lost.
 #[test]
 fn the_mcap_file_holds_the_fleet_as_a_foxglove_scene() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let out = dir.path().join("sim");
     simulate_noncooperative_with_mcap(&out);

@@ -1,9 +1,7 @@
 //! `coordinator run --mode lockstep` against `simulate`: real agent processes, real iceoryx2
 //! shared memory, byte-identical records.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 fn lockstep_equals_simulate(name: &str, label: &str) {
     let dir = temp_dir();
@@ -37,11 +35,13 @@ fn lockstep_equals_simulate_of(scenario: &std::path::Path, label: &str, dir: &te
 
 #[test]
 fn lockstep_equals_simulate_case2_cooperative() {
+    let _turn = fly(Flight::OffClock);
     lockstep_equals_simulate("paper-case2-cooperative.toml", "ls-coop");
 }
 
 #[test]
 fn lockstep_equals_simulate_case2_noncooperative() {
+    let _turn = fly(Flight::OffClock);
     lockstep_equals_simulate("paper-case2-noncooperative.toml", "ls-noncoop");
 }
 
@@ -49,6 +49,7 @@ fn lockstep_equals_simulate_case2_noncooperative() {
 /// every link, the agent processes fly byte for byte what `simulate` computes.
 #[test]
 fn lockstep_equals_simulate_with_delay_jitter_and_burst_loss() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let bursts = shortened("paper-case2-cooperative-bursts.toml", 30.0, dir.path());
     lockstep_equals_simulate_of(&bursts, "ls-bursts", &dir);
@@ -68,6 +69,7 @@ fn lockstep_equals_simulate_with_delay_jitter_and_burst_loss() {
 /// The neighbour convention, a long delay and Bernoulli loss with dropped terms.
 #[test]
 fn lockstep_equals_simulate_with_neighbour_convention_and_dropped_terms() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let text = std::fs::read_to_string(scenario("paper-case2-cooperative-delay.toml"))
         .unwrap()
@@ -86,6 +88,7 @@ fn lockstep_equals_simulate_with_neighbour_convention_and_dropped_terms() {
 /// same tick of the switch in every mode.
 #[test]
 fn lockstep_equals_simulate_across_a_topology_switch_with_the_network_on() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let text = std::fs::read_to_string(scenario("paper-case2-switch.toml"))
         .unwrap()
@@ -104,6 +107,7 @@ fn lockstep_equals_simulate_across_a_topology_switch_with_the_network_on() {
 /// tick in every mode.
 #[test]
 fn lockstep_equals_simulate_across_a_change_of_leader() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let text = std::fs::read_to_string(scenario("paper-case2-leader-change.toml"))
         .unwrap()
@@ -127,6 +131,7 @@ fn lockstep_equals_simulate_across_a_change_of_leader() {
 /// Two fleets at once, different names: each still equals its own simulation.
 #[test]
 fn two_fleets_run_side_by_side_without_interfering() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let coop = shortened("paper-case2-cooperative.toml", 20.0, dir.path());
     let case1 = dir.path().join("case1.toml");

@@ -5,19 +5,12 @@
 //! Built with the feature `cross-host` only (`cargo test --workspace --features cross-host`).
 #![cfg(feature = "cross-host")]
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::live::*;
-use common::*;
-
-/// Fleets across hosts are timing-sensitive: one at a time in this binary. Each test has a
-/// subnet of its own (`NetHosts::new`).
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+use crate::common::live::*;
+use crate::common::*;
 
 /// Network namespaces, one per host: `a` (the coordinator's), then `b`, `c`, ... (the hosts),
 /// each joined to a bridge in `a` by a veth pair of its own, and the fleet's keys (`coordinator
@@ -40,7 +33,7 @@ fn host_name(side: usize) -> String {
 
 /// Make a fleet's keys in `dir` with `coordinator keys`.
 fn make_keys(dir: &Path, hosts: &[&str]) {
-    let mut command = common::coordinator();
+    let mut command = crate::common::coordinator();
     command.arg("keys").arg(dir);
     for host in hosts {
         command.args(["--host", host]);
@@ -438,7 +431,7 @@ fn assert_success(output: &std::process::Output) {
 /// coordinator's live view shows every host's agents to Foxglove's client.
 #[test]
 fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(1) else {
         return;
     };
@@ -536,14 +529,14 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
 }
 
 /// Without the cooperative leader the stretched chain loses link 4-5 (or its neighbours, see
-/// tests/runtime_realtime.rs) around 80 s, across hosts as on one.
+/// tests/fleets/realtime.rs) around 80 s, across hosts as on one.
 ///
 /// At time scale 5, not 10: a state crossing hosts is a tick or two of wall time late, which a
 /// time scale multiplies into simulated delay. At 10 the chain parted at 65.5-68 s in two of
 /// four runs on a quiet host (the delay loosens the chain's grip), at 5 at 76-81 s in four.
 #[test]
 fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_leader() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(2) else {
         return;
     };
@@ -576,7 +569,7 @@ fn case2_across_two_hosts_loses_the_stretched_chain_without_the_cooperative_lead
 /// Lockstep across hosts flies byte for byte what `simulate` computes.
 #[test]
 fn lockstep_across_two_hosts_equals_simulate() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::OffClock);
     let Some(hosts) = NetHosts::new(3) else {
         return;
     };
@@ -612,7 +605,7 @@ fn lockstep_across_two_hosts_equals_simulate() {
 /// keeps its records and exits 1 (an agent failure), and nothing is left running.
 #[test]
 fn a_killed_host_process_is_reported_with_its_agents() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(4) else {
         return;
     };
@@ -709,7 +702,7 @@ fn a_host_that_does_not_answer_is_named_and_nothing_starts() {
 /// stranger is heard when it should be.
 #[test]
 fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(8) else {
         return;
     };
@@ -794,7 +787,7 @@ fn only_the_fleets_coordinator_gets_an_answer_from_a_host() {
 /// so, and the fleet flies to its end with every agent and every row.
 #[test]
 fn a_second_coordinator_with_the_fleets_keys_cannot_stop_a_flight() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(9) else {
         return;
     };
@@ -868,7 +861,7 @@ fn refused_run(hosts: &NetHosts, domains: &EndedDomains, dir: &Path, fleet: &str
 /// the run names host b and the reason, exits 2, and nothing flies.
 #[test]
 fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(10) else {
         return;
     };
@@ -895,8 +888,8 @@ fn a_launch_beyond_the_hosts_limits_is_refused_with_the_reason() {
 fn a_host_with_another_fleets_keys_is_named_and_nothing_starts() {
     // Nothing flies, but its seconds of refused handshakes ran beside the flights once, and in two
     // full runs then a flight failed each time (the cut-network test lost host b's timing
-    // files once, which it never did alone in five runs): one at a time, as the flights.
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // files once, which it never did alone in five runs): alone, as the timing-sensitive flights.
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(11) else {
         return;
     };
@@ -947,7 +940,7 @@ fn a_hosts_file_without_keys_is_refused_unless_insecure() {
     assert!(!dir.path().join("run").join("summary.json").exists());
     assert!(fleet_processes(&fleet).is_empty());
     // A host process likewise: --keys or --insecure.
-    let host = common::coordinator()
+    let host = crate::common::coordinator()
         .args(["host", "--name", "b", "--listen", "tcp/127.0.0.1:9"])
         .output()
         .expect("coordinator host");
@@ -1034,7 +1027,7 @@ fn assert_status_and_list_name_the_hosts(hosts: &NetHosts, run: &SplitRun) {
 /// process dies, and no record row is lost.
 #[test]
 fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_else() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(5) else {
         return;
     };
@@ -1154,7 +1147,7 @@ fn assert_recovered(run: SplitRun, agent_id: u64, first_faults: &[&str]) -> serd
 /// coordinator asks host b for its next process, and it rejoins; the run recovered.
 #[test]
 fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(6) else {
         return;
     };
@@ -1174,7 +1167,7 @@ fn an_agent_killed_on_another_host_is_restarted_there_and_rejoins() {
 /// rejoin; the run recovered and nothing is left running.
 #[test]
 fn a_host_process_started_again_gets_its_agents_back() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(7) else {
         return;
     };
@@ -1215,7 +1208,7 @@ fn a_host_process_started_again_gets_its_agents_back() {
 /// says why; the coordinator restarts it there, as on one host.
 #[test]
 fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(16) else {
         return;
     };
@@ -1241,7 +1234,7 @@ fn a_hung_agent_on_another_host_is_killed_by_its_host_and_restarted() {
 /// policy the run fails (exit 1), it does not end `completed`.
 #[test]
 fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(12) else {
         return;
     };
@@ -1276,7 +1269,7 @@ fn a_host_gone_quiet_is_a_fault_of_its_agents_named_with_the_host() {
 /// the coordinator asks, each is restarted and rejoins, and the run recovered as planned.
 #[test]
 fn injected_faults_reach_the_agents_of_another_host() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(hosts) = NetHosts::new(13) else {
         return;
     };
@@ -1330,7 +1323,7 @@ fn altitudes(out: &Path) -> Vec<f64> {
 /// was up to 0.19 m here, see docs/hosts.md).
 #[test]
 fn case2_with_every_agent_on_a_host_of_its_own() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::with_hosts(14, 5) else {
         return;
     };
@@ -1431,7 +1424,7 @@ fn case2_with_every_agent_on_a_host_of_its_own() {
 /// their files came home at the end, with the probe that host b ran beside them.
 #[test]
 fn a_soak_across_two_hosts_counts_every_agent() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(15) else {
         return;
     };
@@ -1463,7 +1456,7 @@ fn a_soak_across_two_hosts_counts_every_agent() {
         .arg(hosts.hosts_file(dir.path()))
         .args(["--fleet", &fleet, "--out"])
         .arg(&out)
-        // A loop that falls behind, not a noisy host (see tests/soak.rs).
+        // A loop that falls behind, not a noisy host (see tests/fleets/soak.rs).
         .args([
             "--max-lateness-p99-us",
             "50000",
@@ -1528,7 +1521,7 @@ fn a_soak_across_two_hosts_counts_every_agent() {
 /// beside its agents there, and the table a line per host.
 #[test]
 fn a_fleet_bench_across_two_hosts_puts_each_hosts_agents_beside_its_own_probe() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let Some(hosts) = NetHosts::new(18) else {
         return;
     };
@@ -1595,7 +1588,7 @@ fn a_fleet_bench_across_two_hosts_puts_each_hosts_agents_beside_its_own_probe() 
 /// lockstep fleet is byte-equal to `simulate` of the same build.
 #[test]
 fn a_law_of_a_build_of_its_own_flies_across_hosts() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let Some(mut hosts) = NetHosts::new(17) else {
         return;
     };

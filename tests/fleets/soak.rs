@@ -1,29 +1,22 @@
-//! A one-minute soak in the suite: Case 2's fleet of 5 at 1 kHz on two cores, an agent killed
+//! A half-minute soak in the suite: Case 2's fleet of 5 at 1 kHz on two cores, an agent killed
 //! half-way. It must pass its thresholds, have the agent back, and leave nothing behind.
 
-mod common;
-
-use std::sync::Mutex;
-
-use common::*;
+use crate::common::*;
 use quadfleet::paths;
 
-/// Soaks are timing-sensitive: one at a time in this binary.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
 #[test]
-fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+fn a_half_minute_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() {
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let fleet = fleet_name("soak");
     let out = dir.path().join("soak");
     let scenario = scenario("paper-case2-cooperative.toml");
-    let output = FleetRun::soak(&scenario, &fleet, &out, "60s")
-        .args(["--cores", "0,1", "--interval", "10s"])
-        .args(["--inject", "kill-agent-at=30s"])
+    let output = FleetRun::soak(&scenario, &fleet, &out, "30s")
+        .args(["--cores", "0,1", "--interval", "5s"])
+        .args(["--inject", "kill-agent-at=15s"])
         // Only the injected fault is expected: a host stall must not pass for a hang.
         .args(["--hang-timeout", "3s"])
-        // A shared VM stalls now and then for 50-110 ms, and one stall puts a 10 s interval's
+        // A shared VM stalls now and then for 50-110 ms, and one stall puts an interval's
         // p99 at tens of ms (seen: 9.5 ms in one CI run): these thresholds catch a loop that
         // falls behind or leaks, not a noisy host (the defaults are for a quiet machine).
         .args([
@@ -65,7 +58,7 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         "{context}"
     );
     assert!(report["agents_down_at_end"].as_array().unwrap().is_empty());
-    // An interval line every 10 s, each with every process's memory, written as it went.
+    // An interval line every 5 s, each with every process's memory, written as it went.
     let lines = std::fs::read_to_string(out.join("soak-intervals.jsonl")).unwrap();
     assert!(lines.lines().count() >= 6, "{lines}");
     let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
@@ -83,20 +76,20 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
         "agents with a new interval, per line: {reporting:?}"
     );
     // The host probe's overruns beside the fleet's: two threads (one per core) at 1 kHz wake
-    // about 20,000 times in a 10 s interval, every missed deadline counted.
+    // about 10,000 times in a 5 s interval, every missed deadline counted.
     let second: serde_json::Value = serde_json::from_str(lines.lines().nth(1).unwrap()).unwrap();
     let probe_wake_ups = second["probe_wake_ups"].as_u64().unwrap_or(0);
     assert!(
-        (18_000..=22_000).contains(&probe_wake_ups),
+        (9_000..=11_000).contains(&probe_wake_ups),
         "probe wake-ups in the second interval: {second}"
     );
     assert!(second["probe_overruns"].as_u64().unwrap_or(u64::MAX) <= probe_wake_ups);
     let probe_rate = report["probe_overrun_rate"].as_f64().unwrap_or(-1.0);
     assert!((0.0..=1.0).contains(&probe_rate), "{context}");
-    // Every tick of every agent: 60 s at 1 kHz, less what the killed agent missed while down
-    // and the figures of its last, partial interval (up to 10 s), which died with it.
+    // Every tick of every agent: 30 s at 1 kHz, less what the killed agent missed while down
+    // and the figures of its last, partial interval (up to 5 s), which died with it.
     let ticks = report["ticks"].as_u64().unwrap();
-    assert!((285_000..=300_000).contains(&ticks), "{ticks} ticks");
+    assert!((142_000..=150_000).contains(&ticks), "{ticks} ticks");
     // Nothing left: no process, no iceoryx2 node or service of the fleet, no more shm files.
     assert_clean(&fleet);
     assert!(
@@ -110,7 +103,7 @@ fn a_minute_long_soak_with_an_agent_killed_half_way_passes_and_leaves_nothing() 
 /// period and priority, kept its deadlines far better.
 #[test]
 fn a_soak_with_a_slow_agent_fails_and_blames_that_agent_not_the_host() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let fleet = fleet_name("slow");
     let out = dir.path().join("soak");

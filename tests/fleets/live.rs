@@ -7,16 +7,14 @@
 //! both, and sets `QUADFLEET_REQUIRE_LIVE_CLIENT` so that a missing client fails there);
 //! elsewhere, without them, its tests say SKIPPED and pass without watching.
 
-mod common;
-
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use common::live::*;
-use common::*;
+use crate::common::live::*;
+use crate::common::*;
 
 /// Run `command`, a command with `--live 127.0.0.1:PORT`, watched by Foxglove's client on
 /// `port` until both end, each successfully: what the client received (`None` where the
@@ -138,6 +136,7 @@ fn layout_paths() -> Vec<LayoutPath> {
 /// going red), and the reference where it is.
 #[test]
 fn foxglove_s_client_watches_a_simulation_in_foxglove_s_schemas() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let port = free_port();
     let received_path = dir.path().join("received.jsonl");
@@ -307,6 +306,7 @@ fn stalled_viewer(port: u16, channels: usize) -> TcpStream {
 /// byte-equal to a run without a viewer, and the summary says what that viewer missed.
 #[test]
 fn a_viewer_that_never_reads_changes_no_record_and_is_told_what_it_missed() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let scenario = scenario("paper-case2-cooperative.toml");
     let alone = dir.path().join("alone");
@@ -380,6 +380,7 @@ fn a_live_port_already_taken_stops_the_run_before_anything_flies() {
 /// (`docs/foxglove-layout.json`) finds every topic and value it shows.
 #[test]
 fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let port = free_port();
     let received_path = dir.path().join("received.jsonl");
@@ -440,6 +441,7 @@ fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
 /// left as it was.
 #[test]
 fn a_finished_run_is_replayed_to_foxglove_s_client() {
+    let _turn = fly(Flight::OffClock);
     let dir = temp_dir();
     let out = dir.path().join("run");
     simulate(&scenario("paper-case2-noncooperative.toml"), &out);

@@ -1,14 +1,7 @@
 //! `coordinator run --mode realtime`: the agents' own clocks, a time scale, the paper's
 //! Case 2 result, and clean shutdown on SIGINT.
 
-mod common;
-
-use std::sync::Mutex;
-
-use common::*;
-
-/// Realtime runs are timing-sensitive: one at a time in this binary.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+use crate::common::*;
 
 /// Case 2 in real time at ten times its speed, at 200 Hz instead of the paper's 1 kHz: at 1 kHz
 /// that is a 100 us wall period, which five agents on two shared cores do not keep (49-86 % of
@@ -20,7 +13,7 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
     let out = dir.path().join("run");
     let fleet = fleet_name(label);
     let scenario = with_settings(name, &[("loop_rate_hz", 200.0)], dir.path());
-    // These tests judge links and tracking, not hang detection (tests/faults.rs does): a host
+    // These tests judge links and tracking, not hang detection (tests/fleets/faults.rs does): a host
     // stall must not get an agent killed as hung. A fresh-clone CI run (stop 20) saw three
     // agents' states stop reaching the coordinator for 615 ms, past the 500 ms default.
     FleetRun::run(&scenario, &fleet, &out)
@@ -31,7 +24,7 @@ fn realtime(name: &str, label: &str) -> (tempfile::TempDir, std::path::PathBuf, 
 
 #[test]
 fn realtime_case2_noncooperative_loses_a_link_of_the_stretched_chain_around_80_s() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let (_dir, out, fleet) = realtime("paper-case2-noncooperative.toml", "rt-noncoop");
     // The chain stretches past the range around 80 s (Figure 9: link 4-5, which simulate and
     // lockstep lose at 80.44 s exactly). Links 2-3, 3-4 and 4-5 are then within 6 cm of each
@@ -73,7 +66,7 @@ fn realtime_case2_noncooperative_loses_a_link_of_the_stretched_chain_around_80_s
 
 #[test]
 fn realtime_case2_cooperative_keeps_every_link() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let (_dir, out, fleet) = realtime("paper-case2-cooperative.toml", "rt-coop");
     let summary = summary(&out);
     assert!(
@@ -120,7 +113,7 @@ fn realtime_case2_cooperative_keeps_every_link() {
 /// transport did to the timing.
 #[test]
 fn a_realtime_fleet_loses_the_packets_simulate_loses_and_counts_them() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let (dir, out, fleet) = realtime("paper-case2-cooperative-bursts.toml", "rt-bursts");
     let sim = dir.path().join("sim");
     simulate(
@@ -174,7 +167,7 @@ fn bench_fleet(args: &[&str]) -> (std::process::Output, serde_json::Value) {
 /// case; the real-time settings are said in one line for the fleet, not per agent.
 #[test]
 fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let (output, report) = bench_fleet(&["--agents", "3", "--duration", "3s", "--pause", "200ms"]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{stderr}");
@@ -211,7 +204,7 @@ fn a_fleet_stopped_for_200_ms_catches_up_and_is_back_on_time() {
 /// flying, and the bench's line and `fleet.json` name it with its figures.
 #[test]
 fn a_fleet_over_its_cores_capacity_says_so() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let (output, report) = bench_fleet(&[
         "--agents",
         "64",
@@ -247,7 +240,7 @@ fn a_fleet_over_its_cores_capacity_says_so() {
 
 #[test]
 fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name("sigint");
@@ -300,7 +293,7 @@ fn sigint_stops_the_fleet_reaps_every_agent_and_keeps_the_records() {
 
 #[test]
 fn interval_logs_hold_every_tick_as_the_run_goes() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let scenario = shortened("paper-case2-cooperative.toml", 20.0, dir.path());
     let out = dir.path().join("run");
@@ -331,7 +324,7 @@ fn interval_logs_hold_every_tick_as_the_run_goes() {
 
 #[test]
 fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Beside);
     let dir = temp_dir();
     let out = dir.path().join("run");
     let fleet = fleet_name("stop");
@@ -391,7 +384,7 @@ fn list_shows_a_running_fleet_and_stop_ends_it_cleanly() {
 /// gives the simulated table exactly; the range swept from 4 m to 0.5 m loses every link.
 #[test]
 fn a_sweep_flies_its_cases_as_fleets() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let scenario = with_settings(
         "paper-case2-cooperative.toml",
