@@ -19,6 +19,11 @@ use crate::common::*;
 /// Run `command`, a command with `--live 127.0.0.1:PORT`, watched by Foxglove's client on
 /// `port` until both end, each successfully: what the client received (`None` where the
 /// client cannot run, see [`client_missing`]).
+///
+/// The client (Node.js) starts after the command and must connect while it lasts, a few
+/// seconds: a test that watches flies alone ([`Flight::Alone`]). Beside three fault flights at
+/// SCHED_FIFO, the client once connected after the fleet had flown and received no
+/// `/timing/intervals` message.
 fn watched(mut command: Command, port: u16, out: &Path) -> Option<Received> {
     let mut watched = command.spawn().expect("the watched command");
     let Some(mut client) = foxglove_client(port, out) else {
@@ -136,7 +141,8 @@ fn layout_paths() -> Vec<LayoutPath> {
 /// going red), and the reference where it is.
 #[test]
 fn foxglove_s_client_watches_a_simulation_in_foxglove_s_schemas() {
-    let _turn = fly(Flight::OffClock);
+    // Its client must connect while the run lasts: see [`watched`].
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let port = free_port();
     let received_path = dir.path().join("received.jsonl");
@@ -380,7 +386,8 @@ fn a_live_port_already_taken_stops_the_run_before_anything_flies() {
 /// (`docs/foxglove-layout.json`) finds every topic and value it shows.
 #[test]
 fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
-    let _turn = fly(Flight::Beside);
+    // Its client must connect while the run lasts: see [`watched`].
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let port = free_port();
     let received_path = dir.path().join("received.jsonl");
@@ -441,7 +448,8 @@ fn foxglove_s_client_watches_a_fleet_with_its_timing_series() {
 /// left as it was.
 #[test]
 fn a_finished_run_is_replayed_to_foxglove_s_client() {
-    let _turn = fly(Flight::OffClock);
+    // Its client must connect while the run lasts: see [`watched`].
+    let _turn = fly(Flight::Alone);
     let dir = temp_dir();
     let out = dir.path().join("run");
     simulate(&scenario("paper-case2-noncooperative.toml"), &out);
