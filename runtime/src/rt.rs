@@ -238,7 +238,8 @@ pub fn set_up_timed_thread(core: Option<usize>, fifo_priority: Option<i32>) -> V
 pub struct RealtimeSettings {
     /// SCHED_FIFO at this priority for the control loop.
     pub fifo_priority: Option<i32>,
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page fault on the loop.
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)` ([`lock_memory`]): a page once
+    /// touched stays, so the loop takes no page fault after its first ticks.
     pub lock_memory: bool,
     /// Hold `/dev/cpu_dma_latency` at 0, which keeps idle cores out of deep sleep states (as
     /// cyclictest does). A request for the whole machine: one holder is enough.
@@ -362,16 +363,39 @@ pub struct RealtimeGuard {
     pub not_applied: Vec<String>,
 }
 
+/// Lock the pages the process touches in memory, now and from now on.
+///
+/// `MCL_ONFAULT` locks a page when it is first touched instead of faulting in every page
+/// mapped: an agent's binary, libc and the shared segments it maps are mostly code and slots it
+/// never touches, and locking them all made it 12.1 MiB resident at 64 agents. What the loop
+/// touches is touched by its first ticks (and by `prepare` before them), and stays.
+/// Kernels before 4.4 have no `MCL_ONFAULT`: there every mapped page is locked.
+fn lock_memory() -> std::io::Result<()> {
+    let lock = |flags| {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(flags) } == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    };
+    match lock(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) {
+        Err(error) if error.raw_os_error() == Some(libc::EINVAL) => {
+            lock(libc::MCL_CURRENT | libc::MCL_FUTURE)
+        }
+        result => result,
+    }
+}
+
 /// Apply `settings` to the calling process (SCHED_FIFO for the whole process, so call it
 /// before starting threads that should not inherit it).
 pub fn apply_realtime(settings: RealtimeSettings) -> RealtimeGuard {
     let mut not_applied = Vec::new();
-    // Memory first: MCL_CURRENT faults in every page mapped so far, work done at the
-    // caller's old policy rather than at the fleet's SCHED_FIFO priority.
-    // SAFETY: mlockall takes flags only.
-    if settings.lock_memory && unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0
-    {
-        not_applied.push(format!("mlockall: {}", std::io::Error::last_os_error()));
+    // Memory first, at the caller's old policy rather than at the fleet's SCHED_FIFO priority.
+    if settings.lock_memory {
+        if let Err(error) = lock_memory() {
+            not_applied.push(format!("mlockall: {error}"));
+        }
     }
     if let Some(priority) = settings.fifo_priority {
         let param = libc::sched_param {
