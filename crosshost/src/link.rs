@@ -9,6 +9,7 @@
 //! so that a state waits at most that long before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
 //! it lists every local service.
 
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -20,6 +21,7 @@ use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::names;
 use runtime::transport::{self, Ipc};
+use scenario::Scenario;
 
 /// How often the link looks for services that appeared or went. A discovery round lists every
 /// service of the iceoryx2 system and took 2-10 ms here, during which nothing crosses: at every
@@ -116,14 +118,75 @@ pub fn is_fleet_service(fleet: &str, service: &str) -> bool {
     names::fleet_of(service) == Some(fleet)
 }
 
+/// The agents' state streams a host's link carries to and from the other hosts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum StateStreams {
+    /// Every agent's.
+    Every,
+    /// Only these agents' (ids from 1).
+    Only(BTreeSet<usize>),
+}
+
+impl StateStreams {
+    /// The state streams that must cross for the agents flown here (`here`, ids from 1): the
+    /// states of agents elsewhere that someone here hears, and the states of agents here that
+    /// someone elsewhere hears. Who hears whom is [`Scenario::listened_agents`]; the
+    /// coordinator hears every agent (`coordinator_here`: this is its host).
+    ///
+    /// Each stream crosses at the fleet's rate, and each frame costs both hosts' links a Zenoh
+    /// put, a QUIC packet and the thread wake-ups around them: a ring of 64 agents split over
+    /// two hosts needs the states of four agents across between its hosts, not of 64.
+    pub fn needed(scenario: &Scenario, here: &BTreeSet<usize>, coordinator_here: bool) -> Self {
+        let agents = 1..=scenario.agent_count();
+        let heard_by = |listener: usize, agent: usize| {
+            scenario
+                .listened_agents(listener - 1)
+                .contains(&(agent - 1))
+        };
+        let heard_here = |agent: usize| {
+            coordinator_here || here.iter().any(|&listener| heard_by(listener, agent))
+        };
+        let heard_elsewhere = |agent: usize| {
+            !coordinator_here
+                || agents
+                    .clone()
+                    .filter(|listener| !here.contains(listener))
+                    .any(|listener| heard_by(listener, agent))
+        };
+        StateStreams::Only(
+            agents
+                .clone()
+                .filter(|agent| {
+                    if here.contains(agent) {
+                        heard_elsewhere(*agent)
+                    } else {
+                        heard_here(*agent)
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// Whether `service`, one of `fleet`'s, crosses: every service but the state streams left
+    /// out.
+    fn carries(&self, fleet: &str, service: &str) -> bool {
+        match (self, names::state_agent(fleet, service)) {
+            (StateStreams::Only(agents), Some(agent)) => agents.contains(&agent),
+            _ => true,
+        }
+    }
+}
+
 impl FleetLink {
-    /// Start the link of `fleet` on `session` in this process's iceoryx2 domain, waking at least
-    /// once a `period`, its thread at SCHED_FIFO `fifo_priority` when given and permitted.
-    /// `host` names the link's node (`quadfleet/<fleet>/link/<host>`).
+    /// Start the link of `fleet` on `session` in this process's iceoryx2 domain, carrying
+    /// `states` of the agents' state streams, waking at least once a `period`, its thread at
+    /// SCHED_FIFO `fifo_priority` when given and permitted. `host` names the link's node
+    /// (`quadfleet/<fleet>/link/<host>`).
     pub fn start(
         session: zenoh::Session,
         fleet: &str,
         host: &str,
+        states: StateStreams,
         period: Duration,
         fifo_priority: Option<i32>,
     ) -> Result<FleetLink, LinkStartError> {
@@ -145,7 +208,7 @@ impl FleetLink {
                         let _ = runtime::rt::set_fifo_priority(priority);
                     }
                     // The node and the link live on this thread (an ipc node is not Send).
-                    let link = open_link(session, &node_name, fleet);
+                    let link = open_link(session, &node_name, fleet, states);
                     let (mut link, listener) = match link {
                         Ok(opened) => opened,
                         Err(error) => {
@@ -209,13 +272,16 @@ fn open_link(
     session: zenoh::Session,
     node_name: &str,
     fleet: String,
+    states: StateStreams,
 ) -> Result<(FleetTunnel, impl WakeListener), LinkStartError> {
     let node = transport::create_node(node_name)?;
     let config = transport::fleet_config();
     let carrier =
         ZenohCarrier::open(session).map_err(|error| LinkStartError::Carrier(error.to_string()))?;
-    let mut link = Link::new(node, Tunnel::new(carrier, &config))
-        .with_filter(move |name: &ServiceName| is_fleet_service(&fleet, name.as_str()));
+    let mut link =
+        Link::new(node, Tunnel::new(carrier, &config)).with_filter(move |name: &ServiceName| {
+            is_fleet_service(&fleet, name.as_str()) && states.carries(&fleet, name.as_str())
+        });
     let listener = link
         .listener()
         .map_err(|error| LinkStartError::Wake(error.to_string()))?;
@@ -306,6 +372,42 @@ mod tests {
             runtime::procfs::own_threads()
         );
         drop(session);
+    }
+
+    /// Case 2's path 1-2-3-4-5, its leader (agent 1) hearing agent 2 too.
+    #[test]
+    fn a_state_stream_crosses_only_where_an_agent_on_the_other_side_hears_it() {
+        let case2 = Scenario::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../scenarios/paper-case2-cooperative.toml"),
+        )
+        .expect("Case 2");
+        let only = |agents: &[usize]| StateStreams::Only(agents.iter().copied().collect());
+        let here = |agents: &[usize]| agents.iter().copied().collect::<BTreeSet<usize>>();
+        // Host b flies 4 and 5: it sends both (the coordinator hears every agent) and takes 3's.
+        assert_eq!(
+            StateStreams::needed(&case2, &here(&[4, 5]), false),
+            only(&[3, 4, 5])
+        );
+        // The coordinator's host flies 1-3: 4 and 5 come, 3 goes (4 hears it), 1 and 2 stay.
+        assert_eq!(
+            StateStreams::needed(&case2, &here(&[1, 2, 3]), true),
+            only(&[3, 4, 5])
+        );
+        // Agent 2 alone elsewhere hears 1 and 3.
+        assert_eq!(
+            StateStreams::needed(&case2, &here(&[2]), false),
+            only(&[1, 2, 3])
+        );
+        assert_eq!(
+            StateStreams::needed(&case2, &here(&[1, 3, 4, 5]), true),
+            only(&[1, 2, 3])
+        );
+        let streams = only(&[3]);
+        assert!(streams.carries("c", &names::agent_state("c", 3)));
+        assert!(!streams.carries("c", &names::agent_state("c", 2)));
+        assert!(streams.carries("c", &names::records("c")));
+        assert!(StateStreams::Every.carries("c", &names::agent_state("c", 2)));
     }
 
     #[test]

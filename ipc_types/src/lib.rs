@@ -345,6 +345,16 @@ pub mod names {
         format!("{PREFIX}{fleet}/agent/{agent_id}/state")
     }
 
+    /// The agent (from 1) whose state stream `name` is, if it is one of `fleet`'s.
+    pub fn state_agent(fleet: &str, name: &str) -> Option<usize> {
+        let id = name
+            .strip_prefix(PREFIX)?
+            .strip_prefix(fleet)?
+            .strip_prefix("/agent/")?
+            .strip_suffix("/state")?;
+        id.parse().ok().filter(|&id| agent_state(fleet, id) == name)
+    }
+
     /// Every agent's state at the record ticks, for the coordinator.
     pub fn records(fleet: &str) -> String {
         format!("{PREFIX}{fleet}/records")
@@ -420,6 +430,18 @@ mod tests {
     fn names_are_namespaced_by_fleet() {
         assert_eq!(names::agent_state("a", 2), "quadfleet/a/agent/2/state");
         assert_eq!(names::fleet_of(&names::records("b-1")), Some("b-1"));
+        assert_eq!(
+            names::state_agent("a", &names::agent_state("a", 12)),
+            Some(12)
+        );
+        for other in [
+            names::agent_state("ab", 12),
+            names::records("a"),
+            "quadfleet/a/agent/012/state".to_string(),
+            "quadfleet/a/agent/x/state".to_string(),
+        ] {
+            assert_eq!(names::state_agent("a", &other), None, "{other}");
+        }
         assert!(names::FleetName::new("case2_test-7").is_ok());
         assert!(names::FleetName::new("a/b").is_err() && names::FleetName::new("").is_err());
         assert!(names::FleetName::new(&"f".repeat(65)).is_err());

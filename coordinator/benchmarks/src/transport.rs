@@ -891,7 +891,7 @@ pub fn run_transport_bench(
 #[cfg(feature = "cross-host")]
 mod tunnel {
     use super::*;
-    use crosshost::link::FleetLink;
+    use crosshost::link::{FleetLink, StateStreams};
     use crosshost::session::{self, Endpoints, Security};
 
     /// How long each side sleeps between two looks for the other's message.
@@ -930,8 +930,15 @@ mod tunnel {
             };
             let endpoints = loopback(tag, side, 0);
             let session = session::open(&endpoints).map_err(EndpointError::backend)?;
-            let link = FleetLink::start(session, &bench_fleet(tag), host, link_period, None)
-                .map_err(EndpointError::backend)?;
+            let link = FleetLink::start(
+                session,
+                &bench_fleet(tag),
+                host,
+                StateStreams::Every,
+                link_period,
+                None,
+            )
+            .map_err(EndpointError::backend)?;
             Ok(Self { _link: link, ports })
         }
     }

@@ -12,7 +12,7 @@ use crosshost::control::{
     LaunchRequest, PendingAnswer,
 };
 use crosshost::keys::{Member, MemberKeys};
-use crosshost::link::FleetLink;
+use crosshost::link::{FleetLink, StateStreams};
 use crosshost::session::{self, Endpoints, Security};
 use launch::supervise::InjectionKind;
 use scenario::hosts::{Host, HostsPlan};
@@ -89,10 +89,14 @@ impl RemoteFleet {
         for host in &plan.hosts {
             reach(&session, host, reach_timeout)?;
         }
+        let here = (1..=scenario.agent_count())
+            .filter(|&agent| plan.host_of(agent).is_none())
+            .collect();
         let link = FleetLink::start(
             session.clone(),
             &options.fleet,
             "coordinator",
+            StateStreams::needed(scenario, &here, true),
             link_period(scenario, options.time_scale),
             link_priority(options.realtime.fifo_priority),
         )

@@ -21,7 +21,7 @@ use crosshost::control::{
     self, AgentExit, HostFile, HostReply, HostRequest, HostServer, InjectedSignal, LaunchRequest,
 };
 use crosshost::keys::{KeysError, Member, MemberKeys};
-use crosshost::link::FleetLink;
+use crosshost::link::{FleetLink, StateStreams};
 use crosshost::session::{self, Endpoints, Security};
 use ipc_types::names::FleetName;
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
@@ -629,6 +629,7 @@ fn launch_fleet(
         session.clone(),
         &launch.fleet,
         &options.name,
+        StateStreams::needed(&scenario, &launch.agents.iter().copied().collect(), false),
         link_period(&scenario, launch.time_scale),
         link_priority(launch.fifo_priority),
     )
