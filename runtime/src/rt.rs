@@ -367,9 +367,11 @@ pub struct RealtimeGuard {
 ///
 /// `MCL_ONFAULT` locks a page when it is first touched instead of faulting in every page
 /// mapped: an agent's binary, libc and the shared segments it maps are mostly code and slots it
-/// never touches, and locking them all made it 12.1 MiB resident at 64 agents. What the loop
-/// touches is touched by its first ticks (and by `prepare` before them), and stays.
-/// Kernels before 4.4 have no `MCL_ONFAULT`: there every mapped page is locked.
+/// never touches. Locking them all made an agent 14.1 MiB resident at 64 agents on a ring, 7.6
+/// MiB so (release build). What the loop touches is touched by its first ticks, or written
+/// before them (the timing chunks, `timing::ValueChunk`), and stays: the loop's thread took no
+/// page fault in 5 s of that fleet. Kernels before 4.4 have no `MCL_ONFAULT`: there every
+/// mapped page is locked.
 fn lock_memory() -> std::io::Result<()> {
     let lock = |flags| {
         // SAFETY: mlockall takes flags only.

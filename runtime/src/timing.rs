@@ -334,9 +334,14 @@ pub struct ValueChunk {
 
 impl ValueChunk {
     fn new() -> Box<Self> {
-        Box::new(Self {
-            packed: Vec::with_capacity(CHUNK_VALUES),
-        })
+        let mut packed = Vec::with_capacity(CHUNK_VALUES);
+        // Written once here, so that its pages are in before the loop fills it: memory is
+        // locked as it is first touched (`rt::apply_realtime`), and a chunk's first fill would
+        // otherwise take a page fault every 512 values on the loop.
+        packed.resize(CHUNK_VALUES, 0);
+        std::hint::black_box(packed.as_mut_slice());
+        packed.clear();
+        Box::new(Self { packed })
     }
 
     fn is_full(&self) -> bool {
