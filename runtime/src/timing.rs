@@ -337,10 +337,12 @@ impl ValueChunk {
         let mut packed = Vec::with_capacity(CHUNK_VALUES);
         // Written once here, so that its pages are in before the loop fills it: memory is
         // locked as it is first touched (`rt::apply_realtime`), and a chunk's first fill would
-        // otherwise take a page fault every 512 values on the loop.
-        packed.resize(CHUNK_VALUES, 0);
-        std::hint::black_box(packed.as_mut_slice());
-        packed.clear();
+        // otherwise take a page fault every 512 values on the loop. (`vec![0; n]` would not
+        // do: zeroed memory comes from the kernel untouched.)
+        packed
+            .spare_capacity_mut()
+            .fill(std::mem::MaybeUninit::new(0));
+        std::hint::black_box(&mut packed);
         Box::new(Self { packed })
     }
 

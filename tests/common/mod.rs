@@ -295,14 +295,27 @@ pub fn fleet_processes(fleet: &str) -> Vec<u32> {
     pids
 }
 
-/// Assert that nothing of `fleet` is left: no process, no iceoryx2 node or service.
+/// Whether `node` is the node a `coordinator list` or `status` still running holds in `fleet`
+/// (`status-<pid>`): another test's tool, which reads every fleet it lists and takes its node
+/// with it when it ends. Not something `fleet` left.
+fn is_a_running_tools_node(fleet: &str, node: &str) -> bool {
+    // The name of pid 0's node, less the 0.
+    let pid_zero = quadfleet::ipc_types::names::status_node(fleet, 0);
+    node.strip_prefix(&pid_zero[..pid_zero.len() - 1])
+        .and_then(|pid| pid.parse::<u32>().ok())
+        .is_some_and(|pid| Path::new(&format!("/proc/{pid}")).exists())
+}
+
+/// Assert that nothing of `fleet` is left: no process, no iceoryx2 node or service (but the
+/// node of a tool another test is running, [`is_a_running_tools_node`]).
 pub fn assert_clean(fleet: &str) {
     let processes = fleet_processes(fleet);
     assert!(
         processes.is_empty(),
         "processes of fleet {fleet} left: {processes:?}"
     );
-    let (nodes, services) = runtime::transport::fleet_resources(fleet);
+    let (mut nodes, services) = runtime::transport::fleet_resources(fleet);
+    nodes.retain(|node| !is_a_running_tools_node(fleet, node));
     assert!(
         nodes.is_empty(),
         "iceoryx2 nodes of fleet {fleet} left: {nodes:?}"
