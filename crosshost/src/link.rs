@@ -135,36 +135,25 @@ impl StateStreams {
     ///
     /// Each stream crosses at the fleet's rate, and each frame costs both hosts' links a Zenoh
     /// put, a QUIC packet and the thread wake-ups around them: a ring of 64 agents split over
-    /// two hosts needs the states of four agents across between its hosts, not of 64.
+    /// the coordinator's host and host b sends 34 streams across (b's 32, two of the
+    /// coordinator's host's), not 64.
     pub fn needed(scenario: &Scenario, here: &BTreeSet<usize>, coordinator_here: bool) -> Self {
         let agents = 1..=scenario.agent_count();
-        let heard_by = |listener: usize, agent: usize| {
-            scenario
-                .listened_agents(listener - 1)
-                .contains(&(agent - 1))
-        };
-        let heard_here = |agent: usize| {
-            coordinator_here || here.iter().any(|&listener| heard_by(listener, agent))
-        };
-        let heard_elsewhere = |agent: usize| {
-            !coordinator_here
-                || agents
-                    .clone()
-                    .filter(|listener| !here.contains(listener))
-                    .any(|listener| heard_by(listener, agent))
-        };
-        StateStreams::Only(
-            agents
-                .clone()
-                .filter(|agent| {
-                    if here.contains(agent) {
-                        heard_elsewhere(*agent)
-                    } else {
-                        heard_here(*agent)
-                    }
-                })
-                .collect(),
-        )
+        // What the coordinator hears: every agent on the other side of this link from it.
+        let mut crossing: BTreeSet<usize> = agents
+            .clone()
+            .filter(|agent| here.contains(agent) != coordinator_here)
+            .collect();
+        // What the agents hear: each agent heard by one on the other side.
+        for listener in agents {
+            for heard in scenario.listened_agents(listener - 1) {
+                let heard = heard + 1;
+                if here.contains(&listener) != here.contains(&heard) {
+                    crossing.insert(heard);
+                }
+            }
+        }
+        StateStreams::Only(crossing)
     }
 
     /// Whether `service`, one of `fleet`'s, crosses: every service but the state streams left
