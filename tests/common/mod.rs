@@ -34,8 +34,9 @@ pub enum Flight {
 /// Realtime flights of kind [`Flight::Beside`] at once.
 const BESIDE_AT_ONCE: usize = 3;
 
+/// The flights flying, by kind, and the alone flights waiting for their turn.
 struct Flying {
-    alone: bool,
+    alone: usize,
     alone_waiting: usize,
     beside: usize,
     off_clock: usize,
@@ -44,45 +45,43 @@ struct Flying {
 impl Flying {
     fn may_start(&self, flight: Flight) -> bool {
         match flight {
-            Flight::Alone => !self.alone && self.beside == 0,
+            Flight::Alone => self.alone == 0 && self.beside == 0,
             // An alone flight waiting goes first: the alone flights are the suite's longest path.
             Flight::Beside => {
-                !self.alone && self.alone_waiting == 0 && self.beside < BESIDE_AT_ONCE
+                self.alone == 0 && self.alone_waiting == 0 && self.beside < BESIDE_AT_ONCE
             }
-            Flight::OffClock => self.off_clock == 0 && (!self.alone || realtime_is_fifo()),
+            Flight::OffClock => self.off_clock == 0 && (self.alone == 0 || realtime_is_fifo()),
         }
     }
 
-    fn count(&mut self, flight: Flight, starting: bool) {
-        let counter = match flight {
-            Flight::Alone => {
-                self.alone = starting;
-                return;
-            }
+    fn flying(&mut self, flight: Flight) -> &mut usize {
+        match flight {
+            Flight::Alone => &mut self.alone,
             Flight::Beside => &mut self.beside,
             Flight::OffClock => &mut self.off_clock,
-        };
-        if starting {
-            *counter += 1;
-        } else {
-            *counter -= 1;
         }
     }
 }
 
 static FLYING: Mutex<Flying> = Mutex::new(Flying {
-    alone: false,
+    alone: 0,
     alone_waiting: 0,
     beside: 0,
     off_clock: 0,
 });
 static FLYING_CHANGED: Condvar = Condvar::new();
 
-/// Whether realtime flights get SCHED_FIFO here: as root they do (the real-time settings are
-/// applied where permitted).
+/// Whether realtime flights get SCHED_FIFO here (at the default `--rt-priority`, 80): a run
+/// applies the real-time settings where permitted, and this asks the runtime's own question.
 fn realtime_is_fifo() -> bool {
-    // SAFETY: geteuid(2) has no failure and no side effect.
-    unsafe { libc::geteuid() == 0 }
+    static PERMITTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *PERMITTED.get_or_init(|| {
+        let fifo = runtime::rt::RealtimeSettings {
+            fifo_priority: Some(80),
+            ..Default::default()
+        };
+        runtime::rt::realtime_permission(fifo).refused.is_empty()
+    })
 }
 
 /// A test's turn on the machine, until dropped.
@@ -102,14 +101,14 @@ pub fn fly(flight: Flight) -> Turn {
     if flight == Flight::Alone {
         flying.alone_waiting -= 1;
     }
-    flying.count(flight, true);
+    *flying.flying(flight) += 1;
     Turn(flight)
 }
 
 impl Drop for Turn {
     fn drop(&mut self) {
         let mut flying = FLYING.lock().unwrap_or_else(|e| e.into_inner());
-        flying.count(self.0, false);
+        *flying.flying(self.0) -= 1;
         FLYING_CHANGED.notify_all();
     }
 }
