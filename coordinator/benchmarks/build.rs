@@ -1,8 +1,13 @@
 //! Records the versions of the crates a benchmark result depends on, from Cargo.lock, so that
 //! results can be compared across machines and releases.
 
+/// The workspace's lock file, from this crate's directory. The one path both read and watched:
+/// a watched file that does not exist makes Cargo run this script and rebuild the crate and
+/// every crate above it on every command.
+const LOCK_FILE: &str = "../../Cargo.lock";
+
 fn main() {
-    let lock = std::fs::read_to_string("../../Cargo.lock").unwrap_or_default();
+    let lock = std::fs::read_to_string(LOCK_FILE).unwrap_or_default();
     for name in ["iceoryx2", "hdrhistogram", "nalgebra", "crossbeam"] {
         let version = lock
             .split("[[package]]")
@@ -19,5 +24,5 @@ fn main() {
             name.to_uppercase()
         );
     }
-    println!("cargo:rerun-if-changed=../Cargo.lock");
+    println!("cargo:rerun-if-changed={LOCK_FILE}");
 }

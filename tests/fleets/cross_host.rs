@@ -444,11 +444,12 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         &[("loop_rate_hz", 200.0), ("duration_s", 100.0)],
         dir.path(),
     );
-    // In real time. The cross-host hop's wall latency is simulated delay times the time
+    // At time scale 2. The cross-host hop's wall latency is simulated delay times the time
     // scale, and the cooperative leader's margin at the range is small (3.66 m of 4 m for link
     // 3-4 in simulate): at time scale 4 a debug build lost link 3-4 (or 4-5) for about 15 s
-    // around 85 s in some runs, at 10 it lost 3-4 at 80.9 s, and at 2 once in a stalling hour
-    // (the host's probe overran 4.6 % of its deadlines beside the suite's soak).
+    // around 85 s in some runs, at 10 it lost 3-4 at 80.9 s. At 2 it lost a link once, in a
+    // stalling hour while the suite's soak flew beside it (the host's probe overran 4.6 % of
+    // its deadlines); it flies alone now, and 2 halves the suite's longest flight.
     // Watched live: the coordinator serves the whole fleet on its own host's address, to
     // Foxglove's client beside it in namespace a.
     let live_at = format!("{}:8765", hosts.addresses[0]);
@@ -461,7 +462,7 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
             "--hang-timeout",
             "5s",
             "--time-scale",
-            "1",
+            "2",
             "--live",
             &live_at,
         ],
