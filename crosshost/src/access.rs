@@ -16,6 +16,7 @@
 use serde_json::{json, Value};
 
 use crate::keys::Member;
+use crate::states;
 
 /// Every kind of message Zenoh's access control knows.
 const EVERY_MESSAGE: [&str; 9] = [
@@ -93,8 +94,8 @@ pub enum AccessError {
 }
 
 /// The coordinator's rules for `fleet`: each of `hosts` is let in under its own certificate
-/// name and may publish only the states and the record rows of the agents it flies (into
-/// what the link carries), answer and report as itself (`quadfleet-host/<its name>/...`), take
+/// name and may publish only its agents' states (frames on its own key) and record rows (into
+/// what the link carries), hear the other hosts' state frames, answer and report as itself (`quadfleet-host/<its name>/...`), take
 /// part in the link's discovery, and ask whether the fleet's coordinator is there; everything
 /// may go out to it (the coordinator routes the other hosts' states to it). Any other member of
 /// the fleet's CA gets nothing.
@@ -126,12 +127,22 @@ pub fn coordinator_rules(fleet: &str, hosts: &[HostAgents]) -> Result<Value, Acc
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
     let records = channel_key(&names::records(fleet))?;
+    // Every host hears the state frames of the others (routed by the coordinator).
+    rules.push(json!({
+        "id": "state-frames",
+        "messages": ["declare_subscriber"],
+        "flows": ["ingress"],
+        "permission": "allow",
+        "key_exprs": [states::every_frame_key(fleet)],
+    }));
     for host in hosts {
         let subject_id = format!("host-{}", host.name);
-        let mut publishes = vec![records.clone()];
-        for &agent in &host.agents {
-            publishes.push(channel_key(&names::agent_state(fleet, agent))?);
-        }
+        // Its record rows into the link's channel, its agents' states in frames on its own key
+        // (whose states are checked against the hosts file by the coordinator's bridge).
+        let publishes = vec![
+            records.clone(),
+            states::frame_key(fleet, &states::Sender::Host(host.name.clone())),
+        ];
         rules.push(json!({
             "id": format!("{subject_id}-publishes"),
             "messages": ["put"],
@@ -150,7 +161,7 @@ pub fn coordinator_rules(fleet: &str, hosts: &[HostAgents]) -> Result<Value, Acc
         subjects.push(subject(&subject_id, &Member::Host(host.name.clone())));
         policies.push(json!({
             "rules": [format!("{subject_id}-publishes"), format!("{subject_id}-control"),
-                      "link-discovery", "coordinator-watch", "to-hosts"],
+                      "link-discovery", "coordinator-watch", "state-frames", "to-hosts"],
             "subjects": [subject_id],
         }));
     }
@@ -201,7 +212,7 @@ mod tests {
             "quadfleet-host-c"
         );
         assert_eq!(coordinator["policies"][1]["subjects"][0], "host-c");
-        // Host c publishes the records and agent 3's states, nothing of agents 4 and 5.
+        // Host c publishes the records and its own state frames, not host b's.
         let c_publishes = coordinator["rules"]
             .as_array()
             .expect("rules")
@@ -209,13 +220,10 @@ mod tests {
             .find(|rule| rule["id"] == "host-c-publishes")
             .expect("host c's rule")["key_exprs"]
             .clone();
-        let key = |service: String| serde_json::Value::from(channel_key(&service).expect("key"));
+        let records = channel_key(&ipc_types::names::records("case2")).expect("key");
         assert_eq!(
             c_publishes,
-            json!([
-                key(ipc_types::names::records("case2")),
-                key(ipc_types::names::agent_state("case2", 3))
-            ])
+            json!([records, "quadfleet-states/case2/host-c"])
         );
         zenoh_takes(&coordinator);
     }

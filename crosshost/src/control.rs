@@ -88,6 +88,11 @@ pub struct LaunchRequest {
     pub agents: Vec<usize>,
     /// The fleet's agents that fly on other hosts than this one.
     pub agents_elsewhere: Vec<usize>,
+    /// The host process each of those agents flies on, by its name; an agent elsewhere that
+    /// is not here flies beside the coordinator. Only that host's state frames may carry the
+    /// agent's states ([`crate::states`]).
+    #[serde(default)]
+    pub agent_hosts: std::collections::BTreeMap<usize, String>,
     /// How the coordinator starts its own agents: interval log period, cores (round robin by
     /// agent id, the host's own cores), real-time settings.
     pub report_interval_s: f64,
@@ -127,6 +132,7 @@ impl LaunchRequest {
             scenario_toml: "name = \"case2\"".to_string(),
             agents: vec![4, 5],
             agents_elsewhere: vec![1, 2, 3],
+            agent_hosts: std::collections::BTreeMap::from([(3, "c".to_string())]),
             report_interval_s: 10.0,
             time_scale: 1.0,
             cores: vec![0],

@@ -4,8 +4,9 @@
 //! `runtime::transport::DOMAIN_VARIABLE`). Within a host everything stays zero-copy shared
 //! memory; between hosts two things cross, both over one Zenoh session per process:
 //!
-//! - the fleet's own services (`quadfleet/<fleet>/...`), through iceoryx2's link to other
-//!   systems (`iceoryx2-link` driving the tunnel backend over the Zenoh carrier), see
+//! - the fleet's own services (`quadfleet/<fleet>/...`): the agents' states in one message per
+//!   host and round ([`states`]), the rest through iceoryx2's link to other systems
+//!   (`iceoryx2-link` driving the tunnel backend over the Zenoh carrier), both on the thread of
 //!   [`link::FleetLink`];
 //! - the host control words (launch agents, stop them, is the host there), as Zenoh queries
 //!   and a liveliness token of the host process, see [`control`].
@@ -20,6 +21,7 @@ pub mod control;
 pub mod keys;
 pub mod link;
 pub mod session;
+pub mod states;
 
 /// The Zenoh this crate is built on, for the benches that measure Zenoh itself beside the link.
 pub use zenoh;

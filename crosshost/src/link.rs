@@ -1,15 +1,16 @@
-//! The fleet's services carried to the other hosts: iceoryx2's link, run on a thread of its
-//! own.
+//! The fleet's services carried to the other hosts, on a thread of their own: the agents'
+//! state streams by the state bridge ([`crate::states`], one Zenoh message a round with every
+//! state this host's agents published), the rest by iceoryx2's link.
 //!
 //! The link (`iceoryx2-link`) finds the services of this iceoryx2 system and those the other
 //! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
-//! soon as the carrier has data from another host (the link is reactive) and at least once a
-//! `period` (a quarter of the fleet's wall tick) to send what this host's processes published,
-//! so that a state waits at most that long before it crosses. Discovery runs every [`DISCOVERY_PERIOD`] only:
-//! it lists every local service.
+//! soon as the carrier or the bridge has data from another host and at least once a `period`
+//! (a quarter of the fleet's wall tick) to send what this host's processes published, so that
+//! a state waits at most that long before it crosses. Discovery runs every
+//! [`DISCOVERY_PERIOD`] only: it lists every local service.
 
-use std::collections::BTreeSet;
+use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -20,8 +21,9 @@ use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::names;
-use runtime::transport::{self, Ipc};
-use scenario::Scenario;
+use runtime::transport::{self, FleetSizing, Ipc};
+
+use crate::states::{BridgeCounters, StateBridge, StateRoutes};
 
 /// How often the link looks for services that appeared or went. A discovery round lists every
 /// service of the iceoryx2 system and took 2-10 ms here, during which nothing crosses: at every
@@ -41,6 +43,8 @@ pub enum LinkStartError {
     Wake(String),
     #[error("the link's thread could not start: {0}")]
     Thread(std::io::Error),
+    #[error("cannot open the state bridge: {0}")]
+    Bridge(#[from] crate::states::BridgeOpenError),
     #[error("the link's thread ended before it reported")]
     Vanished,
 }
@@ -54,8 +58,10 @@ pub struct LinkCounters {
     pub failed_rounds: AtomicU64,
     /// Discovery rounds that failed.
     pub failed_discoveries: AtomicU64,
-    /// Rounds woken by the carrier rather than by the period.
+    /// Rounds woken by an arrival (the carrier's or the bridge's) rather than by the period.
     pub woken_by_carrier: AtomicU64,
+    /// The state bridge's, which it counts itself.
+    pub bridge: Arc<BridgeCounters>,
 }
 
 impl std::fmt::Display for LinkCounters {
@@ -64,11 +70,17 @@ impl std::fmt::Display for LinkCounters {
         write!(
             f,
             "{} rounds, {} woken by arrivals from other hosts; {} failed rounds, {} failed \
-             discoveries",
+             discoveries; state frames {} sent, {} received ({} states; {} refused, {} \
+             dropped)",
             read(&self.rounds),
             read(&self.woken_by_carrier),
             read(&self.failed_rounds),
-            read(&self.failed_discoveries)
+            read(&self.failed_discoveries),
+            read(&self.bridge.frames_sent),
+            read(&self.bridge.frames_received),
+            read(&self.bridge.states_received),
+            read(&self.bridge.refused),
+            read(&self.bridge.dropped_frames)
         )
     }
 }
@@ -118,64 +130,41 @@ pub fn is_fleet_service(fleet: &str, service: &str) -> bool {
     names::fleet_of(service) == Some(fleet)
 }
 
-/// The agents' state streams a host's link carries to and from the other hosts.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum StateStreams {
-    /// Every agent's.
-    Every,
-    /// Only these agents' (ids from 1).
-    Only(BTreeSet<usize>),
+/// How the agents' state streams cross.
+pub enum StateCrossing {
+    /// Through iceoryx2's link, each on its own Zenoh key, as every other service (what
+    /// `bench transport`'s tunnel measures).
+    ByLink,
+    /// Through the state bridge on these routes; the link carries no state stream.
+    Bridged {
+        routes: StateRoutes,
+        /// The fleet's services' limits, which the bridge's ports must open them with.
+        sizing: FleetSizing,
+        /// The fleet's ticks per wall second (sizes the bridge's inbox).
+        wall_rate_hz: f64,
+    },
 }
 
-impl StateStreams {
-    /// The state streams that must cross for the agents flown here (`here`, ids from 1): the
-    /// states of agents elsewhere that someone here hears, and the states of agents here that
-    /// someone elsewhere hears. Who hears whom is [`Scenario::listened_agents`]; the
-    /// coordinator hears every agent (`coordinator_here`: this is its host).
-    ///
-    /// Each stream crosses at the fleet's rate, and each frame costs both hosts' links a Zenoh
-    /// put, a QUIC packet and the thread wake-ups around them: a ring of 64 agents split over
-    /// the coordinator's host and host b sends 34 streams across (b's 32, two of the
-    /// coordinator's host's), not 64.
-    pub fn needed(scenario: &Scenario, here: &BTreeSet<usize>, coordinator_here: bool) -> Self {
-        let agents = 1..=scenario.agent_count();
-        // What the coordinator hears: every agent on the other side of this link from it.
-        let mut crossing: BTreeSet<usize> = agents
-            .clone()
-            .filter(|agent| here.contains(agent) != coordinator_here)
-            .collect();
-        // What the agents hear: each agent heard by one on the other side.
-        for listener in agents {
-            for heard in scenario.listened_agents(listener - 1) {
-                let heard = heard + 1;
-                if here.contains(&listener) != here.contains(&heard) {
-                    crossing.insert(heard);
-                }
-            }
-        }
-        StateStreams::Only(crossing)
-    }
-
-    /// Whether `service`, one of `fleet`'s, crosses: every service but the state streams left
-    /// out.
-    fn carries(&self, fleet: &str, service: &str) -> bool {
-        match (self, names::state_agent(fleet, service)) {
-            (StateStreams::Only(agents), Some(agent)) => agents.contains(&agent),
-            _ => true,
+impl StateCrossing {
+    /// Whether iceoryx2's link carries `service`, one of `fleet`'s.
+    fn link_carries(&self, fleet: &str, service: &str) -> bool {
+        match self {
+            StateCrossing::ByLink => true,
+            StateCrossing::Bridged { .. } => names::state_agent(fleet, service).is_none(),
         }
     }
 }
 
 impl FleetLink {
-    /// Start the link of `fleet` on `session` in this process's iceoryx2 domain, carrying
-    /// `states` of the agents' state streams, waking at least once a `period`, its thread at
+    /// Start the link of `fleet` on `session` in this process's iceoryx2 domain, the state
+    /// streams crossing as `states` says, waking at least once a `period`, its thread at
     /// SCHED_FIFO `fifo_priority` when given and permitted. `host` names the link's node
     /// (`quadfleet/<fleet>/link/<host>`).
     pub fn start(
         session: zenoh::Session,
         fleet: &str,
         host: &str,
-        states: StateStreams,
+        states: StateCrossing,
         period: Duration,
         fifo_priority: Option<i32>,
     ) -> Result<FleetLink, LinkStartError> {
@@ -196,9 +185,31 @@ impl FleetLink {
                     if let Some(priority) = fifo_priority {
                         let _ = runtime::rt::set_fifo_priority(priority);
                     }
-                    // The node and the link live on this thread (an ipc node is not Send).
-                    let link = open_link(session, &node_name, fleet, states);
-                    let (mut link, listener) = match link {
+                    // The nodes, the link and the bridge live on this thread (an ipc node is
+                    // not Send).
+                    let bridge = match &states {
+                        StateCrossing::ByLink => Ok(None),
+                        StateCrossing::Bridged {
+                            routes,
+                            sizing,
+                            wall_rate_hz,
+                        } => StateBridge::open(
+                            &session,
+                            &format!("{node_name}/states"),
+                            *sizing,
+                            &fleet,
+                            routes,
+                            *wall_rate_hz,
+                            counters.bridge.clone(),
+                        )
+                        .map(Some)
+                        .map_err(LinkStartError::from),
+                    };
+                    let opened = bridge.and_then(|bridge| {
+                        let (link, listener) = open_link(session, &node_name, fleet, states)?;
+                        Ok((link, listener, bridge))
+                    });
+                    let (mut link, listener, mut bridge) = match opened {
                         Ok(opened) => opened,
                         Err(error) => {
                             let _ = report.send(Err(error));
@@ -212,7 +223,14 @@ impl FleetLink {
                         counters.failed_discoveries.fetch_add(1, Ordering::Relaxed);
                     }
                     let _ = report.send(Ok(()));
-                    drive(&mut link, &listener, period, &stop, &counters);
+                    drive(
+                        &mut link,
+                        &listener,
+                        bridge.as_mut(),
+                        period,
+                        &stop,
+                        &counters,
+                    );
                 }
             })
             .map_err(LinkStartError::Thread)?;
@@ -261,7 +279,7 @@ fn open_link(
     session: zenoh::Session,
     node_name: &str,
     fleet: String,
-    states: StateStreams,
+    states: StateCrossing,
 ) -> Result<(FleetTunnel, impl WakeListener), LinkStartError> {
     let node = transport::create_node(node_name)?;
     let config = transport::fleet_config();
@@ -269,7 +287,7 @@ fn open_link(
         ZenohCarrier::open(session).map_err(|error| LinkStartError::Carrier(error.to_string()))?;
     let mut link =
         Link::new(node, Tunnel::new(carrier, &config)).with_filter(move |name: &ServiceName| {
-            is_fleet_service(&fleet, name.as_str()) && states.carries(&fleet, name.as_str())
+            is_fleet_service(&fleet, name.as_str()) && states.link_carries(&fleet, name.as_str())
         });
     let listener = link
         .listener()
@@ -279,47 +297,67 @@ fn open_link(
 
 /// The one thing the drive loop needs of the link's wake-up listener.
 trait WakeListener {
-    /// Wait for a wake-up or `timeout`; true when woken.
-    fn wait(&self, timeout: Duration) -> bool;
+    /// Wait for a wake-up of the listener, `also` becoming readable, or `timeout`.
+    fn wait(&self, also: Option<RawFd>, timeout: Duration) -> Woken;
+}
+
+/// What ended a wait of the drive loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Woken {
+    by_listener: bool,
+    by_also: bool,
 }
 
 impl<S: iceoryx2::service::Service> WakeListener for iceoryx2::port::listener::Listener<S>
 where
     iceoryx2::port::listener::Listener<S>: FileDescriptorBased,
 {
-    fn wait(&self, timeout: Duration) -> bool {
+    fn wait(&self, also: Option<RawFd>, timeout: Duration) -> Woken {
         // The listener's state first: a wake-up that came while the last was being taken leaves
         // the state "notified" with the descriptor already read empty, and from then on every
         // notifier sets the state only, never the descriptor (iceoryx2-cal 0.10,
         // `event::common`): a link that only polled the descriptor was woken by 110 of some
         // 4,000 arrivals a second, then by none. Taking the wake-ups resets the state.
         if self.try_wait(|_| {}).is_ok_and(|count| count > 0) {
-            return true;
+            return Woken {
+                by_listener: true,
+                by_also: false,
+            };
         }
         // Not the listener's own timed_wait: its timeout is a socket option (SO_RCVTIMEO),
         // which the kernel counts in whole jiffies plus one. A 1 ms wait took 8 ms here (HZ
         // 250), and a state crossing hosts waited that long at each end. ppoll's timeout is a
         // high-resolution timer.
-        let mut poll = libc::pollfd {
-            // SAFETY: the descriptor belongs to the listener, alive for this call.
-            fd: unsafe { self.file_descriptor().native_handle() },
+        let ready = |fd: RawFd| libc::pollfd {
+            fd,
             events: libc::POLLIN,
             revents: 0,
         };
+        // SAFETY: the descriptor belongs to the listener, alive for this call.
+        let mut polls = [
+            ready(unsafe { self.file_descriptor().native_handle() }),
+            ready(-1),
+        ];
+        // A negative descriptor is ignored by ppoll.
+        polls[1].fd = also.unwrap_or(-1);
         let timeout = libc::timespec {
             tv_sec: timeout.as_secs() as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let ready = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
-        // Read the wake-ups, so that the next wait blocks again.
-        ready > 0 && self.try_wait(|_| {}).is_ok_and(|count| count > 0)
+        // SAFETY: two valid pollfds, a valid timespec, no signal mask change.
+        let ready = unsafe { libc::ppoll(polls.as_mut_ptr(), 2, &timeout, std::ptr::null()) };
+        // Read the wake-ups, so that the next wait blocks again (the bridge reads its own).
+        Woken {
+            by_listener: ready > 0 && self.try_wait(|_| {}).is_ok_and(|count| count > 0),
+            by_also: ready > 0 && polls[1].revents & libc::POLLIN != 0,
+        }
     }
 }
 
 fn drive(
     link: &mut FleetTunnel,
     listener: &impl WakeListener,
+    mut bridge: Option<&mut StateBridge>,
     period: Duration,
     stop: &AtomicBool,
     counters: &LinkCounters,
@@ -332,11 +370,23 @@ fn drive(
             }
             last_discovery = Instant::now();
         }
-        if link.propagate().is_err() {
+        let mut failed = link.propagate().is_err();
+        if let Some(bridge) = bridge.as_deref_mut() {
+            failed |= bridge.take_in().is_err();
+            failed |= bridge.send_out().is_err();
+        }
+        if failed {
             counters.failed_rounds.fetch_add(1, Ordering::Relaxed);
         }
         counters.rounds.fetch_add(1, Ordering::Relaxed);
-        if listener.wait(period) {
+        let also = bridge.as_deref().map(StateBridge::wake_descriptor);
+        let woken = listener.wait(also, period);
+        if woken.by_also {
+            if let Some(bridge) = bridge.as_deref() {
+                bridge.take_wake_ups();
+            }
+        }
+        if woken.by_listener || woken.by_also {
             counters.woken_by_carrier.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -363,40 +413,23 @@ mod tests {
         drop(session);
     }
 
-    /// Case 2's path 1-2-3-4-5, its leader (agent 1) hearing agent 2 too.
     #[test]
-    fn a_state_stream_crosses_only_where_an_agent_on_the_other_side_hears_it() {
-        let case2 = Scenario::load(
-            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../scenarios/paper-case2-cooperative.toml"),
-        )
-        .expect("Case 2");
-        let only = |agents: &[usize]| StateStreams::Only(agents.iter().copied().collect());
-        let here = |agents: &[usize]| agents.iter().copied().collect::<BTreeSet<usize>>();
-        // Host b flies 4 and 5: it sends both (the coordinator hears every agent) and takes 3's.
-        assert_eq!(
-            StateStreams::needed(&case2, &here(&[4, 5]), false),
-            only(&[3, 4, 5])
-        );
-        // The coordinator's host flies 1-3: 4 and 5 come, 3 goes (4 hears it), 1 and 2 stay.
-        assert_eq!(
-            StateStreams::needed(&case2, &here(&[1, 2, 3]), true),
-            only(&[3, 4, 5])
-        );
-        // Agent 2 alone elsewhere hears 1 and 3.
-        assert_eq!(
-            StateStreams::needed(&case2, &here(&[2]), false),
-            only(&[1, 2, 3])
-        );
-        assert_eq!(
-            StateStreams::needed(&case2, &here(&[1, 3, 4, 5]), true),
-            only(&[1, 2, 3])
-        );
-        let streams = only(&[3]);
-        assert!(streams.carries("c", &names::agent_state("c", 3)));
-        assert!(!streams.carries("c", &names::agent_state("c", 2)));
-        assert!(streams.carries("c", &names::records("c")));
-        assert!(StateStreams::Every.carries("c", &names::agent_state("c", 2)));
+    fn beside_the_bridge_the_link_carries_every_service_but_the_states() {
+        let bridged = StateCrossing::Bridged {
+            routes: StateRoutes {
+                here: crate::states::Sender::Coordinator,
+                outgoing: vec![3],
+                incoming: Default::default(),
+            },
+            sizing: FleetSizing {
+                agent_count: 5,
+                max_listeners_per_agent: 2,
+            },
+            wall_rate_hz: 100.0,
+        };
+        assert!(!bridged.link_carries("c", &names::agent_state("c", 3)));
+        assert!(bridged.link_carries("c", &names::records("c")));
+        assert!(StateCrossing::ByLink.link_carries("c", &names::agent_state("c", 2)));
     }
 
     #[test]

@@ -1068,8 +1068,8 @@ fn a_cut_network_between_hosts_loses_the_crossing_link_for_a_while_and_nothing_e
         "{rows} rows written and {missing} missing ({from_host_b} from host b)"
     );
     // The other's states never arrive for a while (their terms are dropped as a lost link) and
-    // show as samples the neighbour sent that this agent never saw: about 5400 each here, 6.7 s
-    // of wall time for a 2 s cut (TCP's retransmission backs off while the link is down). The
+    // show as samples the neighbour sent that this agent never saw: about 2,900 each here, 3.6 s
+    // of wall time for a 2 s cut (the retransmission backs off while the link is down). The
     // agents that hear only their own host's neighbours miss a few, as on one host.
     let missed = |agent: usize| {
         summary["timing"]["agents"][agent - 1]["overwritten_samples"]

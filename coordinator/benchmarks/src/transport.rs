@@ -45,6 +45,10 @@ pub enum Method {
     /// joined by iceoryx2's link over Zenoh on loopback, driven as a fleet across hosts drives
     /// it (needs the feature `cross-host`).
     Iceoryx2ZenohTunnel,
+    /// Agent states between two iceoryx2 systems through the state bridge over Zenoh on
+    /// loopback, as a fleet across hosts carries its state streams (one agent a side; the
+    /// payload is a state message, whatever `--payload` says; needs the feature `cross-host`).
+    Iceoryx2ZenohStates,
     /// Zenoh publish-subscribe itself between two processes, with the link's session settings
     /// on loopback, published express at data_high, reliable (Zenoh at its fastest): the engine
     /// under the tunnel, to judge the link against (needs the feature `cross-host`).
@@ -52,7 +56,7 @@ pub enum Method {
 }
 
 impl Method {
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Iceoryx2Polling,
         Method::Iceoryx2Event,
         Method::Iceoryx2Blackboard,
@@ -61,6 +65,7 @@ impl Method {
         Method::CrossbeamThreads,
         Method::CacheLine,
         Method::Iceoryx2ZenohTunnel,
+        Method::Iceoryx2ZenohStates,
         Method::Zenoh,
     ];
 
@@ -73,7 +78,10 @@ impl Method {
     }
 
     fn needs_zenoh(self) -> bool {
-        matches!(self, Method::Iceoryx2ZenohTunnel | Method::Zenoh)
+        matches!(
+            self,
+            Method::Iceoryx2ZenohTunnel | Method::Iceoryx2ZenohStates | Method::Zenoh
+        )
     }
 
     pub fn name(self) -> &'static str {
@@ -86,8 +94,18 @@ impl Method {
             Method::CrossbeamThreads => "crossbeam-threads",
             Method::CacheLine => "cache-line",
             Method::Iceoryx2ZenohTunnel => "iceoryx2-zenoh-tunnel",
+            Method::Iceoryx2ZenohStates => "iceoryx2-zenoh-states",
             Method::Zenoh => "zenoh",
         }
+    }
+
+    /// Whether the echo side is an iceoryx2 system of its own (another host's worth of
+    /// processes), joined to the measuring side's over Zenoh.
+    fn in_two_domains(self) -> bool {
+        matches!(
+            self,
+            Method::Iceoryx2ZenohTunnel | Method::Iceoryx2ZenohStates
+        )
     }
 
     fn crosses_processes(self) -> bool {
@@ -361,12 +379,19 @@ impl<const W: usize> Endpoint for Iceoryx2Endpoint<W> {
     }
 
     fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
-        Ok(self
-            .subscriber
-            .receive()
-            .map_err(EndpointError::backend)?
-            .map(|sample| sample.payload().0[0]))
+        next_sequence(&self.subscriber, |payload| payload.0[0])
     }
+}
+
+/// The sequence number of the next sample waiting on `subscriber`, read by `sequence_of`.
+fn next_sequence<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    subscriber: &transport::Sub<T>,
+    sequence_of: impl Fn(&T) -> u64,
+) -> Result<Option<u64>, EndpointError> {
+    Ok(subscriber
+        .receive()
+        .map_err(EndpointError::backend)?
+        .map(|sample| sequence_of(sample.payload())))
 }
 
 /// The blackboard has one entry per direction; a new value is seen by its changed sequence.
@@ -637,9 +662,13 @@ fn endpoint<const W: usize>(
             Box::new(tunnel::TunnelEndpoint::<W>::new(tag, side, link_period)?)
         }
         #[cfg(feature = "cross-host")]
+        Method::Iceoryx2ZenohStates => {
+            Box::new(tunnel::StatesEndpoint::new(tag, side, link_period)?)
+        }
+        #[cfg(feature = "cross-host")]
         Method::Zenoh => Box::new(tunnel::ZenohEndpoint::new(tag, side, bytes)?),
         #[cfg(not(feature = "cross-host"))]
-        Method::Iceoryx2ZenohTunnel | Method::Zenoh => {
+        Method::Iceoryx2ZenohTunnel | Method::Iceoryx2ZenohStates | Method::Zenoh => {
             let _ = link_period;
             return Err(EndpointError::NotBuilt);
         }
@@ -720,7 +749,7 @@ fn measure_across_processes(
         .args(["--core", &bench.cores.1.to_string()])
         .arg(format!("--link-period={}ns", bench.link_period.as_nanos()))
         .stdin(Stdio::null());
-    if method == Method::Iceoryx2ZenohTunnel {
+    if method.in_two_domains() {
         command.env(transport::DOMAIN_VARIABLE, echo_domain(&bench.tag));
     }
     let mut peer: Child = command.spawn().map_err(BenchError::Spawn)?;
@@ -771,7 +800,7 @@ fn measure_across_processes(
         let _ = std::fs::remove_file(a);
         let _ = std::fs::remove_file(b);
     }
-    if method == Method::Iceoryx2ZenohTunnel {
+    if method.in_two_domains() {
         transport::remove_ended_domain(&echo_domain(&bench.tag));
     }
     result
@@ -891,8 +920,11 @@ pub fn run_transport_bench(
 #[cfg(feature = "cross-host")]
 mod tunnel {
     use super::*;
-    use crosshost::link::{FleetLink, StateStreams};
+    use crosshost::link::{FleetLink, StateCrossing};
     use crosshost::session::{self, Endpoints, Security};
+    use crosshost::states::{Sender, StateRoutes};
+    use ipc_types::AgentStateMsg;
+    use runtime::transport::{FleetServices, FleetSizing};
 
     /// How long each side sleeps between two looks for the other's message.
     pub(super) const TUNNEL_NAP: Duration = Duration::from_micros(20);
@@ -934,12 +966,112 @@ mod tunnel {
                 session,
                 &bench_fleet(tag),
                 host,
-                StateStreams::Every,
+                StateCrossing::ByLink,
                 link_period,
                 None,
             )
             .map_err(EndpointError::backend)?;
             Ok(Self { _link: link, ports })
+        }
+    }
+
+    /// Agent states through the state bridge: the measuring side flies agent 1 of fleet
+    /// `bench-<tag>` as the coordinator would, the echo side agent 2 as host `echo`.
+    pub(super) struct StatesEndpoint {
+        // Declared first, dropped first: the link stops before the ports it bridges go.
+        _link: FleetLink,
+        publisher: transport::Pub<AgentStateMsg>,
+        subscriber: transport::Sub<AgentStateMsg>,
+        agent_id: u32,
+        deadline: Instant,
+        _node: Node<Ipc>,
+    }
+
+    impl StatesEndpoint {
+        pub(super) fn new(
+            tag: &str,
+            side: Side,
+            link_period: Duration,
+        ) -> Result<Self, EndpointError> {
+            let fleet = bench_fleet(tag);
+            let echo = Sender::Host("echo".to_string());
+            let (here, own, other, other_sender) = match side {
+                Side::Measure => (Sender::Coordinator, 1, 2, echo),
+                Side::Echo => (echo, 2, 1, Sender::Coordinator),
+            };
+            let sizing = FleetSizing {
+                agent_count: 2,
+                max_listeners_per_agent: 1,
+            };
+            let node = transport::create_node(&format!("{}-states", ping_pong_names(tag).0))
+                .map_err(EndpointError::backend)?;
+            let services = FleetServices {
+                node: &node,
+                fleet: &fleet,
+                sizing,
+            };
+            let name = |agent| ipc_types::names::agent_state(&fleet, agent);
+            // Both services exist before the link starts, as a fleet's do.
+            let out_service = services.agent_state(own).map_err(EndpointError::backend)?;
+            let in_service = services
+                .agent_state(other)
+                .map_err(EndpointError::backend)?;
+            let publisher =
+                transport::publisher(&out_service, &name(own)).map_err(EndpointError::backend)?;
+            let subscriber = transport::subscriber(&in_service, &name(other), 1)
+                .map_err(EndpointError::backend)?;
+            let routes = StateRoutes {
+                here,
+                outgoing: vec![own],
+                incoming: std::collections::BTreeMap::from([(other, other_sender)]),
+            };
+            let session = session::open(&loopback(tag, side, 2)).map_err(EndpointError::backend)?;
+            let crossing = StateCrossing::Bridged {
+                routes,
+                sizing,
+                wall_rate_hz: 1.0 / (4.0 * link_period.as_secs_f64().max(1e-6)),
+            };
+            let host = if own == 1 { "measure" } else { "echo" };
+            let link = FleetLink::start(session, &fleet, host, crossing, link_period, None)
+                .map_err(EndpointError::backend)?;
+            Ok(Self {
+                _link: link,
+                publisher,
+                subscriber,
+                agent_id: own as u32,
+                deadline: Instant::now() + PEER_TIMEOUT,
+                _node: node,
+            })
+        }
+    }
+
+    impl Endpoint for StatesEndpoint {
+        fn send(&mut self, sequence: u64) -> Result<(), EndpointError> {
+            let mut state = AgentStateMsg::zeroed();
+            state.agent_id = self.agent_id;
+            state.sequence = sequence;
+            self.publisher
+                .send_copy(state)
+                .map(|_| ())
+                .map_err(EndpointError::backend)
+        }
+
+        fn receive(&mut self) -> Result<u64, EndpointError> {
+            loop {
+                if let Some(sequence) = self.try_receive()? {
+                    self.deadline = Instant::now() + PEER_TIMEOUT;
+                    return Ok(sequence);
+                }
+                // As the tunnel's sides: a side that spun would starve its own link.
+                std::thread::sleep(TUNNEL_NAP);
+                if Instant::now() > self.deadline {
+                    return Err(EndpointError::Silent);
+                }
+            }
+        }
+
+        fn try_receive(&mut self) -> Result<Option<u64>, EndpointError> {
+            next_sequence(&self.subscriber, |state| state.sequence)
         }
     }
 

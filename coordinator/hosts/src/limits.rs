@@ -133,6 +133,14 @@ fn check_agents(limits: &HostLimits, launch: &LaunchRequest, flying: usize) -> R
             "the agents said to fly elsewhere are not a set of other agent ids".to_string(),
         );
     }
+    for (agent, host) in &launch.agent_hosts {
+        if !launch.agents_elsewhere.contains(agent) || !scenario::hosts::is_host_name(host) {
+            return Err(format!(
+                "agent {agent} is said to fly on host `{host}`: not an agent elsewhere on a host \
+                 of that name"
+            ));
+        }
+    }
     Ok(())
 }
 
@@ -298,6 +306,18 @@ mod tests {
             (
                 Box::new(|l: &mut LaunchRequest| l.agents_elsewhere = vec![4]),
                 "elsewhere",
+            ),
+            (
+                Box::new(|l: &mut LaunchRequest| {
+                    l.agent_hosts.insert(4, "b".into());
+                }),
+                "is said to fly on host `b`",
+            ),
+            (
+                Box::new(|l: &mut LaunchRequest| {
+                    l.agent_hosts.insert(3, "Host C".into());
+                }),
+                "is said to fly on host `Host C`",
             ),
             (
                 Box::new(|l: &mut LaunchRequest| l.report_interval_s = f64::NAN),

@@ -1,4 +1,5 @@
-//! When and at what priority the link between hosts runs, on either side of it.
+//! When, at what priority and with what routes the link between hosts runs, on either side of
+//! it.
 
 /// The link thread's SCHED_FIFO priority for agents at `agent_priority`: two above them (the
 /// host probe runs one above), so that a core busy with agents never holds a sample back.
@@ -13,4 +14,19 @@ pub fn link_priority(agent_priority: Option<i32>) -> Option<i32> {
 pub fn link_period(scenario: &scenario::Scenario, time_scale: f64) -> std::time::Duration {
     let tick_s = scenario.dt_s() / time_scale.max(1e-9);
     std::time::Duration::from_secs_f64((tick_s / 4.0).clamp(50e-6, 1e-3))
+}
+
+/// The agents' state streams crossing through the state bridge on `routes`, for `scenario`
+/// flown at `time_scale`.
+#[cfg(feature = "cross-host")]
+pub fn bridged(
+    routes: crosshost::states::StateRoutes,
+    scenario: &scenario::Scenario,
+    time_scale: f64,
+) -> crosshost::link::StateCrossing {
+    crosshost::link::StateCrossing::Bridged {
+        routes,
+        sizing: runtime::transport::FleetSizing::from_scenario(scenario),
+        wall_rate_hz: time_scale / scenario.dt_s(),
+    }
 }

@@ -12,15 +12,16 @@ use crosshost::control::{
     LaunchRequest, PendingAnswer,
 };
 use crosshost::keys::{Member, MemberKeys};
-use crosshost::link::{FleetLink, StateStreams};
+use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints, Security};
+use crosshost::states::{Sender, StateRoutes};
 use launch::supervise::InjectionKind;
 use scenario::hosts::{Host, HostsPlan};
 use scenario::Scenario;
 
 use super::error::HostsError;
 use super::events::{HostEvent, RowsAnswer};
-use super::link_timing::{link_period, link_priority};
+use super::link_timing::{bridged, link_period, link_priority};
 use launch::RunOptions;
 
 /// How long a host has to answer a request once it is reached.
@@ -92,11 +93,15 @@ impl RemoteFleet {
         let here = (1..=scenario.agent_count())
             .filter(|&agent| plan.host_of(agent).is_none())
             .collect();
+        let routes = StateRoutes::new(Sender::Coordinator, scenario, &here, |agent| {
+            plan.host_of(agent)
+                .map_or(Sender::Coordinator, |host| Sender::Host(host.name.clone()))
+        });
         let link = FleetLink::start(
             session.clone(),
             &options.fleet,
             "coordinator",
-            StateStreams::needed(scenario, &here, true),
+            bridged(routes, scenario, options.time_scale),
             link_period(scenario, options.time_scale),
             link_priority(options.realtime.fifo_priority),
         )
@@ -508,6 +513,17 @@ fn launch_requests(
             agents: host.agents.clone(),
             agents_elsewhere: (1..=scenario.agent_count())
                 .filter(|id| !host.agents.contains(id))
+                .collect(),
+            agent_hosts: plan
+                .hosts
+                .iter()
+                .filter(|other| other.name != host.name)
+                .flat_map(|other| {
+                    other
+                        .agents
+                        .iter()
+                        .map(|&agent| (agent, other.name.clone()))
+                })
                 .collect(),
             report_interval_s: options.report_interval.as_secs_f64(),
             time_scale: options.time_scale,

@@ -21,8 +21,9 @@ use crosshost::control::{
     self, AgentExit, HostFile, HostReply, HostRequest, HostServer, InjectedSignal, LaunchRequest,
 };
 use crosshost::keys::{KeysError, Member, MemberKeys};
-use crosshost::link::{FleetLink, StateStreams};
+use crosshost::link::FleetLink;
 use crosshost::session::{self, Endpoints, Security};
+use crosshost::states::{Sender, StateRoutes};
 use ipc_types::names::FleetName;
 use ipc_types::{names, AgentStateMsg, CommandMsg, FleetInfoMsg, LinkMaskMsg, ReferenceMsg};
 use runtime::probe::{self, Probe, ProbeSettings};
@@ -35,7 +36,7 @@ use launch::supervise;
 use launch::{spawn_agent, RunOptions};
 
 use super::limits::{check_launch, HostLimits};
-use super::link_timing::{link_period, link_priority};
+use super::link_timing::{bridged, link_period, link_priority};
 
 /// How `coordinator host` runs.
 #[derive(Debug, Clone)]
@@ -625,11 +626,28 @@ fn launch_fleet(
     let node = transport::create_node(&names::host_node(&launch.fleet, &options.name))
         .map_err(|e| e.to_string())?;
     let services = hold_services(&node, &launch.fleet, &scenario).map_err(|e| e.to_string())?;
+    // Every agent this host flies for the fleet, not only this launch's: a restart that finds
+    // no flight here (this host process started again) starts one agent, and the others
+    // follow one launch each.
+    let here = (1..=scenario.agent_count())
+        .filter(|agent| !launch.agents_elsewhere.contains(agent))
+        .collect();
+    let routes = StateRoutes::new(
+        Sender::Host(options.name.clone()),
+        &scenario,
+        &here,
+        |agent| {
+            launch
+                .agent_hosts
+                .get(&agent)
+                .map_or(Sender::Coordinator, |host| Sender::Host(host.clone()))
+        },
+    );
     let link = FleetLink::start(
         session.clone(),
         &launch.fleet,
         &options.name,
-        StateStreams::needed(&scenario, &launch.agents.iter().copied().collect(), false),
+        bridged(routes, &scenario, launch.time_scale),
         link_period(&scenario, launch.time_scale),
         link_priority(launch.fifo_priority),
     )

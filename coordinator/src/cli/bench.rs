@@ -74,7 +74,7 @@ pub struct BenchTransportArgs {
     /// Do not hold /dev/cpu_dma_latency at 0 during the run.
     #[arg(long)]
     pub no_dma_latency: bool,
-    /// iceoryx2-zenoh-tunnel: the link's round when nothing arrives from the other side, e.g.
+    /// iceoryx2-zenoh-tunnel and iceoryx2-zenoh-states: the link's round when nothing arrives from the other side, e.g.
     /// 1ms or 200us, at most 1s (a bare number is seconds). What a side publishes waits for the
     /// next round, as a fleet's states do; a fleet uses a quarter of its wall tick (250us at
     /// 1 kHz), from 50us to 1ms.

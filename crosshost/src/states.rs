@@ -1,0 +1,562 @@
+//! The agents' state streams between hosts: one Zenoh message per round of the link with
+//! every state this host's agents published since the last, instead of one per agent.
+//!
+//! iceoryx2's link carries each service on a Zenoh key of its own. For state streams that cost
+//! every crossing state a Zenoh put, a QUIC packet and the wake-ups of both hosts' Zenoh
+//! threads: 64 agents split over two hosts at 1 kHz sent 34 streams across, and the host
+//! process spent half a core on it, most of it in the kernel (docs/hosts.md). The states of
+//! one host's agents are published within microseconds of each other at each tick, so one
+//! frame per round carries them all.
+//!
+//! A frame is [`FRAME_HEADER`] bytes of header (magic, the state's size, the count) and the
+//! states' bytes as `ipc_types` lays them out. Both ends are this crate, on hosts of one
+//! byte order (Zenoh and iceoryx2's link assume it too). On arrival each state is published
+//! into this host's service of its agent, so its readers here cannot tell it from a local one.
+//!
+//! Frames travel on `quadfleet-states/<fleet>/<sender>` ([`frame_key`]); the coordinator's access
+//! control lets each host put only on its own key, and [`StateBridge`] takes from a key only the
+//! states of the agents that host flies.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use crossbeam::queue::ArrayQueue;
+use ipc_types::{names, AgentStateMsg};
+use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
+use scenario::Scenario;
+use zenoh::Wait;
+
+/// A frame's first four bytes ("QFS1"): a frame of another layout is refused, not misread.
+const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QFS1");
+/// Magic, the size of one state, the number of states, a spare word (keeps the states 8-byte
+/// aligned in the frame).
+pub const FRAME_HEADER: usize = 16;
+const STATE_BYTES: usize = std::mem::size_of::<AgentStateMsg>();
+
+/// Who sends a frame: the coordinator's process, or a host process by its name.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Sender {
+    Coordinator,
+    Host(String),
+}
+
+impl Sender {
+    /// The last part of the sender's frame key. A host is `host-<name>`, so that a host named
+    /// `coordinator` cannot send as the coordinator.
+    fn key_part(&self) -> String {
+        match self {
+            Sender::Coordinator => "coordinator".to_string(),
+            Sender::Host(name) => format!("host-{name}"),
+        }
+    }
+}
+
+/// The Zenoh key `sender`'s frames of `fleet` travel on.
+pub fn frame_key(fleet: &str, sender: &Sender) -> String {
+    format!("quadfleet-states/{fleet}/{}", sender.key_part())
+}
+
+/// What every frame of `fleet` travels under.
+pub fn every_frame_key(fleet: &str) -> String {
+    format!("quadfleet-states/{fleet}/*")
+}
+
+/// The state streams that must cross for the agents flown here (`here`, ids from 1): the
+/// states of agents elsewhere that someone here hears, and the states of agents here that
+/// someone elsewhere hears. Who hears whom is [`Scenario::listened_agents`]; the coordinator
+/// hears every agent (`coordinator_here`: this is its host).
+///
+/// A ring of 64 agents split over the coordinator's host and host b has 34 streams across
+/// (b's 32, two of the coordinator's host's), not 64.
+pub fn crossing_states(
+    scenario: &Scenario,
+    here: &BTreeSet<usize>,
+    coordinator_here: bool,
+) -> BTreeSet<usize> {
+    let agents = 1..=scenario.agent_count();
+    // What the coordinator hears: every agent on the other side of this link from it.
+    let mut crossing: BTreeSet<usize> = agents
+        .clone()
+        .filter(|agent| here.contains(agent) != coordinator_here)
+        .collect();
+    // What the agents hear: each agent heard by one on the other side.
+    for listener in agents {
+        for heard in scenario.listened_agents(listener - 1) {
+            let heard = heard + 1;
+            if here.contains(&listener) != here.contains(&heard) {
+                crossing.insert(heard);
+            }
+        }
+    }
+    crossing
+}
+
+/// Who sends this host which agents' states, and which of its own it sends.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StateRoutes {
+    /// This process, as its frames name it.
+    pub here: Sender,
+    /// Agents flown here whose states someone elsewhere hears (ids from 1).
+    pub outgoing: Vec<usize>,
+    /// Agents flown elsewhere whose states someone here hears, each with the one sender whose
+    /// frames may carry it.
+    pub incoming: BTreeMap<usize, Sender>,
+}
+
+impl StateRoutes {
+    /// The routes of `here`, which flies the agents `flown_here` of `scenario`: the state
+    /// streams that cross between it and the others ([`crossing_states`]), `sender_of` naming
+    /// the sender of each other agent.
+    pub fn new(
+        here: Sender,
+        scenario: &Scenario,
+        flown_here: &BTreeSet<usize>,
+        sender_of: impl Fn(usize) -> Sender,
+    ) -> Self {
+        let crossing = crossing_states(scenario, flown_here, here == Sender::Coordinator);
+        StateRoutes {
+            here,
+            outgoing: crossing.intersection(flown_here).copied().collect(),
+            incoming: crossing
+                .difference(flown_here)
+                .map(|&agent| (agent, sender_of(agent)))
+                .collect(),
+        }
+    }
+
+    /// How many frames may wait for the link's thread: two seconds of rounds at four a tick,
+    /// from every other host, bounded. The oldest go first when it is full: a reader takes the
+    /// newest state of each agent, and a frame that waited that long is history.
+    fn inbox_frames(&self, wall_rate_hz: f64) -> usize {
+        let senders = self.incoming.values().collect::<BTreeSet<_>>().len().max(1) as f64;
+        ((wall_rate_hz * 4.0 * 2.0 * senders) as usize).clamp(64, 16_384)
+    }
+}
+
+/// What the bridge did so far, read at any time from another thread.
+#[derive(Debug, Default)]
+pub struct BridgeCounters {
+    /// Frames sent to the other hosts.
+    pub frames_sent: AtomicU64,
+    /// Frames taken in from the senders of agents heard here.
+    pub frames_received: AtomicU64,
+    /// States published here from them.
+    pub states_received: AtomicU64,
+    /// Frames or states refused: a foreign layout or a frame cut short, a state of an agent
+    /// that another host flies.
+    pub refused: AtomicU64,
+    /// Frames dropped, oldest first, because the inbox was full.
+    pub dropped_frames: AtomicU64,
+}
+
+impl BridgeCounters {
+    fn add(counter: &AtomicU64, value: u64) {
+        counter.fetch_add(value, Ordering::Relaxed);
+    }
+}
+
+/// Why the bridge could not open.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeOpenError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("cannot declare the states' Zenoh {what}: {message}")]
+    Zenoh { what: &'static str, message: String },
+    #[error("cannot make the bridge's wake-up descriptor: {0}")]
+    Wake(std::io::Error),
+}
+
+/// Frames that arrived, from Zenoh's threads to the link's.
+struct Inbox {
+    frames: ArrayQueue<zenoh::sample::Sample>,
+    /// Written on each arrival, polled by the link's thread.
+    wake: OwnedFd,
+    counters: Arc<BridgeCounters>,
+}
+
+impl Inbox {
+    fn push(&self, frame: zenoh::sample::Sample) {
+        if self.frames.force_push(frame).is_some() {
+            BridgeCounters::add(&self.counters.dropped_frames, 1);
+        }
+        let one: u64 = 1;
+        // SAFETY: an eventfd takes an 8-byte write from a valid buffer; a full counter
+        // (2^64 - 2 wake-ups not yet read) fails the write, which loses nothing.
+        unsafe {
+            libc::write(
+                self.wake.as_raw_fd(),
+                (&one as *const u64).cast(),
+                std::mem::size_of::<u64>(),
+            )
+        };
+    }
+}
+
+/// One side of the state streams between hosts; lives on the link's thread (its iceoryx2 ports
+/// are not `Send`).
+pub struct StateBridge {
+    /// This host's agents' states, to send.
+    outgoing: Vec<(usize, String, Sub<AgentStateMsg>)>,
+    /// The other hosts' agents' states, published here, each with its one sender's frame key.
+    incoming: BTreeMap<usize, (String, String, Pub<AgentStateMsg>)>,
+    /// The frame keys of the senders of `incoming`.
+    senders: BTreeSet<String>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    inbox: Arc<Inbox>,
+    /// The frame being filled, reused.
+    frame: Vec<u8>,
+    counters: Arc<BridgeCounters>,
+    /// Last: dropped after the ports it holds.
+    _node: iceoryx2::node::Node<transport::Ipc>,
+}
+
+impl StateBridge {
+    /// Open the bridge of `fleet` (its services sized by `sizing`) on `session`,
+    /// its ports on this host's state services held by a node named `node_name`;
+    /// `wall_rate_hz` (the fleet's ticks per wall second) sizes the inbox.
+    pub fn open(
+        session: &zenoh::Session,
+        node_name: &str,
+        sizing: FleetSizing,
+        fleet: &str,
+        routes: &StateRoutes,
+        wall_rate_hz: f64,
+        counters: Arc<BridgeCounters>,
+    ) -> Result<StateBridge, BridgeOpenError> {
+        let node = transport::create_node(node_name)?;
+        let services = FleetServices {
+            node: &node,
+            fleet,
+            sizing,
+        };
+        let mut outgoing = Vec::with_capacity(routes.outgoing.len());
+        for &agent in &routes.outgoing {
+            let name = names::agent_state(fleet, agent);
+            // A buffer of a tick's worth and more: the link's thread drains it several times
+            // a tick, and what it misses shows as the readers' overwritten samples.
+            let subscriber = transport::subscriber(&services.agent_state(agent)?, &name, 4)?;
+            outgoing.push((agent, name, subscriber));
+        }
+        let mut incoming = BTreeMap::new();
+        for (&agent, sender) in &routes.incoming {
+            let name = names::agent_state(fleet, agent);
+            let publisher = transport::publisher(&services.agent_state(agent)?, &name)?;
+            incoming.insert(agent, (frame_key(fleet, sender), name, publisher));
+        }
+        // SAFETY: eventfd(2) with valid flags; the descriptor is owned from here on.
+        let wake = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+        if wake < 0 {
+            return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
+        }
+        let inbox = Arc::new(Inbox {
+            frames: ArrayQueue::new(routes.inbox_frames(wall_rate_hz)),
+            // SAFETY: a fresh descriptor of ours, owned once.
+            wake: unsafe { OwnedFd::from_raw_fd(wake) },
+            counters: counters.clone(),
+        });
+        let zenoh_error = |what| {
+            move |error: zenoh::Error| BridgeOpenError::Zenoh {
+                what,
+                message: error.to_string(),
+            }
+        };
+        // At the carrier's priority and batching, so that a frame and the link's other
+        // samples of the moment share a packet (express or data_high made no difference to the
+        // one-hop latency here, see docs/hosts.md). Blocking when Zenoh's queue is full rather
+        // than dropping (its default): a lockstep fleet waits for every state of a tick, so one
+        // dropped frame would stop it; in real time the queue fills only while the network is
+        // cut.
+        let publisher = session
+            .declare_publisher(frame_key(fleet, &routes.here))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .reliability(zenoh::qos::Reliability::Reliable)
+            .allowed_destination(zenoh::sample::Locality::Remote)
+            .wait()
+            .map_err(zenoh_error("publisher"))?;
+        let subscriber = session
+            .declare_subscriber(every_frame_key(fleet))
+            .allowed_origin(zenoh::sample::Locality::Remote)
+            .callback({
+                let inbox = inbox.clone();
+                move |frame| inbox.push(frame)
+            })
+            .wait()
+            .map_err(zenoh_error("subscriber"))?;
+        Ok(StateBridge {
+            senders: incoming.values().map(|(key, _, _)| key.clone()).collect(),
+            outgoing,
+            incoming,
+            publisher,
+            _subscriber: subscriber,
+            inbox,
+            frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
+            counters,
+            _node: node,
+        })
+    }
+
+    /// The descriptor that becomes readable when a frame arrives
+    /// ([`StateBridge::take_wake_ups`] reads it empty).
+    pub fn wake_descriptor(&self) -> RawFd {
+        self.inbox.wake.as_raw_fd()
+    }
+
+    /// Take the wake-ups of the descriptor, once it was seen readable, so that the next wait
+    /// blocks again.
+    pub fn take_wake_ups(&self) {
+        let mut count: u64 = 0;
+        // SAFETY: an 8-byte read into a valid buffer from our non-blocking eventfd; an empty
+        // one fails with EAGAIN, which is fine.
+        unsafe {
+            libc::read(
+                self.inbox.wake.as_raw_fd(),
+                (&mut count as *mut u64).cast(),
+                std::mem::size_of::<u64>(),
+            )
+        };
+    }
+
+    /// Publish here every state that arrived from the other hosts, oldest first.
+    pub fn take_in(&mut self) -> Result<(), TransportError> {
+        while let Some(frame) = self.inbox.frames.pop() {
+            let sender = frame.key_expr().as_str();
+            // Every process hears every frame of the fleet (one subscription, which the
+            // coordinator's access control allows); those of senders whose agents nobody here
+            // hears are passed over unread.
+            if !self.senders.contains(sender) {
+                continue;
+            }
+            let bytes = frame.payload().to_bytes();
+            BridgeCounters::add(&self.counters.frames_received, 1);
+            let Some(states) = frame_states(&bytes) else {
+                let why = format!("a frame on `{sender}` that is not of this build's layout");
+                self.refuse(&why);
+                continue;
+            };
+            for state in states {
+                let agent = state.agent_id as usize;
+                match self.incoming.get(&agent) {
+                    Some((from, name, publisher)) if from == sender => {
+                        transport::send(publisher, state, name)?;
+                        BridgeCounters::add(&self.counters.states_received, 1);
+                    }
+                    // Only an agent's own host sends its states: the coordinator lets each
+                    // host put on its own key only, and here a state of an agent that host
+                    // does not fly is refused.
+                    Some((from, _, _)) => {
+                        let why = format!(
+                            "a state of agent {agent} in a frame on `{sender}`: its states come \
+                             on `{from}` only"
+                        );
+                        self.refuse(&why);
+                    }
+                    // A state the sender sends for another host's agents.
+                    None => {}
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Count a refusal; the first is said, with `why` (the rest are counted in the link's line
+    /// at the fleet's end).
+    fn refuse(&mut self, why: &str) {
+        if self.counters.refused.fetch_add(1, Ordering::Relaxed) == 0 {
+            eprintln!("state bridge: refused {why} (further refusals are only counted)");
+        }
+    }
+
+    /// Send the other hosts, in one frame, every state this host's agents published since the
+    /// last call; nothing when there is none.
+    pub fn send_out(&mut self) -> Result<(), BridgeSendError> {
+        self.frame.clear();
+        self.frame.resize(FRAME_HEADER, 0);
+        let mut count: u32 = 0;
+        for (_, name, subscriber) in &self.outgoing {
+            transport::drain(subscriber, name, |state| {
+                self.frame.extend_from_slice(state_bytes(&state));
+                count += 1;
+            })?;
+        }
+        if count == 0 {
+            return Ok(());
+        }
+        write_header(&mut self.frame, count);
+        self.publisher
+            .put(self.frame.as_slice())
+            .wait()
+            .map_err(|error| BridgeSendError::Put(error.to_string()))?;
+        BridgeCounters::add(&self.counters.frames_sent, 1);
+        Ok(())
+    }
+}
+
+/// Why a round of the bridge failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeSendError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("cannot put the states' frame: {0}")]
+    Put(String),
+}
+
+/// A frame's header, into its first [`FRAME_HEADER`] bytes, for `count` states.
+fn write_header(frame: &mut [u8], count: u32) {
+    frame[..4].copy_from_slice(&FRAME_MAGIC.to_le_bytes());
+    frame[4..8].copy_from_slice(&(STATE_BYTES as u32).to_le_bytes());
+    frame[8..12].copy_from_slice(&count.to_le_bytes());
+}
+
+/// A state's bytes as `ipc_types` lays them out.
+fn state_bytes(state: &AgentStateMsg) -> &[u8] {
+    // SAFETY: AgentStateMsg is `#[repr(C)]` plain numbers with no padding (its size is the sum
+    // of its fields', pinned by ipc_types' layout test), so every byte is initialised.
+    unsafe { std::slice::from_raw_parts((state as *const AgentStateMsg).cast(), STATE_BYTES) }
+}
+
+/// The states of a frame, or `None` when it is not one of this layout.
+fn frame_states(bytes: &[u8]) -> Option<impl Iterator<Item = AgentStateMsg> + '_> {
+    let word = |at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
+    };
+    let count = word(8)? as usize;
+    if word(0)? != FRAME_MAGIC
+        || word(4)? as usize != STATE_BYTES
+        || bytes.len() != FRAME_HEADER + count * STATE_BYTES
+    {
+        return None;
+    }
+    Some(
+        bytes[FRAME_HEADER..]
+            .chunks_exact(STATE_BYTES)
+            .map(|chunk| {
+                let mut state = AgentStateMsg::zeroed();
+                // SAFETY: `chunk` holds STATE_BYTES bytes, the size of the plain-number struct, for
+                // which every bit pattern is a value; the copy does not care for alignment.
+                unsafe {
+                    std::ptr::copy_nonoverlapping(
+                        chunk.as_ptr(),
+                        (&mut state as *mut AgentStateMsg).cast::<u8>(),
+                        STATE_BYTES,
+                    )
+                };
+                state
+            }),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(agent_id: u32, tick: u64) -> AgentStateMsg {
+        let mut state = AgentStateMsg::zeroed();
+        state.agent_id = agent_id;
+        state.tick = tick;
+        state.sequence = tick;
+        state.plant[2] = -1.25 * tick as f64;
+        state.integral[3] = f64::MIN_POSITIVE;
+        state
+    }
+
+    fn frame_of(states: &[AgentStateMsg]) -> Vec<u8> {
+        let mut frame = vec![0; FRAME_HEADER];
+        write_header(&mut frame, states.len() as u32);
+        for s in states {
+            frame.extend_from_slice(state_bytes(s));
+        }
+        frame
+    }
+
+    #[test]
+    fn a_frame_gives_back_its_states_byte_for_byte() {
+        let sent = [state(4, 7), state(5, 7), state(4, 8)];
+        let frame = frame_of(&sent);
+        let got: Vec<AgentStateMsg> = frame_states(&frame).expect("a frame").collect();
+        assert_eq!(got.len(), 3);
+        for (a, b) in sent.iter().zip(&got) {
+            assert_eq!(state_bytes(a), state_bytes(b));
+        }
+    }
+
+    #[test]
+    fn a_frame_of_another_layout_or_cut_short_is_refused() {
+        let frame = frame_of(&[state(4, 1), state(5, 1)]);
+        assert!(frame_states(&frame[..frame.len() - 1]).is_none());
+        assert!(frame_states(&frame[..10]).is_none());
+        let mut other_size = frame.clone();
+        other_size[4] ^= 8;
+        assert!(frame_states(&other_size).is_none());
+        let mut other_magic = frame;
+        other_magic[0] ^= 1;
+        assert!(frame_states(&other_magic).is_none());
+    }
+
+    fn case2() -> Scenario {
+        Scenario::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../scenarios/paper-case2-cooperative.toml"),
+        )
+        .expect("Case 2")
+    }
+
+    fn set(agents: &[usize]) -> BTreeSet<usize> {
+        agents.iter().copied().collect()
+    }
+
+    /// Case 2's path 1-2-3-4-5, its leader (agent 1) hearing agent 2 too.
+    #[test]
+    fn a_state_stream_crosses_only_where_an_agent_on_the_other_side_hears_it() {
+        let case2 = case2();
+        // Host b flies 4 and 5: it sends both (the coordinator hears every agent) and takes 3's.
+        assert_eq!(
+            crossing_states(&case2, &set(&[4, 5]), false),
+            set(&[3, 4, 5])
+        );
+        // The coordinator's host flies 1-3: 4 and 5 come, 3 goes (4 hears it), 1 and 2 stay.
+        assert_eq!(
+            crossing_states(&case2, &set(&[1, 2, 3]), true),
+            set(&[3, 4, 5])
+        );
+        // Agent 2 alone elsewhere hears 1 and 3.
+        assert_eq!(crossing_states(&case2, &set(&[2]), false), set(&[1, 2, 3]));
+        assert_eq!(
+            crossing_states(&case2, &set(&[1, 3, 4, 5]), true),
+            set(&[1, 2, 3])
+        );
+    }
+
+    #[test]
+    fn routes_send_what_is_heard_elsewhere_and_take_the_rest_from_its_host() {
+        let routes = StateRoutes::new(Sender::Coordinator, &case2(), &set(&[1, 2, 3]), |agent| {
+            Sender::Host(format!("h{agent}"))
+        });
+        assert_eq!(routes.outgoing, vec![3]);
+        assert_eq!(
+            routes.incoming,
+            BTreeMap::from([
+                (4, Sender::Host("h4".to_string())),
+                (5, Sender::Host("h5".to_string()))
+            ])
+        );
+        assert_eq!(routes.inbox_frames(1000.0), 16_000);
+        assert_eq!(routes.inbox_frames(1.0), 64);
+        // Host b flying 4 and 5 sends both and takes 3's from the coordinator.
+        let host_b = StateRoutes::new(
+            Sender::Host("b".to_string()),
+            &case2(),
+            &set(&[4, 5]),
+            |_| Sender::Coordinator,
+        );
+        assert_eq!(host_b.outgoing, vec![4, 5]);
+        assert_eq!(host_b.incoming, BTreeMap::from([(3, Sender::Coordinator)]));
+        // A host named `coordinator` does not send as the coordinator.
+        assert_ne!(
+            frame_key("f", &Sender::Coordinator),
+            frame_key("f", &Sender::Host("coordinator".to_string()))
+        );
+    }
+}
