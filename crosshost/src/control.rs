@@ -122,6 +122,12 @@ pub struct LaunchRequest {
 }
 
 impl LaunchRequest {
+    /// Whether the fleet flies in real time: only a realtime fleet's agents are watched for
+    /// hanging.
+    pub fn realtime(&self) -> bool {
+        self.hang_timeout_s.is_some()
+    }
+
     /// A launch every check takes: agents 4 and 5 of a five-agent Case 2 on one core, at
     /// SCHED_FIFO 80 with locked memory. For the tests of what reads a launch, which change
     /// the one field they are about.

@@ -20,6 +20,7 @@ pub mod access;
 pub mod control;
 pub mod keys;
 pub mod link;
+pub mod send_times;
 pub mod session;
 pub mod states;
 

@@ -7,8 +7,9 @@
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
 //! soon as the carrier or the bridge has data from another host and at least once a `period`
 //! (a quarter of the fleet's wall tick) to send what this host's processes published, so that
-//! a state waits at most that long before it crosses. Discovery runs every
-//! [`DISCOVERY_PERIOD`] only: it lists every local service.
+//! a sample waits at most that long before it crosses. In real time it also wakes when a state
+//! of this host's agents is due out ([`crate::send_times`]), so that a state does not wait for
+//! the period. Discovery runs every [`DISCOVERY_PERIOD`] only: it lists every local service.
 
 use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -23,7 +24,7 @@ use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::names;
 use runtime::transport::{self, FleetSizing, Ipc};
 
-use crate::states::{BridgeCounters, StateBridge, StateRoutes};
+use crate::states::{BridgeCounters, StateBridge, StateRoutes, WallTick};
 
 /// How often the link looks for services that appeared or went. A discovery round lists every
 /// service of the iceoryx2 system and took 2-10 ms here, during which nothing crosses: at every
@@ -60,6 +61,8 @@ pub struct LinkCounters {
     pub failed_discoveries: AtomicU64,
     /// Rounds woken by an arrival (the carrier's or the bridge's) rather than by the period.
     pub woken_by_carrier: AtomicU64,
+    /// Rounds woken when a state of this host's agents was due out (real time, the bridge).
+    pub timed_to_sends: AtomicU64,
     /// The state bridge's, which it counts itself.
     pub bridge: Arc<BridgeCounters>,
 }
@@ -69,11 +72,12 @@ impl std::fmt::Display for LinkCounters {
         let read = |counter: &AtomicU64| counter.load(Ordering::Relaxed);
         write!(
             f,
-            "{} rounds, {} woken by arrivals from other hosts; {} failed rounds, {} failed \
-             discoveries; state frames {} sent, {} received ({} states; {} refused, {} \
-             dropped)",
+            "{} rounds, {} woken by arrivals from other hosts, {} when this host's states were \
+             due out; {} failed rounds, {} failed discoveries; state frames {} sent, {} \
+             received ({} states; {} refused, {} dropped)",
             read(&self.rounds),
             read(&self.woken_by_carrier),
+            read(&self.timed_to_sends),
             read(&self.failed_rounds),
             read(&self.failed_discoveries),
             read(&self.bridge.frames_sent),
@@ -140,8 +144,8 @@ pub enum StateCrossing {
         routes: StateRoutes,
         /// The fleet's services' limits, which the bridge's ports must open them with.
         sizing: FleetSizing,
-        /// The fleet's ticks per wall second (sizes the bridge's inbox).
-        wall_rate_hz: f64,
+        /// The fleet's wall tick (sizes the bridge's inbox, times its sends).
+        tick: WallTick,
     },
 }
 
@@ -192,14 +196,14 @@ impl FleetLink {
                         StateCrossing::Bridged {
                             routes,
                             sizing,
-                            wall_rate_hz,
+                            tick,
                         } => StateBridge::open(
                             &session,
                             &format!("{node_name}/states"),
                             *sizing,
                             &fleet,
                             routes,
-                            *wall_rate_hz,
+                            *tick,
                             counters.bridge.clone(),
                         )
                         .map(Some)
@@ -380,7 +384,16 @@ fn drive(
         }
         counters.rounds.fetch_add(1, Ordering::Relaxed);
         let also = bridge.as_deref().map(StateBridge::wake_descriptor);
-        let woken = listener.wait(also, period);
+        let now_ns = runtime::rt::monotonic_ns();
+        let until_send_ns = bridge
+            .as_deref()
+            .and_then(|bridge| bridge.next_look_ns(now_ns))
+            .map(|look_ns| look_ns.saturating_sub(now_ns))
+            .filter(|&wait_ns| wait_ns < period.as_nanos() as u64);
+        let woken = listener.wait(also, until_send_ns.map_or(period, Duration::from_nanos));
+        if until_send_ns.is_some() && !woken.by_listener && !woken.by_also {
+            counters.timed_to_sends.fetch_add(1, Ordering::Relaxed);
+        }
         if woken.by_also {
             if let Some(bridge) = bridge.as_deref() {
                 bridge.take_wake_ups();
@@ -425,7 +438,10 @@ mod tests {
                 agent_count: 5,
                 max_listeners_per_agent: 2,
             },
-            wall_rate_hz: 100.0,
+            tick: WallTick {
+                period_ns: 10_000_000,
+                on_the_clock: true,
+            },
         };
         assert!(!bridged.link_carries("c", &names::agent_state("c", 3)));
         assert!(bridged.link_carries("c", &names::records("c")));

@@ -28,6 +28,8 @@ use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportEr
 use scenario::Scenario;
 use zenoh::Wait;
 
+use crate::send_times::SendTimes;
+
 /// A frame's first four bytes ("QFS1"): a frame of another layout is refused, not misread.
 const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QFS1");
 /// Magic, the size of one state, the number of states, a spare word (keeps the states 8-byte
@@ -129,10 +131,22 @@ impl StateRoutes {
     /// How many frames may wait for the link's thread: two seconds of rounds at four a tick,
     /// from every other host, bounded. The oldest go first when it is full: a reader takes the
     /// newest state of each agent, and a frame that waited that long is history.
-    fn inbox_frames(&self, wall_rate_hz: f64) -> usize {
+    fn inbox_frames(&self, tick: WallTick) -> usize {
         let senders = self.incoming.values().collect::<BTreeSet<_>>().len().max(1) as f64;
+        let wall_rate_hz = 1e9 / tick.period_ns.max(1) as f64;
         ((wall_rate_hz * 4.0 * 2.0 * senders) as usize).clamp(64, 16_384)
     }
+}
+
+/// The fleet's wall tick, as the bridge needs it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WallTick {
+    /// The fleet's wall period (`runtime::schedule::wall_period_ns`).
+    pub period_ns: u64,
+    /// The agents tick on the wall clock (real time), so that when they publish can be learned
+    /// and each state sent as soon as it is out ([`SendTimes`]); in lockstep they publish when
+    /// a tick is granted.
+    pub on_the_clock: bool,
 }
 
 /// What the bridge did so far, read at any time from another thread.
@@ -208,6 +222,8 @@ pub struct StateBridge {
     inbox: Arc<Inbox>,
     /// The frame being filled, reused.
     frame: Vec<u8>,
+    /// When `outgoing`'s next states are due, in real time.
+    send_times: Option<SendTimes>,
     counters: Arc<BridgeCounters>,
     /// Last: dropped after the ports it holds.
     _node: iceoryx2::node::Node<transport::Ipc>,
@@ -216,14 +232,14 @@ pub struct StateBridge {
 impl StateBridge {
     /// Open the bridge of `fleet` (its services sized by `sizing`) on `session`,
     /// its ports on this host's state services held by a node named `node_name`;
-    /// `wall_rate_hz` (the fleet's ticks per wall second) sizes the inbox.
+    /// the fleet's wall tick `tick` sizes the inbox and times the sends.
     pub fn open(
         session: &zenoh::Session,
         node_name: &str,
         sizing: FleetSizing,
         fleet: &str,
         routes: &StateRoutes,
-        wall_rate_hz: f64,
+        tick: WallTick,
         counters: Arc<BridgeCounters>,
     ) -> Result<StateBridge, BridgeOpenError> {
         let node = transport::create_node(node_name)?;
@@ -252,7 +268,7 @@ impl StateBridge {
             return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
         }
         let inbox = Arc::new(Inbox {
-            frames: ArrayQueue::new(routes.inbox_frames(wall_rate_hz)),
+            frames: ArrayQueue::new(routes.inbox_frames(tick)),
             // SAFETY: a fresh descriptor of ours, owned once.
             wake: unsafe { OwnedFd::from_raw_fd(wake) },
             counters: counters.clone(),
@@ -293,6 +309,9 @@ impl StateBridge {
             _subscriber: subscriber,
             inbox,
             frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
+            send_times: tick
+                .on_the_clock
+                .then(|| SendTimes::new(tick.period_ns, routes.outgoing.len())),
             counters,
             _node: node,
         })
@@ -369,16 +388,25 @@ impl StateBridge {
         }
     }
 
+    /// When, at `now_ns` (CLOCK_MONOTONIC), a state of this host's agents is next expected out
+    /// ([`SendTimes::next_look_ns`]); `None` in lockstep or while none is expected.
+    pub fn next_look_ns(&self, now_ns: u64) -> Option<u64> {
+        self.send_times.as_ref()?.next_look_ns(now_ns)
+    }
+
     /// Send the other hosts, in one frame, every state this host's agents published since the
     /// last call; nothing when there is none.
     pub fn send_out(&mut self) -> Result<(), BridgeSendError> {
         self.frame.clear();
         self.frame.resize(FRAME_HEADER, 0);
         let mut count: u32 = 0;
-        for (_, name, subscriber) in &self.outgoing {
+        for (slot, (_, name, subscriber)) in self.outgoing.iter().enumerate() {
             transport::drain(subscriber, name, |state| {
                 self.frame.extend_from_slice(state_bytes(&state));
                 count += 1;
+                if let Some(times) = self.send_times.as_mut() {
+                    times.saw(slot, state.tick, state.send_time_ns);
+                }
             })?;
         }
         if count == 0 {
@@ -542,8 +570,12 @@ mod tests {
                 (5, Sender::Host("h5".to_string()))
             ])
         );
-        assert_eq!(routes.inbox_frames(1000.0), 16_000);
-        assert_eq!(routes.inbox_frames(1.0), 64);
+        let at = |period_ns| WallTick {
+            period_ns,
+            on_the_clock: true,
+        };
+        assert_eq!(routes.inbox_frames(at(1_000_000)), 16_000);
+        assert_eq!(routes.inbox_frames(at(1_000_000_000)), 64);
         // Host b flying 4 and 5 sends both and takes 3's from the coordinator.
         let host_b = StateRoutes::new(
             Sender::Host("b".to_string()),

@@ -922,7 +922,7 @@ mod tunnel {
     use super::*;
     use crosshost::link::{FleetLink, StateCrossing};
     use crosshost::session::{self, Endpoints, Security};
-    use crosshost::states::{Sender, StateRoutes};
+    use crosshost::states::{Sender, StateRoutes, WallTick};
     use ipc_types::AgentStateMsg;
     use runtime::transport::{FleetServices, FleetSizing};
 
@@ -1029,7 +1029,12 @@ mod tunnel {
             let crossing = StateCrossing::Bridged {
                 routes,
                 sizing,
-                wall_rate_hz: 1.0 / (4.0 * link_period.as_secs_f64().max(1e-6)),
+                // A round trip is not a tick: each side's state goes when the other's comes,
+                // not on a clock whose send times could be learned.
+                tick: WallTick {
+                    period_ns: 4 * link_period.as_nanos() as u64,
+                    on_the_clock: false,
+                },
             };
             let host = if own == 1 { "measure" } else { "echo" };
             let link = FleetLink::start(session, &fleet, host, crossing, link_period, None)

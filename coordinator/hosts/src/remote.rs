@@ -97,12 +97,13 @@ impl RemoteFleet {
             plan.host_of(agent)
                 .map_or(Sender::Coordinator, |host| Sender::Host(host.name.clone()))
         });
+        let realtime = options.mode == ipc_types::RunMode::Realtime;
         let link = FleetLink::start(
             session.clone(),
             &options.fleet,
             "coordinator",
-            bridged(routes, scenario, options.time_scale),
-            link_period(scenario, options.time_scale),
+            bridged(routes, scenario, options.time_scale, realtime),
+            link_period(scenario, options.time_scale, realtime),
             link_priority(options.realtime.fifo_priority),
         )
         .map_err(|error| this_host(error.to_string()))?;

@@ -647,8 +647,8 @@ fn launch_fleet(
         session.clone(),
         &launch.fleet,
         &options.name,
-        bridged(routes, &scenario, launch.time_scale),
-        link_period(&scenario, launch.time_scale),
+        bridged(routes, &scenario, launch.time_scale, launch.realtime()),
+        link_period(&scenario, launch.time_scale, launch.realtime()),
         link_priority(launch.fifo_priority),
     )
     .map_err(|e| e.to_string())?;
