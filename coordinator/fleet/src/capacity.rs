@@ -17,7 +17,8 @@ use runtime::{procfs, rt};
 /// The measure starts this long after the fleet's start (the agents' first ticks fault pages
 /// in and fill caches) ...
 const SETTLE: Duration = Duration::from_millis(200);
-/// ... and lasts this long: the line comes within a second of flying.
+/// ... and lasts this long: the line comes within a second of flying, later where this
+/// thread waits for a core.
 const WINDOW: Duration = Duration::from_millis(800);
 
 /// The measure of one run, from the fleet's start until it is taken.
@@ -32,13 +33,15 @@ pub(super) struct CapacityWatch {
 impl CapacityWatch {
     /// Start measuring the agents `pids` (this host's, `here` by index) on `cores` (every
     /// online core when empty) at `rate_hz` wall ticks a second, from the fleet's start at
-    /// `start_ns`. `None` when the thread cannot start: the run flies without the measure.
+    /// `start_ns`, the measuring thread at SCHED_FIFO `fifo_priority` where given and
+    /// permitted. `None` when the thread cannot start: the run flies without the measure.
     pub(super) fn start(
         start_ns: u64,
         pids: Vec<u32>,
         here: Vec<bool>,
         cores: Vec<usize>,
         rate_hz: f64,
+        fifo_priority: Option<i32>,
     ) -> Option<Self> {
         let wake_ups = Arc::new(AtomicU64::new(0));
         let (to_loop, result) = crossbeam::channel::bounded(1);
@@ -46,12 +49,22 @@ impl CapacityWatch {
         let spawned = std::thread::Builder::new()
             .name("capacity".to_string())
             .spawn(move || {
+                // Above the agents, as the probe: a fleet over its cores would otherwise keep
+                // this thread from the reads that say so (without permission it runs as it is).
+                if let Some(priority) = fifo_priority {
+                    let _ = rt::set_fifo_priority(priority);
+                }
                 let at = |offset: Duration| start_ns + offset.as_nanos() as u64;
                 rt::sleep_until_ns(at(SETTLE));
-                let before = Sample::take(&pids, &cores, &counted);
-                rt::sleep_until_ns(at(SETTLE + WINDOW));
+                let Some(before) = Sample::take(&pids, &cores, &counted) else {
+                    return;
+                };
+                // A whole window from the first read, not to a fixed instant: on a loaded host
+                // this thread, at normal priority below the agents, woke 0.7-0.8 s late, and a
+                // window cut to 0.0-0.1 s said 16 agents needed 1.9 us a tick.
+                rt::sleep_until_ns(before.at_ns + WINDOW.as_nanos() as u64);
                 let after = Sample::take(&pids, &cores, &counted);
-                if let Some(capacity) = before.zip(after).and_then(|(b, a)| a.since(&b, rate_hz)) {
+                if let Some(capacity) = after.and_then(|after| after.since(&before, rate_hz)) {
                     let _ = to_loop.try_send(capacity);
                 }
             });

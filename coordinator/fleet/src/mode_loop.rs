@@ -605,6 +605,7 @@ impl ModeLoop<'_> {
             here,
             self.parts.options.cores.clone(),
             wall_rate_hz,
+            runtime::probe::priority_beside(self.parts.options.realtime.fifo_priority),
         )
     }
 
