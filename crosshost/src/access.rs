@@ -95,8 +95,8 @@ pub enum AccessError {
 
 /// The coordinator's rules for `fleet`: each of `hosts` is let in under its own certificate
 /// name and may publish only its agents' states (frames on its own key) and record rows (into
-/// what the link carries), hear the other hosts' state frames, answer and report as itself (`quadfleet-host/<its name>/...`), take
-/// part in the link's discovery, and ask whether the fleet's coordinator is there; everything
+/// what the link carries), hear the other hosts' state frames, answer and report as itself
+/// (`quadfleet-host/<its name>/...`), take part in the link's discovery, and ask whether the fleet's coordinator is there; everything
 /// may go out to it (the coordinator routes the other hosts' states to it). Any other member of
 /// the fleet's CA gets nothing.
 pub fn coordinator_rules(fleet: &str, hosts: &[HostAgents]) -> Result<Value, AccessError> {

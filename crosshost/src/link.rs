@@ -6,10 +6,11 @@
 //! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
 //! soon as the carrier or the bridge has data from another host and at least once a `period`
-//! (a quarter of the fleet's wall tick) to send what this host's processes published, so that
-//! a sample waits at most that long before it crosses. In real time it also wakes when a state
-//! of this host's agents is due out ([`crate::send_times`]), so that a state does not wait for
-//! the period. Discovery runs every [`DISCOVERY_PERIOD`] only: it lists every local service.
+//! to send what this host's processes published, so that a sample waits at most that long
+//! before it crosses. In real time it also wakes when a state of this host's agents is due out
+//! ([`crate::send_times`]), so that a state does not wait for the period (the caller's period
+//! is then a wall tick; in lockstep a quarter of one). Discovery runs every
+//! [`DISCOVERY_PERIOD`] only: it lists every local service.
 
 use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -128,9 +128,11 @@ impl StateRoutes {
         }
     }
 
-    /// How many frames may wait for the link's thread: two seconds of rounds at four a tick,
-    /// from every other host, bounded. The oldest go first when it is full: a reader takes the
-    /// newest state of each agent, and a frame that waited that long is history.
+    /// How many frames may wait for the link's thread: two seconds at four frames a tick from
+    /// every other host, bounded (in real time a host sends about one frame per phase group and
+    /// tick, six at 1 kHz by default, so somewhat less than two seconds of them). The oldest go
+    /// first when it is full: a reader takes the newest state of each agent, and a frame that
+    /// waited that long is history.
     fn inbox_frames(&self, tick: WallTick) -> usize {
         let senders = self.incoming.values().collect::<BTreeSet<_>>().len().max(1) as f64;
         let wall_rate_hz = 1e9 / tick.period_ns.max(1) as f64;

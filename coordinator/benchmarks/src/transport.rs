@@ -995,9 +995,9 @@ mod tunnel {
         ) -> Result<Self, EndpointError> {
             let fleet = bench_fleet(tag);
             let echo = Sender::Host("echo".to_string());
-            let (here, own, other, other_sender) = match side {
-                Side::Measure => (Sender::Coordinator, 1, 2, echo),
-                Side::Echo => (echo, 2, 1, Sender::Coordinator),
+            let (host, here, own, other, other_sender) = match side {
+                Side::Measure => ("measure", Sender::Coordinator, 1, 2, echo),
+                Side::Echo => ("echo", echo, 2, 1, Sender::Coordinator),
             };
             let sizing = FleetSizing {
                 agent_count: 2,
@@ -1036,7 +1036,6 @@ mod tunnel {
                     on_the_clock: false,
                 },
             };
-            let host = if own == 1 { "measure" } else { "echo" };
             let link = FleetLink::start(session, &fleet, host, crossing, link_period, None)
                 .map_err(EndpointError::backend)?;
             Ok(Self {

@@ -12,8 +12,9 @@ pub fn link_priority(agent_priority: Option<i32>) -> Option<i32> {
 ///
 /// In real time the state bridge sends each state when it is due out
 /// (`crosshost::send_times`), so the period carries only the rest (record rows, commands, the
-/// reference) and is the fleet's wall tick: against a quarter tick it cut host b's process
-/// from 22-31 % of a core to 14-19 % (Case 2, agents 4-5 on host b, 1 kHz). In lockstep, which
+/// reference) and is the fleet's wall tick: with the timed sends, against rounds every quarter
+/// tick, host b's process went from 28-29 % of a core to 18-19 % (Case 2, agents 4-5 on host
+/// b, 1 kHz, docs/hosts.md). In lockstep, which
 /// has no clock of its own, a state waits for the period: a quarter of the wall tick, at which
 /// the cross-host one-hop latency's p50 went from 1.8 ms at a full tick to 0.8 ms.
 pub fn link_period(

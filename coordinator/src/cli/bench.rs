@@ -74,10 +74,11 @@ pub struct BenchTransportArgs {
     /// Do not hold /dev/cpu_dma_latency at 0 during the run.
     #[arg(long)]
     pub no_dma_latency: bool,
-    /// iceoryx2-zenoh-tunnel and iceoryx2-zenoh-states: the link's round when nothing arrives from the other side, e.g.
-    /// 1ms or 200us, at most 1s (a bare number is seconds). What a side publishes waits for the
-    /// next round, as a fleet's states do; a fleet uses a quarter of its wall tick (250us at
-    /// 1 kHz), from 50us to 1ms.
+    /// iceoryx2-zenoh-tunnel and iceoryx2-zenoh-states: the link's round when nothing arrives
+    /// from the other side, e.g. 1ms or 200us, at most 1s (a bare number is seconds). What a
+    /// side publishes waits for the next round, as a lockstep fleet's states do (its link goes
+    /// every quarter of its wall tick, 250us at 1 kHz, from 50us to 1ms); a fleet in real time
+    /// sends its states when they are due out.
     #[arg(long, value_parser = parse_link_period, default_value = "250us")]
     pub link_period: std::time::Duration,
     /// Every figure as JSON, beside the table: on stdout instead of the table (`--json`,
