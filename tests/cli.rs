@@ -1306,49 +1306,34 @@ fn example_args(example: &str) -> Vec<String> {
 
 /// The examples of the commands that fly for minutes (`run`, `soak`, `bench`) start as
 /// written, in the order the help gives, and stop on Ctrl-C after a few seconds of flight with
-/// exit status 130, keeping what they made. In a domain of their own, so that their fleets
-/// (named after the scenario, as a new user's are) meet no other test's. Left out: `host`,
-/// whose example listens on another machine's address.
+/// exit status 130, keeping what they made. The four commands' examples fly side by side (one
+/// after another within a command), each command in a domain of its own, so that their fleets
+/// (named after the scenario, as a new user's are: `run`'s and `soak`'s share a name) meet
+/// neither each other nor another test's. Left out: `host`, whose example listens on another
+/// machine's address.
 #[test]
 fn the_long_help_examples_start_as_written_and_stop_on_ctrl_c() {
     let dir = checkout_like();
-    let domain = format!("examples{}", std::process::id());
-    for subcommand in [
-        &["run"][..],
+    let commands: [&[&str]; 4] = [
+        &["run"],
         &["soak"],
         &["bench", "transport"],
         &["bench", "fleet"],
-    ] {
-        for example in help_examples(subcommand) {
-            let mut child = common::coordinator()
-                .args(example_args(&example))
-                .current_dir(dir.path())
-                .env("QUADFLEET_DOMAIN", &domain)
-                .stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::piped())
-                .spawn()
-                .expect("coordinator");
-            std::thread::sleep(std::time::Duration::from_secs(4));
-            let early = child.try_wait().expect("status");
-            if early.is_none() {
-                // SAFETY: a signal to our own child, which has not been reaped.
-                unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
-            }
-            let output = child.wait_with_output().expect("coordinator ends");
-            let said = String::from_utf8_lossy(&output.stdout).into_owned()
-                + &String::from_utf8_lossy(&output.stderr);
-            assert_eq!(
-                output.status.code(),
-                Some(130),
-                "`coordinator {example}` did not stop as Ctrl-C asks ({}):\n{said}",
-                output.status
+    ];
+    std::thread::scope(|scope| {
+        for (index, subcommand) in commands.into_iter().enumerate() {
+            let (dir, domain) = (
+                dir.path(),
+                format!("examples{}x{index}", std::process::id()),
             );
-            assert!(
-                said.contains("interrupted"),
-                "`coordinator {example}`:\n{said}"
-            );
+            scope.spawn(move || {
+                let _domain = EndedDomain(&domain);
+                for example in help_examples(subcommand) {
+                    started_and_stopped_on_ctrl_c(&example, dir, &domain);
+                }
+            });
         }
-    }
+    });
     let runs = dir.path().join("runs");
     for made in [
         "rt/summary.json",
@@ -1357,6 +1342,47 @@ fn the_long_help_examples_start_as_written_and_stop_on_ctrl_c() {
     ] {
         assert!(runs.join(made).exists(), "{made} kept after Ctrl-C");
     }
+}
+
+/// A test's own iceoryx2 domain, whose processes have all ended, removed when dropped.
+struct EndedDomain<'a>(&'a str);
+
+impl Drop for EndedDomain<'_> {
+    fn drop(&mut self) {
+        runtime::transport::remove_ended_domain(self.0);
+    }
+}
+
+/// Start `coordinator EXAMPLE` in `dir`, let it fly for a few seconds, and insist that Ctrl-C
+/// stops it with exit status 130, saying it was interrupted.
+fn started_and_stopped_on_ctrl_c(example: &str, dir: &std::path::Path, domain: &str) {
+    let mut child = common::coordinator()
+        .args(example_args(example))
+        .current_dir(dir)
+        .env("QUADFLEET_DOMAIN", domain)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("coordinator");
+    std::thread::sleep(std::time::Duration::from_secs(4));
+    let early = child.try_wait().expect("status");
+    if early.is_none() {
+        // SAFETY: a signal to our own child, which has not been reaped.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    }
+    let output = child.wait_with_output().expect("coordinator ends");
+    let said = String::from_utf8_lossy(&output.stdout).into_owned()
+        + &String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(130),
+        "`coordinator {example}` did not stop as Ctrl-C asks ({}):\n{said}",
+        output.status
+    );
+    assert!(
+        said.contains("interrupted"),
+        "`coordinator {example}`:\n{said}"
+    );
 }
 
 /// Every quick subcommand's help example runs as written, in the order the help gives, from a

@@ -444,12 +444,13 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
         &[("loop_rate_hz", 200.0), ("duration_s", 100.0)],
         dir.path(),
     );
-    // At time scale 2. The cross-host hop's wall latency is simulated delay times the time
+    // At time scale 4. The cross-host hop's wall latency is simulated delay times the time
     // scale, and the cooperative leader's margin at the range is small (3.66 m of 4 m for link
-    // 3-4 in simulate): at time scale 4 a debug build lost link 3-4 (or 4-5) for about 15 s
-    // around 85 s in some runs, at 10 it lost 3-4 at 80.9 s. At 2 it lost a link once, in a
-    // stalling hour while the suite's soak flew beside it (the host's probe overran 4.6 % of
-    // its deadlines); it flies alone now, and 2 halves the suite's longest flight.
+    // 3-4 in simulate). While the link went every quarter tick (states about a tick late) a
+    // debug build lost link 3-4 (or 4-5) for about 15 s around 85 s in some runs at 4, and at
+    // 10 lost 3-4 at 80.9 s. With the states sent when they are due out, four runs at 4 (one
+    // with the suite's soak flying beside) stretched 3-4, 4-5 and 2-3 to within 4 mm of
+    // simulate's 3.660, 3.712 and 3.675 m.
     // Watched live: the coordinator serves the whole fleet on its own host's address, to
     // Foxglove's client beside it in namespace a.
     let live_at = format!("{}:8765", hosts.addresses[0]);
@@ -462,7 +463,7 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
             "--hang-timeout",
             "5s",
             "--time-scale",
-            "2",
+            "4",
             "--live",
             &live_at,
         ],
