@@ -202,6 +202,28 @@ pub enum HostRequest {
         from_tick: u64,
         to_tick: u64,
     },
+    /// What this host's agents' interval logs gained since the coordinator last heard: of each
+    /// log (`agent-4.hlog`, a restart's `agent-4.r1.hlog`), the bytes past the length `held`
+    /// says the coordinator has (none held: from the start), at most [`INTERVAL_LOG_PART`].
+    IntervalLogs {
+        fleet: String,
+        flight_key: String,
+        held: Vec<(String, u64)>,
+    },
+}
+
+/// The most of one interval log a host sends in one answer: about 55 of an agent's report
+/// intervals (each about 4.6 KB: five tagged histograms), so that an answer after a cut
+/// catches up in a few rounds without one Zenoh reply of many megabytes.
+pub const INTERVAL_LOG_PART: u64 = 256 * 1024;
+
+/// Part of an interval log (text: tagged histograms in base64 and `#` comments), from byte
+/// `from` of the host's file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogPart {
+    pub name: String,
+    pub from: u64,
+    pub text: String,
 }
 
 /// The signals a coordinator may ask a host to send its agents: the injected faults.
@@ -255,6 +277,8 @@ pub enum HostReply {
     },
     /// Rows: the rows kept, as [`encode_states`] wrote them.
     Rows { states: String },
+    /// IntervalLogs: the new part of each log that grew.
+    IntervalLogs { parts: Vec<LogPart> },
     /// The signal was sent.
     Signalled,
     /// The host would not or could not do it.
@@ -330,9 +354,7 @@ pub fn ask(
     request: &HostRequest,
     timeout: Duration,
 ) -> Result<HostReply, AskError> {
-    let pending = ask_later(session, host, request, timeout)?;
-    let reply = pending.replies.recv_timeout(timeout);
-    pending.read(reply.ok().flatten())
+    ask_later(session, host, request, timeout)?.wait()
 }
 
 /// A question sent to a host whose answer is read later, without waiting for it: how a
@@ -373,6 +395,12 @@ pub fn ask_later(
 }
 
 impl PendingAnswer {
+    /// Wait for the host's answer, up to the question's timeout.
+    pub fn wait(self) -> Result<HostReply, AskError> {
+        let reply = self.replies.recv_timeout(self.timeout);
+        self.read(reply.ok().flatten())
+    }
+
     /// The host's answer once it is here, or the error once it cannot come; `None` meanwhile.
     pub fn poll(&self) -> Option<Result<HostReply, AskError>> {
         match self.replies.try_recv() {

@@ -428,7 +428,8 @@ fn assert_success(output: &std::process::Output) {
 
 /// Case 2 in real time with agents 1-3 here and 4-5 on host b reproduces the one-host result:
 /// the cooperative leader keeps every link; every agent's records and timing come home; the
-/// coordinator's live view shows every host's agents to Foxglove's client.
+/// coordinator's live view shows every host's agents to Foxglove's client, their timing
+/// intervals as they fly.
 #[test]
 fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
     let _turn = fly(Flight::Alone);
@@ -503,6 +504,17 @@ fn case2_across_two_hosts_keeps_every_link_with_the_cooperative_leader() {
                 .filter_map(|m| m["data"]["t_s"].as_f64())
                 .fold(0.0, f64::max);
             assert_eq!(last_t_s, 100.0, "agent {agent} watched to the end");
+        }
+        // Host b's agents' timing intervals come as they fly, their logs copied here.
+        let intervals = "/timing/intervals";
+        for agent in [4, 5] {
+            let flying = received
+                .messages
+                .iter()
+                .filter(|m| m["topic"] == intervals && m["data"]["agent"] == agent)
+                .filter(|m| m["data"]["t_s"].as_f64().is_some_and(|t_s| t_s < 90.0))
+                .count();
+            assert!(flying >= 2, "agent {agent}: {flying} intervals before 90 s");
         }
         assert_eq!(
             summary["live"]["clients"][0]["dropped"], 0,
@@ -1423,7 +1435,8 @@ fn case2_with_every_agent_on_a_host_of_its_own() {
 
 /// `soak --hosts`: a 10 s soak of Case 2 with agents 4 and 5 on host b. It passes (or is
 /// host-limited, never failed), and its whole-run figures count host b's agents' ticks too:
-/// their files came home at the end, with the probe that host b ran beside them.
+/// their files came home at the end, with the probe that host b ran beside them. Its interval
+/// lines give host b's agents as they fly.
 #[test]
 fn a_soak_across_two_hosts_counts_every_agent() {
     let _turn = fly(Flight::Alone);
@@ -1514,6 +1527,37 @@ fn a_soak_across_two_hosts_counts_every_agent() {
     assert!(
         out.join("timing/host-b.probe").is_file(),
         "host b's probe came home"
+    );
+    // The interval lines show host b's agents while they fly, apart from this host's: each of
+    // their ticks in one line, and lines before the last with both of them.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("soak-intervals.jsonl"))
+        .expect("interval lines")
+        .lines()
+        .map(|line| serde_json::from_str(line).expect("an interval line"))
+        .collect();
+    let of_b = |line: &serde_json::Value| -> Option<serde_json::Value> {
+        let hosts = line["other_hosts"].as_array()?;
+        hosts.iter().find(|h| h["host"] == "b").cloned()
+    };
+    let b_ticks: u64 = lines
+        .iter()
+        .filter_map(of_b)
+        .map(|b| b["ticks"].as_u64().unwrap_or(0))
+        .sum();
+    assert!((4000..=4002).contains(&b_ticks), "{b_ticks}: {lines:?}");
+    let flying = &lines[..lines.len().saturating_sub(1)];
+    assert!(
+        flying
+            .iter()
+            .filter_map(of_b)
+            .any(|b| b["agents_reporting"] == 2),
+        "{lines:?}"
+    );
+    assert!(
+        lines
+            .iter()
+            .all(|l| l["agents_reporting"].as_u64() <= Some(3)),
+        "{lines:?}"
     );
     assert!(fleet_processes(&fleet).is_empty());
 }

@@ -95,7 +95,7 @@ pub fn run_fleet(
     })?;
     writer.follow_interval_logs(&timing_dir);
     let placement = place_clock(scenario, options);
-    let mut hosts = hosts::Hosts::launch(scenario, options)?;
+    let mut hosts = hosts::Hosts::launch(scenario, options, &timing_dir)?;
     let mut children = spawn_agents(
         scenario,
         options,

@@ -109,10 +109,10 @@ fn five_thousand_realtime_periods_allocate_nothing() {
     let mut children = Children {
         children: Vec::new(),
     };
-    let mut hosts = hosts::Hosts::launch(&scenario, &options).expect("no other host");
+    let timing_dir = dir.path().join("timing");
+    let mut hosts = hosts::Hosts::launch(&scenario, &options, &timing_dir).expect("no other host");
     let mut collector = RecordCollector::new(&scenario, None);
     let mut latest: Vec<Option<AgentStateMsg>> = vec![None; n];
-    let timing_dir = dir.path().join("timing");
     let parts = LoopParts {
         scenario: &scenario,
         options: &options,

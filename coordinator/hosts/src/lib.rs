@@ -8,6 +8,8 @@ mod events;
 pub mod limits;
 mod link_timing;
 #[cfg(feature = "cross-host")]
+mod log_mirror;
+#[cfg(feature = "cross-host")]
 pub mod remote;
 #[cfg(feature = "cross-host")]
 pub mod serve;
@@ -32,19 +34,18 @@ pub struct Hosts {
 
 impl Hosts {
     /// Reach the hosts of `options.hosts` and have them start their agents (nothing to do
-    /// without a hosts plan). The fleet's services must exist here already.
+    /// without a hosts plan), their interval logs copied into `timing_dir` as they fly. The
+    /// fleet's services must exist here already.
     pub fn launch(
         scenario: &scenario::Scenario,
         options: &RunOptions,
+        timing_dir: &std::path::Path,
     ) -> Result<Hosts, HostsError> {
         #[cfg(feature = "cross-host")]
         {
             let remote = match &options.hosts {
                 Some(plan) => Some(remote::RemoteFleet::launch(
-                    plan,
-                    scenario,
-                    options,
-                    options.startup_timeout,
+                    plan, scenario, options, timing_dir,
                 )?),
                 None => None,
             };
@@ -52,7 +53,7 @@ impl Hosts {
         }
         #[cfg(not(feature = "cross-host"))]
         {
-            let _ = scenario;
+            let _ = (scenario, timing_dir);
             match options.hosts {
                 Some(_) => Err(HostsError::NotBuilt),
                 None => Ok(Hosts {}),

@@ -22,6 +22,7 @@ use scenario::Scenario;
 use super::error::HostsError;
 use super::events::{HostEvent, RowsAnswer};
 use super::link_timing::{bridged, link_period, link_priority};
+use super::log_mirror::{LogMirror, MirrorPlan};
 use launch::RunOptions;
 
 /// How long a host has to answer a request once it is reached.
@@ -51,6 +52,8 @@ pub struct RemoteFleet {
     /// Record rows asked of the hosts, not all answered yet, and what the answered ones sent.
     rows_asked: Vec<PendingAnswer>,
     rows_answer: RowsAnswer,
+    /// The hosts' agents' interval logs copied here while they fly.
+    log_mirror: Option<LogMirror>,
     _coordinator: CoordinatorToken,
 }
 
@@ -63,14 +66,15 @@ fn host_error(host: &Host, message: impl Into<String>) -> HostsError {
 }
 
 impl RemoteFleet {
-    /// Reach every host of `plan` within `reach_timeout` (refusing to start, naming the host,
-    /// when one does not answer or is busy), open the link, and have each host start its
-    /// agents. The fleet's services must exist here already (the link exports what it finds).
+    /// Reach every host of `plan` within the start-up timeout (refusing to start, naming the
+    /// host, when one does not answer or is busy), open the link, have each host start its
+    /// agents, and copy their interval logs into `timing_dir` as they fly. The fleet's
+    /// services must exist here already (the link exports what it finds).
     pub fn launch(
         plan: &HostsPlan,
         scenario: &Scenario,
         options: &RunOptions,
-        reach_timeout: Duration,
+        timing_dir: &Path,
     ) -> Result<RemoteFleet, HostsError> {
         let security = security_of(plan, &options.fleet).map_err(this_host)?;
         let endpoints = Endpoints {
@@ -88,7 +92,7 @@ impl RemoteFleet {
         let coordinator = control::declare_coordinator(&session, &options.fleet)
             .map_err(|e| this_host(e.to_string()))?;
         for host in &plan.hosts {
-            reach(&session, host, reach_timeout)?;
+            reach(&session, host, options.startup_timeout)?;
         }
         let here = (1..=scenario.agent_count())
             .filter(|&agent| plan.host_of(agent).is_none())
@@ -126,11 +130,28 @@ impl RemoteFleet {
             signalling: Vec::new(),
             rows_asked: Vec::new(),
             rows_answer: RowsAnswer::empty(),
+            log_mirror: None,
             _coordinator: coordinator,
         };
         if let Err(error) = remote.start_hosts() {
             remote.stop_quietly();
             return Err(error);
+        }
+        let plan = MirrorPlan {
+            session: remote.session.clone(),
+            hosts: remote.hosts.iter().map(|h| h.name.clone()).collect(),
+            fleet: remote.fleet.to_string(),
+            flight_key: remote.flight_key.clone(),
+            timing_dir: timing_dir.to_path_buf(),
+        };
+        match LogMirror::start(plan) {
+            Ok(mirror) => remote.log_mirror = Some(mirror),
+            Err(error) => {
+                remote.stop_quietly();
+                return Err(this_host(format!(
+                    "cannot start the thread that copies the hosts' interval logs: {error}"
+                )));
+            }
         }
         Ok(remote)
     }
@@ -379,6 +400,8 @@ impl RemoteFleet {
     /// Stop every host's agents and write the files they left into `timing_dir`. Returns one
     /// line per host that could not do it (the run's records are kept either way).
     pub fn stop(mut self, timing_dir: &Path) -> Vec<String> {
+        // Before the whole files come: nothing copies over them after.
+        self.log_mirror.take();
         let mut problems: Vec<String> = self
             .gone
             .iter()
@@ -447,6 +470,7 @@ impl RemoteFleet {
 
     /// Stop the hosts' agents of a run that failed on its way, answers unread.
     fn stop_quietly(&mut self) {
+        self.log_mirror.take();
         self.ask_stop(Duration::from_secs(2));
         self.link.take();
     }

@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 
 use crosshost::control::{
     self, AgentExit, HostFile, HostReply, HostRequest, HostServer, InjectedSignal, LaunchRequest,
+    LogPart,
 };
 use crosshost::keys::{KeysError, Member, MemberKeys};
 use crosshost::link::FleetLink;
@@ -451,19 +452,36 @@ fn answer(
             flight_key,
             from_tick,
             to_tick,
-        } => match flight {
-            Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
-                not_the_flights(&options.name, "a question for rows", &fleet)
-            }
-            Some(current) if current.fleet == fleet => {
+        } => match the_flight(
+            &options.name,
+            flight,
+            &fleet,
+            &flight_key,
+            "a question for rows",
+        ) {
+            Ok(current) => {
                 current.kept.take_new(&current.agents);
                 HostReply::Rows {
                     states: control::encode_states(&current.kept.between(from_tick, to_tick)),
                 }
             }
-            _ => HostReply::Refused {
-                reason: format!("not flying fleet `{fleet}`"),
+            Err(refused) => refused,
+        },
+        HostRequest::IntervalLogs {
+            fleet,
+            flight_key,
+            held,
+        } => match the_flight(
+            &options.name,
+            flight,
+            &fleet,
+            &flight_key,
+            "a question for logs",
+        ) {
+            Ok(current) => HostReply::IntervalLogs {
+                parts: interval_log_parts(&current.timing_dir, &held),
             },
+            Err(refused) => refused,
         },
         HostRequest::Signal {
             fleet,
@@ -471,16 +489,9 @@ fn answer(
             agent,
             incarnation,
             signal,
-        } => match flight {
-            Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
-                not_the_flights(&options.name, "a signal", &fleet)
-            }
-            Some(current) if current.fleet == fleet => {
-                signal_agent(&options.name, current, agent, incarnation, signal)
-            }
-            _ => HostReply::Refused {
-                reason: format!("not flying fleet `{fleet}`"),
-            },
+        } => match the_flight(&options.name, flight, &fleet, &flight_key, "a signal") {
+            Ok(current) => signal_agent(&options.name, current, agent, incarnation, signal),
+            Err(refused) => refused,
         },
         HostRequest::Stop { fleet, flight_key } => match flight.take() {
             Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
@@ -509,6 +520,58 @@ fn answer(
             }
         },
     }
+}
+
+/// The flight of `fleet`, when this host flies it and `flight_key` is its key; otherwise the
+/// refusal of `what` to answer with.
+fn the_flight<'a>(
+    host: &str,
+    flight: &'a mut Option<Flight>,
+    fleet: &str,
+    flight_key: &str,
+    what: &str,
+) -> Result<&'a mut Flight, HostReply> {
+    match flight {
+        Some(current) if current.fleet == fleet && current.flight_key != flight_key => {
+            Err(not_the_flights(host, what, fleet))
+        }
+        Some(current) if current.fleet == fleet => Ok(current),
+        _ => Err(HostReply::Refused {
+            reason: format!("not flying fleet `{fleet}`"),
+        }),
+    }
+}
+
+/// Of each interval log in `timing_dir`, what lies past the length the coordinator holds
+/// (`held`, by file name), up to [`control::INTERVAL_LOG_PART`]. Only this directory's own
+/// files are read: a name in `held` is looked up, never opened.
+fn interval_log_parts(timing_dir: &std::path::Path, held: &[(String, u64)]) -> Vec<LogPart> {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(entries) = std::fs::read_dir(timing_dir) else {
+        return Vec::new();
+    };
+    let mut parts = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !name.ends_with(".hlog") {
+            continue;
+        }
+        let from = held.iter().find(|h| h.0 == name).map_or(0, |h| h.1);
+        let Ok(mut file) = std::fs::File::open(entry.path()) else {
+            continue;
+        };
+        let mut bytes = Vec::new();
+        let read = file.seek(SeekFrom::Start(from)).and_then(|_| {
+            (&mut file)
+                .take(control::INTERVAL_LOG_PART)
+                .read_to_end(&mut bytes)
+        });
+        // An interval log is ASCII; anything else is not one to send.
+        if let (Ok(1..), Ok(text)) = (read, String::from_utf8(bytes)) {
+            parts.push(LogPart { name, from, text });
+        }
+    }
+    parts
 }
 
 /// Start a fleet's agents (a fleet this host does not fly yet) or an agent's next process

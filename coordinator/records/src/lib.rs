@@ -288,6 +288,20 @@ pub fn process_key(agent_id: usize, incarnation: u32) -> String {
     }
 }
 
+/// The agent and process number of a timing file's name (`agent-3.r1.hlog` with `ext`
+/// "hlog": agent 3, process 1), as [`timing_path`] names them; `None` for any other name.
+pub fn parse_timing_file(name: &str, ext: &str) -> Option<(usize, u32)> {
+    let key = name.strip_suffix(ext)?.strip_suffix('.')?;
+    let process = key.strip_prefix("agent-")?;
+    let (agent, incarnation) = match process.split_once(".r") {
+        Some((agent, incarnation)) => (agent, incarnation.parse().ok()?),
+        None => (process, 0),
+    };
+    let agent = agent.parse().ok().filter(|&id| id >= 1)?;
+    // Only the one spelling process_key writes ("agent-03" is not agent 3's).
+    (process_key(agent, incarnation) == key).then_some((agent, incarnation))
+}
+
 /// Where agent `agent_id`'s process number `incarnation` leaves a timing file (`ext`
 /// "timing" or "hlog"): `agent-3.timing`, then `agent-3.r1.timing` after a restart.
 pub fn timing_path(dir: &Path, agent_id: usize, incarnation: u32, ext: &str) -> PathBuf {
@@ -308,6 +322,27 @@ pub fn histogram_path(dir: &Path, agent_id: usize, figure_key: &str) -> PathBuf 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_timing_files_name_gives_back_its_agent_and_process() {
+        for (agent, incarnation) in [(1, 0), (3, 0), (3, 1), (256, 12)] {
+            let path = timing_path(Path::new("t"), agent, incarnation, "hlog");
+            let name = path.file_name().and_then(|n| n.to_str()).expect("name");
+            assert_eq!(parse_timing_file(name, "hlog"), Some((agent, incarnation)));
+        }
+        for name in [
+            "agent-3.timing",
+            "agent-0.hlog",
+            "agent-03.hlog",
+            "agent-3.r01.hlog",
+            "agent-3.r.hlog",
+            "agent-.hlog",
+            "host-b.probe",
+            "agent-3-wake_lateness.hgrm",
+        ] {
+            assert_eq!(parse_timing_file(name, "hlog"), None, "{name}");
+        }
+    }
 
     /// A run into a directory that held a formation run's plots (`top_view.png`,
     /// `position_x.png`, ...) leaves none of them beside its own records.

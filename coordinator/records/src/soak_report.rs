@@ -131,6 +131,27 @@ pub struct IntervalLine {
     /// Files in /dev/shm that belong to iceoryx2.
     pub shm_files: usize,
     pub faults_so_far: usize,
+    /// Across hosts, each other host's agents in this interval (their interval logs are copied
+    /// here as they fly). The fields above are this host's agents' only, judged against this
+    /// host's probe.
+    #[serde(default)]
+    pub other_hosts: Vec<HostInterval>,
+}
+
+/// Another host's agents' part of a soak interval.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HostInterval {
+    /// The host's name, as the hosts file gives it.
+    pub host: String,
+    /// Its agents whose interval log had a new interval.
+    pub agents_reporting: usize,
+    pub ticks: u64,
+    pub deadline_overruns: u64,
+    /// The worst of its agents' wake-up lateness p99, and which agent had it.
+    pub lateness_p99_ns: u64,
+    pub worst_agent: Option<String>,
+    /// The worst of its agents' one-hop latency p99.
+    pub one_hop_p99_ns: u64,
 }
 
 /// One core's part of a soak interval: the agents pinned to it and the probe thread beside

@@ -16,11 +16,13 @@ use hdrhistogram::Histogram;
 use runtime::probe::{self, Probe, ProbeSettings};
 use runtime::procfs;
 use runtime::schedule::wall_period_ns;
-use runtime::timing::{Figure, IntervalLogFollower};
+use runtime::timing::{Figure, IntervalLogFollower, IntervalLogPart};
 use scenario::{Scenario, ScenarioError, SignalsAfter};
 
 use fleet::{run_fleet, FleetObserver, FleetStatus, RunError, RunOptions};
-use records::soak_report::{CoreInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds};
+use records::soak_report::{
+    CoreInterval, HostInterval, IntervalLine, SoakReport, SoakVerdict, Thresholds,
+};
 use records::summary::{Capacity, FaultEvent, FaultKind, HostTiming, Summary, TimingReport};
 use records::{process_key, timing_path, RunFile};
 use verdict::host_stall_p99_ns;
@@ -207,6 +209,8 @@ struct Monitor {
     processes: BTreeMap<String, u32>,
     /// Each process's agent and where its interval log is read up to.
     cursors: BTreeMap<String, (usize, IntervalLogFollower)>,
+    /// Across hosts, the host each agent flies on that is not this one.
+    agent_hosts: BTreeMap<usize, String>,
     /// The fleet's cores: agents and probe threads are spread over them alike.
     cores: Vec<usize>,
     faults: Vec<FaultEvent>,
@@ -244,13 +248,11 @@ impl Monitor {
             } => {
                 let key = process_key(agent_id, incarnation);
                 self.processes.insert(key.clone(), pid);
-                let follower = IntervalLogFollower::new(timing_path(
-                    &self.timing_dir,
-                    agent_id,
-                    incarnation,
-                    "hlog",
-                ));
-                self.cursors.insert(key, (agent_id, follower));
+                let log = timing_path(&self.timing_dir, agent_id, incarnation, "hlog");
+                // Unless its log was found first (and is followed from where it was read).
+                self.cursors
+                    .entry(key)
+                    .or_insert_with(|| (agent_id, IntervalLogFollower::new(log)));
             }
             MonitorMsg::FleetStarted {
                 start_ns,
@@ -323,11 +325,16 @@ impl Monitor {
                 ..CoreInterval::default()
             })
             .collect();
+        self.follow_copied_logs();
         let mut lateness_max_ns = 0u64;
         let mut one_hop_p99_ns = 0u64;
         for (key, (agent_id, cursor)) in &mut self.cursors {
             let part = cursor.read_new();
             if part.intervals == 0 {
+                continue;
+            }
+            if let Some(host) = self.agent_hosts.get(agent_id) {
+                add_to_host(&mut line.other_hosts, host, key, &part);
                 continue;
             }
             line.agents_reporting += 1;
@@ -348,7 +355,7 @@ impl Monitor {
             line.samples_lost += c.overwritten_samples;
             line.rejected_messages += c.rejected_messages;
         }
-        if only_if_new && line.agents_reporting == 0 {
+        if only_if_new && line.agents_reporting == 0 && line.other_hosts.is_empty() {
             return;
         }
         if let Some(worst) = per_core
@@ -369,6 +376,25 @@ impl Monitor {
         }
         self.append_line(&line);
         self.lines.push(line);
+    }
+
+    /// Follow the interval logs in the timing directory that no process here announced: the
+    /// other hosts' agents', copied here as they fly.
+    fn follow_copied_logs(&mut self) {
+        let Ok(entries) = std::fs::read_dir(&self.timing_dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let Some((agent_id, incarnation)) =
+                records::parse_timing_file(&name.to_string_lossy(), "hlog")
+            else {
+                continue;
+            };
+            self.cursors
+                .entry(process_key(agent_id, incarnation))
+                .or_insert_with(|| (agent_id, IntervalLogFollower::new(entry.path())));
+        }
     }
 
     /// The host probe's wake-ups and lateness since the last line, per core and over all.
@@ -478,6 +504,34 @@ impl Monitor {
     }
 }
 
+/// Count process `key`'s interval `part` in its host's entry of `hosts`.
+fn add_to_host(hosts: &mut Vec<HostInterval>, host: &str, key: &str, part: &IntervalLogPart) {
+    let index = match hosts.iter().position(|h| h.host == host) {
+        Some(index) => index,
+        None => {
+            hosts.push(HostInterval {
+                host: host.to_string(),
+                ..HostInterval::default()
+            });
+            hosts.len() - 1
+        }
+    };
+    let entry = &mut hosts[index];
+    let p99_ns = part
+        .timings
+        .histogram(Figure::WakeLateness)
+        .value_at_quantile(0.99);
+    if entry.worst_agent.is_none() || p99_ns > entry.lateness_p99_ns {
+        entry.worst_agent = Some(key.to_string());
+        entry.lateness_p99_ns = p99_ns;
+    }
+    let one_hop = part.timings.histogram(Figure::OneHopLatency);
+    entry.one_hop_p99_ns = entry.one_hop_p99_ns.max(one_hop.value_at_quantile(0.99));
+    entry.agents_reporting += 1;
+    entry.ticks += part.timings.counters.ticks;
+    entry.deadline_overruns += part.timings.counters.deadline_overruns;
+}
+
 /// One interval as a line for people.
 pub fn interval_text(line: &IntervalLine) -> String {
     let range = |values: &BTreeMap<String, u64>| -> String {
@@ -503,8 +557,22 @@ pub fn interval_text(line: &IntervalLine) -> String {
         (Some(overruns), Some(wake_ups)) => format!(" (probe {overruns} of {wake_ups})"),
         _ => String::new(),
     };
+    let other_hosts: String = line
+        .other_hosts
+        .iter()
+        .map(|host| {
+            format!(
+                " | host {}: lateness p99 {:.1} us, overruns {} of {}, one-hop p99 {:.1} us",
+                host.host,
+                us(host.lateness_p99_ns),
+                host.deadline_overruns,
+                host.ticks,
+                us(host.one_hop_p99_ns)
+            )
+        })
+        .collect();
     format!(
-        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7}{probe_overruns} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}",
+        "[{:>6.1} s] lateness p99 {:>7.1} us max {:>8.1} us{probe} | overruns {:>5} of {:>7}{probe_overruns} | one-hop p99 {:>7.1} us | lost {} rejected {} | rss {} MiB fds {} | shm files {} | faults {}{other_hosts}",
         line.t_s,
         us(line.lateness_p99_ns),
         us(line.lateness_max_ns),
@@ -621,6 +689,16 @@ pub fn spin(cores: &[usize], seconds: f64) {
     }
 }
 
+/// The agents a soak across hosts flies on other hosts, each with its host's name.
+fn agents_elsewhere(scenario: &Scenario, options: &SoakOptions) -> BTreeMap<usize, String> {
+    let Some(plan) = &options.run.hosts else {
+        return BTreeMap::new();
+    };
+    (1..=scenario.agent_count())
+        .filter_map(|agent| plan.host_of(agent).map(|host| (agent, host.name.clone())))
+        .collect()
+}
+
 /// Fly the soak and judge it. `progress` hears the fleet's status about once a second.
 pub fn run_soak(
     scenario: &Scenario,
@@ -649,6 +727,7 @@ pub fn run_soak(
         lines_path,
         processes: BTreeMap::new(),
         cursors: BTreeMap::new(),
+        agent_hosts: agents_elsewhere(&derived, options),
         faults: Vec::new(),
         lines: Vec::new(),
         started: Instant::now(),
