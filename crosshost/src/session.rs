@@ -53,6 +53,25 @@ pub enum SessionError {
     Open { listen: String, reason: String },
 }
 
+/// Zenoh's runtimes, five thread pools by default (app, acceptor, tx, rx with two workers,
+/// net), handed over to one worker thread, unless `ZENOH_RUNTIME` says otherwise. A state that
+/// crosses goes from one of them to the next (a put, the send queue, QUIC's driver, the
+/// socket), each hop a thread's wake-up: on one thread most hops are a task switch. Measured
+/// on host b's process (Case 2 at 1 kHz, agents 4 and 5 there; 64 agents over two hosts): 13.4
+/// instead of 18.6-19.4 % of a core, 43-46 instead of 54-61 %, the same latencies. Zenoh reads
+/// the variable when it first starts a runtime: call this before the process's first session,
+/// while it has no other thread (the variable is the process's).
+pub fn engine_on_one_thread() {
+    const VARIABLE: &str = "ZENOH_RUNTIME";
+    if std::env::var_os(VARIABLE).is_none() {
+        std::env::set_var(
+            VARIABLE,
+            "(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), \
+             rx: (handover: app), net: (handover: app))",
+        );
+    }
+}
+
 fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), SessionError> {
     config
         .insert_json5(key, value)

@@ -296,6 +296,8 @@ pub fn serve(options: &HostOptions) -> Result<(), HostError> {
         return Err(HostError::NoAgentBinary(options.agent_binary.clone()));
     }
     rt::install_termination_handler();
+    // First: no thread of the process's exists yet.
+    session::engine_on_one_thread();
     transport::clean_stale_resources();
     let session = open_session(options)?;
     let server = HostServer::declare(&session, &options.name)?;
