@@ -262,8 +262,7 @@ impl AgentLoop {
             .map(|f| f.successor)
             .filter(|_| scenario.graphs.leader_at(0) == index);
         let config = scenario.agent_config(index);
-        let successor = scenario.failover.is_some_and(|f| f.successor == index);
-        let reference_in = if scenario.graphs.ever_leads(index) || successor {
+        let reference_in = if scenario.hears_reference(index) {
             let name = names::reference(fleet);
             Some(Inbox {
                 subscriber: transport::subscriber(&services.reference()?, &name, 1)?,

@@ -143,6 +143,11 @@ pub enum StateCrossing {
     /// Through the state bridge on these routes; the link carries no state stream.
     Bridged {
         routes: StateRoutes,
+        /// Whether this side needs the reference (the coordinator's sends it; a host's agents
+        /// read it when one of them leads or may take the lead). Without, the link leaves it
+        /// out: the coordinator sends it every one of its ticks, and each sample woke the
+        /// link's thread and Zenoh's on a host where nobody read it.
+        reference_heard: bool,
         /// The fleet's services' limits, which the bridge's ports must open them with.
         sizing: FleetSizing,
         /// The fleet's wall tick (sizes the bridge's inbox, times its sends).
@@ -155,7 +160,12 @@ impl StateCrossing {
     fn link_carries(&self, fleet: &str, service: &str) -> bool {
         match self {
             StateCrossing::ByLink => true,
-            StateCrossing::Bridged { .. } => names::state_agent(fleet, service).is_none(),
+            StateCrossing::Bridged {
+                reference_heard, ..
+            } => {
+                names::state_agent(fleet, service).is_none()
+                    && (*reference_heard || service != names::reference(fleet))
+            }
         }
     }
 }
@@ -198,6 +208,7 @@ impl FleetLink {
                             routes,
                             sizing,
                             tick,
+                            ..
                         } => StateBridge::open(
                             &session,
                             &format!("{node_name}/states"),
@@ -427,14 +438,14 @@ mod tests {
         drop(session);
     }
 
-    #[test]
-    fn beside_the_bridge_the_link_carries_every_service_but_the_states() {
-        let bridged = StateCrossing::Bridged {
+    fn bridged(reference_heard: bool) -> StateCrossing {
+        StateCrossing::Bridged {
             routes: StateRoutes {
                 here: crate::states::Sender::Coordinator,
                 outgoing: vec![3],
                 incoming: Default::default(),
             },
+            reference_heard,
             sizing: FleetSizing {
                 agent_count: 5,
                 max_listeners_per_agent: 2,
@@ -443,10 +454,23 @@ mod tests {
                 period_ns: 10_000_000,
                 on_the_clock: true,
             },
-        };
-        assert!(!bridged.link_carries("c", &names::agent_state("c", 3)));
-        assert!(bridged.link_carries("c", &names::records("c")));
+        }
+    }
+
+    /// Beside the bridge the link carries every service but the states, and the reference
+    /// only where it is heard.
+    #[test]
+    fn beside_the_bridge_the_link_carries_every_service_but_the_states() {
+        for bridged in [bridged(true), bridged(false)] {
+            assert!(!bridged.link_carries("c", &names::agent_state("c", 3)));
+            assert!(bridged.link_carries("c", &names::records("c")));
+            assert!(bridged.link_carries("c", &names::commands("c")));
+            assert!(bridged.link_carries("c", &names::links("c")));
+        }
+        assert!(bridged(true).link_carries("c", &names::reference("c")));
+        assert!(!bridged(false).link_carries("c", &names::reference("c")));
         assert!(StateCrossing::ByLink.link_carries("c", &names::agent_state("c", 2)));
+        assert!(StateCrossing::ByLink.link_carries("c", &names::reference("c")));
     }
 
     #[test]

@@ -530,6 +530,12 @@ impl Scenario {
         listened
     }
 
+    /// Whether agent `agent` (0-based) reads the reference: a leader of some graph of the run,
+    /// or the `[failover]` successor that may take the lead.
+    pub fn hears_reference(&self, agent: usize) -> bool {
+        self.graphs.ever_leads(agent) || self.failover.is_some_and(|f| f.successor == agent)
+    }
+
     /// The fixed configuration of agent `agent` (0-based).
     pub fn agent_config(&self, agent: usize) -> AgentConfig {
         let is_leader = agent == LEADER;

@@ -1028,6 +1028,8 @@ mod tunnel {
             let session = session::open(&loopback(tag, side, 2)).map_err(EndpointError::backend)?;
             let crossing = StateCrossing::Bridged {
                 routes,
+                // The bench sends no reference.
+                reference_heard: false,
                 sizing,
                 // A round trip is not a tick: each side's state goes when the other's comes,
                 // not on a clock whose send times could be learned.

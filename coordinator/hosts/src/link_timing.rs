@@ -28,16 +28,19 @@ pub fn link_period(
 }
 
 /// The agents' state streams crossing through the state bridge on `routes`, for `scenario`
-/// flown at `time_scale`, in real time or not (`realtime`).
+/// flown at `time_scale`, in real time or not (`realtime`); the reference too where
+/// `reference_heard` (see [`crosshost::link::StateCrossing`]).
 #[cfg(feature = "cross-host")]
 pub fn bridged(
     routes: crosshost::states::StateRoutes,
     scenario: &scenario::Scenario,
     time_scale: f64,
     realtime: bool,
+    reference_heard: bool,
 ) -> crosshost::link::StateCrossing {
     crosshost::link::StateCrossing::Bridged {
         routes,
+        reference_heard,
         sizing: runtime::transport::FleetSizing::from_scenario(scenario),
         tick: crosshost::states::WallTick {
             period_ns: runtime::schedule::wall_period_ns(scenario.dt_s(), time_scale),

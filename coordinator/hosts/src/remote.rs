@@ -106,7 +106,7 @@ impl RemoteFleet {
             session.clone(),
             &options.fleet,
             "coordinator",
-            bridged(routes, scenario, options.time_scale, realtime),
+            bridged(routes, scenario, options.time_scale, realtime, true),
             link_period(scenario, options.time_scale, realtime),
             link_priority(options.realtime.fifo_priority),
         )

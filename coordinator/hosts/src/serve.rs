@@ -712,7 +712,16 @@ fn launch_fleet(
         session.clone(),
         &launch.fleet,
         &options.name,
-        bridged(routes, &scenario, launch.time_scale, launch.realtime()),
+        bridged(
+            routes,
+            &scenario,
+            launch.time_scale,
+            launch.realtime(),
+            launch
+                .agents
+                .iter()
+                .any(|&agent| scenario.hears_reference(agent - 1)),
+        ),
         link_period(&scenario, launch.time_scale, launch.realtime()),
         link_priority(launch.fifo_priority),
     )
