@@ -691,41 +691,7 @@ fn launch_fleet(
     let node = transport::create_node(&names::host_node(&launch.fleet, &options.name))
         .map_err(|e| e.to_string())?;
     let services = hold_services(&node, &launch.fleet, &scenario).map_err(|e| e.to_string())?;
-    // Every agent this host flies for the fleet, not only this launch's: a restart that finds
-    // no flight here (this host process started again) starts one agent, and the others
-    // follow one launch each.
-    let here = (1..=scenario.agent_count())
-        .filter(|agent| !launch.agents_elsewhere.contains(agent))
-        .collect();
-    let routes = StateRoutes::new(
-        Sender::Host(options.name.clone()),
-        &scenario,
-        &here,
-        |agent| {
-            launch
-                .agent_hosts
-                .get(&agent)
-                .map_or(Sender::Coordinator, |host| Sender::Host(host.clone()))
-        },
-    );
-    let link = FleetLink::start(
-        session.clone(),
-        &launch.fleet,
-        &options.name,
-        bridged(
-            routes,
-            &scenario,
-            launch.time_scale,
-            launch.realtime(),
-            launch
-                .agents
-                .iter()
-                .any(|&agent| scenario.hears_reference(agent - 1)),
-        ),
-        link_period(&scenario, launch.time_scale, launch.realtime()),
-        link_priority(launch.fifo_priority),
-    )
-    .map_err(|e| e.to_string())?;
+    let link = start_link(session, options, launch, &scenario)?;
     let mut run = RunOptions::new(
         fleet,
         ipc_types::RunMode::Realtime,
@@ -767,6 +733,46 @@ fn launch_fleet(
         return Err(reason);
     }
     Ok(flight)
+}
+
+/// The fleet's link from this host: the states of the agents it flies go through the state
+/// bridge, the reference comes only if one of them reads it.
+fn start_link(
+    session: &session::Session,
+    options: &HostOptions,
+    launch: &LaunchRequest,
+    scenario: &Scenario,
+) -> Result<FleetLink, String> {
+    // Every agent this host flies for the fleet, not only this launch's: a restart that finds
+    // no flight here (this host process started again) starts one agent, and the others
+    // follow one launch each.
+    let here = (1..=scenario.agent_count())
+        .filter(|agent| !launch.agents_elsewhere.contains(agent))
+        .collect();
+    let routes = StateRoutes::new(
+        Sender::Host(options.name.clone()),
+        scenario,
+        &here,
+        |agent| {
+            launch
+                .agent_hosts
+                .get(&agent)
+                .map_or(Sender::Coordinator, |host| Sender::Host(host.clone()))
+        },
+    );
+    let heard = here
+        .iter()
+        .any(|&agent| scenario.hears_reference(agent - 1));
+    let (time_scale, realtime) = (launch.time_scale, launch.realtime());
+    FleetLink::start(
+        session.clone(),
+        &launch.fleet,
+        &options.name,
+        bridged(routes, scenario, time_scale, realtime, heard),
+        link_period(scenario, time_scale, realtime),
+        link_priority(launch.fifo_priority),
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// Start process `incarnation` of each of `agents` in `flight`, ending an older process of the
