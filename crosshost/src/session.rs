@@ -57,8 +57,9 @@ pub enum SessionError {
 /// net), handed over to one worker thread, unless `ZENOH_RUNTIME` says otherwise. A state that
 /// crosses goes from one of them to the next (a put, the send queue, QUIC's driver, the
 /// socket), each hop a thread's wake-up: on one thread most hops are a task switch. Measured
-/// on host b's process (Case 2 at 1 kHz, agents 4 and 5 there; 64 agents over two hosts): 13.4
-/// instead of 18.6-19.4 % of a core, 43-46 instead of 54-61 %, the same latencies. Zenoh reads
+/// on host b's process (Case 2 at 1 kHz, agents 4 and 5 there; 32 agents of 64 over two
+/// hosts): 12.6-13.5 instead of 18.6-20.1 % of a core, 43-46 instead of 54-76 %, the same
+/// latencies (docs/hosts.md). Zenoh reads
 /// the variable when it first starts a runtime: call this before the process's first session,
 /// while it has no other thread (the variable is the process's).
 pub fn engine_on_one_thread() {
