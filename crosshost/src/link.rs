@@ -9,7 +9,9 @@
 //! to send what this host's processes published, so that a sample waits at most that long
 //! before it crosses. In real time it also wakes when a state of this host's agents is due out
 //! ([`crate::send_times`]), so that a state does not wait for the period (the caller's period
-//! is then a wall tick; in lockstep a quarter of one). Discovery runs every
+//! is then a wall tick; in lockstep a quarter of one); off the clock it looks for this host's
+//! answer for a while after states came in ([`crate::states::ANSWER_WINDOW_NS`]). Discovery
+//! runs every
 //! [`DISCOVERY_PERIOD`] only: it lists every local service.
 
 use std::os::fd::RawFd;
@@ -62,7 +64,8 @@ pub struct LinkCounters {
     pub failed_discoveries: AtomicU64,
     /// Rounds woken by an arrival (the carrier's or the bridge's) rather than by the period.
     pub woken_by_carrier: AtomicU64,
-    /// Rounds woken when a state of this host's agents was due out (real time, the bridge).
+    /// Rounds woken to look for this host's agents' states (the bridge): one due out in real
+    /// time, or the answer to states that came in off the clock.
     pub timed_to_sends: AtomicU64,
     /// The state bridge's, which it counts itself.
     pub bridge: Arc<BridgeCounters>,
@@ -73,8 +76,8 @@ impl std::fmt::Display for LinkCounters {
         let read = |counter: &AtomicU64| counter.load(Ordering::Relaxed);
         write!(
             f,
-            "{} rounds, {} woken by arrivals from other hosts, {} when this host's states were \
-             due out; {} failed rounds, {} failed discoveries; state frames {} sent, {} \
+            "{} rounds, {} woken by arrivals from other hosts, {} to look for this host's states \
+             (due out, or an answer); {} failed rounds, {} failed discoveries; state frames {} sent, {} \
              received ({} states; {} refused, {} dropped)",
             read(&self.rounds),
             read(&self.woken_by_carrier),

@@ -210,6 +210,14 @@ impl Inbox {
     }
 }
 
+/// Off the clock (lockstep, `bench transport`'s round trip) a host answers states that came in
+/// with its own as soon as its agents have them (a lockstep agent steps once its inputs are
+/// in): for this long after an arrival the link looks for them every [`ANSWER_LOOK_NS`]
+/// instead of waiting for its period, until a frame has gone.
+pub const ANSWER_WINDOW_NS: u64 = 200_000;
+/// How often the link looks for the answer within [`ANSWER_WINDOW_NS`].
+pub const ANSWER_LOOK_NS: u64 = 20_000;
+
 /// One side of the state streams between hosts; lives on the link's thread (its iceoryx2 ports
 /// are not `Send`).
 pub struct StateBridge {
@@ -226,6 +234,9 @@ pub struct StateBridge {
     frame: Vec<u8>,
     /// When `outgoing`'s next states are due, in real time.
     send_times: Option<SendTimes>,
+    /// Off the clock: until when (CLOCK_MONOTONIC) this host's answer to states that came in
+    /// is looked for ([`ANSWER_WINDOW_NS`]); 0 when it is not.
+    answer_until_ns: u64,
     counters: Arc<BridgeCounters>,
     /// Last: dropped after the ports it holds.
     _node: iceoryx2::node::Node<transport::Ipc>,
@@ -314,6 +325,7 @@ impl StateBridge {
             send_times: tick
                 .on_the_clock
                 .then(|| SendTimes::new(tick.period_ns, routes.outgoing.len())),
+            answer_until_ns: 0,
             counters,
             _node: node,
         })
@@ -342,6 +354,7 @@ impl StateBridge {
 
     /// Publish here every state that arrived from the other hosts, oldest first.
     pub fn take_in(&mut self) -> Result<(), TransportError> {
+        let mut delivered = false;
         while let Some(frame) = self.inbox.frames.pop() {
             let sender = frame.key_expr().as_str();
             // Every process hears every frame of the fleet (one subscription, which the
@@ -363,6 +376,7 @@ impl StateBridge {
                     Some((from, name, publisher)) if from == sender => {
                         transport::send(publisher, state, name)?;
                         BridgeCounters::add(&self.counters.states_received, 1);
+                        delivered = true;
                     }
                     // Only an agent's own host sends its states: the coordinator lets each
                     // host put on its own key only, and here a state of an agent that host
@@ -379,6 +393,9 @@ impl StateBridge {
                 }
             }
         }
+        if delivered && self.send_times.is_none() {
+            self.answer_until_ns = runtime::rt::monotonic_ns() + ANSWER_WINDOW_NS;
+        }
         Ok(())
     }
 
@@ -390,10 +407,15 @@ impl StateBridge {
         }
     }
 
-    /// When, at `now_ns` (CLOCK_MONOTONIC), a state of this host's agents is next expected out
-    /// ([`SendTimes::next_look_ns`]); `None` in lockstep or while none is expected.
+    /// When, at `now_ns` (CLOCK_MONOTONIC), a state of this host's agents is next expected out:
+    /// in real time when it is due ([`SendTimes::next_look_ns`]); off the clock every
+    /// [`ANSWER_LOOK_NS`] for a while after states came in, for the answer to them; `None`
+    /// while none is expected.
     pub fn next_look_ns(&self, now_ns: u64) -> Option<u64> {
-        self.send_times.as_ref()?.next_look_ns(now_ns)
+        match &self.send_times {
+            Some(times) => times.next_look_ns(now_ns),
+            None => (now_ns < self.answer_until_ns).then_some(now_ns + ANSWER_LOOK_NS),
+        }
     }
 
     /// Send the other hosts, in one frame, every state this host's agents published since the
@@ -420,6 +442,8 @@ impl StateBridge {
             .wait()
             .map_err(|error| BridgeSendError::Put(error.to_string()))?;
         BridgeCounters::add(&self.counters.frames_sent, 1);
+        // The answer went: the next waits for the period or the next arrival.
+        self.answer_until_ns = 0;
         Ok(())
     }
 }
