@@ -94,8 +94,8 @@ fn mirror(plan: &MirrorPlan, stop: &AtomicBool) {
 
 /// Write `part` into its file at its place, if it continues what is held of that log.
 fn copy_part(timing_dir: &Path, held: &mut BTreeMap<String, u64>, part: LogPart) {
-    // A name with a path in it is not one of an agent's logs.
-    if part.name.contains('/') || part.name.starts_with('.') || !part.name.ends_with(".hlog") {
+    // Only an agent's interval log, by the one rule that names them (no path, no other file).
+    if records::parse_timing_file(&part.name, "hlog").is_none() {
         return;
     }
     let copied = held.get(&part.name).copied().unwrap_or(0);

@@ -546,7 +546,8 @@ fn the_flight<'a>(
 
 /// Of each interval log in `timing_dir`, what lies past the length the coordinator holds
 /// (`held`, by file name), up to [`control::INTERVAL_LOG_PART`]. Only this directory's own
-/// files are read: a name in `held` is looked up, never opened.
+/// agents' logs are read (`records::parse_timing_file`): a name in `held` is looked up, never
+/// opened.
 fn interval_log_parts(timing_dir: &std::path::Path, held: &[(String, u64)]) -> Vec<LogPart> {
     use std::io::{Read, Seek, SeekFrom};
     let Ok(entries) = std::fs::read_dir(timing_dir) else {
@@ -555,10 +556,14 @@ fn interval_log_parts(timing_dir: &std::path::Path, held: &[(String, u64)]) -> V
     let mut parts = Vec::new();
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if !name.ends_with(".hlog") {
+        if records::parse_timing_file(&name, "hlog").is_none() {
             continue;
         }
         let from = held.iter().find(|h| h.0 == name).map_or(0, |h| h.1);
+        // Asked ten times a second: a log that did not grow is not opened.
+        if entry.metadata().map_or(true, |m| m.len() <= from) {
+            continue;
+        }
         let Ok(mut file) = std::fs::File::open(entry.path()) else {
             continue;
         };
