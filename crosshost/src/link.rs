@@ -11,8 +11,7 @@
 //! ([`crate::send_times`]), so that a state does not wait for the period (the caller's period
 //! is then a wall tick; in lockstep a quarter of one); off the clock it looks for this host's
 //! answer for a while after states came in ([`crate::states::ANSWER_WINDOW_NS`]). Discovery
-//! runs every
-//! [`DISCOVERY_PERIOD`] only: it lists every local service.
+//! runs every [`DISCOVERY_PERIOD`] only: it lists every local service.
 
 use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -400,13 +399,13 @@ fn drive(
         counters.rounds.fetch_add(1, Ordering::Relaxed);
         let also = bridge.as_deref().map(StateBridge::wake_descriptor);
         let now_ns = runtime::rt::monotonic_ns();
-        let until_send_ns = bridge
+        let until_look_ns = bridge
             .as_deref()
             .and_then(|bridge| bridge.next_look_ns(now_ns))
             .map(|look_ns| look_ns.saturating_sub(now_ns))
             .filter(|&wait_ns| wait_ns < period.as_nanos() as u64);
-        let woken = listener.wait(also, until_send_ns.map_or(period, Duration::from_nanos));
-        if until_send_ns.is_some() && !woken.by_listener && !woken.by_also {
+        let woken = listener.wait(also, until_look_ns.map_or(period, Duration::from_nanos));
+        if until_look_ns.is_some() && !woken.by_listener && !woken.by_also {
             counters.timed_to_sends.fetch_add(1, Ordering::Relaxed);
         }
         if woken.by_also {

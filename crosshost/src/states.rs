@@ -218,6 +218,15 @@ pub const ANSWER_WINDOW_NS: u64 = 200_000;
 /// How often the link looks for the answer within [`ANSWER_WINDOW_NS`].
 pub const ANSWER_LOOK_NS: u64 = 20_000;
 
+/// When the link looks for this host's states, besides its period.
+enum Looks {
+    /// In real time: when each is due out, learned from their send times.
+    Due(SendTimes),
+    /// Off the clock: until when (CLOCK_MONOTONIC) this host's answer to states that came in
+    /// is looked for ([`ANSWER_WINDOW_NS`]); 0 when it is not.
+    Answer { until_ns: u64 },
+}
+
 /// One side of the state streams between hosts; lives on the link's thread (its iceoryx2 ports
 /// are not `Send`).
 pub struct StateBridge {
@@ -232,11 +241,8 @@ pub struct StateBridge {
     inbox: Arc<Inbox>,
     /// The frame being filled, reused.
     frame: Vec<u8>,
-    /// When `outgoing`'s next states are due, in real time.
-    send_times: Option<SendTimes>,
-    /// Off the clock: until when (CLOCK_MONOTONIC) this host's answer to states that came in
-    /// is looked for ([`ANSWER_WINDOW_NS`]); 0 when it is not.
-    answer_until_ns: u64,
+    /// When the link looks for `outgoing`'s next states.
+    looks: Looks,
     counters: Arc<BridgeCounters>,
     /// Last: dropped after the ports it holds.
     _node: iceoryx2::node::Node<transport::Ipc>,
@@ -322,10 +328,11 @@ impl StateBridge {
             _subscriber: subscriber,
             inbox,
             frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
-            send_times: tick
-                .on_the_clock
-                .then(|| SendTimes::new(tick.period_ns, routes.outgoing.len())),
-            answer_until_ns: 0,
+            looks: if tick.on_the_clock {
+                Looks::Due(SendTimes::new(tick.period_ns, routes.outgoing.len()))
+            } else {
+                Looks::Answer { until_ns: 0 }
+            },
             counters,
             _node: node,
         })
@@ -393,8 +400,11 @@ impl StateBridge {
                 }
             }
         }
-        if delivered && self.send_times.is_none() {
-            self.answer_until_ns = runtime::rt::monotonic_ns() + ANSWER_WINDOW_NS;
+        match &mut self.looks {
+            Looks::Answer { until_ns } if delivered => {
+                *until_ns = runtime::rt::monotonic_ns() + ANSWER_WINDOW_NS;
+            }
+            _ => {}
         }
         Ok(())
     }
@@ -412,9 +422,9 @@ impl StateBridge {
     /// [`ANSWER_LOOK_NS`] for a while after states came in, for the answer to them; `None`
     /// while none is expected.
     pub fn next_look_ns(&self, now_ns: u64) -> Option<u64> {
-        match &self.send_times {
-            Some(times) => times.next_look_ns(now_ns),
-            None => (now_ns < self.answer_until_ns).then_some(now_ns + ANSWER_LOOK_NS),
+        match &self.looks {
+            Looks::Due(times) => times.next_look_ns(now_ns),
+            Looks::Answer { until_ns } => (now_ns < *until_ns).then_some(now_ns + ANSWER_LOOK_NS),
         }
     }
 
@@ -428,7 +438,7 @@ impl StateBridge {
             transport::drain(subscriber, name, |state| {
                 self.frame.extend_from_slice(state_bytes(&state));
                 count += 1;
-                if let Some(times) = self.send_times.as_mut() {
+                if let Looks::Due(times) = &mut self.looks {
                     times.saw(slot, state.tick, state.send_time_ns);
                 }
             })?;
@@ -443,7 +453,9 @@ impl StateBridge {
             .map_err(|error| BridgeSendError::Put(error.to_string()))?;
         BridgeCounters::add(&self.counters.frames_sent, 1);
         // The answer went: the next waits for the period or the next arrival.
-        self.answer_until_ns = 0;
+        if let Looks::Answer { until_ns } = &mut self.looks {
+            *until_ns = 0;
+        }
         Ok(())
     }
 }
