@@ -1322,14 +1322,13 @@ fn the_long_help_examples_start_as_written_and_stop_on_ctrl_c() {
     ];
     std::thread::scope(|scope| {
         for (index, subcommand) in commands.into_iter().enumerate() {
-            let (dir, domain) = (
-                dir.path(),
-                format!("examples{}x{index}", std::process::id()),
-            );
+            let dir = dir.path();
+            let domain = format!("examples{}x{index}", std::process::id());
+            // Removed when the thread that flew in it ends.
+            let domain = common::EndedDomains(vec![domain]);
             scope.spawn(move || {
-                let _domain = EndedDomain(&domain);
                 for example in help_examples(subcommand) {
-                    started_and_stopped_on_ctrl_c(&example, dir, &domain);
+                    started_and_stopped_on_ctrl_c(&example, dir, &domain[0]);
                 }
             });
         }
@@ -1341,15 +1340,6 @@ fn the_long_help_examples_start_as_written_and_stop_on_ctrl_c() {
         "bench-transport",
     ] {
         assert!(runs.join(made).exists(), "{made} kept after Ctrl-C");
-    }
-}
-
-/// A test's own iceoryx2 domain, whose processes have all ended, removed when dropped.
-struct EndedDomain<'a>(&'a str);
-
-impl Drop for EndedDomain<'_> {
-    fn drop(&mut self) {
-        runtime::transport::remove_ended_domain(self.0);
     }
 }
 

@@ -113,6 +113,27 @@ impl Drop for Turn {
     }
 }
 
+/// The iceoryx2 domains made for one test (one per network namespace, say); what their ended
+/// processes left (the domain's directory, its files in /dev/shm) is removed on drop, so that
+/// the tests leave nothing behind.
+pub struct EndedDomains(pub Vec<String>);
+
+impl std::ops::Index<usize> for EndedDomains {
+    type Output = String;
+
+    fn index(&self, side: usize) -> &String {
+        &self.0[side]
+    }
+}
+
+impl Drop for EndedDomains {
+    fn drop(&mut self) {
+        for domain in &self.0 {
+            runtime::transport::remove_ended_domain(domain);
+        }
+    }
+}
+
 /// A fleet name unique to this test process and `label`.
 pub fn fleet_name(label: &str) -> String {
     format!("t{}-{label}", std::process::id())

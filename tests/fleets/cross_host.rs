@@ -301,11 +301,6 @@ struct SplitRun {
     domains: EndedDomains,
 }
 
-/// The iceoryx2 domains made for one test run, one per namespace; what their ended processes
-/// left (the domain's directory, its files in /dev/shm) is removed on drop, so that the tests
-/// leave nothing behind.
-struct EndedDomains(Vec<String>);
-
 impl EndedDomains {
     /// The domains of the coordinator's host and of host b for the run labelled `label`.
     fn for_run(label: &str) -> Self {
@@ -320,22 +315,6 @@ impl EndedDomains {
                 .map(|side| format!("{}{pid}{label}", host_name(side)))
                 .collect(),
         )
-    }
-}
-
-impl std::ops::Index<usize> for EndedDomains {
-    type Output = String;
-
-    fn index(&self, side: usize) -> &String {
-        &self.0[side]
-    }
-}
-
-impl Drop for EndedDomains {
-    fn drop(&mut self) {
-        for domain in &self.0 {
-            runtime::transport::remove_ended_domain(domain);
-        }
     }
 }
 
