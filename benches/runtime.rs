@@ -4,7 +4,7 @@
 use comm_range::{LinkTracker, PositionHistory};
 use control::network::NetworkModel;
 use control::plant::PlantState;
-use control::topology::{Preset, Topology, TopologySchedule};
+use control::topology::{link_number, Preset, Topology, TopologySchedule};
 use criterion::{criterion_group, criterion_main, Criterion};
 use ipc_types::{AgentStateMsg, LinkMaskMsg};
 use runtime::transport::{self, FleetServices, FleetSizing};
@@ -63,6 +63,7 @@ fn link_mask_update_64_agents(c: &mut Criterion) {
         })
         .collect();
     let mut history = PositionHistory::new(&near);
+    let pairs = topology.union().link_pairs();
     let mut tick = 0u64;
     c.bench_function("link_mask_update_64_agents_path", |b| {
         b.iter(|| {
@@ -76,7 +77,11 @@ fn link_mask_update_64_agents(c: &mut Criterion) {
             tracker.update(
                 tick,
                 |a, b| history.distance_m(a, b),
-                |e| mask.set(e.agent_a, e.agent_b, !e.lost),
+                |e| {
+                    if let Some(link) = link_number(&pairs, e.agent_a, e.agent_b) {
+                        mask.set(link, !e.lost);
+                    }
+                },
             );
             black_box(&mask);
         })

@@ -328,7 +328,9 @@ fn more_agents_than_the_transport_holds_is_refused() {
     for id in 1..=ipc_types::MAX_AGENTS + 1 {
         text.push_str(&format!("[[agents]]\nid = {id}\n"));
     }
-    fails_with(&text, &["257 agents", "256"]);
+    let too_many = format!("{} agents", ipc_types::MAX_AGENTS + 1);
+    let most = ipc_types::MAX_AGENTS.to_string();
+    fails_with(&text, &[&too_many, &most]);
 }
 
 #[test]
@@ -714,8 +716,8 @@ fn core_count_and_rate_flags_are_refused_by_name_before_anything_starts() {
             "--agents",
         ),
         (
-            vec!["bench", "fleet", "--agents", "257", "--out", out],
-            "must be 1 to 256",
+            vec!["bench", "fleet", "--agents", "1025", "--out", out],
+            "must be 1 to 1024",
         ),
         (
             vec!["bench", "fleet", "--rate", "0", "--out", out],

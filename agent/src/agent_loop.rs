@@ -13,7 +13,7 @@ use std::time::Duration;
 use control::network::{DelayConvention, LinkInbox, StateHistory};
 use control::plant::PlantState;
 use control::position::FormationSchedule;
-use control::topology::TopologySchedule;
+use control::topology::{link_number, TopologySchedule};
 use control::vehicle::{
     step_agent, step_down, take_over, AgentConfig, AgentState, TickInput, TickTotals, CHANNELS,
 };
@@ -41,6 +41,20 @@ use crate::options::{AgentExit, AgentOptions};
 /// 9.8-10.2 s to fly, at 10 ms 6.5-8.2 s, at 25 ms 7.6-8.1 s (readiness, a neighbour's state
 /// seen at a look, came later).
 const WAIT_POLL_PERIOD: Duration = Duration::from_millis(10);
+/// The looks per second a whole waiting fleet may take: 256 agents at [`WAIT_POLL_PERIOD`].
+/// A larger fleet looks less often, so that its waiting agents leave the coordinator the
+/// cores it needs to bring them up and to collect their records at the end: 1,024 agents
+/// waiting 1 ms apart after their flight starved it until they gave up, 30 s later.
+const FLEET_WAIT_LOOKS_PER_S: f64 = 25_600.0;
+
+/// How often an agent of a fleet of `agent_count` looks for the coordinator's word while it
+/// waits (for Start, Rejoin or Stop): every [`WAIT_POLL_PERIOD`], or less often in a fleet
+/// of more than 256; at 1,024, every 40 ms, still well inside the 100 ms before tick 0.
+fn wait_poll_period(agent_count: usize) -> Duration {
+    WAIT_POLL_PERIOD.max(Duration::from_secs_f64(
+        agent_count as f64 / FLEET_WAIT_LOOKS_PER_S,
+    ))
+}
 /// How long an agent holds its vehicle once the coordinator is gone, before it exits.
 const COORDINATOR_LOST_HOLD_NS: u64 = 1_000_000_000;
 
@@ -80,6 +94,11 @@ struct NeighbourPort {
     inbox: LinkInbox<u64>,
     /// It flies on another host: its latency also counts in the cross-host figure.
     cross_host: bool,
+    /// Its link's bit in the link mask; `None` for a pair no graph links (the leader's
+    /// `[failover]` successor), which the range never takes down.
+    link: Option<usize>,
+    /// The newest mask's bit for it.
+    link_up: bool,
 }
 
 impl NeighbourPort {
@@ -195,8 +214,8 @@ pub struct AgentLoop {
     reference_tick: Option<u64>,
     /// Every agent's formation offset over the run (empty outside formation flight).
     formation: FormationSchedule,
-    /// 8 KiB: boxed once here, read in place.
-    links: Box<LinkMaskMsg>,
+    /// The tick of the newest link mask (its bits are in the neighbours' `link_up`).
+    links_tick: u64,
     blocked: bool,
     timings: AgentTimings,
     last_command_ns: u64,
@@ -205,6 +224,8 @@ pub struct AgentLoop {
     prepared_reporter: Option<PreparedReporter>,
     report_interval_ns: u64,
     coordinator_timeout_ns: u64,
+    /// How often it looks for the coordinator's word while it waits ([`wait_poll_period`]).
+    wait_poll: Duration,
     /// Waiting for a Rejoin (a restarted agent).
     rejoining: bool,
     realtime: Option<RealtimeRun>,
@@ -217,6 +238,7 @@ fn neighbour_ports(
     services: &FleetServices,
 ) -> Result<Vec<NeighbourPort>, TransportError> {
     let index = options.agent_id - 1;
+    let pairs = scenario.graphs.union().link_pairs();
     let mut neighbours = Vec::new();
     for j in scenario.listened_agents(index) {
         let service = names::agent_state(services.fleet, j + 1);
@@ -230,6 +252,8 @@ fn neighbour_ports(
             ahead: None,
             inbox: LinkInbox::new(&scenario.network.model, index, j),
             cross_host: options.agents_elsewhere.contains(&(j + 1)),
+            link: link_number(&pairs, index, j),
+            link_up: true,
         });
     }
     Ok(neighbours)
@@ -315,7 +339,7 @@ impl AgentLoop {
                 .as_ref()
                 .map(|f| f.schedule.clone())
                 .unwrap_or_default(),
-            links: Box::new(LinkMaskMsg::all_up(0)),
+            links_tick: 0,
             blocked: false,
             timings: AgentTimings::new(),
             last_command_ns: rt::monotonic_ns(),
@@ -323,6 +347,7 @@ impl AgentLoop {
             prepared_reporter: None,
             report_interval_ns: options.report_interval.as_nanos().max(1) as u64,
             coordinator_timeout_ns: options.coordinator_timeout.as_nanos() as u64,
+            wait_poll: wait_poll_period(scenario.agent_count()),
             rejoining: options.rejoin,
             realtime: None,
         })
@@ -430,7 +455,7 @@ impl AgentLoop {
                 self.state_out.send(ready)?;
                 announced_ready = true;
             }
-            std::thread::sleep(WAIT_POLL_PERIOD);
+            std::thread::sleep(self.wait_poll);
         }
     }
 
@@ -447,7 +472,7 @@ impl AgentLoop {
                 _ => {}
             }
             self.check_coordinator()?;
-            std::thread::sleep(WAIT_POLL_PERIOD);
+            std::thread::sleep(self.wait_poll);
         };
         self.rejoining = false;
         let resume = command.resume;
@@ -654,7 +679,7 @@ impl AgentLoop {
                 return Ok(AgentExit::Stopped);
             }
             self.check_coordinator()?;
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(self.wait_poll);
         }
     }
 
@@ -785,16 +810,18 @@ impl AgentLoop {
                 self.reference_tick = Some(reference.tick);
             }
         }
-        // The mask is large: read it in place rather than through `latest`'s copy.
+        // The mask is 8 KiB: read this agent's bits in place rather than through a copy.
         loop {
             let sample = self
                 .links_in
                 .subscriber
                 .receive()
                 .map_err(|source| Iceoryx2Error::Receive { source }.on(&self.links_in.name))?;
-            match sample {
-                Some(sample) => *self.links = *sample.payload(),
-                None => break,
+            let Some(sample) = sample else { break };
+            let mask = sample.payload();
+            self.links_tick = mask.tick;
+            for neighbour in &mut self.neighbours {
+                neighbour.link_up = neighbour.link.is_none_or(|link| mask.is_up(link));
             }
         }
         for neighbour in &mut self.neighbours {
@@ -835,7 +862,6 @@ impl AgentLoop {
     fn step(&mut self, tick: u64, now_ns: u64, in_time: impl Fn(u64, u64) -> bool) {
         self.step_down_for_successor(tick);
         let index = self.index;
-        let links = &self.links;
         let mut stale = 0;
         let timings = &mut self.timings;
         self.history.record(tick, &self.state.plant);
@@ -856,7 +882,7 @@ impl AgentLoop {
                 stale += 1;
                 return None;
             }
-            if !links.is_up(index, n.index) {
+            if !n.link_up {
                 return None;
             }
             // Missing by the emulated network's rules: not the transport's fault.
@@ -921,7 +947,7 @@ impl AgentLoop {
     fn inputs_are_of(&self, tick: u64) -> bool {
         let reference_in = self.reference_in.is_none() || self.reference_tick == Some(tick);
         reference_in
-            && self.links.tick == tick
+            && self.links_tick == tick
             && self
                 .neighbours
                 .iter()

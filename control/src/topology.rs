@@ -159,19 +159,18 @@ impl Topology {
         !self.hears[self.leader].is_empty()
     }
 
-    /// Unordered pairs (a < b) joined by a link in at least one direction: the links the
-    /// communication range can break.
+    /// Unordered pairs (a < b) joined by a link in at least one direction, sorted: the links
+    /// the communication range can break. Link k of the link mask is the k-th of the union
+    /// graph's pairs ([`link_number`]).
     pub fn link_pairs(&self) -> Vec<(usize, usize)> {
-        let mut pairs = Vec::new();
-        for (i, heard) in self.hears.iter().enumerate() {
-            for &j in heard {
-                let pair = (i.min(j), i.max(j));
-                if !pairs.contains(&pair) {
-                    pairs.push(pair);
-                }
-            }
-        }
+        let mut pairs: Vec<(usize, usize)> = self
+            .hears
+            .iter()
+            .enumerate()
+            .flat_map(|(i, heard)| heard.iter().map(move |&j| (i.min(j), i.max(j))))
+            .collect();
         pairs.sort_unstable();
+        pairs.dedup();
         pairs
     }
 
@@ -198,6 +197,12 @@ impl Topology {
             .filter(|&i| !reached[i] && !self.left.contains(&i))
             .collect()
     }
+}
+
+/// The number of the link between agents `a` and `b` among `pairs` (a graph's
+/// [`Topology::link_pairs`]): its bit in the link mask; `None` if no graph links them.
+pub fn link_number(pairs: &[(usize, usize)], a: usize, b: usize) -> Option<usize> {
+    pairs.binary_search(&(a.min(b), a.max(b))).ok()
 }
 
 /// The interaction graph over a run, the paper's open issue of time-varying topology

@@ -8,13 +8,18 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The largest fleet the transport is sized for.
-pub const MAX_AGENTS: usize = 256;
+pub const MAX_AGENTS: usize = 1024;
+/// The most links (pairs of agents that some graph of a run links) the link mask holds:
+/// 8 KiB of bits, a ring of 1,024 agents has 1,024 links, every pair of 362 agents 65,341.
+pub const MAX_LINKS: usize = 65_536;
 /// Plant states per agent: position, velocity, attitude, attitude rates.
 pub const PLANT_STATES: usize = 12;
 /// Tracked channels per agent: altitude, roll, pitch, yaw, then x and y (formation flight).
 pub const CHANNELS: usize = 6;
 /// Words of an agent bitset.
 pub const AGENT_WORDS: usize = MAX_AGENTS / 64;
+/// Words of a link bitset.
+pub const LINK_WORDS: usize = MAX_LINKS / 64;
 
 /// One agent's state at one tick, published after each tick on the agent's state service and,
 /// at record ticks, on the fleet's record service.
@@ -77,37 +82,39 @@ pub struct ReferenceMsg {
     pub values: [f64; CHANNELS],
 }
 
-/// Which links are up: a symmetric bit matrix over agent indices (from 0).
+/// Which links are up, one bit per link: link k is the k-th pair of agents (a < b, from 0) in
+/// the sorted list of the pairs some graph of the run links (the scenario's
+/// `linked_pairs`, which the coordinator and every agent compute alike). A bit per link
+/// rather than a matrix over agents: the mask stays 8 KiB at any fleet size, and an agent
+/// reads only its own links' bits. (v2: was a 256 x 256 matrix.)
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.LinkMask.v1")]
+#[type_name("quadfleet.LinkMask.v2")]
 pub struct LinkMaskMsg {
     /// The tick whose positions decided this mask.
     pub tick: u64,
-    /// Row i, bit j: the link between agents i and j is up.
-    pub rows: [[u64; AGENT_WORDS]; MAX_AGENTS],
+    /// Bit k of word k / 64: link k is up.
+    pub up: [u64; LINK_WORDS],
 }
 
 impl LinkMaskMsg {
     pub fn all_up(tick: u64) -> Self {
         Self {
             tick,
-            rows: [[u64::MAX; AGENT_WORDS]; MAX_AGENTS],
+            up: [u64::MAX; LINK_WORDS],
         }
     }
 
-    pub fn is_up(&self, i: usize, j: usize) -> bool {
-        self.rows[i][j / 64] & (1 << (j % 64)) != 0
+    pub fn is_up(&self, link: usize) -> bool {
+        self.up[link / 64] & (1 << (link % 64)) != 0
     }
 
-    pub fn set(&mut self, i: usize, j: usize, up: bool) {
-        for (row, col) in [(i, j), (j, i)] {
-            let bit = 1u64 << (col % 64);
-            if up {
-                self.rows[row][col / 64] |= bit;
-            } else {
-                self.rows[row][col / 64] &= !bit;
-            }
+    pub fn set(&mut self, link: usize, up: bool) {
+        let bit = 1u64 << (link % 64);
+        if up {
+            self.up[link / 64] |= bit;
+        } else {
+            self.up[link / 64] &= !bit;
         }
     }
 }
@@ -148,7 +155,7 @@ pub enum RunMode {
 /// A run command from the coordinator.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("quadfleet.Command.v5")]
+#[type_name("quadfleet.Command.v6")]
 pub struct CommandMsg {
     pub kind: CommandKind,
     pub mode: RunMode,
@@ -165,6 +172,7 @@ pub struct CommandMsg {
     /// Simulated seconds per wall second (Start, realtime).
     pub time_scale: f64,
     /// Bitset of agent indices: the blocked ones (SetBlocked), the rejoining ones (Rejoin).
+    /// (v6: 1,024 agents.)
     pub agents: [u64; AGENT_WORDS],
     /// Rejoin: the state to resume from (v4: an `AgentState.v2`).
     pub resume: AgentStateMsg,
@@ -410,13 +418,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn link_mask_is_symmetric() {
+    fn link_mask_sets_one_link() {
         let mut mask = LinkMaskMsg::all_up(0);
-        mask.set(3, 200, false);
-        assert!(!mask.is_up(3, 200) && !mask.is_up(200, 3));
-        assert!(mask.is_up(3, 4));
-        mask.set(200, 3, true);
-        assert!(mask.is_up(3, 200));
+        mask.set(200, false);
+        assert!(!mask.is_up(200));
+        assert!(mask.is_up(199) && mask.is_up(201) && mask.is_up(MAX_LINKS - 1));
+        mask.set(200, true);
+        assert!(mask.is_up(200));
     }
 
     #[test]

@@ -63,6 +63,13 @@ fn released() -> Vec<Layout> {
             align: 8,
             fields: vec![("tick", 0), ("rows", 8)],
         },
+        // v2: a bit per link instead of a matrix over agents.
+        Layout {
+            type_name: "quadfleet.LinkMask.v2",
+            size: 8 + 65_536 / 8,
+            align: 8,
+            fields: vec![("tick", 0), ("up", 8)],
+        },
         Layout {
             type_name: "quadfleet.CommandKind.v3",
             size: 4,
@@ -90,6 +97,24 @@ fn released() -> Vec<Layout> {
                 ("time_scale", 40),
                 ("agents", 48),
                 ("resume", 80),
+            ],
+        },
+        // v6: 1,024 agents in the bitset.
+        Layout {
+            type_name: "quadfleet.Command.v6",
+            size: 368,
+            align: 8,
+            fields: vec![
+                ("kind", 0),
+                ("mode", 4),
+                ("phase_groups", 8),
+                ("_padding", 12),
+                ("sequence", 16),
+                ("tick", 24),
+                ("start_time_ns", 32),
+                ("time_scale", 40),
+                ("agents", 48),
+                ("resume", 176),
             ],
         },
         Layout {
@@ -149,7 +174,7 @@ fn current() -> Vec<Layout> {
         ]),
         layout_of::<LinkMaskMsg>(vec![
             ("tick", offset_of!(LinkMaskMsg, tick)),
-            ("rows", offset_of!(LinkMaskMsg, rows)),
+            ("up", offset_of!(LinkMaskMsg, up)),
         ]),
         layout_of::<CommandKind>(vec![]),
         layout_of::<RunMode>(vec![]),

@@ -648,6 +648,7 @@ impl Checker<'_> {
         let mut warnings =
             self.start_checks(&raw, &initial_states, &topology, comm_range_m, ground_z_m)?;
 
+        self.link_capacity(&topology)?;
         let ConsensusPlan {
             gains,
             certificate,
@@ -698,6 +699,7 @@ impl Checker<'_> {
             .transpose()?;
         let blocks = self.blocks(&raw, agent_count, duration_s, &mut warnings)?;
         let soak = self.soak(&raw.soak)?;
+        self.link_capacity(graphs.union())?;
         let network = self.network(&raw.network, graphs.union(), loop_rate_hz, duration_s)?;
         let failover = self.failover_of(&raw, &graphs, loop_rate_hz)?;
         Ok(Scenario {
@@ -787,6 +789,23 @@ impl Checker<'_> {
             spectrum,
             graphs,
         })
+    }
+
+    /// `graph` links no more pairs than the link mask has bits for: the first graph's checked
+    /// before its spectrum is computed, the union of every graph's after the switches.
+    fn link_capacity(&self, graph: &Topology) -> Result<(), ScenarioError> {
+        let link_count = graph.link_pairs().len();
+        if link_count > ipc_types::MAX_LINKS {
+            return Err(self.error(
+                &[Seg::Key("topology")],
+                format!(
+                    "the graphs link {link_count} pairs of agents, but the link mask is sized \
+                     for at most {}",
+                    ipc_types::MAX_LINKS
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// `[failover]`, for the consensus controller only.

@@ -1076,6 +1076,46 @@ mod tests {
         assert_eq!((scenario.gains.k[0], scenario.gains.f), (2.0, 0.01));
     }
 
+    /// A link mask holds 65,536 links: every pair of 363 agents (65,703) is refused by name
+    /// before the spectrum of so large a graph is computed, and 362 agents' pairs (65,341) fit.
+    #[test]
+    fn a_complete_graph_beyond_the_link_mask_is_refused() {
+        let bench = FleetBench {
+            topology: Preset::Complete,
+            duration_s: 1.0,
+            law: control::law::PAPER_LAW.to_string(),
+            cores: Vec::new(),
+            realtime: runtime::rt::RealtimeSettings::default(),
+            phase_groups: None,
+            place_phase: false,
+            agent_binary: PathBuf::new(),
+            out_dir: PathBuf::new(),
+            fleet_prefix: String::new(),
+            disturbance: None,
+            floor: FloorMeasure::Skipped,
+            probe: false,
+        };
+        let text = |agents| {
+            scenario_text(
+                FleetCase {
+                    agents,
+                    rate_hz: 100.0,
+                },
+                &bench,
+            )
+        };
+        let refused = Scenario::from_toml(Path::new("bench.toml"), &text(363))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            refused.contains("65703 pairs") && refused.contains("65536"),
+            "{refused}"
+        );
+        let largest = Topology::from_preset(Preset::Complete, 362, true);
+        assert!(largest.link_pairs().len() <= ipc_types::MAX_LINKS);
+    }
+
     #[test]
     fn the_sweep_plot_puts_the_hosts_lines_beside_the_fleets() {
         let point = |rate_hz, agents, p99_us: [Option<u64>; 3]| SweepPoint {

@@ -78,10 +78,10 @@ pub(super) fn update_links(
     // The mask is the range's and the processes' (the agents apply loss and the graph
     // themselves), which a link down for another cause can change without an event.
     let mut changed = false;
-    for &(a, b) in links.pairs() {
+    for (link, &(a, b)) in links.pairs().iter().enumerate() {
         let up = links.is_up(a, b);
-        if mask.is_up(a, b) != up {
-            mask.set(a, b, up);
+        if mask.is_up(link) != up {
+            mask.set(link, up);
             changed = true;
         }
     }

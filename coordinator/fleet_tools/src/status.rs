@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use control::plant::idx;
+use control::topology::link_number;
 use ipc_types::{names, AgentStateMsg, FleetInfoMsg, LinkMaskMsg};
 use runtime::rt;
 use runtime::transport::{self, FleetServices, FleetSizing, StateSubscribers, Sub, TransportError};
@@ -94,6 +95,8 @@ pub struct StatusWatcher {
     latest: Vec<Option<AgentStateMsg>>,
     intervals_ns: Vec<VecDeque<f64>>,
     mask: Box<LinkMaskMsg>,
+    /// The pairs the mask's bits stand for.
+    pairs: Vec<(usize, usize)>,
     logs: Vec<IntervalLogFollower>,
     /// Which process of each agent `logs` follows (0, then one per restart).
     incarnations: Vec<u32>,
@@ -159,6 +162,7 @@ impl StatusWatcher {
                 n,
             ),
             info,
+            pairs: scenario.graphs.union().link_pairs(),
             scenario,
             states,
             links,
@@ -230,7 +234,7 @@ impl StatusWatcher {
                 let links_up = neighbours
                     .iter()
                     .filter(|&&j| {
-                        self.mask.is_up(i, j)
+                        link_number(&self.pairs, i, j).is_none_or(|link| self.mask.is_up(link))
                             && self.latest[j]
                                 .is_some_and(|s| now_ns.saturating_sub(s.send_time_ns) <= stale_ns)
                     })

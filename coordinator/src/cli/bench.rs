@@ -93,7 +93,7 @@ pub struct BenchTransportArgs {
 /// `coordinator bench fleet`'s flags.
 #[derive(clap::Args)]
 pub struct BenchFleetArgs {
-    /// Agents in the fleet, 1 to 256.
+    /// Agents in the fleet, 1 to 1024.
     #[arg(long, default_value_t = 5, value_parser = parse_agent_count)]
     pub agents: usize,
     #[arg(long, value_enum, default_value_t = TopologyArg::Path)]
