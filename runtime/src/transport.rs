@@ -472,9 +472,19 @@ impl StateSubscribers {
     /// Every waiting state of every agent, oldest first per agent: `on_state(index, msg)`.
     pub fn drain(
         &self,
+        on_state: impl FnMut(usize, ipc_types::AgentStateMsg),
+    ) -> Result<(), TransportError> {
+        self.drain_some(0..self.subscribers.len(), on_state)
+    }
+
+    /// As [`StateSubscribers::drain`], for the agents of indices `agents` only.
+    pub fn drain_some(
+        &self,
+        agents: std::ops::Range<usize>,
         mut on_state: impl FnMut(usize, ipc_types::AgentStateMsg),
     ) -> Result<(), TransportError> {
-        for (index, (subscriber, name)) in self.subscribers.iter().zip(&self.names).enumerate() {
+        let ports = self.subscribers.iter().zip(&self.names).enumerate();
+        for (index, (subscriber, name)) in ports.skip(agents.start).take(agents.len()) {
             drain(subscriber, name, |msg| on_state(index, msg))?;
         }
         Ok(())

@@ -135,8 +135,17 @@ pub(super) fn poll_states(
     ports: &Ports,
     latest: &mut [Option<AgentStateMsg>],
 ) -> Result<u64, TransportError> {
+    poll_states_of(ports, latest, 0..latest.len())
+}
+
+/// As [`poll_states`], for the agents of indices `agents` only.
+pub(super) fn poll_states_of(
+    ports: &Ports,
+    latest: &mut [Option<AgentStateMsg>],
+    agents: std::ops::Range<usize>,
+) -> Result<u64, TransportError> {
     let mut rejected = 0;
-    ports.states.drain(|i, msg| {
+    ports.states.drain_some(agents, |i, msg| {
         let valid = runtime::transport::plausible_state(&msg, i + 1, latest[i].map(|l| l.sequence));
         if valid {
             latest[i] = Some(msg);
