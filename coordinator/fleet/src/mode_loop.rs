@@ -812,6 +812,28 @@ impl ModeLoop<'_> {
     }
 
     /// Notice agents that exited or hung, and restart those whose time has come.
+    /// Agent `index`'s newest state: `last`, or, when `last` is older than the hang timeout, a
+    /// newer one its stream holds. The streams are read in turns ([`StateTurns`]): after the
+    /// coordinator itself was held up (its cores taken by the agents), an agent whose turn has
+    /// not come yet would look silent since the hold-up, so its stream is read before it is
+    /// judged hung.
+    fn newest_state(
+        &mut self,
+        index: usize,
+        last: AgentStateMsg,
+        clock: &FleetClock,
+        now_ns: u64,
+    ) -> Result<Option<AgentStateMsg>, RunError> {
+        let silent =
+            Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
+        if silent <= self.parts.options.hang_timeout {
+            return Ok(Some(last));
+        }
+        self.rejected_states +=
+            poll_states_of(self.parts.ports, self.parts.latest, index..index + 1)?;
+        Ok(self.parts.latest[index])
+    }
+
     pub(super) fn supervise(
         &mut self,
         tick: u64,
@@ -835,6 +857,9 @@ impl ModeLoop<'_> {
                 self.judge_silence_elsewhere(index, last.tick, clock, now_ns);
                 continue;
             }
+            let Some(last) = self.newest_state(index, last, clock, now_ns)? else {
+                continue;
+            };
             let silent =
                 Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
             if let Some(why) =

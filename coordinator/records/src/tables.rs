@@ -65,8 +65,8 @@ pub fn timing_table(timing: &TimingReport) -> String {
     }
     if let Some(ns) = timing.latest_state_past_deadline_ns {
         out.push_str(&format!(
-            "latest state {:.2} ms past its deadline (as the coordinator saw the states, once a \
-             millisecond)\n",
+            "latest state {:.2} ms past its deadline (as the coordinator saw the states: every \
+             millisecond, or every tick of a fleet slower than 1 kHz)\n",
             ns as f64 / 1e6
         ));
     }
