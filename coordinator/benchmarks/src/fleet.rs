@@ -1034,12 +1034,9 @@ mod tests {
         assert!(h.value_at_quantile(0.5) <= 10_010);
     }
 
-    /// Every size the transport holds, on every preset, at 250 Hz to 1 kHz: the generated
-    /// scenario passes Proposition 1 and the sampled check (the 256-ring placed from poles was
-    /// refused), and five agents on a path fly the paper's gains.
-    #[test]
-    fn generated_scenarios_fly_at_every_size() {
-        let bench = |topology| FleetBench {
+    /// A one-second bench of the paper's law on `topology`, nothing measured beside it.
+    fn bench(topology: Preset) -> FleetBench {
+        FleetBench {
             topology,
             duration_s: 1.0,
             law: control::law::PAPER_LAW.to_string(),
@@ -1053,7 +1050,14 @@ mod tests {
             disturbance: None,
             floor: FloorMeasure::Skipped,
             probe: false,
-        };
+        }
+    }
+
+    /// 5 to 256 agents on every preset, at 250 Hz to 1 kHz: the generated scenario passes
+    /// Proposition 1 and the sampled check (the 256-ring placed from poles was refused), and
+    /// five agents on a path fly the paper's gains.
+    #[test]
+    fn generated_scenarios_fly_at_every_size() {
         for topology in [Preset::Path, Preset::Ring, Preset::Star, Preset::Complete] {
             for agents in [5, 64, 256] {
                 for rate_hz in [250.0, 1000.0] {
@@ -1080,28 +1084,13 @@ mod tests {
     /// before the spectrum of so large a graph is computed, and 362 agents' pairs (65,341) fit.
     #[test]
     fn a_complete_graph_beyond_the_link_mask_is_refused() {
-        let bench = FleetBench {
-            topology: Preset::Complete,
-            duration_s: 1.0,
-            law: control::law::PAPER_LAW.to_string(),
-            cores: Vec::new(),
-            realtime: runtime::rt::RealtimeSettings::default(),
-            phase_groups: None,
-            place_phase: false,
-            agent_binary: PathBuf::new(),
-            out_dir: PathBuf::new(),
-            fleet_prefix: String::new(),
-            disturbance: None,
-            floor: FloorMeasure::Skipped,
-            probe: false,
-        };
         let text = |agents| {
             scenario_text(
                 FleetCase {
                     agents,
                     rate_hz: 100.0,
                 },
-                &bench,
+                &bench(Preset::Complete),
             )
         };
         let refused = Scenario::from_toml(Path::new("bench.toml"), &text(363))
