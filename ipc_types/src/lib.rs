@@ -83,8 +83,9 @@ pub struct ReferenceMsg {
 }
 
 /// Which links are up, one bit per link: link k is the k-th pair of agents (a < b, from 0) in
-/// the sorted list of the pairs some graph of the run links (the scenario's
-/// `linked_pairs`, which the coordinator and every agent compute alike). A bit per link
+/// the sorted list of the pairs some graph of the run links (`control::topology`'s
+/// `link_pairs` of the run's union graph and `link_number`, which the coordinator and every
+/// agent compute alike). A bit per link
 /// rather than a matrix over agents: the mask stays 8 KiB at any fleet size, and an agent
 /// reads only its own links' bits. (v2: was a 256 x 256 matrix.)
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

@@ -111,9 +111,9 @@ pub(super) const HOST_VERDICT_GRACE: Duration = Duration::from_millis(500);
 /// Which agents' state streams a realtime coordinator period reads: every one when the
 /// fleet ticks once a coordinator period or faster, else each in its turn, about once a tick
 /// of its own: ten reads for each new state at 100 Hz cost the coordinator of 512 agents
-/// 10.6-12.9 % of a core in flight, the turns 8.3-9.4 %. Nothing is lost by the turns: each stream buffers four
-/// states and the coordinator uses the newest; the lateness figures come from the states' own
-/// send times.
+/// 10.6-12.9 % of a core in flight, the turns 8.3-9.4 %. Nothing is lost by the turns: each
+/// stream buffers four states and the coordinator uses the newest; the lateness figures come
+/// from the states' own send times.
 pub(super) struct StateTurns {
     agent_count: usize,
     per_period: usize,
@@ -142,6 +142,12 @@ impl StateTurns {
             [start..self.agent_count, 0..end - self.agent_count]
         }
     }
+}
+
+/// How long an agent has been silent at `now_ns`, by its newest state `last` (counted from
+/// the fleet's start at the earliest).
+fn silence(last: &AgentStateMsg, clock: &FleetClock, now_ns: u64) -> Duration {
+    Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)))
 }
 
 /// When a period sends the link mask.
@@ -811,7 +817,6 @@ impl ModeLoop<'_> {
         ended
     }
 
-    /// Notice agents that exited or hung, and restart those whose time has come.
     /// Agent `index`'s newest state: `last`, or, when `last` is older than the hang timeout, a
     /// newer one its stream holds. The streams are read in turns ([`StateTurns`]): after the
     /// coordinator itself was held up (its cores taken by the agents), an agent whose turn has
@@ -823,17 +828,16 @@ impl ModeLoop<'_> {
         last: AgentStateMsg,
         clock: &FleetClock,
         now_ns: u64,
-    ) -> Result<Option<AgentStateMsg>, RunError> {
-        let silent =
-            Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
-        if silent <= self.parts.options.hang_timeout {
-            return Ok(Some(last));
+    ) -> Result<AgentStateMsg, RunError> {
+        if silence(&last, clock, now_ns) <= self.parts.options.hang_timeout {
+            return Ok(last);
         }
         self.rejected_states +=
             poll_states_of(self.parts.ports, self.parts.latest, index..index + 1)?;
-        Ok(self.parts.latest[index])
+        Ok(self.parts.latest[index].unwrap_or(last))
     }
 
+    /// Notice agents that exited or hung, and restart those whose time has come.
     pub(super) fn supervise(
         &mut self,
         tick: u64,
@@ -857,11 +861,8 @@ impl ModeLoop<'_> {
                 self.judge_silence_elsewhere(index, last.tick, clock, now_ns);
                 continue;
             }
-            let Some(last) = self.newest_state(index, last, clock, now_ns)? else {
-                continue;
-            };
-            let silent =
-                Duration::from_nanos(now_ns.saturating_sub(last.send_time_ns.max(clock.start_ns)));
+            let last = self.newest_state(index, last, clock, now_ns)?;
+            let silent = silence(&last, clock, now_ns);
             if let Some(why) =
                 supervise::hung(silent, last.tick, ticks, self.parts.options.hang_timeout)
             {

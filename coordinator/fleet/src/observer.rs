@@ -16,8 +16,8 @@ pub trait FleetObserver {
     /// should stand (`runtime::host_pauses::Placement::probe_phases_ns`).
     fn started(&mut self, _start_ns: u64, _probe_phases_ns: Option<&[u64]>) {}
     /// Realtime: an agent's newest state, sent at `send_time_ns` (CLOCK_MONOTONIC), `late_ns`
-    /// past its tick's deadline (the coordinator looks at the newest state once a millisecond, or once a
-    /// tick in a fleet slower than 1 kHz).
+    /// past its tick's deadline (the coordinator looks at the newest state once a millisecond,
+    /// or once a tick in a fleet slower than 1 kHz).
     fn state_seen(&mut self, _agent_id: usize, _send_time_ns: u64, _late_ns: u64) {}
     /// Realtime, within a second of flying: what this host's agents' ticks cost against what
     /// their cores give (`capacity.over_capacity` when they need more).

@@ -423,8 +423,8 @@ pub struct TimingReport {
     /// Agent states the coordinator refused (wrong agent, non-finite, sequence backwards).
     pub rejected_states_at_coordinator: u64,
     /// Realtime: the latest any agent's state reached the coordinator past its tick's
-    /// deadline (wake-up lateness plus compute, looked at once a millisecond, or once a tick in a fleet slower than 1 kHz): the progress
-    /// line's `latest state`.
+    /// deadline (wake-up lateness plus compute, looked at once a millisecond, or once a tick
+    /// in a fleet slower than 1 kHz): the progress line's `latest state`.
     #[serde(default)]
     pub latest_state_past_deadline_ns: Option<u64>,
     /// Record rows that never reached the coordinator.
