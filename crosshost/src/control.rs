@@ -98,6 +98,11 @@ pub struct LaunchRequest {
     pub report_interval_s: f64,
     /// Simulated seconds per wall second: the link's period follows the wall tick.
     pub time_scale: f64,
+    /// The fleet's phase groups, as its Start command gives them to the agents: the host's
+    /// state bridge knows from them when the agents elsewhere read its agents' states
+    /// (`crate::states`). `None` from a coordinator that does not say.
+    #[serde(default)]
+    pub phase_groups: Option<u32>,
     pub cores: Vec<usize>,
     pub fifo_priority: Option<i32>,
     pub lock_memory: bool,
@@ -141,6 +146,7 @@ impl LaunchRequest {
             agent_hosts: std::collections::BTreeMap::from([(3, "c".to_string())]),
             report_interval_s: 10.0,
             time_scale: 1.0,
+            phase_groups: Some(6),
             cores: vec![0],
             fifo_priority: Some(80),
             lock_memory: true,

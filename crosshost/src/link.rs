@@ -446,6 +446,7 @@ mod tests {
                 here: crate::states::Sender::Coordinator,
                 outgoing: vec![3],
                 incoming: Default::default(),
+                heard_by: vec![vec![4]],
             },
             reference_heard,
             sizing: FleetSizing {
@@ -455,6 +456,7 @@ mod tests {
             tick: WallTick {
                 period_ns: 10_000_000,
                 on_the_clock: true,
+                phase_groups: None,
             },
         }
     }

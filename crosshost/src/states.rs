@@ -28,7 +28,7 @@ use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportEr
 use scenario::Scenario;
 use zenoh::Wait;
 
-use crate::send_times::SendTimes;
+use crate::send_times::{self, SendTimes};
 
 /// A frame's first four bytes ("QFS1"): a frame of another layout is refused, not misread.
 const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QFS1");
@@ -105,6 +105,9 @@ pub struct StateRoutes {
     /// Agents flown elsewhere whose states someone here hears, each with the one sender whose
     /// frames may carry it.
     pub incoming: BTreeMap<usize, Sender>,
+    /// For each of `outgoing`, the agents elsewhere that hear it (ids from 1), besides the
+    /// coordinator when it is elsewhere.
+    pub heard_by: Vec<Vec<usize>>,
 }
 
 impl StateRoutes {
@@ -118,14 +121,59 @@ impl StateRoutes {
         sender_of: impl Fn(usize) -> Sender,
     ) -> Self {
         let crossing = crossing_states(scenario, flown_here, here == Sender::Coordinator);
+        let outgoing: Vec<usize> = crossing.intersection(flown_here).copied().collect();
+        let heard_by = outgoing
+            .iter()
+            .map(|&heard| {
+                (1..=scenario.agent_count())
+                    .filter(|listener| !flown_here.contains(listener))
+                    .filter(|&listener| {
+                        scenario
+                            .listened_agents(listener - 1)
+                            .contains(&(heard - 1))
+                    })
+                    .collect()
+            })
+            .collect();
         StateRoutes {
             here,
-            outgoing: crossing.intersection(flown_here).copied().collect(),
+            outgoing,
             incoming: crossing
                 .difference(flown_here)
                 .map(|&agent| (agent, sender_of(agent)))
                 .collect(),
+            heard_by,
         }
+    }
+
+    /// How long each state of `outgoing` may wait for others to share its frame
+    /// ([`send_times::hold_ns`]): until its first reader elsewhere ticks, less the crossing,
+    /// when the fleet's phase groups are known (the coordinator reads every state within a
+    /// period); else about a phase group ([`send_times::GROUP_NS`]).
+    fn holds_ns(&self, tick: WallTick, agent_count: usize) -> Vec<u64> {
+        let Some(phase_groups) = tick.phase_groups else {
+            return vec![send_times::GROUP_NS; self.outgoing.len()];
+        };
+        let phase_of = |agent: usize| {
+            runtime::schedule::phase_ns(tick.period_ns, phase_groups, agent - 1, agent_count)
+        };
+        let coordinator_elsewhere = self.here != Sender::Coordinator;
+        self.outgoing
+            .iter()
+            .zip(&self.heard_by)
+            .map(|(&agent, readers)| {
+                let to_agents = readers.iter().map(|&reader| {
+                    send_times::slack_ns(tick.period_ns, phase_of(agent), phase_of(reader))
+                });
+                let to_coordinator = coordinator_elsewhere.then_some(tick.period_ns);
+                send_times::hold_ns(
+                    to_agents
+                        .chain(to_coordinator)
+                        .min()
+                        .unwrap_or(tick.period_ns),
+                )
+            })
+            .collect()
     }
 
     /// How many frames may wait for the link's thread: two seconds at four frames a tick from
@@ -149,6 +197,9 @@ pub struct WallTick {
     /// and each state sent as soon as it is out ([`SendTimes`]); in lockstep they publish when
     /// a tick is granted.
     pub on_the_clock: bool,
+    /// The fleet's phase groups (`runtime::schedule::phase_ns`), from which a state's readers'
+    /// ticks are known; `None` when not known (a state then waits about a phase group).
+    pub phase_groups: Option<u32>,
 }
 
 /// What the bridge did so far, read at any time from another thread.
@@ -239,8 +290,10 @@ pub struct StateBridge {
     publisher: zenoh::pubsub::Publisher<'static>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
     inbox: Arc<Inbox>,
-    /// The frame being filled, reused.
+    /// The frame being filled, reused; its states wait in it until it is time for it to go.
     frame: Vec<u8>,
+    /// The number of states in `frame`.
+    frame_states: u32,
     /// When the link looks for `outgoing`'s next states.
     looks: Looks,
     counters: Arc<BridgeCounters>,
@@ -328,8 +381,12 @@ impl StateBridge {
             _subscriber: subscriber,
             inbox,
             frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
+            frame_states: 0,
             looks: if tick.on_the_clock {
-                Looks::Due(SendTimes::new(tick.period_ns, routes.outgoing.len()))
+                Looks::Due(SendTimes::new(
+                    tick.period_ns,
+                    &routes.holds_ns(tick, sizing.agent_count),
+                ))
             } else {
                 Looks::Answer { until_ns: 0 }
             },
@@ -428,34 +485,42 @@ impl StateBridge {
         }
     }
 
-    /// Send the other hosts, in one frame, every state this host's agents published since the
-    /// last call; nothing when there is none.
+    /// Take into the frame every state this host's agents published since the last call, and
+    /// send the other hosts the frame when it is time: in real time when its most urgent state
+    /// may wait no longer or no other is expected before then ([`SendTimes::send_now`]), off
+    /// the clock at once; nothing when no state waits.
     pub fn send_out(&mut self) -> Result<(), BridgeSendError> {
-        self.frame.clear();
-        self.frame.resize(FRAME_HEADER, 0);
-        let mut count: u32 = 0;
+        if self.frame.len() < FRAME_HEADER {
+            self.frame.resize(FRAME_HEADER, 0);
+        }
         for (slot, (_, name, subscriber)) in self.outgoing.iter().enumerate() {
             transport::drain(subscriber, name, |state| {
                 self.frame.extend_from_slice(state_bytes(&state));
-                count += 1;
+                self.frame_states += 1;
                 if let Looks::Due(times) = &mut self.looks {
                     times.saw(slot, state.tick, state.send_time_ns);
                 }
             })?;
         }
-        if count == 0 {
+        let time_to_go = match &self.looks {
+            Looks::Due(times) => times.send_now(runtime::rt::monotonic_ns()),
+            Looks::Answer { .. } => true,
+        };
+        if self.frame_states == 0 || !time_to_go {
             return Ok(());
         }
-        write_header(&mut self.frame, count);
-        self.publisher
-            .put(self.frame.as_slice())
-            .wait()
-            .map_err(|error| BridgeSendError::Put(error.to_string()))?;
-        BridgeCounters::add(&self.counters.frames_sent, 1);
-        // The answer went: the next waits for the period or the next arrival.
-        if let Looks::Answer { until_ns } = &mut self.looks {
-            *until_ns = 0;
+        write_header(&mut self.frame, self.frame_states);
+        let put = self.publisher.put(self.frame.as_slice()).wait();
+        // A frame that could not go is not kept: the next carries newer states.
+        self.frame.truncate(FRAME_HEADER);
+        self.frame_states = 0;
+        match &mut self.looks {
+            Looks::Due(times) => times.sent(),
+            // The answer went: the next waits for the period or the next arrival.
+            Looks::Answer { until_ns } => *until_ns = 0,
         }
+        put.map_err(|error| BridgeSendError::Put(error.to_string()))?;
+        BridgeCounters::add(&self.counters.frames_sent, 1);
         Ok(())
     }
 }
@@ -611,6 +676,7 @@ mod tests {
         let at = |period_ns| WallTick {
             period_ns,
             on_the_clock: true,
+            phase_groups: None,
         };
         assert_eq!(routes.inbox_frames(at(1_000_000)), 16_000);
         assert_eq!(routes.inbox_frames(at(1_000_000_000)), 64);
@@ -623,6 +689,25 @@ mod tests {
         );
         assert_eq!(host_b.outgoing, vec![4, 5]);
         assert_eq!(host_b.incoming, BTreeMap::from([(3, Sender::Coordinator)]));
+        assert_eq!(host_b.heard_by, vec![vec![3], vec![]]);
+        assert_eq!(routes.heard_by, vec![vec![4]]);
+        // Five agents at 1 kHz in six groups tick 167 us apart: agent 4's state may wait until
+        // the crossing before agent 3's tick 833 us later, 5's (heard by the coordinator only)
+        // until the crossing before a period; agent 3's goes at once (4 ticks 167 us after).
+        let grouped = WallTick {
+            phase_groups: Some(6),
+            ..at(1_000_000)
+        };
+        let crossing = send_times::CROSSING_NS;
+        assert_eq!(
+            host_b.holds_ns(grouped, 5),
+            vec![833_333 - crossing, 1_000_000 - crossing]
+        );
+        assert_eq!(routes.holds_ns(grouped, 5), vec![0]);
+        assert_eq!(
+            host_b.holds_ns(at(1_000_000), 5),
+            vec![send_times::GROUP_NS; 2]
+        );
         // A host named `coordinator` does not send as the coordinator.
         assert_ne!(
             frame_key("f", &Sender::Coordinator),

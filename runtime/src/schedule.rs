@@ -44,6 +44,20 @@ pub fn wall_period_ns(dt_s: f64, time_scale: f64) -> u64 {
     ((dt_s / time_scale) * 1e9).round().max(1.0) as u64
 }
 
+/// When the agent at `index` (from 0) of `agent_count` in `phase_groups` groups ticks within a
+/// wall period of `period_ns`, after the fleet's tick ([`LoopSchedule::phase_ns`] says the
+/// rule).
+pub fn phase_ns(period_ns: u64, phase_groups: u32, index: usize, agent_count: usize) -> u64 {
+    let agents = agent_count.max(1) as u64;
+    let groups = u64::from(phase_groups).max(1);
+    let group = if agents >= groups {
+        index as u64 * groups / agents
+    } else {
+        index as u64
+    };
+    group * period_ns / groups
+}
+
 impl LoopSchedule {
     pub fn new(
         start_ns: u64,
@@ -54,18 +68,10 @@ impl LoopSchedule {
         agent_count: usize,
     ) -> Self {
         let period_ns = wall_period_ns(dt_s, time_scale);
-        let agents = agent_count.max(1) as u64;
-        let groups = u64::from(phase_groups).max(1);
-        let group = if agents >= groups {
-            index as u64 * groups / agents
-        } else {
-            index as u64
-        };
-        let phase_ns = group * period_ns / groups;
         Self {
             start_ns,
             period_ns,
-            phase_ns,
+            phase_ns: phase_ns(period_ns, phase_groups, index, agent_count),
         }
     }
 

@@ -1024,6 +1024,7 @@ mod tunnel {
                 here,
                 outgoing: vec![own],
                 incoming: std::collections::BTreeMap::from([(other, other_sender)]),
+                heard_by: vec![vec![other]],
             };
             let session = session::open(&loopback(tag, side, 2)).map_err(EndpointError::backend)?;
             let crossing = StateCrossing::Bridged {
@@ -1036,6 +1037,7 @@ mod tunnel {
                 tick: WallTick {
                     period_ns: 4 * link_period.as_nanos() as u64,
                     on_the_clock: false,
+                    phase_groups: None,
                 },
             };
             let link = FleetLink::start(session, &fleet, host, crossing, link_period, None)

@@ -158,6 +158,9 @@ fn check_periods(launch: &LaunchRequest) -> Result<(), String> {
             launch.time_scale
         ));
     }
+    if launch.phase_groups == Some(0) {
+        return Err("0 phase groups (a fleet has at least one)".to_string());
+    }
     if let Some(hang) = launch.hang_timeout_s {
         if !within(hang, 0.001, MAX_PERIOD_S) {
             return Err(format!(
@@ -326,6 +329,10 @@ mod tests {
             (
                 Box::new(|l: &mut LaunchRequest| l.time_scale = 0.0),
                 "time scale",
+            ),
+            (
+                Box::new(|l: &mut LaunchRequest| l.phase_groups = Some(0)),
+                "0 phase groups",
             ),
             (
                 Box::new(|l: &mut LaunchRequest| l.hang_timeout_s = Some(-1.0)),

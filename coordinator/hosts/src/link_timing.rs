@@ -28,13 +28,13 @@ pub fn link_period(
 }
 
 /// The agents' state streams crossing through the state bridge on `routes`, for `scenario`
-/// flown at `time_scale`, in real time or not (`realtime`); the reference too where
-/// `reference_heard` (see [`crosshost::link::StateCrossing`]).
+/// flown at `time_scale` in `phase_groups` (when known), in real time or not (`realtime`);
+/// the reference too where `reference_heard` (see [`crosshost::link::StateCrossing`]).
 #[cfg(feature = "cross-host")]
 pub fn bridged(
     routes: crosshost::states::StateRoutes,
     scenario: &scenario::Scenario,
-    time_scale: f64,
+    (time_scale, phase_groups): (f64, Option<u32>),
     realtime: bool,
     reference_heard: bool,
 ) -> crosshost::link::StateCrossing {
@@ -45,6 +45,7 @@ pub fn bridged(
         tick: crosshost::states::WallTick {
             period_ns: runtime::schedule::wall_period_ns(scenario.dt_s(), time_scale),
             on_the_clock: realtime,
+            phase_groups,
         },
     }
 }

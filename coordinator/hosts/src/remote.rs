@@ -106,7 +106,13 @@ impl RemoteFleet {
             session.clone(),
             &options.fleet,
             "coordinator",
-            bridged(routes, scenario, options.time_scale, realtime, true),
+            bridged(
+                routes,
+                scenario,
+                (options.time_scale, Some(options.phase_groups)),
+                realtime,
+                true,
+            ),
             link_period(scenario, options.time_scale, realtime),
             link_priority(options.realtime.fifo_priority),
         )
@@ -552,6 +558,7 @@ fn launch_requests(
                 .collect(),
             report_interval_s: options.report_interval.as_secs_f64(),
             time_scale: options.time_scale,
+            phase_groups: Some(options.phase_groups),
             cores: host.cores.clone(),
             fifo_priority: options.realtime.fifo_priority,
             lock_memory: options.realtime.lock_memory,

@@ -768,13 +768,13 @@ fn start_link(
     let heard = here
         .iter()
         .any(|&agent| scenario.hears_reference(agent - 1));
-    let (time_scale, realtime) = (launch.time_scale, launch.realtime());
+    let (pace, realtime) = ((launch.time_scale, launch.phase_groups), launch.realtime());
     FleetLink::start(
         session.clone(),
         &launch.fleet,
         &options.name,
-        bridged(routes, scenario, time_scale, realtime, heard),
-        link_period(scenario, time_scale, realtime),
+        bridged(routes, scenario, pace, realtime, heard),
+        link_period(scenario, launch.time_scale, realtime),
         link_priority(launch.fifo_priority),
     )
     .map_err(|e| e.to_string())
