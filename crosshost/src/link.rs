@@ -388,11 +388,14 @@ fn drive(
             }
             last_discovery = Instant::now();
         }
-        let mut failed = link.propagate().is_err();
+        // The states first: a round timed to a state due out is woken for them, and the
+        // other services' propagation need not stand before them.
+        let mut failed = false;
         if let Some(bridge) = bridge.as_deref_mut() {
             failed |= bridge.take_in().is_err();
             failed |= bridge.send_out().is_err();
         }
+        failed |= link.propagate().is_err();
         if failed {
             counters.failed_rounds.fetch_add(1, Ordering::Relaxed);
         }

@@ -7,12 +7,13 @@
 //! 80th percentile is when the agent's next state is expected.
 //!
 //! A state may wait for later ones to share its frame, as long as it still reaches its first
-//! reader on another host before that reader ticks: its hold ([`hold_ns`]) is the time from
-//! its agent's tick to that reader's next tick ([`slack_ns`], from the agents' phases,
+//! reader on another host before that reader ticks: its hold ([`Reach::hold_ns`]) is the time
+//! from its agent's tick to that reader's next tick ([`slack_ns`], from the agents' phases,
 //! `runtime::schedule::phase_ns`) less [`CROSSING_NS`] for the way there. A frame goes when
 //! its most urgent state's hold is up or when no other state is expected before then; the
 //! link looks when the last of those is expected. A state not out by then is looked for again
-//! every [`LATE_LOOK_NS`] for [`LATE_WINDOW_NS`]; a later one goes with the next frame. So a
+//! every [`LATE_LOOK_NS`], until its reader ticks (at most [`CHASE_NS`]) when it cannot wait,
+//! else for [`LATE_WINDOW_NS`]; a later one goes with the next frame. So a
 //! host sends one frame for the states whose readers elsewhere tick after the same instant:
 //! host b flying Case 2's agents 4 and 5 sends one a tick instead of one per phase group
 //! (4's reader elsewhere, agent 3, ticks 833 us after it, 5's is the coordinator). Without the
@@ -30,8 +31,14 @@ pub const GROUP_NS: u64 = 100_000;
 pub const CROSSING_NS: u64 = 300_000;
 /// How often a state that is late is looked for again.
 pub const LATE_LOOK_NS: u64 = 10_000;
-/// How long after its expected time a late state is looked for at [`LATE_LOOK_NS`].
+/// How long after its expected time a late state is looked for at [`LATE_LOOK_NS`] when its
+/// readers' ticks are not known, and at least.
 pub const LATE_WINDOW_NS: u64 = 20_000;
+/// How long after its expected time a late state is looked for at most. An agent that woke
+/// late publishes tens of microseconds after its usual time (its wake lateness' p99 here): a
+/// state looked for 20 us only then waited for the link's next round, and its reader 167 us
+/// later on another host read the one before (a third of agent 4's misses in Case 2).
+pub const CHASE_NS: u64 = 150_000;
 /// After the expected send time, for the publish that follows the time stamp.
 const SEND_MARGIN_NS: u64 = 3_000;
 /// A running quantile: up by this much when a state came later than the estimate, ...
@@ -50,10 +57,38 @@ pub fn slack_ns(period_ns: u64, writer_phase_ns: u64, reader_phase_ns: u64) -> u
     }
 }
 
-/// How long a state may wait for others to share its frame when its first reader elsewhere
-/// ticks `slack_ns` after its agent: until [`CROSSING_NS`] before then, or not at all.
-pub fn hold_ns(slack_ns: u64) -> u64 {
-    slack_ns.saturating_sub(CROSSING_NS)
+/// How long one agent's state may wait for others to share its frame, and how long it is
+/// looked for when it is late, from when its readers elsewhere tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reach {
+    pub hold_ns: u64,
+    pub late_window_ns: u64,
+}
+
+impl Reach {
+    /// Of a state whose first reader elsewhere ticks `slack_ns` after its agent: it may wait
+    /// until [`CROSSING_NS`] before then. One that cannot wait at all is looked for, when late,
+    /// until its reader ticks (past it the reader has read the one before), from
+    /// [`LATE_WINDOW_NS`] to [`CHASE_NS`]; one that may wait for [`LATE_WINDOW_NS`], and a
+    /// later one goes with the next frame, still in time. Chasing those too doubled the link's
+    /// looks at 64 agents over two hosts (12 k to 27 k in 10 s on host b).
+    pub fn to_reader(slack_ns: u64) -> Reach {
+        let hold_ns = slack_ns.saturating_sub(CROSSING_NS);
+        Reach {
+            hold_ns,
+            late_window_ns: if hold_ns == 0 {
+                slack_ns.clamp(LATE_WINDOW_NS, CHASE_NS)
+            } else {
+                LATE_WINDOW_NS
+            },
+        }
+    }
+
+    /// When the readers' ticks are not known: a state waits about a phase group.
+    pub const UNKNOWN: Reach = Reach {
+        hold_ns: GROUP_NS,
+        late_window_ns: LATE_WINDOW_NS,
+    };
 }
 
 /// The expected send times of the states this host sends, one slot per agent, and when the
@@ -67,28 +102,29 @@ pub struct SendTimes {
     frame_due_ns: Option<u64>,
 }
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct AgentSends {
     /// The running 80th percentile of send time less tick times the period; `None` before the
     /// first state after tick 0.
     offset_ns: Option<u64>,
     /// The tick of the last state seen.
     last_tick: u64,
-    /// How long its state may wait for others ([`hold_ns`]).
-    hold_ns: u64,
+    /// How long its state may wait for others, and a late one is looked for.
+    reach: Reach,
 }
 
 impl SendTimes {
-    /// For agents ticking every `period_ns` of wall time whose states may each wait as long as
-    /// `holds_ns` says, one per slot.
-    pub fn new(period_ns: u64, holds_ns: &[u64]) -> Self {
+    /// For agents ticking every `period_ns` of wall time whose states each reach their
+    /// readers as `reaches` says, one per slot.
+    pub fn new(period_ns: u64, reaches: &[Reach]) -> Self {
         SendTimes {
             period_ns: period_ns.max(1),
-            agents: holds_ns
+            agents: reaches
                 .iter()
-                .map(|&hold_ns| AgentSends {
-                    hold_ns,
-                    ..AgentSends::default()
+                .map(|&reach| AgentSends {
+                    offset_ns: None,
+                    last_tick: 0,
+                    reach,
                 })
                 .collect(),
             frame_due_ns: None,
@@ -101,7 +137,7 @@ impl SendTimes {
         let Some(agent) = self.agents.get_mut(slot) else {
             return;
         };
-        let must_go_ns = send_time_ns.saturating_add(agent.hold_ns);
+        let must_go_ns = send_time_ns.saturating_add(agent.reach.hold_ns);
         self.frame_due_ns = Some(
             self.frame_due_ns
                 .map_or(must_go_ns, |due| due.min(must_go_ns)),
@@ -136,16 +172,16 @@ impl SendTimes {
     }
 
     /// The next state expected of each agent, when it is expected and how long it may wait,
-    /// while it is not past [`LATE_WINDOW_NS`] of its time at `now_ns`.
+    /// while it is not past its late window at `now_ns`.
     fn expected(&self, now_ns: u64) -> impl Iterator<Item = (u64, u64)> + '_ {
         self.agents.iter().filter_map(move |agent| {
             let due_ns = agent.offset_ns? + (agent.last_tick + 1) * self.period_ns + SEND_MARGIN_NS;
-            (now_ns < due_ns + LATE_WINDOW_NS).then_some((due_ns, agent.hold_ns))
+            (now_ns < due_ns + agent.reach.late_window_ns).then_some((due_ns, agent.reach.hold_ns))
         })
     }
 
     /// When to look next for states, at `now_ns`: soon if an expected state is late (within
-    /// [`LATE_WINDOW_NS`] of its time), else when the last of those the frame waits for is
+    /// its late window), else when the last of those the frame waits for is
     /// expected (the frame taken so far, or the next one); `None` while no state is expected.
     pub fn next_look_ns(&self, now_ns: u64) -> Option<u64> {
         let frame_due_ns = self.frame_due_ns.or_else(|| {
@@ -182,7 +218,7 @@ mod tests {
     /// Agent slot 0's states of ticks 1..=ticks, each `late_ns(tick)` after its deadline,
     /// each sent at once.
     fn fed(ticks: u64, late_ns: impl Fn(u64) -> u64) -> SendTimes {
-        let mut times = SendTimes::new(PERIOD_NS, &[GROUP_NS]);
+        let mut times = SendTimes::new(PERIOD_NS, &[Reach::UNKNOWN]);
         for tick in 1..=ticks {
             times.saw(0, tick, START_NS + tick * PERIOD_NS + late_ns(tick));
             times.sent();
@@ -213,8 +249,21 @@ mod tests {
     }
 
     #[test]
+    fn a_late_state_is_looked_for_until_its_reader_ticks() {
+        let mut times = SendTimes::new(PERIOD_NS, &[Reach::to_reader(167_000)]);
+        for tick in 1..=100 {
+            times.saw(0, tick, START_NS + tick * PERIOD_NS + 30_000);
+            times.sent();
+        }
+        let due_ns = START_NS + 101 * PERIOD_NS + 30_000;
+        let now_ns = due_ns + 100_000;
+        assert_eq!(times.next_look_ns(now_ns), Some(now_ns + LATE_LOOK_NS));
+        assert_eq!(times.next_look_ns(due_ns + CHASE_NS + 10_000), None);
+    }
+
+    #[test]
     fn states_expected_together_go_in_one_look_and_a_group_apart_in_another() {
-        let mut times = SendTimes::new(PERIOD_NS, &[GROUP_NS; 3]);
+        let mut times = SendTimes::new(PERIOD_NS, &[Reach::UNKNOWN; 3]);
         // Slots 0 and 1 in one phase group (20 us apart), slot 2 a group later (167 us).
         for (slot, phase_ns) in [(0, 10_000), (1, 30_000), (2, 177_000)] {
             times.saw(slot, 1, START_NS + PERIOD_NS + phase_ns);
@@ -234,7 +283,7 @@ mod tests {
 
     #[test]
     fn nothing_is_expected_before_the_first_state_after_tick_0() {
-        let mut times = SendTimes::new(PERIOD_NS, &[GROUP_NS; 2]);
+        let mut times = SendTimes::new(PERIOD_NS, &[Reach::UNKNOWN; 2]);
         assert_eq!(times.next_look_ns(START_NS), None);
         times.saw(1, 0, START_NS);
         assert!(times.send_now(START_NS), "nothing else is expected");
@@ -258,18 +307,25 @@ mod tests {
             PERIOD_NS,
             "one phase"
         );
-        assert_eq!(hold_ns(833_000), 833_000 - CROSSING_NS);
-        assert_eq!(hold_ns(167_000), 0, "too close to wait at all");
+        let (far, near) = (Reach::to_reader(833_000), Reach::to_reader(167_000));
+        assert_eq!(far.hold_ns, 833_000 - CROSSING_NS);
+        assert_eq!(near.hold_ns, 0, "too close to wait at all");
+        assert_eq!(near.late_window_ns, CHASE_NS, "a late one is chased");
+        assert_eq!(
+            far.late_window_ns, LATE_WINDOW_NS,
+            "one that may wait is not"
+        );
+        assert_eq!(Reach::to_reader(15_000).late_window_ns, LATE_WINDOW_NS);
     }
 
     /// Frames the link sends over `ticks` ticks of agents publishing `late_ns` after their
-    /// `phases_ns` with `holds_ns`, looking when [`SendTimes`] says and at least every period;
+    /// `phases_ns` with `reaches`, looking when [`SendTimes`] says and at least every period;
     /// and the latest any state after tick 1 went after its send time plus hold.
-    fn flown(phases_ns: &[u64], holds_ns: &[u64], ticks: u64) -> (u64, i64) {
+    fn flown(phases_ns: &[u64], reaches: &[Reach], ticks: u64) -> (u64, i64) {
         let late_ns = 20_000;
         let sent_at =
             |slot: usize, tick: u64| START_NS + tick * PERIOD_NS + phases_ns[slot] + late_ns;
-        let mut times = SendTimes::new(PERIOD_NS, holds_ns);
+        let mut times = SendTimes::new(PERIOD_NS, reaches);
         let mut next_tick = vec![1; phases_ns.len()];
         let mut waiting = Vec::new();
         let (mut frames, mut worst_ns) = (0, i64::MIN);
@@ -280,7 +336,7 @@ mod tests {
                     times.saw(slot, next_tick[slot], sent_at(slot, next_tick[slot]));
                     // Tick 1's states teach the send times: they go at the link's period.
                     if next_tick[slot] > 1 {
-                        waiting.push(sent_at(slot, next_tick[slot]) + holds_ns[slot]);
+                        waiting.push(sent_at(slot, next_tick[slot]) + reaches[slot].hold_ns);
                     }
                     next_tick[slot] += 1;
                 }
@@ -303,8 +359,8 @@ mod tests {
         // Case 2's host b: agent 4 at 500 us (read elsewhere by agent 3, 833 us later, and
         // the coordinator), agent 5 at 667 us (by the coordinator only, a period later).
         let phases_ns = [500_000, 667_000];
-        let holds_ns = [hold_ns(833_000), hold_ns(PERIOD_NS)];
-        let (frames, worst_ns) = flown(&phases_ns, &holds_ns, 1_000);
+        let reaches = [Reach::to_reader(833_000), Reach::to_reader(PERIOD_NS)];
+        let (frames, worst_ns) = flown(&phases_ns, &reaches, 1_000);
         assert!(
             (990..=1_001).contains(&frames),
             "{frames} frames in 1,000 ticks"
@@ -312,7 +368,11 @@ mod tests {
         assert!(worst_ns <= 0, "a state went {worst_ns} ns after its hold");
         // Without holds each goes alone, a frame per state, at the look after its expected
         // time (which the running quantile keeps within a few microseconds of it).
-        let (frames, worst_ns) = flown(&phases_ns, &[0, 0], 1_000);
+        let at_once = Reach {
+            hold_ns: 0,
+            late_window_ns: LATE_WINDOW_NS,
+        };
+        let (frames, worst_ns) = flown(&phases_ns, &[at_once; 2], 1_000);
         assert!(
             (1_990..=2_001).contains(&frames),
             "{frames} frames without holds"

@@ -28,7 +28,7 @@ use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportEr
 use scenario::Scenario;
 use zenoh::Wait;
 
-use crate::send_times::{self, SendTimes};
+use crate::send_times::{self, Reach, SendTimes};
 
 /// A frame's first four bytes ("QFS1"): a frame of another layout is refused, not misread.
 const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QFS1");
@@ -146,13 +146,12 @@ impl StateRoutes {
         }
     }
 
-    /// How long each state of `outgoing` may wait for others to share its frame
-    /// ([`send_times::hold_ns`]): until its first reader elsewhere ticks, less the crossing,
-    /// when the fleet's phase groups are known (the coordinator reads every state within a
-    /// period); else about a phase group ([`send_times::GROUP_NS`]).
-    fn holds_ns(&self, tick: WallTick, agent_count: usize) -> Vec<u64> {
+    /// How each state of `outgoing` reaches its readers elsewhere ([`Reach::to_reader`]): by
+    /// when its first reader elsewhere ticks, when the fleet's phase groups are known (the
+    /// coordinator reads every state within a period); else [`Reach::UNKNOWN`].
+    fn reaches(&self, tick: WallTick, agent_count: usize) -> Vec<Reach> {
         let Some(phase_groups) = tick.phase_groups else {
-            return vec![send_times::GROUP_NS; self.outgoing.len()];
+            return vec![Reach::UNKNOWN; self.outgoing.len()];
         };
         let phase_of = |agent: usize| {
             runtime::schedule::phase_ns(tick.period_ns, phase_groups, agent - 1, agent_count)
@@ -166,7 +165,7 @@ impl StateRoutes {
                     send_times::slack_ns(tick.period_ns, phase_of(agent), phase_of(reader))
                 });
                 let to_coordinator = coordinator_elsewhere.then_some(tick.period_ns);
-                send_times::hold_ns(
+                Reach::to_reader(
                     to_agents
                         .chain(to_coordinator)
                         .min()
@@ -385,7 +384,7 @@ impl StateBridge {
             looks: if tick.on_the_clock {
                 Looks::Due(SendTimes::new(
                     tick.period_ns,
-                    &routes.holds_ns(tick, sizing.agent_count),
+                    &routes.reaches(tick, sizing.agent_count),
                 ))
             } else {
                 Looks::Answer { until_ns: 0 }
@@ -698,16 +697,16 @@ mod tests {
             phase_groups: Some(6),
             ..at(1_000_000)
         };
+        let held: Vec<u64> = host_b
+            .reaches(grouped, 5)
+            .iter()
+            .map(|r| r.hold_ns)
+            .collect();
         let crossing = send_times::CROSSING_NS;
-        assert_eq!(
-            host_b.holds_ns(grouped, 5),
-            vec![833_333 - crossing, 1_000_000 - crossing]
-        );
-        assert_eq!(routes.holds_ns(grouped, 5), vec![0]);
-        assert_eq!(
-            host_b.holds_ns(at(1_000_000), 5),
-            vec![send_times::GROUP_NS; 2]
-        );
+        assert_eq!(held, vec![833_333 - crossing, 1_000_000 - crossing]);
+        assert_eq!(routes.reaches(grouped, 5), vec![Reach::to_reader(166_667)]);
+        assert_eq!(routes.reaches(grouped, 5)[0].hold_ns, 0);
+        assert_eq!(host_b.reaches(at(1_000_000), 5), vec![Reach::UNKNOWN; 2]);
         // A host named `coordinator` does not send as the coordinator.
         assert_ne!(
             frame_key("f", &Sender::Coordinator),
