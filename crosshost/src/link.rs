@@ -1,13 +1,14 @@
 //! The fleet's services carried to the other hosts, on a thread of their own: the agents'
-//! state streams by the state bridge ([`crate::states`], one Zenoh message a round with every
-//! state this host's agents published), the rest by iceoryx2's link.
+//! state streams by the state bridge ([`crate::states`], one Zenoh message a round with the
+//! states this host's agents published; the other hosts' are published here by Zenoh's own
+//! thread as they arrive), the rest by iceoryx2's link.
 //!
 //! The link (`iceoryx2-link`) finds the services of this iceoryx2 system and those the other
 //! hosts offer, and moves their samples both ways through the tunnel backend over the Zenoh
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
-//! soon as the carrier or the bridge has data from another host and at least once a `period`
-//! to send what this host's processes published, so that a sample waits at most that long
-//! before it crosses. In real time it also wakes when a state of this host's agents is due out
+//! soon as the carrier has data from another host (off the clock, also when the bridge
+//! published other hosts' states) and at least once a `period` to send what this host's
+//! processes published, so that a sample waits at most that long before it crosses. In real time it also wakes when a state of this host's agents is due out
 //! ([`crate::send_times`]), so that a state does not wait for the period (the caller's period
 //! is then a wall tick; in lockstep a quarter of one); off the clock it looks for this host's
 //! answer for a while after states came in ([`crate::states::ANSWER_WINDOW_NS`]). Discovery
@@ -77,7 +78,7 @@ impl std::fmt::Display for LinkCounters {
             f,
             "{} rounds, {} woken by arrivals from other hosts, {} to look for this host's states \
              (due out, or an answer); {} failed rounds, {} failed discoveries; state frames {} sent, {} \
-             received ({} states; {} refused, {} dropped)",
+             received ({} states; {} refused, {} not published here)",
             read(&self.rounds),
             read(&self.woken_by_carrier),
             read(&self.timed_to_sends),
@@ -87,7 +88,7 @@ impl std::fmt::Display for LinkCounters {
             read(&self.bridge.frames_received),
             read(&self.bridge.states_received),
             read(&self.bridge.refused),
-            read(&self.bridge.dropped_frames)
+            read(&self.bridge.failed_publishes)
         )
     }
 }
@@ -392,7 +393,7 @@ fn drive(
         // other services' propagation need not stand before them.
         let mut failed = false;
         if let Some(bridge) = bridge.as_deref_mut() {
-            failed |= bridge.take_in().is_err();
+            bridge.take_in();
             failed |= bridge.send_out().is_err();
         }
         failed |= link.propagate().is_err();
@@ -400,7 +401,7 @@ fn drive(
             counters.failed_rounds.fetch_add(1, Ordering::Relaxed);
         }
         counters.rounds.fetch_add(1, Ordering::Relaxed);
-        let also = bridge.as_deref().map(StateBridge::wake_descriptor);
+        let also = bridge.as_deref().and_then(StateBridge::wake_descriptor);
         let now_ns = runtime::rt::monotonic_ns();
         let until_look_ns = bridge
             .as_deref()
@@ -410,11 +411,6 @@ fn drive(
         let woken = listener.wait(also, until_look_ns.map_or(period, Duration::from_nanos));
         if until_look_ns.is_some() && !woken.by_listener && !woken.by_also {
             counters.timed_to_sends.fetch_add(1, Ordering::Relaxed);
-        }
-        if woken.by_also {
-            if let Some(bridge) = bridge.as_deref() {
-                bridge.take_wake_ups();
-            }
         }
         if woken.by_listener || woken.by_also {
             counters.woken_by_carrier.fetch_add(1, Ordering::Relaxed);

@@ -11,7 +11,8 @@
 //! A frame is [`FRAME_HEADER`] bytes of header (magic, the state's size, the count) and the
 //! states' bytes as `ipc_types` lays them out. Both ends are this crate, on hosts of one
 //! byte order (Zenoh and iceoryx2's link assume it too). On arrival each state is published
-//! into this host's service of its agent, so its readers here cannot tell it from a local one.
+//! into this host's service of its agent, so its readers here cannot tell it from a local one,
+//! on the Zenoh thread that delivers the frame ([`Incoming`]).
 //!
 //! Frames travel on `quadfleet-states/<fleet>/<sender>` ([`frame_key`]); the coordinator's access
 //! control lets each host put only on its own key, and [`StateBridge`] takes from a key only the
@@ -22,9 +23,8 @@ use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use crossbeam::queue::ArrayQueue;
 use ipc_types::{names, AgentStateMsg};
-use runtime::transport::{self, FleetServices, FleetSizing, Pub, Sub, TransportError};
+use runtime::transport::{self, FleetServices, FleetSizing, SharedPub, Sub, TransportError};
 use scenario::Scenario;
 use zenoh::Wait;
 
@@ -174,17 +174,6 @@ impl StateRoutes {
             })
             .collect()
     }
-
-    /// How many frames may wait for the link's thread: two seconds at four frames a tick from
-    /// every other host, bounded (in real time a host sends about one frame per phase group and
-    /// tick, six at 1 kHz by default, so somewhat less than two seconds of them). The oldest go
-    /// first when it is full: a reader takes the newest state of each agent, and a frame that
-    /// waited that long is history.
-    fn inbox_frames(&self, tick: WallTick) -> usize {
-        let senders = self.incoming.values().collect::<BTreeSet<_>>().len().max(1) as f64;
-        let wall_rate_hz = 1e9 / tick.period_ns.max(1) as f64;
-        ((wall_rate_hz * 4.0 * 2.0 * senders) as usize).clamp(64, 16_384)
-    }
 }
 
 /// The fleet's wall tick, as the bridge needs it.
@@ -213,8 +202,8 @@ pub struct BridgeCounters {
     /// Frames or states refused: a foreign layout or a frame cut short, a state of an agent
     /// that another host flies.
     pub refused: AtomicU64,
-    /// Frames dropped, oldest first, because the inbox was full.
-    pub dropped_frames: AtomicU64,
+    /// States that could not be published here (iceoryx2 refused the send).
+    pub failed_publishes: AtomicU64,
 }
 
 impl BridgeCounters {
@@ -234,29 +223,92 @@ pub enum BridgeOpenError {
     Wake(std::io::Error),
 }
 
-/// Frames that arrived, from Zenoh's threads to the link's.
-struct Inbox {
-    frames: ArrayQueue<zenoh::sample::Sample>,
-    /// Written on each arrival, polled by the link's thread.
-    wake: OwnedFd,
+/// The other hosts' agents' states, published here as their frames arrive, on the Zenoh
+/// thread that delivers them (the subscriber's callback). Handing each frame to the link's
+/// thread first put a wake-up of that thread on every state's way to its reader (in Case 2,
+/// agent 3's state took 43-49 us, p50, from the coordinator's put to its publish on host b).
+struct Incoming {
+    /// By agent: its one sender's frame key, its service's name, the publisher here.
+    publishers: BTreeMap<usize, (String, String, SharedPub<AgentStateMsg>)>,
+    /// The frame keys of the senders of `publishers`.
+    senders: BTreeSet<String>,
+    /// Written after states were published, off the clock only, so that the link looks for
+    /// this host's answer; in real time nothing waits for the arrivals.
+    wake: Option<OwnedFd>,
     counters: Arc<BridgeCounters>,
+    /// Last: dropped after the ports it holds.
+    _node: iceoryx2::node::Node<transport::SharedIpc>,
 }
 
-impl Inbox {
-    fn push(&self, frame: zenoh::sample::Sample) {
-        if self.frames.force_push(frame).is_some() {
-            BridgeCounters::add(&self.counters.dropped_frames, 1);
+impl Incoming {
+    /// Publish here every state of `frame` that its sender may send and someone here hears.
+    fn take(&self, frame: zenoh::sample::Sample) {
+        let sender = frame.key_expr().as_str();
+        // Every process hears every frame of the fleet (one subscription, which the
+        // coordinator's access control allows); those of senders whose agents nobody here
+        // hears are passed over unread.
+        if !self.senders.contains(sender) {
+            return;
         }
-        let one: u64 = 1;
-        // SAFETY: an eventfd takes an 8-byte write from a valid buffer; a full counter
-        // (2^64 - 2 wake-ups not yet read) fails the write, which loses nothing.
-        unsafe {
-            libc::write(
-                self.wake.as_raw_fd(),
-                (&one as *const u64).cast(),
-                std::mem::size_of::<u64>(),
-            )
+        let bytes = frame.payload().to_bytes();
+        BridgeCounters::add(&self.counters.frames_received, 1);
+        let Some(states) = frame_states(&bytes) else {
+            self.refuse(&format!(
+                "a frame on `{sender}` that is not of this build's layout"
+            ));
+            return;
         };
+        let mut delivered = false;
+        for state in states {
+            let agent = state.agent_id as usize;
+            match self.publishers.get(&agent) {
+                Some((from, name, publisher)) if from == sender => {
+                    match transport::send(publisher, state, name) {
+                        Ok(()) => {
+                            BridgeCounters::add(&self.counters.states_received, 1);
+                            delivered = true;
+                        }
+                        Err(error) => {
+                            let failures = &self.counters.failed_publishes;
+                            if failures.fetch_add(1, Ordering::Relaxed) == 0 {
+                                eprintln!(
+                                    "state bridge: {error} (further failures are only counted)"
+                                );
+                            }
+                        }
+                    }
+                }
+                // Only an agent's own host sends its states: the coordinator lets each host
+                // put on its own key only, and here a state of an agent that host does not
+                // fly is refused.
+                Some((from, _, _)) => self.refuse(&format!(
+                    "a state of agent {agent} in a frame on `{sender}`: its states come on \
+                     `{from}` only"
+                )),
+                // A state the sender sends for another host's agents.
+                None => {}
+            }
+        }
+        if let (true, Some(wake)) = (delivered, &self.wake) {
+            let one: u64 = 1;
+            // SAFETY: an eventfd takes an 8-byte write from a valid buffer; a full counter
+            // (2^64 - 2 wake-ups not yet read) fails the write, which loses nothing.
+            unsafe {
+                libc::write(
+                    wake.as_raw_fd(),
+                    (&one as *const u64).cast(),
+                    std::mem::size_of::<u64>(),
+                )
+            };
+        }
+    }
+
+    /// Count a refusal; the first is said, with `why` (the rest are counted in the link's line
+    /// at the fleet's end).
+    fn refuse(&self, why: &str) {
+        if self.counters.refused.fetch_add(1, Ordering::Relaxed) == 0 {
+            eprintln!("state bridge: refused {why} (further refusals are only counted)");
+        }
     }
 }
 
@@ -277,18 +329,15 @@ enum Looks {
     Answer { until_ns: u64 },
 }
 
-/// One side of the state streams between hosts; lives on the link's thread (its iceoryx2 ports
-/// are not `Send`).
+/// One side of the state streams between hosts; its sending side lives on the link's thread
+/// (its iceoryx2 ports are not `Send`), its receiving side on Zenoh's ([`Incoming`]).
 pub struct StateBridge {
     /// This host's agents' states, to send.
     outgoing: Vec<(usize, String, Sub<AgentStateMsg>)>,
-    /// The other hosts' agents' states, published here, each with its one sender's frame key.
-    incoming: BTreeMap<usize, (String, String, Pub<AgentStateMsg>)>,
-    /// The frame keys of the senders of `incoming`.
-    senders: BTreeSet<String>,
     publisher: zenoh::pubsub::Publisher<'static>,
+    /// Before `incoming`: no frame is taken once it is gone.
     _subscriber: zenoh::pubsub::Subscriber<()>,
-    inbox: Arc<Inbox>,
+    incoming: Arc<Incoming>,
     /// The frame being filled, reused; its states wait in it until it is time for it to go.
     frame: Vec<u8>,
     /// The number of states in `frame`.
@@ -327,22 +376,35 @@ impl StateBridge {
             let subscriber = transport::subscriber(&services.agent_state(agent)?, &name, 4)?;
             outgoing.push((agent, name, subscriber));
         }
-        let mut incoming = BTreeMap::new();
+        let shared_node = transport::create_shared_node(&format!("{node_name}/in"))?;
+        let shared_services = FleetServices {
+            node: &shared_node,
+            fleet,
+            sizing,
+        };
+        let mut publishers = BTreeMap::new();
         for (&agent, sender) in &routes.incoming {
             let name = names::agent_state(fleet, agent);
-            let publisher = transport::publisher(&services.agent_state(agent)?, &name)?;
-            incoming.insert(agent, (frame_key(fleet, sender), name, publisher));
+            let publisher = transport::publisher(&shared_services.agent_state(agent)?, &name)?;
+            publishers.insert(agent, (frame_key(fleet, sender), name, publisher));
         }
-        // SAFETY: eventfd(2) with valid flags; the descriptor is owned from here on.
-        let wake = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
-        if wake < 0 {
-            return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
-        }
-        let inbox = Arc::new(Inbox {
-            frames: ArrayQueue::new(routes.inbox_frames(tick)),
+        let wake = if tick.on_the_clock {
+            None
+        } else {
+            // SAFETY: eventfd(2) with valid flags; the descriptor is owned from here on.
+            let wake = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+            if wake < 0 {
+                return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
+            }
             // SAFETY: a fresh descriptor of ours, owned once.
-            wake: unsafe { OwnedFd::from_raw_fd(wake) },
+            Some(unsafe { OwnedFd::from_raw_fd(wake) })
+        };
+        let incoming = Arc::new(Incoming {
+            senders: publishers.values().map(|(key, _, _)| key.clone()).collect(),
+            publishers,
+            wake,
             counters: counters.clone(),
+            _node: shared_node,
         });
         let zenoh_error = |what| {
             move |error: zenoh::Error| BridgeOpenError::Zenoh {
@@ -367,18 +429,16 @@ impl StateBridge {
             .declare_subscriber(every_frame_key(fleet))
             .allowed_origin(zenoh::sample::Locality::Remote)
             .callback({
-                let inbox = inbox.clone();
-                move |frame| inbox.push(frame)
+                let incoming = incoming.clone();
+                move |frame| incoming.take(frame)
             })
             .wait()
             .map_err(zenoh_error("subscriber"))?;
         Ok(StateBridge {
-            senders: incoming.values().map(|(key, _, _)| key.clone()).collect(),
             outgoing,
-            incoming,
             publisher,
             _subscriber: subscriber,
-            inbox,
+            incoming,
             frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
             frame_states: 0,
             looks: if tick.on_the_clock {
@@ -394,82 +454,31 @@ impl StateBridge {
         })
     }
 
-    /// The descriptor that becomes readable when a frame arrives
-    /// ([`StateBridge::take_wake_ups`] reads it empty).
-    pub fn wake_descriptor(&self) -> RawFd {
-        self.inbox.wake.as_raw_fd()
+    /// Off the clock, the descriptor that becomes readable when states from other hosts were
+    /// published here ([`StateBridge::take_in`] reads it empty); `None` in real time, where
+    /// the link need not wake for them.
+    pub fn wake_descriptor(&self) -> Option<RawFd> {
+        self.incoming.wake.as_ref().map(|wake| wake.as_raw_fd())
     }
 
-    /// Take the wake-ups of the descriptor, once it was seen readable, so that the next wait
-    /// blocks again.
-    pub fn take_wake_ups(&self) {
+    /// Take what came in since the last call: off the clock, states from other hosts (which
+    /// Zenoh's thread published here) start the look for this host's answer.
+    pub fn take_in(&mut self) {
+        let Some(wake) = &self.incoming.wake else {
+            return;
+        };
         let mut count: u64 = 0;
         // SAFETY: an 8-byte read into a valid buffer from our non-blocking eventfd; an empty
-        // one fails with EAGAIN, which is fine.
+        // one fails with EAGAIN and leaves `count` 0.
         unsafe {
             libc::read(
-                self.inbox.wake.as_raw_fd(),
+                wake.as_raw_fd(),
                 (&mut count as *mut u64).cast(),
                 std::mem::size_of::<u64>(),
             )
         };
-    }
-
-    /// Publish here every state that arrived from the other hosts, oldest first.
-    pub fn take_in(&mut self) -> Result<(), TransportError> {
-        let mut delivered = false;
-        while let Some(frame) = self.inbox.frames.pop() {
-            let sender = frame.key_expr().as_str();
-            // Every process hears every frame of the fleet (one subscription, which the
-            // coordinator's access control allows); those of senders whose agents nobody here
-            // hears are passed over unread.
-            if !self.senders.contains(sender) {
-                continue;
-            }
-            let bytes = frame.payload().to_bytes();
-            BridgeCounters::add(&self.counters.frames_received, 1);
-            let Some(states) = frame_states(&bytes) else {
-                let why = format!("a frame on `{sender}` that is not of this build's layout");
-                self.refuse(&why);
-                continue;
-            };
-            for state in states {
-                let agent = state.agent_id as usize;
-                match self.incoming.get(&agent) {
-                    Some((from, name, publisher)) if from == sender => {
-                        transport::send(publisher, state, name)?;
-                        BridgeCounters::add(&self.counters.states_received, 1);
-                        delivered = true;
-                    }
-                    // Only an agent's own host sends its states: the coordinator lets each
-                    // host put on its own key only, and here a state of an agent that host
-                    // does not fly is refused.
-                    Some((from, _, _)) => {
-                        let why = format!(
-                            "a state of agent {agent} in a frame on `{sender}`: its states come \
-                             on `{from}` only"
-                        );
-                        self.refuse(&why);
-                    }
-                    // A state the sender sends for another host's agents.
-                    None => {}
-                }
-            }
-        }
-        match &mut self.looks {
-            Looks::Answer { until_ns } if delivered => {
-                *until_ns = runtime::rt::monotonic_ns() + ANSWER_WINDOW_NS;
-            }
-            _ => {}
-        }
-        Ok(())
-    }
-
-    /// Count a refusal; the first is said, with `why` (the rest are counted in the link's line
-    /// at the fleet's end).
-    fn refuse(&mut self, why: &str) {
-        if self.counters.refused.fetch_add(1, Ordering::Relaxed) == 0 {
-            eprintln!("state bridge: refused {why} (further refusals are only counted)");
+        if let (Looks::Answer { until_ns }, true) = (&mut self.looks, count > 0) {
+            *until_ns = runtime::rt::monotonic_ns() + ANSWER_WINDOW_NS;
         }
     }
 
@@ -677,8 +686,6 @@ mod tests {
             on_the_clock: true,
             phase_groups: None,
         };
-        assert_eq!(routes.inbox_frames(at(1_000_000)), 16_000);
-        assert_eq!(routes.inbox_frames(at(1_000_000_000)), 64);
         // Host b flying 4 and 5 sends both and takes 3's from the coordinator.
         let host_b = StateRoutes::new(
             Sender::Host("b".to_string()),

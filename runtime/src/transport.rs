@@ -23,7 +23,12 @@ use ipc_types::names;
 use scenario::Scenario;
 
 pub type Ipc = ipc::Service;
+/// The same shared memory as [`Ipc`], its ports `Send` and `Sync` (behind a mutex): for a port
+/// used from another library's threads, such as the state bridge's publishers, which Zenoh's
+/// callback drives. Its ports connect to [`Ipc`]'s of the same service.
+pub type SharedIpc = ipc_threadsafe::Service;
 pub type Pub<T> = Publisher<Ipc, T, ()>;
+pub type SharedPub<T> = Publisher<SharedIpc, T, ()>;
 pub type Sub<T> = Subscriber<Ipc, T, ()>;
 pub type Service<T> = PortFactory<Ipc, T, ()>;
 
@@ -220,14 +225,23 @@ pub fn create_agent_node(name: &str) -> Result<Node<Ipc>, TransportError> {
     create_node_with(name, &config)
 }
 
-fn create_node_with(name: &str, config: &Config) -> Result<Node<Ipc>, TransportError> {
+/// Create a node whose ports may be used from any thread ([`SharedIpc`]), otherwise as
+/// [`create_node`].
+pub fn create_shared_node(name: &str) -> Result<Node<SharedIpc>, TransportError> {
+    create_node_with(name, &fleet_config())
+}
+
+fn create_node_with<S: iceoryx2::service::Service>(
+    name: &str,
+    config: &Config,
+) -> Result<Node<S>, TransportError> {
     let node_name =
         NodeName::new(name).map_err(|source| Iceoryx2Error::NodeName { source }.on(name))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
+        .create::<S>()
         .map_err(|source| Iceoryx2Error::Node { source }.on(name))
 }
 
@@ -269,14 +283,14 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
 }
 
 /// Open or create a publish-subscribe service with explicit limits.
-fn open_service<T: Debug + ZeroCopySend>(
-    node: &Node<Ipc>,
+fn open_service<S: iceoryx2::service::Service, T: Debug + ZeroCopySend>(
+    node: &Node<S>,
     name: &str,
     publishers: usize,
     subscribers: usize,
     buffer: usize,
     history: usize,
-) -> Result<Service<T>, TransportError> {
+) -> Result<PortFactory<S, T, ()>, TransportError> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .max_publishers(publishers)
@@ -290,19 +304,19 @@ fn open_service<T: Debug + ZeroCopySend>(
 }
 
 /// The services of one fleet, opened lazily by name.
-pub struct FleetServices<'a> {
-    pub node: &'a Node<Ipc>,
+pub struct FleetServices<'a, S: iceoryx2::service::Service = Ipc> {
+    pub node: &'a Node<S>,
     pub fleet: &'a str,
     pub sizing: FleetSizing,
 }
 
-impl FleetServices<'_> {
+impl<S: iceoryx2::service::Service> FleetServices<'_, S> {
     /// Agent `agent_id`'s state stream: its neighbours and the coordinator subscribe; a late
     /// subscriber gets the latest state from the history.
     pub fn agent_state(
         &self,
         agent_id: usize,
-    ) -> Result<Service<ipc_types::AgentStateMsg>, TransportError> {
+    ) -> Result<PortFactory<S, ipc_types::AgentStateMsg, ()>, TransportError> {
         open_service(
             self.node,
             &names::agent_state(self.fleet, agent_id),
@@ -313,7 +327,9 @@ impl FleetServices<'_> {
             1,
         )
     }
+}
 
+impl FleetServices<'_> {
     pub fn records(&self) -> Result<Service<ipc_types::AgentStateMsg>, TransportError> {
         let n = self.sizing.agent_count;
         open_service(
@@ -395,10 +411,10 @@ impl FleetServices<'_> {
     }
 }
 
-pub fn publisher<T: Debug + ZeroCopySend>(
-    service: &Service<T>,
+pub fn publisher<S: iceoryx2::service::Service, T: Debug + ZeroCopySend>(
+    service: &PortFactory<S, T, ()>,
     name: &str,
-) -> Result<Pub<T>, TransportError> {
+) -> Result<Publisher<S, T, ()>, TransportError> {
     service
         .publisher_builder()
         .create()
@@ -418,8 +434,8 @@ pub fn subscriber<T: Debug + ZeroCopySend>(
 }
 
 /// Send a copy of `value`; the payloads are small plain data.
-pub fn send<T: Debug + ZeroCopySend + Copy>(
-    publisher: &Pub<T>,
+pub fn send<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + Copy>(
+    publisher: &Publisher<S, T, ()>,
     value: T,
     name: &str,
 ) -> Result<(), TransportError> {
