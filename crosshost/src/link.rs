@@ -8,11 +8,12 @@
 //! carrier. It is driven here rather than by its CLI, which polls blindly: the thread wakes as
 //! soon as the carrier has data from another host (off the clock, also when the bridge
 //! published other hosts' states) and at least once a `period` to send what this host's
-//! processes published, so that a sample waits at most that long before it crosses. In real time it also wakes when a state of this host's agents is due out
-//! ([`crate::send_times`]), so that a state does not wait for the period (the caller's period
-//! is then a wall tick; in lockstep a quarter of one); off the clock it looks for this host's
-//! answer for a while after states came in ([`crate::states::ANSWER_WINDOW_NS`]). Discovery
-//! runs every [`DISCOVERY_PERIOD`] only: it lists every local service.
+//! processes published, so that a sample waits at most that long before it crosses. In real
+//! time it also wakes when a state of this host's agents is due out ([`crate::send_times`]),
+//! so that a state does not wait for the period (the caller's period is then a wall tick; in
+//! lockstep a quarter of one); off the clock it looks for this host's answer for a while
+//! after states came in ([`crate::states::ANSWER_WINDOW_NS`]). Discovery runs every
+//! [`DISCOVERY_PERIOD`] only: it lists every local service.
 
 use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

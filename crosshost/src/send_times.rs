@@ -26,8 +26,7 @@
 pub const GROUP_NS: u64 = 100_000;
 /// What a state's way to a reader on another host is given, from its agent's send to the
 /// reader's tick: the link's look, Zenoh's one-way time (70 us p50, 100 us p99 between two
-/// network namespaces here, docs/hosts.md) and the far link thread's wake-up and publish,
-/// with room.
+/// network namespaces here, docs/hosts.md) and the far side's publish, with room.
 pub const CROSSING_NS: u64 = 300_000;
 /// How often a state that is late is looked for again.
 pub const LATE_LOOK_NS: u64 = 10_000;

@@ -122,18 +122,16 @@ impl StateRoutes {
     ) -> Self {
         let crossing = crossing_states(scenario, flown_here, here == Sender::Coordinator);
         let outgoing: Vec<usize> = crossing.intersection(flown_here).copied().collect();
+        // Who elsewhere hears whom, each listener's list read once (in listener order).
+        let mut listeners_of: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for listener in (1..=scenario.agent_count()).filter(|l| !flown_here.contains(l)) {
+            for heard in scenario.listened_agents(listener - 1) {
+                listeners_of.entry(heard + 1).or_default().push(listener);
+            }
+        }
         let heard_by = outgoing
             .iter()
-            .map(|&heard| {
-                (1..=scenario.agent_count())
-                    .filter(|listener| !flown_here.contains(listener))
-                    .filter(|&listener| {
-                        scenario
-                            .listened_agents(listener - 1)
-                            .contains(&(heard - 1))
-                    })
-                    .collect()
-            })
+            .map(|heard| listeners_of.remove(heard).unwrap_or_default())
             .collect();
         StateRoutes {
             here,
@@ -269,12 +267,7 @@ impl Incoming {
                             delivered = true;
                         }
                         Err(error) => {
-                            let failures = &self.counters.failed_publishes;
-                            if failures.fetch_add(1, Ordering::Relaxed) == 0 {
-                                eprintln!(
-                                    "state bridge: {error} (further failures are only counted)"
-                                );
-                            }
+                            count_and_say_first(&self.counters.failed_publishes, "failures", error)
                         }
                     }
                 }
@@ -303,12 +296,21 @@ impl Incoming {
         }
     }
 
-    /// Count a refusal; the first is said, with `why` (the rest are counted in the link's line
-    /// at the fleet's end).
+    /// Count a refusal, saying the first with `why`.
     fn refuse(&self, why: &str) {
-        if self.counters.refused.fetch_add(1, Ordering::Relaxed) == 0 {
-            eprintln!("state bridge: refused {why} (further refusals are only counted)");
-        }
+        count_and_say_first(
+            &self.counters.refused,
+            "refusals",
+            format_args!("refused {why}"),
+        );
+    }
+}
+
+/// Count one more of `counter`'s events (`what`, in the plural); the first is said with
+/// `message`, the rest are counted in the link's line at the fleet's end.
+fn count_and_say_first(counter: &AtomicU64, what: &str, message: impl std::fmt::Display) {
+    if counter.fetch_add(1, Ordering::Relaxed) == 0 {
+        eprintln!("state bridge: {message} (further {what} are only counted)");
     }
 }
 
@@ -338,10 +340,9 @@ pub struct StateBridge {
     /// Before `incoming`: no frame is taken once it is gone.
     _subscriber: zenoh::pubsub::Subscriber<()>,
     incoming: Arc<Incoming>,
-    /// The frame being filled, reused; its states wait in it until it is time for it to go.
+    /// The frame being filled, reused: its header's room, then the states that wait in it
+    /// until it is time for it to go.
     frame: Vec<u8>,
-    /// The number of states in `frame`.
-    frame_states: u32,
     /// When the link looks for `outgoing`'s next states.
     looks: Looks,
     counters: Arc<BridgeCounters>,
@@ -439,8 +440,11 @@ impl StateBridge {
             publisher,
             _subscriber: subscriber,
             incoming,
-            frame: Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES),
-            frame_states: 0,
+            frame: {
+                let mut frame = Vec::with_capacity(FRAME_HEADER + 64 * STATE_BYTES);
+                frame.resize(FRAME_HEADER, 0);
+                frame
+            },
             looks: if tick.on_the_clock {
                 Looks::Due(SendTimes::new(
                     tick.period_ns,
@@ -498,13 +502,9 @@ impl StateBridge {
     /// may wait no longer or no other is expected before then ([`SendTimes::send_now`]), off
     /// the clock at once; nothing when no state waits.
     pub fn send_out(&mut self) -> Result<(), BridgeSendError> {
-        if self.frame.len() < FRAME_HEADER {
-            self.frame.resize(FRAME_HEADER, 0);
-        }
         for (slot, (_, name, subscriber)) in self.outgoing.iter().enumerate() {
             transport::drain(subscriber, name, |state| {
                 self.frame.extend_from_slice(state_bytes(&state));
-                self.frame_states += 1;
                 if let Looks::Due(times) = &mut self.looks {
                     times.saw(slot, state.tick, state.send_time_ns);
                 }
@@ -514,14 +514,14 @@ impl StateBridge {
             Looks::Due(times) => times.send_now(runtime::rt::monotonic_ns()),
             Looks::Answer { .. } => true,
         };
-        if self.frame_states == 0 || !time_to_go {
+        let states = (self.frame.len() - FRAME_HEADER) / STATE_BYTES;
+        if states == 0 || !time_to_go {
             return Ok(());
         }
-        write_header(&mut self.frame, self.frame_states);
+        write_header(&mut self.frame, states as u32);
         let put = self.publisher.put(self.frame.as_slice()).wait();
         // A frame that could not go is not kept: the next carries newer states.
         self.frame.truncate(FRAME_HEADER);
-        self.frame_states = 0;
         match &mut self.looks {
             Looks::Due(times) => times.sent(),
             // The answer went: the next waits for the period or the next arrival.

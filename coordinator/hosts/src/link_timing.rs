@@ -34,7 +34,8 @@ pub fn link_period(
 pub fn bridged(
     routes: crosshost::states::StateRoutes,
     scenario: &scenario::Scenario,
-    (time_scale, phase_groups): (f64, Option<u32>),
+    time_scale: f64,
+    phase_groups: Option<u32>,
     realtime: bool,
     reference_heard: bool,
 ) -> crosshost::link::StateCrossing {

@@ -109,7 +109,8 @@ impl RemoteFleet {
             bridged(
                 routes,
                 scenario,
-                (options.time_scale, Some(options.phase_groups)),
+                options.time_scale,
+                Some(options.phase_groups),
                 realtime,
                 true,
             ),

@@ -768,13 +768,20 @@ fn start_link(
     let heard = here
         .iter()
         .any(|&agent| scenario.hears_reference(agent - 1));
-    let (pace, realtime) = ((launch.time_scale, launch.phase_groups), launch.realtime());
+    let (time_scale, realtime) = (launch.time_scale, launch.realtime());
     FleetLink::start(
         session.clone(),
         &launch.fleet,
         &options.name,
-        bridged(routes, scenario, pace, realtime, heard),
-        link_period(scenario, launch.time_scale, realtime),
+        bridged(
+            routes,
+            scenario,
+            time_scale,
+            launch.phase_groups,
+            realtime,
+            heard,
+        ),
+        link_period(scenario, time_scale, realtime),
         link_priority(launch.fifo_priority),
     )
     .map_err(|e| e.to_string())
