@@ -326,15 +326,28 @@ fn is_a_running_tools_node(fleet: &str, node: &str) -> bool {
         .is_some_and(|pid| Path::new(&format!("/proc/{pid}")).exists())
 }
 
-/// Assert that nothing of `fleet` is left: no process, no iceoryx2 node or service (but the
-/// node of a tool another test is running, [`is_a_running_tools_node`]).
+/// Assert that nothing of `fleet` is left: no process, no iceoryx2 node or service. A tool
+/// another test is running on it ([`is_a_running_tools_node`]) is waited for, up to 10 s, and
+/// its node is not counted.
 pub fn assert_clean(fleet: &str) {
     let processes = fleet_processes(fleet);
     assert!(
         processes.is_empty(),
         "processes of fleet {fleet} left: {processes:?}"
     );
-    let (mut nodes, services) = runtime::transport::fleet_resources(fleet);
+    // A `list` or `status` of another test reading this fleet right now holds its node and the
+    // fleet's info service it opened until it ends: wait for it (bounded), then judge.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let (mut nodes, services) = loop {
+        let (nodes, services) = runtime::transport::fleet_resources(fleet);
+        let tool_reading = nodes
+            .iter()
+            .any(|node| is_a_running_tools_node(fleet, node));
+        if !tool_reading || Instant::now() > deadline {
+            break (nodes, services);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
     nodes.retain(|node| !is_a_running_tools_node(fleet, node));
     assert!(
         nodes.is_empty(),
