@@ -239,6 +239,48 @@ struct Incoming {
 }
 
 impl Incoming {
+    /// The publishers of `routes.incoming`'s states on a node named `node_name`, and off the
+    /// clock (not `on_the_clock`) the descriptor that wakes the link.
+    fn open(
+        node_name: &str,
+        sizing: FleetSizing,
+        fleet: &str,
+        routes: &StateRoutes,
+        on_the_clock: bool,
+        counters: Arc<BridgeCounters>,
+    ) -> Result<Incoming, BridgeOpenError> {
+        let node = transport::create_shared_node(node_name)?;
+        let services = FleetServices {
+            node: &node,
+            fleet,
+            sizing,
+        };
+        let mut publishers = BTreeMap::new();
+        for (&agent, sender) in &routes.incoming {
+            let name = names::agent_state(fleet, agent);
+            let publisher = transport::publisher(&services.agent_state(agent)?, &name)?;
+            publishers.insert(agent, (frame_key(fleet, sender), name, publisher));
+        }
+        let wake = if on_the_clock {
+            None
+        } else {
+            // SAFETY: eventfd(2) with valid flags; the descriptor is owned from here on.
+            let wake = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+            if wake < 0 {
+                return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
+            }
+            // SAFETY: a fresh descriptor of ours, owned once.
+            Some(unsafe { OwnedFd::from_raw_fd(wake) })
+        };
+        Ok(Incoming {
+            senders: publishers.values().map(|(key, _, _)| key.clone()).collect(),
+            publishers,
+            wake,
+            counters,
+            _node: node,
+        })
+    }
+
     /// Publish here every state of `frame` that its sender may send and someone here hears.
     fn take(&self, frame: zenoh::sample::Sample) {
         let sender = frame.key_expr().as_str();
@@ -377,36 +419,14 @@ impl StateBridge {
             let subscriber = transport::subscriber(&services.agent_state(agent)?, &name, 4)?;
             outgoing.push((agent, name, subscriber));
         }
-        let shared_node = transport::create_shared_node(&format!("{node_name}/in"))?;
-        let shared_services = FleetServices {
-            node: &shared_node,
-            fleet,
+        let incoming = Arc::new(Incoming::open(
+            &format!("{node_name}/in"),
             sizing,
-        };
-        let mut publishers = BTreeMap::new();
-        for (&agent, sender) in &routes.incoming {
-            let name = names::agent_state(fleet, agent);
-            let publisher = transport::publisher(&shared_services.agent_state(agent)?, &name)?;
-            publishers.insert(agent, (frame_key(fleet, sender), name, publisher));
-        }
-        let wake = if tick.on_the_clock {
-            None
-        } else {
-            // SAFETY: eventfd(2) with valid flags; the descriptor is owned from here on.
-            let wake = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
-            if wake < 0 {
-                return Err(BridgeOpenError::Wake(std::io::Error::last_os_error()));
-            }
-            // SAFETY: a fresh descriptor of ours, owned once.
-            Some(unsafe { OwnedFd::from_raw_fd(wake) })
-        };
-        let incoming = Arc::new(Incoming {
-            senders: publishers.values().map(|(key, _, _)| key.clone()).collect(),
-            publishers,
-            wake,
-            counters: counters.clone(),
-            _node: shared_node,
-        });
+            fleet,
+            routes,
+            tick.on_the_clock,
+            counters.clone(),
+        )?);
         let zenoh_error = |what| {
             move |error: zenoh::Error| BridgeOpenError::Zenoh {
                 what,
